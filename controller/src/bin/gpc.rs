@@ -1,0 +1,2 @@
+//! `gpc`: offline analysis (Table I, propagation, the OCP of section V.B).
+fn main() {}

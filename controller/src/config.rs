@@ -1,0 +1,611 @@
+//! The TOML configuration shared by `gpc propagate`, `gpc ocp`, `plant-sim` and the controller.
+//!
+//! Every key defaults to the paper's value, so an empty file reproduces the paper. Unknown keys,
+//! out-of-range values and inconsistent settings are rejected with a message naming the key.
+
+use crate::model::{DrivetrainParams, PARAMETER_NAMES};
+use crate::pce::{Distribution, Method};
+use crate::propagate::Coupling;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+use std::path::Path;
+
+/// A configuration error; the message names the offending key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    /// The TOML does not parse or has unknown keys.
+    #[error("invalid config: {0}")]
+    Parse(String),
+    /// A value is out of range or inconsistent with another.
+    #[error("invalid config: {key}: {message}")]
+    Invalid { key: String, message: String },
+}
+
+fn invalid(key: impl Into<String>, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+/// The whole configuration file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Drivetrain parameters, eqs (27)-(28).
+    pub plant: DrivetrainParams,
+    /// Plant parameters made random variables.
+    pub uncertain: Vec<UncertainSpec>,
+    /// Initial state; default at rest at the (uncertain) rest angle.
+    pub initial: InitialSpec,
+    /// The constant torque step for `gpc propagate`.
+    pub input: InputSpec,
+    /// Expansion settings.
+    pub gpc: GpcSpec,
+    /// Horizon and integrator step.
+    pub time: TimeSpec,
+    /// The offline optimal control problem of section V.B.
+    pub ocp: OcpSpec,
+    /// The receding-horizon controller's real-time settings.
+    pub mpc: MpcSpec,
+}
+
+/// One uncertain plant parameter: `[[uncertain]]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UncertainSpec {
+    /// Any key of `[plant]`.
+    pub parameter: String,
+    /// `uniform` | `normal` | `beta` | `gamma`.
+    pub distribution: String,
+    pub low: Option<f64>,
+    pub high: Option<f64>,
+    pub mean: Option<f64>,
+    pub std: Option<f64>,
+    pub alpha: Option<f64>,
+    pub beta: Option<f64>,
+    pub shape: Option<f64>,
+    pub scale: Option<f64>,
+    pub loc: Option<f64>,
+    /// `askey` (default) | `arbitrary`: a basis generated numerically from the density.
+    #[serde(default = "default_basis")]
+    pub basis: String,
+}
+
+fn default_basis() -> String {
+    "askey".into()
+}
+
+impl UncertainSpec {
+    /// The paper's `theta0 = pi/2 + w pi/4`, `w ~ U(-1, 1)`.
+    pub fn paper_rest_angle() -> Self {
+        Self {
+            parameter: "rest_angle".into(),
+            distribution: "uniform".into(),
+            low: Some(FRAC_PI_2 - FRAC_PI_4),
+            high: Some(FRAC_PI_2 + FRAC_PI_4),
+            mean: None,
+            std: None,
+            alpha: None,
+            beta: None,
+            shape: None,
+            scale: None,
+            loc: None,
+            basis: default_basis(),
+        }
+    }
+
+    /// The distribution this entry describes; `key` prefixes error messages.
+    pub fn to_distribution(&self, key: &str) -> Result<Distribution, ConfigError> {
+        let need = |v: Option<f64>, name: &str| {
+            v.ok_or_else(|| {
+                invalid(
+                    format!("{key}.{name}"),
+                    format!("required for distribution \"{}\"", self.distribution),
+                )
+            })
+        };
+        let d = match self.distribution.as_str() {
+            "uniform" => Distribution::Uniform {
+                low: need(self.low, "low")?,
+                high: need(self.high, "high")?,
+            },
+            "normal" => Distribution::Normal {
+                mean: need(self.mean, "mean")?,
+                std: need(self.std, "std")?,
+            },
+            "beta" => Distribution::Beta {
+                alpha: need(self.alpha, "alpha")?,
+                beta: need(self.beta, "beta")?,
+                low: need(self.low, "low")?,
+                high: need(self.high, "high")?,
+            },
+            "gamma" => Distribution::Gamma {
+                shape: need(self.shape, "shape")?,
+                scale: need(self.scale, "scale")?,
+                loc: self.loc.unwrap_or(0.0),
+            },
+            other => {
+                return Err(invalid(
+                    format!("{key}.distribution"),
+                    format!("unknown distribution \"{other}\" (uniform | normal | beta | gamma)"),
+                ))
+            }
+        };
+        d.validate().map_err(|m| invalid(key, m))?;
+        Ok(d)
+    }
+}
+
+/// `[initial]`: a deterministic initial state where given.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialSpec {
+    pub angle: Option<f64>,
+    pub speed: Option<f64>,
+}
+
+/// `[input]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputSpec {
+    /// Constant torque step for `gpc propagate`.
+    pub torque: f64,
+}
+
+impl Default for InputSpec {
+    fn default() -> Self {
+        Self { torque: 1.0 }
+    }
+}
+
+/// `[gpc]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpcSpec {
+    /// Total degree `d`.
+    pub degree: usize,
+    /// Gauss nodes per uncertain dimension.
+    pub nodes: usize,
+    /// `projection` | `least-squares` | `weighted-least-squares`.
+    pub method: String,
+    /// `decoupled` | `coupled`.
+    pub coupling: String,
+}
+
+impl Default for GpcSpec {
+    fn default() -> Self {
+        Self {
+            degree: 4,
+            nodes: 5,
+            method: "projection".into(),
+            coupling: "decoupled".into(),
+        }
+    }
+}
+
+/// `[time]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeSpec {
+    /// Seconds.
+    pub horizon: f64,
+    /// Integrator step and output grid.
+    pub step: f64,
+}
+
+impl Default for TimeSpec {
+    fn default() -> Self {
+        Self {
+            horizon: 10.0,
+            step: 0.01,
+        }
+    }
+}
+
+/// `[ocp]`: section V.B.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OcpSpec {
+    /// Control intervals `N`; `N + 1` hat-function knots.
+    pub intervals: usize,
+    /// Performance weight `epsilon` of eq. (3), in (0, 1).
+    pub epsilon: f64,
+    /// Diagonal of `Q`.
+    pub q_weights: Vec<f64>,
+    /// `R`.
+    pub r_weight: f64,
+    pub torque_min: f64,
+    pub torque_max: f64,
+    /// `ramp` (eq. 29).
+    pub reference: String,
+    /// Chaos degree of the OCP (the paper: 7).
+    pub degree: usize,
+    /// Gauss nodes of the OCP (the paper: 15).
+    pub nodes: usize,
+    /// RK4 substeps per control interval.
+    pub substeps: usize,
+}
+
+impl Default for OcpSpec {
+    fn default() -> Self {
+        Self {
+            intervals: 40,
+            epsilon: 0.4,
+            q_weights: vec![1.0, 1.0],
+            r_weight: 1.0,
+            torque_min: -10.0,
+            torque_max: 10.0,
+            reference: "ramp".into(),
+            degree: 7,
+            nodes: 15,
+            substeps: 25,
+        }
+    }
+}
+
+/// `[mpc]`: the receding-horizon controller's real-time default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MpcSpec {
+    /// Prediction horizon, seconds.
+    pub horizon: f64,
+    /// Control intervals over the horizon.
+    pub intervals: usize,
+    /// Chaos degree.
+    pub degree: usize,
+    /// Gauss nodes.
+    pub nodes: usize,
+    /// RK4 substeps per interval.
+    pub substeps: usize,
+    pub epsilon: f64,
+    pub q_weights: Vec<f64>,
+    pub r_weight: f64,
+    pub torque_min: f64,
+    pub torque_max: f64,
+    /// Gauss-Newton iterations per cycle (at least one).
+    pub iterations: usize,
+    /// `clarabel` | `box` (warm-started box active set).
+    pub qp: String,
+}
+
+impl Default for MpcSpec {
+    fn default() -> Self {
+        Self {
+            horizon: 2.0,
+            intervals: 20,
+            degree: 3,
+            nodes: 5,
+            substeps: 10,
+            epsilon: 0.4,
+            q_weights: vec![1.0, 1.0],
+            r_weight: 1.0,
+            torque_min: -3.0,
+            torque_max: 3.0,
+            iterations: 1,
+            qp: "clarabel".into(),
+        }
+    }
+}
+
+impl Config {
+    /// The paper's setting: the default file plus the uncertain rest angle.
+    pub fn paper() -> Self {
+        Self {
+            uncertain: vec![UncertainSpec::paper_rest_angle()],
+            ..Self::default()
+        }
+    }
+
+    /// Parses TOML text and validates it. An absent `[[uncertain]]` means the paper's uncertain
+    /// rest angle; `uncertain = []` makes the problem deterministic.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            ConfigError::Parse(e.to_string().trim().to_string())
+        })?;
+        let has_uncertain = table.contains_key("uncertain");
+        let mut cfg: Config = toml::from_str(text)
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        if !has_uncertain {
+            cfg.uncertain = vec![UncertainSpec::paper_rest_angle()];
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads and validates a file; `None` gives the paper's defaults.
+    pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
+        match path {
+            None => Ok(Self::paper()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                Self::from_toml(&text)
+            }
+        }
+    }
+
+    /// The distributions of the uncertain parameters, with their parameter indices.
+    pub fn uncertain_parameters(&self) -> Result<Vec<(usize, Distribution)>, ConfigError> {
+        let mut out = Vec::with_capacity(self.uncertain.len());
+        for (i, u) in self.uncertain.iter().enumerate() {
+            let key = format!("uncertain[{i}]");
+            let index = PARAMETER_NAMES
+                .iter()
+                .position(|n| *n == u.parameter)
+                .ok_or_else(|| {
+                    invalid(
+                        format!("{key}.parameter"),
+                        format!(
+                            "unknown parameter \"{}\" (one of {})",
+                            u.parameter,
+                            PARAMETER_NAMES.join(", ")
+                        ),
+                    )
+                })?;
+            if out.iter().any(|(j, _)| *j == index) {
+                return Err(invalid(
+                    format!("{key}.parameter"),
+                    format!("\"{}\" is uncertain twice", u.parameter),
+                ));
+            }
+            if u.basis != "askey" && u.basis != "arbitrary" {
+                return Err(invalid(
+                    format!("{key}.basis"),
+                    format!("unknown basis \"{}\" (askey | arbitrary)", u.basis),
+                ));
+            }
+            out.push((index, u.to_distribution(&key)?));
+        }
+        Ok(out)
+    }
+
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_plant()?;
+        self.uncertain_parameters()?;
+        for (key, v) in [("initial.angle", self.initial.angle), ("initial.speed", self.initial.speed)] {
+            if let Some(v) = v {
+                finite(key, v)?;
+            }
+        }
+        finite("input.torque", self.input.torque)?;
+        self.validate_gpc()?;
+        positive("time.horizon", self.time.horizon)?;
+        positive("time.step", self.time.step)?;
+        if self.time.step > self.time.horizon {
+            return Err(invalid("time.step", "must not exceed time.horizon"));
+        }
+        self.validate_ocp()?;
+        self.validate_mpc()
+    }
+
+    fn validate_plant(&self) -> Result<(), ConfigError> {
+        let p = &self.plant;
+        for (name, v) in PARAMETER_NAMES.iter().zip(p.to_vec()) {
+            finite(&format!("plant.{name}"), v)?;
+        }
+        positive("plant.inertia", p.inertia)?;
+        positive("plant.radius", p.radius)?;
+        positive("plant.distance", p.distance)?;
+        non_negative("plant.stiffness", p.stiffness)?;
+        non_negative("plant.damping", p.damping)?;
+        if (p.radius - p.distance).abs() < 1e-9 {
+            return Err(invalid(
+                "plant.distance",
+                "must differ from plant.radius (the spring length would reach zero)",
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_gpc(&self) -> Result<(), ConfigError> {
+        let g = &self.gpc;
+        let method = Method::parse(&g.method).map_err(|m| invalid("gpc.method", m))?;
+        Coupling::parse(&g.coupling).map_err(|m| invalid("gpc.coupling", m))?;
+        check_nodes("gpc", g.degree, g.nodes, method, self.uncertain.len())
+    }
+
+    fn validate_ocp(&self) -> Result<(), ConfigError> {
+        let o = &self.ocp;
+        if o.intervals == 0 {
+            return Err(invalid("ocp.intervals", "must be at least 1"));
+        }
+        if o.substeps == 0 {
+            return Err(invalid("ocp.substeps", "must be at least 1"));
+        }
+        check_weights("ocp", o.epsilon, &o.q_weights, o.r_weight)?;
+        check_bounds("ocp", o.torque_min, o.torque_max)?;
+        if o.reference != "ramp" {
+            return Err(invalid(
+                "ocp.reference",
+                format!("unknown reference \"{}\" (ramp)", o.reference),
+            ));
+        }
+        let method = Method::parse(&self.gpc.method).map_err(|m| invalid("gpc.method", m))?;
+        check_nodes("ocp", o.degree, o.nodes, method, self.uncertain.len())
+    }
+
+    fn validate_mpc(&self) -> Result<(), ConfigError> {
+        let m = &self.mpc;
+        positive("mpc.horizon", m.horizon)?;
+        if m.intervals == 0 {
+            return Err(invalid("mpc.intervals", "must be at least 1"));
+        }
+        if m.substeps == 0 {
+            return Err(invalid("mpc.substeps", "must be at least 1"));
+        }
+        if m.iterations == 0 {
+            return Err(invalid("mpc.iterations", "must be at least 1"));
+        }
+        check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
+        check_bounds("mpc", m.torque_min, m.torque_max)?;
+        if m.qp != "clarabel" && m.qp != "box" {
+            return Err(invalid(
+                "mpc.qp",
+                format!("unknown QP solver \"{}\" (clarabel | box)", m.qp),
+            ));
+        }
+        check_nodes("mpc", m.degree, m.nodes, Method::Projection, self.uncertain.len())
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be finite, got {v}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be > 0, got {v}")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
+    finite(key, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be >= 0, got {v}")))
+    }
+}
+
+fn check_weights(section: &str, eps: f64, q: &[f64], r: f64) -> Result<(), ConfigError> {
+    finite(&format!("{section}.epsilon"), eps)?;
+    if !(eps > 0.0 && eps < 1.0) {
+        return Err(invalid(
+            format!("{section}.epsilon"),
+            format!("must lie in (0, 1), got {eps}"),
+        ));
+    }
+    if q.len() != 2 {
+        return Err(invalid(
+            format!("{section}.q_weights"),
+            format!("needs 2 entries (angle, speed), got {}", q.len()),
+        ));
+    }
+    for (i, &w) in q.iter().enumerate() {
+        non_negative(&format!("{section}.q_weights[{i}]"), w)?;
+    }
+    positive(&format!("{section}.r_weight"), r)
+}
+
+fn check_bounds(section: &str, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    finite(&format!("{section}.torque_min"), lo)?;
+    finite(&format!("{section}.torque_max"), hi)?;
+    if lo >= hi {
+        return Err(invalid(
+            format!("{section}.torque_min"),
+            format!("must be < {section}.torque_max ({lo} >= {hi})"),
+        ));
+    }
+    if lo > 0.0 || hi < 0.0 {
+        return Err(invalid(
+            format!("{section}.torque_min"),
+            format!("the bounds [{lo}, {hi}] must contain zero (the safe torque)"),
+        ));
+    }
+    Ok(())
+}
+
+/// The node count must support the basis: PM and gLS need a rule exact to degree 2d
+/// (`q >= d + 1` nodes per dimension); LS needs at least as many points as basis functions.
+fn check_nodes(
+    section: &str,
+    degree: usize,
+    nodes: usize,
+    method: Method,
+    dims: usize,
+) -> Result<(), ConfigError> {
+    if nodes == 0 {
+        return Err(invalid(format!("{section}.nodes"), "must be at least 1"));
+    }
+    if dims == 0 {
+        return Ok(());
+    }
+    let points = (nodes as f64).powi(dims as i32);
+    let basis = binomial(dims + degree, dims);
+    let ok = match method {
+        Method::Projection | Method::WeightedLeastSquares => nodes > degree,
+        Method::LeastSquares => points >= basis,
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(invalid(
+            format!("{section}.nodes"),
+            format!(
+                "{nodes} nodes per dimension are too few for degree {degree} with {method:?} \
+                 (need nodes >= degree + 1 for projection and weighted least squares, \
+                 nodes^dims >= basis size {basis} for least squares)"
+            ),
+        ))
+    }
+}
+
+fn binomial(n: usize, k: usize) -> f64 {
+    (0..k).fold(1.0, |acc, i| acc * (n - i) as f64 / (i + 1) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_paper() {
+        let c = Config::from_toml("").unwrap();
+        assert_eq!(c, Config::paper());
+        let u = c.uncertain_parameters().unwrap();
+        assert_eq!(u.len(), 1);
+        assert_eq!(u[0].0, 5);
+    }
+
+    #[test]
+    fn explicit_empty_uncertain_list_is_deterministic() {
+        let c = Config::from_toml("uncertain = []").unwrap();
+        assert!(c.uncertain.is_empty());
+    }
+
+    fn err(text: &str) -> String {
+        Config::from_toml(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        assert!(err("[plant]\nfoo = 1").contains("foo"));
+        assert!(err("[[uncertain]]\nparameter = \"mass\"\ndistribution = \"uniform\"\nlow = 0\nhigh = 1")
+            .contains("uncertain[0].parameter"));
+        assert!(err("[[uncertain]]\nparameter = \"damping\"\ndistribution = \"uniform\"\nlow = 1\nhigh = 0")
+            .contains("low"));
+        assert!(err("[[uncertain]]\nparameter = \"damping\"\ndistribution = \"normal\"\nmean = 1\nstd = 0")
+            .contains("std"));
+        assert!(err("[gpc]\ndegree = 6\nnodes = 5").contains("gpc.nodes"));
+        assert!(err("[ocp]\nepsilon = 1.5").contains("ocp.epsilon"));
+        assert!(err("[ocp]\ntorque_min = 1\ntorque_max = 2").contains("ocp.torque_min"));
+        assert!(err("[ocp]\ntorque_min = 3\ntorque_max = 2").contains("ocp.torque_min"));
+        assert!(err("[ocp]\nintervals = 0").contains("ocp.intervals"));
+        assert!(err("[time]\nhorizon = -1").contains("time.horizon"));
+        assert!(err("[plant]\ninertia = nan").contains("plant.inertia"));
+        assert!(err("[gpc]\nmethod = \"magic\"").contains("gpc.method"));
+    }
+
+    #[test]
+    fn least_squares_needs_enough_points() {
+        assert!(Config::from_toml("[gpc]\nmethod = \"least-squares\"\ndegree = 4\nnodes = 5").is_ok());
+        assert!(err("[gpc]\nmethod = \"least-squares\"\ndegree = 5\nnodes = 5").contains("gpc.nodes"));
+    }
+}

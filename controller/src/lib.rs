@@ -1,0 +1,20 @@
+//! # controller — robust stochastic MPC with generalized polynomial chaos
+//!
+//! Reference implementation of *Polynomial Chaos reformulation in Nonlinear Stochastic Optimal
+//! Control with application on a drivetrain subject to bifurcation phenomena* (Lefebvre, De Belie,
+//! Crevecoeur, 2018). Equation numbers in the docs refer to that paper.
+//!
+//! Layers, each depending only on the ones above it in this list:
+//! - [`pce`]: orthogonal bases, Gauss rules, multi-index sets, coefficient maps (eqs 4-14), moments (eq 6)
+//! - [`model`]: the [`model::Model`] trait and the drivetrain (eqs 27-28)
+//! - [`propagate`]: decoupled (eq 17) and coupled (eqs 18-19) propagation, Monte Carlo reference
+//! - [`ocp`]: control parameterisation (eq 20), stochastic cost (eq 25), Gauss-Newton SQP (eq 26)
+//! - [`mpc`]: receding horizon with warm start
+//! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
+//!
+//! [`config`] is the TOML schema shared by every command.
+
+pub mod config;
+pub mod model;
+pub mod pce;
+pub mod propagate;
