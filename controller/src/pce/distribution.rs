@@ -139,13 +139,12 @@ impl Distribution {
             Self::Normal { .. } => (-0.5 * xi * xi).exp() / (2.0 * std::f64::consts::PI).sqrt(),
             Self::Beta { alpha, beta, .. } => {
                 // Beta(alpha, beta) on [0, 1] at t = (1 + xi)/2, times dt/dxi = 1/2.
-                let t = 0.5 * (1.0 + xi);
+                // 1 - t is formed as (1 - xi)/2, not 1 - t, so it keeps full precision near xi = 1.
+                let (t, s) = (0.5 * (1.0 + xi), 0.5 * (1.0 - xi));
                 let log_b = ln_gamma(alpha) + ln_gamma(beta) - ln_gamma(alpha + beta);
-                0.5 * ((alpha - 1.0) * t.ln() + (beta - 1.0) * (1.0 - t).ln() - log_b).exp()
+                0.5 * ((alpha - 1.0) * t.ln() + (beta - 1.0) * s.ln() - log_b).exp()
             }
-            Self::Gamma { shape, .. } => {
-                ((shape - 1.0) * xi.ln() - xi - ln_gamma(shape)).exp()
-            }
+            Self::Gamma { shape, .. } => ((shape - 1.0) * xi.ln() - xi - ln_gamma(shape)).exp(),
         }
     }
 
@@ -243,8 +242,8 @@ mod tests {
     #[test]
     fn affine_maps_round_trip() {
         let d = Distribution::Uniform {
-            low: 0.7853981633974483,
-            high: 2.356194490192345,
+            low: std::f64::consts::FRAC_PI_4,
+            high: 3.0 * std::f64::consts::FRAC_PI_4,
         };
         assert!((d.to_physical(0.0) - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
         assert!((d.to_standard(d.to_physical(0.3)) - 0.3).abs() < 1e-15);

@@ -1,10 +1,37 @@
 //! Polynomial chaos maths (section III): no ODEs here.
+//!
+//! - [`family`]: Wiener-Askey families, monic recurrences, univariate bases
+//! - [`quadrature`]: Gauss rules (Golub-Welsch)
+//! - [`stieltjes`]: bases of arbitrary densities ("for arbitrary PDF a basis can be generated")
+//! - [`multiindex`], [`basis`]: total-degree multivariate bases (eq. 4, footnote 1)
+//! - [`grid`]: tensor and Smolyak collocation grids
+//! - [`maps`]: coefficient maps, eqs (9), (11), (13), (14)
+//! - [`moments`]: eq. (6), bands, sampled quantiles
+//! - [`chaos`]: the bundle used by propagation and the OCP
 
+pub mod basis;
+pub mod chaos;
 pub mod distribution;
 pub mod family;
-
-pub use distribution::Distribution;
-pub use family::Family;
+pub mod grid;
 pub mod maps;
+pub mod moments;
+pub mod multiindex;
+pub mod quadrature;
+pub mod stieltjes;
 
-pub use maps::Method;
+pub use basis::PolyBasis;
+pub use chaos::{BasisKind, Chaos};
+pub use distribution::Distribution;
+pub use family::{askey_basis, Basis1d, Family, Recurrence};
+pub use grid::{smolyak_grid, tensor_grid, Grid};
+pub use maps::{
+    coefficient_map, collocation_matrix, gram_matrix, least_squares_map, projection_map,
+    weighted_least_squares_map, Method,
+};
+pub use moments::{
+    band99, covariance, mean, quantiles_by_sampling, second_moment, std_dev, variance, Z99,
+};
+pub use multiindex::total_degree;
+pub use quadrature::{gauss_rule, GaussRule};
+pub use stieltjes::{arbitrary_basis, recurrence_for_density, recurrence_from_samples, stieltjes};
