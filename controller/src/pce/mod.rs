@@ -2,7 +2,7 @@
 //!
 //! - [`family`]: Wiener-Askey families, monic recurrences, univariate bases
 //! - [`quadrature`]: Gauss rules (Golub-Welsch)
-//! - [`stieltjes`]: bases of arbitrary densities ("for arbitrary PDF a basis can be generated")
+//! - [`mod@stieltjes`]: bases of arbitrary densities ("for arbitrary PDF a basis can be generated")
 //! - [`multiindex`], [`basis`]: total-degree multivariate bases (eq. 4, footnote 1)
 //! - [`grid`]: tensor and Smolyak collocation grids
 //! - [`maps`]: coefficient maps, eqs (9), (11), (13), (14)

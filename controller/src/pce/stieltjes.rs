@@ -314,6 +314,21 @@ mod tests {
         }
     }
 
+    /// An unnormalised density on a non-standard interval: `x` on `(0, 2)` is Jacobi(0, 1)
+    /// moved from `[-1, 1]` by `x = 1 + xi`, so alpha shifts by 1 and beta is unchanged.
+    #[test]
+    fn unnormalised_density_on_shifted_support() {
+        let pdf = |x: f64| 5.0 * x;
+        let got = recurrence_for_density(&pdf, (0.0, 2.0), 9).unwrap();
+        let mut want = Family::Jacobi {
+            alpha: 0.0,
+            beta: 1.0,
+        }
+        .recurrence(9);
+        want.alpha.iter_mut().for_each(|a| *a += 1.0);
+        assert_rec_close(&got, &want, 1e-12, "triangle");
+    }
+
     #[test]
     fn samples_give_their_empirical_moments() {
         let s = [0.0, 1.0, 2.0, 6.0];
