@@ -306,9 +306,9 @@ impl Config {
     /// Parses TOML text and validates it. An absent `[[uncertain]]` means the paper's uncertain
     /// rest angle; `uncertain = []` makes the problem deterministic.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            ConfigError::Parse(e.to_string().trim().to_string())
-        })?;
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
         let has_uncertain = table.contains_key("uncertain");
         let mut cfg: Config = toml::from_str(text)
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
@@ -372,7 +372,10 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.validate_plant()?;
         self.uncertain_parameters()?;
-        for (key, v) in [("initial.angle", self.initial.angle), ("initial.speed", self.initial.speed)] {
+        for (key, v) in [
+            ("initial.angle", self.initial.angle),
+            ("initial.speed", self.initial.speed),
+        ] {
             if let Some(v) = v {
                 finite(key, v)?;
             }
@@ -454,7 +457,13 @@ impl Config {
                 format!("unknown QP solver \"{}\" (clarabel | box)", m.qp),
             ));
         }
-        check_nodes("mpc", m.degree, m.nodes, Method::Projection, self.uncertain.len())
+        check_nodes(
+            "mpc",
+            m.degree,
+            m.nodes,
+            Method::Projection,
+            self.uncertain.len(),
+        )
     }
 }
 
@@ -587,12 +596,18 @@ mod tests {
     #[test]
     fn bad_values_name_their_key() {
         assert!(err("[plant]\nfoo = 1").contains("foo"));
-        assert!(err("[[uncertain]]\nparameter = \"mass\"\ndistribution = \"uniform\"\nlow = 0\nhigh = 1")
-            .contains("uncertain[0].parameter"));
-        assert!(err("[[uncertain]]\nparameter = \"damping\"\ndistribution = \"uniform\"\nlow = 1\nhigh = 0")
-            .contains("low"));
-        assert!(err("[[uncertain]]\nparameter = \"damping\"\ndistribution = \"normal\"\nmean = 1\nstd = 0")
-            .contains("std"));
+        assert!(err(
+            "[[uncertain]]\nparameter = \"mass\"\ndistribution = \"uniform\"\nlow = 0\nhigh = 1"
+        )
+        .contains("uncertain[0].parameter"));
+        assert!(err(
+            "[[uncertain]]\nparameter = \"damping\"\ndistribution = \"uniform\"\nlow = 1\nhigh = 0"
+        )
+        .contains("low"));
+        assert!(err(
+            "[[uncertain]]\nparameter = \"damping\"\ndistribution = \"normal\"\nmean = 1\nstd = 0"
+        )
+        .contains("std"));
         assert!(err("[gpc]\ndegree = 6\nnodes = 5").contains("gpc.nodes"));
         assert!(err("[ocp]\nepsilon = 1.5").contains("ocp.epsilon"));
         assert!(err("[ocp]\ntorque_min = 1\ntorque_max = 2").contains("ocp.torque_min"));
@@ -605,7 +620,11 @@ mod tests {
 
     #[test]
     fn least_squares_needs_enough_points() {
-        assert!(Config::from_toml("[gpc]\nmethod = \"least-squares\"\ndegree = 4\nnodes = 5").is_ok());
-        assert!(err("[gpc]\nmethod = \"least-squares\"\ndegree = 5\nnodes = 5").contains("gpc.nodes"));
+        assert!(
+            Config::from_toml("[gpc]\nmethod = \"least-squares\"\ndegree = 4\nnodes = 5").is_ok()
+        );
+        assert!(
+            err("[gpc]\nmethod = \"least-squares\"\ndegree = 5\nnodes = 5").contains("gpc.nodes")
+        );
     }
 }

@@ -14,7 +14,15 @@
 //!
 //! [`config`] is the TOML schema shared by every command.
 
+// Numerical kernels index several arrays in step; ranges read more clearly than zips there.
+#![allow(clippy::needless_range_loop)]
+
 pub mod config;
 pub mod model;
+pub mod mpc;
+pub mod ocp;
+pub mod paper;
 pub mod pce;
+pub mod plot;
 pub mod propagate;
+pub mod setup;

@@ -1,2 +1,519 @@
-//! `gpc`: offline analysis (Table I, propagation, the OCP of section V.B).
-fn main() {}
+//! `gpc`: offline analysis — Table I, uncertainty propagation, and the OCP of section V.B.
+//!
+//! Exit codes: 0 success, 2 bad input (message on stderr naming the problem), 1 other failure.
+
+use clap::{Parser, Subcommand};
+use controller::config::{Config, ConfigError};
+use controller::model::{Drivetrain, Model};
+use controller::ocp::{
+    computed_torque, CostWeights, PolicyCheck, PolicyMonteCarlo, Ramp, Shooting,
+};
+use controller::paper::{table1, Table1Row};
+use controller::plot::{draw_grid, Band, Panel};
+use controller::propagate::{
+    monte_carlo, propagate, Constant, Coupling, McDesign, McSamples, PiecewiseLinear,
+};
+use controller::setup::{self, Uncertainty};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::style::{RGBColor, BLACK};
+use rand::SeedableRng;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "gpc",
+    version,
+    about = "Offline gPC analysis: Table I, propagation, and the robust OCP of section V.B"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Reproduce Table I: both scenarios, PM and LS, decoupled and coupled, d in {2,4,10,20}, q in {3,5,11,21}.
+    Table1 {
+        /// Monte Carlo samples of the true surface (random for rmse, equispaced for ise).
+        #[arg(long, default_value_t = 500)]
+        samples: usize,
+        /// Seed of the random samples.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output JSON.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Propagate the configured uncertainty through the drivetrain under a constant torque step.
+    Propagate {
+        /// TOML configuration (defaults: the paper's).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Monte Carlo samples for comparison.
+        #[arg(long)]
+        mc: Option<usize>,
+        /// Seed of the Monte Carlo samples.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output JSON.
+        #[arg(long)]
+        out: PathBuf,
+        /// SVG figure like the paper's Fig. 3.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+    /// Solve the robust OCP of section V.B and check both policies by Monte Carlo.
+    Ocp {
+        /// TOML configuration (defaults: the paper's).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Monte Carlo samples of the check.
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        /// Seed of the Monte Carlo check.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output JSON.
+        #[arg(long)]
+        out: PathBuf,
+        /// SVG of the paper's Figs. 4 and 5 side by side.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+}
+
+/// A failure, split by exit code.
+enum Failure {
+    BadInput(String),
+    Other(String),
+}
+
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Failure::BadInput(e.to_string())
+    }
+}
+
+fn other(e: impl std::fmt::Display) -> Failure {
+    Failure::Other(e.to_string())
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let result = match cli.command {
+        Command::Table1 { samples, seed, out } => run_table1(samples, seed, &out),
+        Command::Propagate {
+            config,
+            mc,
+            seed,
+            out,
+            plot,
+        } => run_propagate(config.as_deref(), mc, seed, &out, plot.as_deref()),
+        Command::Ocp {
+            config,
+            samples,
+            seed,
+            out,
+            plot,
+        } => run_ocp(config.as_deref(), samples, seed, &out, plot.as_deref()),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::BadInput(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(value).map_err(other)?;
+    std::fs::write(path, text)
+        .map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))
+}
+
+fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
+}
+
+fn run_table1(samples: usize, seed: u64, out: &Path) -> Result<(), Failure> {
+    if samples < 2 {
+        return Err(Failure::BadInput("--samples: need at least 2".into()));
+    }
+    let bar = progress_bar(80, "table I");
+    let rows = table1(samples, seed, &|| bar.inc(1));
+    bar.finish_and_clear();
+    print_table1(&rows);
+    write_json(out, &json!({ "rows": rows }))
+}
+
+fn print_table1(rows: &[Table1Row]) {
+    println!(
+        "{:>3} {:>3} {:>10} {:>3} {:>3} {:>11} {:>11} {:>11} {:>7}",
+        "sc", "m", "coupling", "d", "q", "rmse", "ise", "paper", "ise/pap"
+    );
+    for r in rows {
+        println!(
+            "{:>3} {:>3} {:>10} {:>3} {:>3} {:>11.3e} {:>11.3e} {:>11.3e} {:>7.3}",
+            r.scenario,
+            r.method,
+            r.coupling,
+            r.d,
+            r.q,
+            r.rmse,
+            r.ise,
+            r.paper,
+            r.ise / r.paper
+        );
+    }
+}
+
+const GREY: RGBColor = RGBColor(90, 90, 90);
+const BLUE: RGBColor = RGBColor(30, 90, 200);
+const RED: RGBColor = RGBColor(200, 40, 40);
+
+fn run_propagate(
+    config: Option<&Path>,
+    mc: Option<usize>,
+    seed: u64,
+    out: &Path,
+    plot: Option<&Path>,
+) -> Result<(), Failure> {
+    let cfg = Config::load(config)?;
+    let unc = Uncertainty::from_config(&cfg)?;
+    let coupling = Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)?;
+    let colloc = setup::collocation(
+        &cfg,
+        &unc,
+        cfg.gpc.degree,
+        cfg.gpc.nodes,
+        setup::method(&cfg),
+    )?;
+    let model = setup::model(&cfg);
+    let tg = setup::time_grid(&cfg);
+    let input = Constant(cfg.input.torque);
+    let traj = propagate(coupling, &model, &colloc, &input, tg);
+    let mean = [traj.mean_series(0), traj.mean_series(1)];
+    let std = [traj.std_series(0), traj.std_series(1)];
+    let mut doc = json!({
+        "t": traj.t, "mean": mean, "std": std, "basis_size": colloc.basis_len(), "nodes": colloc.nodes(),
+    });
+    let samples = match mc {
+        Some(0) => return Err(Failure::BadInput("--mc: need at least 1 sample".into())),
+        Some(n) => {
+            let s = monte_carlo(
+                &model,
+                &model.nominal_parameters(),
+                &unc.pairs(),
+                setup::initial(&cfg),
+                &input,
+                tg,
+                McDesign::Random { n, seed },
+            )
+            .map_err(Failure::BadInput)?;
+            doc["mc_mean"] = json!([s.mean_series(0), s.mean_series(1)]);
+            doc["mc_std"] = json!([s.std_series(0), s.std_series(1)]);
+            Some(s)
+        }
+        None => None,
+    };
+    write_json(out, &doc)?;
+    if let Some(path) = plot {
+        plot_moments(path, &traj.t, &mean, &std, samples.as_ref())?;
+    }
+    println!(
+        "basis size p = {}, nodes q = {}, {} steps; wrote {}",
+        colloc.basis_len(),
+        colloc.nodes(),
+        tg.steps,
+        out.display()
+    );
+    Ok(())
+}
+
+fn plot_moments(
+    path: &Path,
+    t: &[f64],
+    mean: &[Vec<f64>; 2],
+    std: &[Vec<f64>; 2],
+    mc: Option<&McSamples<2>>,
+) -> Result<(), Failure> {
+    let mc_moments = mc.map(|s| {
+        (
+            [s.mean_series(0), s.mean_series(1)],
+            [s.std_series(0), s.std_series(1)],
+        )
+    });
+    let names = ["angle theta [rad]", "speed theta' [rad/s]"];
+    let column: Vec<Panel> = (0..2)
+        .map(|s| {
+            let mut series = vec![Band {
+                label: "gPC mean, 99% band",
+                mean: &mean[s],
+                std: Some(&std[s]),
+                filled: true,
+                color: GREY,
+            }];
+            if let Some((m, sd)) = &mc_moments {
+                series.push(Band {
+                    label: "Monte Carlo 99% band",
+                    mean: &m[s],
+                    std: Some(&sd[s]),
+                    filled: false,
+                    color: BLACK,
+                });
+            }
+            Panel {
+                title: names[s],
+                y_label: names[s],
+                series,
+            }
+        })
+        .collect();
+    draw_grid(path, t, &[column]).map_err(Failure::Other)
+}
+
+fn run_ocp(
+    config: Option<&Path>,
+    samples: usize,
+    seed: u64,
+    out: &Path,
+    plot: Option<&Path>,
+) -> Result<(), Failure> {
+    let cfg = Config::load(config)?;
+    if samples == 0 {
+        return Err(Failure::BadInput("--samples: need at least 1".into()));
+    }
+    let mut ocp = setup::offline_ocp(&cfg)?;
+    let grid = ocp.shooting.grid();
+    let tg = ocp.shooting.time_grid();
+    let model = setup::model(&cfg);
+    let nominal = model.nominal_parameters();
+    let u_ct = computed_torque(&grid, &nominal, 0.0);
+    let k_ct = ocp.shooting.evaluate(&u_ct, false);
+    let mut u = u_ct.clone();
+    let start = Instant::now();
+    let report = ocp.solve(&mut u);
+    let seconds = start.elapsed().as_secs_f64();
+    if !report.status.is_optimal() {
+        eprintln!(
+            "warning: the SQP stopped with status {:?} after {} iterations",
+            report.status, report.iterations
+        );
+    }
+    let unc = Uncertainty::from_config(&cfg)?;
+    let params = sample_parameters(&model, &unc, samples, seed);
+    let o = &cfg.ocp;
+    let weights = CostWeights {
+        epsilon: o.epsilon,
+        q: [o.q_weights[0], o.q_weights[1]],
+        r: o.r_weight,
+    };
+    let check = PolicyCheck {
+        model: &model,
+        params: &params,
+        initial: setup::initial(&cfg),
+        reference: &Ramp,
+        weights,
+        grid,
+        tg,
+        threshold: 2.0 * std::f64::consts::PI,
+    };
+    let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
+    let doc = json!({
+        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
+        "iterations": report.iterations, "qp_iterations": report.qp_iterations,
+        "status": format!("{:?}", report.status), "projected_gradient": report.projected_gradient,
+        "solve_seconds": seconds,
+        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
+    });
+    write_json(out, &doc)?;
+    println!(
+        "K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?})\nMonte Carlo ({samples}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
+        report.cost, report.iterations, seconds * 1e3, report.status, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
+    );
+    if let Some(path) = plot {
+        plot_ocp(path, &ocp.shooting, &model, &params, &cfg, [&u_ct, &u])?;
+    }
+    Ok(())
+}
+
+fn mc_json(m: &PolicyMonteCarlo) -> serde_json::Value {
+    json!({ "K": m.k, "rotating": m.rotating })
+}
+
+fn sample_parameters(model: &Drivetrain, unc: &Uncertainty, n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let mut p = model.nominal_parameters();
+            for (&i, d) in unc.indices.iter().zip(&unc.dists) {
+                p[i] = d.to_physical(d.sample_standard(&mut rng));
+            }
+            p
+        })
+        .collect()
+}
+
+type OcpShooting = controller::ocp::DecoupledShooting<Drivetrain, Ramp, 2>;
+
+fn plot_ocp(
+    path: &Path,
+    shooting: &OcpShooting,
+    model: &Drivetrain,
+    params: &[Vec<f64>],
+    cfg: &Config,
+    policies: [&[f64]; 2],
+) -> Result<(), Failure> {
+    let tg = shooting.time_grid();
+    let t = tg.times();
+    let reference = [
+        t.iter().map(|&t| Ramp::angle(t)).collect::<Vec<_>>(),
+        t.iter().map(|&t| Ramp::speed(t)).collect(),
+    ];
+    let spacing = shooting.grid().spacing();
+    struct Column {
+        mean: [Vec<f64>; 2],
+        std: [Vec<f64>; 2],
+        mc_mean: [Vec<f64>; 2],
+        mc_std: [Vec<f64>; 2],
+        nominal: [Vec<f64>; 2],
+        torque: Vec<f64>,
+    }
+    let columns: Vec<Column> = policies
+        .iter()
+        .map(|u| {
+            let traj = shooting.trajectory(u);
+            let input = PiecewiseLinear {
+                start: 0.0,
+                spacing,
+                knots: u,
+            };
+            let runs: Vec<Vec<[f64; 2]>> = params
+                .iter()
+                .map(|p| {
+                    controller::propagate::simulate(
+                        model,
+                        p,
+                        setup::initial(cfg).state(model, p),
+                        &input,
+                        tg,
+                    )
+                })
+                .collect();
+            let mc = McSamples {
+                t: t.clone(),
+                xi: vec![],
+                states: runs,
+            };
+            let nominal_p = model.nominal_parameters();
+            let nom = controller::propagate::simulate(
+                model,
+                &nominal_p,
+                setup::initial(cfg).state(model, &nominal_p),
+                &input,
+                tg,
+            );
+            use controller::propagate::Input;
+            Column {
+                mean: [traj.mean_series(0), traj.mean_series(1)],
+                std: [traj.std_series(0), traj.std_series(1)],
+                mc_mean: [mc.mean_series(0), mc.mean_series(1)],
+                mc_std: [mc.std_series(0), mc.std_series(1)],
+                nominal: [
+                    nom.iter().map(|x| x[0]).collect(),
+                    nom.iter().map(|x| x[1]).collect(),
+                ],
+                torque: t.iter().map(|&t| input.value(t)).collect(),
+            }
+        })
+        .collect();
+    let titles = [
+        [
+            "computed torque: angle",
+            "computed torque: speed",
+            "computed torque: torque",
+        ],
+        [
+            "robust gPC optimum: angle",
+            "robust gPC optimum: speed",
+            "robust gPC optimum: torque",
+        ],
+    ];
+    let grid: Vec<Vec<Panel>> = columns
+        .iter()
+        .zip(titles)
+        .map(|(c, title)| {
+            let mut panels: Vec<Panel> = (0..2)
+                .map(|s| Panel {
+                    title: title[s],
+                    y_label: if s == 0 { "rad" } else { "rad/s" },
+                    series: vec![
+                        Band {
+                            label: "gPC mean, 99% band",
+                            mean: &c.mean[s],
+                            std: Some(&c.std[s]),
+                            filled: true,
+                            color: GREY,
+                        },
+                        Band {
+                            label: "Monte Carlo 99% band",
+                            mean: &c.mc_mean[s],
+                            std: Some(&c.mc_std[s]),
+                            filled: false,
+                            color: BLACK,
+                        },
+                        Band {
+                            label: "reference",
+                            mean: &reference[s],
+                            std: None,
+                            filled: false,
+                            color: RED,
+                        },
+                        Band {
+                            label: "nominal theta0 = pi/2",
+                            mean: &c.nominal[s],
+                            std: None,
+                            filled: false,
+                            color: BLUE,
+                        },
+                    ],
+                })
+                .collect();
+            panels.push(Panel {
+                title: title[2],
+                y_label: "N m",
+                series: vec![Band {
+                    label: "u(t)",
+                    mean: &c.torque,
+                    std: None,
+                    filled: false,
+                    color: BLUE,
+                }],
+            });
+            panels
+        })
+        .collect();
+    draw_grid(path, &t, &grid).map_err(Failure::Other)
+}

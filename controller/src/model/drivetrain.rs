@@ -147,7 +147,10 @@ impl Model<2> for Drivetrain {
 
     /// eq. (28): `J theta'' + T_k(theta) + T_b(theta, theta') = u`.
     fn f(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
-        [x[1], (u - Self::inverse_dynamics(x[0], x[1], 0.0, p)) / p[J]]
+        [
+            x[1],
+            (u - Self::inverse_dynamics(x[0], x[1], 0.0, p)) / p[J],
+        ]
     }
 
     fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
@@ -165,7 +168,10 @@ impl Model<2> for Drivetrain {
         let dtb_dtheta = b * dlever2 * speed;
         Linearisation {
             f: [speed, (u - tk - tb) * inv_j],
-            dfdx: [[0.0, 1.0], [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j]],
+            dfdx: [
+                [0.0, 1.0],
+                [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j],
+            ],
             dfdu: [0.0, inv_j],
         }
     }

@@ -1,4 +1,21 @@
-//! Uncertainty propagation through ODEs (section III.C).
+//! Uncertainty propagation through ODEs (section III.C): the decoupled method (eq 17), the
+//! coupled method (eqs 18-19), and a Monte Carlo reference. Fixed-step RK4 throughout.
+
+mod collocation;
+mod coupled;
+mod decoupled;
+mod input;
+mod montecarlo;
+mod rk4;
+mod trajectory;
+
+pub use collocation::{Collocation, Initial};
+pub use coupled::propagate_coupled;
+pub use decoupled::propagate_decoupled;
+pub use input::{Constant, Input, PiecewiseLinear};
+pub use montecarlo::{monte_carlo, simulate, McDesign, McSamples};
+pub use rk4::{rk4_step, TimeGrid};
+pub use trajectory::CoeffTrajectory;
 
 /// Decoupled (eq 17) or coupled (eqs 18-19) propagation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -15,8 +32,25 @@ impl Coupling {
         match s {
             "decoupled" => Ok(Self::Decoupled),
             "coupled" => Ok(Self::Coupled),
-            other => Err(format!("unknown coupling \"{other}\" (decoupled | coupled)")),
+            other => Err(format!(
+                "unknown coupling \"{other}\" (decoupled | coupled)"
+            )),
         }
     }
 }
 
+/// Propagates with the chosen coupling.
+pub fn propagate<M: crate::model::Model<NX>, I: Input, const NX: usize>(
+    coupling: Coupling,
+    model: &M,
+    colloc: &Collocation<NX>,
+    input: &I,
+    grid: TimeGrid,
+) -> CoeffTrajectory {
+    match coupling {
+        Coupling::Decoupled => propagate_decoupled(model, colloc, input, grid),
+        Coupling::Coupled => propagate_coupled(model, colloc, input, grid),
+    }
+}
+#[cfg(test)]
+mod tests;

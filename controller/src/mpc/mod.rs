@@ -1,0 +1,239 @@
+//! Receding-horizon control: a truncated gPC OCP re-solved every cycle from the measured state,
+//! warm-started by shifting the previous plan, one (or a few) real-time Gauss-Newton iterations
+//! per cycle.
+
+use crate::config::{Config, ConfigError, MpcSpec};
+use crate::model::{Drivetrain, Model};
+use crate::ocp::{
+    computed_torque, BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton,
+    QpSolver, Ramp, SqpOptions, SqpStatus,
+};
+use crate::pce::Method;
+use crate::propagate::{Collocation, Initial};
+use crate::setup::{self, Uncertainty};
+
+mod closed_loop;
+pub use closed_loop::{closed_loop, ClosedLoopResult, ClosedLoopSpec};
+
+/// Which uncertainty the controller plans against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// The configured uncertainty, through the gPC OCP (eq. 26).
+    Robust,
+    /// A deterministic OCP at the nominal parameters (the baseline).
+    Nominal,
+}
+
+impl Mode {
+    /// Parses `robust` | `nominal`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "robust" => Ok(Self::Robust),
+            "nominal" => Ok(Self::Nominal),
+            other => Err(format!("unknown mode \"{other}\" (robust | nominal)")),
+        }
+    }
+
+    /// The config spelling.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Robust => "robust",
+            Self::Nominal => "nominal",
+        }
+    }
+}
+
+/// Outcome of one cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleOutcome {
+    /// Whether every iteration of this cycle succeeded; if not, the plan is the shifted
+    /// previous one.
+    pub solved: bool,
+    /// Gauss-Newton iterations done.
+    pub iterations: u32,
+    /// QP solver iterations in total.
+    pub qp_iterations: u32,
+    /// Predicted cost at the linearisation point.
+    pub cost: f64,
+}
+
+/// The shooting problem of the controller.
+pub type MpcShooting = DecoupledShooting<Drivetrain, Ramp, 2>;
+
+/// A receding-horizon gPC controller generic over its QP solver.
+pub struct Mpc<Q> {
+    sqp: GaussNewton<MpcShooting, Q>,
+    plan: Vec<f64>,
+    scratch: Vec<f64>,
+    plan_start: Option<f64>,
+    iterations: usize,
+}
+
+/// The controller with either QP solver, chosen by `[mpc] qp`.
+pub enum AnyMpc {
+    /// Clarabel interior point.
+    Clarabel(Box<Mpc<ClarabelQp>>),
+    /// Warm-started box active set.
+    Box(Box<Mpc<BoxQp>>),
+}
+
+impl AnyMpc {
+    /// Builds the configured controller.
+    pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
+        let shooting = mpc_shooting(cfg, mode)?;
+        let n = shooting.grid().knots();
+        Ok(match cfg.mpc.qp.as_str() {
+            "box" => Self::Box(Box::new(Mpc::new(shooting, BoxQp::new(n), &cfg.mpc))),
+            _ => Self::Clarabel(Box::new(Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc))),
+        })
+    }
+
+    /// One control cycle; see [`Mpc::cycle`].
+    pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
+        match self {
+            Self::Clarabel(m) => m.cycle(t, x),
+            Self::Box(m) => m.cycle(t, x),
+        }
+    }
+
+    /// The current plan's knots.
+    pub fn plan(&self) -> &[f64] {
+        match self {
+            Self::Clarabel(m) => m.plan(),
+            Self::Box(m) => m.plan(),
+        }
+    }
+
+    /// Knot spacing of the plan.
+    pub fn spacing(&self) -> f64 {
+        match self {
+            Self::Clarabel(m) => m.spacing(),
+            Self::Box(m) => m.spacing(),
+        }
+    }
+}
+
+/// The truncated OCP of `[mpc]`: the configured uncertainty (robust) or none (nominal), the
+/// measured state as a deterministic initial state, the ramp in plant time.
+pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError> {
+    let m: &MpcSpec = &cfg.mpc;
+    let model = setup::model(cfg);
+    let colloc = match mode {
+        Mode::Robust => {
+            let unc = Uncertainty::from_config(cfg)?;
+            setup::collocation(cfg, &unc, m.degree, m.nodes, Method::Projection)?
+        }
+        Mode::Nominal => {
+            let none = Uncertainty {
+                indices: vec![],
+                dists: vec![],
+                kinds: vec![],
+            };
+            let chaos = setup::chaos(&none, 0, 1, Method::Projection)?;
+            Collocation::new(
+                &model,
+                &model.nominal_parameters(),
+                &[],
+                &chaos,
+                Initial::rest(),
+            )
+        }
+    };
+    let grid = ControlGrid {
+        horizon: m.horizon,
+        intervals: m.intervals,
+    };
+    let weights = CostWeights {
+        epsilon: m.epsilon,
+        q: [m.q_weights[0], m.q_weights[1]],
+        r: m.r_weight,
+    };
+    Ok(DecoupledShooting::new(
+        model, Ramp, colloc, grid, m.substeps, weights,
+    ))
+}
+
+impl<Q: QpSolver> Mpc<Q> {
+    /// A controller whose first plan is the computed torque of the nominal model.
+    pub fn new(shooting: MpcShooting, qp: Q, spec: &MpcSpec) -> Self {
+        let grid = shooting.grid();
+        let plan = computed_torque(&grid, &shooting.model().nominal_parameters(), 0.0)
+            .into_iter()
+            .map(|u| u.clamp(spec.torque_min, spec.torque_max))
+            .collect();
+        let options = SqpOptions {
+            max_iterations: spec.iterations,
+            ..SqpOptions::default()
+        };
+        Self {
+            sqp: GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options),
+            scratch: vec![0.0; grid.knots()],
+            plan,
+            plan_start: None,
+            iterations: spec.iterations,
+        }
+    }
+
+    /// The current plan's knots, starting at the time of the last cycle.
+    pub fn plan(&self) -> &[f64] {
+        &self.plan
+    }
+
+    /// Knot spacing.
+    pub fn spacing(&self) -> f64 {
+        self.sqp.shooting.grid().spacing()
+    }
+
+    /// Re-times the previous plan to start at `t`: linear interpolation, the last knot held.
+    fn shift_plan(&mut self, t: f64) {
+        let Some(start) = self.plan_start else { return };
+        let n = self.plan.len();
+        let spacing = self.spacing();
+        for k in 0..n {
+            let s = ((t - start) / spacing + k as f64).clamp(0.0, (n - 1) as f64);
+            let a = (s.floor() as usize).min(n - 2);
+            let w = s - a as f64;
+            self.scratch[k] = (1.0 - w) * self.plan[a] + w * self.plan[a + 1];
+        }
+        self.plan.copy_from_slice(&self.scratch);
+    }
+
+    /// One cycle at plant time `t` from the measured state `x`: shift the warm start, then
+    /// real-time Gauss-Newton iterations. A failed iteration keeps the shifted plan. Allocates
+    /// nothing (Clarabel's own solve aside, see the README).
+    pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
+        self.shift_plan(t);
+        self.plan_start = Some(t);
+        let shooting = &mut self.sqp.shooting;
+        shooting.set_initial_state(x);
+        shooting.set_time_offset(t);
+        let mut outcome = CycleOutcome {
+            solved: true,
+            iterations: 0,
+            qp_iterations: 0,
+            cost: f64::NAN,
+        };
+        self.scratch.copy_from_slice(&self.plan);
+        for _ in 0..self.iterations {
+            match self.sqp.real_time_iteration(&mut self.scratch) {
+                Ok((cost, qp)) => {
+                    outcome.iterations += 1;
+                    outcome.qp_iterations += qp;
+                    if outcome.cost.is_nan() {
+                        outcome.cost = cost;
+                    }
+                }
+                Err(SqpStatus::QpFailed(_)) | Err(_) => {
+                    outcome.solved = false;
+                    break;
+                }
+            }
+        }
+        if outcome.solved && self.scratch.iter().all(|u| u.is_finite()) {
+            self.plan.copy_from_slice(&self.scratch);
+        } else {
+            outcome.solved = false;
+        }
+        outcome
+    }
+}

@@ -1,0 +1,27 @@
+//! The stochastic optimal control problem on the gPC coefficients (section IV): hat-function
+//! controls (eq 20), the stochastic cost (eq 25), shooting with exact sensitivities, and a
+//! Gauss-Newton SQP (eq 26) whose box-constrained QPs are solved by Clarabel or by a
+//! warm-started active-set method.
+
+mod computed_torque;
+mod control;
+mod cost;
+mod montecarlo;
+mod qp;
+mod reference;
+mod sensitivity;
+mod shooting;
+mod sqp;
+
+pub use computed_torque::computed_torque;
+pub use control::{mass_matrix, ControlGrid};
+pub use cost::CostWeights;
+pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
+pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
+pub use reference::{Ramp, Reference};
+pub use sensitivity::{rk4_with_sensitivities, StepSensitivity};
+pub use shooting::{DecoupledShooting, Shooting};
+pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
+
+#[cfg(test)]
+mod tests;

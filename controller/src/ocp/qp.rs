@@ -1,0 +1,407 @@
+//! Box-constrained QP subproblems `min 1/2 d^T H d + g^T d  s.t.  lo <= d <= hi`.
+//!
+//! [`ClarabelQp`] keeps one Clarabel solver alive and updates its data in place (fixed sparsity
+//! pattern, presolve and zero-dropping off, as the data-updating API requires). [`BoxQp`] is a
+//! warm-started primal active-set method for this box-only case.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+
+/// Why a QP failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum QpError {
+    /// The solver stopped without a solution; the status says why.
+    #[error("QP solver failed: {0}")]
+    Failed(String),
+    /// Non-finite data.
+    #[error("QP data is not finite")]
+    NonFinite,
+}
+
+/// What a QP solve did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QpInfo {
+    /// Solver iterations.
+    pub iterations: u32,
+}
+
+/// A box-constrained QP solver with buffers sized at construction.
+pub trait QpSolver {
+    /// Solves for `d` given the row-major symmetric `h` (n x n), `g`, and the bounds; `d` holds
+    /// the result (and, for warm-started solvers, may hold a guess on entry).
+    fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        d: &mut [f64],
+    ) -> Result<QpInfo, QpError>;
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Clarabel interior-point QP, kept alive between solves.
+pub struct ClarabelQp {
+    n: usize,
+    solver: Option<DefaultSolver<f64>>,
+    p_values: Vec<f64>,
+    q_values: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl ClarabelQp {
+    /// A solver for `n` variables.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            solver: None,
+            p_values: vec![0.0; n * (n + 1) / 2],
+            q_values: vec![0.0; n],
+            b: vec![0.0; 2 * n],
+        }
+    }
+
+    fn settings() -> DefaultSettings<f64> {
+        DefaultSettingsBuilder::default()
+            .verbose(false)
+            .presolve_enable(false)
+            .input_sparse_dropzeros(false)
+            .equilibrate_enable(false)
+            .iterative_refinement_enable(false)
+            .max_iter(100)
+            .build()
+            .expect("valid Clarabel settings")
+    }
+
+    /// The full upper triangle of `h` in CSC order (column by column).
+    fn pack_upper(&mut self, h: &[f64]) {
+        let n = self.n;
+        let mut k = 0;
+        for col in 0..n {
+            for row in 0..=col {
+                self.p_values[k] = h[row * n + col];
+                k += 1;
+            }
+        }
+    }
+
+    fn pack_bounds(&mut self, lo: &[f64], hi: &[f64]) {
+        let n = self.n;
+        self.b[..n].copy_from_slice(hi);
+        for (b, l) in self.b[n..].iter_mut().zip(lo) {
+            *b = -l;
+        }
+    }
+
+    fn build(&self, g: &[f64]) -> Result<DefaultSolver<f64>, QpError> {
+        let n = self.n;
+        let colptr = (0..=n).map(|c| c * (c + 1) / 2).collect();
+        let rowval = (0..n).flat_map(|c| 0..=c).collect();
+        let p = CscMatrix::new(n, n, colptr, rowval, self.p_values.clone());
+        // A = [I; -I]: x <= hi and -x <= -lo.
+        let a = CscMatrix::new(
+            2 * n,
+            n,
+            (0..=n).map(|c| 2 * c).collect(),
+            (0..n).flat_map(|c| [c, n + c]).collect(),
+            (0..n).flat_map(|_| [1.0, -1.0]).collect(),
+        );
+        let cones = [SupportedConeT::NonnegativeConeT(2 * n)];
+        DefaultSolver::new(&p, g, &a, &self.b, &cones, Self::settings())
+            .map_err(|e| QpError::Failed(format!("setup: {e}")))
+    }
+}
+
+impl QpSolver for ClarabelQp {
+    fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        d: &mut [f64],
+    ) -> Result<QpInfo, QpError> {
+        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+            return Err(QpError::NonFinite);
+        }
+        self.pack_upper(h);
+        self.pack_bounds(lo, hi);
+        self.q_values.copy_from_slice(g);
+        match self.solver.as_mut() {
+            Some(s) => {
+                let update = |e: clarabel::solver::DataUpdateError| QpError::Failed(e.to_string());
+                s.update_P(&self.p_values).map_err(update)?;
+                s.update_q(&self.q_values).map_err(update)?;
+                s.update_b(&self.b).map_err(update)?;
+            }
+            None => self.solver = Some(self.build(g)?),
+        }
+        let s = self.solver.as_mut().expect("built above");
+        s.solve();
+        match s.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                d.copy_from_slice(&s.solution.x);
+                // Interior-point iterates sit strictly inside; clip onto the box.
+                for ((x, l), u) in d.iter_mut().zip(lo).zip(hi) {
+                    *x = x.clamp(*l, *u);
+                }
+                Ok(QpInfo {
+                    iterations: s.solution.iterations,
+                })
+            }
+            status => Err(QpError::Failed(format!("{status:?}"))),
+        }
+    }
+}
+
+/// Primal active-set method for box constraints, warm-started from the previous active set.
+///
+/// Each iteration solves the equality-constrained problem on the free variables by Cholesky,
+/// steps to the first blocking bound, or releases the bound with the most negative multiplier.
+pub struct BoxQp {
+    n: usize,
+    /// -1 at lower bound, +1 at upper bound, 0 free.
+    state: Vec<i8>,
+    chol: Vec<f64>,
+    rhs: Vec<f64>,
+    free: Vec<usize>,
+    trial: Vec<f64>,
+    max_iter: usize,
+}
+
+impl BoxQp {
+    /// A solver for `n` variables.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            state: vec![0; n],
+            chol: vec![0.0; n * n],
+            rhs: vec![0.0; n],
+            free: Vec::with_capacity(n),
+            trial: vec![0.0; n],
+            max_iter: 10 * n + 20,
+        }
+    }
+
+    /// Minimiser over the free set with the fixed variables at their bounds, into `trial`.
+    fn subspace_minimiser(&mut self, h: &[f64], g: &[f64], d: &[f64]) -> Result<(), QpError> {
+        let n = self.n;
+        self.free.clear();
+        self.free.extend((0..n).filter(|&i| self.state[i] == 0));
+        let m = self.free.len();
+        for (a, &i) in self.free.iter().enumerate() {
+            let mut r = -g[i];
+            for j in 0..n {
+                if self.state[j] != 0 {
+                    r -= h[i * n + j] * d[j];
+                }
+            }
+            self.rhs[a] = r;
+            for (b, &j) in self.free.iter().enumerate() {
+                self.chol[a * m + b] = h[i * n + j];
+            }
+        }
+        cholesky_solve(&mut self.chol[..m * m], &mut self.rhs[..m], m)?;
+        self.trial.copy_from_slice(d);
+        for (a, &i) in self.free.iter().enumerate() {
+            self.trial[i] = self.rhs[a];
+        }
+        Ok(())
+    }
+}
+
+/// In-place Cholesky factorisation of the m x m row-major `a` and solve of `a x = b`.
+fn cholesky_solve(a: &mut [f64], b: &mut [f64], m: usize) -> Result<(), QpError> {
+    for j in 0..m {
+        let mut diag = a[j * m + j];
+        for k in 0..j {
+            diag -= a[j * m + k] * a[j * m + k];
+        }
+        if diag.is_nan() || diag <= 1e-14 * (1.0 + a[j * m + j].abs()) {
+            return Err(QpError::Failed("Hessian not positive definite".into()));
+        }
+        let l = diag.sqrt();
+        a[j * m + j] = l;
+        for i in j + 1..m {
+            let mut v = a[i * m + j];
+            for k in 0..j {
+                v -= a[i * m + k] * a[j * m + k];
+            }
+            a[i * m + j] = v / l;
+        }
+    }
+    for i in 0..m {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= a[i * m + k] * b[k];
+        }
+        b[i] = v / a[i * m + i];
+    }
+    for i in (0..m).rev() {
+        let mut v = b[i];
+        for k in i + 1..m {
+            v -= a[k * m + i] * b[k];
+        }
+        b[i] = v / a[i * m + i];
+    }
+    Ok(())
+}
+
+impl QpSolver for BoxQp {
+    fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        d: &mut [f64],
+    ) -> Result<QpInfo, QpError> {
+        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+            return Err(QpError::NonFinite);
+        }
+        let n = self.n;
+        // Warm start: keep the previous active set where its bound is still meaningful.
+        for i in 0..n {
+            d[i] = match self.state[i] {
+                -1 => lo[i],
+                1 => hi[i],
+                _ => 0.0f64.clamp(lo[i], hi[i]),
+            };
+        }
+        for it in 0..self.max_iter {
+            self.subspace_minimiser(h, g, d)?;
+            // Longest feasible step towards the subspace minimiser.
+            let (mut alpha, mut blocking) = (1.0, None);
+            for i in 0..n {
+                if self.state[i] != 0 {
+                    continue;
+                }
+                let step = self.trial[i] - d[i];
+                let room = if step > 0.0 {
+                    hi[i] - d[i]
+                } else {
+                    lo[i] - d[i]
+                };
+                if step != 0.0 && step.abs() > room.abs() && room.abs() / step.abs() < alpha {
+                    alpha = room.abs() / step.abs();
+                    blocking = Some((i, if step > 0.0 { 1 } else { -1 }));
+                }
+            }
+            for i in 0..n {
+                d[i] += alpha * (self.trial[i] - d[i]);
+            }
+            if let Some((i, side)) = blocking {
+                d[i] = if side > 0 { hi[i] } else { lo[i] };
+                self.state[i] = side;
+                continue;
+            }
+            // At the subspace minimiser: release the worst-signed multiplier, if any.
+            let mut worst = (0.0, None);
+            for i in 0..n {
+                if self.state[i] == 0 {
+                    continue;
+                }
+                let grad: f64 = g[i] + (0..n).map(|j| h[i * n + j] * d[j]).sum::<f64>();
+                // At a lower bound the gradient must be >= 0, at an upper bound <= 0.
+                let violation = -grad * self.state[i] as f64;
+                if violation < worst.0 {
+                    worst = (violation, Some(i));
+                }
+            }
+            match worst.1 {
+                Some(i) => self.state[i] = 0,
+                None => {
+                    return Ok(QpInfo {
+                        iterations: it as u32 + 1,
+                    })
+                }
+            }
+        }
+        Err(QpError::Failed("active-set iteration limit".into()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: projected gradient descent to high accuracy.
+    fn reference(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Vec<f64> {
+        let n = g.len();
+        let mut x = vec![0.0; n];
+        let step = 1.0
+            / (0..n)
+                .map(|i| (0..n).map(|j| h[i * n + j].abs()).sum::<f64>())
+                .fold(0.0, f64::max);
+        for _ in 0..200_000 {
+            let grad: Vec<f64> = (0..n)
+                .map(|i| g[i] + (0..n).map(|j| h[i * n + j] * x[j]).sum::<f64>())
+                .collect();
+            for i in 0..n {
+                x[i] = (x[i] - step * grad[i]).clamp(lo[i], hi[i]);
+            }
+        }
+        x
+    }
+
+    fn problem() -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let n = 6;
+        let mut h = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                h[i * n + j] =
+                    1.0 / (1.0 + (i as f64 - j as f64).abs()) + if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        let g = vec![3.0, -4.0, 0.5, 2.0, -0.1, -6.0];
+        (h, g, vec![-1.0; n], vec![1.5; n])
+    }
+
+    #[test]
+    fn both_solvers_agree_with_projected_gradient() {
+        let (h, g, lo, hi) = problem();
+        let want = reference(&h, &g, &lo, &hi);
+        let mut d = vec![0.0; 6];
+        BoxQp::new(6).solve(&h, &g, &lo, &hi, &mut d).unwrap();
+        for (a, b) in d.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-8, "box {d:?} vs {want:?}");
+        }
+        let mut c = vec![0.0; 6];
+        let mut qp = ClarabelQp::new(6);
+        qp.solve(&h, &g, &lo, &hi, &mut c).unwrap();
+        for (a, b) in c.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-6, "clarabel {c:?} vs {want:?}");
+        }
+        // Updated data on the live solver.
+        let g2: Vec<f64> = g.iter().map(|v| -v).collect();
+        let want2 = reference(&h, &g2, &lo, &hi);
+        qp.solve(&h, &g2, &lo, &hi, &mut c).unwrap();
+        for (a, b) in c.iter().zip(&want2) {
+            assert!((a - b).abs() < 1e-6);
+        }
+        BoxQp::new(6).solve(&h, &g2, &lo, &hi, &mut d).unwrap();
+        for (a, b) in d.iter().zip(&want2) {
+            assert!((a - b).abs() < 1e-8);
+        }
+    }
+
+    #[test]
+    fn non_finite_data_is_an_error_not_a_panic() {
+        let (h, mut g, lo, hi) = problem();
+        g[2] = f64::NAN;
+        let mut d = vec![0.0; 6];
+        assert_eq!(
+            BoxQp::new(6).solve(&h, &g, &lo, &hi, &mut d),
+            Err(QpError::NonFinite)
+        );
+        assert_eq!(
+            ClarabelQp::new(6).solve(&h, &g, &lo, &hi, &mut d),
+            Err(QpError::NonFinite)
+        );
+    }
+}

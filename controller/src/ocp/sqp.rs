@@ -1,0 +1,221 @@
+//! Gauss-Newton SQP for problem (26): box-constrained QP steps, Armijo backtracking, and stops
+//! on the projected gradient and the step.
+
+use super::qp::{QpError, QpSolver};
+use super::shooting::Shooting;
+
+/// Stopping and globalisation settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SqpOptions {
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Stop when the infinity norm of the projected gradient falls below this (relative to
+    /// `max(1, K)`).
+    pub gradient_tolerance: f64,
+    /// Stop when the step's infinity norm falls below this.
+    pub step_tolerance: f64,
+    /// Armijo sufficient-decrease constant.
+    pub armijo: f64,
+    /// Smallest line-search step before giving up.
+    pub min_step: f64,
+}
+
+impl Default for SqpOptions {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            gradient_tolerance: 1e-7,
+            step_tolerance: 1e-9,
+            armijo: 1e-4,
+            min_step: 1e-10,
+        }
+    }
+}
+
+/// How a solve ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SqpStatus {
+    /// Projected gradient below tolerance.
+    Converged,
+    /// The step fell below tolerance.
+    SmallStep,
+    /// Iteration limit reached.
+    MaxIterations,
+    /// No decrease along the step.
+    LineSearchFailed,
+    /// The QP subproblem failed.
+    QpFailed(QpError),
+    /// The cost is not finite at the start point.
+    NonFinite,
+}
+
+impl SqpStatus {
+    /// Whether the result is a (local) optimum to tolerance.
+    pub fn is_optimal(&self) -> bool {
+        matches!(self, Self::Converged | Self::SmallStep)
+    }
+}
+
+/// What a solve did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SqpReport {
+    /// Final cost `K`.
+    pub cost: f64,
+    /// SQP iterations (QPs solved).
+    pub iterations: usize,
+    /// Total QP solver iterations.
+    pub qp_iterations: u32,
+    /// Infinity norm of the projected gradient at the end.
+    pub projected_gradient: f64,
+    /// Why it stopped.
+    pub status: SqpStatus,
+}
+
+/// Gauss-Newton SQP over a [`Shooting`] problem with a [`QpSolver`]; all buffers live here.
+pub struct GaussNewton<S, Q> {
+    /// The discretised problem.
+    pub shooting: S,
+    /// The QP solver.
+    pub qp: Q,
+    /// Lower control bound per knot.
+    pub lower: Vec<f64>,
+    /// Upper control bound per knot.
+    pub upper: Vec<f64>,
+    /// Settings.
+    pub options: SqpOptions,
+    step: Vec<f64>,
+    trial: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
+    /// A solver with the same bounds on every knot.
+    pub fn new(shooting: S, qp: Q, lower: f64, upper: f64, options: SqpOptions) -> Self {
+        let n = shooting.controls();
+        Self {
+            shooting,
+            qp,
+            lower: vec![lower; n],
+            upper: vec![upper; n],
+            options,
+            step: vec![0.0; n],
+            trial: vec![0.0; n],
+            lo: vec![0.0; n],
+            hi: vec![0.0; n],
+        }
+    }
+
+    /// Infinity norm of `P(U - grad K) - U`, the first-order optimality measure under bounds,
+    /// from the gradient of the last evaluation.
+    pub fn projected_gradient(&self, u: &[f64]) -> f64 {
+        let g = self.shooting.gradient();
+        (0..u.len())
+            .map(|i| ((u[i] - 2.0 * g[i]).clamp(self.lower[i], self.upper[i]) - u[i]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// One Gauss-Newton step from `u` (cost and derivatives already evaluated there):
+    /// solves the QP into the internal step buffer.
+    fn qp_step(&mut self, u: &[f64]) -> Result<u32, QpError> {
+        for i in 0..u.len() {
+            self.lo[i] = self.lower[i] - u[i];
+            self.hi[i] = self.upper[i] - u[i];
+        }
+        self.step.fill(0.0);
+        let info = self.qp.solve(
+            self.shooting.hessian(),
+            self.shooting.gradient(),
+            &self.lo,
+            &self.hi,
+            &mut self.step,
+        )?;
+        Ok(info.iterations)
+    }
+
+    /// A real-time iteration: linearise at `u`, solve one QP, take the full step. Returns the
+    /// cost at `u` (before the step) and the QP iterations.
+    pub fn real_time_iteration(&mut self, u: &mut [f64]) -> Result<(f64, u32), SqpStatus> {
+        let cost = self.shooting.evaluate(u, true);
+        if !cost.is_finite() {
+            return Err(SqpStatus::NonFinite);
+        }
+        let it = self.qp_step(u).map_err(SqpStatus::QpFailed)?;
+        for (x, d) in u.iter_mut().zip(&self.step) {
+            *x += d;
+        }
+        Ok((cost, it))
+    }
+
+    /// Solves to convergence from `u`, which holds the solution on return (projected onto the
+    /// bounds first).
+    pub fn solve(&mut self, u: &mut [f64]) -> SqpReport {
+        for i in 0..u.len() {
+            u[i] = u[i].clamp(self.lower[i], self.upper[i]);
+        }
+        let mut qp_iterations = 0;
+        let mut cost = self.shooting.evaluate(u, true);
+        let report = |cost, iterations, qp_iterations, pg, status| SqpReport {
+            cost,
+            iterations,
+            qp_iterations,
+            projected_gradient: pg,
+            status,
+        };
+        if !cost.is_finite() {
+            return report(cost, 0, 0, f64::INFINITY, SqpStatus::NonFinite);
+        }
+        for it in 0..self.options.max_iterations {
+            let pg = self.projected_gradient(u);
+            if pg <= self.options.gradient_tolerance * cost.max(1.0) {
+                return report(cost, it, qp_iterations, pg, SqpStatus::Converged);
+            }
+            match self.qp_step(u) {
+                Ok(n) => qp_iterations += n,
+                Err(e) => return report(cost, it, qp_iterations, pg, SqpStatus::QpFailed(e)),
+            }
+            let step_norm = self.step.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            if step_norm <= self.options.step_tolerance {
+                return report(cost, it + 1, qp_iterations, pg, SqpStatus::SmallStep);
+            }
+            let slope: f64 = 2.0
+                * self
+                    .shooting
+                    .gradient()
+                    .iter()
+                    .zip(&self.step)
+                    .map(|(g, d)| g * d)
+                    .sum::<f64>();
+            let mut alpha = 1.0;
+            let accepted = loop {
+                for i in 0..u.len() {
+                    self.trial[i] = u[i] + alpha * self.step[i];
+                }
+                let trial_cost = self.shooting.evaluate(&self.trial, false);
+                if trial_cost.is_finite()
+                    && trial_cost <= cost + self.options.armijo * alpha * slope.min(0.0)
+                {
+                    break true;
+                }
+                alpha *= 0.5;
+                if alpha < self.options.min_step {
+                    break false;
+                }
+            };
+            if !accepted {
+                self.shooting.evaluate(u, true);
+                return report(cost, it + 1, qp_iterations, pg, SqpStatus::LineSearchFailed);
+            }
+            u.copy_from_slice(&self.trial);
+            cost = self.shooting.evaluate(u, true);
+        }
+        let pg = self.projected_gradient(u);
+        report(
+            cost,
+            self.options.max_iterations,
+            qp_iterations,
+            pg,
+            SqpStatus::MaxIterations,
+        )
+    }
+}

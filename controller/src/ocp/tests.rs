@@ -1,0 +1,195 @@
+//! The OCP against independent truths: finite differences, two starts, first-order optimality,
+//! and Monte Carlo on the true model.
+
+use super::*;
+use crate::config::Config;
+use crate::model::{Drivetrain, Model};
+use crate::paper::{paper_rest_angle, REST_ANGLE};
+use crate::pce::{BasisKind, Chaos, Method};
+use crate::propagate::{Collocation, Initial, TimeGrid};
+use crate::setup;
+use std::f64::consts::PI;
+use std::sync::OnceLock;
+
+fn small_problem() -> DecoupledShooting<Drivetrain, Ramp, 2> {
+    let m = Drivetrain::default();
+    let chaos = Chaos::new(
+        &[paper_rest_angle()],
+        &[BasisKind::Askey],
+        3,
+        5,
+        Method::Projection,
+    )
+    .unwrap();
+    let colloc = Collocation::new(
+        &m,
+        &m.nominal_parameters(),
+        &[REST_ANGLE],
+        &chaos,
+        Initial::rest(),
+    );
+    let grid = ControlGrid {
+        horizon: 2.0,
+        intervals: 10,
+    };
+    let weights = CostWeights {
+        epsilon: 0.4,
+        q: [1.0, 1.0],
+        r: 1.0,
+    };
+    DecoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
+}
+
+#[test]
+fn gradient_matches_central_finite_differences() {
+    let mut s = small_problem();
+    let u: Vec<f64> = (0..11).map(|k| 0.8 + 0.3 * (k as f64).sin()).collect();
+    s.evaluate(&u, true);
+    let grad: Vec<f64> = s.gradient().iter().map(|g| 2.0 * g).collect();
+    for k in 0..u.len() {
+        let h = 1e-5;
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[k] += h;
+        um[k] -= h;
+        let fd = (s.evaluate(&up, false) - s.evaluate(&um, false)) / (2.0 * h);
+        assert!(
+            (grad[k] - fd).abs() <= 1e-6 * fd.abs().max(1e-3),
+            "knot {k}: {} vs fd {fd}",
+            grad[k]
+        );
+    }
+}
+
+#[test]
+fn gauss_newton_hessian_is_symmetric_with_a_positive_diagonal() {
+    let mut s = small_problem();
+    let n = 11;
+    s.evaluate(&vec![0.0; n], true);
+    let h = s.hessian();
+    for a in 0..n {
+        for b in 0..n {
+            assert!((h[a * n + b] - h[b * n + a]).abs() < 1e-12, "symmetric");
+        }
+        assert!(h[a * n + a] > 0.0, "positive diagonal");
+    }
+}
+
+struct Solved {
+    u: Vec<f64>,
+    report: SqpReport,
+    u_ct: Vec<f64>,
+    k_ct: f64,
+}
+
+fn solved_section_vb() -> &'static Solved {
+    static CELL: OnceLock<Solved> = OnceLock::new();
+    CELL.get_or_init(|| {
+        let cfg = Config::paper();
+        let mut ocp = setup::offline_ocp(&cfg).unwrap();
+        let grid = ocp.shooting.grid();
+        let p = Drivetrain::default().nominal_parameters();
+        let u_ct = computed_torque(&grid, &p, 0.0);
+        let k_ct = ocp.shooting.evaluate(&u_ct, false);
+        let mut u = u_ct.clone();
+        let report = ocp.solve(&mut u);
+        Solved {
+            u,
+            report,
+            u_ct,
+            k_ct,
+        }
+    })
+}
+
+#[test]
+fn section_vb_converges_with_first_order_optimality() {
+    let s = solved_section_vb();
+    assert!(s.report.status.is_optimal(), "{:?}", s.report);
+    assert!(
+        s.report.cost < 0.5 * s.k_ct,
+        "K {} vs computed torque {}",
+        s.report.cost,
+        s.k_ct
+    );
+    // Projected gradient at the solution, recomputed from scratch.
+    let cfg = Config::paper();
+    let mut ocp = setup::offline_ocp(&cfg).unwrap();
+    let mut u = s.u.clone();
+    ocp.shooting.evaluate(&u, true);
+    let pg = ocp.projected_gradient(&u);
+    assert!(pg < 1e-4, "projected gradient {pg}");
+    // And a tiny feasible perturbation never lowers the cost.
+    let k0 = ocp.shooting.evaluate(&u, false);
+    for k in [0, 10, 20, 40] {
+        for sign in [-1.0, 1.0] {
+            let old = u[k];
+            u[k] = (old + sign * 1e-3).clamp(-10.0, 10.0);
+            assert!(ocp.shooting.evaluate(&u, false) >= k0 - 1e-9);
+            u[k] = old;
+        }
+    }
+}
+
+#[test]
+fn same_optimum_from_two_starts() {
+    let s = solved_section_vb();
+    let cfg = Config::paper();
+    let mut ocp = setup::offline_ocp(&cfg).unwrap();
+    let mut u = vec![1.0; s.u.len()];
+    let r = ocp.solve(&mut u);
+    assert!(r.status.is_optimal(), "{r:?}");
+    let rel = (r.cost - s.report.cost).abs() / s.report.cost;
+    assert!(
+        rel < 1e-6,
+        "K {} vs {} (from computed torque)",
+        r.cost,
+        s.report.cost
+    );
+}
+
+#[test]
+fn robust_policy_rotates_everywhere_and_its_gpc_cost_matches_monte_carlo() {
+    let s = solved_section_vb();
+    let cfg = Config::paper();
+    let ocp = setup::offline_ocp(&cfg).unwrap();
+    let grid = ocp.shooting.grid();
+    let tg: TimeGrid = ocp.shooting.time_grid();
+    let m = Drivetrain::default();
+    let dist = paper_rest_angle();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(11);
+    let params: Vec<Vec<f64>> = (0..2000)
+        .map(|_| {
+            let mut p = m.nominal_parameters();
+            p[REST_ANGLE] = dist.to_physical(dist.sample_standard(&mut rng));
+            p
+        })
+        .collect();
+    let w = CostWeights {
+        epsilon: 0.4,
+        q: [1.0, 1.0],
+        r: 1.0,
+    };
+    let check = PolicyCheck {
+        model: &m,
+        params: &params,
+        initial: Initial::rest(),
+        reference: &Ramp,
+        weights: w,
+        grid,
+        tg,
+        threshold: 2.0 * PI,
+    };
+    let (robust, ct) = (check.run(&s.u), check.run(&s.u_ct));
+    assert_eq!(robust.rotating, 1.0, "robust policy: every sample rotates");
+    assert!(
+        ct.rotating < 1.0,
+        "computed torque: the bifurcation leaves some samples behind"
+    );
+    let rel = (robust.k - s.report.cost).abs() / robust.k;
+    assert!(
+        rel < 0.05,
+        "robust K: gPC {} vs MC {}",
+        s.report.cost,
+        robust.k
+    );
+}

@@ -1,0 +1,134 @@
+//! Assembles the maths objects a [`Config`] describes: the uncertainty, the expansion, the
+//! collocation set and the section V.B optimal control problem.
+
+use crate::config::{Config, ConfigError};
+use crate::model::{Drivetrain, Model};
+use crate::ocp::{
+    ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, Ramp, SqpOptions,
+};
+use crate::pce::{BasisKind, Chaos, Distribution, Method};
+use crate::propagate::{Collocation, Initial, TimeGrid};
+
+/// The uncertain parameters: indices into the drivetrain's parameter vector, distributions, and
+/// the kind of basis for each.
+#[derive(Clone, Debug)]
+pub struct Uncertainty {
+    /// Parameter indices.
+    pub indices: Vec<usize>,
+    /// Distributions.
+    pub dists: Vec<Distribution>,
+    /// Basis per dimension.
+    pub kinds: Vec<BasisKind>,
+}
+
+impl Uncertainty {
+    /// From the `[[uncertain]]` entries.
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        let pairs = cfg.uncertain_parameters()?;
+        Ok(Self {
+            indices: pairs.iter().map(|(i, _)| *i).collect(),
+            dists: pairs.iter().map(|(_, d)| *d).collect(),
+            kinds: cfg
+                .uncertain
+                .iter()
+                .map(|u| {
+                    if u.basis == "arbitrary" {
+                        BasisKind::Arbitrary
+                    } else {
+                        BasisKind::Askey
+                    }
+                })
+                .collect(),
+        })
+    }
+
+    /// `(index, distribution)` pairs, as Monte Carlo takes them.
+    pub fn pairs(&self) -> Vec<(usize, Distribution)> {
+        self.indices
+            .iter()
+            .copied()
+            .zip(self.dists.iter().copied())
+            .collect()
+    }
+}
+
+/// The drivetrain with the configured nominal parameters.
+pub fn model(cfg: &Config) -> Drivetrain {
+    Drivetrain::new(cfg.plant)
+}
+
+/// The configured initial state (`[initial]`; at rest where not given).
+pub fn initial(cfg: &Config) -> Initial<2> {
+    Initial([cfg.initial.angle, cfg.initial.speed])
+}
+
+/// The integrator grid of `[time]`.
+pub fn time_grid(cfg: &Config) -> TimeGrid {
+    TimeGrid::new(cfg.time.horizon, cfg.time.step)
+}
+
+/// An expansion of the configured uncertainty.
+pub fn chaos(
+    unc: &Uncertainty,
+    degree: usize,
+    nodes: usize,
+    method: Method,
+) -> Result<Chaos, ConfigError> {
+    Chaos::new(&unc.dists, &unc.kinds, degree, nodes, method).map_err(|message| {
+        ConfigError::Invalid {
+            key: "uncertain".into(),
+            message,
+        }
+    })
+}
+
+/// The collocation set of `[gpc]` (or of the given degree and nodes).
+pub fn collocation(
+    cfg: &Config,
+    unc: &Uncertainty,
+    degree: usize,
+    nodes: usize,
+    method: Method,
+) -> Result<Collocation<2>, ConfigError> {
+    let m = model(cfg);
+    let c = chaos(unc, degree, nodes, method)?;
+    Ok(Collocation::new(
+        &m,
+        &m.nominal_parameters(),
+        &unc.indices,
+        &c,
+        initial(cfg),
+    ))
+}
+
+/// The method of `[gpc]`.
+pub fn method(cfg: &Config) -> Method {
+    Method::parse(&cfg.gpc.method).expect("validated with the config")
+}
+
+/// The offline OCP of section V.B (`[ocp]`), decoupled, with Clarabel QPs.
+pub type OfflineOcp = GaussNewton<DecoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
+
+/// Builds the section V.B problem from `[ocp]`, `[gpc] method` and the uncertainty.
+pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
+    let unc = Uncertainty::from_config(cfg)?;
+    let o = &cfg.ocp;
+    let colloc = collocation(cfg, &unc, o.degree, o.nodes, method(cfg))?;
+    let grid = ControlGrid {
+        horizon: cfg.time.horizon,
+        intervals: o.intervals,
+    };
+    let weights = CostWeights {
+        epsilon: o.epsilon,
+        q: [o.q_weights[0], o.q_weights[1]],
+        r: o.r_weight,
+    };
+    let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
+    Ok(GaussNewton::new(
+        shooting,
+        ClarabelQp::new(grid.knots()),
+        o.torque_min,
+        o.torque_max,
+        SqpOptions::default(),
+    ))
+}
