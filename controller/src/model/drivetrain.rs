@@ -109,6 +109,15 @@ fn geometry(theta: f64, p: &[f64]) -> Geometry {
     }
 }
 
+/// The spring's rest length `s(theta0)`: cached by [`Model::prepare`] after the six parameters.
+#[inline]
+fn rest_length(p: &[f64]) -> f64 {
+    match p.get(THETA0 + 1) {
+        Some(&s0) => s0,
+        None => spring_length(p[R], p[L], p[THETA0].cos()),
+    }
+}
+
 impl Drivetrain {
     /// A drivetrain with the given nominal parameters.
     pub fn new(nominal: DrivetrainParams) -> Self {
@@ -119,8 +128,7 @@ impl Drivetrain {
     /// `k (1 - s(theta0)/s(theta)) r l sin(theta)`.
     pub fn spring_torque(theta: f64, p: &[f64]) -> f64 {
         let g = geometry(theta, p);
-        let s0 = spring_length(p[R], p[L], p[THETA0].cos());
-        p[K] * (1.0 - s0 / g.s) * g.rl * g.sin
+        p[K] * (1.0 - rest_length(p) / g.s) * g.rl * g.sin
     }
 
     /// Damper torque `T_b(theta, theta')`, eq. (27b): `b (r l sin theta)^2 / s^2 theta'`.
@@ -132,7 +140,10 @@ impl Drivetrain {
     /// The torque that holds the motion `(theta, theta', theta'')` exactly: eq. (28) solved for `u`
     /// (the computed-torque law).
     pub fn inverse_dynamics(theta: f64, speed: f64, accel: f64, p: &[f64]) -> f64 {
-        p[J] * accel + Self::spring_torque(theta, p) + Self::damper_torque(theta, speed, p)
+        let g = geometry(theta, p);
+        let tk = p[K] * (1.0 - rest_length(p) / g.s) * g.rl * g.sin;
+        let tb = p[B] * g.lever * g.lever * speed;
+        p[J] * accel + tk + tb
     }
 }
 
@@ -156,7 +167,7 @@ impl Model<2> for Drivetrain {
     fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
         let (theta, speed) = (x[0], x[1]);
         let g = geometry(theta, p);
-        let s0 = spring_length(p[R], p[L], p[THETA0].cos());
+        let s0 = rest_length(p);
         let (k, b, inv_j) = (p[K], p[B], 1.0 / p[J]);
         let ratio = s0 / g.s;
         let tk = k * (1.0 - ratio) * g.rl * g.sin;
@@ -182,6 +193,11 @@ impl Model<2> for Drivetrain {
 
     fn df_du(&self, _x: &[f64; 2], _u: f64, p: &[f64]) -> [f64; 2] {
         [0.0, 1.0 / p[J]]
+    }
+
+    fn prepare(&self, p: &mut Vec<f64>) {
+        p.truncate(THETA0 + 1);
+        p.push(spring_length(p[R], p[L], p[THETA0].cos()));
     }
 
     /// At rest at the rest angle (the paper's `h(omega)`).
@@ -253,6 +269,21 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn prepared_parameters_change_nothing() {
+        let m = Drivetrain::default();
+        let raw = params(2.1);
+        let mut prepared = raw.clone();
+        m.prepare(&mut prepared);
+        assert_eq!(prepared.len(), 7);
+        let x = [0.3, -0.8];
+        assert_eq!(m.f(&x, 0.4, &raw), m.f(&x, 0.4, &prepared));
+        assert_eq!(m.linearise(&x, 0.4, &raw), m.linearise(&x, 0.4, &prepared));
+        // Preparing twice is idempotent.
+        m.prepare(&mut prepared);
+        assert_eq!(prepared.len(), 7);
     }
 
     #[test]

@@ -51,6 +51,11 @@ pub trait Model<const NX: usize>: Sync {
     /// The state the system rests in for parameters `p` (the paper's `h(omega)`, eq 1).
     fn rest_state(&self, p: &[f64]) -> [f64; NX];
 
+    /// Appends derived constants to a parameter vector (e.g. the spring's rest length) so that
+    /// the right-hand side need not recompute them; called once per parameter vector, never in
+    /// the loop. Every method must also accept vectors that were not prepared.
+    fn prepare(&self, _p: &mut Vec<f64>) {}
+
     /// Index of a parameter by name.
     fn parameter_index(&self, name: &str) -> Option<usize> {
         self.parameter_names().iter().position(|n| *n == name)

@@ -43,7 +43,15 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     x: Vec<[f64; NX]>,
     sens: Vec<f64>,
     coeffs: Vec<f64>,
-    row: Vec<f64>,
+    /// `A`, row-major p x q.
+    map: Vec<f64>,
+    /// Jacobian rows of the residuals of one control interval, `n` wide.
+    rows: Vec<f64>,
+    /// Square-root-weighted residuals of one control interval.
+    resid: Vec<f64>,
+    n_rows: usize,
+    /// Scratch: the previous sensitivity rows of one node.
+    old: Vec<f64>,
     hess: Vec<f64>,
     grad: Vec<f64>,
 }
@@ -68,7 +76,11 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             x: vec![[0.0; NX]; q],
             sens: vec![0.0; q * NX * n],
             coeffs: vec![0.0; p * NX],
-            row: vec![0.0; n],
+            map: (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect(),
+            rows: vec![0.0; substeps * p * NX * n],
+            resid: vec![0.0; substeps * p * NX],
+            n_rows: 0,
+            old: vec![0.0; NX * n],
             hess: vec![0.0; n * n],
             grad: vec![0.0; n],
             colloc,
@@ -150,41 +162,77 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         cost
     }
 
-    /// Adds the running cost at the current grid point (time `t`, trapezoid weight `c`), with
-    /// its derivatives over the first `active` knots.
+    /// Adds the running cost at the current grid point (time `t`, trapezoid weight `c`). With
+    /// `derivatives`, stores the square-root-weighted residuals `rho` and their Jacobian rows
+    /// over the first `active` knots for [`Self::flush_rows`].
     fn accumulate(&mut self, t: f64, c: f64, active: usize, derivatives: bool) -> f64 {
         let n = self.grid.knots();
-        let p = self.colloc.basis_len();
+        let (p, q) = (self.colloc.basis_len(), self.colloc.nodes());
         self.colloc.coefficients_into(&self.x, &mut self.coeffs);
         let r = self.reference.value(self.t0 + t);
+        let Self {
+            map,
+            sens,
+            rows,
+            resid,
+            coeffs,
+            coeff_weights,
+            n_rows,
+            ..
+        } = self;
         let mut cost = 0.0;
         for i in 0..p {
             for s in 0..NX {
                 let target = if i == 0 { r[s] } else { 0.0 };
-                let diff = self.coeffs[i * NX + s] - target;
-                let wt = c * self.coeff_weights[i * NX + s];
+                let diff = coeffs[i * NX + s] - target;
+                let wt = c * coeff_weights[i * NX + s];
                 cost += wt * diff * diff;
                 if !derivatives || wt == 0.0 {
                     continue;
                 }
-                let row = &mut self.row[..active];
+                let sw = wt.sqrt();
+                resid[*n_rows] = sw * diff;
+                let row = &mut rows[*n_rows * n..*n_rows * n + active];
                 row.fill(0.0);
-                for j in 0..self.colloc.nodes() {
-                    let a = self.colloc.map[(i, j)];
-                    let sj = &self.sens[(j * NX + s) * n..][..active];
+                for j in 0..q {
+                    let a = sw * map[i * q + j];
+                    let sj = &sens[(j * NX + s) * n..(j * NX + s) * n + active];
                     row.iter_mut().zip(sj).for_each(|(r, v)| *r += a * v);
                 }
-                for a in 0..active {
-                    let ra = wt * row[a];
-                    self.grad[a] += ra * diff;
-                    let h = &mut self.hess[a * n + a..a * n + active];
-                    h.iter_mut()
-                        .zip(&row[a..])
-                        .for_each(|(h, rb)| *h += ra * rb);
-                }
+                *n_rows += 1;
             }
         }
         cost
+    }
+
+    /// Adds the stored rows to the gradient (`J^T rho`) and the upper triangle of the
+    /// Gauss-Newton Hessian (`J^T J`) over the first `active` knots, then empties the store.
+    /// Batching a whole control interval keeps each Hessian row in cache across its rows.
+    fn flush_rows(&mut self, active: usize) {
+        let n = self.grid.knots();
+        let Self {
+            rows,
+            resid,
+            hess,
+            grad,
+            n_rows,
+            ..
+        } = self;
+        let m = *n_rows;
+        for a in 0..active {
+            let h = &mut hess[a * n + a..a * n + active];
+            let mut g = 0.0;
+            for r in 0..m {
+                let row = &rows[r * n..r * n + active];
+                let ra = row[a];
+                g += ra * resid[r];
+                h.iter_mut()
+                    .zip(&row[a..])
+                    .for_each(|(h, rb)| *h += ra * rb);
+            }
+            grad[a] += g;
+        }
+        *n_rows = 0;
     }
 
     /// Advances every node one RK4 step in interval `a` (substep `sub`), with sensitivities.
@@ -198,23 +246,45 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         ];
         let uv = w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]);
         let du = w.map(|w| [1.0 - w, w]);
-        for j in 0..self.colloc.nodes() {
-            let st =
-                rk4_with_sensitivities(&self.model, &self.x[j], &self.colloc.params[j], h, uv, du);
-            self.x[j] = st.x;
-            if !derivatives {
-                continue;
+        if !derivatives {
+            let input = crate::propagate::PiecewiseLinear {
+                start: 0.0,
+                spacing: self.grid.spacing(),
+                knots: u,
+            };
+            let t = self.grid.knot_time(a) + sub as f64 * h;
+            for (x, p) in self.x.iter_mut().zip(&self.colloc.params) {
+                *x = crate::propagate::rk4_step(&self.model, x, t, h, &input, p);
             }
-            let block = &mut self.sens[j * NX * n..(j + 1) * NX * n];
-            for col in 0..=a + 1 {
-                let old: [f64; NX] = std::array::from_fn(|l| block[l * n + col]);
-                for s in 0..NX {
-                    block[s * n + col] = (0..NX).map(|l| st.phi[s][l] * old[l]).sum();
-                }
+            return;
+        }
+        let active = a + 2;
+        let Self {
+            model,
+            colloc,
+            x,
+            sens,
+            old,
+            ..
+        } = self;
+        for j in 0..colloc.nodes() {
+            let st = rk4_with_sensitivities(model, &x[j], &colloc.params[j], h, uv, du);
+            x[j] = st.x;
+            // S <- Phi S over the active columns, then the direct effect of knots a, a + 1.
+            let block = &mut sens[j * NX * n..(j + 1) * NX * n];
+            for l in 0..NX {
+                old[l * n..l * n + active].copy_from_slice(&block[l * n..l * n + active]);
             }
             for s in 0..NX {
-                block[s * n + a] += st.gamma[0][s];
-                block[s * n + a + 1] += st.gamma[1][s];
+                let row = &mut block[s * n..s * n + active];
+                row.fill(0.0);
+                for l in 0..NX {
+                    let phi = st.phi[s][l];
+                    let o = &old[l * n..l * n + active];
+                    row.iter_mut().zip(o).for_each(|(r, v)| *r += phi * v);
+                }
+                row[a] += st.gamma[0][s];
+                row[a + 1] += st.gamma[1][s];
             }
         }
     }
@@ -235,13 +305,17 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
             self.grad.fill(0.0);
         }
         let tg = self.time_grid();
-        let mut cost = self.accumulate(0.0, trapezoid_weight(0, tg.steps, tg.h), 1, derivatives);
+        // At t = 0 the states do not depend on the controls: cost only.
+        let mut cost = self.accumulate(0.0, trapezoid_weight(0, tg.steps, tg.h), 1, false);
         for a in 0..self.grid.intervals {
             for sub in 0..self.substeps {
                 self.step(u, a, sub, tg.h, derivatives);
                 let k = a * self.substeps + sub + 1;
                 let c = trapezoid_weight(k, tg.steps, tg.h);
                 cost += self.accumulate(tg.time(k), c, a + 2, derivatives);
+            }
+            if derivatives {
+                self.flush_rows(a + 2);
             }
         }
         if derivatives {

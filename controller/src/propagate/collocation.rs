@@ -59,6 +59,7 @@ impl<const NX: usize> Collocation<NX> {
                 for (&index, value) in uncertain.iter().zip(chaos.physical_point(j)) {
                     p[index] = value;
                 }
+                model.prepare(&mut p);
                 p
             })
             .collect();

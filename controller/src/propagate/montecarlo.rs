@@ -131,6 +131,7 @@ pub fn monte_carlo<M: Model<NX>, I: Input, const NX: usize>(
             for ((index, dist), &v) in uncertain.iter().zip(point) {
                 p[*index] = dist.to_physical(v);
             }
+            model.prepare(&mut p);
             simulate(model, &p, initial.state(model, &p), input, grid)
         })
         .collect();
