@@ -223,3 +223,42 @@ pub fn table1(samples: usize, seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Ta
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Entries where the published value cannot be matched, each explained in the README: the
+    /// d = 20 entries of scenario 2 and the d = 10 ones at q = 11 are limited by the paper's own
+    /// ODE solver (our integrated squared errors are smaller), and the coupled d = 10, q = 21
+    /// entries repeat the decoupled value in print although the two methods differ for q > p.
+    fn documented_exception(r: &Table1Row) -> bool {
+        r.scenario == 2 && (r.d == 20 || (r.d == 10 && (r.q == 11 || r.coupling == "coupled")))
+    }
+
+    #[test]
+    fn table_one_integrated_squared_errors_match_the_paper() {
+        let rows = table1(500, 1, &|| ());
+        assert_eq!(rows.len(), 80);
+        let mut checked = 0;
+        for r in &rows {
+            assert!(r.ise.is_finite() && r.rmse.is_finite() && r.ise > 0.0);
+            if documented_exception(r) {
+                // Still the right order of magnitude, and never worse than printed by 5x.
+                assert!(r.ise < 5.5 * r.paper, "{r:?}");
+                continue;
+            }
+            let ratio = r.ise / r.paper;
+            assert!((ratio - 1.0).abs() < 0.05, "{r:?}: ratio {ratio}");
+            checked += 1;
+        }
+        assert_eq!(checked, 70);
+        // The published numbers are integrated squared errors, not RMSEs: the RMSE of a row is
+        // far from its printed value where the ISE matches.
+        let r = rows
+            .iter()
+            .find(|r| r.scenario == 1 && r.d == 2 && r.q == 3)
+            .unwrap();
+        assert!((r.rmse / r.paper) < 0.1, "{r:?}");
+    }
+}
