@@ -10,6 +10,25 @@ use crate::propagate::{
     propagate_decoupled, CoeffTrajectory, Collocation, PiecewiseLinear, TimeGrid,
 };
 
+/// Width of the vector kernels: rows of knots are padded to a multiple of it so that every
+/// inner loop runs on whole AVX2 registers.
+const LANES: usize = 4;
+
+#[inline]
+fn round_up(x: usize) -> usize {
+    x.div_ceil(LANES) * LANES
+}
+
+/// `y += a x` on slices whose length is a multiple of [`LANES`].
+#[inline]
+fn axpy_lanes(y: &mut [f64], a: f64, x: &[f64]) {
+    for (y4, x4) in y.chunks_exact_mut(LANES).zip(x.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            y4[l] += a * x4[l];
+        }
+    }
+}
+
 /// A discretised OCP seen as a function of the control knots `U`.
 pub trait Shooting {
     /// Number of control knots.
@@ -45,13 +64,17 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     coeffs: Vec<f64>,
     /// `A`, row-major p x q.
     map: Vec<f64>,
-    /// Jacobian rows of the residuals of one control interval, `n` wide.
+    /// Jacobian rows of the residuals of one control interval, `stride` wide.
     rows: Vec<f64>,
     /// Square-root-weighted residuals of one control interval.
     resid: Vec<f64>,
     n_rows: usize,
     /// Scratch: the previous sensitivity rows of one node.
     old: Vec<f64>,
+    /// Row stride of the padded buffers: the knot count rounded up to [`LANES`].
+    stride: usize,
+    /// The Gauss-Newton Hessian while it accumulates, `stride` x `stride`.
+    hess_wide: Vec<f64>,
     hess: Vec<f64>,
     grad: Vec<f64>,
 }
@@ -67,6 +90,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         weights: CostWeights<NX>,
     ) -> Self {
         let n = grid.knots();
+        let stride = round_up(n);
         let (q, p) = (colloc.nodes(), colloc.basis_len());
         Self {
             coeff_weights: weights.coefficient_weights(&colloc.norms),
@@ -74,13 +98,15 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             model,
             reference,
             x: vec![[0.0; NX]; q],
-            sens: vec![0.0; q * NX * n],
+            sens: vec![0.0; q * NX * stride],
             coeffs: vec![0.0; p * NX],
             map: (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect(),
-            rows: vec![0.0; substeps * p * NX * n],
+            rows: vec![0.0; substeps * p * NX * stride],
             resid: vec![0.0; substeps * p * NX],
             n_rows: 0,
-            old: vec![0.0; NX * n],
+            old: vec![0.0; NX * stride],
+            stride,
+            hess_wide: vec![0.0; stride * stride],
             hess: vec![0.0; n * n],
             grad: vec![0.0; n],
             colloc,
@@ -166,7 +192,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     /// `derivatives`, stores the square-root-weighted residuals `rho` and their Jacobian rows
     /// over the first `active` knots for [`Self::flush_rows`].
     fn accumulate(&mut self, t: f64, c: f64, active: usize, derivatives: bool) -> f64 {
-        let n = self.grid.knots();
+        let (n, w) = (self.stride, round_up(active));
         let (p, q) = (self.colloc.basis_len(), self.colloc.nodes());
         self.colloc.coefficients_into(&self.x, &mut self.coeffs);
         let r = self.reference.value(self.t0 + t);
@@ -192,12 +218,11 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
                 }
                 let sw = wt.sqrt();
                 resid[*n_rows] = sw * diff;
-                let row = &mut rows[*n_rows * n..*n_rows * n + active];
+                let row = &mut rows[*n_rows * n..*n_rows * n + w];
                 row.fill(0.0);
                 for j in 0..q {
-                    let a = sw * map[i * q + j];
-                    let sj = &sens[(j * NX + s) * n..(j * NX + s) * n + active];
-                    row.iter_mut().zip(sj).for_each(|(r, v)| *r += a * v);
+                    let sj = &sens[(j * NX + s) * n..(j * NX + s) * n + w];
+                    axpy_lanes(row, sw * map[i * q + j], sj);
                 }
                 *n_rows += 1;
             }
@@ -209,35 +234,44 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     /// Gauss-Newton Hessian (`J^T J`) over the first `active` knots, then empties the store.
     /// Batching a whole control interval keeps each Hessian row in cache across its rows.
     fn flush_rows(&mut self, active: usize) {
-        let n = self.grid.knots();
+        let (n, w) = (self.stride, round_up(active));
         let Self {
             rows,
             resid,
-            hess,
+            hess_wide,
             grad,
             n_rows,
             ..
         } = self;
         let m = *n_rows;
         for a in 0..active {
-            let h = &mut hess[a * n + a..a * n + active];
             let mut g = 0.0;
             for r in 0..m {
-                let row = &rows[r * n..r * n + active];
-                let ra = row[a];
-                g += ra * resid[r];
-                h.iter_mut()
-                    .zip(&row[a..])
-                    .for_each(|(h, rb)| *h += ra * rb);
+                g += rows[r * n + a] * resid[r];
             }
             grad[a] += g;
+            // Upper triangle from the lane block holding the diagonal, one register at a time.
+            for b in (a / LANES * LANES..w).step_by(LANES) {
+                let mut acc = [0.0; LANES];
+                for r in 0..m {
+                    let ra = rows[r * n + a];
+                    let rb = &rows[r * n + b..r * n + b + LANES];
+                    for l in 0..LANES {
+                        acc[l] += ra * rb[l];
+                    }
+                }
+                let h = &mut hess_wide[a * n + b..a * n + b + LANES];
+                for l in 0..LANES {
+                    h[l] += acc[l];
+                }
+            }
         }
         *n_rows = 0;
     }
 
     /// Advances every node one RK4 step in interval `a` (substep `sub`), with sensitivities.
     fn step(&mut self, u: &[f64], a: usize, sub: usize, h: f64, derivatives: bool) {
-        let n = self.grid.knots();
+        let n = self.stride;
         let ss = self.substeps as f64;
         let w = [
             sub as f64 / ss,
@@ -258,7 +292,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             }
             return;
         }
-        let active = a + 2;
+        let width = round_up(a + 2);
         let Self {
             model,
             colloc,
@@ -272,16 +306,12 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             x[j] = st.x;
             // S <- Phi S over the active columns, then the direct effect of knots a, a + 1.
             let block = &mut sens[j * NX * n..(j + 1) * NX * n];
-            for l in 0..NX {
-                old[l * n..l * n + active].copy_from_slice(&block[l * n..l * n + active]);
-            }
+            old[..NX * n].copy_from_slice(block);
             for s in 0..NX {
-                let row = &mut block[s * n..s * n + active];
+                let row = &mut block[s * n..s * n + width];
                 row.fill(0.0);
                 for l in 0..NX {
-                    let phi = st.phi[s][l];
-                    let o = &old[l * n..l * n + active];
-                    row.iter_mut().zip(o).for_each(|(r, v)| *r += phi * v);
+                    axpy_lanes(row, st.phi[s][l], &old[l * n..l * n + width]);
                 }
                 row[a] += st.gamma[0][s];
                 row[a + 1] += st.gamma[1][s];
@@ -301,7 +331,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
         self.x.copy_from_slice(&self.colloc.x0);
         if derivatives {
             self.sens.fill(0.0);
-            self.hess.fill(0.0);
+            self.hess_wide.fill(0.0);
             self.grad.fill(0.0);
         }
         let tg = self.time_grid();
@@ -319,9 +349,12 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
             }
         }
         if derivatives {
+            // Mirror the upper triangle out of the padded accumulator.
+            let w = self.stride;
             for a in 0..n {
-                for b in 0..a {
-                    self.hess[a * n + b] = self.hess[b * n + a];
+                for b in 0..n {
+                    let (i, j) = if a <= b { (a, b) } else { (b, a) };
+                    self.hess[a * n + b] = self.hess_wide[i * w + j];
                 }
             }
         }
