@@ -4,7 +4,8 @@
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, Ramp, SqpOptions,
+    ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting, GaussNewton, Ramp,
+    SqpOptions,
 };
 use crate::pce::{BasisKind, Chaos, Distribution, Method};
 use crate::propagate::{Collocation, Initial, TimeGrid};
@@ -109,8 +110,11 @@ pub fn method(cfg: &Config) -> Method {
 /// The offline OCP of section V.B (`[ocp]`), decoupled, with Clarabel QPs.
 pub type OfflineOcp = GaussNewton<DecoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
 
-/// Builds the section V.B problem from `[ocp]`, `[gpc] method` and the uncertainty.
-pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
+/// The offline OCP of section V.B with the coupled propagation (eqs 18-19).
+pub type OfflineCoupledOcp = GaussNewton<CoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
+
+/// The pieces of the section V.B problem: collocation set, control grid, weights.
+fn ocp_parts(cfg: &Config) -> Result<(Collocation<2>, ControlGrid, CostWeights<2>), ConfigError> {
     let unc = Uncertainty::from_config(cfg)?;
     let o = &cfg.ocp;
     let colloc = collocation(cfg, &unc, o.degree, o.nodes, method(cfg))?;
@@ -123,6 +127,27 @@ pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
         q: [o.q_weights[0], o.q_weights[1]],
         r: o.r_weight,
     };
+    Ok((colloc, grid, weights))
+}
+
+/// The coupled variant of [`offline_ocp`].
+pub fn offline_coupled_ocp(cfg: &Config) -> Result<OfflineCoupledOcp, ConfigError> {
+    let (colloc, grid, weights) = ocp_parts(cfg)?;
+    let o = &cfg.ocp;
+    let shooting = CoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
+    Ok(GaussNewton::new(
+        shooting,
+        ClarabelQp::new(grid.knots()),
+        o.torque_min,
+        o.torque_max,
+        SqpOptions::default(),
+    ))
+}
+
+/// Builds the section V.B problem from `[ocp]`, `[gpc] method` and the uncertainty.
+pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
+    let (colloc, grid, weights) = ocp_parts(cfg)?;
+    let o = &cfg.ocp;
     let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
     Ok(GaussNewton::new(
         shooting,

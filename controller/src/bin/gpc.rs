@@ -6,7 +6,8 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, CostWeights, PolicyCheck, PolicyMonteCarlo, Ramp, Shooting,
+    computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
+    Trajectory,
 };
 use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, Band, Panel};
@@ -305,10 +306,31 @@ fn run_ocp(
     if samples == 0 {
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }
-    let mut ocp = setup::offline_ocp(&cfg)?;
-    let grid = ocp.shooting.grid();
-    let tg = ocp.shooting.time_grid();
-    let model = setup::model(&cfg);
+    match Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? {
+        Coupling::Decoupled => solve_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot),
+        Coupling::Coupled => solve_ocp(
+            &cfg,
+            setup::offline_coupled_ocp(&cfg)?,
+            samples,
+            seed,
+            out,
+            plot,
+        ),
+    }
+}
+
+/// Solves from computed torque, checks both policies by Monte Carlo, writes the JSON and plot.
+fn solve_ocp<S: Trajectory>(
+    cfg: &Config,
+    mut ocp: GaussNewton<S, ClarabelQp>,
+    samples: usize,
+    seed: u64,
+    out: &Path,
+    plot: Option<&Path>,
+) -> Result<(), Failure> {
+    let grid = ocp.shooting.control_grid();
+    let tg = ocp.shooting.integrator_grid();
+    let model = setup::model(cfg);
     let nominal = model.nominal_parameters();
     let u_ct = computed_torque(&grid, &nominal, 0.0);
     let k_ct = ocp.shooting.evaluate(&u_ct, false);
@@ -322,7 +344,7 @@ fn run_ocp(
             report.status, report.iterations
         );
     }
-    let unc = Uncertainty::from_config(&cfg)?;
+    let unc = Uncertainty::from_config(cfg)?;
     let params = sample_parameters(&model, &unc, samples, seed);
     let o = &cfg.ocp;
     let weights = CostWeights {
@@ -333,7 +355,7 @@ fn run_ocp(
     let check = PolicyCheck {
         model: &model,
         params: &params,
-        initial: setup::initial(&cfg),
+        initial: setup::initial(cfg),
         reference: &Ramp,
         weights,
         grid,
@@ -354,7 +376,7 @@ fn run_ocp(
         report.cost, report.iterations, seconds * 1e3, report.status, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
     );
     if let Some(path) = plot {
-        plot_ocp(path, &ocp.shooting, &model, &params, &cfg, [&u_ct, &u])?;
+        plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
     }
     Ok(())
 }
@@ -376,23 +398,21 @@ fn sample_parameters(model: &Drivetrain, unc: &Uncertainty, n: usize, seed: u64)
         .collect()
 }
 
-type OcpShooting = controller::ocp::DecoupledShooting<Drivetrain, Ramp, 2>;
-
-fn plot_ocp(
+fn plot_ocp<S: Trajectory>(
     path: &Path,
-    shooting: &OcpShooting,
+    shooting: &S,
     model: &Drivetrain,
     params: &[Vec<f64>],
     cfg: &Config,
     policies: [&[f64]; 2],
 ) -> Result<(), Failure> {
-    let tg = shooting.time_grid();
+    let tg = shooting.integrator_grid();
     let t = tg.times();
     let reference = [
         t.iter().map(|&t| Ramp::angle(t)).collect::<Vec<_>>(),
         t.iter().map(|&t| Ramp::speed(t)).collect(),
     ];
-    let spacing = shooting.grid().spacing();
+    let spacing = shooting.control_grid().spacing();
     struct Column {
         mean: [Vec<f64>; 2],
         std: [Vec<f64>; 2],
@@ -404,7 +424,7 @@ fn plot_ocp(
     let columns: Vec<Column> = policies
         .iter()
         .map(|u| {
-            let traj = shooting.trajectory(u);
+            let traj = shooting.coefficients(u);
             let input = PiecewiseLinear {
                 start: 0.0,
                 spacing,

@@ -6,7 +6,9 @@
 mod computed_torque;
 mod control;
 mod cost;
+mod coupled;
 mod montecarlo;
+mod normal_equations;
 mod qp;
 mod reference;
 mod sensitivity;
@@ -16,11 +18,12 @@ mod sqp;
 pub use computed_torque::computed_torque;
 pub use control::{mass_matrix, ControlGrid};
 pub use cost::CostWeights;
+pub use coupled::CoupledShooting;
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
 pub use reference::{Ramp, Reference};
 pub use sensitivity::{rk4_with_sensitivities, StepSensitivity};
-pub use shooting::{DecoupledShooting, Shooting};
+pub use shooting::{DecoupledShooting, Shooting, Trajectory};
 pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
 
 #[cfg(test)]

@@ -46,6 +46,18 @@ pub trait Shooting {
     fn hessian(&self) -> &[f64];
 }
 
+/// A shooting problem on a control grid whose state trajectory can be reported.
+pub trait Trajectory: Shooting {
+    /// The control grid.
+    fn control_grid(&self) -> ControlGrid;
+
+    /// The integrator grid.
+    fn integrator_grid(&self) -> TimeGrid;
+
+    /// The coefficient trajectory under controls `u`.
+    fn coefficients(&self, u: &[f64]) -> CoeffTrajectory;
+}
+
 /// The decoupled formulation: `q` node trajectories (eq 17) mapped to coefficients by `A`
 /// (eq 15) at every integrator step, then the cost (25).
 pub struct DecoupledShooting<M, R, const NX: usize> {
@@ -367,5 +379,19 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
 
     fn hessian(&self) -> &[f64] {
         &self.hess
+    }
+}
+
+impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Trajectory for DecoupledShooting<M, R, NX> {
+    fn control_grid(&self) -> ControlGrid {
+        self.grid
+    }
+
+    fn integrator_grid(&self) -> TimeGrid {
+        self.time_grid()
+    }
+
+    fn coefficients(&self, u: &[f64]) -> CoeffTrajectory {
+        self.trajectory(u)
     }
 }

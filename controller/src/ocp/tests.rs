@@ -193,3 +193,122 @@ fn robust_policy_rotates_everywhere_and_its_gpc_cost_matches_monte_carlo() {
         robust.k
     );
 }
+
+fn small_coupled(degree: usize, nodes: usize) -> CoupledShooting<Drivetrain, Ramp, 2> {
+    let m = Drivetrain::default();
+    let chaos = Chaos::new(
+        &[paper_rest_angle()],
+        &[BasisKind::Askey],
+        degree,
+        nodes,
+        Method::Projection,
+    )
+    .unwrap();
+    let colloc = Collocation::new(
+        &m,
+        &m.nominal_parameters(),
+        &[REST_ANGLE],
+        &chaos,
+        Initial::rest(),
+    );
+    let grid = ControlGrid {
+        horizon: 2.0,
+        intervals: 10,
+    };
+    let weights = CostWeights {
+        epsilon: 0.4,
+        q: [1.0, 1.0],
+        r: 1.0,
+    };
+    CoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
+}
+
+#[test]
+fn coupled_gradient_matches_central_finite_differences() {
+    let mut s = small_coupled(3, 5);
+    let u: Vec<f64> = (0..11).map(|k| 0.8 + 0.3 * (k as f64).cos()).collect();
+    s.evaluate(&u, true);
+    let grad: Vec<f64> = s.gradient().iter().map(|g| 2.0 * g).collect();
+    for k in 0..u.len() {
+        let h = 1e-5;
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[k] += h;
+        um[k] -= h;
+        let fd = (s.evaluate(&up, false) - s.evaluate(&um, false)) / (2.0 * h);
+        assert!(
+            (grad[k] - fd).abs() <= 1e-6 * fd.abs().max(1e-3),
+            "knot {k}: {} vs fd {fd}",
+            grad[k]
+        );
+    }
+}
+
+#[test]
+fn coupled_and_decoupled_problems_coincide_when_p_equals_q() {
+    // Footnote 2 carried to the OCP: same cost, gradient and Hessian for p = q.
+    let mut c = small_coupled(4, 5);
+    let mut d = {
+        let m = Drivetrain::default();
+        let chaos = Chaos::new(
+            &[paper_rest_angle()],
+            &[BasisKind::Askey],
+            4,
+            5,
+            Method::Projection,
+        )
+        .unwrap();
+        let colloc = Collocation::new(
+            &m,
+            &m.nominal_parameters(),
+            &[REST_ANGLE],
+            &chaos,
+            Initial::rest(),
+        );
+        let grid = ControlGrid {
+            horizon: 2.0,
+            intervals: 10,
+        };
+        DecoupledShooting::new(
+            m,
+            Ramp,
+            colloc,
+            grid,
+            5,
+            CostWeights {
+                epsilon: 0.4,
+                q: [1.0, 1.0],
+                r: 1.0,
+            },
+        )
+    };
+    let u: Vec<f64> = (0..11).map(|k| 0.5 + 0.1 * k as f64).collect();
+    let (kc, kd) = (c.evaluate(&u, true), d.evaluate(&u, true));
+    assert!((kc - kd).abs() < 1e-9 * kd, "{kc} vs {kd}");
+    for (a, b) in c.gradient().iter().zip(d.gradient()) {
+        assert!((a - b).abs() < 1e-8 * b.abs().max(1.0));
+    }
+    for (a, b) in c.hessian().iter().zip(d.hessian()) {
+        assert!((a - b).abs() < 1e-8 * b.abs().max(1.0));
+    }
+    // With p < q they differ (the check is not vacuous).
+    let mut c2 = small_coupled(2, 5);
+    assert!((c2.evaluate(&u, false) - kd).abs() > 1e-6);
+}
+
+#[test]
+fn coupled_section_vb_reaches_the_decoupled_optimum_and_rotates_everywhere() {
+    let mut cfg = Config::paper();
+    cfg.gpc.coupling = "coupled".into();
+    let mut ocp = setup::offline_coupled_ocp(&cfg).unwrap();
+    let s = solved_section_vb();
+    let mut u = s.u_ct.clone();
+    let r = ocp.solve(&mut u);
+    assert!(r.status.is_optimal(), "{r:?}");
+    // Different propagation, nearly the same optimum: the expansion is accurate there.
+    assert!(
+        (r.cost - s.report.cost).abs() / s.report.cost < 1e-3,
+        "{} vs {}",
+        r.cost,
+        s.report.cost
+    );
+}
