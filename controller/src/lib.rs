@@ -25,4 +25,5 @@ pub mod paper;
 pub mod pce;
 pub mod plot;
 pub mod propagate;
+pub mod runtime;
 pub mod setup;

@@ -1,1 +1,217 @@
-//! Helpers for the system tests in `tests/`.
+//! Helpers for the system tests in `tests/`: locating the binaries, unique channels, child
+//! processes that die with the test, waiting on conditions with timeouts.
+//!
+//! The binaries are looked for in the directory of the Cargo profile the tests were built
+//! with (`target/<profile>/`, the parent of the test executable's `deps/`), or in
+//! `$GPC_BIN_DIR`. `cargo test --workspace` builds them there because the `plant-sim` and
+//! `controller` packages have integration tests of their own (Cargo builds a package's binaries
+//! for its integration tests, but not for another package's).
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory holding `plant-sim` and `controller`.
+pub fn bin_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("GPC_BIN_DIR") {
+        return PathBuf::from(d);
+    }
+    let exe = std::env::current_exe().expect("test executable path");
+    let deps = exe.parent().expect("test executable directory");
+    deps.parent().unwrap_or(deps).to_path_buf()
+}
+
+/// Path of a workspace binary; panics with the build command if it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.is_file(),
+        "{} not found. Run the system tests with `cargo test --workspace --release` (which builds \
+         it), or build it first with `cargo build --release -p plant-sim -p controller`, or set \
+         GPC_BIN_DIR",
+        p.display()
+    );
+    p
+}
+
+/// A channel name no other test (or test run) uses.
+pub fn unique_channel(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("systest/{test}-{}-{nanos}", std::process::id())
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gpc-systest-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create scratch dir");
+    d
+}
+
+/// Polls `cond` every 10 ms until it holds or `timeout` passes; returns whether it held.
+pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    loop {
+        if cond() {
+            return true;
+        }
+        if t0.elapsed() > timeout {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A child process whose stderr goes to a file; killed if the test ends without waiting for it.
+pub struct Proc {
+    /// For messages.
+    pub name: String,
+    child: Option<Child>,
+    stderr_path: PathBuf,
+}
+
+impl Proc {
+    /// Starts `program args`, stdout discarded, stderr to `dir/<name>.stderr`.
+    pub fn spawn(name: &str, program: &Path, args: &[&str], dir: &Path) -> Self {
+        let stderr_path = dir.join(format!("{name}.stderr"));
+        let err = std::fs::File::create(&stderr_path).expect("stderr file");
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+        Self {
+            name: name.into(),
+            child: Some(child),
+            stderr_path,
+        }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, |c| c.id())
+    }
+
+    /// Sends a signal.
+    pub fn signal(&self, sig: i32) {
+        if let Some(c) = &self.child {
+            // SAFETY: plain syscall on our own child.
+            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Whether it has exited (reaping it).
+    pub fn exited(&mut self) -> Option<ExitStatus> {
+        self.child
+            .as_mut()
+            .and_then(|c| c.try_wait().ok().flatten())
+    }
+
+    /// Waits up to `timeout` for the exit; panics (after a kill) if it does not come.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let mut status = None;
+        let ok = wait_for(timeout, || {
+            status = self.exited();
+            status.is_some()
+        });
+        if !ok {
+            let _ = self.child.as_mut().map(|c| c.kill());
+            panic!(
+                "{} did not exit within {timeout:?}; stderr:\n{}",
+                self.name,
+                self.stderr()
+            );
+        }
+        self.child = None;
+        status.expect("status")
+    }
+
+    /// SIGTERM, then [`Proc::wait`].
+    pub fn terminate(&mut self, timeout: Duration) -> ExitStatus {
+        self.signal(libc::SIGTERM);
+        self.wait(timeout)
+    }
+
+    /// Everything written to stderr so far.
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    /// Panics if stderr shows a panic.
+    pub fn assert_no_panic(&self) {
+        let e = self.stderr();
+        assert!(!e.contains("panicked"), "{} panicked:\n{e}", self.name);
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs a command to completion (bounded by `timeout`), returning its status and stderr.
+pub fn run_to_end(program: &Path, args: &[&str], timeout: Duration) -> (ExitStatus, String) {
+    let dir = scratch_dir(&format!("run-{}", unique_suffix()));
+    let mut p = Proc::spawn("cmd", program, args, &dir);
+    let s = p.wait(timeout);
+    let err = p.stderr();
+    let _ = std::fs::remove_dir_all(&dir);
+    (s, err)
+}
+
+fn unique_suffix() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    N.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Reads and parses a JSON file.
+pub fn read_json(path: &Path) -> Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("parsing {}: {e}\n{text}", path.display()))
+}
+
+/// An unsigned integer field (panics with the document if absent).
+pub fn u(v: &Value, path: &[&str]) -> u64 {
+    let mut cur = v;
+    for p in path {
+        cur = &cur[*p];
+    }
+    cur.as_u64()
+        .unwrap_or_else(|| panic!("{path:?} is not an unsigned integer in {v:#}"))
+}
+
+/// A number field (panics with the document if absent).
+pub fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut cur = v;
+    for p in path {
+        cur = &cur[*p];
+    }
+    cur.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} is not a number in {v:#}"))
+}
+
+/// Waits until the controller on `channel` subscribes to the state service.
+pub fn wait_for_controller(channel: &str, timeout: Duration) -> bool {
+    use controller::runtime::ports::{create_node, latest_value_service};
+    use iceoryx2::prelude::PortFactory as _;
+    let names = shm_types::ServiceNames::new(channel).expect("channel");
+    let node = create_node("systest").expect("node");
+    let service =
+        latest_value_service::<shm_types::PlantState>(&node, &names.state).expect("state service");
+    wait_for(timeout, || {
+        service.dynamic_config().number_of_subscribers() >= 1
+    })
+}

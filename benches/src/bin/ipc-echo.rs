@@ -1,0 +1,27 @@
+//! `ipc-echo KIND WAKE CHANNEL`: the echoing process of the `ipc_round_trip` bench.
+//! KIND is `typed` (PlantState in, Command out) or `bare` ([f64; 4] in and out); WAKE is
+//! `event` or `poll`. Runs until SIGTERM/SIGINT.
+
+#[path = "../ipc_pingpong.rs"]
+mod ipc_pingpong;
+
+use ipc_pingpong::{echo, Kind, WakeBy};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let parsed = match args.as_slice() {
+        [_, k, w, c] => Kind::parse(k)
+            .zip(WakeBy::parse(w))
+            .map(|(k, w)| (k, w, c.clone())),
+        _ => None,
+    };
+    let Some((kind, wake, channel)) = parsed else {
+        eprintln!("usage: ipc-echo typed|bare event|poll CHANNEL");
+        std::process::exit(2);
+    };
+    if let Err(e) = controller::runtime::signal::install_shutdown_handler() {
+        eprintln!("ipc-echo: cannot install the signal handler: {e}");
+        std::process::exit(1);
+    }
+    echo(kind, wake, &channel);
+}

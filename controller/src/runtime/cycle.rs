@@ -1,0 +1,407 @@
+//! One controller cycle without the process around it: state checks, the planner call, the
+//! fallback to the shifted previous plan, the command. No allocation, no blocking.
+
+use super::clock::monotonic_ns;
+use super::plan::shift_plan;
+use super::planner::{PlanStatus, Planner};
+use super::stats::LatencyHistogram;
+use serde::Serialize;
+use shm_types::{Command, PlantState, SolverStatus, StateRejection, MAX_KNOTS, MIN_KNOTS};
+
+/// Settings of a [`ControllerCycle`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleSettings {
+    /// A plan that takes longer than this (ns) is late: the shifted previous plan goes out.
+    pub budget_ns: u64,
+    /// A state older than this when received (ns since its timestamp) is stale and rejected.
+    pub max_state_age_ns: u64,
+    /// Identifies this controller run in its commands (non-zero).
+    pub run_id: u32,
+}
+
+impl Default for CycleSettings {
+    /// Budget 5 ms (half the default 10 ms state period), states older than 50 ms are stale.
+    fn default() -> Self {
+        Self {
+            budget_ns: 5_000_000,
+            max_state_age_ns: 50_000_000,
+            run_id: 1,
+        }
+    }
+}
+
+/// Why a state was not answered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StateIssue {
+    /// Failed [`PlantState::validate`].
+    Invalid(StateRejection),
+    /// Not newer than the last answered state of the same plant run.
+    OutOfOrder {
+        /// The state's sequence number.
+        seq: u64,
+        /// The last answered one.
+        last: u64,
+    },
+    /// Older than [`CycleSettings::max_state_age_ns`].
+    Stale {
+        /// Its age, ns.
+        age_ns: u64,
+    },
+    /// The planner failed and there was no previous plan left to shift.
+    NoPlan,
+}
+
+impl std::fmt::Display for StateIssue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Invalid(r) => write!(f, "{r}"),
+            Self::OutOfOrder { seq, last } => {
+                write!(
+                    f,
+                    "state seq {seq} is not newer than the last answered {last}"
+                )
+            }
+            Self::Stale { age_ns } => write!(f, "state is stale ({} us old)", age_ns / 1000),
+            Self::NoPlan => f.write_str("planner failed and no previous plan is left to shift"),
+        }
+    }
+}
+
+/// The controller's counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CycleCounters {
+    /// States taken from the subscriber.
+    pub states_received: u64,
+    /// States skipped by the plant's sequence numbers (overwritten before they were taken).
+    pub states_missed: u64,
+    /// Rejected: non-finite values or sequence 0.
+    pub states_rejected_invalid: u64,
+    /// Rejected: not newer than the last answered state.
+    pub states_rejected_order: u64,
+    /// Rejected: too old.
+    pub states_rejected_stale: u64,
+    /// Commands produced (the loop counts publish failures separately).
+    pub commands_sent: u64,
+    /// Planner failures bridged by the shifted previous plan.
+    pub plans_failed: u64,
+    /// Plans over budget, bridged by the shifted previous plan.
+    pub plans_late: u64,
+    /// Planner failures with nothing left to bridge: no command went out.
+    pub plans_unbridged: u64,
+    /// Plant restarts seen (a new plant run id).
+    pub plant_restarts: u64,
+}
+
+impl CycleCounters {
+    /// Every rejected state.
+    pub fn states_rejected(&self) -> u64 {
+        self.states_rejected_invalid + self.states_rejected_order + self.states_rejected_stale
+    }
+}
+
+/// The controller's per-state logic, generic over the planner.
+pub struct ControllerCycle<P: Planner> {
+    planner: P,
+    settings: CycleSettings,
+    cmd: Command,
+    scratch: [f64; MAX_KNOTS],
+    have_plan: bool,
+    next_seq: u64,
+    last_state_seq: u64,
+    plant_run: u32,
+    counters: CycleCounters,
+    solve: LatencyHistogram,
+}
+
+impl<P: Planner> ControllerCycle<P> {
+    /// Pre-allocates everything the cycle needs.
+    pub fn new(planner: P, settings: CycleSettings) -> Self {
+        Self {
+            planner,
+            settings,
+            cmd: Command::default(),
+            scratch: [0.0; MAX_KNOTS],
+            have_plan: false,
+            next_seq: 1,
+            last_state_seq: 0,
+            plant_run: 0,
+            counters: CycleCounters::default(),
+            solve: LatencyHistogram::new(),
+        }
+    }
+
+    /// The planner.
+    pub fn planner(&self) -> &P {
+        &self.planner
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &CycleCounters {
+        &self.counters
+    }
+
+    /// Planner times (ns) so far.
+    pub fn solve_times(&self) -> &LatencyHistogram {
+        &self.solve
+    }
+
+    /// The last command produced.
+    pub fn last_command(&self) -> Option<&Command> {
+        self.have_plan.then_some(&self.cmd)
+    }
+
+    /// Answers one state received at `recv_ns`: returns the command to publish, or why none.
+    pub fn on_state(&mut self, s: &PlantState, recv_ns: u64) -> Result<&Command, StateIssue> {
+        self.counters.states_received += 1;
+        if let Err(r) = s.validate() {
+            self.counters.states_rejected_invalid += 1;
+            return Err(StateIssue::Invalid(r));
+        }
+        if s.run_id != self.plant_run {
+            if self.plant_run != 0 {
+                self.counters.plant_restarts += 1;
+            }
+            self.plant_run = s.run_id;
+            self.last_state_seq = 0;
+            // The old plan is in the old plant's time.
+            self.have_plan = false;
+        }
+        if s.seq <= self.last_state_seq {
+            self.counters.states_rejected_order += 1;
+            return Err(StateIssue::OutOfOrder {
+                seq: s.seq,
+                last: self.last_state_seq,
+            });
+        }
+        let age_ns = recv_ns.saturating_sub(s.timestamp_ns);
+        if age_ns > self.settings.max_state_age_ns {
+            self.counters.states_rejected_stale += 1;
+            return Err(StateIssue::Stale { age_ns });
+        }
+        if self.last_state_seq != 0 {
+            self.counters.states_missed += s.seq - self.last_state_seq - 1;
+        }
+        self.last_state_seq = s.seq;
+
+        let t0 = monotonic_ns();
+        let out = self
+            .planner
+            .plan(s.plant_time, s.x(), &mut self.scratch[..]);
+        let solve_ns = monotonic_ns().saturating_sub(t0);
+        self.solve.record_ns(solve_ns);
+
+        let n = out.n_knots;
+        let valid = out.status != PlanStatus::Failed
+            && (MIN_KNOTS..=MAX_KNOTS).contains(&n)
+            && out.knot_spacing.is_finite()
+            && out.knot_spacing > 0.0
+            && out.plan_start.is_finite()
+            && self.scratch[..n].iter().all(|k| k.is_finite());
+        let late = solve_ns > self.settings.budget_ns;
+
+        let status = if valid && (!late || !self.have_plan) {
+            if late {
+                // Nothing to bridge with: the late plan is better than none.
+                self.counters.plans_late += 1;
+            }
+            self.cmd.knots[..n].copy_from_slice(&self.scratch[..n]);
+            self.cmd.n_knots = n as u32;
+            self.cmd.knot_spacing = out.knot_spacing;
+            self.cmd.plan_start = out.plan_start;
+            match out.status {
+                PlanStatus::MaxIterations => SolverStatus::MaxIterations,
+                PlanStatus::Fallback => SolverStatus::Fallback,
+                _ => SolverStatus::Ok,
+            }
+        } else {
+            if late && valid {
+                self.counters.plans_late += 1;
+            } else {
+                self.counters.plans_failed += 1;
+            }
+            if !(self.have_plan && shift_plan(&mut self.cmd, s.plant_time)) {
+                self.counters.plans_unbridged += 1;
+                self.have_plan = false;
+                return Err(StateIssue::NoPlan);
+            }
+            if late && valid {
+                SolverStatus::LateShifted
+            } else {
+                SolverStatus::FailedShifted
+            }
+        };
+        self.have_plan = true;
+        self.cmd.seq = self.next_seq;
+        self.next_seq += 1;
+        self.cmd.answers_state_seq = s.seq;
+        self.cmd.solver_status = status.to_u32();
+        self.cmd.run_id = self.settings.run_id;
+        self.cmd.solve_time_us = solve_ns as f64 / 1000.0;
+        match self.planner.estimate() {
+            Some(e) => {
+                self.cmd.estimate = e.value;
+                self.cmd.estimate_low = e.low;
+                self.cmd.estimate_high = e.high;
+                self.cmd.ess = e.ess;
+            }
+            None => {
+                self.cmd.estimate = f64::NAN;
+                self.cmd.estimate_low = f64::NAN;
+                self.cmd.estimate_high = f64::NAN;
+                self.cmd.ess = f64::NAN;
+            }
+        }
+        self.counters.commands_sent += 1;
+        Ok(&self.cmd)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::runtime::planner::{FeedforwardPlanner, PlanOutcome};
+
+    /// A planner that fails or dawdles on request.
+    struct Scripted {
+        fail: bool,
+        sleep_ms: u64,
+    }
+
+    impl Planner for Scripted {
+        fn plan(&mut self, t: f64, _x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+            if self.sleep_ms > 0 {
+                std::thread::sleep(std::time::Duration::from_millis(self.sleep_ms));
+            }
+            if self.fail {
+                return PlanOutcome::failed(t);
+            }
+            for (i, k) in knots[..5].iter_mut().enumerate() {
+                *k = i as f64;
+            }
+            PlanOutcome {
+                n_knots: 5,
+                knot_spacing: 0.1,
+                plan_start: t,
+                status: PlanStatus::Ok,
+            }
+        }
+        fn name(&self) -> &'static str {
+            "scripted"
+        }
+    }
+
+    fn state(seq: u64, t: f64, ts: u64) -> PlantState {
+        PlantState {
+            seq,
+            plant_time: t,
+            timestamp_ns: ts,
+            angle: 1.0,
+            run_id: 3,
+            ..Default::default()
+        }
+    }
+
+    fn settings() -> CycleSettings {
+        CycleSettings {
+            budget_ns: 2_000_000,
+            max_state_age_ns: 50_000_000,
+            run_id: 9,
+        }
+    }
+
+    #[test]
+    fn answers_states_in_order() {
+        let mut c = ControllerCycle::new(
+            FeedforwardPlanner::from_config(&Config::paper()),
+            settings(),
+        );
+        let cmd = *c.on_state(&state(1, 0.0, 0), 1000).unwrap();
+        assert_eq!(
+            (cmd.seq, cmd.answers_state_seq, cmd.n_knots, cmd.run_id),
+            (1, 1, 21, 9)
+        );
+        assert_eq!(cmd.status(), Some(SolverStatus::Ok));
+        assert_eq!(cmd.validate(), Ok(()));
+        assert!(cmd.estimate.is_nan());
+        let cmd = *c.on_state(&state(4, 0.03, 0), 1000).unwrap();
+        assert_eq!((cmd.seq, cmd.answers_state_seq), (2, 4));
+        assert_eq!(c.counters().states_missed, 2);
+        // Backwards, duplicate, stale, non-finite: rejected and counted.
+        assert!(matches!(
+            c.on_state(&state(4, 0.03, 0), 1000),
+            Err(StateIssue::OutOfOrder { .. })
+        ));
+        assert!(matches!(
+            c.on_state(&state(5, 0.04, 0), 60_000_000),
+            Err(StateIssue::Stale { .. })
+        ));
+        let mut nan = state(6, 0.05, 0);
+        nan.speed = f64::NAN;
+        assert!(matches!(c.on_state(&nan, 0), Err(StateIssue::Invalid(_))));
+        let k = c.counters();
+        assert_eq!(
+            (
+                k.states_rejected_order,
+                k.states_rejected_stale,
+                k.states_rejected_invalid
+            ),
+            (1, 1, 1)
+        );
+        assert_eq!(k.states_received, 5);
+        assert_eq!(k.commands_sent, 2);
+        // A restarted plant (new run id) starts again at seq 1.
+        let mut s = state(1, 0.0, 0);
+        s.run_id = 4;
+        assert!(c.on_state(&s, 0).is_ok());
+        assert_eq!(c.counters().plant_restarts, 1);
+    }
+
+    #[test]
+    fn failed_plans_are_bridged_by_the_shifted_previous_plan() {
+        let mut c = ControllerCycle::new(
+            Scripted {
+                fail: true,
+                sleep_ms: 0,
+            },
+            settings(),
+        );
+        // Nothing to bridge with yet.
+        assert_eq!(c.on_state(&state(1, 0.0, 0), 0), Err(StateIssue::NoPlan));
+        c.planner.fail = false;
+        let first = *c.on_state(&state(2, 1.0, 0), 0).unwrap();
+        assert_eq!(first.plan(), &[0.0, 1.0, 2.0, 3.0, 4.0]);
+        c.planner.fail = true;
+        let shifted = *c.on_state(&state(3, 1.25, 0), 0).unwrap();
+        assert_eq!(shifted.status(), Some(SolverStatus::FailedShifted));
+        assert_eq!(shifted.plan(), &[2.0, 3.0, 4.0]);
+        assert!((shifted.plan_start - 1.2).abs() < 1e-12);
+        assert_eq!(shifted.seq, first.seq + 1);
+        // Shifted until it runs out.
+        assert!(c.on_state(&state(4, 1.31, 0), 0).is_ok());
+        assert_eq!(c.on_state(&state(5, 1.45, 0), 0), Err(StateIssue::NoPlan));
+        let k = c.counters();
+        assert_eq!(
+            (k.plans_failed, k.plans_unbridged, k.commands_sent),
+            (4, 2, 3)
+        );
+    }
+
+    #[test]
+    fn late_plans_are_bridged_too() {
+        let mut c = ControllerCycle::new(
+            Scripted {
+                fail: false,
+                sleep_ms: 0,
+            },
+            settings(),
+        );
+        c.on_state(&state(1, 0.0, 0), 0).unwrap();
+        c.planner.sleep_ms = 5;
+        let cmd = *c.on_state(&state(2, 0.1, 0), 0).unwrap();
+        assert_eq!(cmd.status(), Some(SolverStatus::LateShifted));
+        assert_eq!(cmd.plan(), &[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(c.counters().plans_late, 1);
+        assert!(cmd.solve_time_us >= 5000.0);
+    }
+}

@@ -1,0 +1,62 @@
+//! The process side: iceoryx2 ports, cycle timing, pacing, the plant's and the controller's
+//! loops, and the [`Planner`] trait the controller cycle is generic over.
+//!
+//! - [`clock`]: `CLOCK_MONOTONIC`, absolute-deadline sleeps, a pacer that skips missed periods
+//! - [`ports`]: latest-value publishers / subscribers and event wake-ups over iceoryx2
+//! - [`planner`]: the [`Planner`] trait and the computed-torque [`FeedforwardPlanner`]
+//! - [`cycle`]: one controller cycle (checks, plan, fallback to the shifted previous plan)
+//! - [`serve`]: the controller's loop
+//! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
+//! - [`plan`], [`reference`], [`stats`], [`record`], [`rt`], [`signal`]: the pieces
+
+pub mod clock;
+pub mod cycle;
+pub mod plan;
+pub mod planner;
+pub mod plant;
+pub mod ports;
+pub mod record;
+pub mod reference;
+pub mod rt;
+pub mod serve;
+pub mod signal;
+pub mod stats;
+pub mod tracking;
+
+pub use cycle::{ControllerCycle, CycleSettings};
+pub use planner::{FeedforwardPlanner, PlanOutcome, PlanStatus, Planner};
+
+/// A bad command-line flag or configuration value: the binaries exit with code 2.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl std::fmt::Display for BadInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadInput {}
+
+/// The exit code for an error: 2 for [`BadInput`], a config error, or an incompatible service
+/// (another version holds it); 1 for anything else.
+pub fn exit_code(e: &anyhow::Error) -> i32 {
+    for cause in e.chain() {
+        if cause.is::<BadInput>() || cause.is::<crate::config::ConfigError>() {
+            return 2;
+        }
+        if let Some(p) = cause.downcast_ref::<ports::PortError>() {
+            if p.incompatible {
+                return 2;
+            }
+        }
+    }
+    1
+}
+
+/// A non-zero identifier for one run of a process (from the pid and the clock).
+pub fn new_run_id() -> u32 {
+    let t = clock::monotonic_ns();
+    let mixed = (t ^ (t >> 29) ^ (u64::from(std::process::id()) << 7)) as u32;
+    mixed.max(1)
+}

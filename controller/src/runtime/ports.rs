@@ -1,0 +1,278 @@
+//! iceoryx2 services and ports with latest-value semantics, and event wake-ups.
+//!
+//! Every publish-subscribe service here is opened with `history_size(0)`,
+//! `subscriber_max_buffer_size(1)` and `enable_safe_overflow(true)`: a publisher never blocks,
+//! the newest sample overwrites an unread one, and a subscriber always sees the latest value.
+//! After each sample the publisher notifies an event service; the receiver waits on the
+//! listener's file descriptor with `ppoll`, which a signal interrupts and whose timeout is in
+//! nanoseconds (not rounded to milliseconds like `WaitSet` timeouts).
+
+use super::clock::timespec_from_ns;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use shm_types::{MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
+use std::fmt::Debug;
+
+/// The service type used everywhere: inter-process, single-threaded ports.
+pub type Ipc = ipc::Service;
+
+/// A start-up error from iceoryx2, with what was being done. `incompatible` is set when the
+/// service exists with another payload type or settings (another version of the program holds
+/// it): a problem of the input, exit code 2.
+#[derive(Debug)]
+pub struct PortError {
+    /// What failed, with iceoryx2's reason.
+    pub message: String,
+    /// The service is held with an incompatible type or settings.
+    pub incompatible: bool,
+}
+
+impl std::fmt::Display for PortError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for PortError {}
+
+fn port_error(what: impl std::fmt::Display, e: impl Debug) -> PortError {
+    let reason = format!("{e:?}");
+    let incompatible = reason.contains("Incompatible") || reason.contains("DoesNotSupport");
+    let hint = if incompatible {
+        " (the service exists with another payload type version or settings: is another build \
+         of plant-sim / controller running on this channel?)"
+    } else {
+        ""
+    };
+    PortError {
+        message: format!("{what}: {reason}{hint}"),
+        incompatible,
+    }
+}
+
+/// Creates this process's iceoryx2 node, with iceoryx2's own signal handling disabled (see
+/// [`super::signal`]). Node creation also cleans up resources of dead nodes: do it at start-up,
+/// never inside a cycle.
+pub fn create_node(name: &str) -> Result<Node<Ipc>, PortError> {
+    // iceoryx2 warns on stderr that no config file exists; keep its log to errors unless the
+    // user asks for more with IOX2_LOG_LEVEL.
+    set_log_level_from_env_or(LogLevel::Error);
+    let node_name =
+        NodeName::new(name).map_err(|e| port_error(format!("node name {name:?}"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| port_error("creating the iceoryx2 node", e))
+}
+
+fn service_name(name: &str) -> Result<ServiceName, PortError> {
+    ServiceName::new(name).map_err(|e| port_error(format!("service name {name:?}"), e))
+}
+
+/// Opens (or creates) a latest-value publish-subscribe service for `T`.
+pub fn latest_value_service<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, PortError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .history_size(0)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .max_publishers(MAX_PUBLISHERS)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| port_error(format!("opening service {name}"), e))
+}
+
+/// Opens (or creates) an event service.
+pub fn event_service(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, PortError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(MAX_NOTIFIERS)
+        .max_listeners(MAX_LISTENERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| port_error(format!("opening event service {name}"), e))
+}
+
+/// A publisher plus the notifier of its event service.
+pub struct LatestPublisher<T: ZeroCopySend + Debug + Copy + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Option<Notifier<Ipc>>,
+    service: publish_subscribe::PortFactory<Ipc, T, ()>,
+    /// Failed loans or sends.
+    pub send_errors: u64,
+    /// Failed notifications.
+    pub notify_errors: u64,
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
+    /// Creates the ports; `event` is the event service to notify after each send, if any.
+    pub fn create(node: &Node<Ipc>, name: &str, event: Option<&str>) -> Result<Self, PortError> {
+        let service = latest_value_service::<T>(node, name)?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_error(format!("creating a publisher on {name}"), e))?;
+        let notifier = match event {
+            Some(ev) => Some(
+                event_service(node, ev)?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| port_error(format!("creating a notifier on {ev}"), e))?,
+            ),
+            None => None,
+        };
+        Ok(Self {
+            publisher,
+            notifier,
+            service,
+            send_errors: 0,
+            notify_errors: 0,
+        })
+    }
+
+    /// Sends a copy of `value` into a loaned shared-memory sample and notifies. Never blocks;
+    /// failures are counted and reported as `false`.
+    #[inline]
+    pub fn send(&mut self, value: &T) -> bool {
+        let ok = match self.publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(*value).send().is_ok(),
+            Err(_) => false,
+        };
+        if !ok {
+            self.send_errors += 1;
+        }
+        if let Some(n) = &self.notifier {
+            if n.notify().is_err() {
+                self.notify_errors += 1;
+            }
+        }
+        ok
+    }
+
+    /// Subscribers currently connected (including dead ones not yet cleaned up).
+    pub fn subscriber_count(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// A subscriber that hands out the newest sample, by value.
+pub struct LatestSubscriber<T: ZeroCopySend + Debug + Copy + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    service: publish_subscribe::PortFactory<Ipc, T, ()>,
+    /// Failed receives.
+    pub receive_errors: u64,
+}
+
+impl<T: ZeroCopySend + Debug + Copy + 'static> LatestSubscriber<T> {
+    /// Creates the subscriber (buffer of one sample).
+    pub fn create(node: &Node<Ipc>, name: &str) -> Result<Self, PortError> {
+        let service = latest_value_service::<T>(node, name)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(1)
+            .create()
+            .map_err(|e| port_error(format!("creating a subscriber on {name}"), e))?;
+        Ok(Self {
+            subscriber,
+            service,
+            receive_errors: 0,
+        })
+    }
+
+    /// Drains the subscriber and returns the newest sample, if any arrived. Never blocks.
+    #[inline]
+    pub fn take_latest(&mut self) -> Option<T> {
+        let mut latest = None;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => latest = Some(*sample.payload()),
+                Ok(None) => break,
+                Err(_) => {
+                    self.receive_errors += 1;
+                    break;
+                }
+            }
+        }
+        latest
+    }
+
+    /// Publishers currently connected (including dead ones not yet cleaned up).
+    pub fn publisher_count(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+}
+
+/// How [`EventWaiter::wait_ns`] ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// At least one notification arrived.
+    Notified,
+    /// The timeout passed.
+    Timeout,
+    /// A signal interrupted the wait.
+    Interrupted,
+    /// `ppoll` failed.
+    Error,
+}
+
+/// A listener on an event service, waited on with `ppoll`.
+pub struct EventWaiter {
+    listener: Listener<Ipc>,
+    fd: i32,
+}
+
+impl EventWaiter {
+    /// Creates a listener on the event service `name`.
+    pub fn create(node: &Node<Ipc>, name: &str) -> Result<Self, PortError> {
+        let listener = event_service(node, name)?
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(format!("creating a listener on {name}"), e))?;
+        // SAFETY: the descriptor stays owned by the listener, which lives as long as `self`.
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        Ok(Self { listener, fd })
+    }
+
+    /// Waits up to `timeout_ns` for a notification, then consumes all pending ones.
+    #[inline]
+    pub fn wait_ns(&self, timeout_ns: u64) -> Wake {
+        let mut pfd = libc::pollfd {
+            fd: self.fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = timespec_from_ns(timeout_ns);
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        match rc {
+            0 => Wake::Timeout,
+            n if n > 0 => {
+                self.drain();
+                Wake::Notified
+            }
+            _ => {
+                if std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR) {
+                    Wake::Interrupted
+                } else {
+                    Wake::Error
+                }
+            }
+        }
+    }
+
+    /// Consumes pending notifications without waiting.
+    #[inline]
+    pub fn drain(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+}

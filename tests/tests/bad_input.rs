@@ -1,0 +1,78 @@
+//! Bad flags and bad configuration exit with code 2 and a message naming the problem.
+
+use std::time::Duration;
+use system_tests::*;
+
+const T: Duration = Duration::from_secs(60);
+
+fn expect_2(program: &str, args: &[&str], needle: &str) {
+    let (s, err) = run_to_end(&bin(program), args, T);
+    assert_eq!(s.code(), Some(2), "{program} {args:?}: {s}\n{err}");
+    assert!(
+        err.contains(needle),
+        "{program} {args:?}: stderr does not mention {needle:?}:\n{err}"
+    );
+}
+
+#[test]
+fn plant_sim_rejects_bad_flags() {
+    expect_2("plant-sim", &["--rate-hz", "-5"], "--rate-hz");
+    expect_2("plant-sim", &["--rate-hz", "nan"], "--rate-hz");
+    expect_2("plant-sim", &["--publish-hz", "300"], "--publish-hz");
+    expect_2("plant-sim", &["--publish-hz", "2000"], "--publish-hz");
+    expect_2("plant-sim", &["--duration", "0"], "--duration");
+    expect_2("plant-sim", &["--watchdog-ms", "-1"], "--watchdog-ms");
+    expect_2("plant-sim", &["--rest-angle", "1", "--seed", "2"], "--seed");
+    expect_2("plant-sim", &["--no-such-flag"], "--no-such-flag");
+    expect_2("plant-sim", &["--channel", "a b"], "--channel");
+    expect_2(
+        "plant-sim",
+        &["--config", "/nonexistent/gpc.toml"],
+        "/nonexistent/gpc.toml",
+    );
+}
+
+#[test]
+fn bad_config_names_the_key() {
+    let dir = scratch_dir("badcfg");
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[mpc]\ntorque_min = 5\ntorque_max = 4\n").unwrap();
+    let c = cfg.to_str().unwrap();
+    expect_2("plant-sim", &["--config", c], "mpc.torque_min");
+    expect_2("controller", &["run", "--config", c], "mpc.torque_min");
+    let det = dir.join("det.toml");
+    std::fs::write(&det, "uncertain = []\n").unwrap();
+    expect_2(
+        "plant-sim",
+        &["--config", det.to_str().unwrap(), "--seed", "1"],
+        "rest_angle",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn controller_rejects_bad_flags() {
+    expect_2("controller", &["run", "--mode", "fancy"], "fancy");
+    expect_2("controller", &["run", "--channel", "/x"], "--channel");
+    expect_2("controller", &["run", "--budget-us", "0"], "--budget-us");
+    expect_2("controller", &["demo"], "--out");
+    expect_2(
+        "controller",
+        &["demo", "--out", "x.json", "--duration", "-1"],
+        "--duration",
+    );
+    expect_2("controller", &["frobnicate"], "frobnicate");
+}
+
+#[test]
+fn help_exits_0() {
+    for (p, args) in [
+        ("plant-sim", vec!["--help"]),
+        ("controller", vec!["--help"]),
+        ("controller", vec!["run", "--help"]),
+        ("controller", vec!["demo", "--help"]),
+    ] {
+        let (s, err) = run_to_end(&bin(p), &args, T);
+        assert!(s.success(), "{p} {args:?}: {s}\n{err}");
+    }
+}

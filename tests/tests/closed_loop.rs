@@ -1,0 +1,267 @@
+//! Closed loops of the real processes: plant-sim and `controller run` over iceoryx2, and the
+//! `controller demo` launcher. Each test has its own channel, so they can run side by side.
+//!
+//! Nothing here asserts a wall-clock maximum: every wait is on a condition with a generous
+//! timeout, and timing figures are only checked for being present and finite.
+
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+use std::path::Path;
+use std::time::Duration;
+use system_tests::*;
+
+/// Tracking bound checked from t = 1.5 s on: |angle - r1| < 0.3 rad. The in-process loop of the
+/// same planner stays within 0.15 rad after 1 s for rest angles across the whole support
+/// (`runtime::plant` tests); the margin covers IPC delays and missed periods on a shared machine.
+const TRACKING_BOUND: f64 = 0.3;
+const SETTLE: f64 = 1.5;
+
+const LONG: Duration = Duration::from_secs(120);
+const STOP: Duration = Duration::from_secs(30);
+
+fn path_str(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// Reads the plant recording: (t, angle, speed) rows.
+fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
+    let (header, rows) = controller::runtime::record::read_csv(csv).expect("plant csv");
+    assert_eq!(&header[..3], &["t", "angle", "speed"]);
+    rows.iter().map(|r| (r[0], r[1], r[2])).collect()
+}
+
+/// One closed loop of `duration` plant seconds at rest angle `theta0`; checks counts,
+/// tracking, clean exits.
+fn closed_loop(test: &str, theta0: f64, duration: f64) {
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
+
+    let mut ctrl = Proc::spawn(
+        "controller",
+        &bin("controller"),
+        &["run", "--channel", &channel, "--out", path_str(&cj)],
+        &dir,
+    );
+    assert!(
+        wait_for_controller(&channel, LONG),
+        "controller never subscribed; stderr:\n{}",
+        ctrl.stderr()
+    );
+    let mut plant = Proc::spawn(
+        "plant-sim",
+        &bin("plant-sim"),
+        &[
+            "--channel",
+            &channel,
+            "--duration",
+            &duration.to_string(),
+            "--rest-angle",
+            &theta0.to_string(),
+            "--out",
+            path_str(&pj),
+            "--record",
+            path_str(&pcsv),
+        ],
+        &dir,
+    );
+    let ps = plant.wait(LONG);
+    assert!(ps.success(), "plant-sim: {ps}\n{}", plant.stderr());
+    let cs = ctrl.terminate(STOP);
+    assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
+    plant.assert_no_panic();
+    ctrl.assert_no_panic();
+
+    let p = read_json(&pj);
+    let c = read_json(&cj);
+    // The plant ran its whole duration and published every 10th step (plus t = 0).
+    let steps = (duration * 1000.0).round() as u64;
+    assert_eq!(u(&p, &["steps"]), steps);
+    let published = u(&p, &["states_published"]);
+    assert_eq!(published, steps / 10 + 1);
+    assert!((f(&p, &["rest_angle"]) - theta0).abs() < 1e-12);
+    for key in ["overruns", "watchdog_events", "commands_rejected"] {
+        u(&p, &[key]);
+    }
+    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
+
+    // Message counts are consistent along the chain plant -> controller -> plant.
+    let received = u(&c, &["messages", "states_received"]);
+    let sent = u(&c, &["messages", "commands_sent"]);
+    let applied = u(&p, &["commands_received"]);
+    assert!(
+        received <= published,
+        "received {received} > published {published}"
+    );
+    assert!(sent <= received, "sent {sent} > received {received}");
+    assert!(applied <= sent, "applied {applied} > sent {sent}");
+    assert_eq!(
+        u(&c, &["messages", "states_rejected"]) + sent,
+        received,
+        "every received state is answered or rejected: {c:#}"
+    );
+    // Latest-value semantics may drop a state when a process is preempted for > 10 ms; on a
+    // shared 2-core machine that is rare, so most states must still be answered.
+    assert!(
+        applied * 10 >= published * 8,
+        "only {applied} of {published} states answered: {p:#}\n{c:#}"
+    );
+    for q in ["p50", "p99", "max"] {
+        assert!(f(&p, &["round_trip_us", q]).is_finite());
+        assert!(f(&c, &["cycle_us", q]) > 0.0);
+    }
+
+    // The angle tracks the reference.
+    let samples = plant_samples(&pcsv);
+    assert_eq!(samples.len() as u64, published);
+    let worst = controller::runtime::tracking::max_angle_error(&samples, SETTLE);
+    assert!(
+        worst < TRACKING_BOUND,
+        "theta0 = {theta0}: max |angle - r1| after {SETTLE} s is {worst}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn closed_loop_tracks_at_the_low_end_of_the_support() {
+    closed_loop("low", FRAC_PI_4 + 0.01, 4.0);
+}
+
+#[test]
+fn closed_loop_tracks_at_the_high_end_of_the_support() {
+    closed_loop("high", 3.0 * FRAC_PI_4 - 0.01, 4.0);
+}
+
+/// Both processes serve until SIGTERM, then write their JSON and exit 0.
+#[test]
+fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
+    use controller::runtime::ports::{create_node, LatestSubscriber};
+    let test = "sigterm";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let (cj, pj) = (dir.join("c.json"), dir.join("p.json"));
+    let mut ctrl = Proc::spawn(
+        "controller",
+        &bin("controller"),
+        &["run", "--channel", &channel, "--out", path_str(&cj)],
+        &dir,
+    );
+    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let mut plant = Proc::spawn(
+        "plant-sim",
+        &bin("plant-sim"),
+        &[
+            "--channel",
+            &channel,
+            "--out",
+            path_str(&pj),
+            "--seed",
+            "11",
+        ],
+        &dir,
+    );
+    // Wait until the loop is closed: the plant reports applied commands in its telemetry.
+    let names = shm_types::ServiceNames::new(&channel).unwrap();
+    let node = create_node("systest-sigterm").unwrap();
+    let mut tel =
+        LatestSubscriber::<shm_types::PlantTelemetry>::create(&node, &names.plant_telemetry)
+            .unwrap();
+    let mut last = shm_types::PlantTelemetry::default();
+    let closed = wait_for(LONG, || {
+        if let Some(t) = tel.take_latest() {
+            last = t;
+        }
+        last.commands_received >= 100
+    });
+    assert!(
+        closed,
+        "loop never closed: {last:?}\n{}\n{}",
+        plant.stderr(),
+        ctrl.stderr()
+    );
+    drop((tel, node));
+
+    let ps = plant.terminate(STOP);
+    let cs = ctrl.terminate(STOP);
+    assert!(ps.success() && cs.success(), "plant {ps}, controller {cs}");
+    plant.assert_no_panic();
+    ctrl.assert_no_panic();
+    let p = read_json(&pj);
+    let c = read_json(&cj);
+    assert!(u(&p, &["commands_received"]) >= 100);
+    assert!(u(&p, &["commands_received"]) <= u(&c, &["messages", "commands_sent"]));
+    assert!(u(&c, &["messages", "states_received"]) <= u(&p, &["states_published"]));
+    // --seed draws from U(pi/4, 3pi/4).
+    let theta0 = f(&p, &["rest_angle"]);
+    assert!((FRAC_PI_4..=3.0 * FRAC_PI_4).contains(&theta0), "{theta0}");
+    assert!(f(&p, &["final_angle"]).is_finite());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `controller demo` starts both processes and writes the summary JSON of DESIGN.md and a plot.
+#[test]
+fn demo_writes_the_summary_and_the_plot() {
+    let test = "demo";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let (out, svg) = (dir.join("run.json"), dir.join("run.svg"));
+    let mut demo = Proc::spawn(
+        "demo",
+        &bin("controller"),
+        &[
+            "demo",
+            "--duration",
+            "3",
+            "--channel",
+            &channel,
+            "--rest-angle",
+            &FRAC_PI_2.to_string(),
+            "--out",
+            path_str(&out),
+            "--plot",
+            path_str(&svg),
+        ],
+        &dir,
+    );
+    let s = demo.wait(LONG);
+    assert!(s.success(), "demo: {s}\n{}", demo.stderr());
+    demo.assert_no_panic();
+    let r = read_json(&out);
+    let keys: Vec<&str> = r.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    let mut want = vec![
+        "duration_s",
+        "rest_angle",
+        "mode",
+        "tracking",
+        "cycle_us",
+        "round_trip_us",
+        "messages",
+        "deadline_misses",
+        "watchdog_events",
+    ];
+    let mut got = keys.clone();
+    got.sort_unstable();
+    want.sort_unstable();
+    assert_eq!(got, want, "{r:#}");
+    assert_eq!(r["mode"], "robust");
+    assert_eq!(f(&r, &["duration_s"]), 3.0);
+    for k in ["rms_angle", "rms_speed", "cost", "final_angle"] {
+        assert!(f(&r, &["tracking", k]).is_finite());
+    }
+    for k in ["p50", "p99", "p999", "max"] {
+        assert!(f(&r, &["cycle_us", k]) > 0.0);
+    }
+    for k in ["p50", "p99", "max"] {
+        assert!(f(&r, &["round_trip_us", k]) > 0.0);
+    }
+    let m = |k: &str| u(&r, &["messages", k]);
+    assert_eq!(m("states_published"), 301);
+    assert!(m("states_received") <= m("states_published"));
+    assert!(m("commands_sent") <= m("states_received"));
+    assert!(m("commands_applied") <= m("commands_sent"));
+    assert_eq!(m("lost"), m("states_published") - m("commands_applied"));
+    // Starting at the nominal rest angle, the loop tracks well.
+    assert!(f(&r, &["tracking", "rms_angle"]) < TRACKING_BOUND);
+    let svg_text = std::fs::read_to_string(&svg).expect("svg written");
+    assert!(svg_text.starts_with("<svg") && svg_text.contains("angle"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
