@@ -9,11 +9,15 @@ use std::path::Path;
 use std::time::Duration;
 use system_tests::*;
 
-/// Tracking bound checked from t = 1.5 s on: |angle - r1| < 0.3 rad. The in-process loop of the
-/// same planner stays within 0.15 rad after 1 s for rest angles across the whole support
-/// (`runtime::plant` tests); the margin covers IPC delays and missed periods on a shared machine.
+/// The two-process loop must do what the same controller does in-process, without IPC, at the
+/// same sampling instants (`controller::mpc::closed_loop`, an exact 100 Hz loop with no delay):
+/// the recorded angle stays within this of the in-process one at every published state. A
+/// command that arrives within the plant's 1 ms step makes the two identical (measured: 0 to
+/// 5e-6 rad); the margin covers a late command or a dropped state on a shared machine, while a
+/// wrong plan time, spacing or knot would be off by far more.
+const AGREEMENT: f64 = 0.01;
+/// Tracking of the demo at the nominal rest angle (the in-process loop: rms 0.10 rad).
 const TRACKING_BOUND: f64 = 0.3;
-const SETTLE: f64 = 1.5;
 
 const LONG: Duration = Duration::from_secs(120);
 const STOP: Duration = Duration::from_secs(30);
@@ -27,6 +31,18 @@ fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
     let (header, rows) = controller::runtime::record::read_csv(csv).expect("plant csv");
     assert_eq!(&header[..3], &["t", "angle", "speed"]);
     rows.iter().map(|r| (r[0], r[1], r[2])).collect()
+}
+
+/// The robust MPC of the default config in an exact in-process loop.
+fn in_process_loop(theta0: f64, duration: f64) -> controller::mpc::ClosedLoopResult {
+    use controller::mpc::{closed_loop, ClosedLoopSpec, Mode};
+    let spec = ClosedLoopSpec {
+        duration,
+        plant_hz: 1000.0,
+        control_hz: 100.0,
+        rest_angle: theta0,
+    };
+    closed_loop(&controller::config::Config::paper(), Mode::Robust, spec).expect("in-process loop")
 }
 
 /// One closed loop of `duration` plant seconds at rest angle `theta0`; checks counts,
@@ -110,25 +126,62 @@ fn closed_loop(test: &str, theta0: f64, duration: f64) {
         assert!(f(&c, &["cycle_us", q]) > 0.0);
     }
 
-    // The angle tracks the reference.
+    // The angle follows the in-process loop of the same controller.
     let samples = plant_samples(&pcsv);
     assert_eq!(samples.len() as u64, published);
-    let worst = controller::runtime::tracking::max_angle_error(&samples, SETTLE);
+    let reference = in_process_loop(theta0, duration);
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    let mut compared = 0;
+    for &(t, angle, _) in &samples {
+        let k = (t * 100.0).round() as usize;
+        let Some(r) = reference.samples.get(k) else {
+            continue;
+        };
+        compared += 1;
+        assert!(
+            (r[0] - t).abs() < 1e-9,
+            "sample times differ: {} vs {t}",
+            r[0]
+        );
+        let d = (angle - r[1]).abs();
+        if d > worst.0 {
+            worst = (d, t);
+        }
+    }
     assert!(
-        worst < TRACKING_BOUND,
-        "theta0 = {theta0}: max |angle - r1| after {SETTLE} s is {worst}"
+        compared + 1 >= samples.len(),
+        "{compared} of {}",
+        samples.len()
+    );
+    eprintln!(
+        "theta0 = {theta0}: IPC vs in-process over {compared} states, max |d angle| = {:.2e} rad at t = {:.2} s",
+        worst.0, worst.1
+    );
+    assert!(
+        worst.0 < AGREEMENT,
+        "theta0 = {theta0}: the IPC loop is {:.4} rad from the in-process loop at t = {:.2} s",
+        worst.0,
+        worst.1
+    );
+    // And the drivetrain has caught up with the ramp by the end (from rest at theta0, the ramp
+    // starts at pi/2).
+    let &(t_end, a_end, _) = samples.last().unwrap();
+    let lag = (a_end - controller::runtime::reference::ramp(t_end).angle).abs();
+    assert!(
+        lag < 0.5,
+        "theta0 = {theta0}: |angle - r1| = {lag} at {t_end} s"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn closed_loop_tracks_at_the_low_end_of_the_support() {
-    closed_loop("low", FRAC_PI_4 + 0.01, 4.0);
+    closed_loop("low", FRAC_PI_4 + 0.01, 6.0);
 }
 
 #[test]
 fn closed_loop_tracks_at_the_high_end_of_the_support() {
-    closed_loop("high", 3.0 * FRAC_PI_4 - 0.01, 4.0);
+    closed_loop("high", 3.0 * FRAC_PI_4 - 0.01, 6.0);
 }
 
 /// Both processes serve until SIGTERM, then write their JSON and exit 0.

@@ -1,6 +1,7 @@
 //! The real-time paths allocate nothing after start-up, checked with a counting global allocator
 //! armed on the test's own thread only: the controller cycle (with the feed-forward planner),
-//! the plant step and command check, and the iceoryx2 receive / wait paths allocate nothing.
+//! the plant step and command check, the gPC MPC cycle, and the iceoryx2 receive / wait paths
+//! allocate nothing.
 //!
 //! One exception, upstream: iceoryx2 0.10's `Publisher::loan_uninit` allocates one small `Rc`
 //! (48 bytes, `ChunkMutSharedState::new`) per loaned sample, so each published sample costs one
@@ -17,30 +18,39 @@ use controller::runtime::{ControllerCycle, CycleSettings, FeedforwardPlanner};
 use shm_types::{Command, PlantState, ServiceNames};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
+    // Per thread, so that tests running side by side do not count each other.
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// Set `TRACE_ALLOC=1` to print a backtrace of every counted allocation.
+static TRACE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn count_one() {
+    if ARMED.with(|a| a.get()) {
+        ALLOCS.with(|n| n.set(n.get() + 1));
+        if TRACE.load(std::sync::atomic::Ordering::Relaxed) {
+            ARMED.with(|a| a.set(false));
+            eprintln!("{}", std::backtrace::Backtrace::force_capture());
+            ARMED.with(|a| a.set(true));
+        }
+    }
 }
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ARMED.with(|a| a.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_one();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -50,11 +60,13 @@ static A: Counting = Counting;
 
 /// Allocations made by `f` on this thread.
 fn allocations(f: impl FnOnce()) -> u64 {
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let trace = std::env::var_os("TRACE_ALLOC").is_some();
+    TRACE.store(trace, std::sync::atomic::Ordering::Relaxed);
+    let before = ALLOCS.with(|n| n.get());
     ARMED.with(|a| a.set(true));
     f();
     ARMED.with(|a| a.set(false));
-    ALLOCS.load(Ordering::Relaxed) - before
+    ALLOCS.with(|n| n.get()) - before
 }
 
 #[test]
@@ -152,4 +164,85 @@ fn the_real_time_paths_do_not_allocate() {
         n, 0,
         "{n} allocations in the controller cycle and the plant step"
     );
+}
+
+/// The receding-horizon gPC MPC cycle (the real-time default, robust and nominal, with either QP
+/// solver), driven through the controller cycle along a closed loop, allocates nothing of its own
+/// once started, a plant restart (clock reset, warm start rebuilt) included. Run with
+/// `TRACE_ALLOC=1` to see a backtrace of each counted allocation.
+#[test]
+fn the_mpc_cycle_does_not_allocate() {
+    use controller::mpc::Mode;
+    use controller::runtime::MpcPlanner;
+    for qp in ["clarabel", "box"] {
+        for mode in [Mode::Robust, Mode::Nominal] {
+            let mut cfg = Config::paper();
+            cfg.mpc.qp = qp.into();
+            let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
+            let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
+            let mut plant = PlantCore::new(
+                Drivetrain::new(cfg.plant),
+                cfg.plant.to_vec(),
+                [cfg.plant.rest_angle, 0.0],
+                PlantSettings {
+                    step: 1e-3,
+                    command_timeout_ns: u64::MAX / 4,
+                    torque_limit: 10.0,
+                },
+            );
+            let mut seq = 0u64;
+            let mut round = |plant: &mut PlantCore<Drivetrain>, run_id: u32| {
+                for _ in 0..10 {
+                    plant.step(monotonic_ns());
+                }
+                seq += 1;
+                let x = plant.state();
+                let s = PlantState {
+                    seq,
+                    plant_time: plant.time(),
+                    timestamp_ns: monotonic_ns(),
+                    angle: x[0],
+                    speed: x[1],
+                    run_id,
+                    ..Default::default()
+                };
+                let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
+                plant.accept(&c, monotonic_ns()).expect("accepted");
+            };
+            for _ in 0..5 {
+                round(&mut plant, 1);
+            }
+            let mut restarted = PlantCore::new(
+                Drivetrain::new(cfg.plant),
+                cfg.plant.to_vec(),
+                [cfg.plant.rest_angle, 0.0],
+                PlantSettings {
+                    step: 1e-3,
+                    command_timeout_ns: u64::MAX / 4,
+                    torque_limit: 10.0,
+                },
+            );
+            let n = allocations(|| {
+                for _ in 0..100 {
+                    round(&mut plant, 1);
+                }
+                // A new plant run: its clock starts again at 0.
+                for _ in 0..20 {
+                    round(&mut restarted, 2);
+                }
+            });
+            // Clarabel 0.11 re-creates the map of one nested internal timer in every solve
+            // (`Timers::reset_timer("solve")` clears its children): one small allocation per QP,
+            // upstream, and pinned here at that. The box active-set QP allocates nothing.
+            let qp_solves = 120 * cfg.mpc.iterations as u64;
+            let allowed = if qp == "clarabel" { qp_solves } else { 0 };
+            assert!(
+                n <= allowed,
+                "{qp} {mode:?}: {n} allocations in 120 MPC cycles ({qp_solves} QP solves)"
+            );
+            let counters = cycle.counters();
+            assert_eq!(counters.plans_failed, 0, "{qp} {mode:?}: {counters:?}");
+            assert_eq!(counters.plant_restarts, 1);
+        }
+    }
 }

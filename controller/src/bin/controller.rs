@@ -17,7 +17,7 @@ use controller::runtime::serve::{serve, ControllerReport, ServeSettings, WakeMod
 use controller::runtime::signal::{install_shutdown_handler, request_shutdown, shutdown_requested};
 use controller::runtime::tracking::{tracking, Tracking};
 use controller::runtime::{
-    exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, FeedforwardPlanner, Planner,
+    exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
 use iceoryx2::prelude::PortFactory as _;
 use serde::Serialize;
@@ -64,6 +64,13 @@ impl Mode {
         match self {
             Mode::Robust => "robust",
             Mode::Nominal => "nominal",
+        }
+    }
+
+    fn planning(self) -> controller::mpc::Mode {
+        match self {
+            Mode::Robust => controller::mpc::Mode::Robust,
+            Mode::Nominal => controller::mpc::Mode::Nominal,
         }
     }
 }
@@ -162,24 +169,17 @@ impl ControllerOpts {
     }
 }
 
-// ------------------------------------------------------------------------------------------
-// PLANNER SELECTION — the one place that decides which planner serves each mode.
-// The cycle is generic over the planner (no dynamic dispatch in the hot path); to plug in the
-// gPC MPC, construct it here for `Mode::Robust` (uncertain rest angle) and `Mode::Nominal`
-// (deterministic, theta0 = pi/2) and pass it to `serve_with`.
-// ------------------------------------------------------------------------------------------
+/// The planner of each mode: the receding-horizon gPC MPC of `[mpc]`, against the configured
+/// uncertainty (robust) or the nominal parameters (nominal). The cycle is generic over the
+/// planner, so the hot path has no dynamic dispatch.
 fn serve_mode(
     cfg: &Config,
     mode: Mode,
     cycle: CycleSettings,
     settings: &ServeSettings,
 ) -> Result<Served> {
-    match mode {
-        // TODO(mpc): the robust gPC MPC. Until then: computed-torque feed-forward + PD.
-        Mode::Robust => serve_with(FeedforwardPlanner::from_config(cfg), cycle, settings),
-        // TODO(mpc): the nominal MPC. Until then: computed-torque feed-forward + PD.
-        Mode::Nominal => serve_with(FeedforwardPlanner::from_config(cfg), cycle, settings),
-    }
+    let planner = MpcPlanner::from_config(cfg, mode.planning())?;
+    serve_with(planner, cycle, settings)
 }
 
 type Served = (ControllerReport, controller::runtime::record::Recorder<6>);

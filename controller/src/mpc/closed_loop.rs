@@ -38,6 +38,9 @@ pub struct ClosedLoopResult {
     pub failed_cycles: usize,
     /// Controller cycles.
     pub cycles: usize,
+    /// `[t, angle, speed]` at every controller cycle (the state the controller measured).
+    #[serde(skip)]
+    pub samples: Vec<[f64; 3]>,
 }
 
 /// Runs the loop from rest at the true rest angle.
@@ -59,10 +62,12 @@ pub fn closed_loop(
     let mut plan_start = 0.0;
     let (mut cost, mut energy, mut e_angle, mut e_speed) = (0.0, 0.0, 0.0, 0.0);
     let (mut failed, mut cycles) = (0, 0);
+    let mut samples = Vec::with_capacity(steps / per_cycle + 1);
     for k in 0..steps {
         let t = k as f64 * h;
         if k % per_cycle == 0 {
             let outcome = mpc.cycle(t, x);
+            samples.push([t, x[0], x[1]]);
             cycles += 1;
             if !outcome.solved {
                 failed += 1;
@@ -93,6 +98,7 @@ pub fn closed_loop(
         final_angle: x[0],
         failed_cycles: failed,
         cycles,
+        samples,
     })
 }
 

@@ -5,8 +5,8 @@
 use crate::config::{Config, ConfigError, MpcSpec};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    computed_torque, BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton,
-    QpSolver, Ramp, SqpOptions, SqpStatus,
+    BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, QpSolver, Ramp,
+    SqpOptions, SqpStatus,
 };
 use crate::pce::Method;
 use crate::propagate::{Collocation, Initial};
@@ -67,6 +67,8 @@ pub struct Mpc<Q> {
     scratch: Vec<f64>,
     plan_start: Option<f64>,
     iterations: usize,
+    torque_bounds: (f64, f64),
+    nominal: Vec<f64>,
 }
 
 /// The controller with either QP solver, chosen by `[mpc] qp`.
@@ -109,6 +111,14 @@ impl AnyMpc {
         match self {
             Self::Clarabel(m) => m.spacing(),
             Self::Box(m) => m.spacing(),
+        }
+    }
+
+    /// Forgets the warm start; see [`Mpc::reset`].
+    pub fn reset(&mut self, t: f64) {
+        match self {
+            Self::Clarabel(m) => m.reset(t),
+            Self::Box(m) => m.reset(t),
         }
     }
 }
@@ -157,10 +167,10 @@ impl<Q: QpSolver> Mpc<Q> {
     /// A controller whose first plan is the computed torque of the nominal model.
     pub fn new(shooting: MpcShooting, qp: Q, spec: &MpcSpec) -> Self {
         let grid = shooting.grid();
-        let plan = computed_torque(&grid, &shooting.model().nominal_parameters(), 0.0)
-            .into_iter()
-            .map(|u| u.clamp(spec.torque_min, spec.torque_max))
-            .collect();
+        let torque_bounds = (spec.torque_min, spec.torque_max);
+        let nominal = shooting.model().nominal_parameters();
+        let mut plan = vec![0.0; grid.knots()];
+        fill_computed_torque(&mut plan, &grid, &nominal, torque_bounds, 0.0);
         let options = SqpOptions {
             max_iterations: spec.iterations,
             ..SqpOptions::default()
@@ -171,7 +181,17 @@ impl<Q: QpSolver> Mpc<Q> {
             plan,
             plan_start: None,
             iterations: spec.iterations,
+            torque_bounds,
+            nominal,
         }
+    }
+
+    /// Forgets the warm start: the next plan starts again from the computed torque at `t`.
+    /// [`Mpc::cycle`] calls it itself when the plant time goes backwards (a plant restart).
+    pub fn reset(&mut self, t: f64) {
+        let grid = self.sqp.shooting.grid();
+        fill_computed_torque(&mut self.plan, &grid, &self.nominal, self.torque_bounds, t);
+        self.plan_start = None;
     }
 
     /// The current plan's knots, starting at the time of the last cycle.
@@ -202,6 +222,9 @@ impl<Q: QpSolver> Mpc<Q> {
     /// real-time Gauss-Newton iterations. A failed iteration keeps the shifted plan. Allocates
     /// nothing (Clarabel's own solve aside, see the README).
     pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
+        if self.plan_start.is_some_and(|start| t < start) {
+            self.reset(t);
+        }
         self.shift_plan(t);
         self.plan_start = Some(t);
         let shooting = &mut self.sqp.shooting;
@@ -235,5 +258,26 @@ impl<Q: QpSolver> Mpc<Q> {
             outcome.solved = false;
         }
         outcome
+    }
+}
+
+/// The nominal computed torque on the shooting grid from plant time `t`, clipped to the bounds,
+/// written in place (no allocation: a plant restart resets the warm start inside the cycle).
+fn fill_computed_torque(
+    plan: &mut [f64],
+    grid: &ControlGrid,
+    nominal: &[f64],
+    bounds: (f64, f64),
+    t: f64,
+) {
+    for (k, u) in plan.iter_mut().enumerate() {
+        let tk = t + grid.knot_time(k);
+        let ff = Drivetrain::inverse_dynamics(
+            Ramp::angle(tk),
+            Ramp::speed(tk),
+            Ramp::acceleration(tk),
+            nominal,
+        );
+        *u = ff.clamp(bounds.0, bounds.1);
     }
 }

@@ -4,6 +4,7 @@
 //! - [`clock`]: `CLOCK_MONOTONIC`, absolute-deadline sleeps, a pacer that skips missed periods
 //! - [`ports`]: latest-value publishers / subscribers and event wake-ups over iceoryx2
 //! - [`planner`]: the [`Planner`] trait and the computed-torque [`FeedforwardPlanner`]
+//! - [`mpc_planner`]: the receding-horizon gPC controller as a [`Planner`]
 //! - [`cycle`]: one controller cycle (checks, plan, fallback to the shifted previous plan)
 //! - [`serve`]: the controller's loop
 //! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
@@ -11,6 +12,7 @@
 
 pub mod clock;
 pub mod cycle;
+pub mod mpc_planner;
 pub mod plan;
 pub mod planner;
 pub mod plant;
@@ -24,6 +26,7 @@ pub mod stats;
 pub mod tracking;
 
 pub use cycle::{ControllerCycle, CycleSettings};
+pub use mpc_planner::MpcPlanner;
 pub use planner::{FeedforwardPlanner, PlanOutcome, PlanStatus, Planner};
 
 /// A bad command-line flag or configuration value: the binaries exit with code 2.

@@ -1,0 +1,125 @@
+//! The receding-horizon gPC controller ([`AnyMpc`]) as a [`Planner`] of the controller cycle.
+
+use super::planner::{PlanOutcome, PlanStatus, Planner};
+use crate::config::{Config, ConfigError};
+use crate::mpc::{AnyMpc, Mode};
+
+/// [`AnyMpc`] behind the [`Planner`] interface: one cycle per state, the whole plan copied into
+/// the command. A failed cycle reports [`PlanStatus::Failed`], so that the controller cycle
+/// publishes (and counts) the shifted previous plan.
+pub struct MpcPlanner {
+    mpc: AnyMpc,
+    mode: Mode,
+    last_time: f64,
+}
+
+impl MpcPlanner {
+    /// Builds the `[mpc]` controller for `mode` (robust: the configured uncertainty; nominal:
+    /// the nominal parameters only). All buffers are sized here.
+    pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
+        Ok(Self {
+            mpc: AnyMpc::from_config(cfg, mode)?,
+            mode,
+            last_time: f64::NEG_INFINITY,
+        })
+    }
+
+    /// The controller inside.
+    pub fn mpc(&self) -> &AnyMpc {
+        &self.mpc
+    }
+}
+
+impl Planner for MpcPlanner {
+    fn plan(&mut self, t: f64, state: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+        if !t.is_finite() || !state.iter().all(|v| v.is_finite()) {
+            return PlanOutcome::failed(t);
+        }
+        if t < self.last_time {
+            // A new plant run restarted its clock: the old warm start is in the old time.
+            self.mpc.reset(t);
+        }
+        self.last_time = t;
+        let outcome = self.mpc.cycle(t, state);
+        let plan = self.mpc.plan();
+        if !outcome.solved || plan.len() > knots.len() {
+            return PlanOutcome::failed(t);
+        }
+        knots[..plan.len()].copy_from_slice(plan);
+        PlanOutcome {
+            n_knots: plan.len(),
+            knot_spacing: self.mpc.spacing(),
+            plan_start: t,
+            status: PlanStatus::Ok,
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self.mode {
+            Mode::Robust => "robust-mpc",
+            Mode::Nominal => "nominal-mpc",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::reference::ramp;
+
+    fn planner(mode: Mode) -> MpcPlanner {
+        MpcPlanner::from_config(&Config::paper(), mode).unwrap()
+    }
+
+    #[test]
+    fn a_plan_spans_the_horizon_within_the_bounds() {
+        for mode in [Mode::Robust, Mode::Nominal] {
+            let mut p = planner(mode);
+            let mut knots = [f64::NAN; 64];
+            let out = p.plan(0.0, [std::f64::consts::FRAC_PI_2, 0.0], &mut knots);
+            assert_eq!(out.status, PlanStatus::Ok, "{mode:?}");
+            assert_eq!(out.n_knots, 21);
+            assert!((out.knot_spacing - 0.1).abs() < 1e-15);
+            assert!(knots[..21].iter().all(|u| (-3.0..=3.0).contains(u)));
+            // Behind the ramp's start (angle pi/2 at rest, the ramp climbs): push forwards.
+            assert!(knots[5] > 0.0, "{mode:?}: {:?}", &knots[..21]);
+        }
+    }
+
+    #[test]
+    fn bad_states_fail_without_touching_the_warm_start() {
+        let mut p = planner(Mode::Robust);
+        let mut knots = [0.0; 64];
+        let r = ramp(1.0);
+        p.plan(1.0, [r.angle, r.speed], &mut knots);
+        let before = p.mpc().plan().to_vec();
+        let out = p.plan(1.01, [f64::NAN, 0.0], &mut knots);
+        assert_eq!(out.status, PlanStatus::Failed);
+        assert_eq!(p.mpc().plan(), &before[..]);
+        // Too small a buffer for the whole plan: failed, not truncated.
+        assert_eq!(
+            p.plan(1.02, [r.angle, r.speed], &mut knots[..10]).status,
+            PlanStatus::Failed
+        );
+    }
+
+    #[test]
+    fn a_clock_that_goes_backwards_restarts_from_computed_torque() {
+        let cfg = Config::paper();
+        let mut fresh = planner(Mode::Robust);
+        let mut used = planner(Mode::Robust);
+        let mut a = [0.0; 64];
+        let mut b = [0.0; 64];
+        for i in 0..50 {
+            let t = 3.0 + 0.01 * f64::from(i);
+            let r = ramp(t);
+            used.plan(t, [r.angle + 0.3, r.speed], &mut b);
+        }
+        let x0 = [cfg.plant.rest_angle, 0.0];
+        fresh.plan(0.0, x0, &mut a);
+        used.plan(0.0, x0, &mut b);
+        for k in 0..21 {
+            assert!((a[k] - b[k]).abs() < 1e-9, "knot {k}: {} vs {}", a[k], b[k]);
+        }
+    }
+}
