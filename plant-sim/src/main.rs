@@ -465,13 +465,7 @@ fn run(args: Args) -> Result<()> {
 
 fn main() {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .init();
+    controller::runtime::init_logging();
     if let Err(e) = run(args) {
         eprintln!("plant-sim: error: {e:#}");
         std::process::exit(exit_code(&e));

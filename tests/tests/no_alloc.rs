@@ -69,6 +69,21 @@ fn allocations(f: impl FnOnce()) -> u64 {
     ALLOCS.with(|n| n.get()) - before
 }
 
+/// The plant's current state as the message it would publish.
+fn measured(plant: &PlantCore<Drivetrain>, seq: u64, run_id: u32) -> PlantState {
+    let x = plant.state();
+    PlantState {
+        seq,
+        plant_time: plant.time(),
+        timestamp_ns: monotonic_ns(),
+        angle: x[0],
+        speed: x[1],
+        torque: plant.torque(),
+        run_id,
+        ..Default::default()
+    }
+}
+
 #[test]
 fn the_real_time_paths_do_not_allocate() {
     let cfg = Config::paper();
@@ -104,17 +119,7 @@ fn the_real_time_paths_do_not_allocate() {
             plant.step(monotonic_ns());
         }
         seq += 1;
-        let x = plant.state();
-        let s = PlantState {
-            seq,
-            plant_time: plant.time(),
-            timestamp_ns: monotonic_ns(),
-            angle: x[0],
-            speed: x[1],
-            torque: plant.torque(),
-            run_id: 1,
-            ..Default::default()
-        };
+        let s = measured(&plant, seq, 1);
         assert!(state_pub.send(&s));
         state_wait.wait_ns(1_000_000);
         let got = state_sub.take_latest().expect("state");
@@ -180,48 +185,33 @@ fn the_mpc_cycle_does_not_allocate() {
             cfg.mpc.qp = qp.into();
             let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
             let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
-            let mut plant = PlantCore::new(
-                Drivetrain::new(cfg.plant),
-                cfg.plant.to_vec(),
-                [cfg.plant.rest_angle, 0.0],
-                PlantSettings {
-                    step: 1e-3,
-                    command_timeout_ns: u64::MAX / 4,
-                    torque_limit: 10.0,
-                },
-            );
+            let new_plant = || {
+                PlantCore::new(
+                    Drivetrain::new(cfg.plant),
+                    cfg.plant.to_vec(),
+                    [cfg.plant.rest_angle, 0.0],
+                    PlantSettings {
+                        step: 1e-3,
+                        command_timeout_ns: u64::MAX / 4,
+                        torque_limit: 10.0,
+                    },
+                )
+            };
+            let mut plant = new_plant();
             let mut seq = 0u64;
             let mut round = |plant: &mut PlantCore<Drivetrain>, run_id: u32| {
                 for _ in 0..10 {
                     plant.step(monotonic_ns());
                 }
                 seq += 1;
-                let x = plant.state();
-                let s = PlantState {
-                    seq,
-                    plant_time: plant.time(),
-                    timestamp_ns: monotonic_ns(),
-                    angle: x[0],
-                    speed: x[1],
-                    run_id,
-                    ..Default::default()
-                };
+                let s = measured(plant, seq, run_id);
                 let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
                 plant.accept(&c, monotonic_ns()).expect("accepted");
             };
             for _ in 0..5 {
                 round(&mut plant, 1);
             }
-            let mut restarted = PlantCore::new(
-                Drivetrain::new(cfg.plant),
-                cfg.plant.to_vec(),
-                [cfg.plant.rest_angle, 0.0],
-                PlantSettings {
-                    step: 1e-3,
-                    command_timeout_ns: u64::MAX / 4,
-                    torque_limit: 10.0,
-                },
-            );
+            let mut restarted = new_plant();
             let n = allocations(|| {
                 for _ in 0..100 {
                     round(&mut plant, 1);

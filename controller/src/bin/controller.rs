@@ -769,13 +769,7 @@ fn plot_run(
 
 fn main() {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .init();
+    controller::runtime::init_logging();
     let result = match cli.command {
         Cmd::Run(a) => run(a),
         Cmd::Demo(a) => demo(a),

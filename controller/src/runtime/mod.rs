@@ -63,3 +63,14 @@ pub fn new_run_id() -> u32 {
     let mixed = (t ^ (t >> 29) ^ (u64::from(std::process::id()) << 7)) as u32;
     mixed.max(1)
 }
+
+/// Logs of the processes go to stderr, filtered by `RUST_LOG` (default: warnings and errors).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+}

@@ -1,13 +1,8 @@
-//! The start-up reference of eq. (29), in plant time.
-//!
-//! `r1(t) = (pi/8 t^2 + pi/2) (1 - H(t - 2)) + pi/2 t H(t - 2)`, `r2 = dr1/dt`, with the
-//! Heaviside step `H(0) = 1/2` so that a grid point on the switch gets the mean of both sides.
-//! Before `t = 0` the reference rests at its initial value.
+//! The start-up reference of eq. (29) in plant time, as the runtime uses it: angle, speed and
+//! acceleration together, from [`crate::ocp::Ramp`] (the one implementation of eq. 29, with
+//! `H(0) = 1/2`). Before `t = 0` the reference rests at its initial value.
 
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
-
-/// End of the start-up phase, seconds.
-pub const RAMP_SWITCH: f64 = 2.0;
+use crate::ocp::Ramp;
 
 /// Reference angle, speed and acceleration at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -20,33 +15,21 @@ pub struct Reference {
     pub accel: f64,
 }
 
-#[inline]
-fn heaviside(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        0.0
-    } else {
-        0.5
-    }
-}
-
-/// Eq. (29) and its first two derivatives at plant time `t`.
+/// Eq. (29) and its first two derivatives at plant time `t` (clamped to `t >= 0`).
 #[inline]
 pub fn ramp(t: f64) -> Reference {
     let t = t.max(0.0);
-    let h = heaviside(t - RAMP_SWITCH);
     Reference {
-        angle: (FRAC_PI_8 * t * t + FRAC_PI_2) * (1.0 - h) + FRAC_PI_2 * t * h,
-        speed: FRAC_PI_4 * t * (1.0 - h) + FRAC_PI_2 * h,
-        accel: FRAC_PI_4 * (1.0 - h),
+        angle: Ramp::angle(t),
+        speed: Ramp::speed(t),
+        accel: Ramp::acceleration(t),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::PI;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
     #[test]
     fn values_on_both_sides_and_on_the_switch() {
