@@ -223,7 +223,8 @@ pub struct OcpSpec {
     pub r_weight: f64,
     pub torque_min: f64,
     pub torque_max: f64,
-    /// `ramp` (eq. 29).
+    /// `ramp`: track eq. (29); `free`: section IV.B, the reference is a decision variable
+    /// (`r = x~_1`) and the expected end state must equal eq. (29) at the horizon.
     pub reference: String,
     /// Chaos degree of the OCP (the paper: 7).
     pub degree: usize,
@@ -427,10 +428,16 @@ impl Config {
         }
         check_weights("ocp", o.epsilon, &o.q_weights, o.r_weight)?;
         check_bounds("ocp", o.torque_min, o.torque_max)?;
-        if o.reference != "ramp" {
+        if o.reference != "ramp" && o.reference != "free" {
             return Err(invalid(
                 "ocp.reference",
-                format!("unknown reference \"{}\" (ramp)", o.reference),
+                format!("unknown reference \"{}\" (ramp | free)", o.reference),
+            ));
+        }
+        if o.reference == "free" && self.gpc.coupling != "decoupled" {
+            return Err(invalid(
+                "ocp.reference",
+                "\"free\" (section IV.B) is implemented for gpc.coupling = \"decoupled\" only",
             ));
         }
         let method = Method::parse(&self.gpc.method).map_err(|m| invalid("gpc.method", m))?;

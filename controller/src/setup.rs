@@ -4,8 +4,8 @@
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting, GaussNewton, Ramp,
-    SqpOptions,
+    ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting, EndConstrainedSqp,
+    GaussNewton, Ramp, SqpOptions,
 };
 use crate::pce::{BasisKind, Chaos, Distribution, Method};
 use crate::propagate::{Collocation, Initial, TimeGrid};
@@ -155,5 +155,30 @@ pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
         o.torque_min,
         o.torque_max,
         SqpOptions::default(),
+    ))
+}
+
+/// Section IV.B (`[ocp] reference = "free"`): the decoupled problem with the reference as a
+/// decision variable and the expected end state held at eq. (29)'s value at the horizon.
+pub type OfflineFreeOcp = EndConstrainedSqp<DecoupledShooting<Drivetrain, Ramp, 2>, 2>;
+
+/// Builds the section IV.B variant of [`offline_ocp`].
+pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
+    let (colloc, grid, weights) = ocp_parts(cfg)?;
+    let o = &cfg.ocp;
+    let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
+    let t = grid.horizon;
+    Ok(EndConstrainedSqp::new(
+        shooting,
+        [Ramp::angle(t), Ramp::speed(t)],
+        o.torque_min,
+        o.torque_max,
+        // Without the mean-tracking residuals, the variance residuals dominate and do not vanish
+        // at the optimum: Gauss-Newton converges linearly here (about 0.93 per iteration on
+        // section V.B), hence more iterations than the default.
+        SqpOptions {
+            max_iterations: 400,
+            ..SqpOptions::default()
+        },
     ))
 }

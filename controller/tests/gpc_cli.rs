@@ -118,6 +118,8 @@ fn bad_input_exits_2_and_names_the_key() {
         ("[ocp]\ntorque_min = 5\ntorque_max = 10\n", "ocp.torque_min"),
         ("[ocp]\nintervals = 0\n", "ocp.intervals"),
         ("[plant]\nstiffness = inf\n", "plant.stiffness"),
+        ("[ocp]\nreference = \"wavy\"\n", "ocp.reference"),
+        ("[gpc]\ncoupling = \"coupled\"\n[ocp]\nreference = \"free\"\n", "ocp.reference"),
     ];
     for (i, (text, key)) in cases.iter().enumerate() {
         let cfg = temp(&format!("bad{i}.toml"));
@@ -170,6 +172,39 @@ fn ocp_reports_both_policies_and_the_robust_one_always_rotates() {
         let u = u.as_f64().unwrap();
         assert!((-10.0..=10.0).contains(&u));
     }
+}
+
+/// Section IV.B: the reference as a decision variable, the expected end state held at eq. (29)'s
+/// value at T = 10.
+#[test]
+fn ocp_with_a_free_reference_meets_the_expected_end_state() {
+    let cfg = temp("free.toml");
+    std::fs::write(&cfg, "[ocp]\nreference = \"free\"\n").unwrap();
+    let out = temp("free.json");
+    let o = gpc(&[
+        "ocp",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--samples",
+        "500",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = json(&out);
+    assert_eq!(v["reference"], "free");
+    assert_eq!(v["status"], "Converged", "{v:#}");
+    let end: Vec<f64> = v["end_state"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let pi = std::f64::consts::PI;
+    assert!((end[0] - 5.0 * pi).abs() < 1e-12 && (end[1] - pi / 2.0).abs() < 1e-12);
+    assert!(v["end_state_violation"].as_f64().unwrap() < 1e-8);
+    assert!(v["K"].as_f64().unwrap() < v["K_computed_torque"].as_f64().unwrap());
+    assert_eq!(v["mc"]["optimal"]["rotating"].as_f64().unwrap(), 1.0);
 }
 
 #[test]

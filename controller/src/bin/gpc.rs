@@ -7,7 +7,7 @@ use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
     computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
-    Trajectory,
+    Shooting, Trajectory,
 };
 use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, Band, Panel};
@@ -306,6 +306,16 @@ fn run_ocp(
     if samples == 0 {
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }
+    if cfg.ocp.reference == "free" {
+        return solve_free_ocp(
+            &cfg,
+            setup::offline_free_ocp(&cfg)?,
+            samples,
+            seed,
+            out,
+            plot,
+        );
+    }
     match Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? {
         Coupling::Decoupled => solve_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot),
         Coupling::Coupled => solve_ocp(
@@ -344,24 +354,8 @@ fn solve_ocp<S: Trajectory>(
             report.status, report.iterations
         );
     }
-    let unc = Uncertainty::from_config(cfg)?;
-    let params = sample_parameters(&model, &unc, samples, seed);
-    let o = &cfg.ocp;
-    let weights = CostWeights {
-        epsilon: o.epsilon,
-        q: [o.q_weights[0], o.q_weights[1]],
-        r: o.r_weight,
-    };
-    let check = PolicyCheck {
-        model: &model,
-        params: &params,
-        initial: setup::initial(cfg),
-        reference: &Ramp,
-        weights,
-        grid,
-        tg,
-        threshold: 2.0 * std::f64::consts::PI,
-    };
+    let params = ocp_samples(cfg, &model, samples, seed)?;
+    let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
     let doc = json!({
         "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
@@ -374,6 +368,93 @@ fn solve_ocp<S: Trajectory>(
     println!(
         "K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?})\nMonte Carlo ({samples}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
         report.cost, report.iterations, seconds * 1e3, report.status, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
+    );
+    if let Some(path) = plot {
+        plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
+    }
+    Ok(())
+}
+
+/// `samples` seeded draws of the uncertain parameters.
+fn ocp_samples(
+    cfg: &Config,
+    model: &Drivetrain,
+    samples: usize,
+    seed: u64,
+) -> Result<Vec<Vec<f64>>, Failure> {
+    let unc = Uncertainty::from_config(cfg)?;
+    Ok(sample_parameters(model, &unc, samples, seed))
+}
+
+/// The Monte Carlo check of a policy on the true model: eq. (25) with the ramp reference and the
+/// `[ocp]` weights, and the fraction that rotates.
+fn policy_check<'a>(
+    cfg: &Config,
+    model: &'a Drivetrain,
+    params: &'a [Vec<f64>],
+    grid: controller::ocp::ControlGrid,
+    tg: controller::propagate::TimeGrid,
+) -> PolicyCheck<'a, Drivetrain, Ramp, 2> {
+    let o = &cfg.ocp;
+    let weights = CostWeights {
+        epsilon: o.epsilon,
+        q: [o.q_weights[0], o.q_weights[1]],
+        r: o.r_weight,
+    };
+    PolicyCheck {
+        model,
+        params,
+        initial: setup::initial(cfg),
+        reference: &Ramp,
+        weights,
+        grid,
+        tg,
+        threshold: 2.0 * std::f64::consts::PI,
+    }
+}
+
+/// Section IV.B (`[ocp] reference = "free"`): solves from computed torque under the end-state
+/// equality, checks the policy by Monte Carlo, writes the JSON and plot.
+fn solve_free_ocp(
+    cfg: &Config,
+    mut ocp: setup::OfflineFreeOcp,
+    samples: usize,
+    seed: u64,
+    out: &Path,
+    plot: Option<&Path>,
+) -> Result<(), Failure> {
+    let grid = ocp.shooting.control_grid();
+    let tg = ocp.shooting.integrator_grid();
+    let model = setup::model(cfg);
+    let u_ct = computed_torque(&grid, &model.nominal_parameters(), 0.0);
+    let k_ct = ocp.shooting.evaluate(&u_ct, false);
+    let mut u = u_ct.clone();
+    let start = Instant::now();
+    let report = ocp.solve(&mut u);
+    let seconds = start.elapsed().as_secs_f64();
+    if !report.status.is_optimal() {
+        eprintln!(
+            "warning: the SQP stopped with status {:?} after {} iterations",
+            report.status, report.iterations
+        );
+    }
+    let params = ocp_samples(cfg, &model, samples, seed)?;
+    let check = policy_check(cfg, &model, &params, grid, tg);
+    let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
+    let doc = json!({
+        "reference": "free",
+        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
+        "end_state": ocp.target, "end_state_violation": report.violation,
+        "multipliers": report.multipliers, "kkt": report.kkt,
+        "iterations": report.iterations, "status": format!("{:?}", report.status),
+        "solve_seconds": seconds,
+        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
+    });
+    write_json(out, &doc)?;
+    println!(
+        "section IV.B (free reference, end state {:?}): K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}), end-state violation {:.1e}\nMonte Carlo ({samples}, ramp-tracking K): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
+        ocp.target, report.cost, report.iterations, seconds * 1e3, report.status, report.violation,
+        mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
     );
     if let Some(path) = plot {
         plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;

@@ -1,12 +1,14 @@
 //! The stochastic optimal control problem on the gPC coefficients (section IV): hat-function
 //! controls (eq 20), the stochastic cost (eq 25), shooting with exact sensitivities, and a
 //! Gauss-Newton SQP (eq 26) whose box-constrained QPs are solved by Clarabel or by a
-//! warm-started active-set method.
+//! warm-started active-set method; and section IV.B's variant with the reference as a decision
+//! variable and an equality on the expected end state.
 
 mod computed_torque;
 mod control;
 mod cost;
 mod coupled;
+mod end_constrained;
 mod montecarlo;
 mod normal_equations;
 mod qp;
@@ -19,11 +21,12 @@ pub use computed_torque::computed_torque;
 pub use control::{mass_matrix, ControlGrid};
 pub use cost::CostWeights;
 pub use coupled::CoupledShooting;
+pub use end_constrained::{EndConstrainedReport, EndConstrainedSqp};
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
 pub use reference::{Ramp, Reference};
 pub use sensitivity::{rk4_with_sensitivities, StepSensitivity};
-pub use shooting::{DecoupledShooting, Shooting, Trajectory};
+pub use shooting::{DecoupledShooting, EndMean, Shooting, Trajectory};
 pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
 
 #[cfg(test)]

@@ -395,3 +395,46 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Trajectory for DecoupledSh
         self.trajectory(u)
     }
 }
+
+/// The expected end state `x~_1(T)` and its Jacobian, for the end-state equality of section
+/// IV.B (see [`super::EndConstrainedSqp`]).
+pub trait EndMean<const NX: usize>: Shooting {
+    /// Section IV.B: `r = x~_1`, so the mean no longer tracks a reference: drop the weights of
+    /// the mean coefficients, leaving `||X~||^2_(E (x) eps Q + (1 - eps) I)` and the control term.
+    fn free_reference(&mut self);
+
+    /// `x~_1(T)` from the last [`Shooting::evaluate`].
+    fn end_mean(&self) -> [f64; NX];
+
+    /// `d x~_1s(T) / dU` into `row` (one entry per knot) from the last evaluation with
+    /// derivatives.
+    fn end_mean_jacobian(&self, s: usize, row: &mut [f64]);
+}
+
+impl<M: Model<NX>, R: Reference<NX>, const NX: usize> EndMean<NX> for DecoupledShooting<M, R, NX> {
+    fn free_reference(&mut self) {
+        self.coeff_weights[..NX].fill(0.0);
+    }
+
+    /// eq. (15) at `T`: the first row of `A` applied to the node states.
+    fn end_mean(&self) -> [f64; NX] {
+        let mut mean = [0.0; NX];
+        for (j, x) in self.x.iter().enumerate() {
+            for s in 0..NX {
+                mean[s] += self.map[j] * x[s];
+            }
+        }
+        mean
+    }
+
+    fn end_mean_jacobian(&self, s: usize, row: &mut [f64]) {
+        let n = self.stride;
+        row.fill(0.0);
+        for j in 0..self.colloc.nodes() {
+            let sj = &self.sens[(j * NX + s) * n..(j * NX + s) * n + row.len()];
+            for (r, v) in row.iter_mut().zip(sj) {
+                *r += self.map[j] * v;
+            }
+        }
+    }
+}

@@ -312,3 +312,103 @@ fn coupled_section_vb_reaches_the_decoupled_optimum_and_rotates_everywhere() {
         s.report.cost
     );
 }
+
+#[test]
+fn end_mean_jacobian_matches_central_finite_differences() {
+    let mut s = small_problem();
+    let u: Vec<f64> = (0..11).map(|k| 0.8 + 0.3 * (k as f64).sin()).collect();
+    s.evaluate(&u, true);
+    let mut jac = [vec![0.0; 11], vec![0.0; 11]];
+    for (st, row) in jac.iter_mut().enumerate() {
+        s.end_mean_jacobian(st, row);
+    }
+    let h = 1e-6;
+    for k in 0..u.len() {
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[k] += h;
+        um[k] -= h;
+        s.evaluate(&up, false);
+        let mp = s.end_mean();
+        s.evaluate(&um, false);
+        let mm = s.end_mean();
+        for st in 0..2 {
+            let fd = (mp[st] - mm[st]) / (2.0 * h);
+            assert!(
+                (jac[st][k] - fd).abs() <= 1e-6 * fd.abs().max(1e-3),
+                "state {st}, knot {k}: {} vs fd {fd}",
+                jac[st][k]
+            );
+        }
+    }
+    // The end mean is the projection (eq. 15) of the node end states: check it against the
+    // coefficient trajectory.
+    s.evaluate(&u, false);
+    let traj = s.trajectory(&u);
+    let last = traj.t.len() - 1;
+    for st in 0..2 {
+        let (a, b) = (traj.coeff(last, 0, st), s.end_mean()[st]);
+        assert!((a - b).abs() < 1e-10, "state {st}: {a} vs {b}");
+    }
+}
+
+/// Section IV.B on the small problem: the end-state equality holds, and the solution is
+/// stationary along every feasible direction (checked by finite differences of K, independent
+/// of the multipliers the SQP reports).
+#[test]
+fn free_reference_optimum_meets_the_end_state_and_is_stationary() {
+    let target = [Ramp::angle(2.0), Ramp::speed(2.0)];
+    let mut sqp = EndConstrainedSqp::new(
+        small_problem(),
+        target,
+        -10.0,
+        10.0,
+        SqpOptions {
+            max_iterations: 400,
+            ..SqpOptions::default()
+        },
+    );
+    let mut u = vec![1.0; 11];
+    let report = sqp.solve(&mut u);
+    assert_eq!(report.status, SqpStatus::Converged, "{report:?}");
+    assert!(report.violation < 1e-8, "{report:?}");
+    assert!(u.iter().all(|v| v.abs() < 10.0 - 1e-6), "bounds inactive");
+    // The mean weights are gone: the tracking problem adds eps int |x~_1 - r|^2 > 0.
+    let mut tracking = small_problem();
+    let k_tracking = tracking.evaluate(&u, false);
+    assert!(k_tracking > report.cost, "{k_tracking} vs {}", report.cost);
+
+    // Feasible directions: the null space of the end-state Jacobian C (2 x 11), by
+    // projecting unit vectors: d = e_k - C^T (C C^T)^-1 C e_k.
+    let s = &mut sqp.shooting;
+    s.evaluate(&u, true);
+    let mut c = [vec![0.0; 11], vec![0.0; 11]];
+    for (st, row) in c.iter_mut().enumerate() {
+        s.end_mean_jacobian(st, row);
+    }
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let g = [dot(&c[0], &c[0]), dot(&c[0], &c[1]), dot(&c[1], &c[1])];
+    let det = g[0] * g[2] - g[1] * g[1];
+    let grad_norm = {
+        let mut free = small_problem();
+        free.free_reference();
+        free.evaluate(&u, true);
+        free.gradient()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(2.0 * v.abs()))
+    };
+    for k in 0..11 {
+        let (a, b) = (c[0][k], c[1][k]);
+        let y = [(g[2] * a - g[1] * b) / det, (g[0] * b - g[1] * a) / det];
+        let d: Vec<f64> = (0..11)
+            .map(|i| f64::from(u8::from(i == k)) - c[0][i] * y[0] - c[1][i] * y[1])
+            .collect();
+        let h = 1e-5;
+        let up: Vec<f64> = u.iter().zip(&d).map(|(u, d)| u + h * d).collect();
+        let um: Vec<f64> = u.iter().zip(&d).map(|(u, d)| u - h * d).collect();
+        let fd = (s.evaluate(&up, false) - s.evaluate(&um, false)) / (2.0 * h);
+        assert!(
+            fd.abs() < 1e-4 * grad_norm.max(1.0),
+            "direction {k}: dK = {fd} (|grad K| = {grad_norm})"
+        );
+    }
+}
