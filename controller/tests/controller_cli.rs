@@ -15,3 +15,62 @@ fn help_and_bad_flags() {
         .unwrap();
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn campaign_rejects_bad_flags_and_writes_its_json() {
+    let exe = env!("CARGO_BIN_EXE_controller");
+    let out = std::env::temp_dir().join(format!("campaign-{}.json", std::process::id()));
+    let o = out.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["--draws", "0"], "--draws"),
+        (vec!["--scenario", "100"], "--scenario"),
+        (vec!["--scenario", "2000:3"], "1000 Hz"),
+        (vec!["--scenario", "100:-1"], "torque bound"),
+        (vec!["--duration", "nan"], "--duration"),
+    ] {
+        let r = Command::new(exe)
+            .arg("campaign")
+            .args(&args)
+            .args(["--out", o])
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    let r = Command::new(exe)
+        .args([
+            "campaign",
+            "--draws",
+            "4",
+            "--tune-draws",
+            "2",
+            "--tune-steps",
+            "3",
+        ])
+        .args(["--duration", "6", "--scenario", "50:3", "--out", o])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let s = &v["scenarios"][0];
+    assert_eq!(s["control_hz"], 50.0);
+    for c in ["robust", "nominal", "nominal_energy_matched"] {
+        assert_eq!(s[c]["draws"].as_array().unwrap().len(), 4, "{c}");
+        assert_eq!(s[c]["summary"]["draws"], 4);
+        assert!(s[c]["summary"]["cost_median"].as_f64().unwrap() > 0.0);
+    }
+    // Every controller saw the same rest angles.
+    let angles = |c: &str| -> Vec<f64> {
+        s[c]["draws"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d["rest_angle"].as_f64().unwrap())
+            .collect()
+    };
+    assert_eq!(angles("robust"), angles("nominal"));
+    assert_eq!(angles("robust"), angles("nominal_energy_matched"));
+    let _ = std::fs::remove_file(&out);
+}

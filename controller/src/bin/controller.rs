@@ -5,6 +5,9 @@
 //! - `controller demo` starts `plant-sim` and `controller run` as two processes, prints a status
 //!   line a second, and writes the summary JSON and an SVG plot.
 
+#[path = "controller/campaign.rs"]
+mod campaign;
+
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller::config::Config;
@@ -47,6 +50,10 @@ enum Cmd {
     /// status line a second, write the summary JSON and an SVG plot.
     #[command(allow_negative_numbers = true)]
     Demo(DemoArgs),
+    /// Closed-loop Monte Carlo campaign in process (no IPC, faster than real time): robust MPC
+    /// against nominal MPC and an energy-matched nominal MPC over rest angles drawn from the
+    /// prior, for several control rates and torque bounds; tables, JSON and histograms.
+    Campaign(campaign::CampaignArgs),
 }
 
 /// Robust (uncertain rest angle) or nominal (theta0 = pi/2) planning.
@@ -773,6 +780,7 @@ fn main() {
     let result = match cli.command {
         Cmd::Run(a) => run(a),
         Cmd::Demo(a) => demo(a),
+        Cmd::Campaign(a) => campaign::campaign(a),
     };
     if let Err(e) = result {
         eprintln!("controller: error: {e:#}");

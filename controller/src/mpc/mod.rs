@@ -12,6 +12,7 @@ use crate::pce::Method;
 use crate::propagate::{Collocation, Initial};
 use crate::setup::{self, Uncertainty};
 
+pub mod campaign;
 mod closed_loop;
 pub use closed_loop::{closed_loop, ClosedLoopResult, ClosedLoopSpec};
 
