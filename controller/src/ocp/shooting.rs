@@ -60,6 +60,17 @@ pub trait Trajectory: Shooting {
 
 /// The decoupled formulation: `q` node trajectories (eq 17) mapped to coefficients by `A`
 /// (eq 15) at every integrator step, then the cost (25).
+///
+/// The sensitivities exploit the hat-function structure: within control interval `a` only the
+/// knots `a` and `a + 1` act, so the sensitivity of node `j` at a time `t` in the interval is
+/// `dx_j(t)/dU = P_j(t) S_j(a) + B_j(t) [e_a; e_{a+1}]`, with `S_j(a)` the dense sensitivity at
+/// the interval's start (columns `0..=a`), `P_j` the state-transition matrix from the start and
+/// `B_j` the two input gains. Only `P_j` and `B_j` (`NX x (NX + 2)`) are propagated at every
+/// integrator step. Every Jacobian row of the interval is `v^T Z` with
+/// `Z = [S_0(a); ...; S_{q-1}(a); e_a^T; e_{a+1}^T]` (`K = q NX + 2` rows), so the interval adds
+/// `Z^T G Z` to `J^T J` and `Z^T g` to `J^T rho`, where the small `K x K` matrix `G` and the
+/// `K`-vector `g` accumulate over the interval's steps. `Z` is expanded (condensed) once per
+/// interval, and `S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}]` advances it.
 pub struct DecoupledShooting<M, R, const NX: usize> {
     model: M,
     reference: R,
@@ -72,15 +83,40 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     /// The time of the reference at the start of the horizon.
     t0: f64,
     x: Vec<[f64; NX]>,
+    /// `S_j(a)`: node `j`'s state sensitivities at the start of the current interval, row
+    /// `j NX + l` of `stride` knots.
     sens: Vec<f64>,
+    /// `P_j`: state-transition matrix of node `j` since the start of the current interval.
+    trans: Vec<[[f64; NX]; NX]>,
+    /// `B_j`: sensitivity of node `j` to knots `a`, `a + 1` since the start of the interval,
+    /// `gain[j][s][m]`.
+    gain: Vec<[[f64; 2]; NX]>,
     coeffs: Vec<f64>,
     /// `A`, row-major p x q.
     map: Vec<f64>,
-    /// Jacobian rows of the residuals of one control interval, `stride` wide.
-    rows: Vec<f64>,
-    /// Square-root-weighted residuals of one control interval.
-    resid: Vec<f64>,
-    n_rows: usize,
+    /// `M_s = A^T W_s A` per state `s`, row-major `q x q` each: the weight of the products of
+    /// node sensitivities in `J^T J`.
+    node_weights: Vec<f64>,
+    /// Trapezoid-weighted residuals `c w_is (x~_is - target)` of one grid point, `p x NX`.
+    wdiff: Vec<f64>,
+    /// Scratch: `sum_i A_ij wdiff_is` for one state, per node.
+    node_resid: Vec<f64>,
+    /// Scratch: `sum_j' c M_s[j][j'] B_j'[s]` for one state, per node.
+    gain_weighted: Vec<[f64; 2]>,
+    /// The blocks of `G` of the current interval while it accumulates: node-node blocks
+    /// `gss[j q + k]` (`j <= k`), node-knot blocks `gse[j]`, the knot-knot block `gee` (upper).
+    gss: Vec<[[f64; NX]; NX]>,
+    gse: Vec<[[f64; 2]; NX]>,
+    gee: [[f64; 2]; 2],
+    /// The blocks of `g` of the current interval while it accumulates.
+    rhs_s: Vec<[f64; NX]>,
+    rhs_e: [f64; 2],
+    /// `G` of the current interval assembled, `K x K` row-major.
+    gram: Vec<f64>,
+    /// `g` of the current interval, `K`.
+    gram_rhs: Vec<f64>,
+    /// Scratch: `G Z`, `K x stride`.
+    gz: Vec<f64>,
     /// Scratch: the previous sensitivity rows of one node.
     old: Vec<f64>,
     /// Row stride of the padded buffers: the knot count rounded up to [`LANES`].
@@ -104,18 +140,42 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let n = grid.knots();
         let stride = round_up(n);
         let (q, p) = (colloc.nodes(), colloc.basis_len());
+        let coeff_weights = weights.coefficient_weights(&colloc.norms);
+        let map: Vec<f64> = (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect();
+        let mut node_weights = vec![0.0; NX * q * q];
+        for s in 0..NX {
+            for j in 0..q {
+                for k in 0..q {
+                    node_weights[(s * q + j) * q + k] = (0..p)
+                        .map(|i| map[i * q + j] * coeff_weights[i * NX + s] * map[i * q + k])
+                        .sum();
+                }
+            }
+        }
+        let big_k = q * NX + 2;
         Self {
-            coeff_weights: weights.coefficient_weights(&colloc.norms),
+            coeff_weights,
             mass: mass_matrix(&grid),
             model,
             reference,
             x: vec![[0.0; NX]; q],
             sens: vec![0.0; q * NX * stride],
+            trans: vec![[[0.0; NX]; NX]; q],
+            gain: vec![[[0.0; 2]; NX]; q],
             coeffs: vec![0.0; p * NX],
-            map: (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect(),
-            rows: vec![0.0; substeps * p * NX * stride],
-            resid: vec![0.0; substeps * p * NX],
-            n_rows: 0,
+            map,
+            node_weights,
+            wdiff: vec![0.0; p * NX],
+            node_resid: vec![0.0; q],
+            gain_weighted: vec![[0.0; 2]; q],
+            gss: vec![[[0.0; NX]; NX]; q * q],
+            gse: vec![[[0.0; 2]; NX]; q],
+            gee: [[0.0; 2]; 2],
+            rhs_s: vec![[0.0; NX]; q],
+            rhs_e: [0.0; 2],
+            gram: vec![0.0; big_k * big_k],
+            gram_rhs: vec![0.0; big_k],
+            gz: vec![0.0; big_k * stride],
             old: vec![0.0; NX * stride],
             stride,
             hess_wide: vec![0.0; stride * stride],
@@ -201,89 +261,252 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 
     /// Adds the running cost at the current grid point (time `t`, trapezoid weight `c`). With
-    /// `derivatives`, stores the square-root-weighted residuals `rho` and their Jacobian rows
-    /// over the first `active` knots for [`Self::flush_rows`].
-    fn accumulate(&mut self, t: f64, c: f64, active: usize, derivatives: bool) -> f64 {
-        let (n, w) = (self.stride, round_up(active));
+    /// `derivatives`, adds the point's share of `J^T J` and `J^T rho` to the interval's `G` and
+    /// `g` (see the type's docs).
+    fn accumulate(&mut self, t: f64, c: f64, derivatives: bool) -> f64 {
         let (p, q) = (self.colloc.basis_len(), self.colloc.nodes());
-        self.colloc.coefficients_into(&self.x, &mut self.coeffs);
+        // As Collocation::coefficients_into, in the same order of summation.
+        self.coeffs.fill(0.0);
+        for (j, v) in self.x.iter().enumerate() {
+            for (i, out) in self.coeffs.chunks_exact_mut(NX).enumerate() {
+                let a = self.map[i * q + j];
+                for s in 0..NX {
+                    out[s] += a * v[s];
+                }
+            }
+        }
         let r = self.reference.value(self.t0 + t);
-        let Self {
-            map,
-            sens,
-            rows,
-            resid,
-            coeffs,
-            coeff_weights,
-            n_rows,
-            ..
-        } = self;
         let mut cost = 0.0;
         for i in 0..p {
             for s in 0..NX {
                 let target = if i == 0 { r[s] } else { 0.0 };
-                let diff = coeffs[i * NX + s] - target;
-                let wt = c * coeff_weights[i * NX + s];
+                let diff = self.coeffs[i * NX + s] - target;
+                let wt = c * self.coeff_weights[i * NX + s];
                 cost += wt * diff * diff;
-                if !derivatives || wt == 0.0 {
-                    continue;
+                self.wdiff[i * NX + s] = wt * diff;
+            }
+        }
+        if !derivatives {
+            return cost;
+        }
+        let Self {
+            map,
+            node_weights,
+            wdiff,
+            node_resid,
+            gain_weighted,
+            gss,
+            gse,
+            gee,
+            rhs_s,
+            rhs_e,
+            trans,
+            gain,
+            ..
+        } = self;
+        for s in 0..NX {
+            // Gradient: sum_j dx_js/dU^T sum_i A_ij c w_is diff_is.
+            node_resid.fill(0.0);
+            for (arow, wd) in map.chunks_exact(q).zip(wdiff.chunks_exact(NX)) {
+                let d = wd[s];
+                for (e, &aij) in node_resid.iter_mut().zip(arow) {
+                    *e += aij * d;
                 }
-                let sw = wt.sqrt();
-                resid[*n_rows] = sw * diff;
-                let row = &mut rows[*n_rows * n..*n_rows * n + w];
-                row.fill(0.0);
-                for j in 0..q {
-                    let sj = &sens[(j * NX + s) * n..(j * NX + s) * n + w];
-                    axpy_lanes(row, sw * map[i * q + j], sj);
+            }
+            let mw = &node_weights[s * q * q..(s + 1) * q * q];
+            for (((e, rs), (pj, bj)), (bw, mrow)) in node_resid
+                .iter()
+                .zip(rhs_s.iter_mut())
+                .zip(trans.iter().zip(gain.iter()))
+                .zip(gain_weighted.iter_mut().zip(mw.chunks_exact(q)))
+            {
+                for l in 0..NX {
+                    rs[l] += pj[s][l] * e;
                 }
-                *n_rows += 1;
+                rhs_e[0] += bj[s][0] * e;
+                rhs_e[1] += bj[s][1] * e;
+                let mut acc = [0.0; 2];
+                for (&m, bk) in mrow.iter().zip(gain.iter()) {
+                    let cm = c * m;
+                    acc[0] += cm * bk[s][0];
+                    acc[1] += cm * bk[s][1];
+                }
+                *bw = acc;
+            }
+            // G: the upper triangle of sum_jk c M_s[j][k] v_js v_ks^T, with
+            // v_js = [.. P_j[s] at block j ..; B_j[s]].
+            for (j, ((pj, bj), (bw, se))) in trans
+                .iter()
+                .zip(gain.iter())
+                .zip(gain_weighted.iter().zip(gse.iter_mut()))
+                .enumerate()
+            {
+                let pj = pj[s];
+                let blocks = &mut gss[j * q + j..(j + 1) * q];
+                for ((blk, pk), &m) in blocks
+                    .iter_mut()
+                    .zip(&trans[j..])
+                    .zip(&mw[j * q + j..(j + 1) * q])
+                {
+                    let cm = c * m;
+                    let pk = pk[s];
+                    for l in 0..NX {
+                        let a = cm * pj[l];
+                        for m in 0..NX {
+                            blk[l][m] += a * pk[m];
+                        }
+                    }
+                }
+                for l in 0..NX {
+                    se[l][0] += pj[l] * bw[0];
+                    se[l][1] += pj[l] * bw[1];
+                }
+                let bj = bj[s];
+                gee[0][0] += bj[0] * bw[0];
+                gee[0][1] += bj[0] * bw[1];
+                gee[1][1] += bj[1] * bw[1];
             }
         }
         cost
     }
 
-    /// Adds the stored rows to the gradient (`J^T rho`) and the upper triangle of the
-    /// Gauss-Newton Hessian (`J^T J`) over the first `active` knots, then empties the store.
-    /// Batching a whole control interval keeps each Hessian row in cache across its rows.
-    fn flush_rows(&mut self, active: usize) {
-        let (n, w) = (self.stride, round_up(active));
+    /// Ends control interval `a`: adds `Z^T G Z` to the upper triangle of the Hessian and
+    /// `Z^T g` to the gradient, advances `S_j` to the next interval and restarts `P_j`, `B_j`,
+    /// `G`, `g`.
+    fn condense(&mut self, a: usize) {
+        let (n, w) = (self.stride, round_up(a + 2));
+        let q = self.colloc.nodes();
+        let qn = q * NX;
+        let big_k = qn + 2;
+        let (e0, e1) = (qn, qn + 1);
         let Self {
-            rows,
-            resid,
+            sens,
+            trans,
+            gain,
+            gss,
+            gse,
+            gee,
+            rhs_s,
+            rhs_e,
+            gram,
+            gram_rhs,
+            gz,
+            old,
             hess_wide,
             grad,
-            n_rows,
             ..
         } = self;
-        let m = *n_rows;
-        for a in 0..active {
-            let mut g = 0.0;
-            for r in 0..m {
-                g += rows[r * n + a] * resid[r];
-            }
-            grad[a] += g;
-            // Upper triangle from the lane block holding the diagonal, one register at a time.
-            for b in (a / LANES * LANES..w).step_by(LANES) {
-                let mut acc = [0.0; LANES];
-                for r in 0..m {
-                    let ra = rows[r * n + a];
-                    let rb = &rows[r * n + b..r * n + b + LANES];
-                    for l in 0..LANES {
-                        acc[l] += ra * rb[l];
+        // Assemble G (symmetric) and g from their blocks.
+        for j in 0..q {
+            for k in j..q {
+                let blk = &gss[j * q + k];
+                for l in 0..NX {
+                    for m in 0..NX {
+                        let (r, c) = (j * NX + l, k * NX + m);
+                        let v = if j == k && m < l {
+                            blk[m][l]
+                        } else {
+                            blk[l][m]
+                        };
+                        gram[r * big_k + c] = v;
+                        gram[c * big_k + r] = v;
                     }
                 }
-                let h = &mut hess_wide[a * n + b..a * n + b + LANES];
+            }
+            for l in 0..NX {
+                let r = j * NX + l;
+                for m in 0..2 {
+                    gram[r * big_k + qn + m] = gse[j][l][m];
+                    gram[(qn + m) * big_k + r] = gse[j][l][m];
+                }
+                gram_rhs[r] = rhs_s[j][l];
+            }
+        }
+        gram[e0 * big_k + e0] = gee[0][0];
+        gram[e0 * big_k + e1] = gee[0][1];
+        gram[e1 * big_k + e0] = gee[0][1];
+        gram[e1 * big_k + e1] = gee[1][1];
+        gram_rhs[e0] = rhs_e[0];
+        gram_rhs[e1] = rhs_e[1];
+        // G Z, row by row: the S rows over their first w knots, the unit rows at a, a + 1.
+        for r in 0..big_k {
+            let out = &mut gz[r * n..r * n + w];
+            out.fill(0.0);
+            let g = &gram[r * big_k..(r + 1) * big_k];
+            for (c, &gc) in g[..qn].iter().enumerate() {
+                axpy_lanes(out, gc, &sens[c * n..c * n + w]);
+            }
+            out[a] += g[e0];
+            out[a + 1] += g[e1];
+        }
+        // Z^T (G Z), upper triangle over the knots 0..=a+1, one register at a time.
+        for k in 0..a + 2 {
+            let mut gk = 0.0;
+            for r in 0..qn {
+                gk += sens[r * n + k] * gram_rhs[r];
+            }
+            if k == a {
+                gk += gram_rhs[e0];
+            }
+            if k == a + 1 {
+                gk += gram_rhs[e1];
+            }
+            grad[k] += gk;
+            for b in (k / LANES * LANES..w).step_by(LANES) {
+                let mut acc = [0.0; LANES];
+                for r in 0..qn {
+                    let z = sens[r * n + k];
+                    let t = &gz[r * n + b..r * n + b + LANES];
+                    for l in 0..LANES {
+                        acc[l] += z * t[l];
+                    }
+                }
+                if k == a || k == a + 1 {
+                    let r = if k == a { e0 } else { e1 };
+                    let t = &gz[r * n + b..r * n + b + LANES];
+                    for l in 0..LANES {
+                        acc[l] += t[l];
+                    }
+                }
+                let h = &mut hess_wide[k * n + b..k * n + b + LANES];
                 for l in 0..LANES {
                     h[l] += acc[l];
                 }
             }
         }
-        *n_rows = 0;
+        // S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}].
+        for j in 0..q {
+            let block = &mut sens[j * NX * n..(j + 1) * NX * n];
+            old[..NX * n].copy_from_slice(block);
+            let (pj, bj) = (&trans[j], &gain[j]);
+            for s in 0..NX {
+                let row = &mut block[s * n..s * n + w];
+                row.fill(0.0);
+                for l in 0..NX {
+                    axpy_lanes(row, pj[s][l], &old[l * n..l * n + w]);
+                }
+                row[a] += bj[s][0];
+                row[a + 1] += bj[s][1];
+            }
+        }
+        self.reset_interval();
     }
 
-    /// Advances every node one RK4 step in interval `a` (substep `sub`), with sensitivities.
+    /// `P_j = I`, `B_j = 0`, `G = 0`, `g = 0`: the start of a control interval.
+    fn reset_interval(&mut self) {
+        for p in self.trans.iter_mut() {
+            *p = std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }));
+        }
+        self.gain.iter_mut().for_each(|b| *b = [[0.0; 2]; NX]);
+        self.gss.fill([[0.0; NX]; NX]);
+        self.gse.fill([[0.0; 2]; NX]);
+        self.gee = [[0.0; 2]; 2];
+        self.rhs_s.fill([0.0; NX]);
+        self.rhs_e = [0.0; 2];
+    }
+
+    /// Advances every node one RK4 step in interval `a` (substep `sub`), with `P_j` and `B_j`.
     fn step(&mut self, u: &[f64], a: usize, sub: usize, h: f64, derivatives: bool) {
-        let n = self.stride;
         let ss = self.substeps as f64;
         let w = [
             sub as f64 / ss,
@@ -304,29 +527,33 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             }
             return;
         }
-        let width = round_up(a + 2);
         let Self {
             model,
             colloc,
             x,
-            sens,
-            old,
+            trans,
+            gain,
             ..
         } = self;
         for j in 0..colloc.nodes() {
             let st = rk4_with_sensitivities(model, &x[j], &colloc.params[j], h, uv, du);
             x[j] = st.x;
-            // S <- Phi S over the active columns, then the direct effect of knots a, a + 1.
-            let block = &mut sens[j * NX * n..(j + 1) * NX * n];
-            old[..NX * n].copy_from_slice(block);
+            let (p, b) = (trans[j], gain[j]);
             for s in 0..NX {
-                let row = &mut block[s * n..s * n + width];
-                row.fill(0.0);
-                for l in 0..NX {
-                    axpy_lanes(row, st.phi[s][l], &old[l * n..l * n + width]);
+                for c in 0..NX {
+                    let mut v = 0.0;
+                    for l in 0..NX {
+                        v += st.phi[s][l] * p[l][c];
+                    }
+                    trans[j][s][c] = v;
                 }
-                row[a] += st.gamma[0][s];
-                row[a + 1] += st.gamma[1][s];
+                for m in 0..2 {
+                    let mut v = st.gamma[m][s];
+                    for l in 0..NX {
+                        v += st.phi[s][l] * b[l][m];
+                    }
+                    gain[j][s][m] = v;
+                }
             }
         }
     }
@@ -345,19 +572,20 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
             self.sens.fill(0.0);
             self.hess_wide.fill(0.0);
             self.grad.fill(0.0);
+            self.reset_interval();
         }
         let tg = self.time_grid();
         // At t = 0 the states do not depend on the controls: cost only.
-        let mut cost = self.accumulate(0.0, trapezoid_weight(0, tg.steps, tg.h), 1, false);
+        let mut cost = self.accumulate(0.0, trapezoid_weight(0, tg.steps, tg.h), false);
         for a in 0..self.grid.intervals {
             for sub in 0..self.substeps {
                 self.step(u, a, sub, tg.h, derivatives);
                 let k = a * self.substeps + sub + 1;
                 let c = trapezoid_weight(k, tg.steps, tg.h);
-                cost += self.accumulate(tg.time(k), c, a + 2, derivatives);
+                cost += self.accumulate(tg.time(k), c, derivatives);
             }
             if derivatives {
-                self.flush_rows(a + 2);
+                self.condense(a);
             }
         }
         if derivatives {

@@ -312,3 +312,115 @@ fn coupled_section_vb_reaches_the_decoupled_optimum_and_rotates_everywhere() {
         s.report.cost
     );
 }
+
+/// The dense forward sensitivities `dX/dU` over all knots, propagated at every integrator step,
+/// and the Jacobian rows formed explicitly: the straightforward construction of cost, `J^T rho`
+/// and `J^T J` that the structured [`DecoupledShooting`] condenses.
+fn dense_reference(
+    s: &DecoupledShooting<Drivetrain, Ramp, 2>,
+    weights: CostWeights<2>,
+    substeps: usize,
+    u: &[f64],
+) -> (f64, Vec<f64>, Vec<f64>) {
+    let colloc = s.collocation();
+    let grid = s.grid();
+    let tg = s.time_grid();
+    let (n, q, p) = (grid.knots(), colloc.nodes(), colloc.basis_len());
+    let cw = weights.coefficient_weights(&colloc.norms);
+    let mut x = colloc.x0.clone();
+    let mut sens = vec![vec![[0.0; 2]; n]; q];
+    let (mut cost, mut grad, mut hess) = (0.0, vec![0.0; n], vec![0.0; n * n]);
+    let mut add_point = |x: &[[f64; 2]], sens: &[Vec<[f64; 2]>], k: usize, cost: &mut f64| {
+        let c = super::cost::trapezoid_weight(k, tg.steps, tg.h);
+        let r = Ramp.value(tg.time(k));
+        for i in 0..p {
+            for st in 0..2 {
+                let coeff: f64 = (0..q).map(|j| colloc.map[(i, j)] * x[j][st]).sum();
+                let diff = coeff - if i == 0 { r[st] } else { 0.0 };
+                let wt = c * cw[i * 2 + st];
+                *cost += wt * diff * diff;
+                let row: Vec<f64> = (0..n)
+                    .map(|kn| (0..q).map(|j| colloc.map[(i, j)] * sens[j][kn][st]).sum())
+                    .collect();
+                for a in 0..n {
+                    grad[a] += wt * row[a] * diff;
+                    for b in 0..n {
+                        hess[a * n + b] += wt * row[a] * row[b];
+                    }
+                }
+            }
+        }
+    };
+    add_point(&x, &sens, 0, &mut cost);
+    let m = s.model();
+    for a in 0..grid.intervals {
+        for sub in 0..substeps {
+            let ss = substeps as f64;
+            let w = [
+                sub as f64 / ss,
+                (sub as f64 + 0.5) / ss,
+                (sub as f64 + 1.0) / ss,
+            ];
+            let uv = w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]);
+            let du = w.map(|w| [1.0 - w, w]);
+            for j in 0..q {
+                let st = rk4_with_sensitivities(m, &x[j], &colloc.params[j], tg.h, uv, du);
+                x[j] = st.x;
+                for kn in 0..n {
+                    let old = sens[j][kn];
+                    sens[j][kn] =
+                        std::array::from_fn(|r| st.phi[r][0] * old[0] + st.phi[r][1] * old[1]);
+                }
+                for r in 0..2 {
+                    sens[j][a][r] += st.gamma[0][r];
+                    sens[j][a + 1][r] += st.gamma[1][r];
+                }
+            }
+            add_point(&x, &sens, a * substeps + sub + 1, &mut cost);
+        }
+    }
+    let (diag, off) = mass_matrix(&grid);
+    let wr = weights.control_weight();
+    for k in 0..n {
+        let mut mu = diag[k] * u[k];
+        if k > 0 {
+            mu += off[k - 1] * u[k - 1];
+            hess[k * n + k - 1] += wr * off[k - 1];
+        }
+        if k + 1 < n {
+            mu += off[k] * u[k + 1];
+            hess[k * n + k + 1] += wr * off[k];
+        }
+        hess[k * n + k] += wr * diag[k];
+        cost += wr * u[k] * mu;
+        grad[k] += wr * mu;
+    }
+    (cost, grad, hess)
+}
+
+#[test]
+fn structured_sensitivities_match_the_dense_construction() {
+    let weights = CostWeights {
+        epsilon: 0.4,
+        q: [1.0, 1.0],
+        r: 1.0,
+    };
+    let mut s = small_problem();
+    for shift in [0.0, 0.7] {
+        let u: Vec<f64> = (0..11)
+            .map(|k| shift + 0.8 * (0.7 * k as f64).sin())
+            .collect();
+        let k = s.evaluate(&u, true);
+        let (kd, gd, hd) = dense_reference(&s, weights, 5, &u);
+        assert!((k - kd).abs() <= 1e-13 * kd, "{k} vs {kd}");
+        let scale = hd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in s.gradient().iter().zip(&gd) {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1e-3), "{a} vs {b}");
+        }
+        for (a, b) in s.hessian().iter().zip(&hd) {
+            assert!((a - b).abs() <= 1e-12 * scale, "{a} vs {b}");
+        }
+        // The cost-only path agrees with the derivative path.
+        assert_eq!(s.evaluate(&u, false), k);
+    }
+}
