@@ -18,6 +18,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod config;
+pub mod mathx;
 pub mod model;
 pub mod mpc;
 pub mod ocp;

@@ -8,6 +8,7 @@
 //! spring torque here is derived from the potential `V = k/2 (s(theta) - s(theta0))^2` with the
 //! spring length `s(theta) = sqrt(r^2 + l^2 - 2 r l cos theta)`, so `T_k = dV/dtheta`.
 
+use super::lanes::{Lanes, LinearisationLanes, ParamLanes};
 use super::{Linearisation, Model};
 use serde::{Deserialize, Serialize};
 
@@ -118,6 +119,41 @@ fn rest_length(p: &[f64]) -> f64 {
     }
 }
 
+/// [`Geometry`] of a pack of lanes; the same formulas, so the same rounding except for the
+/// vector `sin_cos`.
+struct GeometryLanes {
+    s: Lanes,
+    lever: Lanes,
+    sin: Lanes,
+    cos: Lanes,
+    rl: Lanes,
+}
+
+#[inline(always)]
+fn geometry_lanes(theta: Lanes, p: &ParamLanes) -> GeometryLanes {
+    let (sin, cos) = theta.sin_cos();
+    let (r, l) = (p.get(R), p.get(L));
+    let rl = r * l;
+    let s = (r * r + l * l - 2.0 * r * l * cos).sqrt();
+    GeometryLanes {
+        s,
+        lever: rl * sin / s,
+        sin,
+        cos,
+        rl,
+    }
+}
+
+/// [`rest_length`] of every lane: cached after the six parameters when prepared.
+#[inline(always)]
+fn rest_length_lanes(p: &ParamLanes) -> Lanes {
+    if p.len() > THETA0 + 1 {
+        p.get(THETA0 + 1)
+    } else {
+        Lanes(std::array::from_fn(|l| rest_length(p.lane(l))))
+    }
+}
+
 impl Drivetrain {
     /// A drivetrain with the given nominal parameters.
     pub fn new(nominal: DrivetrainParams) -> Self {
@@ -184,6 +220,39 @@ impl Model<2> for Drivetrain {
                 [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j],
             ],
             dfdu: [0.0, inv_j],
+        }
+    }
+
+    /// [`Model::f`] on lanes, term by term as the scalar version.
+    fn f_lanes(&self, x: &[Lanes; 2], u: f64, p: &ParamLanes) -> [Lanes; 2] {
+        let (theta, speed) = (x[0], x[1]);
+        let g = geometry_lanes(theta, p);
+        let tk = p.get(K) * (1.0 - rest_length_lanes(p) / g.s) * g.rl * g.sin;
+        let tb = p.get(B) * g.lever * g.lever * speed;
+        [speed, (u - (tk + tb)) / p.get(J)]
+    }
+
+    /// [`Model::linearise`] on lanes, term by term as the scalar version.
+    fn linearise_lanes(&self, x: &[Lanes; 2], u: f64, p: &ParamLanes) -> LinearisationLanes<2> {
+        let (theta, speed) = (x[0], x[1]);
+        let g = geometry_lanes(theta, p);
+        let s0 = rest_length_lanes(p);
+        let (k, b, inv_j) = (p.get(K), p.get(B), 1.0 / p.get(J));
+        let ratio = s0 / g.s;
+        let tk = k * (1.0 - ratio) * g.rl * g.sin;
+        let lever2 = g.lever * g.lever;
+        let tb = b * lever2 * speed;
+        let dtk = k * (ratio * g.lever / g.s * g.rl * g.sin + (1.0 - ratio) * g.rl * g.cos);
+        let dlever2 = 2.0 * g.lever * (g.rl * g.cos - lever2) / g.s;
+        let dtb_dtheta = b * dlever2 * speed;
+        let (zero, one) = (Lanes::splat(0.0), Lanes::splat(1.0));
+        LinearisationLanes {
+            f: [speed, (u - tk - tb) * inv_j],
+            dfdx: [
+                [zero, one],
+                [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j],
+            ],
+            dfdu: [zero, inv_j],
         }
     }
 

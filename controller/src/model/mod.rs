@@ -6,9 +6,11 @@
 
 mod decay;
 mod drivetrain;
+pub mod lanes;
 
 pub use decay::Decay;
 pub use drivetrain::{Drivetrain, DrivetrainParams, PARAMETER_NAMES};
+use lanes::{state_lane, Lanes, LinearisationLanes, ParamLanes, LANES};
 
 /// Value and first derivatives of the right-hand side at one point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,6 +42,29 @@ pub trait Model<const NX: usize>: Sync {
             dfdx: self.df_dx(x, u, p),
             dfdu: self.df_du(x, u, p),
         }
+    }
+
+    /// [`Model::f`] at a pack of points sharing the control `u` (lane `l`: state
+    /// `x[..][l]`, parameters `p.lane(l)`). The default evaluates one lane at a time; models
+    /// override it with lane-wise arithmetic that vectorises.
+    fn f_lanes(&self, x: &[Lanes; NX], u: f64, p: &ParamLanes) -> [Lanes; NX] {
+        let mut out = [Lanes::default(); NX];
+        for l in 0..LANES {
+            let f = self.f(&state_lane(x, l), u, p.lane(l));
+            for i in 0..NX {
+                out[i].0[l] = f[i];
+            }
+        }
+        out
+    }
+
+    /// [`Model::linearise`] at a pack of points, as [`Model::f_lanes`].
+    fn linearise_lanes(&self, x: &[Lanes; NX], u: f64, p: &ParamLanes) -> LinearisationLanes<NX> {
+        let mut out = LinearisationLanes::default();
+        for l in 0..LANES {
+            out.set_lane(l, &self.linearise(&state_lane(x, l), u, p.lane(l)));
+        }
+        out
     }
 
     /// Analytic `df/dx`.

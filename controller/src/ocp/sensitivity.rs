@@ -1,5 +1,6 @@
 //! Exact first-order sensitivities of one RK4 step (discrete forward sensitivities).
 
+use crate::model::lanes::{build, Lanes, ParamLanes};
 use crate::model::Model;
 
 /// One RK4 step and its derivatives: `x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
@@ -72,6 +73,126 @@ pub fn rk4_with_sensitivities<M: Model<NX>, const NX: usize>(
         x[i] + h / 6.0 * (l1.f[i] + 2.0 * l2.f[i] + 2.0 * l3.f[i] + l4.f[i])
     });
     StepSensitivity { x, phi, gamma }
+}
+
+/// [`StepSensitivity`] of a pack of points (one per lane).
+#[derive(Clone, Copy, Debug)]
+pub struct StepSensitivityLanes<const NX: usize> {
+    /// The next states.
+    pub x: [Lanes; NX],
+    /// `d x+ / d x`.
+    pub phi: [[Lanes; NX]; NX],
+    /// `d x+ / d theta_m`.
+    pub gamma: [[Lanes; NX]; 2],
+}
+
+type MatLanes<const NX: usize> = [[Lanes; NX]; NX];
+
+/// `a v`, summed in the order of [`mat_vec`].
+#[inline(always)]
+fn mat_vec_lanes<const NX: usize>(a: &MatLanes<NX>, v: &[Lanes; NX]) -> [Lanes; NX] {
+    build(|i| {
+        let mut acc = a[i][0] * v[0];
+        for j in 1..NX {
+            acc = acc + a[i][j] * v[j];
+        }
+        acc
+    })
+}
+
+/// `a (I + c b)`, as [`mat_times_identity_plus`].
+#[inline(always)]
+fn mat_times_identity_plus_lanes<const NX: usize>(
+    a: &MatLanes<NX>,
+    c: f64,
+    b: &MatLanes<NX>,
+) -> MatLanes<NX> {
+    build(|i| {
+        build(|j| {
+            let mut ab = a[i][0] * b[0][j];
+            for l in 1..NX {
+                ab = ab + a[i][l] * b[l][j];
+            }
+            a[i][j] + c * ab
+        })
+    })
+}
+
+#[inline(always)]
+fn shifted_lanes<const NX: usize>(x: &[Lanes; NX], c: f64, k: &[Lanes; NX]) -> [Lanes; NX] {
+    build(|i| x[i] + c * k[i])
+}
+
+/// `h/6 (k1 + 2 k2 + 2 k3 + k4)`, lane by lane.
+#[inline(always)]
+fn rk4_increment<const NX: usize>(h: f64, k: [&[Lanes; NX]; 4]) -> [Lanes; NX] {
+    build(|i| h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]))
+}
+
+/// `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+#[inline(always)]
+fn rk4_combine<const NX: usize>(x: &[Lanes; NX], h: f64, k: [&[Lanes; NX]; 4]) -> [Lanes; NX] {
+    let inc = rk4_increment(h, k);
+    build(|i| x[i] + inc[i])
+}
+
+/// [`rk4_with_sensitivities`] for a pack of points that share the controls: the same
+/// arithmetic in the same order, lane by lane, with the model evaluated by
+/// [`Model::linearise_lanes`].
+#[inline]
+pub fn rk4_with_sensitivities_lanes<M: Model<NX>, const NX: usize>(
+    model: &M,
+    x: &[Lanes; NX],
+    p: &ParamLanes,
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; 2]; 3],
+) -> StepSensitivityLanes<NX> {
+    let l1 = model.linearise_lanes(x, u[0], p);
+    let l2 = model.linearise_lanes(&shifted_lanes(x, 0.5 * h, &l1.f), u[1], p);
+    let l3 = model.linearise_lanes(&shifted_lanes(x, 0.5 * h, &l2.f), u[1], p);
+    let l4 = model.linearise_lanes(&shifted_lanes(x, h, &l3.f), u[2], p);
+
+    let d1 = l1.dfdx;
+    let d2 = mat_times_identity_plus_lanes(&l2.dfdx, 0.5 * h, &d1);
+    let d3 = mat_times_identity_plus_lanes(&l3.dfdx, 0.5 * h, &d2);
+    let d4 = mat_times_identity_plus_lanes(&l4.dfdx, h, &d3);
+    let phi = build(|i| {
+        build(|j| {
+            let id = if i == j { 1.0 } else { 0.0 };
+            id + h / 6.0 * (d1[i][j] + 2.0 * d2[i][j] + 2.0 * d3[i][j] + d4[i][j])
+        })
+    });
+    let gamma = build(|m| {
+        let g1: [Lanes; NX] = build(|i| l1.dfdu[i] * du[0][m]);
+        let a2 = mat_vec_lanes(&l2.dfdx, &g1);
+        let g2: [Lanes; NX] = build(|i| 0.5 * h * a2[i] + l2.dfdu[i] * du[1][m]);
+        let a3 = mat_vec_lanes(&l3.dfdx, &g2);
+        let g3: [Lanes; NX] = build(|i| 0.5 * h * a3[i] + l3.dfdu[i] * du[1][m]);
+        let a4 = mat_vec_lanes(&l4.dfdx, &g3);
+        let g4: [Lanes; NX] = build(|i| h * a4[i] + l4.dfdu[i] * du[2][m]);
+        rk4_increment(h, [&g1, &g2, &g3, &g4])
+    });
+    let x = rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]);
+    StepSensitivityLanes { x, phi, gamma }
+}
+
+/// A plain RK4 step (no sensitivities) of a pack of points with stage controls
+/// `u = [u(t), u(t + h/2), u(t + h)]`, by [`Model::f_lanes`]; the arithmetic of
+/// [`crate::propagate::rk4_step`].
+#[inline]
+pub fn rk4_step_lanes<M: Model<NX>, const NX: usize>(
+    model: &M,
+    x: &[Lanes; NX],
+    p: &ParamLanes,
+    h: f64,
+    u: [f64; 3],
+) -> [Lanes; NX] {
+    let k1 = model.f_lanes(x, u[0], p);
+    let k2 = model.f_lanes(&shifted_lanes(x, 0.5 * h, &k1), u[1], p);
+    let k3 = model.f_lanes(&shifted_lanes(x, 0.5 * h, &k2), u[1], p);
+    let k4 = model.f_lanes(&shifted_lanes(x, h, &k3), u[2], p);
+    rk4_combine(x, h, [&k1, &k2, &k3, &k4])
 }
 
 #[cfg(test)]

@@ -4,16 +4,15 @@
 use super::control::{mass_matrix, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights};
 use super::reference::Reference;
-use super::sensitivity::rk4_with_sensitivities;
+use super::sensitivity::{rk4_step_lanes, rk4_with_sensitivities_lanes};
+use crate::model::lanes::{build, Lanes, ParamLanes, LANES};
 use crate::model::Model;
 use crate::propagate::{
     propagate_decoupled, CoeffTrajectory, Collocation, PiecewiseLinear, TimeGrid,
 };
 
-/// Width of the vector kernels: rows of knots are padded to a multiple of it so that every
-/// inner loop runs on whole AVX2 registers.
-const LANES: usize = 4;
-
+/// Rows of knots are padded to a multiple of the vector width [`LANES`] so that every inner
+/// loop runs on whole AVX2 registers.
 #[inline]
 fn round_up(x: usize) -> usize {
     x.div_ceil(LANES) * LANES
@@ -82,6 +81,8 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     mass: (Vec<f64>, Vec<f64>),
     /// The time of the reference at the start of the horizon.
     t0: f64,
+    /// The nodes' parameter vectors in packs of [`LANES`] (node `j` in pack `j / LANES`).
+    params: Vec<ParamLanes>,
     x: Vec<[f64; NX]>,
     /// `S_j(a)`: node `j`'s state sensitivities at the start of the current interval, row
     /// `j NX + l` of `stride` knots.
@@ -158,6 +159,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             mass: mass_matrix(&grid),
             model,
             reference,
+            params: ParamLanes::pack_all(&colloc.params),
             x: vec![[0.0; NX]; q],
             sens: vec![0.0; q * NX * stride],
             trans: vec![[[0.0; NX]; NX]; q],
@@ -506,6 +508,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 
     /// Advances every node one RK4 step in interval `a` (substep `sub`), with `P_j` and `B_j`.
+    /// The nodes advance [`LANES`] at a time (one pack per vector register); a pack's unused
+    /// lanes repeat its last node and are discarded.
     fn step(&mut self, u: &[f64], a: usize, sub: usize, h: f64, derivatives: bool) {
         let ss = self.substeps as f64;
         let w = [
@@ -515,44 +519,44 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         ];
         let uv = w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]);
         let du = w.map(|w| [1.0 - w, w]);
-        if !derivatives {
-            let input = crate::propagate::PiecewiseLinear {
-                start: 0.0,
-                spacing: self.grid.spacing(),
-                knots: u,
-            };
-            let t = self.grid.knot_time(a) + sub as f64 * h;
-            for (x, p) in self.x.iter_mut().zip(&self.colloc.params) {
-                *x = crate::propagate::rk4_step(&self.model, x, t, h, &input, p);
-            }
-            return;
-        }
         let Self {
             model,
-            colloc,
+            params,
             x,
             trans,
             gain,
             ..
         } = self;
-        for j in 0..colloc.nodes() {
-            let st = rk4_with_sensitivities(model, &x[j], &colloc.params[j], h, uv, du);
-            x[j] = st.x;
-            let (p, b) = (trans[j], gain[j]);
-            for s in 0..NX {
-                for c in 0..NX {
-                    let mut v = 0.0;
-                    for l in 0..NX {
-                        v += st.phi[s][l] * p[l][c];
-                    }
-                    trans[j][s][c] = v;
+        for (c, pc) in params.iter().enumerate() {
+            let (base, used) = (c * LANES, pc.used());
+            let xl: [Lanes; NX] = build(|s| Lanes(build(|l| x[base + l.min(used - 1)][s])));
+            if !derivatives {
+                let xn = rk4_step_lanes(model, &xl, pc, h, uv);
+                for l in 0..used {
+                    x[base + l] = build(|s| xn[s].0[l]);
                 }
-                for m in 0..2 {
-                    let mut v = st.gamma[m][s];
-                    for l in 0..NX {
-                        v += st.phi[s][l] * b[l][m];
+                continue;
+            }
+            let st = rk4_with_sensitivities_lanes(model, &xl, pc, h, uv, du);
+            for l in 0..used {
+                let j = base + l;
+                x[j] = build(|s| st.x[s].0[l]);
+                let (p, b) = (trans[j], gain[j]);
+                for s in 0..NX {
+                    for c in 0..NX {
+                        let mut v = 0.0;
+                        for k in 0..NX {
+                            v += st.phi[s][k].0[l] * p[k][c];
+                        }
+                        trans[j][s][c] = v;
                     }
-                    gain[j][s][m] = v;
+                    for m in 0..2 {
+                        let mut v = st.gamma[m][s].0[l];
+                        for k in 0..NX {
+                            v += st.phi[s][k].0[l] * b[k][m];
+                        }
+                        gain[j][s][m] = v;
+                    }
                 }
             }
         }
