@@ -29,6 +29,7 @@ fn run<Q: QpSolver>(qp: Q, n: usize, sens_only: bool) {
     println!("grad {:?}", sqp.shooting.gradient());
     println!("hess {:?}", sqp.shooting.hessian());
     let mut last = 0.0;
+    let start = std::time::Instant::now();
     for _ in 0..n {
         if sens_only {
             last = sqp.shooting.evaluate(std::hint::black_box(&u0), true);
@@ -37,6 +38,11 @@ fn run<Q: QpSolver>(qp: Q, n: usize, sens_only: bool) {
             last = sqp.real_time_iteration(&mut u).unwrap().0;
         }
     }
+    let per = start.elapsed().as_secs_f64() / n.max(1) as f64;
+    eprintln!(
+        "{n} iterations: {:.1} us each (wall clock, mean)",
+        per * 1e6
+    );
     let mut u = u0.clone();
     sqp.real_time_iteration(&mut u).unwrap();
     println!("step {u:?}");

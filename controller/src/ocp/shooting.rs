@@ -28,6 +28,18 @@ fn axpy_lanes(y: &mut [f64], a: f64, x: &[f64]) {
     }
 }
 
+/// `a . b` over equal lengths that are multiples of [`LANES`], in [`LANES`] partial sums.
+#[inline]
+fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; LANES];
+    for (a4, b4) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            acc[l] += a4[l] * b4[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
 /// A discretised OCP seen as a function of the control knots `U`.
 pub trait Shooting {
     /// Number of control knots.
@@ -67,9 +79,9 @@ pub trait Trajectory: Shooting {
 /// `B_j` the two input gains. Only `P_j` and `B_j` (`NX x (NX + 2)`) are propagated at every
 /// integrator step. Every Jacobian row of the interval is `v^T Z` with
 /// `Z = [S_0(a); ...; S_{q-1}(a); e_a^T; e_{a+1}^T]` (`K = q NX + 2` rows), so the interval adds
-/// `Z^T G Z` to `J^T J` and `Z^T g` to `J^T rho`, where the small `K x K` matrix `G` and the
-/// `K`-vector `g` accumulate over the interval's steps. `Z` is expanded (condensed) once per
-/// interval, and `S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}]` advances it.
+/// `Z^T G Z` to `J^T J` and `Z^T g` to `J^T rho`, with `G = R^T R`, `g = R^T rho` from the
+/// interval's short rows `R` (`K` wide instead of one per knot). `Z` is expanded (condensed)
+/// once per interval, and `S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}]` advances it.
 pub struct DecoupledShooting<M, R, const NX: usize> {
     model: M,
     reference: R,
@@ -87,31 +99,31 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     /// `S_j(a)`: node `j`'s state sensitivities at the start of the current interval, row
     /// `j NX + l` of `stride` knots.
     sens: Vec<f64>,
-    /// `P_j`: state-transition matrix of node `j` since the start of the current interval.
-    trans: Vec<[[f64; NX]; NX]>,
+    /// `P_j`: state-transition matrix of node `j` since the start of the current interval,
+    /// packed like `params`: `trans[j / LANES][s][l]` lane `j % LANES`.
+    trans: Vec<[[Lanes; NX]; NX]>,
     /// `B_j`: sensitivity of node `j` to knots `a`, `a + 1` since the start of the interval,
-    /// `gain[j][s][m]`.
-    gain: Vec<[[f64; 2]; NX]>,
+    /// packed: `gain[j / LANES][s][m]` lane `j % LANES`.
+    gain: Vec<[[Lanes; 2]; NX]>,
     coeffs: Vec<f64>,
     /// `A`, row-major p x q.
     map: Vec<f64>,
-    /// `M_s = A^T W_s A` per state `s`, row-major `q x q` each: the weight of the products of
-    /// node sensitivities in `J^T J`.
-    node_weights: Vec<f64>,
-    /// Trapezoid-weighted residuals `c w_is (x~_is - target)` of one grid point, `p x NX`.
+    /// Residuals `x~_is - target` of one grid point, `p x NX`.
     wdiff: Vec<f64>,
-    /// Scratch: `sum_i A_ij wdiff_is` for one state, per node.
-    node_resid: Vec<f64>,
-    /// Scratch: `sum_j' c M_s[j][j'] B_j'[s]` for one state, per node.
-    gain_weighted: Vec<[f64; 2]>,
-    /// The blocks of `G` of the current interval while it accumulates: node-node blocks
-    /// `gss[j q + k]` (`j <= k`), node-knot blocks `gse[j]`, the knot-knot block `gee` (upper).
-    gss: Vec<[[f64; NX]; NX]>,
-    gse: Vec<[[f64; 2]; NX]>,
-    gee: [[f64; 2]; 2],
-    /// The blocks of `g` of the current interval while it accumulates.
-    rhs_s: Vec<[f64; NX]>,
-    rhs_e: [f64; 2],
+    /// The square-root-weighted Jacobian rows of the current interval in `Z` coordinates,
+    /// column-major (`K` columns of `row_capacity`): row `v` of coefficient `i`, state `s` has
+    /// `v[j NX + l] = sqrt(w) A_ij P_j[s][l]`, `v[q NX + m] = sqrt(w) sum_j A_ij B_j[s][m]`.
+    zrows: Vec<f64>,
+    /// Their square-root-weighted residuals.
+    zresid: Vec<f64>,
+    /// Rows stored in `zrows` so far this interval.
+    n_zrows: usize,
+    /// Column length of `zrows`: the most rows of one interval, rounded up to [`LANES`].
+    row_capacity: usize,
+    /// `sqrt(w_is)` of the coefficient weights, `p x NX`.
+    root_weights: Vec<f64>,
+    /// `sqrt(w_is) A_ij` at `[(s q + j) p + i]`.
+    root_weighted_map: Vec<f64>,
     /// `G` of the current interval assembled, `K x K` row-major.
     gram: Vec<f64>,
     /// `g` of the current interval, `K`.
@@ -143,17 +155,16 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let (q, p) = (colloc.nodes(), colloc.basis_len());
         let coeff_weights = weights.coefficient_weights(&colloc.norms);
         let map: Vec<f64> = (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect();
-        let mut node_weights = vec![0.0; NX * q * q];
-        for s in 0..NX {
-            for j in 0..q {
-                for k in 0..q {
-                    node_weights[(s * q + j) * q + k] = (0..p)
-                        .map(|i| map[i * q + j] * coeff_weights[i * NX + s] * map[i * q + k])
-                        .sum();
-                }
-            }
-        }
+        let packs = q.div_ceil(LANES);
         let big_k = q * NX + 2;
+        let row_capacity = round_up(substeps * p * NX);
+        let root_weights: Vec<f64> = coeff_weights.iter().map(|w| w.sqrt()).collect();
+        let root_weighted_map: Vec<f64> = (0..NX * q * p)
+            .map(|k| {
+                let (s, j, i) = (k / (q * p), (k / p) % q, k % p);
+                root_weights[i * NX + s] * map[i * q + j]
+            })
+            .collect();
         Self {
             coeff_weights,
             mass: mass_matrix(&grid),
@@ -162,19 +173,17 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             params: ParamLanes::pack_all(&colloc.params),
             x: vec![[0.0; NX]; q],
             sens: vec![0.0; q * NX * stride],
-            trans: vec![[[0.0; NX]; NX]; q],
-            gain: vec![[[0.0; 2]; NX]; q],
+            trans: vec![[[Lanes::default(); NX]; NX]; packs],
+            gain: vec![[[Lanes::default(); 2]; NX]; packs],
             coeffs: vec![0.0; p * NX],
             map,
-            node_weights,
             wdiff: vec![0.0; p * NX],
-            node_resid: vec![0.0; q],
-            gain_weighted: vec![[0.0; 2]; q],
-            gss: vec![[[0.0; NX]; NX]; q * q],
-            gse: vec![[[0.0; 2]; NX]; q],
-            gee: [[0.0; 2]; 2],
-            rhs_s: vec![[0.0; NX]; q],
-            rhs_e: [0.0; 2],
+            zrows: vec![0.0; big_k * row_capacity],
+            zresid: vec![0.0; row_capacity],
+            n_zrows: 0,
+            row_capacity,
+            root_weights,
+            root_weighted_map,
             gram: vec![0.0; big_k * big_k],
             gram_rhs: vec![0.0; big_k],
             gz: vec![0.0; big_k * stride],
@@ -285,89 +294,56 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
                 let diff = self.coeffs[i * NX + s] - target;
                 let wt = c * self.coeff_weights[i * NX + s];
                 cost += wt * diff * diff;
-                self.wdiff[i * NX + s] = wt * diff;
+                self.wdiff[i * NX + s] = diff;
             }
         }
         if !derivatives {
             return cost;
         }
+        let qn = q * NX;
         let Self {
-            map,
-            node_weights,
             wdiff,
-            node_resid,
-            gain_weighted,
-            gss,
-            gse,
-            gee,
-            rhs_s,
-            rhs_e,
+            zrows,
+            zresid,
+            n_zrows,
+            row_capacity,
+            root_weights,
+            root_weighted_map,
             trans,
             gain,
             ..
         } = self;
+        let cap = *row_capacity;
+        let sc = c.sqrt();
         for s in 0..NX {
-            // Gradient: sum_j dx_js/dU^T sum_i A_ij c w_is diff_is.
-            node_resid.fill(0.0);
-            for (arow, wd) in map.chunks_exact(q).zip(wdiff.chunks_exact(NX)) {
-                let d = wd[s];
-                for (e, &aij) in node_resid.iter_mut().zip(arow) {
-                    *e += aij * d;
-                }
+            // Rows k0 + i, i < p: coefficient i of state s. Column j NX + l is
+            // sqrt(c w_is) A_ij P_j[s][l], column q NX + m is sum_j sqrt(c w_is) A_ij B_j[s][m].
+            let k0 = *n_zrows;
+            let weighted_map = &root_weighted_map[s * q * p..(s + 1) * q * p];
+            for m in 0..2 {
+                zrows[(qn + m) * cap + k0..][..p].fill(0.0);
             }
-            let mw = &node_weights[s * q * q..(s + 1) * q * q];
-            for (((e, rs), (pj, bj)), (bw, mrow)) in node_resid
-                .iter()
-                .zip(rhs_s.iter_mut())
-                .zip(trans.iter().zip(gain.iter()))
-                .zip(gain_weighted.iter_mut().zip(mw.chunks_exact(q)))
-            {
+            for (j, wa) in weighted_map.chunks_exact(p).enumerate() {
+                let (pc, bc, lane) = (&trans[j / LANES], &gain[j / LANES], j % LANES);
                 for l in 0..NX {
-                    rs[l] += pj[s][l] * e;
-                }
-                rhs_e[0] += bj[s][0] * e;
-                rhs_e[1] += bj[s][1] * e;
-                let mut acc = [0.0; 2];
-                for (&m, bk) in mrow.iter().zip(gain.iter()) {
-                    let cm = c * m;
-                    acc[0] += cm * bk[s][0];
-                    acc[1] += cm * bk[s][1];
-                }
-                *bw = acc;
-            }
-            // G: the upper triangle of sum_jk c M_s[j][k] v_js v_ks^T, with
-            // v_js = [.. P_j[s] at block j ..; B_j[s]].
-            for (j, ((pj, bj), (bw, se))) in trans
-                .iter()
-                .zip(gain.iter())
-                .zip(gain_weighted.iter().zip(gse.iter_mut()))
-                .enumerate()
-            {
-                let pj = pj[s];
-                let blocks = &mut gss[j * q + j..(j + 1) * q];
-                for ((blk, pk), &m) in blocks
-                    .iter_mut()
-                    .zip(&trans[j..])
-                    .zip(&mw[j * q + j..(j + 1) * q])
-                {
-                    let cm = c * m;
-                    let pk = pk[s];
-                    for l in 0..NX {
-                        let a = cm * pj[l];
-                        for m in 0..NX {
-                            blk[l][m] += a * pk[m];
-                        }
+                    let y = sc * pc[s][l].0[lane];
+                    let dst = &mut zrows[(j * NX + l) * cap + k0..][..p];
+                    for (d, &w) in dst.iter_mut().zip(wa) {
+                        *d = y * w;
                     }
                 }
-                for l in 0..NX {
-                    se[l][0] += pj[l] * bw[0];
-                    se[l][1] += pj[l] * bw[1];
+                for m in 0..2 {
+                    let b = sc * bc[s][m].0[lane];
+                    let dst = &mut zrows[(qn + m) * cap + k0..][..p];
+                    for (d, &w) in dst.iter_mut().zip(wa) {
+                        *d += b * w;
+                    }
                 }
-                let bj = bj[s];
-                gee[0][0] += bj[0] * bw[0];
-                gee[0][1] += bj[0] * bw[1];
-                gee[1][1] += bj[1] * bw[1];
             }
+            for i in 0..p {
+                zresid[k0 + i] = sc * root_weights[i * NX + s] * wdiff[i * NX + s];
+            }
+            *n_zrows += p;
         }
         cost
     }
@@ -385,11 +361,10 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             sens,
             trans,
             gain,
-            gss,
-            gse,
-            gee,
-            rhs_s,
-            rhs_e,
+            zrows,
+            zresid,
+            n_zrows,
+            row_capacity,
             gram,
             gram_rhs,
             gz,
@@ -398,38 +373,24 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             grad,
             ..
         } = self;
-        // Assemble G (symmetric) and g from their blocks.
-        for j in 0..q {
-            for k in j..q {
-                let blk = &gss[j * q + k];
-                for l in 0..NX {
-                    for m in 0..NX {
-                        let (r, c) = (j * NX + l, k * NX + m);
-                        let v = if j == k && m < l {
-                            blk[m][l]
-                        } else {
-                            blk[l][m]
-                        };
-                        gram[r * big_k + c] = v;
-                        gram[c * big_k + r] = v;
-                    }
-                }
-            }
-            for l in 0..NX {
-                let r = j * NX + l;
-                for m in 0..2 {
-                    gram[r * big_k + qn + m] = gse[j][l][m];
-                    gram[(qn + m) * big_k + r] = gse[j][l][m];
-                }
-                gram_rhs[r] = rhs_s[j][l];
+        // G = R^T R and g = R^T rho from the interval's rows R (columns zero-padded to a
+        // multiple of LANES rows).
+        let cap = *row_capacity;
+        let m = round_up(*n_zrows);
+        for col in zrows.chunks_exact_mut(cap) {
+            col[*n_zrows..m].fill(0.0);
+        }
+        zresid[*n_zrows..m].fill(0.0);
+        for r in 0..big_k {
+            let cr = &zrows[r * cap..r * cap + m];
+            gram_rhs[r] = dot_lanes(cr, &zresid[..m]);
+            for c in r..big_k {
+                let v = dot_lanes(cr, &zrows[c * cap..c * cap + m]);
+                gram[r * big_k + c] = v;
+                gram[c * big_k + r] = v;
             }
         }
-        gram[e0 * big_k + e0] = gee[0][0];
-        gram[e0 * big_k + e1] = gee[0][1];
-        gram[e1 * big_k + e0] = gee[0][1];
-        gram[e1 * big_k + e1] = gee[1][1];
-        gram_rhs[e0] = rhs_e[0];
-        gram_rhs[e1] = rhs_e[1];
+        *n_zrows = 0;
         // G Z, row by row: the S rows over their first w knots, the unit rows at a, a + 1.
         for r in 0..big_k {
             let out = &mut gz[r * n..r * n + w];
@@ -480,15 +441,15 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         for j in 0..q {
             let block = &mut sens[j * NX * n..(j + 1) * NX * n];
             old[..NX * n].copy_from_slice(block);
-            let (pj, bj) = (&trans[j], &gain[j]);
+            let (pc, bc, lane) = (&trans[j / LANES], &gain[j / LANES], j % LANES);
             for s in 0..NX {
                 let row = &mut block[s * n..s * n + w];
                 row.fill(0.0);
                 for l in 0..NX {
-                    axpy_lanes(row, pj[s][l], &old[l * n..l * n + w]);
+                    axpy_lanes(row, pc[s][l].0[lane], &old[l * n..l * n + w]);
                 }
-                row[a] += bj[s][0];
-                row[a + 1] += bj[s][1];
+                row[a] += bc[s][0].0[lane];
+                row[a + 1] += bc[s][1].0[lane];
             }
         }
         self.reset_interval();
@@ -496,15 +457,10 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
 
     /// `P_j = I`, `B_j = 0`, `G = 0`, `g = 0`: the start of a control interval.
     fn reset_interval(&mut self) {
-        for p in self.trans.iter_mut() {
-            *p = std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }));
-        }
-        self.gain.iter_mut().for_each(|b| *b = [[0.0; 2]; NX]);
-        self.gss.fill([[0.0; NX]; NX]);
-        self.gse.fill([[0.0; 2]; NX]);
-        self.gee = [[0.0; 2]; 2];
-        self.rhs_s.fill([0.0; NX]);
-        self.rhs_e = [0.0; 2];
+        let identity = build(|i| build(|j| Lanes::splat(if i == j { 1.0 } else { 0.0 })));
+        self.trans.fill(identity);
+        self.gain.fill([[Lanes::default(); 2]; NX]);
+        self.n_zrows = 0;
     }
 
     /// Advances every node one RK4 step in interval `a` (substep `sub`), with `P_j` and `B_j`.
@@ -539,26 +495,28 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             }
             let st = rk4_with_sensitivities_lanes(model, &xl, pc, h, uv, du);
             for l in 0..used {
-                let j = base + l;
-                x[j] = build(|s| st.x[s].0[l]);
-                let (p, b) = (trans[j], gain[j]);
-                for s in 0..NX {
-                    for c in 0..NX {
-                        let mut v = 0.0;
-                        for k in 0..NX {
-                            v += st.phi[s][k].0[l] * p[k][c];
-                        }
-                        trans[j][s][c] = v;
-                    }
-                    for m in 0..2 {
-                        let mut v = st.gamma[m][s].0[l];
-                        for k in 0..NX {
-                            v += st.phi[s][k].0[l] * b[k][m];
-                        }
-                        gain[j][s][m] = v;
-                    }
-                }
+                x[base + l] = build(|s| st.x[s].0[l]);
             }
+            // P <- Phi P, B <- Phi B + Gamma, lane by lane.
+            let (p, b) = (trans[c], gain[c]);
+            trans[c] = build(|s| {
+                build(|k| {
+                    let mut v = st.phi[s][0] * p[0][k];
+                    for l in 1..NX {
+                        v = v + st.phi[s][l] * p[l][k];
+                    }
+                    v
+                })
+            });
+            gain[c] = build(|s| {
+                build(|m| {
+                    let mut v = st.gamma[m][s];
+                    for l in 0..NX {
+                        v = v + st.phi[s][l] * b[l][m];
+                    }
+                    v
+                })
+            });
         }
     }
 }
