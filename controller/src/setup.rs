@@ -175,12 +175,9 @@ pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
         o.torque_max,
         // Without the mean-tracking residuals, the variance residuals dominate and do not vanish
         // at the optimum: Gauss-Newton converges linearly here (about 0.93 per iteration on
-        // section V.B), hence more iterations than the default, and the KKT tolerance sits
-        // above the noise floor of the QP multipliers (about 1e-6 relative here): below it the
-        // l1 merit can no longer resolve a decrease.
+        // section V.B), hence more iterations than the default.
         SqpOptions {
             max_iterations: 400,
-            gradient_tolerance: 2e-6,
             ..SqpOptions::default()
         },
     ))

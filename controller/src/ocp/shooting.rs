@@ -158,14 +158,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let packs = q.div_ceil(LANES);
         let big_k = q * NX + 2;
         let row_capacity = round_up(substeps * p * NX);
-        let root_weights: Vec<f64> = coeff_weights.iter().map(|w| w.sqrt()).collect();
-        let root_weighted_map: Vec<f64> = (0..NX * q * p)
-            .map(|k| {
-                let (s, j, i) = (k / (q * p), (k / p) % q, k % p);
-                root_weights[i * NX + s] * map[i * q + j]
-            })
-            .collect();
-        Self {
+        let mut shooting = Self {
             coeff_weights,
             mass: mass_matrix(&grid),
             model,
@@ -182,8 +175,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             zresid: vec![0.0; row_capacity],
             n_zrows: 0,
             row_capacity,
-            root_weights,
-            root_weighted_map,
+            root_weights: vec![0.0; p * NX],
+            root_weighted_map: vec![0.0; NX * q * p],
             gram: vec![0.0; big_k * big_k],
             gram_rhs: vec![0.0; big_k],
             gz: vec![0.0; big_k * stride],
@@ -197,6 +190,20 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             substeps,
             weights,
             t0: 0.0,
+        };
+        shooting.derive_root_weights();
+        shooting
+    }
+
+    /// `sqrt(w_is)` and `sqrt(w_is) A_ij` from the coefficient weights: whenever those change.
+    fn derive_root_weights(&mut self) {
+        let (q, p) = (self.colloc.nodes(), self.colloc.basis_len());
+        for (r, w) in self.root_weights.iter_mut().zip(&self.coeff_weights) {
+            *r = w.sqrt();
+        }
+        for (k, v) in self.root_weighted_map.iter_mut().enumerate() {
+            let (s, j, i) = (k / (q * p), (k / p) % q, k % p);
+            *v = self.root_weights[i * NX + s] * self.map[i * q + j];
         }
     }
 
@@ -604,6 +611,7 @@ pub trait EndMean<const NX: usize>: Shooting {
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> EndMean<NX> for DecoupledShooting<M, R, NX> {
     fn free_reference(&mut self) {
         self.coeff_weights[..NX].fill(0.0);
+        self.derive_root_weights();
     }
 
     /// eq. (15) at `T`: the first row of `A` applied to the node states.
