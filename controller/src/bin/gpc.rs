@@ -7,7 +7,7 @@ use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
     computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
-    Shooting, Trajectory,
+    Trajectory,
 };
 use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, Band, Panel};
@@ -338,22 +338,13 @@ fn solve_ocp<S: Trajectory>(
     out: &Path,
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
-    let grid = ocp.shooting.control_grid();
-    let tg = ocp.shooting.integrator_grid();
-    let model = setup::model(cfg);
-    let nominal = model.nominal_parameters();
-    let u_ct = computed_torque(&grid, &nominal, 0.0);
-    let k_ct = ocp.shooting.evaluate(&u_ct, false);
+    let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
+    let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
     let mut u = u_ct.clone();
     let start = Instant::now();
     let report = ocp.solve(&mut u);
     let seconds = start.elapsed().as_secs_f64();
-    if !report.status.is_optimal() {
-        eprintln!(
-            "warning: the SQP stopped with status {:?} after {} iterations",
-            report.status, report.iterations
-        );
-    }
+    warn_unless_optimal(&report.status, report.iterations);
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
@@ -373,6 +364,24 @@ fn solve_ocp<S: Trajectory>(
         plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
     }
     Ok(())
+}
+
+/// The model, the computed-torque knots on the shooting grid (the start of every solve) and their
+/// cost.
+fn computed_torque_start<S: Trajectory>(
+    cfg: &Config,
+    shooting: &mut S,
+) -> (Drivetrain, Vec<f64>, f64) {
+    let model = setup::model(cfg);
+    let u_ct = computed_torque(&shooting.control_grid(), &model.nominal_parameters(), 0.0);
+    let k_ct = shooting.evaluate(&u_ct, false);
+    (model, u_ct, k_ct)
+}
+
+fn warn_unless_optimal(status: &controller::ocp::SqpStatus, iterations: usize) {
+    if !status.is_optimal() {
+        eprintln!("warning: the SQP stopped with status {status:?} after {iterations} iterations");
+    }
 }
 
 /// `samples` seeded draws of the uncertain parameters.
@@ -423,21 +432,13 @@ fn solve_free_ocp(
     out: &Path,
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
-    let grid = ocp.shooting.control_grid();
-    let tg = ocp.shooting.integrator_grid();
-    let model = setup::model(cfg);
-    let u_ct = computed_torque(&grid, &model.nominal_parameters(), 0.0);
-    let k_ct = ocp.shooting.evaluate(&u_ct, false);
+    let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
+    let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
     let mut u = u_ct.clone();
     let start = Instant::now();
     let report = ocp.solve(&mut u);
     let seconds = start.elapsed().as_secs_f64();
-    if !report.status.is_optimal() {
-        eprintln!(
-            "warning: the SQP stopped with status {:?} after {} iterations",
-            report.status, report.iterations
-        );
-    }
+    warn_unless_optimal(&report.status, report.iterations);
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));

@@ -363,4 +363,43 @@ mod tests {
         let u = Drivetrain::inverse_dynamics(x[0], x[1], 0.25, &p);
         assert!((m.f(&x, u, &p)[1] - 0.25).abs() < 1e-14);
     }
+
+    /// The lane kernels are the scalar equations four nodes at a time: each lane agrees with the
+    /// scalar model at that lane's state and parameters (to the vector sin/cos's 2 ulp).
+    #[test]
+    fn lane_kernels_match_the_scalar_model() {
+        use crate::model::lanes::{Lanes, ParamLanes, LANES};
+        let m = Drivetrain::default();
+        let ps: Vec<Vec<f64>> = (0..LANES).map(|l| params(0.8 + 0.4 * l as f64)).collect();
+        let pl = ParamLanes::new(&ps);
+        for k in 0..50 {
+            let x = [
+                Lanes(std::array::from_fn(|l| {
+                    -7.0 + 0.37 * (k * LANES + l) as f64
+                })),
+                Lanes(std::array::from_fn(|l| 2.0 * ((k + l) as f64).sin())),
+            ];
+            let u = 0.1 * k as f64 - 2.0;
+            let (f, lin) = (m.f_lanes(&x, u, &pl), m.linearise_lanes(&x, u, &pl));
+            for l in 0..LANES {
+                let xl = [x[0].0[l], x[1].0[l]];
+                let (fs, ls) = (m.f(&xl, u, &ps[l]), m.linearise(&xl, u, &ps[l]));
+                let lane = lin.lane(l);
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * (1.0 + b.abs());
+                for i in 0..2 {
+                    assert!(
+                        close(f[i].0[l], fs[i]) && close(lane.f[i], ls.f[i]),
+                        "f {k} {l} {i}"
+                    );
+                    assert!(close(lane.dfdu[i], ls.dfdu[i]));
+                    for j in 0..2 {
+                        assert!(
+                            close(lane.dfdx[i][j], ls.dfdx[i][j]),
+                            "dfdx {k} {l} {i} {j}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 }
