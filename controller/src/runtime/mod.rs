@@ -8,7 +8,7 @@
 //! - [`cycle`]: one controller cycle (checks, plan, fallback to the shifted previous plan)
 //! - [`serve`]: the controller's loop
 //! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
-//! - [`plan`], [`reference`], [`stats`], [`record`], [`rt`], [`signal`]: the pieces
+//! - [`plan`], [`reference`](mod@reference), [`stats`], [`record`], [`rt`], [`signal`]: the pieces
 
 pub mod clock;
 pub mod cycle;
