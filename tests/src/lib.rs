@@ -215,3 +215,41 @@ pub fn wait_for_controller(channel: &str, timeout: Duration) -> bool {
         service.dynamic_config().number_of_subscribers() >= 1
     })
 }
+
+/// The plant's telemetry on a channel: the newest sample, and waits on conditions over it.
+pub struct PlantWatch {
+    sub: controller::runtime::ports::LatestSubscriber<shm_types::PlantTelemetry>,
+    // Declared after the subscriber, so that it is dropped after it.
+    _node: iceoryx2::prelude::Node<controller::runtime::ports::Ipc>,
+    /// The newest telemetry sample seen.
+    pub last: shm_types::PlantTelemetry,
+}
+
+impl PlantWatch {
+    /// Subscribes to the plant telemetry of `channel` as node `node_name`.
+    pub fn new(channel: &str, node_name: &str) -> Self {
+        use controller::runtime::ports::{create_node, LatestSubscriber};
+        let names = shm_types::ServiceNames::new(channel).expect("channel");
+        let node = create_node(node_name).expect("node");
+        let sub = LatestSubscriber::create(&node, &names.plant_telemetry).expect("telemetry");
+        Self {
+            sub,
+            _node: node,
+            last: shm_types::PlantTelemetry::default(),
+        }
+    }
+
+    /// Waits up to `timeout` until the newest telemetry satisfies `cond`.
+    pub fn until(
+        &mut self,
+        timeout: Duration,
+        cond: impl Fn(&shm_types::PlantTelemetry) -> bool,
+    ) -> bool {
+        wait_for(timeout, || {
+            if let Some(t) = self.sub.take_latest() {
+                self.last = t;
+            }
+            cond(&self.last)
+        })
+    }
+}

@@ -187,7 +187,6 @@ fn closed_loop_tracks_at_the_high_end_of_the_support() {
 /// Both processes serve until SIGTERM, then write their JSON and exit 0.
 #[test]
 fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
-    use controller::runtime::ports::{create_node, LatestSubscriber};
     let test = "sigterm";
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
@@ -213,25 +212,16 @@ fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
         &dir,
     );
     // Wait until the loop is closed: the plant reports applied commands in its telemetry.
-    let names = shm_types::ServiceNames::new(&channel).unwrap();
-    let node = create_node("systest-sigterm").unwrap();
-    let mut tel =
-        LatestSubscriber::<shm_types::PlantTelemetry>::create(&node, &names.plant_telemetry)
-            .unwrap();
-    let mut last = shm_types::PlantTelemetry::default();
-    let closed = wait_for(LONG, || {
-        if let Some(t) = tel.take_latest() {
-            last = t;
-        }
-        last.commands_received >= 100
-    });
+    let mut watch = PlantWatch::new(&channel, "systest-sigterm");
+    let closed = watch.until(LONG, |t| t.commands_received >= 100);
     assert!(
         closed,
-        "loop never closed: {last:?}\n{}\n{}",
+        "loop never closed: {:?}\n{}\n{}",
+        watch.last,
         plant.stderr(),
         ctrl.stderr()
     );
-    drop((tel, node));
+    drop(watch);
 
     let ps = plant.terminate(STOP);
     let cs = ctrl.terminate(STOP);

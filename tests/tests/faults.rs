@@ -1,7 +1,5 @@
 //! Faults with real processes (issue 5, first case): the controller is killed mid-run.
 
-use controller::runtime::ports::{create_node, LatestSubscriber};
-use shm_types::{PlantTelemetry, ServiceNames};
 use std::time::Duration;
 use system_tests::*;
 
@@ -34,41 +32,28 @@ fn a_killed_controller_trips_the_watchdog_and_a_restarted_one_takes_over() {
         ],
         &dir,
     );
-    let names = ServiceNames::new(&channel).unwrap();
-    let node = create_node("systest-faults").unwrap();
-    let mut tel =
-        LatestSubscriber::<PlantTelemetry>::create(&node, &names.plant_telemetry).unwrap();
-    let mut last = PlantTelemetry::default();
-    // Waits until the plant's telemetry satisfies `cond`; `last` keeps the newest sample.
-    let mut watch = |last: &mut PlantTelemetry, cond: &dyn Fn(&PlantTelemetry) -> bool| {
-        wait_for(LONG, || {
-            if let Some(t) = tel.take_latest() {
-                *last = t;
-            }
-            cond(last)
-        })
-    };
+    let mut watch = PlantWatch::new(&channel, "systest-faults");
     assert!(
-        watch(&mut last, &|t| t.commands_received >= 100),
+        watch.until(LONG, |t| t.commands_received >= 100),
         "loop never closed"
     );
     ctrl.signal(libc::SIGKILL);
     let killed = ctrl.wait(LONG);
     assert!(!killed.success());
     assert!(
-        watch(&mut last, &|t| t.watchdog_events >= 1),
+        watch.until(LONG, |t| t.watchdog_events >= 1),
         "no watchdog after the kill"
     );
-    let (received_at_trip, time_at_trip) = (last.commands_received, last.plant_time);
+    let (received_at_trip, time_at_trip) = (watch.last.commands_received, watch.last.plant_time);
 
     let mut ctrl2 = Proc::spawn("controller2", &bin("controller"), &ctrl_args, &dir);
     assert!(
-        watch(&mut last, &|t| t.commands_received
-            >= received_at_trip + 100),
-        "a restarted controller never closed the loop again: {last:?}\n{}",
+        watch.until(LONG, |t| t.commands_received >= received_at_trip + 100),
+        "a restarted controller never closed the loop again: {:?}\n{}",
+        watch.last,
         ctrl2.stderr()
     );
-    assert!(last.plant_time > time_at_trip);
+    assert!(watch.last.plant_time > time_at_trip);
     let ps = plant.wait(LONG);
     assert!(ps.success(), "plant: {ps}\n{}", plant.stderr());
     let cs = ctrl2.terminate(Duration::from_secs(30));
@@ -115,21 +100,12 @@ fn a_killed_plant_is_noticed_and_a_new_plant_is_served_without_a_controller_rest
     let args1 = plant_args("60", None);
     let args1: Vec<&str> = args1.iter().map(String::as_str).collect();
     let mut plant1 = Proc::spawn("plant1", &bin("plant-sim"), &args1, &dir);
-    let names = ServiceNames::new(&channel).unwrap();
-    let node = create_node("systest-faults-plant").unwrap();
-    let mut tel =
-        LatestSubscriber::<PlantTelemetry>::create(&node, &names.plant_telemetry).unwrap();
-    let mut last = PlantTelemetry::default();
-    let closed = wait_for(LONG, || {
-        if let Some(t) = tel.take_latest() {
-            last = t;
-        }
-        last.commands_received >= 100
-    });
+    let mut watch = PlantWatch::new(&channel, "systest-faults-plant");
+    let closed = watch.until(LONG, |t| t.commands_received >= 100);
     assert!(closed, "loop never closed: {}", plant1.stderr());
     plant1.signal(libc::SIGKILL);
     assert!(!plant1.wait(LONG).success());
-    drop((tel, node));
+    drop(watch);
     // Longer than the controller's 500 ms state timeout.
     std::thread::sleep(Duration::from_millis(1500));
     assert!(
