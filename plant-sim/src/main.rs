@@ -95,6 +95,8 @@ struct Args {
 #[derive(Serialize)]
 struct Report {
     rest_angle: f64,
+    /// This run's id, as in its states (the controller records it per cycle).
+    run_id: u32,
     steps: u64,
     states_published: u64,
     commands_received: u64,
@@ -421,6 +423,7 @@ fn run(args: Args) -> Result<()> {
     let x = core.state();
     let report = Report {
         rest_angle: setup.rest_angle,
+        run_id,
         steps: core.steps(),
         states_published: seq,
         commands_received: received,

@@ -8,6 +8,7 @@
 //! - [`cycle`]: one controller cycle (checks, plan, fallback to the shifted previous plan)
 //! - [`serve`]: the controller's loop
 //! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
+//! - [`soak`]: the checks of a recorded soak run
 //! - [`plan`], [`reference`](mod@reference), [`stats`], [`record`], [`rt`], [`signal`]: the pieces
 
 pub mod clock;
@@ -22,6 +23,7 @@ pub mod reference;
 pub mod rt;
 pub mod serve;
 pub mod signal;
+pub mod soak;
 pub mod stats;
 pub mod tracking;
 

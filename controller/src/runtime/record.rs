@@ -13,11 +13,15 @@ pub struct Recorder<const N: usize> {
 }
 
 impl<const N: usize> Recorder<N> {
-    /// Reserves `capacity` rows up front.
+    /// Reserves `capacity` rows up front and touches every page of them, so that the resident
+    /// memory does not grow while the recording fills (a soak checks that RSS stays flat).
     pub fn new(header: [&'static str; N], capacity: usize) -> Self {
+        let mut rows = Vec::with_capacity(capacity);
+        rows.resize(capacity, [f64::NAN; N]);
+        rows.clear();
         Self {
             header,
-            rows: Vec::with_capacity(capacity),
+            rows,
             dropped: 0,
         }
     }

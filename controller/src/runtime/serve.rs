@@ -33,19 +33,23 @@ pub struct ServeSettings {
     pub record_capacity: usize,
     /// Stop after this many ns of wall time (`None`: until SIGTERM/SIGINT).
     pub max_runtime_ns: Option<u64>,
+    /// Fault injection for tests of a slow controller: hold each command until this many ns
+    /// after its state was received (0: off). The plant must never block on it.
+    pub artificial_delay_ns: u64,
 }
 
 /// Telemetry is published this often (ns), after a cycle, outside its timing.
 pub const TELEMETRY_PERIOD_NS: u64 = 250_000_000;
 
 /// Column names of the per-cycle recording.
-pub const CYCLE_COLUMNS: [&str; 6] = [
+pub const CYCLE_COLUMNS: [&str; 7] = [
     "plant_time",
     "state_seq",
     "cycle_us",
     "solve_us",
     "solver_status",
     "angle",
+    "plant_run",
 ];
 
 /// Message counts of a controller run.
@@ -93,7 +97,7 @@ pub struct ControllerReport {
 pub fn serve<P: Planner>(
     mut cycle: ControllerCycle<P>,
     settings: &ServeSettings,
-) -> Result<(ControllerReport, Recorder<6>), PortError> {
+) -> Result<(ControllerReport, Recorder<7>), PortError> {
     let names = ServiceNames::new(&settings.channel).map_err(|e| PortError {
         message: e.to_string(),
         incompatible: false,
@@ -162,6 +166,9 @@ pub fn serve<P: Planner>(
                 match cycle.on_state(&state, recv_ns) {
                     Ok(cmd) => {
                         let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
+                        if settings.artificial_delay_ns > 0 {
+                            sleep_until_ns(recv_ns + settings.artificial_delay_ns);
+                        }
                         let before_send = monotonic_ns();
                         commands.send(cmd);
                         let done = monotonic_ns();
@@ -176,6 +183,7 @@ pub fn serve<P: Planner>(
                             solve,
                             status as f64,
                             state.angle,
+                            state.run_id as f64,
                         ]);
                     }
                     Err(issue) => {
