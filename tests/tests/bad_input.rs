@@ -62,6 +62,26 @@ fn controller_rejects_bad_flags() {
         "--duration",
     );
     expect_2("controller", &["frobnicate"], "frobnicate");
+    expect_2(
+        "controller",
+        &["run", "--artificial-delay-ms", "-3"],
+        "--artificial-delay-ms",
+    );
+    expect_2("controller", &["soak"], "--out");
+    let soak = |flags: &[&'static str]| {
+        let mut a = vec!["soak", "--out", "/tmp/never-written.json"];
+        a.extend_from_slice(flags);
+        a
+    };
+    expect_2("controller", &soak(&["--episode", "0"]), "--episode");
+    expect_2("controller", &soak(&["--episode", "0.0005"]), "--episode");
+    expect_2("controller", &soak(&["--settle", "20"]), "--settle");
+    expect_2(
+        "controller",
+        &soak(&["--max-miss-fraction", "2"]),
+        "--max-miss-fraction",
+    );
+    expect_2("controller", &soak(&["--duration", "nan"]), "--duration");
 }
 
 #[test]
@@ -71,6 +91,8 @@ fn help_exits_0() {
         ("controller", vec!["--help"]),
         ("controller", vec!["run", "--help"]),
         ("controller", vec!["demo", "--help"]),
+        ("controller", vec!["soak", "--help"]),
+        ("controller", vec!["campaign", "--help"]),
     ] {
         let (s, err) = run_to_end(&bin(p), &args, T);
         assert!(s.success(), "{p} {args:?}: {s}\n{err}");

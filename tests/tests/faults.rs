@@ -1,4 +1,5 @@
-//! Faults with real processes (issue 5, first case): the controller is killed mid-run.
+//! Faults with real processes: a killed controller, a killed plant, both killed, a slow
+//! controller.
 
 use std::time::Duration;
 use system_tests::*;
@@ -130,5 +131,142 @@ fn a_killed_plant_is_noticed_and_a_new_plant_is_served_without_a_controller_rest
     assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
     assert!(u(&c, &["counters", "plant_restarts"]) >= 1, "{c:#}");
     assert!(u(&c, &["state_timeouts"]) >= 1, "{c:#}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGKILL both processes mid-run, leaving their shared memory behind: a new pair on the same
+/// channel starts (the stale resources are cleaned up at node creation) and closes the loop.
+#[test]
+fn after_both_are_killed_a_new_pair_starts_despite_stale_shared_memory() {
+    let test = "kill-both";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let plant_args = |duration: &'static str, out: &str| {
+        [
+            "--channel",
+            channel.as_str(),
+            "--duration",
+            duration,
+            "--seed",
+            "11",
+            "--out",
+            out,
+        ]
+        .map(String::from)
+    };
+    let ctrl_args = ["run", "--channel", channel.as_str()];
+    let mut ctrl = Proc::spawn("controller1", &bin("controller"), &ctrl_args, &dir);
+    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let a1 = plant_args("60", "/dev/null");
+    let a1: Vec<&str> = a1.iter().map(String::as_str).collect();
+    let mut plant = Proc::spawn("plant1", &bin("plant-sim"), &a1, &dir);
+    {
+        let mut watch = PlantWatch::new(&channel, "systest-kill-both");
+        assert!(
+            watch.until(LONG, |t| t.commands_received >= 100),
+            "loop never closed: {}",
+            plant.stderr()
+        );
+    }
+    plant.signal(libc::SIGKILL);
+    ctrl.signal(libc::SIGKILL);
+    assert!(!plant.wait(LONG).success());
+    assert!(!ctrl.wait(LONG).success());
+
+    let cj = dir.join("c2.json");
+    let mut ctrl2 = Proc::spawn(
+        "controller2",
+        &bin("controller"),
+        &["run", "--channel", &channel, "--out", cj.to_str().unwrap()],
+        &dir,
+    );
+    assert!(
+        wait_for_controller(&channel, LONG),
+        "the new controller did not start: {}",
+        ctrl2.stderr()
+    );
+    let pj = dir.join("p2.json");
+    let a2 = plant_args("3", pj.to_str().unwrap());
+    let a2: Vec<&str> = a2.iter().map(String::as_str).collect();
+    let mut plant2 = Proc::spawn("plant2", &bin("plant-sim"), &a2, &dir);
+    let ps = plant2.wait(LONG);
+    assert!(ps.success(), "plant2: {ps}\n{}", plant2.stderr());
+    let cs = ctrl2.terminate(Duration::from_secs(30));
+    assert!(cs.success(), "controller2: {cs}\n{}", ctrl2.stderr());
+    plant2.assert_no_panic();
+    ctrl2.assert_no_panic();
+    let p = read_json(&pj);
+    assert_eq!(u(&p, &["steps"]), 3000, "{p:#}");
+    assert!(u(&p, &["commands_received"]) >= 240, "{p:#}");
+    assert_eq!(u(&p, &["watchdog_events"]), 0, "{p:#}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A controller that holds every command 15 ms, longer than the 10 ms state period: the plant
+/// never blocks (every step runs), counts the late commands, and always holds the newest one
+/// (the held command never goes back); the controller counts the states it skipped.
+#[test]
+fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
+    let test = "slow-controller";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
+    let mut ctrl = Proc::spawn(
+        "controller",
+        &bin("controller"),
+        &[
+            "run",
+            "--channel",
+            &channel,
+            "--artificial-delay-ms",
+            "15",
+            "--out",
+            cj.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let mut plant = Proc::spawn(
+        "plant-sim",
+        &bin("plant-sim"),
+        &[
+            "--channel",
+            &channel,
+            "--duration",
+            "3",
+            "--rest-angle",
+            "1.5707963267948966",
+            "--out",
+            pj.to_str().unwrap(),
+            "--record",
+            pcsv.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let ps = plant.wait(LONG);
+    assert!(ps.success(), "plant: {ps}\n{}", plant.stderr());
+    let cs = ctrl.terminate(Duration::from_secs(30));
+    assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
+    plant.assert_no_panic();
+    ctrl.assert_no_panic();
+    let p = read_json(&pj);
+    let c = read_json(&cj);
+    assert_eq!(u(&p, &["steps"]), 3000, "the plant blocked: {p:#}");
+    let received = u(&p, &["commands_received"]);
+    // At most one command per 15 ms, at least a few dozen in 3 s.
+    assert!((30..=210).contains(&received), "{p:#}");
+    // Every command answers a state older than the newest one published.
+    assert!(u(&p, &["late_commands"]) >= received - 2, "{p:#}");
+    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
+    assert_eq!(u(&p, &["watchdog_events"]), 0, "{p:#}");
+    assert!(u(&c, &["messages", "states_missed"]) >= 50, "{c:#}");
+    let (header, rows) = controller::runtime::record::read_csv(&pcsv).unwrap();
+    let col = header.iter().position(|h| h == "command_seq").unwrap();
+    let held: Vec<u64> = rows.iter().map(|r| r[col] as u64).collect();
+    assert_eq!(
+        controller::runtime::soak::held_command_regressions(held.iter().copied()),
+        0
+    );
+    assert!(held.last().copied().unwrap_or(0) >= received, "{held:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

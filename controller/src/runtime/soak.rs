@@ -190,7 +190,13 @@ mod tests {
 
     #[test]
     fn rss_growth_is_from_the_warm_up_baseline() {
-        let s = [(0.0, 100), (5.0, 900), (10.0, 1000), (20.0, 1010), (30.0, 1004)];
+        let s = [
+            (0.0, 100),
+            (5.0, 900),
+            (10.0, 1000),
+            (20.0, 1010),
+            (30.0, 1004),
+        ];
         let r = rss_figures(&s, 10.0).unwrap();
         assert_eq!(r.after_warm_up_kib, 1000);
         assert_eq!(r.max_kib, 1010);

@@ -1,7 +1,7 @@
 //! `controller demo`: both processes, the start-up scenario, a status line a second, the
 //! summary JSON and the plot.
 
-use super::launch::{count, num, read_json, side_path, sibling_binary, start_controller, PlantRun};
+use super::launch::{count, num, read_json, sibling_binary, side_path, start_controller, PlantRun};
 use super::{bad, positive, DemoArgs};
 use anyhow::{anyhow, bail, Context, Result};
 use controller::runtime::clock::monotonic_ns;
@@ -345,4 +345,3 @@ fn plot_run(
     root.present().map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
 }
-

@@ -4,7 +4,7 @@
 //! every episode is compared with the exact in-process closed loop of the same rest angle.
 
 use super::launch::{
-    count, num, read_json, rss_kib, side_path, sibling_binary, start_controller, PlantRun,
+    count, num, read_json, rss_kib, sibling_binary, side_path, start_controller, PlantRun,
 };
 use super::{bad, positive, ControllerOpts};
 use anyhow::{anyhow, bail, Context, Result};
@@ -385,7 +385,10 @@ fn analyse(
     let worst = episodes
         .iter()
         .enumerate()
-        .max_by(|x, y| x.1.max_error_after_settle.total_cmp(&y.1.max_error_after_settle))
+        .max_by(|x, y| {
+            x.1.max_error_after_settle
+                .total_cmp(&y.1.max_error_after_settle)
+        })
         .map(|(i, _)| i + 1);
     Ok(SoakReport {
         duration_s: episodes.len() as f64 * a.episode,
@@ -485,7 +488,7 @@ fn checks(
     let rejected: u64 = episodes.iter().map(|e| e.commands_rejected).sum();
     let not_rotated = episodes
         .iter()
-        .filter(|e| !(e.final_angle > ROTATION_THRESHOLD))
+        .filter(|e| e.final_angle.is_nan() || e.final_angle <= ROTATION_THRESHOLD)
         .count();
     vec![
         Check::at_most(
@@ -530,16 +533,16 @@ fn checks(
             "controller_deadline_misses",
             t.plans_late as f64 / cycles as f64,
             a.max_miss_fraction,
-            format!(
-                "plans over budget / cycles ({} of {cycles})",
-                t.plans_late
-            ),
+            format!("plans over budget / cycles ({} of {cycles})", t.plans_late),
         ),
         Check::at_most(
             "tracking_error_after_settle",
             max_of(&|e| e.max_error_after_settle),
             a.max_angle_error,
-            format!("largest |angle - r1| after {} s in any episode, rad", a.settle),
+            format!(
+                "largest |angle - r1| after {} s in any episode, rad",
+                a.settle
+            ),
         ),
         Check::at_most(
             "every_episode_rotates",
@@ -607,8 +610,14 @@ fn plot_soak(path: &Path, r: &SoakReport, rss: &[(f64, u64)], warm_up: f64) -> R
     root.fill(&WHITE).map_err(e)?;
     let panels = root.split_evenly((2, 1));
     let t_end = rss.last().map_or(1.0, |s| s.0).max(1.0);
-    let (lo, hi) = rss.iter().fold((u64::MAX, 0), |(l, h), s| (l.min(s.1), h.max(s.1)));
-    let (lo, hi) = if lo > hi { (0.0, 1.0) } else { (lo as f64, hi as f64) };
+    let (lo, hi) = rss
+        .iter()
+        .fold((u64::MAX, 0), |(l, h), s| (l.min(s.1), h.max(s.1)));
+    let (lo, hi) = if lo > hi {
+        (0.0, 1.0)
+    } else {
+        (lo as f64, hi as f64)
+    };
     let pad = ((hi - lo) * 0.1).max(64.0);
     let mut c = ChartBuilder::on(&panels[0])
         .caption(

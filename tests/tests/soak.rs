@@ -1,0 +1,110 @@
+//! The closed-loop soak: `controller soak` runs both processes over several episodes and checks
+//! its own recordings. Alone in its test binary, so that no other test loads the machine.
+
+use std::f64::consts::{FRAC_PI_4, PI};
+use std::time::Duration;
+use system_tests::*;
+
+const LONG: Duration = Duration::from_secs(600);
+
+/// One minute of plant time in six episodes: every check passes and the figures add up.
+#[test]
+fn a_one_minute_soak_passes_every_check() {
+    let test = "soak";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let (s, err) = run_to_end(
+        &bin("controller"),
+        &[
+            "soak",
+            "--channel",
+            &channel,
+            "--duration",
+            "60",
+            "--episode",
+            "10",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        LONG,
+    );
+    let r = read_json(&out);
+    assert!(s.success(), "soak failed: {s}\n{err}\n{r:#}");
+    assert_eq!(r["passed"], true, "{r:#}");
+    assert_eq!(u(&r, &["episodes"]), 6);
+    let checks = r["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 10, "{r:#}");
+    for c in checks {
+        assert_eq!(c["passed"], true, "{c:#}");
+    }
+    // 1001 states per 10 s episode (t = 0 included), all answered or counted.
+    assert_eq!(u(&r, &["totals", "states_published"]), 6 * 1001);
+    assert_eq!(
+        u(&r, &["totals", "states_answered"]) + u(&r, &["totals", "states_missed"]),
+        6 * 1001
+    );
+    assert_eq!(u(&r, &["totals", "states_unaccounted"]), 0);
+    // The controller saw each new plant run (five restarts after the first).
+    assert_eq!(u(&r, &["totals", "plant_restarts_seen"]), 5);
+    assert_eq!(u(&r, &["totals", "plant_steps"]), 60_000);
+    assert!(u(&r, &["rss", "samples"]) >= 100, "{r:#}");
+    // Rest angles drawn from the prior: distinct, inside its support.
+    let angles: Vec<f64> = r["episode"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["rest_angle"].as_f64().unwrap())
+        .collect();
+    for a in &angles {
+        assert!((FRAC_PI_4..=3.0 * FRAC_PI_4).contains(a), "{angles:?}");
+    }
+    assert!(angles.windows(2).all(|w| w[0] != w[1]), "{angles:?}");
+    for e in r["episode"].as_array().unwrap() {
+        assert!(f(e, &["final_angle"]) > 2.0 * PI, "{e:#}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A limit the run cannot meet fails its check, the summary and the exit code.
+#[test]
+fn a_failing_check_fails_the_soak() {
+    let test = "soak-fail";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let (s, err) = run_to_end(
+        &bin("controller"),
+        &[
+            "soak",
+            "--channel",
+            &channel,
+            "--duration",
+            "2",
+            "--episode",
+            "2",
+            "--settle",
+            "1",
+            "--max-angle-error",
+            "1e-6",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        LONG,
+    );
+    assert_eq!(s.code(), Some(1), "{s}\n{err}");
+    assert!(err.contains("checks failed"), "{err}");
+    let r = read_json(&out);
+    assert_eq!(r["passed"], false);
+    let tracking = r["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "tracking_error_after_settle")
+        .expect("tracking check");
+    assert_eq!(tracking["passed"], false, "{tracking:#}");
+    assert!(f(tracking, &["value"]) > 1e-6);
+    let _ = std::fs::remove_dir_all(&dir);
+}
