@@ -36,7 +36,7 @@ fn a_one_minute_soak_passes_every_check() {
     assert_eq!(r["passed"], true, "{r:#}");
     assert_eq!(u(&r, &["episodes"]), 6);
     let checks = r["checks"].as_array().unwrap();
-    assert_eq!(checks.len(), 10, "{r:#}");
+    assert_eq!(checks.len(), 12, "{r:#}");
     for c in checks {
         assert_eq!(c["passed"], true, "{c:#}");
     }

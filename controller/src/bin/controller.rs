@@ -27,6 +27,12 @@ use serde::Serialize;
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
 use std::path::PathBuf;
 
+/// Counts allocations, so that `controller.json` (and the soak) can show that the control cycle
+/// allocates nothing of its own.
+#[global_allocator]
+static ALLOCATOR: controller::runtime::alloc_count::CountingAllocator =
+    controller::runtime::alloc_count::CountingAllocator;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "controller",

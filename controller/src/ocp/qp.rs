@@ -55,15 +55,24 @@ pub struct ClarabelQp {
 }
 
 impl ClarabelQp {
-    /// A solver for `n` variables.
+    /// A solver for `n` variables. Clarabel's solver is set up here (with zero data and the
+    /// fixed sparsity pattern), so that the first cycle only updates it: its set-up allocates.
     pub fn new(n: usize) -> Self {
-        Self {
+        let mut qp = Self {
             n,
             solver: None,
             p_values: vec![0.0; n * (n + 1) / 2],
             q_values: vec![0.0; n],
             b: vec![0.0; 2 * n],
+        };
+        // Zero data set up fine; if it ever did not, the first solve builds the solver. One
+        // solve of that trivial QP creates Clarabel's timers, so that the first real solve
+        // allocates no more than any later one.
+        qp.solver = qp.build(&vec![0.0; n]).ok();
+        if let Some(s) = qp.solver.as_mut() {
+            s.solve();
         }
+        qp
     }
 
     fn settings() -> DefaultSettings<f64> {

@@ -1,6 +1,7 @@
 //! The process side: iceoryx2 ports, cycle timing, pacing, the plant's and the controller's
 //! loops, and the [`Planner`] trait the controller cycle is generic over.
 //!
+//! - [`alloc_count`]: a counting global allocator (the controller process checks its cycle)
 //! - [`clock`]: `CLOCK_MONOTONIC`, absolute-deadline sleeps, a pacer that skips missed periods
 //! - [`ports`]: latest-value publishers / subscribers and event wake-ups over iceoryx2
 //! - [`planner`]: the [`Planner`] trait and the computed-torque [`FeedforwardPlanner`]
@@ -11,6 +12,7 @@
 //! - [`soak`]: the checks of a recorded soak run
 //! - [`plan`], [`reference`](mod@reference), [`stats`], [`record`], [`rt`], [`signal`]: the pieces
 
+pub mod alloc_count;
 pub mod clock;
 pub mod cycle;
 pub mod mpc_planner;

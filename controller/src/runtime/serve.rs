@@ -1,5 +1,6 @@
 //! The controller process's loop: wait for a state, run the cycle, publish the command.
 
+use super::alloc_count::allocations;
 use super::clock::{monotonic_ns, sleep_until_ns};
 use super::cycle::{ControllerCycle, CycleCounters};
 use super::planner::Planner;
@@ -67,6 +68,37 @@ pub struct ControllerMessages {
     pub send_errors: u64,
 }
 
+/// Heap allocations inside answered cycles, counted by
+/// [`super::alloc_count::CountingAllocator`] when the process installs it: the cycle proper
+/// (checks, planner, command) and the publication (iceoryx2) apart.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CycleAllocations {
+    /// Cycles measured.
+    pub cycles: u64,
+    /// Allocations of the cycle proper, over all cycles.
+    pub cycle_total: u64,
+    /// The most in one cycle proper.
+    pub cycle_max: u64,
+    /// Allocations while publishing, over all cycles (iceoryx2 loans one small `Rc` per sample).
+    pub publish_total: u64,
+    /// The most in one publication.
+    pub publish_max: u64,
+    /// Publications that allocated more than that one loan (iceoryx2 updates its connections
+    /// when a peer connects or leaves).
+    pub publish_over_one: u64,
+}
+
+impl CycleAllocations {
+    fn record(&mut self, cycle: u64, publish: u64) {
+        self.cycles += 1;
+        self.cycle_total += cycle;
+        self.cycle_max = self.cycle_max.max(cycle);
+        self.publish_total += publish;
+        self.publish_max = self.publish_max.max(publish);
+        self.publish_over_one += u64::from(publish > 1);
+    }
+}
+
 /// What `controller run` writes.
 #[derive(Clone, Debug, Serialize)]
 pub struct ControllerReport {
@@ -90,6 +122,8 @@ pub struct ControllerReport {
     pub state_timeouts: u64,
     /// Recording rows dropped for lack of room.
     pub record_dropped: u64,
+    /// Allocations in the cycle (`null` when the process does not count them).
+    pub cycle_allocations: Option<CycleAllocations>,
 }
 
 /// Runs the controller until shutdown. Everything is allocated before the loop; the loop
@@ -120,6 +154,7 @@ pub fn serve<P: Planner>(
     let mut next_telemetry_ns = start_ns + TELEMETRY_PERIOD_NS;
     let mut last_plant_time = 0.0;
     let mut logged = 0u32;
+    let mut allocs = CycleAllocations::default();
     tracing::info!(
         planner = cycle.planner().name(),
         channel = %settings.channel,
@@ -163,15 +198,18 @@ pub fn serve<P: Planner>(
                 let recv_ns = now;
                 last_state_ns = recv_ns;
                 in_timeout = false;
+                let allocs_before = allocations();
                 match cycle.on_state(&state, recv_ns) {
                     Ok(cmd) => {
                         let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
                         if settings.artificial_delay_ns > 0 {
                             sleep_until_ns(recv_ns + settings.artificial_delay_ns);
                         }
+                        let allocs_planned = allocations();
                         let before_send = monotonic_ns();
                         commands.send(cmd);
                         let done = monotonic_ns();
+                        let allocs_sent = allocations();
                         publish_hist.record_ns(done.saturating_sub(before_send));
                         let dt = done.saturating_sub(recv_ns);
                         cycle_hist.record_ns(dt);
@@ -185,6 +223,11 @@ pub fn serve<P: Planner>(
                             state.angle,
                             state.run_id as f64,
                         ]);
+                        if let (Some(a0), Some(a1), Some(a2)) =
+                            (allocs_before, allocs_planned, allocs_sent)
+                        {
+                            allocs.record(a1 - a0, a2 - a1);
+                        }
                     }
                     Err(issue) => {
                         if logged < 20 {
@@ -240,6 +283,7 @@ pub fn serve<P: Planner>(
         counters: k,
         state_timeouts,
         record_dropped: recorder.dropped(),
+        cycle_allocations: allocations().map(|_| allocs),
     };
     Ok((report, recorder))
 }

@@ -381,7 +381,7 @@ fn analyse(
         plant_restarts_seen: count(&cj, &["counters", "plant_restarts"]),
     };
     let rss = rss_figures(&live.rss, live.warm_up_s);
-    let checks = checks(a, &episodes, &totals, &cj, rss.as_ref());
+    let checks = checks(a, &plan.cfg, &episodes, &totals, &cj, rss.as_ref());
     let worst = episodes
         .iter()
         .enumerate()
@@ -474,8 +474,15 @@ fn episode(
     })
 }
 
+/// Allocations one cycle may make upstream (see the README): Clarabel's timer map once per QP
+/// solve (the box QP none).
+fn upstream_allocations_per_cycle(cfg: &Config) -> u64 {
+    u64::from(cfg.mpc.qp != "box") * cfg.mpc.iterations as u64
+}
+
 fn checks(
     a: &SoakArgs,
+    cfg: &Config,
     episodes: &[Episode],
     t: &Totals,
     cj: &serde_json::Value,
@@ -555,6 +562,27 @@ fn checks(
             max_of(&|e| e.deviation_from_in_process),
             a.max_deviation,
             "largest angle gap to the exact in-process closed loop of the same rest angle, rad",
+        ),
+        Check::at_most(
+            "no_allocation_in_cycle",
+            cj["cycle_allocations"]["cycle_max"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            upstream_allocations_per_cycle(cfg) as f64,
+            format!(
+                "most heap allocations in one cycle (state checks, planner, command) of the \
+                 controller process, counting allocator, over {} cycles; the limit is \
+                 Clarabel's one per QP solve",
+                count(cj, &["cycle_allocations", "cycles"])
+            ),
+        ),
+        Check::at_most(
+            "publish_allocations",
+            count(cj, &["cycle_allocations", "publish_over_one"]) as f64,
+            2.0 * episodes.len() as f64,
+            "publications that allocated more than iceoryx2's one loan per sample; allowed: \
+             two per plant run (iceoryx2 updates its connections when a plant connects and \
+             when it leaves)",
         ),
         Check::at_most(
             "rss_flat_after_warm_up",
