@@ -24,7 +24,7 @@ use controller::runtime::serve::TELEMETRY_PERIOD_NS;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::stats::{LatencyHistogram, Percentiles};
 use controller::runtime::{exit_code, new_run_id, BadInput};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shm_types::{Command, PlantState, PlantTelemetry, ServiceNames, StatusFlags, DEFAULT_CHANNEL};
 use std::path::PathBuf;
@@ -89,6 +89,34 @@ struct Args {
     /// Lock memory with mlockall (a warning if refused).
     #[arg(long)]
     mlockall: bool,
+    /// Measurement noise: standard deviation of the Gaussian noise added to the published angle,
+    /// rad (the recording keeps the true state). Off by default.
+    #[arg(long, default_value_t = 0.0, value_name = "STD")]
+    angle_noise: f64,
+    /// Measurement noise on the published speed, rad/s.
+    #[arg(long, default_value_t = 0.0, value_name = "STD")]
+    speed_noise: f64,
+    /// Process noise: standard deviation of a Gaussian torque disturbance drawn every plant
+    /// step and added to the applied torque, N m.
+    #[arg(long, default_value_t = 0.0, value_name = "STD")]
+    torque_noise: f64,
+    /// Seed of the measurement and process noise.
+    #[arg(long, default_value_t = 0, value_name = "S")]
+    noise_seed: u64,
+    /// Model mismatch the controller does not know of: multiply the plant parameter KEY by
+    /// FACTOR (repeatable), e.g. `--scale damping=1.2`. Keys: inertia, radius, stiffness,
+    /// damping, distance.
+    #[arg(long = "scale", value_name = "KEY=FACTOR")]
+    scale: Vec<String>,
+}
+
+/// Noise settings, echoed in the summary.
+#[derive(Clone, Copy, Debug, Serialize)]
+struct Noise {
+    angle: f64,
+    speed: f64,
+    torque: f64,
+    seed: u64,
 }
 
 /// The summary JSON (DESIGN.md's keys first, then extras).
@@ -116,6 +144,10 @@ struct Report {
     rejected_not_newer: u64,
     /// Recording rows dropped for lack of room.
     record_dropped: u64,
+    /// Measurement and process noise.
+    noise: Noise,
+    /// The true plant parameters (after any `--scale`).
+    parameters: controller::model::DrivetrainParams,
 }
 
 /// Checked settings.
@@ -127,6 +159,50 @@ struct Setup {
     publish_every: u64,
     steps_total: Option<u64>,
     names: ServiceNames,
+    /// The true parameters: the config's, the rest angle and any `--scale` applied.
+    params: controller::model::DrivetrainParams,
+    noise: Noise,
+}
+
+fn non_negative_std(flag: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad(format!(
+            "{flag} must be a finite standard deviation >= 0, got {v}"
+        )))
+    }
+}
+
+/// Applies `--scale KEY=FACTOR` to the true parameters.
+fn scale_parameters(p: &mut controller::model::DrivetrainParams, specs: &[String]) -> Result<()> {
+    for spec in specs {
+        let (key, factor) = spec
+            .split_once('=')
+            .ok_or_else(|| bad(format!("--scale expects KEY=FACTOR, got {spec:?}")))?;
+        let factor: f64 = factor
+            .trim()
+            .parse()
+            .map_err(|_| bad(format!("--scale {spec:?}: FACTOR is not a number")))?;
+        if !(factor.is_finite() && factor > 0.0) {
+            return Err(bad(format!("--scale {spec:?}: FACTOR must be > 0")));
+        }
+        let slot = match key.trim() {
+            "inertia" => &mut p.inertia,
+            "radius" => &mut p.radius,
+            "stiffness" => &mut p.stiffness,
+            "damping" => &mut p.damping,
+            "distance" => &mut p.distance,
+            other => {
+                return Err(bad(format!(
+                    "--scale {spec:?}: unknown parameter {other:?} (inertia, radius, stiffness, \
+                     damping, distance; the rest angle has --rest-angle)"
+                )))
+            }
+        };
+        *slot *= factor;
+    }
+    Ok(())
 }
 
 fn bad(msg: impl Into<String>) -> anyhow::Error {
@@ -198,6 +274,18 @@ fn check(args: &Args) -> Result<Setup> {
             }
             (None, None) => cfg.plant.rest_angle,
         };
+    non_negative_std("--angle-noise", args.angle_noise)?;
+    non_negative_std("--speed-noise", args.speed_noise)?;
+    non_negative_std("--torque-noise", args.torque_noise)?;
+    let mut params = cfg.plant;
+    params.rest_angle = rest_angle;
+    scale_parameters(&mut params, &args.scale)?;
+    let noise = Noise {
+        angle: args.angle_noise,
+        speed: args.speed_noise,
+        torque: args.torque_noise,
+        seed: args.noise_seed,
+    };
     let step = 1.0 / args.rate_hz;
     let steps_total = args
         .duration
@@ -210,6 +298,8 @@ fn check(args: &Args) -> Result<Setup> {
         publish_every,
         steps_total,
         names,
+        params,
+        noise,
     })
 }
 
@@ -223,8 +313,7 @@ fn run(args: Args) -> Result<()> {
     }
     .apply();
 
-    let mut params = setup.cfg.plant;
-    params.rest_angle = setup.rest_angle;
+    let params = setup.params;
     let model = Drivetrain::new(setup.cfg.plant);
     let x0 = [
         setup.cfg.initial.angle.unwrap_or(setup.rest_angle),
@@ -277,7 +366,18 @@ fn run(args: Args) -> Result<()> {
         "plant-sim running"
     );
 
+    let noise = setup.noise;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(noise.seed);
+    let mut gauss = move |std: f64| {
+        if std > 0.0 {
+            std * rng.sample::<f64, _>(rand_distr::StandardNormal)
+        } else {
+            0.0
+        }
+    };
     let publish = |core: &PlantCore<Drivetrain>,
+                   noise_angle: f64,
+                   noise_speed: f64,
                    seq: &mut u64,
                    ring: &mut [(u64, u64); RING],
                    states: &mut LatestPublisher<PlantState>,
@@ -291,8 +391,8 @@ fn run(args: Args) -> Result<()> {
             seq: *seq,
             plant_time: core.time(),
             timestamp_ns: ts,
-            angle: x[0],
-            speed: x[1],
+            angle: x[0] + noise_angle,
+            speed: x[1] + noise_speed,
             torque: core.torque(),
             command_seq: core.held_seq(),
             flags: flags.0,
@@ -302,8 +402,8 @@ fn run(args: Args) -> Result<()> {
         states.send(&s);
         recorder.push([
             s.plant_time,
-            s.angle,
-            s.speed,
+            x[0],
+            x[1],
             s.torque,
             flags.0 as f64,
             s.command_seq as f64,
@@ -313,6 +413,8 @@ fn run(args: Args) -> Result<()> {
     // The state at t = 0, so that a waiting controller can answer at once.
     publish(
         &core,
+        gauss(noise.angle),
+        gauss(noise.speed),
         &mut seq,
         &mut ring,
         &mut states,
@@ -372,6 +474,7 @@ fn run(args: Args) -> Result<()> {
         }
 
         let now = monotonic_ns();
+        core.set_disturbance(gauss(noise.torque));
         core.step(now);
         if core.steps() % setup.publish_every == 0 {
             let extra = if overrun_pending {
@@ -381,6 +484,8 @@ fn run(args: Args) -> Result<()> {
             };
             publish(
                 &core,
+                gauss(noise.angle),
+                gauss(noise.speed),
                 &mut seq,
                 &mut ring,
                 &mut states,
@@ -442,6 +547,8 @@ fn run(args: Args) -> Result<()> {
         } else {
             0
         },
+        noise,
+        parameters: params,
     };
     // Release the ports before the (slow) file output.
     drop((states, commands, waiter, telemetry, node));

@@ -25,6 +25,11 @@ fn plant_sim_rejects_bad_flags() {
     expect_2("plant-sim", &["--rest-angle", "1", "--seed", "2"], "--seed");
     expect_2("plant-sim", &["--no-such-flag"], "--no-such-flag");
     expect_2("plant-sim", &["--channel", "a b"], "--channel");
+    expect_2("plant-sim", &["--angle-noise", "-1"], "--angle-noise");
+    expect_2("plant-sim", &["--torque-noise", "inf"], "--torque-noise");
+    expect_2("plant-sim", &["--scale", "damping"], "KEY=FACTOR");
+    expect_2("plant-sim", &["--scale", "friction=2"], "friction");
+    expect_2("plant-sim", &["--scale", "damping=0"], "FACTOR");
     expect_2(
         "plant-sim",
         &["--config", "/nonexistent/gpc.toml"],

@@ -80,6 +80,7 @@ pub struct PlantCore<M: Model<2>> {
     last_command_ns: u64,
     flags: StatusFlags,
     watchdog_events: u64,
+    disturbance: f64,
 }
 
 impl<M: Model<2>> PlantCore<M> {
@@ -98,7 +99,14 @@ impl<M: Model<2>> PlantCore<M> {
             last_command_ns: 0,
             flags: StatusFlags::NO_COMMAND_YET,
             watchdog_events: 0,
+            disturbance: 0.0,
         }
+    }
+
+    /// An external torque added to the applied one over the next steps (process noise): the
+    /// motor's limit does not clip it.
+    pub fn set_disturbance(&mut self, torque: f64) {
+        self.disturbance = torque;
     }
 
     /// Plant time, seconds (steps times the step; missed wall-clock periods do not advance it).
@@ -207,13 +215,15 @@ impl<M: Model<2>> PlantCore<M> {
                     flags.set(StatusFlags::TORQUE_CLIPPED, true);
                 }
                 self.torque = u0.clamp(-lim, lim);
+                let w = self.disturbance;
                 rk4_step(&self.model, &self.params, self.x, t, h, |s| {
-                    plan.eval_clamped(s).clamp(-lim, lim)
+                    plan.eval_clamped(s).clamp(-lim, lim) + w
                 })
             }
             None => {
                 self.torque = 0.0;
-                rk4_step(&self.model, &self.params, self.x, t, h, |_| 0.0)
+                let w = self.disturbance;
+                rk4_step(&self.model, &self.params, self.x, t, h, |_| w)
             }
         };
         self.x = x;
@@ -310,6 +320,24 @@ mod tests {
         assert_eq!(p.watchdog_events(), 0);
         assert!((p.state()[0] - 1.2).abs() < 1e-12 && p.state()[1].abs() < 1e-12);
         assert!((p.time() - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_disturbance_acts_as_an_added_torque() {
+        let mut p = plant(1.2);
+        p.set_disturbance(0.3);
+        let (model, params) = (p.model, p.params.clone());
+        let mut x = p.state();
+        for i in 0..200 {
+            assert_eq!(
+                p.step(0),
+                0.0,
+                "the applied torque excludes the disturbance"
+            );
+            x = rk4_step(&model, &params, x, i as f64 * 1e-3, 1e-3, |_| 0.3);
+        }
+        assert!(p.state()[1] > 0.01, "{:?}", p.state());
+        assert!((p.state()[0] - x[0]).abs() < 1e-14 && (p.state()[1] - x[1]).abs() < 1e-14);
     }
 
     #[test]
