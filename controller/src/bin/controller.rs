@@ -118,7 +118,8 @@ struct ControllerOpts {
     /// Warn (and count) when no state arrives for this long, ms.
     #[arg(long, default_value_t = 500.0, value_name = "MS")]
     state_timeout_ms: f64,
-    /// SCHED_FIFO priority for the controller (a warning if refused).
+    /// SCHED_FIFO priority for the controller (a warning if refused); the demo and the soak give
+    /// it to plant-sim too.
     #[arg(long, value_name = "P")]
     rt_priority: Option<i32>,
     /// Pin the controller to this CPU (a warning if refused).

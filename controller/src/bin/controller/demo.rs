@@ -96,6 +96,8 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         seed: a.seed,
         out: &plant_json,
         record: &plant_csv,
+        rt_priority: o.rt_priority,
+        mlockall: o.mlockall,
     }
     .start(&plant_bin)?;
     println!(

@@ -218,6 +218,9 @@ pub struct PlantRun<'a> {
     pub seed: Option<u64>,
     pub out: &'a Path,
     pub record: &'a Path,
+    /// Passed on from the controller's options: SCHED_FIFO priority and mlockall.
+    pub rt_priority: Option<i32>,
+    pub mlockall: bool,
 }
 
 impl PlantRun<'_> {
@@ -241,6 +244,12 @@ impl PlantRun<'_> {
         }
         if let Some(s) = self.seed {
             a.extend(["--seed".into(), s.to_string()]);
+        }
+        if let Some(p) = self.rt_priority {
+            a.extend(["--rt-priority".into(), p.to_string()]);
+        }
+        if self.mlockall {
+            a.push("--mlockall".into());
         }
         Guard::spawn("plant-sim", plant_bin, &a)
     }

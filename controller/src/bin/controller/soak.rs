@@ -259,6 +259,8 @@ fn run_episodes(
             seed: None,
             out: &out,
             record: &record,
+            rt_priority: a.opts.rt_priority,
+            mlockall: a.opts.mlockall,
         }
         .start(plant_bin)?;
         let status = loop {
