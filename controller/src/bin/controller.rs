@@ -154,6 +154,8 @@ struct RunArgs {
 struct DemoArgs {
     #[command(flatten)]
     opts: ControllerOpts,
+    #[command(flatten)]
+    plant: launch::PlantDisturbance,
     /// Plant time to run, seconds.
     #[arg(long, default_value_t = 20.0, value_name = "S")]
     duration: f64,
@@ -208,7 +210,7 @@ fn serve_mode(
     serve_with(planner, cycle, settings)
 }
 
-type Served = (ControllerReport, controller::runtime::record::Recorder<7>);
+type Served = (ControllerReport, controller::runtime::record::Recorder<11>);
 
 fn serve_with<P: Planner>(
     planner: P,

@@ -43,7 +43,7 @@ pub struct ServeSettings {
 pub const TELEMETRY_PERIOD_NS: u64 = 250_000_000;
 
 /// Column names of the per-cycle recording.
-pub const CYCLE_COLUMNS: [&str; 7] = [
+pub const CYCLE_COLUMNS: [&str; 11] = [
     "plant_time",
     "state_seq",
     "cycle_us",
@@ -51,7 +51,24 @@ pub const CYCLE_COLUMNS: [&str; 7] = [
     "solver_status",
     "angle",
     "plant_run",
+    "estimate",
+    "estimate_low",
+    "estimate_high",
+    "ess",
 ];
+
+/// The last parameter estimate a controller published (adaptive planners only).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PublishedEstimate {
+    /// Posterior mean.
+    pub estimate: f64,
+    /// 99% credible interval.
+    pub low: f64,
+    /// Its upper end.
+    pub high: f64,
+    /// Effective sample size of the posterior.
+    pub ess: f64,
+}
 
 /// Message counts of a controller run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -124,6 +141,8 @@ pub struct ControllerReport {
     pub record_dropped: u64,
     /// Allocations in the cycle (`null` when the process does not count them).
     pub cycle_allocations: Option<CycleAllocations>,
+    /// The last published parameter estimate (`null` unless the planner estimates).
+    pub last_estimate: Option<PublishedEstimate>,
 }
 
 /// Runs the controller until shutdown. Everything is allocated before the loop; the loop
@@ -131,7 +150,7 @@ pub struct ControllerReport {
 pub fn serve<P: Planner>(
     mut cycle: ControllerCycle<P>,
     settings: &ServeSettings,
-) -> Result<(ControllerReport, Recorder<7>), PortError> {
+) -> Result<(ControllerReport, Recorder<11>), PortError> {
     let names = ServiceNames::new(&settings.channel).map_err(|e| PortError {
         message: e.to_string(),
         incompatible: false,
@@ -202,6 +221,7 @@ pub fn serve<P: Planner>(
                 match cycle.on_state(&state, recv_ns) {
                     Ok(cmd) => {
                         let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
+                        let est = [cmd.estimate, cmd.estimate_low, cmd.estimate_high, cmd.ess];
                         if settings.artificial_delay_ns > 0 {
                             sleep_until_ns(recv_ns + settings.artificial_delay_ns);
                         }
@@ -222,6 +242,10 @@ pub fn serve<P: Planner>(
                             status as f64,
                             state.angle,
                             state.run_id as f64,
+                            est[0],
+                            est[1],
+                            est[2],
+                            est[3],
                         ]);
                         if let (Some(a0), Some(a1), Some(a2)) =
                             (allocs_before, allocs_planned, allocs_sent)
@@ -284,6 +308,15 @@ pub fn serve<P: Planner>(
         state_timeouts,
         record_dropped: recorder.dropped(),
         cycle_allocations: allocations().map(|_| allocs),
+        last_estimate: cycle
+            .last_command()
+            .filter(|c| c.estimate.is_finite())
+            .map(|c| PublishedEstimate {
+                estimate: c.estimate,
+                low: c.estimate_low,
+                high: c.estimate_high,
+                ess: c.ess,
+            }),
     };
     Ok((report, recorder))
 }

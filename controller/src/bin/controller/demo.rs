@@ -98,6 +98,7 @@ pub fn demo(a: DemoArgs) -> Result<()> {
         record: &plant_csv,
         rt_priority: o.rt_priority,
         mlockall: o.mlockall,
+        disturbance: &a.plant,
     }
     .start(&plant_bin)?;
     println!(
@@ -217,7 +218,13 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     if let Some(plot) = &a.plot {
         let cycles: Vec<(f64, f64)> = crow.iter().map(|r| (r[0], r[2])).collect();
         let torque: Vec<(f64, f64)> = prow.iter().map(|r| (r[0], r[3])).collect();
-        plot_run(plot, &samples, &torque, &cycles, &report)
+        // Columns 7..=9 of the controller recording: estimate and its 99% interval.
+        let estimates: Vec<[f64; 4]> = crow
+            .iter()
+            .filter(|r| r.len() > 9 && r[7].is_finite())
+            .map(|r| [r[0], r[7], r[8], r[9]])
+            .collect();
+        plot_run(plot, &samples, &torque, &cycles, &estimates, &report)
             .with_context(|| format!("writing the plot {}", plot.display()))?;
         println!("demo: wrote {}", plot.display());
     }
@@ -232,11 +239,13 @@ fn plot_run(
     samples: &[(f64, f64, f64)],
     torque: &[(f64, f64)],
     cycles: &[(f64, f64)],
+    estimates: &[[f64; 4]],
     report: &DemoReport,
 ) -> Result<()> {
     use plotters::prelude::*;
     let t_end = samples.last().map_or(1.0, |s| s.0).max(1e-3);
-    let root = SVGBackend::new(path, (1000, 1200)).into_drawing_area();
+    let rows = if estimates.is_empty() { 4 } else { 5 };
+    let root = SVGBackend::new(path, (1000, 300 * rows as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
     let root = root
         .titled(
@@ -247,7 +256,7 @@ fn plot_run(
             ("sans-serif", 20),
         )
         .map_err(|e| anyhow!("{e:?}"))?;
-    let panels = root.split_evenly((4, 1));
+    let panels = root.split_evenly((rows, 1));
     let range = |vals: &mut dyn Iterator<Item = f64>| {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for v in vals {
@@ -344,6 +353,24 @@ fn plot_run(
         "us",
         vec![("cycle", MAGENTA, cycles.to_vec())],
     )?;
+    if !estimates.is_empty() {
+        let col = |k: usize| estimates.iter().map(|e| (e[0], e[k])).collect::<Vec<_>>();
+        draw(
+            &panels[4],
+            "rest-angle posterior: mean and 99% interval against the true value",
+            "rad",
+            vec![
+                ("posterior mean", BLUE, col(1)),
+                ("99% low", CYAN, col(2)),
+                ("99% high", CYAN, col(3)),
+                (
+                    "true rest angle",
+                    RED,
+                    vec![(0.0, report.rest_angle), (t_end, report.rest_angle)],
+                ),
+            ],
+        )?;
+    }
     root.present().map_err(|e| anyhow!("{e:?}"))?;
     Ok(())
 }

@@ -209,6 +209,50 @@ pub fn start_controller(
     Ok(ctrl)
 }
 
+/// plant-sim's noise and mismatch options, passed through by `demo` and `soak` (plant-sim
+/// checks them).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PlantDisturbance {
+    /// Measurement noise on the angle plant-sim publishes (std, rad; off by default).
+    #[arg(long, value_name = "STD")]
+    pub angle_noise: Option<f64>,
+    /// Measurement noise on the published speed (std, rad/s).
+    #[arg(long, value_name = "STD")]
+    pub speed_noise: Option<f64>,
+    /// Process noise: a torque disturbance per plant step (std, N m).
+    #[arg(long, value_name = "STD")]
+    pub torque_noise: Option<f64>,
+    /// Seed of plant-sim's noise.
+    #[arg(long, value_name = "S")]
+    pub noise_seed: Option<u64>,
+    /// Model mismatch unknown to the controller: plant-sim's `--scale KEY=FACTOR` (repeatable).
+    #[arg(long = "scale", value_name = "KEY=FACTOR")]
+    pub scale: Vec<String>,
+}
+
+impl PlantDisturbance {
+    /// The plant-sim arguments.
+    pub fn args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        for (flag, v) in [
+            ("--angle-noise", self.angle_noise),
+            ("--speed-noise", self.speed_noise),
+            ("--torque-noise", self.torque_noise),
+        ] {
+            if let Some(v) = v {
+                a.extend([flag.to_string(), v.to_string()]);
+            }
+        }
+        if let Some(s) = self.noise_seed {
+            a.extend(["--noise-seed".into(), s.to_string()]);
+        }
+        for s in &self.scale {
+            a.extend(["--scale".into(), s.clone()]);
+        }
+        a
+    }
+}
+
 /// What one `plant-sim` run is asked to do.
 pub struct PlantRun<'a> {
     pub channel: &'a str,
@@ -221,6 +265,8 @@ pub struct PlantRun<'a> {
     /// Passed on from the controller's options: SCHED_FIFO priority and mlockall.
     pub rt_priority: Option<i32>,
     pub mlockall: bool,
+    /// Noise and mismatch.
+    pub disturbance: &'a PlantDisturbance,
 }
 
 impl PlantRun<'_> {
@@ -251,6 +297,7 @@ impl PlantRun<'_> {
         if self.mlockall {
             a.push("--mlockall".into());
         }
+        a.extend(self.disturbance.args());
         Guard::spawn("plant-sim", plant_bin, &a)
     }
 }

@@ -36,6 +36,8 @@ const PUBLISH_HZ: f64 = 100.0;
 pub struct SoakArgs {
     #[command(flatten)]
     opts: ControllerOpts,
+    #[command(flatten)]
+    plant: super::launch::PlantDisturbance,
     /// Total plant time, seconds (e.g. 3600 for an hour).
     #[arg(long, default_value_t = 600.0, value_name = "S")]
     duration: f64,
@@ -261,6 +263,7 @@ fn run_episodes(
             record: &record,
             rt_priority: a.opts.rt_priority,
             mlockall: a.opts.mlockall,
+            disturbance: &a.plant,
         }
         .start(plant_bin)?;
         let status = loop {
@@ -559,12 +562,25 @@ fn checks(
             0.0,
             "episodes whose final angle stays below 2 pi",
         ),
-        Check::at_most(
-            "matches_in_process_loop",
-            max_of(&|e| e.deviation_from_in_process),
-            a.max_deviation,
-            "largest angle gap to the exact in-process closed loop of the same rest angle, rad",
-        ),
+        if a.plant.args().is_empty() {
+            Check::at_most(
+                "matches_in_process_loop",
+                max_of(&|e| e.deviation_from_in_process),
+                a.max_deviation,
+                "largest angle gap to the exact in-process closed loop of the same rest angle, \
+                 rad",
+            )
+        } else {
+            Check {
+                name: "matches_in_process_loop",
+                passed: true,
+                value: max_of(&|e| e.deviation_from_in_process),
+                limit: f64::INFINITY,
+                detail: "not checked: the plant has noise or a mismatch that the in-process \
+                         loop does not"
+                    .into(),
+            }
+        },
         Check::at_most(
             "no_allocation_in_cycle",
             cj["cycle_allocations"]["cycle_max"]
