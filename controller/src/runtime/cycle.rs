@@ -178,9 +178,8 @@ impl<P: Planner> ControllerCycle<P> {
             self.counters.states_rejected_stale += 1;
             return Err(StateIssue::Stale { age_ns });
         }
-        if self.last_state_seq != 0 {
-            self.counters.states_missed += s.seq - self.last_state_seq - 1;
-        }
+        // From 0 at a plant run's start: states it published before the first one taken count.
+        self.counters.states_missed += s.seq - self.last_state_seq - 1;
         self.last_state_seq = s.seq;
 
         let t0 = monotonic_ns();
@@ -327,6 +326,13 @@ mod tests {
         let cmd = *c.on_state(&state(4, 0.03, 0), 1000).unwrap();
         assert_eq!((cmd.seq, cmd.answers_state_seq), (2, 4));
         assert_eq!(c.counters().states_missed, 2);
+        // A run whose first states were overwritten before the controller took one.
+        let mut late = ControllerCycle::new(
+            FeedforwardPlanner::from_config(&Config::paper()),
+            settings(),
+        );
+        late.on_state(&state(3, 0.02, 0), 1000).unwrap();
+        assert_eq!(late.counters().states_missed, 2);
         // Backwards, duplicate, stale, non-finite: rejected and counted.
         assert!(matches!(
             c.on_state(&state(4, 0.03, 0), 1000),

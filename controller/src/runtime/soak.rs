@@ -10,10 +10,9 @@ pub struct SeqAccount {
     pub published: u64,
     /// States the controller answered (a command went out).
     pub answered: u64,
-    /// States skipped between two answered ones: the controller counts these as missed.
+    /// States skipped before the first answered one and between two answered ones: the
+    /// controller counts these as missed.
     pub gaps: u64,
-    /// States before the first answered one (never seen, never counted).
-    pub head_unaccounted: u64,
     /// States after the last answered one (never seen, never counted).
     pub tail_unaccounted: u64,
     /// Answered states whose seq was not above the previous answered one (a duplicate or an
@@ -24,8 +23,7 @@ pub struct SeqAccount {
 impl SeqAccount {
     /// Every published state was answered or counted as missed.
     pub fn complete(&self) -> bool {
-        self.head_unaccounted == 0
-            && self.tail_unaccounted == 0
+        self.tail_unaccounted == 0
             && self.not_increasing == 0
             && self.answered + self.gaps == self.published
     }
@@ -42,7 +40,7 @@ pub fn account_states(answered: impl IntoIterator<Item = u64>, published: u64) -
     let mut last: Option<u64> = None;
     for seq in answered {
         match last {
-            None => acc.head_unaccounted = seq.saturating_sub(1),
+            None => acc.gaps += seq.saturating_sub(1),
             Some(prev) if seq <= prev => {
                 acc.not_increasing += 1;
                 continue;
@@ -162,11 +160,11 @@ mod tests {
     }
 
     #[test]
-    fn missing_head_tail_and_duplicates_are_found() {
+    fn missing_tail_and_duplicates_are_found() {
+        // The first two are missed (counted), then a duplicate, a backwards one and a gap.
         let a = account_states([3, 4, 4, 2, 6], 8);
-        assert_eq!(a.head_unaccounted, 2);
         assert_eq!(a.not_increasing, 2);
-        assert_eq!(a.gaps, 1);
+        assert_eq!(a.gaps, 3);
         assert_eq!(a.tail_unaccounted, 2);
         assert!(!a.complete());
         let none = account_states([], 5);

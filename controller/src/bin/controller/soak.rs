@@ -374,9 +374,7 @@ fn analyse(
         states_published: sum(&|e| e.states.published),
         states_answered: sum(&|e| e.states.answered),
         states_missed: sum(&|e| e.states.gaps),
-        states_unaccounted: sum(&|e| {
-            e.states.head_unaccounted + e.states.tail_unaccounted + e.states.not_increasing
-        }),
+        states_unaccounted: sum(&|e| e.states.tail_unaccounted + e.states.not_increasing),
         commands_applied: sum(&|e| e.commands_applied),
         commands_lost: sum(&|e| e.states.published.saturating_sub(e.commands_applied)),
         plant_steps: sum(&|e| e.steps),
@@ -507,8 +505,8 @@ fn checks(
             "every_state_answered_or_counted",
             t.states_unaccounted as f64,
             0.0,
-            "states neither answered nor counted as missed (before the first or after the last \
-             answer of a plant run, or answered twice / out of order)",
+            "states neither answered nor counted as missed (after the last answer of a plant \
+             run, or answered twice / out of order)",
         ),
         Check::at_most(
             "missed_count_matches",
