@@ -9,7 +9,8 @@
 //! - [`model`]: the [`model::Model`] trait and the drivetrain (eqs 27-28)
 //! - [`propagate`]: decoupled (eq 17) and coupled (eqs 18-19) propagation, Monte Carlo reference
 //! - [`ocp`]: control parameterisation (eq 20), stochastic cost (eq 25), Gauss-Newton SQP (eq 26)
-//! - [`mpc`]: receding horizon with warm start
+//! - [`estimate`]: online Bayesian estimation of the uncertain parameter (grid posterior)
+//! - [`mpc`]: receding horizon with warm start (robust, nominal, adaptive)
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
 //! [`config`] is the TOML schema shared by every command.
@@ -18,6 +19,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod config;
+pub mod estimate;
 pub mod mathx;
 pub mod model;
 pub mod mpc;

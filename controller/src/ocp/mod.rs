@@ -25,7 +25,10 @@ pub use end_constrained::{EndConstrainedReport, EndConstrainedSqp};
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
 pub use reference::{Ramp, Reference};
-pub use sensitivity::{rk4_with_sensitivities, StepSensitivity};
+pub use sensitivity::{
+    rk4_step_lanes, rk4_with_sensitivities, rk4_with_sensitivities_lanes, StepSensitivity,
+    StepSensitivityLanes,
+};
 pub use shooting::{DecoupledShooting, EndMean, Shooting, Trajectory};
 pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
 

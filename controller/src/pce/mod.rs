@@ -5,6 +5,7 @@
 //! - [`mod@stieltjes`]: bases of arbitrary densities ("for arbitrary PDF a basis can be generated")
 //! - [`multiindex`], [`basis`]: total-degree multivariate bases (eq. 4, footnote 1)
 //! - [`grid`]: tensor and Smolyak collocation grids
+//! - [`regenerate`]: basis, Gauss rule and map regenerated in place for a discrete measure
 //! - [`maps`]: coefficient maps, eqs (9), (11), (13), (14)
 //! - [`moments`]: eq. (6), bands, sampled quantiles
 //! - [`chaos`]: the bundle used by propagation and the OCP
@@ -18,6 +19,7 @@ pub mod maps;
 pub mod moments;
 pub mod multiindex;
 pub mod quadrature;
+pub mod regenerate;
 pub mod stieltjes;
 
 pub use basis::PolyBasis;
@@ -34,4 +36,5 @@ pub use moments::{
 };
 pub use multiindex::total_degree;
 pub use quadrature::{gauss_rule, GaussRule};
+pub use regenerate::{BasisRegenerator, RegenerateError};
 pub use stieltjes::{arbitrary_basis, recurrence_for_density, recurrence_from_samples, stieltjes};
