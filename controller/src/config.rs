@@ -54,6 +54,49 @@ pub struct Config {
     pub ocp: OcpSpec,
     /// The receding-horizon controller's real-time settings.
     pub mpc: MpcSpec,
+    /// The adaptive MPC's estimator and basis regeneration (`--mode adaptive`).
+    pub adaptive: AdaptiveSpec,
+}
+
+/// `[adaptive]`: the online estimator of the uncertain parameter and the regeneration of the
+/// OCP's basis for its posterior (`--mode adaptive`). Defaults in brackets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptiveSpec {
+    /// Points of the posterior grid over the standard variable [512].
+    pub grid_points: usize,
+    /// Measurement noise standard deviation of the angle, rad [0.001].
+    pub angle_noise: f64,
+    /// Measurement noise standard deviation of the speed, rad/s [0.01].
+    pub speed_noise: f64,
+    /// Process noise standard deviation of the angle per sqrt(s) [0].
+    pub angle_process: f64,
+    /// Process noise standard deviation of the speed per sqrt(s) [0.01].
+    pub speed_process: f64,
+    /// Floor on the posterior standard deviation of the parameter, in its units [0.01].
+    pub min_std: f64,
+    /// Forgetting factor per update, in [0, 1) [0].
+    pub forgetting: f64,
+    /// Regenerate the basis, Gauss rule and map every this many cycles [1].
+    pub every: usize,
+    /// Longest RK4 step of the estimator's one-step prediction, s [0.01].
+    pub max_step: f64,
+}
+
+impl Default for AdaptiveSpec {
+    fn default() -> Self {
+        Self {
+            grid_points: 512,
+            angle_noise: 1e-3,
+            speed_noise: 1e-2,
+            angle_process: 0.0,
+            speed_process: 1e-2,
+            min_std: 0.01,
+            forgetting: 0.0,
+            every: 1,
+            max_step: 0.01,
+        }
+    }
 }
 
 /// One uncertain plant parameter: `[[uncertain]]`.
@@ -389,7 +432,40 @@ impl Config {
             return Err(invalid("time.step", "must not exceed time.horizon"));
         }
         self.validate_ocp()?;
-        self.validate_mpc()
+        self.validate_mpc()?;
+        self.validate_adaptive()
+    }
+
+    fn validate_adaptive(&self) -> Result<(), ConfigError> {
+        let a = &self.adaptive;
+        if a.grid_points < 8 || a.grid_points > 100_000 {
+            return Err(invalid(
+                "adaptive.grid_points",
+                format!("must lie in [8, 100000], got {}", a.grid_points),
+            ));
+        }
+        if a.grid_points < 2 * self.mpc.nodes {
+            return Err(invalid(
+                "adaptive.grid_points",
+                format!("must be at least 2 * mpc.nodes = {}", 2 * self.mpc.nodes),
+            ));
+        }
+        positive("adaptive.angle_noise", a.angle_noise)?;
+        positive("adaptive.speed_noise", a.speed_noise)?;
+        non_negative("adaptive.angle_process", a.angle_process)?;
+        non_negative("adaptive.speed_process", a.speed_process)?;
+        non_negative("adaptive.min_std", a.min_std)?;
+        finite("adaptive.forgetting", a.forgetting)?;
+        if !(0.0..1.0).contains(&a.forgetting) {
+            return Err(invalid(
+                "adaptive.forgetting",
+                format!("must lie in [0, 1), got {}", a.forgetting),
+            ));
+        }
+        if a.every == 0 {
+            return Err(invalid("adaptive.every", "must be at least 1"));
+        }
+        positive("adaptive.max_step", a.max_step)
     }
 
     fn validate_plant(&self) -> Result<(), ConfigError> {
@@ -623,6 +699,12 @@ mod tests {
         assert!(err("[time]\nhorizon = -1").contains("time.horizon"));
         assert!(err("[plant]\ninertia = nan").contains("plant.inertia"));
         assert!(err("[gpc]\nmethod = \"magic\"").contains("gpc.method"));
+        assert!(err("[adaptive]\nevery = 0").contains("adaptive.every"));
+        assert!(err("[adaptive]\nspeed_noise = 0").contains("adaptive.speed_noise"));
+        assert!(err("[adaptive]\nforgetting = 1").contains("adaptive.forgetting"));
+        assert!(err("[adaptive]\ngrid_points = 4").contains("adaptive.grid_points"));
+        assert!(err("[adaptive]\nmin_std = -1").contains("adaptive.min_std"));
+        assert!(err("[adaptive]\nfoo = 1").contains("foo"));
     }
 
     #[test]

@@ -192,6 +192,19 @@ impl ParamLanes {
         vectors.chunks(LANES).map(Self::new).collect()
     }
 
+    /// Overwrites the parameter vector of lane `l` (same length as before; allocates nothing).
+    /// Returns `false`, changing nothing, if the length differs or `l` is out of range.
+    pub fn set_lane(&mut self, l: usize, values: &[f64]) -> bool {
+        if l >= LANES || values.len() != self.by_index.len() {
+            return false;
+        }
+        self.by_lane[l].copy_from_slice(values);
+        for (k, v) in values.iter().enumerate() {
+            self.by_index[k].0[l] = *v;
+        }
+        true
+    }
+
     /// The parameter vector of lane `l`.
     #[inline]
     pub fn lane(&self, l: usize) -> &[f64] {

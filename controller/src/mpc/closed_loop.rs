@@ -4,6 +4,8 @@
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
+use rand::SeedableRng;
+use rand_distr::{Distribution as _, StandardNormal};
 use crate::ocp::Ramp;
 use crate::paper::REST_ANGLE;
 use crate::propagate::{rk4_step, PiecewiseLinear};
@@ -19,6 +21,36 @@ pub struct ClosedLoopSpec {
     pub control_hz: f64,
     /// The plant's true rest angle.
     pub rest_angle: f64,
+}
+
+/// Disturbances of an in-process closed loop, all off by default: seeded measurement noise on
+/// the states the controller sees, process noise on the plant, and a plant damping that differs
+/// from the controller's model (a parameter the controller does not treat as uncertain).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Disturbances {
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Measurement noise standard deviation of the angle, rad.
+    pub angle_noise: f64,
+    /// Measurement noise standard deviation of the speed, rad/s.
+    pub speed_noise: f64,
+    /// Process noise on the plant's acceleration: standard deviation of the speed's random walk
+    /// per square-root second (white-noise torque over the inertia).
+    pub process_noise: f64,
+    /// The plant's damping is the configured one times this factor (1: no mismatch).
+    pub damping_factor: f64,
+}
+
+impl Default for Disturbances {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            angle_noise: 0.0,
+            speed_noise: 0.0,
+            process_noise: 0.0,
+            damping_factor: 1.0,
+        }
+    }
 }
 
 /// What a closed loop did.
@@ -41,18 +73,66 @@ pub struct ClosedLoopResult {
     /// `[t, angle, speed]` at every controller cycle (the state the controller measured).
     #[serde(skip)]
     pub samples: Vec<[f64; 3]>,
+    /// Adaptive MPC: `[t, mean, low99, high99, ess]` of the estimate after every cycle.
+    #[serde(skip)]
+    pub estimates: Vec<[f64; 5]>,
+    /// Adaptive MPC: the posterior weights on its grid at every whole second (and at the end),
+    /// as `(t, weights)`; the grid in physical units is [`ClosedLoopResult::posterior_grid`].
+    #[serde(skip)]
+    pub posteriors: Vec<(f64, Vec<f64>)>,
+    /// The posterior grid in the parameter's physical units (adaptive MPC only).
+    #[serde(skip)]
+    pub posterior_grid: Vec<f64>,
 }
 
-/// Runs the loop from rest at the true rest angle.
+/// Runs the loop from rest at the true rest angle, without disturbances.
 pub fn closed_loop(
     cfg: &Config,
     mode: Mode,
     spec: ClosedLoopSpec,
 ) -> Result<ClosedLoopResult, ConfigError> {
+    closed_loop_with(cfg, mode, spec, &Disturbances::default())
+}
+
+/// The oracle: a nominal MPC given the plant's true rest angle, in the loop of [`closed_loop_with`].
+pub fn oracle_closed_loop(
+    cfg: &Config,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+) -> Result<ClosedLoopResult, ConfigError> {
+    let mut c = cfg.clone();
+    c.plant.rest_angle = spec.rest_angle;
+    closed_loop_with(&c, Mode::Nominal, spec, disturbances)
+}
+
+/// Runs the loop from rest at the true rest angle with the given disturbances.
+pub fn closed_loop_with(
+    cfg: &Config,
+    mode: Mode,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+) -> Result<ClosedLoopResult, ConfigError> {
+    let d = *disturbances;
     let mut mpc = AnyMpc::from_config(cfg, mode)?;
     let plant = Drivetrain::new(cfg.plant);
     let mut p = plant.nominal_parameters();
     p[REST_ANGLE] = spec.rest_angle;
+    p[3] *= d.damping_factor;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(d.seed);
+    let mut gauss = move || -> f64 { StandardNormal.sample(&mut rng) };
+    let posterior_grid: Vec<f64> = mpc
+        .adaptation()
+        .map(|a| {
+            let post = a.posterior();
+            post.grid()
+                .iter()
+                .map(|&xi| post.distribution().to_physical(xi))
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut estimates = Vec::new();
+    let mut posteriors = Vec::new();
+    let mut next_snapshot = 0.0;
     let mut x = plant.rest_state(&p);
     let h = 1.0 / spec.plant_hz;
     let steps = (spec.duration * spec.plant_hz).round() as usize;
@@ -66,8 +146,21 @@ pub fn closed_loop(
     for k in 0..steps {
         let t = k as f64 * h;
         if k % per_cycle == 0 {
-            let outcome = mpc.cycle(t, x);
-            samples.push([t, x[0], x[1]]);
+            let y = [
+                x[0] + d.angle_noise * gauss(),
+                x[1] + d.speed_noise * gauss(),
+            ];
+            let outcome = mpc.cycle(t, y);
+            samples.push([t, y[0], y[1]]);
+            if let Some(e) = mpc.estimate() {
+                estimates.push([t, e.mean, e.low99, e.high99, e.ess]);
+                if t + 1e-9 >= next_snapshot || k + per_cycle >= steps {
+                    if let Some(a) = mpc.adaptation() {
+                        posteriors.push((t, a.posterior().weights().to_vec()));
+                    }
+                    next_snapshot += 1.0;
+                }
+            }
             cycles += 1;
             if !outcome.solved {
                 failed += 1;
@@ -88,6 +181,9 @@ pub fn closed_loop(
         e_angle += da * da;
         e_speed += ds * ds;
         x = rk4_step(&plant, &x, t, h, &input, &p);
+        if d.process_noise > 0.0 {
+            x[1] += d.process_noise * h.sqrt() * gauss();
+        }
     }
     let n = steps.max(1) as f64;
     Ok(ClosedLoopResult {
@@ -99,6 +195,9 @@ pub fn closed_loop(
         failed_cycles: failed,
         cycles,
         samples,
+        estimates,
+        posteriors,
+        posterior_grid,
     })
 }
 

@@ -2,19 +2,23 @@
 //! warm-started by shifting the previous plan, one (or a few) real-time Gauss-Newton iterations
 //! per cycle.
 
-use crate::config::{Config, ConfigError, MpcSpec};
+use crate::config::{AdaptiveSpec, Config, ConfigError, MpcSpec};
+use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
+pub use crate::estimate::Estimate;
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, QpSolver, Ramp,
     SqpOptions, SqpStatus,
 };
-use crate::pce::Method;
-use crate::propagate::{Collocation, Initial};
+use crate::pce::{BasisRegenerator, Distribution, Method};
+use crate::propagate::{Collocation, Initial, PiecewiseLinear};
 use crate::setup::{self, Uncertainty};
 
 pub mod campaign;
 mod closed_loop;
-pub use closed_loop::{closed_loop, ClosedLoopResult, ClosedLoopSpec};
+pub use closed_loop::{
+    closed_loop, closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec, Disturbances,
+};
 
 /// Which uncertainty the controller plans against.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,15 +27,22 @@ pub enum Mode {
     Robust,
     /// A deterministic OCP at the nominal parameters (the baseline).
     Nominal,
+    /// The gPC OCP over the *posterior* of the uncertain parameter: a grid posterior updated
+    /// from every measured state, the basis, Gauss rule and map regenerated for it in place
+    /// (`[adaptive]`).
+    Adaptive,
 }
 
 impl Mode {
-    /// Parses `robust` | `nominal`.
+    /// Parses `robust` | `nominal` | `adaptive`.
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "robust" => Ok(Self::Robust),
             "nominal" => Ok(Self::Nominal),
-            other => Err(format!("unknown mode \"{other}\" (robust | nominal)")),
+            "adaptive" => Ok(Self::Adaptive),
+            other => Err(format!(
+                "unknown mode \"{other}\" (robust | nominal | adaptive)"
+            )),
         }
     }
 
@@ -40,6 +51,7 @@ impl Mode {
         match self {
             Self::Robust => "robust",
             Self::Nominal => "nominal",
+            Self::Adaptive => "adaptive",
         }
     }
 }
@@ -70,6 +82,108 @@ pub struct Mpc<Q> {
     iterations: usize,
     torque_bounds: (f64, f64),
     nominal: Vec<f64>,
+    adaptive: Option<Box<Adaptation>>,
+}
+
+/// The adaptive part of an [`Mpc`]: the posterior of the uncertain parameter and the in-place
+/// regeneration of the OCP's basis for it.
+pub struct Adaptation {
+    posterior: GridPosterior<Drivetrain, 2>,
+    regen: BasisRegenerator,
+    dist: Distribution,
+    index: usize,
+    every: usize,
+    since: usize,
+    values: Vec<f64>,
+    regenerations: u64,
+    refused: u64,
+}
+
+impl Adaptation {
+    /// The estimator and regenerator of `[adaptive]` for the configured single uncertain
+    /// parameter, sized for the `[mpc]` OCP.
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        let unc = Uncertainty::from_config(cfg)?;
+        if unc.indices.len() != 1 {
+            return Err(ConfigError::Invalid {
+                key: "uncertain".into(),
+                message: format!(
+                    "the adaptive MPC estimates exactly one uncertain parameter, {} configured",
+                    unc.indices.len()
+                ),
+            });
+        }
+        let a: &AdaptiveSpec = &cfg.adaptive;
+        let settings = EstimatorSettings {
+            grid_points: a.grid_points,
+            noise: NoiseModel {
+                measurement_std: [a.angle_noise, a.speed_noise],
+                process_std: [a.angle_process, a.speed_process],
+            },
+            min_std: a.min_std,
+            forgetting: a.forgetting,
+            max_step: a.max_step,
+            max_gap: 1.0,
+        };
+        let model = setup::model(cfg);
+        let (index, dist) = (unc.indices[0], unc.dists[0]);
+        let posterior =
+            GridPosterior::new(model, &model.nominal_parameters(), index, dist, settings)
+                .map_err(|message| ConfigError::Invalid {
+                    key: "adaptive".into(),
+                    message,
+                })?;
+        Ok(Self {
+            regen: BasisRegenerator::new(a.grid_points, cfg.mpc.degree, cfg.mpc.nodes),
+            posterior,
+            dist,
+            index,
+            every: a.every,
+            since: 0,
+            values: vec![0.0; cfg.mpc.nodes],
+            regenerations: 0,
+            refused: 0,
+        })
+    }
+
+    /// Regenerates the basis, Gauss rule and map for the current posterior and installs them in
+    /// the OCP. A refused regeneration (a measure with too few support points) keeps the previous
+    /// ones. Allocates nothing.
+    fn regenerate(&mut self, shooting: &mut MpcShooting) -> bool {
+        if self
+            .regen
+            .regenerate(self.posterior.grid(), self.posterior.weights())
+            .is_err()
+        {
+            self.refused += 1;
+            return false;
+        }
+        for (v, &xi) in self.values.iter_mut().zip(self.regen.nodes()) {
+            *v = self.dist.to_physical(xi);
+        }
+        let ok = shooting.set_nodes(self.index, &self.values, self.regen.map(), self.regen.psi());
+        if ok {
+            self.regenerations += 1;
+        } else {
+            self.refused += 1;
+        }
+        ok
+    }
+
+    /// The posterior.
+    pub fn posterior(&self) -> &GridPosterior<Drivetrain, 2> {
+        &self.posterior
+    }
+
+    /// The current Gauss nodes of the OCP, in the parameter's physical units.
+    pub fn nodes(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// Regenerations done and refused.
+    pub fn regenerations(&self) -> (u64, u64) {
+        (self.regenerations, self.refused)
+    }
 }
 
 /// The controller with either QP solver, chosen by `[mpc] qp`.
@@ -85,10 +199,32 @@ impl AnyMpc {
     pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
         let shooting = mpc_shooting(cfg, mode)?;
         let n = shooting.grid().knots();
+        let adaptive = match mode {
+            Mode::Adaptive => Some(Box::new(Adaptation::from_config(cfg)?)),
+            _ => None,
+        };
         Ok(match cfg.mpc.qp.as_str() {
-            "box" => Self::Box(Box::new(Mpc::new(shooting, BoxQp::new(n), &cfg.mpc))),
-            _ => Self::Clarabel(Box::new(Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc))),
+            "box" => Self::Box(Box::new(
+                Mpc::new(shooting, BoxQp::new(n), &cfg.mpc).with_adaptation(adaptive),
+            )),
+            _ => Self::Clarabel(Box::new(
+                Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc).with_adaptation(adaptive),
+            )),
         })
+    }
+
+    /// The adaptive MPC's current estimate of the uncertain parameter (posterior mean, 99%
+    /// credible interval, effective sample size); `None` for the other modes.
+    pub fn estimate(&self) -> Option<Estimate> {
+        self.adaptation().map(|a| a.posterior.estimate())
+    }
+
+    /// The adaptive part (posterior, current nodes); `None` for the other modes.
+    pub fn adaptation(&self) -> Option<&Adaptation> {
+        match self {
+            Self::Clarabel(m) => m.adaptation(),
+            Self::Box(m) => m.adaptation(),
+        }
     }
 
     /// One control cycle; see [`Mpc::cycle`].
@@ -130,7 +266,7 @@ pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError
     let m: &MpcSpec = &cfg.mpc;
     let model = setup::model(cfg);
     let colloc = match mode {
-        Mode::Robust => {
+        Mode::Robust | Mode::Adaptive => {
             let unc = Uncertainty::from_config(cfg)?;
             setup::collocation(cfg, &unc, m.degree, m.nodes, Method::Projection)?
         }
@@ -184,15 +320,43 @@ impl<Q: QpSolver> Mpc<Q> {
             iterations: spec.iterations,
             torque_bounds,
             nominal,
+            adaptive: None,
         }
     }
 
-    /// Forgets the warm start: the next plan starts again from the computed torque at `t`.
+    /// Makes the controller adaptive (or not, with `None`): the OCP's basis is regenerated at
+    /// once for the posterior (the prior at start-up).
+    pub fn with_adaptation(mut self, adaptation: Option<Box<Adaptation>>) -> Self {
+        self.adaptive = adaptation;
+        if let Some(a) = self.adaptive.as_deref_mut() {
+            a.regenerate(&mut self.sqp.shooting);
+        }
+        self
+    }
+
+    /// The adaptive part, if any.
+    pub fn adaptation(&self) -> Option<&Adaptation> {
+        self.adaptive.as_deref()
+    }
+
+    /// The current estimate of an adaptive controller.
+    pub fn estimate(&self) -> Option<Estimate> {
+        self.adaptation().map(|a| a.posterior.estimate())
+    }
+
+    /// Forgets the warm start: the next plan starts again from the computed torque at `t`; an
+    /// adaptive controller's posterior returns to the prior (and its basis with it).
     /// [`Mpc::cycle`] calls it itself when the plant time goes backwards (a plant restart).
+    /// Allocates nothing.
     pub fn reset(&mut self, t: f64) {
         let grid = self.sqp.shooting.grid();
         fill_computed_torque(&mut self.plan, &grid, &self.nominal, self.torque_bounds, t);
         self.plan_start = None;
+        if let Some(a) = self.adaptive.as_deref_mut() {
+            a.posterior.reset();
+            a.since = 0;
+            a.regenerate(&mut self.sqp.shooting);
+        }
     }
 
     /// The current plan's knots, starting at the time of the last cycle.
@@ -225,6 +389,20 @@ impl<Q: QpSolver> Mpc<Q> {
     pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
         if self.plan_start.is_some_and(|start| t < start) {
             self.reset(t);
+        }
+        if let Some(a) = self.adaptive.as_deref_mut() {
+            // The torque applied since the last cycle is the last plan, from its start.
+            let applied = PiecewiseLinear {
+                start: self.plan_start.unwrap_or(t),
+                spacing: self.sqp.shooting.grid().spacing(),
+                knots: &self.plan,
+            };
+            a.posterior.observe(t, x, &applied);
+            a.since += 1;
+            if a.since >= a.every {
+                a.since = 0;
+                a.regenerate(&mut self.sqp.shooting);
+            }
         }
         self.shift_plan(t);
         self.plan_start = Some(t);

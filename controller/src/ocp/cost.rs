@@ -30,6 +30,16 @@ impl<const NX: usize> CostWeights<NX> {
         w
     }
 
+    /// [`CostWeights::coefficient_weights`] into `out` (`norms.len() * NX`), allocation-free.
+    pub fn coefficient_weights_into(&self, norms: &[f64], out: &mut [f64]) {
+        for (i, &d) in norms.iter().enumerate() {
+            let variance = if i == 0 { 0.0 } else { 1.0 - self.epsilon };
+            for (s, &q) in self.q.iter().enumerate() {
+                out[i * NX + s] = d * (self.epsilon * q + variance);
+            }
+        }
+    }
+
     /// eq. (25), last term: the weight `eps R` of `U^T M U`.
     pub fn control_weight(&self) -> f64 {
         self.epsilon * self.r

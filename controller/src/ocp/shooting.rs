@@ -207,6 +207,47 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         }
     }
 
+    /// Replaces the collocation set in place for a regenerated one-dimensional orthonormal basis
+    /// (`<Psi_i^2> = 1`): parameter `index` of node `j` becomes `values[j]` (the model's
+    /// derived constants are re-prepared), the map `A` (eq. 9) becomes `map` (p x q row-major)
+    /// and `Psi` becomes `psi` (q x p row-major); the cost weights of eq. (25) follow the new
+    /// norms. The node count and basis size must be the ones this problem was built with.
+    /// Allocates nothing (the parameter vectors keep their capacity). Returns `false`, changing
+    /// nothing, on a size mismatch.
+    pub fn set_nodes(&mut self, index: usize, values: &[f64], map: &[f64], psi: &[f64]) -> bool {
+        let (q, p) = (self.colloc.nodes(), self.colloc.basis_len());
+        let base = self.model.parameter_names().len();
+        if values.len() != q || map.len() != p * q || psi.len() != q * p || index >= base {
+            return false;
+        }
+        for (j, &v) in values.iter().enumerate() {
+            let params = &mut self.colloc.params[j];
+            params.truncate(base);
+            params[index] = v;
+            self.model.prepare(params);
+            let pack = &mut self.params[j / LANES];
+            pack.set_lane(j % LANES, params);
+            if j + 1 == q {
+                // Unused lanes of the last pack repeat its last node.
+                for l in j % LANES + 1..LANES {
+                    pack.set_lane(l, params);
+                }
+            }
+        }
+        self.map.copy_from_slice(map);
+        for i in 0..p {
+            for j in 0..q {
+                self.colloc.map[(i, j)] = map[i * q + j];
+                self.colloc.psi[(j, i)] = psi[j * p + i];
+            }
+        }
+        self.colloc.norms.fill(1.0);
+        self.weights
+            .coefficient_weights_into(&self.colloc.norms, &mut self.coeff_weights);
+        self.derive_root_weights();
+        true
+    }
+
     /// The collocation set.
     pub fn collocation(&self) -> &Collocation<NX> {
         &self.colloc

@@ -58,6 +58,7 @@ impl Planner for MpcPlanner {
         match self.mode {
             Mode::Robust => "robust-mpc",
             Mode::Nominal => "nominal-mpc",
+            Mode::Adaptive => "adaptive-mpc",
         }
     }
 }
