@@ -3,9 +3,19 @@ use controller::config::Config;
 use controller::mpc::{closed_loop_with, oracle_closed_loop, ClosedLoopSpec, Disturbances, Mode};
 fn main() {
     let cfg = Config::paper();
-    let d = Disturbances { seed: 5, angle_noise: 1e-3, speed_noise: 1e-2, ..Disturbances::default() };
+    let d = Disturbances {
+        seed: 5,
+        angle_noise: 1e-3,
+        speed_noise: 1e-2,
+        ..Disturbances::default()
+    };
     for theta0 in [0.80, 1.2, 1.5708, 2.0, 2.33] {
-        let spec = ClosedLoopSpec { duration: 10.0, plant_hz: 1000.0, control_hz: 100.0, rest_angle: theta0 };
+        let spec = ClosedLoopSpec {
+            duration: 10.0,
+            plant_hz: 1000.0,
+            control_hz: 100.0,
+            rest_angle: theta0,
+        };
         let t = std::time::Instant::now();
         let a = closed_loop_with(&cfg, Mode::Adaptive, spec, &d).unwrap();
         let ta = t.elapsed().as_secs_f64();

@@ -2,7 +2,9 @@
 //! the exact in-process loop ([`closed_loop`]), in parallel over the cores. It compares
 //! controllers fairly: same draws, same plant, same duration.
 
-use super::{closed_loop, ClosedLoopSpec, Mode};
+use super::{
+    closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode,
+};
 use crate::config::{Config, ConfigError};
 use crate::paper::REST_ANGLE;
 use crate::setup::Uncertainty;
@@ -13,6 +15,105 @@ use serde::Serialize;
 /// A run "fails to rotate" when its final angle stays below this (one revolution from the
 /// start of the ramp, as in the paper's Monte Carlo check).
 pub const ROTATION_THRESHOLD: f64 = 2.0 * std::f64::consts::PI;
+
+/// A controller of a campaign.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Controller {
+    /// The gPC MPC against the prior ([`Mode::Robust`]).
+    Robust,
+    /// The nominal MPC ([`Mode::Nominal`]).
+    Nominal,
+    /// The adaptive gPC MPC ([`Mode::Adaptive`]).
+    Adaptive,
+    /// A nominal MPC given the plant's true rest angle.
+    Oracle,
+}
+
+impl Controller {
+    /// Parses `robust` | `nominal` | `adaptive` | `oracle`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "robust" => Ok(Self::Robust),
+            "nominal" => Ok(Self::Nominal),
+            "adaptive" => Ok(Self::Adaptive),
+            "oracle" => Ok(Self::Oracle),
+            other => Err(format!(
+                "unknown controller \"{other}\" (robust | nominal | adaptive | oracle)"
+            )),
+        }
+    }
+
+    /// The spelling of [`Controller::parse`].
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Robust => "robust",
+            Self::Nominal => "nominal",
+            Self::Adaptive => "adaptive",
+            Self::Oracle => "oracle",
+        }
+    }
+
+    /// One closed loop of this controller.
+    pub fn closed_loop(
+        &self,
+        cfg: &Config,
+        spec: ClosedLoopSpec,
+        disturbances: &Disturbances,
+    ) -> Result<ClosedLoopResult, ConfigError> {
+        match self {
+            Self::Robust => closed_loop_with(cfg, Mode::Robust, spec, disturbances),
+            Self::Nominal => closed_loop_with(cfg, Mode::Nominal, spec, disturbances),
+            Self::Adaptive => closed_loop_with(cfg, Mode::Adaptive, spec, disturbances),
+            Self::Oracle => oracle_closed_loop(cfg, spec, disturbances),
+        }
+    }
+}
+
+/// Whole seconds at which the adaptive MPC's estimate is recorded: `t = 0, 1, ..., 10`.
+pub const ESTIMATE_TIMES: usize = 11;
+
+/// The adaptive MPC's estimate at `t = 0, 1, ..., 10` s (NaN past the run's end).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EstimateTrace {
+    /// Posterior mean.
+    pub mean: [f64; ESTIMATE_TIMES],
+    /// Lower end of the 99% credible interval.
+    pub low99: [f64; ESTIMATE_TIMES],
+    /// Upper end.
+    pub high99: [f64; ESTIMATE_TIMES],
+    /// Effective sample size.
+    pub ess: [f64; ESTIMATE_TIMES],
+}
+
+impl EstimateTrace {
+    /// From a closed loop's `[t, mean, low, high, ess]` rows: the first row at or after each
+    /// whole second (the last row for the run's end if it is within 60 ms of it).
+    pub fn from_rows(rows: &[[f64; 5]]) -> Option<Self> {
+        if rows.is_empty() {
+            return None;
+        }
+        let mut out = Self {
+            mean: [f64::NAN; ESTIMATE_TIMES],
+            low99: [f64::NAN; ESTIMATE_TIMES],
+            high99: [f64::NAN; ESTIMATE_TIMES],
+            ess: [f64::NAN; ESTIMATE_TIMES],
+        };
+        for k in 0..ESTIMATE_TIMES {
+            // The run's last cycle is one period short of its end: it stands for the end.
+            let found = rows.iter().find(|r| r[0] >= k as f64 - 1e-9).or_else(|| {
+                rows.last()
+                    .filter(|r| r[0] > k as f64 - 0.06 && r[0] < k as f64)
+            });
+            if let Some(r) = found {
+                out.mean[k] = r[1];
+                out.low99[k] = r[2];
+                out.high99[k] = r[3];
+                out.ess[k] = r[4];
+            }
+        }
+        Some(out)
+    }
+}
 
 /// One draw of a campaign.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -27,6 +128,9 @@ pub struct DrawResult {
     pub rotated: bool,
     /// Controller cycles whose solve failed.
     pub failed_cycles: usize,
+    /// The adaptive MPC's estimate over time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<EstimateTrace>,
 }
 
 /// Statistics over the draws of one controller.
@@ -68,8 +172,8 @@ pub fn draw_rest_angles(cfg: &Config, n: usize, seed: u64) -> Result<Vec<f64>, C
         .collect())
 }
 
-/// Runs the controller `mode` of `cfg` on every rest angle (in parallel); `tick` is called once
-/// per finished draw (for a progress bar).
+/// Runs the controller `mode` of `cfg` on every rest angle (in parallel), without
+/// disturbances; `tick` is called once per finished draw (for a progress bar).
 pub fn run_draws(
     cfg: &Config,
     mode: Mode,
@@ -78,16 +182,41 @@ pub fn run_draws(
     angles: &[f64],
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<DrawResult>, ConfigError> {
+    let controller = match mode {
+        Mode::Robust => Controller::Robust,
+        Mode::Nominal => Controller::Nominal,
+        Mode::Adaptive => Controller::Adaptive,
+    };
+    let none = Disturbances::default();
+    run_controller_draws(cfg, controller, duration, control_hz, angles, &none, tick)
+}
+
+/// Runs `controller` on every rest angle (in parallel) with `disturbances`; draw `i` uses the
+/// noise seed `disturbances.seed + i`, so every controller sees the same noise on a draw.
+pub fn run_controller_draws(
+    cfg: &Config,
+    controller: Controller,
+    duration: f64,
+    control_hz: f64,
+    angles: &[f64],
+    disturbances: &Disturbances,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<DrawResult>, ConfigError> {
     angles
         .par_iter()
-        .map(|&rest_angle| {
+        .enumerate()
+        .map(|(i, &rest_angle)| {
             let spec = ClosedLoopSpec {
                 duration,
                 plant_hz: 1000.0,
                 control_hz,
                 rest_angle,
             };
-            let r = closed_loop(cfg, mode, spec)?;
+            let d = Disturbances {
+                seed: disturbances.seed.wrapping_add(i as u64),
+                ..*disturbances
+            };
+            let r = controller.closed_loop(cfg, spec, &d)?;
             tick();
             Ok(DrawResult {
                 rest_angle,
@@ -95,9 +224,130 @@ pub fn run_draws(
                 energy: r.energy,
                 rotated: r.final_angle > ROTATION_THRESHOLD,
                 failed_cycles: r.failed_cycles,
+                estimate: EstimateTrace::from_rows(&r.estimates),
             })
         })
         .collect()
+}
+
+/// The issue's criteria for the adaptive MPC, from the same draws of each controller.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AdaptiveCriteria {
+    /// Median cost of the adaptive MPC over the oracle's (target: at most 1.1).
+    pub median_ratio_to_oracle: f64,
+    /// Median cost of the adaptive over the nominal MPC on the draws in the lowest 10% of the
+    /// support (target: at most 0.7), and the draws there.
+    pub low_end_ratio_to_nominal: f64,
+    /// The same in the highest 10% of the support.
+    pub high_end_ratio_to_nominal: f64,
+    /// The same over both ends together.
+    pub ends_ratio_to_nominal: f64,
+    /// Draws in the low and the high end.
+    pub end_draws: (usize, usize),
+    /// Largest per-draw cost ratio adaptive / robust (target: at most 1.05), and its rest angle.
+    pub worst_ratio_to_robust: f64,
+    /// The rest angle of that draw.
+    pub worst_ratio_rest_angle: f64,
+    /// Draws on which the adaptive MPC costs more than 1.05 times the robust one.
+    pub draws_worse_than_robust_by_5_percent: usize,
+    /// Fraction of draws whose 99% interval contains the true rest angle at `t = 0, 1, .., 10` s
+    /// (target: at least 0.97 at 5 s).
+    pub coverage: Vec<f64>,
+    /// Median effective sample size of the posterior at `t = 0, 1, .., 10` s.
+    pub ess_median: Vec<f64>,
+    /// Median width of the 99% interval at `t = 0, 1, .., 10` s.
+    pub width_median: Vec<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| !x.is_nan());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The criteria of issue 6 from draw-aligned results (`adaptive[i]`, `oracle[i]`, ... share
+/// the rest angle); `support` is the prior's support (its outer 10% on each side are the
+/// "ends").
+pub fn adaptive_criteria(
+    adaptive: &[DrawResult],
+    oracle: &[DrawResult],
+    nominal: &[DrawResult],
+    robust: &[DrawResult],
+    support: (f64, f64),
+) -> AdaptiveCriteria {
+    let cost = |d: &[DrawResult]| d.iter().map(|r| r.cost).collect::<Vec<_>>();
+    let width = support.1 - support.0;
+    let (lo_cut, hi_cut) = (support.0 + 0.1 * width, support.1 - 0.1 * width);
+    let pick = |d: &[DrawResult], f: &dyn Fn(f64) -> bool| {
+        d.iter()
+            .filter(|r| f(r.rest_angle))
+            .map(|r| r.cost)
+            .collect::<Vec<_>>()
+    };
+    let low = |x: f64| x < lo_cut;
+    let high = |x: f64| x > hi_cut;
+    let ends = |x: f64| x < lo_cut || x > hi_cut;
+    let ratio = |f: &dyn Fn(f64) -> bool| median(pick(adaptive, f)) / median(pick(nominal, f));
+    let (mut worst, mut worst_angle, mut worse) = (f64::NEG_INFINITY, f64::NAN, 0);
+    for (a, r) in adaptive.iter().zip(robust) {
+        let q = a.cost / r.cost;
+        if q > worst {
+            worst = q;
+            worst_angle = a.rest_angle;
+        }
+        if q > 1.05 {
+            worse += 1;
+        }
+    }
+    let at = |f: &dyn Fn(&EstimateTrace, f64) -> f64| {
+        adaptive
+            .iter()
+            .filter_map(|d| d.estimate.map(|e| f(&e, d.rest_angle)))
+            .collect::<Vec<_>>()
+    };
+    let coverage = (0..ESTIMATE_TIMES)
+        .map(|k| {
+            let v = at(&|e, x| {
+                if e.low99[k].is_nan() {
+                    f64::NAN
+                } else if e.low99[k] <= x && x <= e.high99[k] {
+                    1.0
+                } else {
+                    0.0
+                }
+            });
+            let v: Vec<f64> = v.into_iter().filter(|x| !x.is_nan()).collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        })
+        .collect();
+    AdaptiveCriteria {
+        median_ratio_to_oracle: median(cost(adaptive)) / median(cost(oracle)),
+        low_end_ratio_to_nominal: ratio(&low),
+        high_end_ratio_to_nominal: ratio(&high),
+        ends_ratio_to_nominal: ratio(&ends),
+        end_draws: (
+            adaptive.iter().filter(|r| low(r.rest_angle)).count(),
+            adaptive.iter().filter(|r| high(r.rest_angle)).count(),
+        ),
+        worst_ratio_to_robust: worst,
+        worst_ratio_rest_angle: worst_angle,
+        draws_worse_than_robust_by_5_percent: worse,
+        coverage,
+        ess_median: (0..ESTIMATE_TIMES)
+            .map(|k| median(at(&|e, _| e.ess[k])))
+            .collect(),
+        width_median: (0..ESTIMATE_TIMES)
+            .map(|k| median(at(&|e, _| e.high99[k] - e.low99[k])))
+            .collect(),
+    }
 }
 
 /// The statistics of a set of draws (empty: NaN statistics).
@@ -189,6 +439,7 @@ mod tests {
             energy,
             rotated,
             failed_cycles: 0,
+            estimate: None,
         };
         let s = summarise(&[d(3.0, 1.0, true), d(1.0, 2.0, true), d(2.0, 3.0, false)]);
         assert_eq!(s.draws, 3);

@@ -4,11 +4,11 @@
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
-use rand::SeedableRng;
-use rand_distr::{Distribution as _, StandardNormal};
 use crate::ocp::Ramp;
 use crate::paper::REST_ANGLE;
 use crate::propagate::{rk4_step, PiecewiseLinear};
+use rand::SeedableRng;
+use rand_distr::{Distribution as _, StandardNormal};
 
 /// Settings of an in-process closed loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -53,6 +53,9 @@ impl Default for Disturbances {
     }
 }
 
+/// Times (s) at which [`ClosedLoopResult::posteriors`] records the adaptive MPC's posterior.
+pub const POSTERIOR_SNAPSHOTS: [f64; 9] = [0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0];
+
 /// What a closed loop did.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ClosedLoopResult {
@@ -76,8 +79,8 @@ pub struct ClosedLoopResult {
     /// Adaptive MPC: `[t, mean, low99, high99, ess]` of the estimate after every cycle.
     #[serde(skip)]
     pub estimates: Vec<[f64; 5]>,
-    /// Adaptive MPC: the posterior weights on its grid at every whole second (and at the end),
-    /// as `(t, weights)`; the grid in physical units is [`ClosedLoopResult::posterior_grid`].
+    /// Adaptive MPC: the posterior weights on its grid at [`POSTERIOR_SNAPSHOTS`] (and at the
+    /// end), as `(t, weights)`; the grid in physical units is [`ClosedLoopResult::posterior_grid`].
     #[serde(skip)]
     pub posteriors: Vec<(f64, Vec<f64>)>,
     /// The posterior grid in the parameter's physical units (adaptive MPC only).
@@ -132,7 +135,7 @@ pub fn closed_loop_with(
         .unwrap_or_default();
     let mut estimates = Vec::new();
     let mut posteriors = Vec::new();
-    let mut next_snapshot = 0.0;
+    let mut snapshot = 0;
     let mut x = plant.rest_state(&p);
     let h = 1.0 / spec.plant_hz;
     let steps = (spec.duration * spec.plant_hz).round() as usize;
@@ -154,11 +157,19 @@ pub fn closed_loop_with(
             samples.push([t, y[0], y[1]]);
             if let Some(e) = mpc.estimate() {
                 estimates.push([t, e.mean, e.low99, e.high99, e.ess]);
-                if t + 1e-9 >= next_snapshot || k + per_cycle >= steps {
+                let due = POSTERIOR_SNAPSHOTS
+                    .get(snapshot)
+                    .is_some_and(|s| t + 1e-9 >= *s);
+                if due || k + per_cycle >= steps {
                     if let Some(a) = mpc.adaptation() {
                         posteriors.push((t, a.posterior().weights().to_vec()));
                     }
-                    next_snapshot += 1.0;
+                    while POSTERIOR_SNAPSHOTS
+                        .get(snapshot)
+                        .is_some_and(|s| t + 1e-9 >= *s)
+                    {
+                        snapshot += 1;
+                    }
                 }
             }
             cycles += 1;

@@ -3,8 +3,8 @@
 //! per cycle.
 
 use crate::config::{AdaptiveSpec, Config, ConfigError, MpcSpec};
-use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 pub use crate::estimate::Estimate;
+use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, QpSolver, Ramp,
@@ -17,7 +17,8 @@ use crate::setup::{self, Uncertainty};
 pub mod campaign;
 mod closed_loop;
 pub use closed_loop::{
-    closed_loop, closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec, Disturbances,
+    closed_loop, closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec,
+    Disturbances,
 };
 
 /// Which uncertainty the controller plans against.
@@ -128,11 +129,12 @@ impl Adaptation {
         let model = setup::model(cfg);
         let (index, dist) = (unc.indices[0], unc.dists[0]);
         let posterior =
-            GridPosterior::new(model, &model.nominal_parameters(), index, dist, settings)
-                .map_err(|message| ConfigError::Invalid {
+            GridPosterior::new(model, &model.nominal_parameters(), index, dist, settings).map_err(
+                |message| ConfigError::Invalid {
                     key: "adaptive".into(),
                     message,
-                })?;
+                },
+            )?;
         Ok(Self {
             regen: BasisRegenerator::new(a.grid_points, cfg.mpc.degree, cfg.mpc.nodes),
             posterior,
