@@ -467,4 +467,89 @@ mod tests {
             robust.energy_mean
         );
     }
+
+    fn draw(rest_angle: f64, cost: f64, interval: Option<(f64, f64)>) -> DrawResult {
+        DrawResult {
+            rest_angle,
+            cost,
+            energy: 1.0,
+            rotated: true,
+            failed_cycles: 0,
+            estimate: interval.map(|(lo, hi)| EstimateTrace {
+                mean: [0.5 * (lo + hi); ESTIMATE_TIMES],
+                low99: [lo; ESTIMATE_TIMES],
+                high99: [hi; ESTIMATE_TIMES],
+                ess: [10.0; ESTIMATE_TIMES],
+            }),
+        }
+    }
+
+    #[test]
+    fn criteria_of_known_draws() {
+        // Support [0, 1]: the ends are below 0.1 and above 0.9.
+        let angles = [0.05, 0.5, 0.6, 0.95];
+        let adaptive: Vec<_> = angles
+            .iter()
+            .zip([1.0, 2.0, 3.0, 4.0])
+            .map(|(&x, c)| {
+                draw(
+                    x,
+                    c,
+                    Some((x - 0.01, if x > 0.9 { x - 0.005 } else { x + 0.01 })),
+                )
+            })
+            .collect();
+        let oracle: Vec<_> = angles.iter().map(|&x| draw(x, 2.0, None)).collect();
+        let nominal: Vec<_> = angles
+            .iter()
+            .zip([4.0, 2.0, 3.0, 5.0])
+            .map(|(&x, c)| draw(x, c, None))
+            .collect();
+        let robust: Vec<_> = angles
+            .iter()
+            .zip([1.0, 1.0, 3.0, 4.0])
+            .map(|(&x, c)| draw(x, c, None))
+            .collect();
+        let c = adaptive_criteria(&adaptive, &oracle, &nominal, &robust, (0.0, 1.0));
+        assert_eq!(c.median_ratio_to_oracle, 2.5 / 2.0);
+        assert_eq!(c.low_end_ratio_to_nominal, 0.25);
+        assert_eq!(c.high_end_ratio_to_nominal, 0.8);
+        assert_eq!(c.ends_ratio_to_nominal, 2.5 / 4.5);
+        assert_eq!(c.end_draws, (1, 1));
+        assert_eq!(
+            (c.worst_ratio_to_robust, c.worst_ratio_rest_angle),
+            (2.0, 0.5)
+        );
+        assert_eq!(c.draws_worse_than_robust_by_5_percent, 1);
+        // The last draw's interval misses its truth.
+        assert!(c.coverage.iter().all(|&v| v == 0.75), "{:?}", c.coverage);
+        assert!(c.ess_median.iter().all(|&v| v == 10.0));
+    }
+
+    #[test]
+    fn a_small_adaptive_campaign_with_noise() {
+        let cfg = Config::paper();
+        let angles = draw_rest_angles(&cfg, 4, 3).unwrap();
+        let d = Disturbances {
+            seed: 2,
+            angle_noise: 1e-3,
+            speed_noise: 1e-2,
+            ..Disturbances::default()
+        };
+        let tick = || {};
+        let run = |k| run_controller_draws(&cfg, k, 4.0, 50.0, &angles, &d, &tick).unwrap();
+        let (a, o) = (run(Controller::Adaptive), run(Controller::Oracle));
+        assert!(a
+            .iter()
+            .all(|r| r.estimate.is_some() && r.failed_cycles == 0));
+        assert!(o.iter().all(|r| r.estimate.is_none()));
+        for (x, y) in a.iter().zip(&o) {
+            assert_eq!(x.rest_angle, y.rest_angle);
+            assert!(x.cost < 1.25 * y.cost, "{x:?} {y:?}");
+        }
+        let c = adaptive_criteria(&a, &o, &o, &o, (0.7854, 2.3562));
+        assert!(c.coverage[3] == 1.0, "{:?}", c.coverage);
+        assert_eq!(Controller::parse("oracle"), Ok(Controller::Oracle));
+        assert!(Controller::parse("magic").is_err());
+    }
 }

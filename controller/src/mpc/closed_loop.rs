@@ -240,4 +240,76 @@ mod tests {
             assert!(r.rms_angle < 0.5, "theta0 = {theta0}: {r:?}");
         }
     }
+
+    #[test]
+    fn adaptive_mpc_learns_the_rest_angle_and_tracks_like_the_oracle() {
+        let cfg = Config::paper();
+        let theta0 = 0.85;
+        let spec = ClosedLoopSpec {
+            duration: 6.0,
+            plant_hz: 1000.0,
+            control_hz: 100.0,
+            rest_angle: theta0,
+        };
+        let d = Disturbances {
+            seed: 11,
+            angle_noise: 1e-3,
+            speed_noise: 1e-2,
+            ..Disturbances::default()
+        };
+        let a = closed_loop_with(&cfg, Mode::Adaptive, spec, &d).unwrap();
+        let o = oracle_closed_loop(&cfg, spec, &d).unwrap();
+        let n = closed_loop_with(&cfg, Mode::Nominal, spec, &d).unwrap();
+        assert_eq!(a.failed_cycles, 0, "{a:?}");
+        assert_eq!(a.estimates.len(), a.cycles);
+        let last = a.estimates.last().unwrap();
+        assert!(last[2] <= theta0 && theta0 <= last[3], "{last:?}");
+        assert!((last[1] - theta0).abs() < 0.02, "{last:?}");
+        // The oracle knows the rest angle from the start; the adaptive MPC learns it within the
+        // first second.
+        assert!(
+            a.cost < 1.1 * o.cost,
+            "adaptive {} oracle {}",
+            a.cost,
+            o.cost
+        );
+        assert!(
+            a.cost < 0.8 * n.cost,
+            "adaptive {} nominal {}",
+            a.cost,
+            n.cost
+        );
+        assert_eq!(a.posterior_grid.len(), cfg.adaptive.grid_points);
+        assert!(a.posteriors.len() >= 8, "{}", a.posteriors.len());
+    }
+
+    #[test]
+    fn disturbances_off_reproduce_the_plain_loop_and_mismatch_changes_it() {
+        let cfg = Config::paper();
+        let spec = ClosedLoopSpec {
+            duration: 2.0,
+            plant_hz: 1000.0,
+            control_hz: 50.0,
+            rest_angle: 1.3,
+        };
+        let plain = closed_loop(&cfg, Mode::Nominal, spec).unwrap();
+        let off = closed_loop_with(&cfg, Mode::Nominal, spec, &Disturbances::default()).unwrap();
+        assert_eq!(plain.cost, off.cost);
+        let mismatch = Disturbances {
+            damping_factor: 1.2,
+            ..Disturbances::default()
+        };
+        let m = closed_loop_with(&cfg, Mode::Nominal, spec, &mismatch).unwrap();
+        assert_ne!(m.cost, plain.cost);
+        let noisy = Disturbances {
+            seed: 4,
+            speed_noise: 0.01,
+            process_noise: 0.05,
+            ..Disturbances::default()
+        };
+        let a = closed_loop_with(&cfg, Mode::Nominal, spec, &noisy).unwrap();
+        let b = closed_loop_with(&cfg, Mode::Nominal, spec, &noisy).unwrap();
+        assert_eq!(a.cost, b.cost, "seeded");
+        assert_ne!(a.cost, plain.cost);
+    }
 }

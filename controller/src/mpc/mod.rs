@@ -462,3 +462,113 @@ fn fill_computed_torque(
         *u = ff.clamp(bounds.0, bounds.1);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ocp::{Ramp, Shooting};
+    use crate::paper::{paper_rest_angle, REST_ANGLE};
+    use nalgebra::DMatrix;
+
+    /// The OCP updated in place by `set_nodes` equals one built from scratch on the same nodes,
+    /// map and orthonormal norms: cost, gradient and Gauss-Newton Hessian.
+    #[test]
+    fn regenerated_ocp_equals_a_freshly_built_one() {
+        let cfg = Config::paper();
+        let m = &cfg.mpc;
+        let mut updated = mpc_shooting(&cfg, Mode::Robust).unwrap();
+        let g = 300;
+        let grid: Vec<f64> = (0..g)
+            .map(|i| -1.0 + (i as f64 + 0.5) * 2.0 / g as f64)
+            .collect();
+        let w: Vec<f64> = grid
+            .iter()
+            .map(|x| (-0.5 * ((x + 0.6) / 0.08f64).powi(2)).exp())
+            .collect();
+        let mut regen = BasisRegenerator::new(g, m.degree, m.nodes);
+        regen.regenerate(&grid, &w).unwrap();
+        let dist = paper_rest_angle();
+        let values: Vec<f64> = regen.nodes().iter().map(|&x| dist.to_physical(x)).collect();
+        assert!(updated.set_nodes(REST_ANGLE, &values, regen.map(), regen.psi()));
+        let model = setup::model(&cfg);
+        let (p, q) = (m.degree + 1, m.nodes);
+        let params: Vec<Vec<f64>> = values
+            .iter()
+            .map(|&v| {
+                let mut pv = model.nominal_parameters();
+                pv[REST_ANGLE] = v;
+                model.prepare(&mut pv);
+                pv
+            })
+            .collect();
+        let colloc = Collocation {
+            x0: params.iter().map(|pv| model.rest_state(pv)).collect(),
+            params,
+            map: DMatrix::from_fn(p, q, |i, j| regen.map()[i * q + j]),
+            psi: DMatrix::from_fn(q, p, |j, i| regen.psi()[j * p + i]),
+            norms: vec![1.0; p],
+        };
+        let grid_c = ControlGrid {
+            horizon: m.horizon,
+            intervals: m.intervals,
+        };
+        let weights = CostWeights {
+            epsilon: m.epsilon,
+            q: [m.q_weights[0], m.q_weights[1]],
+            r: m.r_weight,
+        };
+        let mut fresh = DecoupledShooting::new(model, Ramp, colloc, grid_c, m.substeps, weights);
+        let x0 = [0.9, 0.3];
+        updated.set_initial_state(x0);
+        fresh.set_initial_state(x0);
+        let u: Vec<f64> = (0..grid_c.knots()).map(|k| 0.5 + 0.1 * k as f64).collect();
+        let (a, b) = (updated.evaluate(&u, true), fresh.evaluate(&u, true));
+        assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} {b}");
+        for (x, y) in updated.gradient().iter().zip(fresh.gradient()) {
+            assert!((x - y).abs() <= 1e-11 * (1.0 + y.abs()));
+        }
+        for (x, y) in updated.hessian().iter().zip(fresh.hessian()) {
+            assert!((x - y).abs() <= 1e-11 * (1.0 + y.abs()));
+        }
+    }
+
+    #[test]
+    fn adaptive_mpc_estimates_and_a_restart_returns_to_the_prior() {
+        let cfg = Config::paper();
+        let mut mpc = AnyMpc::from_config(&cfg, Mode::Adaptive).unwrap();
+        let prior = mpc.estimate().unwrap();
+        assert!(AnyMpc::from_config(&cfg, Mode::Robust)
+            .unwrap()
+            .estimate()
+            .is_none());
+        // Feed the states of a plant at rest angle 1.1 under the MPC's own plans.
+        let spec = ClosedLoopSpec {
+            duration: 2.0,
+            plant_hz: 1000.0,
+            control_hz: 100.0,
+            rest_angle: 1.1,
+        };
+        let run = closed_loop(&cfg, Mode::Adaptive, spec).unwrap();
+        let last = run.estimates.last().unwrap();
+        assert!((last[1] - 1.1).abs() < 0.02, "{last:?}");
+        for [t, a, s] in &run.samples[..50] {
+            mpc.cycle(*t, [*a, *s]);
+        }
+        let learnt = mpc.estimate().unwrap();
+        assert!(learnt.std < 0.2 * prior.std, "{learnt:?}");
+        let nodes = mpc.adaptation().unwrap().nodes().to_vec();
+        assert!(nodes.iter().all(|v| (v - 1.1).abs() < 0.2), "{nodes:?}");
+        // The plant restarts: the clock goes back, the posterior returns to the prior.
+        mpc.cycle(0.0, [cfg.plant.rest_angle, 0.0]);
+        assert_eq!(mpc.estimate().unwrap(), prior);
+        assert_eq!(Mode::parse("adaptive"), Ok(Mode::Adaptive));
+        assert_eq!(Mode::Adaptive.name(), "adaptive");
+    }
+
+    #[test]
+    fn adaptive_mode_needs_one_uncertain_parameter() {
+        let cfg = Config::from_toml("uncertain = []").unwrap();
+        let e = AnyMpc::from_config(&cfg, Mode::Adaptive).err().unwrap();
+        assert!(e.to_string().contains("uncertain"), "{e}");
+    }
+}
