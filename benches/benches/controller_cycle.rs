@@ -1,6 +1,8 @@
 //! Issue 4: one controller cycle at the real-time default, state in -> command out (checks,
 //! shifted warm start, one Gauss-Newton iteration with its QP, the command), for the robust and
 //! the nominal MPC with either QP solver. The parts (sensitivities, QP) are in `ocp.rs`.
+//! Issue 6: the adaptive MPC's cycle (posterior update on the grid, basis, Gauss rule and map
+//! regenerated for it every cycle, then the same iteration) against the robust one.
 
 use benches::{closed_loop_states, Replay};
 use controller::config::Config;
@@ -13,7 +15,7 @@ use std::f64::consts::FRAC_PI_2;
 fn cycle(c: &mut Criterion) {
     let mut g = c.benchmark_group("controller_cycle");
     for qp in ["clarabel", "box"] {
-        for mode in [Mode::Robust, Mode::Nominal] {
+        for mode in [Mode::Robust, Mode::Nominal, Mode::Adaptive] {
             let mut cfg = Config::paper();
             cfg.mpc.qp = qp.into();
             let mut replay = Replay::new(closed_loop_states(&cfg, FRAC_PI_2, 10.0));

@@ -49,6 +49,8 @@ fn allocations(f: impl FnOnce()) -> u64 {
 
 #[test]
 fn the_adaptive_cycle_allocates_nothing() {
+    // The counter counts: an allocation on this thread is seen.
+    assert!(allocations(|| drop(std::hint::black_box(vec![0u8; 64]))) > 0);
     let mut cfg = Config::paper();
     cfg.mpc.qp = "box".into();
     let spec = ClosedLoopSpec {
