@@ -143,7 +143,7 @@ pub fn innovation_log_likelihood<const NX: usize>(
                 s -= l[i][k] * l[j][k];
             }
             if i == j {
-                if !(s > 0.0) {
+                if s.is_nan() || s <= 0.0 {
                     return None;
                 }
                 l[i][i] = s.sqrt();
@@ -331,7 +331,7 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
             return false;
         };
         let dt = t - t0;
-        if !(dt > 0.0) || dt > self.settings.max_gap {
+        if dt.is_nan() || dt <= 0.0 || dt > self.settings.max_gap {
             self.restart_filters(&y);
             self.last = Some(t);
             return false;
@@ -458,7 +458,7 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
     /// Gaussian likelihood under a flat prior).
     fn apply_floor(&mut self) {
         let floor = self.settings.min_std / self.scale;
-        if !(floor > 0.0) {
+        if floor.is_nan() || floor <= 0.0 {
             return;
         }
         let (_, std0) = self.moments();

@@ -193,7 +193,7 @@ fn drivetrain_estimator(min_std: f64) -> GridPosterior<Drivetrain, 2> {
 /// angle it must peak at the truth (within the noise) and its 99% interval contain it.
 #[test]
 fn likelihood_of_a_known_parameter_peaks_at_the_truth() {
-    for (theta0, seed) in [(1.0, 1), (1.5707963, 2), (2.2, 3)] {
+    for (theta0, seed) in [(1.0, 1), (std::f64::consts::FRAC_PI_2, 2), (2.2, 3)] {
         let (data, knots) = drivetrain_data(theta0, 5.0, seed);
         let input = PiecewiseLinear {
             start: 0.0,

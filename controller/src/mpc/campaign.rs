@@ -547,7 +547,16 @@ mod tests {
             assert_eq!(x.rest_angle, y.rest_angle);
             assert!(x.cost < 1.25 * y.cost, "{x:?} {y:?}");
         }
-        let c = adaptive_criteria(&a, &o, &o, &o, (0.7854, 2.3562));
+        let c = adaptive_criteria(
+            &a,
+            &o,
+            &o,
+            &o,
+            (
+                std::f64::consts::FRAC_PI_4,
+                3.0 * std::f64::consts::FRAC_PI_4,
+            ),
+        );
         assert!(c.coverage[3] == 1.0, "{:?}", c.coverage);
         assert_eq!(Controller::parse("oracle"), Ok(Controller::Oracle));
         assert!(Controller::parse("magic").is_err());

@@ -97,7 +97,7 @@ pub fn stieltjes_in_place(
         b = next * inv_total;
         // The relative test of super::stieltjes().
         let scale = (xx * inv_total).max(f64::MIN_POSITIVE);
-        if !(b > 1e-24 * scale) {
+        if b.is_nan() || b <= 1e-24 * scale {
             return Err(RegenerateError::TooFewSupportPoints(k + 1));
         }
         let inv = 1.0 / b.sqrt();

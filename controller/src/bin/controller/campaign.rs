@@ -463,6 +463,9 @@ fn print_table(scenarios: &[Scenario]) {
     }
 }
 
+/// The tracking costs of one controller (index into the plot's names and colours).
+type CostSet = (usize, Vec<f64>);
+
 fn plot(path: &std::path::Path, scenarios: &[Scenario]) -> Result<(), String> {
     let colours = [
         RGBColor(20, 90, 200),
@@ -478,7 +481,7 @@ fn plot(path: &std::path::Path, scenarios: &[Scenario]) -> Result<(), String> {
         "adaptive",
         "oracle",
     ];
-    let data: Vec<(String, Vec<(usize, Vec<f64>)>)> = scenarios
+    let data: Vec<(String, Vec<CostSet>)> = scenarios
         .iter()
         .map(|s| {
             let sets = [
