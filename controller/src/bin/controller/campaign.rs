@@ -646,7 +646,7 @@ fn posterior_plot(
                     grid.iter().zip(w).map(|(x, v)| (*x, (v / cell).max(1e-3))),
                     colour.stroke_width(if i == 0 { 2 } else { 1 }),
                 ))?
-                .label(format!("t = {t:.0} s"))
+                .label(format!("t = {t:.2} s"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
         }
         chart.draw_series(LineSeries::new(
