@@ -74,3 +74,63 @@ fn campaign_rejects_bad_flags_and_writes_its_json() {
     assert_eq!(angles("robust"), angles("nominal_energy_matched"));
     let _ = std::fs::remove_file(&out);
 }
+
+#[test]
+fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
+    let exe = env!("CARGO_BIN_EXE_controller");
+    let out = std::env::temp_dir().join(format!("campaign-adaptive-{}.json", std::process::id()));
+    let o = out.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["--controllers", "robust,magic"], "--controllers"),
+        (vec!["--angle-noise=-1"], "--angle-noise"),
+        (vec!["--damping-factor", "nan"], "--damping-factor"),
+    ] {
+        let r = Command::new(exe)
+            .arg("campaign")
+            .args(&args)
+            .args(["--out", o])
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    let r = Command::new(exe)
+        .args([
+            "campaign",
+            "--draws",
+            "3",
+            "--duration",
+            "3",
+            "--scenario",
+            "50:3",
+        ])
+        .args(["--controllers", "robust,nominal,adaptive,oracle"])
+        .args([
+            "--angle-noise",
+            "0.001",
+            "--speed-noise",
+            "0.01",
+            "--out",
+            o,
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let s = &v["scenarios"][0];
+    for c in ["robust", "nominal", "adaptive", "oracle"] {
+        assert_eq!(s[c]["draws"].as_array().unwrap().len(), 3, "{c}");
+    }
+    assert!(s["nominal_energy_matched"].is_null());
+    let est = &s["adaptive"]["draws"][0]["estimate"];
+    assert_eq!(est["mean"].as_array().unwrap().len(), 11);
+    let c = &s["criteria"];
+    assert!(c["median_ratio_to_oracle"].as_f64().unwrap() > 0.0);
+    assert_eq!(c["coverage"].as_array().unwrap().len(), 11);
+    assert_eq!(v["disturbances"]["speed_noise"], 0.01);
+    let table = String::from_utf8_lossy(&r.stdout);
+    assert!(table.contains("adaptive / oracle"), "{table}");
+    let _ = std::fs::remove_file(&out);
+}
