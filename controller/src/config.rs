@@ -59,27 +59,27 @@ pub struct Config {
 }
 
 /// `[adaptive]`: the online estimator of the uncertain parameter and the regeneration of the
-/// OCP's basis for its posterior (`--mode adaptive`). Defaults in brackets.
+/// OCP's basis for its posterior (`--mode adaptive`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AdaptiveSpec {
-    /// Points of the posterior grid over the standard variable [512].
+    /// Points of the posterior grid over the standard variable (default 512).
     pub grid_points: usize,
-    /// Measurement noise standard deviation of the angle, rad [0.001].
+    /// Measurement noise standard deviation of the angle, rad (default 0.001).
     pub angle_noise: f64,
-    /// Measurement noise standard deviation of the speed, rad/s [0.01].
+    /// Measurement noise standard deviation of the speed, rad/s (default 0.01).
     pub speed_noise: f64,
-    /// Process noise standard deviation of the angle per sqrt(s) [0].
+    /// Process noise standard deviation of the angle per sqrt(s) (default 0).
     pub angle_process: f64,
-    /// Process noise standard deviation of the speed per sqrt(s) [0.01].
+    /// Process noise standard deviation of the speed per sqrt(s) (default 0.01).
     pub speed_process: f64,
-    /// Floor on the posterior standard deviation of the parameter, in its units [0.01].
+    /// Floor on the posterior standard deviation of the parameter, in its units (default 0.01).
     pub min_std: f64,
-    /// Forgetting factor per update, in [0, 1) [0].
+    /// Forgetting factor per update, in [0, 1) (default 0).
     pub forgetting: f64,
-    /// Regenerate the basis, Gauss rule and map every this many cycles [1].
+    /// Regenerate the basis, Gauss rule and map every this many cycles (default 1).
     pub every: usize,
-    /// Longest RK4 step of the estimator's one-step prediction, s [0.01].
+    /// Longest RK4 step of the estimator's one-step prediction, s (default 0.01).
     pub max_step: f64,
 }
 

@@ -1,5 +1,5 @@
 //! A closed-loop Monte Carlo campaign: many rest angles drawn from the prior, each run through
-//! the exact in-process loop ([`closed_loop`]), in parallel over the cores. It compares
+//! the exact in-process loop ([`super::closed_loop()`]), in parallel over the cores. It compares
 //! controllers fairly: same draws, same plant, same duration.
 
 use super::{

@@ -79,7 +79,7 @@ pub struct ClosedLoopResult {
     /// Adaptive MPC: `[t, mean, low99, high99, ess]` of the estimate after every cycle.
     #[serde(skip)]
     pub estimates: Vec<[f64; 5]>,
-    /// Adaptive MPC: the posterior weights on its grid at [`POSTERIOR_SNAPSHOTS`] (and at the
+    /// Adaptive MPC: the posterior weights on its grid at [`super::POSTERIOR_SNAPSHOTS`] (and at the
     /// end), as `(t, weights)`; the grid in physical units is [`ClosedLoopResult::posterior_grid`].
     #[serde(skip)]
     pub posteriors: Vec<(f64, Vec<f64>)>,

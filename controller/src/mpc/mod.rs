@@ -18,7 +18,7 @@ pub mod campaign;
 mod closed_loop;
 pub use closed_loop::{
     closed_loop, closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec,
-    Disturbances,
+    Disturbances, POSTERIOR_SNAPSHOTS,
 };
 
 /// Which uncertainty the controller plans against.
