@@ -19,18 +19,18 @@ pub struct CostWeights<const NX: usize> {
 }
 
 impl<const NX: usize> CostWeights<NX> {
-    /// eq. (25) as eq. (33) rearranges it: the weight of `(x~_is - delta_i1 r_s)^2` for each
-    /// coefficient `i` and state `s`, including `<Psi_i^2>`; row-major `p x NX`.
+    /// The weight of `(x~_is - delta_i1 r_s)^2` for each coefficient `i` and state `s`,
+    /// including `<Psi_i^2>`; row-major `p x NX`: the allocating form of
+    /// [`CostWeights::coefficient_weights_into`] (eq. 25).
     pub fn coefficient_weights(&self, norms: &[f64]) -> Vec<f64> {
-        let mut w = Vec::with_capacity(norms.len() * NX);
-        for (i, &d) in norms.iter().enumerate() {
-            let variance = if i == 0 { 0.0 } else { 1.0 - self.epsilon };
-            w.extend(self.q.iter().map(|&q| d * (self.epsilon * q + variance)));
-        }
+        let mut w = vec![0.0; norms.len() * NX];
+        self.coefficient_weights_into(norms, &mut w);
         w
     }
 
-    /// [`CostWeights::coefficient_weights`] into `out` (`norms.len() * NX`), allocation-free.
+    /// eq. (25) as eq. (33) rearranges it, into `out` (`norms.len() * NX`, row-major `p x NX`):
+    /// `<Psi_i^2> (eps Q_s + (1 - eps) [i > 0])`; allocation-free (the adaptive MPC calls it
+    /// whenever the basis is regenerated).
     pub fn coefficient_weights_into(&self, norms: &[f64], out: &mut [f64]) {
         for (i, &d) in norms.iter().enumerate() {
             let variance = if i == 0 { 0.0 } else { 1.0 - self.epsilon };
