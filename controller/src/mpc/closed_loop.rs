@@ -7,6 +7,8 @@ use crate::model::{Drivetrain, Model};
 use crate::ocp::Ramp;
 use crate::paper::REST_ANGLE;
 use crate::propagate::{rk4_step, PiecewiseLinear};
+use rand::SeedableRng;
+use rand_distr::{Distribution as _, StandardNormal};
 
 /// Settings of an in-process closed loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -20,6 +22,39 @@ pub struct ClosedLoopSpec {
     /// The plant's true rest angle.
     pub rest_angle: f64,
 }
+
+/// Disturbances of an in-process closed loop, all off by default: seeded measurement noise on
+/// the states the controller sees, process noise on the plant, and a plant damping that differs
+/// from the controller's model (a parameter the controller does not treat as uncertain).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Disturbances {
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Measurement noise standard deviation of the angle, rad.
+    pub angle_noise: f64,
+    /// Measurement noise standard deviation of the speed, rad/s.
+    pub speed_noise: f64,
+    /// Process noise on the plant's acceleration: standard deviation of the speed's random walk
+    /// per square-root second (white-noise torque over the inertia).
+    pub process_noise: f64,
+    /// The plant's damping is the configured one times this factor (1: no mismatch).
+    pub damping_factor: f64,
+}
+
+impl Default for Disturbances {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            angle_noise: 0.0,
+            speed_noise: 0.0,
+            process_noise: 0.0,
+            damping_factor: 1.0,
+        }
+    }
+}
+
+/// Times (s) at which [`ClosedLoopResult::posteriors`] records the adaptive MPC's posterior.
+pub const POSTERIOR_SNAPSHOTS: [f64; 9] = [0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0];
 
 /// What a closed loop did.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -41,18 +76,66 @@ pub struct ClosedLoopResult {
     /// `[t, angle, speed]` at every controller cycle (the state the controller measured).
     #[serde(skip)]
     pub samples: Vec<[f64; 3]>,
+    /// Adaptive MPC: `[t, mean, low99, high99, ess]` of the estimate after every cycle.
+    #[serde(skip)]
+    pub estimates: Vec<[f64; 5]>,
+    /// Adaptive MPC: the posterior weights on its grid at [`super::POSTERIOR_SNAPSHOTS`] (and at the
+    /// end), as `(t, weights)`; the grid in physical units is [`ClosedLoopResult::posterior_grid`].
+    #[serde(skip)]
+    pub posteriors: Vec<(f64, Vec<f64>)>,
+    /// The posterior grid in the parameter's physical units (adaptive MPC only).
+    #[serde(skip)]
+    pub posterior_grid: Vec<f64>,
 }
 
-/// Runs the loop from rest at the true rest angle.
+/// Runs the loop from rest at the true rest angle, without disturbances.
 pub fn closed_loop(
     cfg: &Config,
     mode: Mode,
     spec: ClosedLoopSpec,
 ) -> Result<ClosedLoopResult, ConfigError> {
+    closed_loop_with(cfg, mode, spec, &Disturbances::default())
+}
+
+/// The oracle: a nominal MPC given the plant's true rest angle, in the loop of [`closed_loop_with`].
+pub fn oracle_closed_loop(
+    cfg: &Config,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+) -> Result<ClosedLoopResult, ConfigError> {
+    let mut c = cfg.clone();
+    c.plant.rest_angle = spec.rest_angle;
+    closed_loop_with(&c, Mode::Nominal, spec, disturbances)
+}
+
+/// Runs the loop from rest at the true rest angle with the given disturbances.
+pub fn closed_loop_with(
+    cfg: &Config,
+    mode: Mode,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+) -> Result<ClosedLoopResult, ConfigError> {
+    let d = *disturbances;
     let mut mpc = AnyMpc::from_config(cfg, mode)?;
     let plant = Drivetrain::new(cfg.plant);
     let mut p = plant.nominal_parameters();
     p[REST_ANGLE] = spec.rest_angle;
+    p[3] *= d.damping_factor;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(d.seed);
+    let mut gauss = move || -> f64 { StandardNormal.sample(&mut rng) };
+    let posterior_grid: Vec<f64> = mpc
+        .adaptation()
+        .map(|a| {
+            let post = a.posterior();
+            post.grid()
+                .iter()
+                .map(|&xi| post.distribution().to_physical(xi))
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut estimates = Vec::new();
+    let mut posteriors = Vec::new();
+    let mut snapshot = 0;
     let mut x = plant.rest_state(&p);
     let h = 1.0 / spec.plant_hz;
     let steps = (spec.duration * spec.plant_hz).round() as usize;
@@ -66,8 +149,29 @@ pub fn closed_loop(
     for k in 0..steps {
         let t = k as f64 * h;
         if k % per_cycle == 0 {
-            let outcome = mpc.cycle(t, x);
-            samples.push([t, x[0], x[1]]);
+            let y = [
+                x[0] + d.angle_noise * gauss(),
+                x[1] + d.speed_noise * gauss(),
+            ];
+            let outcome = mpc.cycle(t, y);
+            samples.push([t, y[0], y[1]]);
+            if let Some(e) = mpc.estimate() {
+                estimates.push([t, e.mean, e.low99, e.high99, e.ess]);
+                let due = POSTERIOR_SNAPSHOTS
+                    .get(snapshot)
+                    .is_some_and(|s| t + 1e-9 >= *s);
+                if due || k + per_cycle >= steps {
+                    if let Some(a) = mpc.adaptation() {
+                        posteriors.push((t, a.posterior().weights().to_vec()));
+                    }
+                    while POSTERIOR_SNAPSHOTS
+                        .get(snapshot)
+                        .is_some_and(|s| t + 1e-9 >= *s)
+                    {
+                        snapshot += 1;
+                    }
+                }
+            }
             cycles += 1;
             if !outcome.solved {
                 failed += 1;
@@ -88,6 +192,9 @@ pub fn closed_loop(
         e_angle += da * da;
         e_speed += ds * ds;
         x = rk4_step(&plant, &x, t, h, &input, &p);
+        if d.process_noise > 0.0 {
+            x[1] += d.process_noise * h.sqrt() * gauss();
+        }
     }
     let n = steps.max(1) as f64;
     Ok(ClosedLoopResult {
@@ -99,6 +206,9 @@ pub fn closed_loop(
         failed_cycles: failed,
         cycles,
         samples,
+        estimates,
+        posteriors,
+        posterior_grid,
     })
 }
 
@@ -129,5 +239,77 @@ mod tests {
             );
             assert!(r.rms_angle < 0.5, "theta0 = {theta0}: {r:?}");
         }
+    }
+
+    #[test]
+    fn adaptive_mpc_learns_the_rest_angle_and_tracks_like_the_oracle() {
+        let cfg = Config::paper();
+        let theta0 = 0.85;
+        let spec = ClosedLoopSpec {
+            duration: 6.0,
+            plant_hz: 1000.0,
+            control_hz: 100.0,
+            rest_angle: theta0,
+        };
+        let d = Disturbances {
+            seed: 11,
+            angle_noise: 1e-3,
+            speed_noise: 1e-2,
+            ..Disturbances::default()
+        };
+        let a = closed_loop_with(&cfg, Mode::Adaptive, spec, &d).unwrap();
+        let o = oracle_closed_loop(&cfg, spec, &d).unwrap();
+        let n = closed_loop_with(&cfg, Mode::Nominal, spec, &d).unwrap();
+        assert_eq!(a.failed_cycles, 0, "{a:?}");
+        assert_eq!(a.estimates.len(), a.cycles);
+        let last = a.estimates.last().unwrap();
+        assert!(last[2] <= theta0 && theta0 <= last[3], "{last:?}");
+        assert!((last[1] - theta0).abs() < 0.02, "{last:?}");
+        // The oracle knows the rest angle from the start; the adaptive MPC learns it within the
+        // first second.
+        assert!(
+            a.cost < 1.1 * o.cost,
+            "adaptive {} oracle {}",
+            a.cost,
+            o.cost
+        );
+        assert!(
+            a.cost < 0.8 * n.cost,
+            "adaptive {} nominal {}",
+            a.cost,
+            n.cost
+        );
+        assert_eq!(a.posterior_grid.len(), cfg.adaptive.grid_points);
+        assert!(a.posteriors.len() >= 8, "{}", a.posteriors.len());
+    }
+
+    #[test]
+    fn disturbances_off_reproduce_the_plain_loop_and_mismatch_changes_it() {
+        let cfg = Config::paper();
+        let spec = ClosedLoopSpec {
+            duration: 2.0,
+            plant_hz: 1000.0,
+            control_hz: 50.0,
+            rest_angle: 1.3,
+        };
+        let plain = closed_loop(&cfg, Mode::Nominal, spec).unwrap();
+        let off = closed_loop_with(&cfg, Mode::Nominal, spec, &Disturbances::default()).unwrap();
+        assert_eq!(plain.cost, off.cost);
+        let mismatch = Disturbances {
+            damping_factor: 1.2,
+            ..Disturbances::default()
+        };
+        let m = closed_loop_with(&cfg, Mode::Nominal, spec, &mismatch).unwrap();
+        assert_ne!(m.cost, plain.cost);
+        let noisy = Disturbances {
+            seed: 4,
+            speed_noise: 0.01,
+            process_noise: 0.05,
+            ..Disturbances::default()
+        };
+        let a = closed_loop_with(&cfg, Mode::Nominal, spec, &noisy).unwrap();
+        let b = closed_loop_with(&cfg, Mode::Nominal, spec, &noisy).unwrap();
+        assert_eq!(a.cost, b.cost, "seeded");
+        assert_ne!(a.cost, plain.cost);
     }
 }
