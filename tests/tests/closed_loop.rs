@@ -33,21 +33,22 @@ fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
     rows.iter().map(|r| (r[0], r[1], r[2])).collect()
 }
 
-/// The robust MPC of the default config in an exact in-process loop.
-fn in_process_loop(theta0: f64, duration: f64) -> controller::mpc::ClosedLoopResult {
+/// The MPC of the default config (`mode`) in an exact in-process loop.
+fn in_process_loop(mode: &str, theta0: f64, duration: f64) -> controller::mpc::ClosedLoopResult {
     use controller::mpc::{closed_loop, ClosedLoopSpec, Mode};
+    let mode = Mode::parse(mode).expect("mode");
     let spec = ClosedLoopSpec {
         duration,
         plant_hz: 1000.0,
         control_hz: 100.0,
         rest_angle: theta0,
     };
-    closed_loop(&controller::config::Config::paper(), Mode::Robust, spec).expect("in-process loop")
+    closed_loop(&controller::config::Config::paper(), mode, spec).expect("in-process loop")
 }
 
-/// One closed loop of `duration` plant seconds at rest angle `theta0`; checks counts,
-/// tracking, clean exits.
-fn closed_loop(test: &str, theta0: f64, duration: f64) {
+/// One closed loop of `duration` plant seconds at rest angle `theta0` with the MPC `mode`;
+/// checks counts, tracking, clean exits. Returns the controller's JSON.
+fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> serde_json::Value {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
@@ -55,7 +56,15 @@ fn closed_loop(test: &str, theta0: f64, duration: f64) {
     let mut ctrl = Proc::spawn(
         "controller",
         &bin("controller"),
-        &["run", "--channel", &channel, "--out", path_str(&cj)],
+        &[
+            "run",
+            "--channel",
+            &channel,
+            "--mode",
+            mode,
+            "--out",
+            path_str(&cj),
+        ],
         &dir,
     );
     assert!(
@@ -129,7 +138,7 @@ fn closed_loop(test: &str, theta0: f64, duration: f64) {
     // The angle follows the in-process loop of the same controller.
     let samples = plant_samples(&pcsv);
     assert_eq!(samples.len() as u64, published);
-    let reference = in_process_loop(theta0, duration);
+    let reference = in_process_loop(mode, theta0, duration);
     let mut worst: (f64, f64) = (0.0, 0.0);
     let mut compared = 0;
     for &(t, angle, _) in &samples {
@@ -154,7 +163,7 @@ fn closed_loop(test: &str, theta0: f64, duration: f64) {
         samples.len()
     );
     eprintln!(
-        "theta0 = {theta0}: IPC vs in-process over {compared} states, max |d angle| = {:.2e} rad at t = {:.2} s",
+        "{mode}, theta0 = {theta0}: IPC vs in-process over {compared} states, max |d angle| = {:.2e} rad at t = {:.2} s",
         worst.0, worst.1
     );
     assert!(
@@ -172,16 +181,33 @@ fn closed_loop(test: &str, theta0: f64, duration: f64) {
         "theta0 = {theta0}: |angle - r1| = {lag} at {t_end} s"
     );
     let _ = std::fs::remove_dir_all(&dir);
+    c
 }
 
 #[test]
 fn closed_loop_tracks_at_the_low_end_of_the_support() {
-    closed_loop("low", FRAC_PI_4 + 0.01, 6.0);
+    closed_loop("low", "robust", FRAC_PI_4 + 0.01, 6.0);
+}
+
+/// The adaptive MPC in the two-process loop: the same as in process, and the estimate it
+/// published last has learnt the plant's rest angle.
+#[test]
+fn adaptive_closed_loop_learns_the_rest_angle() {
+    let theta0 = FRAC_PI_4 + 0.1;
+    let c = closed_loop("adaptive", "adaptive", theta0, 4.0);
+    assert_eq!(c["planner"], "adaptive-mpc");
+    let (lo, hi) = (
+        f(&c, &["last_estimate", "low"]),
+        f(&c, &["last_estimate", "high"]),
+    );
+    assert!(lo <= theta0 && theta0 <= hi, "{c:#}");
+    assert!(hi - lo < 0.2, "{c:#}");
+    assert!(f(&c, &["last_estimate", "ess"]) < 512.0, "{c:#}");
 }
 
 #[test]
 fn closed_loop_tracks_at_the_high_end_of_the_support() {
-    closed_loop("high", 3.0 * FRAC_PI_4 - 0.01, 6.0);
+    closed_loop("high", "robust", 3.0 * FRAC_PI_4 - 0.01, 6.0);
 }
 
 /// Both processes serve until SIGTERM, then write their JSON and exit 0.

@@ -74,6 +74,9 @@ enum Mode {
     Robust,
     /// A deterministic MPC at the nominal rest angle.
     Nominal,
+    /// The gPC MPC over the posterior of the rest angle, learnt online from the measured states
+    /// (`[adaptive]`); the estimate and its 99% interval go out in every command.
+    Adaptive,
 }
 
 impl Mode {
@@ -81,6 +84,7 @@ impl Mode {
         match self {
             Mode::Robust => "robust",
             Mode::Nominal => "nominal",
+            Mode::Adaptive => "adaptive",
         }
     }
 
@@ -88,6 +92,7 @@ impl Mode {
         match self {
             Mode::Robust => controller::mpc::Mode::Robust,
             Mode::Nominal => controller::mpc::Mode::Nominal,
+            Mode::Adaptive => controller::mpc::Mode::Adaptive,
         }
     }
 }

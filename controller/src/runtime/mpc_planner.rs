@@ -1,6 +1,6 @@
 //! The receding-horizon gPC controller ([`AnyMpc`]) as a [`Planner`] of the controller cycle.
 
-use super::planner::{PlanOutcome, PlanStatus, Planner};
+use super::planner::{Estimate, PlanOutcome, PlanStatus, Planner};
 use crate::config::{Config, ConfigError};
 use crate::mpc::{AnyMpc, Mode};
 
@@ -54,6 +54,16 @@ impl Planner for MpcPlanner {
         }
     }
 
+    /// The adaptive MPC's posterior: mean, 99% credible interval, effective sample size.
+    fn estimate(&self) -> Option<Estimate> {
+        self.mpc.estimate().map(|e| Estimate {
+            value: e.mean,
+            low: e.low99,
+            high: e.high99,
+            ess: e.ess,
+        })
+    }
+
     fn name(&self) -> &'static str {
         match self.mode {
             Mode::Robust => "robust-mpc",
@@ -67,6 +77,7 @@ impl Planner for MpcPlanner {
 mod tests {
     use super::*;
     use crate::runtime::reference::ramp;
+    use std::f64::consts::FRAC_PI_2;
 
     fn planner(mode: Mode) -> MpcPlanner {
         MpcPlanner::from_config(&Config::paper(), mode).unwrap()
@@ -74,7 +85,7 @@ mod tests {
 
     #[test]
     fn a_plan_spans_the_horizon_within_the_bounds() {
-        for mode in [Mode::Robust, Mode::Nominal] {
+        for mode in [Mode::Robust, Mode::Nominal, Mode::Adaptive] {
             let mut p = planner(mode);
             let mut knots = [f64::NAN; 64];
             let out = p.plan(0.0, [std::f64::consts::FRAC_PI_2, 0.0], &mut knots);
@@ -102,6 +113,53 @@ mod tests {
             p.plan(1.02, [r.angle, r.speed], &mut knots[..10]).status,
             PlanStatus::Failed
         );
+    }
+
+    #[test]
+    fn only_the_adaptive_planner_estimates_and_a_restart_returns_it_to_the_prior() {
+        let mut knots = [0.0; 64];
+        let x0 = |theta0: f64| [theta0, 0.0];
+        for mode in [Mode::Robust, Mode::Nominal] {
+            let mut p = planner(mode);
+            p.plan(0.0, x0(FRAC_PI_2), &mut knots);
+            assert!(p.estimate().is_none(), "{mode:?}");
+        }
+        // The drivetrain at rest at theta0 = 1.0 (not the nominal pi/2): the measured states of
+        // the plant under the planner's own plans narrow the posterior around the truth.
+        let theta0 = 1.0;
+        let cfg = Config::paper();
+        let mut p = planner(Mode::Adaptive);
+        let prior = {
+            p.plan(0.0, x0(theta0), &mut knots);
+            p.estimate().unwrap()
+        };
+        assert!(prior.low < 0.8 && prior.high > 2.3, "{prior:?}");
+        let model = crate::model::Drivetrain::new(cfg.plant);
+        let mut params = cfg.plant;
+        params.rest_angle = theta0;
+        let params = params.to_vec();
+        let mut x = x0(theta0);
+        for i in 0..100 {
+            let t = 0.01 * f64::from(i);
+            let out = p.plan(t, x, &mut knots);
+            let plan = crate::propagate::PiecewiseLinear {
+                start: t,
+                spacing: out.knot_spacing,
+                knots: &knots[..out.n_knots],
+            };
+            for k in 0..10 {
+                let s = t + 0.001 * f64::from(k);
+                x = crate::propagate::rk4_step(&model, &x, s, 0.001, &plan, &params);
+            }
+        }
+        let e = p.estimate().unwrap();
+        assert!(e.low <= theta0 && theta0 <= e.high, "{e:?}");
+        assert!(e.high - e.low < 0.3, "{e:?}");
+        assert!(e.ess < prior.ess, "{e:?} vs {prior:?}");
+        // A plant restart (the clock goes back): the prior again.
+        p.plan(0.0, x0(theta0), &mut knots);
+        let again = p.estimate().unwrap();
+        assert!(again.high - again.low > 1.0, "{again:?}");
     }
 
     #[test]
