@@ -71,8 +71,9 @@ pub struct AdaptiveSpec {
     pub speed_noise: f64,
     /// Process noise standard deviation of the angle per sqrt(s) (default 0).
     pub angle_process: f64,
-    /// Process noise standard deviation of the speed per sqrt(s) (default 0.05: it also absorbs
-    /// model error, which keeps the posterior honest under a mismatched plant).
+    /// Process noise standard deviation of the speed per sqrt(s) (default 0.01; 0.05 also
+    /// absorbs model error and keeps the posterior honest under a mismatched plant, see the
+    /// README).
     pub speed_process: f64,
     /// Floor on the posterior standard deviation of the parameter, in its units (default 0.01).
     pub min_std: f64,
@@ -91,7 +92,7 @@ impl Default for AdaptiveSpec {
             angle_noise: 1e-3,
             speed_noise: 1e-2,
             angle_process: 0.0,
-            speed_process: 0.05,
+            speed_process: 1e-2,
             min_std: 0.01,
             forgetting: 0.0,
             every: 1,
