@@ -71,7 +71,9 @@ pub struct AdaptiveSpec {
     pub speed_noise: f64,
     /// Process noise standard deviation of the angle per sqrt(s) (default 0).
     pub angle_process: f64,
-    /// Process noise standard deviation of the speed per sqrt(s) (default 0.01).
+    /// Process noise standard deviation of the speed per sqrt(s) (default 0.01; 0.05 also
+    /// absorbs model error and keeps the posterior honest under a mismatched plant, see the
+    /// README).
     pub speed_process: f64,
     /// Floor on the posterior standard deviation of the parameter, in its units (default 0.01).
     pub min_std: f64,
