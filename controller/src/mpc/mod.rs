@@ -556,11 +556,11 @@ mod tests {
         }
         let learnt = mpc.estimate().unwrap();
         assert!(learnt.std < 0.2 * prior.std, "{learnt:?}");
-        // The OCP's Gauss nodes follow the posterior: the middle one near the truth, the spread
-        // well inside the prior's (Legendre, 5 nodes over [pi/4, 3 pi/4]: 1.42 rad).
+        // The OCP's Gauss nodes follow the posterior: all of them near the truth (the prior's
+        // Legendre nodes spread over 1.42 rad), the middle one closest.
         let nodes = mpc.adaptation().unwrap().nodes().to_vec();
+        assert!(nodes.iter().all(|v| (v - 1.1).abs() < 0.2), "{nodes:?}");
         assert!((nodes[2] - 1.1).abs() < 0.05, "{nodes:?}");
-        assert!(nodes[4] - nodes[0] < 0.5 * 1.42, "{nodes:?}");
         // The plant restarts: the clock goes back, the posterior returns to the prior.
         mpc.cycle(0.0, [cfg.plant.rest_angle, 0.0]);
         assert_eq!(mpc.estimate().unwrap(), prior);
