@@ -1,50 +1,22 @@
 //! The adaptive MPC's cycle allocates nothing after start-up: the posterior update (a Kalman
 //! filter per grid point), the regeneration of the basis, Gauss rule and projection map, their
 //! installation in the OCP, the real-time iteration with the box QP, and the reset on a plant
-//! restart. Checked with a counting global allocator armed on this test's thread only (as
-//! `tests/tests/no_alloc.rs` does for the rest of the controller).
+//! restart. Checked with the controller process's own counting allocator
+//! (`runtime::alloc_count`, per thread), as `tests/tests/no_alloc.rs` does for the rest.
 
 use controller::config::Config;
 use controller::mpc::{closed_loop, AnyMpc, ClosedLoopSpec, Mode};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    if ARMED.with(|a| a.get()) {
-        ALLOCS.with(|n| n.set(n.get() + 1));
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count_one();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count_one();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use controller::runtime::alloc_count::{self, CountingAllocator};
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAllocator = CountingAllocator;
 
+/// Allocations made by `f` on this thread (the library's per-thread counter).
 fn allocations(f: impl FnOnce()) -> u64 {
-    let before = ALLOCS.with(|n| n.get());
-    ARMED.with(|a| a.set(true));
+    let count = || alloc_count::allocations().expect("the counting allocator is installed");
+    let before = count();
     f();
-    ARMED.with(|a| a.set(false));
-    ALLOCS.with(|n| n.get()) - before
+    count() - before
 }
 
 #[test]
