@@ -203,17 +203,41 @@ pub fn f(v: &Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("{path:?} is not a number in {v:#}"))
 }
 
-/// Waits until the controller on `channel` subscribes to the state service.
-pub fn wait_for_controller(channel: &str, timeout: Duration) -> bool {
+/// Starts `controller run --channel <channel> <extra>` as `name` and waits up to `timeout` until
+/// it subscribes to the state service, so that it hears the plant's first state. Panics with its
+/// stderr if it exits first (a start-up error fails at once) or never subscribes.
+pub fn start_controller(
+    name: &str,
+    channel: &str,
+    extra: &[&str],
+    dir: &Path,
+    timeout: Duration,
+) -> Proc {
     use controller::runtime::ports::{create_node, latest_value_service};
     use iceoryx2::prelude::PortFactory as _;
     let names = shm_types::ServiceNames::new(channel).expect("channel");
     let node = create_node("systest").expect("node");
     let service =
         latest_value_service::<shm_types::PlantState>(&node, &names.state).expect("state service");
-    wait_for(timeout, || {
-        service.dynamic_config().number_of_subscribers() >= 1
-    })
+    let mut args = vec!["run", "--channel", channel];
+    args.extend_from_slice(extra);
+    let mut ctrl = Proc::spawn(name, &bin("controller"), &args, dir);
+    let mut exited = None;
+    let ready = wait_for(timeout, || {
+        exited = ctrl.exited();
+        exited.is_none() && service.dynamic_config().number_of_subscribers() >= 1
+    });
+    assert!(
+        exited.is_none(),
+        "{name} exited at start-up ({exited:?}):\n{}",
+        ctrl.stderr()
+    );
+    assert!(
+        ready,
+        "{name} did not subscribe within {timeout:?}:\n{}",
+        ctrl.stderr()
+    );
+    ctrl
 }
 
 /// The plant's telemetry on a channel: the newest sample, and waits on conditions over it.

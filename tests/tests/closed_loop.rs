@@ -53,25 +53,8 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> serde_json
     let channel = unique_channel(test);
     let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
 
-    let mut ctrl = Proc::spawn(
-        "controller",
-        &bin("controller"),
-        &[
-            "run",
-            "--channel",
-            &channel,
-            "--mode",
-            mode,
-            "--out",
-            path_str(&cj),
-        ],
-        &dir,
-    );
-    assert!(
-        wait_for_controller(&channel, LONG),
-        "controller never subscribed; stderr:\n{}",
-        ctrl.stderr()
-    );
+    let extra = ["--mode", mode, "--out", path_str(&cj)];
+    let mut ctrl = start_controller("controller", &channel, &extra, &dir, LONG);
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),
@@ -217,13 +200,13 @@ fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (cj, pj) = (dir.join("c.json"), dir.join("p.json"));
-    let mut ctrl = Proc::spawn(
+    let mut ctrl = start_controller(
         "controller",
-        &bin("controller"),
-        &["run", "--channel", &channel, "--out", path_str(&cj)],
+        &channel,
+        &["--out", path_str(&cj)],
         &dir,
+        LONG,
     );
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),

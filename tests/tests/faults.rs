@@ -16,8 +16,7 @@ fn a_killed_controller_trips_the_watchdog_and_a_restarted_one_takes_over() {
     let channel = unique_channel(test);
     let pj = dir.join("p.json");
     let ctrl_args = ["run", "--channel", channel.as_str()];
-    let mut ctrl = Proc::spawn("controller", &bin("controller"), &ctrl_args, &dir);
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let mut ctrl = start_controller("controller", &channel, &[], &dir, LONG);
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),
@@ -77,13 +76,8 @@ fn a_killed_plant_is_noticed_and_a_new_plant_is_served_without_a_controller_rest
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (cj, pj) = (dir.join("c.json"), dir.join("p2.json"));
-    let mut ctrl = Proc::spawn(
-        "controller",
-        &bin("controller"),
-        &["run", "--channel", &channel, "--out", cj.to_str().unwrap()],
-        &dir,
-    );
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let out = ["--out", cj.to_str().unwrap()];
+    let mut ctrl = start_controller("controller", &channel, &out, &dir, LONG);
     let plant_args = |duration: &'static str, out: Option<&str>| {
         let mut a = vec![
             "--channel",
@@ -154,9 +148,7 @@ fn after_both_are_killed_a_new_pair_starts_despite_stale_shared_memory() {
         ]
         .map(String::from)
     };
-    let ctrl_args = ["run", "--channel", channel.as_str()];
-    let mut ctrl = Proc::spawn("controller1", &bin("controller"), &ctrl_args, &dir);
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let mut ctrl = start_controller("controller1", &channel, &[], &dir, LONG);
     let a1 = plant_args("60", "/dev/null");
     let a1: Vec<&str> = a1.iter().map(String::as_str).collect();
     let mut plant = Proc::spawn("plant1", &bin("plant-sim"), &a1, &dir);
@@ -174,17 +166,8 @@ fn after_both_are_killed_a_new_pair_starts_despite_stale_shared_memory() {
     assert!(!ctrl.wait(LONG).success());
 
     let cj = dir.join("c2.json");
-    let mut ctrl2 = Proc::spawn(
-        "controller2",
-        &bin("controller"),
-        &["run", "--channel", &channel, "--out", cj.to_str().unwrap()],
-        &dir,
-    );
-    assert!(
-        wait_for_controller(&channel, LONG),
-        "the new controller did not start: {}",
-        ctrl2.stderr()
-    );
+    let out = ["--out", cj.to_str().unwrap()];
+    let mut ctrl2 = start_controller("controller2", &channel, &out, &dir, LONG);
     let pj = dir.join("p2.json");
     let a2 = plant_args("3", pj.to_str().unwrap());
     let a2: Vec<&str> = a2.iter().map(String::as_str).collect();
@@ -211,21 +194,8 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
-    let mut ctrl = Proc::spawn(
-        "controller",
-        &bin("controller"),
-        &[
-            "run",
-            "--channel",
-            &channel,
-            "--artificial-delay-ms",
-            "15",
-            "--out",
-            cj.to_str().unwrap(),
-        ],
-        &dir,
-    );
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let extra = ["--artificial-delay-ms", "15", "--out", cj.to_str().unwrap()];
+    let mut ctrl = start_controller("controller", &channel, &extra, &dir, LONG);
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),

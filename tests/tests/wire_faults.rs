@@ -38,13 +38,8 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let cj = dir.join("c.json");
-    let mut ctrl = Proc::spawn(
-        "controller",
-        &bin("controller"),
-        &["run", "--channel", &channel, "--out", cj.to_str().unwrap()],
-        &dir,
-    );
-    assert!(wait_for_controller(&channel, LONG), "{}", ctrl.stderr());
+    let out = ["--out", cj.to_str().unwrap()];
+    let mut ctrl = start_controller("controller", &channel, &out, &dir, LONG);
     let names = ServiceNames::new(&channel).unwrap();
     let node = create_node("systest-bad-states").unwrap();
     let mut states =
