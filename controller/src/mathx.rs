@@ -15,6 +15,8 @@
 // The constants are fdlibm's, digit for digit as published; they round to the intended doubles.
 #![allow(clippy::excessive_precision)]
 
+use wide::{f64x4, u64x4};
+
 /// Largest `|x|` the vector path serves; larger or non-finite lanes use libm. Below `2^20 pi/2`
 /// the products `k * PIO2_i` are exact, which the reduction's accuracy relies on.
 pub const SIN_COS_LIMIT: f64 = 1.0e6;
@@ -46,19 +48,38 @@ const C4: f64 = -2.755_731_435_139_066_330_35e-07;
 const C5: f64 = 2.087_572_321_298_174_827_90e-09;
 const C6: f64 = -1.135_964_755_778_819_482_65e-11;
 
-/// `(sin x, cos x)` for every lane; equal to `f64::sin_cos` within 2 ulp (see the module docs).
-#[inline]
-pub fn sin_cos_lanes<const W: usize>(x: [f64; W]) -> ([f64; W], [f64; W]) {
-    let mut sin = [0.0; W];
-    let mut cos = [0.0; W];
-    for l in 0..W {
-        (sin[l], cos[l]) = sin_cos_reduced(x[l]);
+/// `a b + c`, fused where the target has FMA (one rounding, shorter dependency chains) and
+/// plain otherwise (where `f64::mul_add` would be a slow software fallback).
+#[inline(always)]
+pub fn fma(a: f64, b: f64, c: f64) -> f64 {
+    #[cfg(target_feature = "fma")]
+    {
+        a.mul_add(b, c)
     }
+    #[cfg(not(target_feature = "fma"))]
+    {
+        a * b + c
+    }
+}
+
+/// `(sin x, cos x)` of four lanes at once, within 2 ulp of libm (see the module docs). The
+/// arithmetic is `wide::f64x4`, one AVX register per value on an AVX target.
+#[inline(always)]
+pub fn sin_cos_f64x4(x: f64x4) -> (f64x4, f64x4) {
+    let (sin, cos) = sin_cos_reduced(x);
     // One well-predicted branch per pack, never taken in the controller (angles of tens of rad).
-    if x.iter().any(|&v| !served(v)) {
-        fall_back_to_libm(&x, &mut sin, &mut cos);
+    let unserved = x.abs().simd_le(f64x4::splat(SIN_COS_LIMIT));
+    if unserved.to_bitmask() != 0b1111 {
+        return fall_back_to_libm(x, sin, cos);
     }
     (sin, cos)
+}
+
+/// [`sin_cos_f64x4`] on arrays.
+#[inline]
+pub fn sin_cos_lanes(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
+    let (s, c) = sin_cos_f64x4(f64x4::from_array(x));
+    (s.to_array(), c.to_array())
 }
 
 /// Whether the vector path serves `x` (false for NaN and infinities).
@@ -69,57 +90,72 @@ fn served(x: f64) -> bool {
 
 #[cold]
 #[inline(never)]
-fn fall_back_to_libm<const W: usize>(x: &[f64; W], sin: &mut [f64; W], cos: &mut [f64; W]) {
-    for l in 0..W {
+fn fall_back_to_libm(x: f64x4, sin: f64x4, cos: f64x4) -> (f64x4, f64x4) {
+    let (x, mut sin, mut cos) = (x.to_array(), sin.to_array(), cos.to_array());
+    for l in 0..4 {
         if !served(x[l]) {
             (sin[l], cos[l]) = x[l].sin_cos();
         }
     }
+    (f64x4::from_array(sin), f64x4::from_array(cos))
 }
 
-/// The vector path for one lane: straight-line code (the `if`s are selects), so that `W`
-/// copies of it side by side vectorise.
+/// The vector path: straight-line code, selects instead of branches.
 #[inline(always)]
-fn sin_cos_reduced(x: f64) -> (f64, f64) {
+fn sin_cos_reduced(x: f64x4) -> (f64x4, f64x4) {
     // x = k pi/2 + r with k the nearest integer to x 2/pi and |r| <= pi/4 (a hair more when the
     // product rounds across a half-integer, which the kernels tolerate).
-    let shifted = x * FRAC_2_PI + ROUND;
-    let k = shifted - ROUND;
+    let shifted = x.mul_add(f64x4::splat(FRAC_2_PI), f64x4::splat(ROUND));
+    let k = shifted - f64x4::splat(ROUND);
     let quadrant = shifted.to_bits();
-    // Each subtraction is exact while it cancels (Sterbenz), so `r` keeps full relative
-    // precision even for x next to a multiple of pi/2.
-    let r = (((x - k * PIO2_1) - k * PIO2_2) - k * PIO2_3) - k * PIO2_4;
+    // Each step is exact while it cancels (Sterbenz; the first three products are exact), so
+    // `r` keeps full relative precision even for x next to a multiple of pi/2.
+    let minus_k = -k;
+    let r = minus_k.mul_add(f64x4::splat(PIO2_1), x);
+    let r = minus_k.mul_add(f64x4::splat(PIO2_2), r);
+    let r = minus_k.mul_add(f64x4::splat(PIO2_3), r);
+    let r = minus_k.mul_add(f64x4::splat(PIO2_4), r);
     let (s, c) = (kernel_sin(r), kernel_cos(r));
     // Rotate by k quarter turns: swap for odd k, then flip signs.
-    let odd = quadrant & 1 != 0;
-    let (s, c) = if odd { (c, s) } else { (s, c) };
-    let sin_sign = (quadrant & 2) << 62;
-    let cos_sign = (quadrant.wrapping_add(1) & 2) << 62;
+    let one = u64x4::splat(1);
+    let odd = f64x4::from_bits((quadrant & one).simd_eq(one));
+    let (s, c) = (odd.select(c, s), odd.select(s, c));
+    let sign = u64x4::splat(1 << 63);
+    let sin_sign = (quadrant << 62u32) & sign;
+    let cos_sign = ((quadrant + one) << 62u32) & sign;
     (
-        f64::from_bits(s.to_bits() ^ sin_sign),
-        f64::from_bits(c.to_bits() ^ cos_sign),
+        f64x4::from_bits(s.to_bits() ^ sin_sign),
+        f64x4::from_bits(c.to_bits() ^ cos_sign),
     )
+}
+
+/// `a z + b` with splatted constants.
+#[inline(always)]
+fn poly(z: f64x4, a: f64, b: f64) -> f64x4 {
+    z.mul_add(f64x4::splat(a), f64x4::splat(b))
 }
 
 /// fdlibm `__kernel_sin(r, 0, 1)`.
 #[inline(always)]
-fn kernel_sin(r: f64) -> f64 {
+fn kernel_sin(r: f64x4) -> f64x4 {
     let z = r * r;
     let w = z * z;
-    let p = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let p = z.mul_add(poly(z, S4, S3), f64x4::splat(S2)) + z * w * poly(z, S6, S5);
     let v = z * r;
-    r + v * (S1 + z * p)
+    v.mul_add(z.mul_add(p, f64x4::splat(S1)), r)
 }
 
 /// fdlibm `__kernel_cos(r, 0)`: `1 - z/2` is formed so that its rounding error is recovered.
 #[inline(always)]
-fn kernel_cos(r: f64) -> f64 {
+fn kernel_cos(r: f64x4) -> f64x4 {
     let z = r * r;
     let w = z * z;
-    let p = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
-    let hz = 0.5 * z;
-    let one_minus_hz = 1.0 - hz;
-    one_minus_hz + (((1.0 - one_minus_hz) - hz) + z * p)
+    let p = z * z.mul_add(poly(z, C3, C2), f64x4::splat(C1))
+        + w * w * z.mul_add(poly(z, C6, C5), f64x4::splat(C4));
+    let one = f64x4::splat(1.0);
+    let hz = z * f64x4::splat(0.5);
+    let one_minus_hz = one - hz;
+    one_minus_hz + z.mul_add(p, (one - one_minus_hz) - hz)
 }
 
 #[cfg(test)]
@@ -185,6 +221,26 @@ mod tests {
         }
         let worst = max_ulps(&xs);
         assert!(worst <= 2.0, "{worst} ulp");
+    }
+
+    /// The bound the model kernels rely on: an absolute error of at most 1e-15 against libm
+    /// (sin and cos lie in [-1, 1], so 2 ulp is at most 4.4e-16), over the angles a drivetrain
+    /// reaches and far beyond.
+    #[test]
+    fn absolute_error_is_below_1e_15() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut worst: f64 = 0.0;
+        for range in [4.0, 100.0, SIN_COS_LIMIT] {
+            for _ in 0..100_000 {
+                let x: [f64; 4] = std::array::from_fn(|_| rng.random_range(-range..range));
+                let (s, c) = sin_cos_lanes(x);
+                for l in 0..4 {
+                    let (rs, rc) = x[l].sin_cos();
+                    worst = worst.max((s[l] - rs).abs()).max((c[l] - rc).abs());
+                }
+            }
+        }
+        assert!(worst <= 1e-15, "{worst:e}");
     }
 
     #[test]

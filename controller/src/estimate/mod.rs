@@ -39,9 +39,8 @@
 
 use crate::model::lanes::{build, Lanes, ParamLanes, LANES};
 use crate::model::Model;
-use crate::ocp::rk4_with_sensitivities_lanes;
 use crate::pce::Distribution;
-use crate::propagate::Input;
+use crate::propagate::{rk4_tangent_step, Input, Tangent};
 use serde::Serialize;
 
 /// Gaussian noise of the measurement and of the process.
@@ -344,7 +343,6 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
         let q: [f64; NX] = build(|i| noise.process_std[i] * noise.process_std[i] * h);
         let r: [f64; NX] = build(|i| noise.measurement_std[i] * noise.measurement_std[i]);
         let gamma = self.settings.forgetting;
-        let no_du = [[0.0; 2]; 3];
         let Self {
             model,
             packs,
@@ -356,16 +354,17 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
         } = self;
         for (c, pack) in packs.iter().enumerate() {
             let (base, used) = (c * LANES, pack.used());
-            let mut x: [Lanes; NX] = build(|s| Lanes(build(|l| mean[base + l.min(used - 1)][s])));
+            let mut x: [Lanes; NX] = build(|s| Lanes::new(build(|l| mean[base + l.min(used - 1)][s])));
             let mut p: [[Lanes; NX]; NX] =
-                build(|i| build(|j| Lanes(build(|l| cov[base + l.min(used - 1)][i][j]))));
+                build(|i| build(|j| Lanes::new(build(|l| cov[base + l.min(used - 1)][i][j]))));
             for k in 0..steps {
                 let s = t0 + k as f64 * h;
                 let u = [input.value(s), input.value(s + 0.5 * h), input.value(s + h)];
-                let st = rk4_with_sensitivities_lanes(&*model, &x, pack, h, u, no_du);
+                let st: Tangent<Lanes, NX, 0> =
+                    rk4_tangent_step(&*model, &Tangent::start(x), pack, h, u, [[]; 3]);
                 x = st.x;
                 // P <- Phi P Phi^T + Q h.
-                let phi = st.phi;
+                let phi = st.dx;
                 let fp: [[Lanes; NX]; NX] = build(|i| {
                     build(|j| {
                         let mut v = phi[i][0] * p[0][j];
@@ -391,8 +390,8 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
             }
             for l in 0..used {
                 let j = base + l;
-                let mut xj: [f64; NX] = build(|s| x[s].0[l]);
-                let mut pj: [[f64; NX]; NX] = build(|a| build(|b| p[a][b].0[l]));
+                let mut xj: [f64; NX] = build(|s| x[s].lane(l));
+                let mut pj: [[f64; NX]; NX] = build(|a| build(|b| p[a][b].lane(l)));
                 let ll = innovation_log_likelihood(&mut xj, &mut pj, &y, &r);
                 let ll = match ll {
                     Some(v) if v.is_finite() && xj.iter().all(|v| v.is_finite()) => {

@@ -8,7 +8,7 @@
 //! spring torque here is derived from the potential `V = k/2 (s(theta) - s(theta0))^2` with the
 //! spring length `s(theta) = sqrt(r^2 + l^2 - 2 r l cos theta)`, so `T_k = dV/dtheta`.
 
-use super::lanes::{Lanes, LinearisationLanes, ParamLanes};
+use super::real::{Params, Real};
 use super::{Linearisation, Model};
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +28,13 @@ const K: usize = 2;
 const B: usize = 3;
 const L: usize = 4;
 const THETA0: usize = 5;
+/// Derived constants that [`Model::prepare`] appends after the six parameters: the spring's rest
+/// length `s(theta0)`, `r^2 + l^2`, `r l` and `1 / J`.
+const REST_LENGTH: usize = 6;
+const R2_PLUS_L2: usize = 7;
+const RL: usize = 8;
+const INV_J: usize = 9;
+const PREPARED_LEN: usize = 10;
 
 /// Physical parameters of the drivetrain; defaults are the paper's (section V).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,76 +89,128 @@ pub struct Drivetrain {
     pub nominal: DrivetrainParams,
 }
 
-/// Spring geometry at one angle: length `s`, lever `s' = ds/dtheta`, and `sin`, `cos`.
-struct Geometry {
-    s: f64,
-    lever: f64,
-    sin: f64,
-    cos: f64,
-    rl: f64,
-}
-
-#[inline]
-fn spring_length(r: f64, l: f64, cos_theta: f64) -> f64 {
-    (r * r + l * l - 2.0 * r * l * cos_theta).sqrt()
-}
-
-#[inline]
-fn geometry(theta: f64, p: &[f64]) -> Geometry {
-    let (sin, cos) = theta.sin_cos();
-    let rl = p[R] * p[L];
-    let s = spring_length(p[R], p[L], cos);
-    Geometry {
-        s,
-        lever: rl * sin / s,
-        sin,
-        cos,
-        rl,
-    }
-}
-
-/// The spring's rest length `s(theta0)`: cached by [`Model::prepare`] after the six parameters.
-#[inline]
-fn rest_length(p: &[f64]) -> f64 {
-    match p.get(THETA0 + 1) {
-        Some(&s0) => s0,
-        None => spring_length(p[R], p[L], p[THETA0].cos()),
-    }
-}
-
-/// [`Geometry`] of a pack of lanes; the same formulas, so the same rounding except for the
-/// vector `sin_cos`.
-struct GeometryLanes {
-    s: Lanes,
-    lever: Lanes,
-    sin: Lanes,
-    cos: Lanes,
-    rl: Lanes,
+/// The constants the equations use, read from a prepared parameter vector or derived from a
+/// plain one.
+struct Constants<T> {
+    stiffness: T,
+    damping: T,
+    inv_inertia: T,
+    /// `r l`
+    rl: T,
+    /// `r^2 + l^2`
+    r2_plus_l2: T,
+    /// The spring's rest length `s(theta0)`.
+    rest_length: T,
 }
 
 #[inline(always)]
-fn geometry_lanes(theta: Lanes, p: &ParamLanes) -> GeometryLanes {
-    let (sin, cos) = theta.sin_cos();
+fn constants<T: Real, P: Params<T> + ?Sized>(p: &P) -> Constants<T> {
+    let (stiffness, damping) = (p.get(K), p.get(B));
+    if p.len() >= PREPARED_LEN {
+        return Constants {
+            stiffness,
+            damping,
+            inv_inertia: p.get(INV_J),
+            rl: p.get(RL),
+            r2_plus_l2: p.get(R2_PLUS_L2),
+            rest_length: p.get(REST_LENGTH),
+        };
+    }
     let (r, l) = (p.get(R), p.get(L));
-    let rl = r * l;
-    let s = (r * r + l * l - 2.0 * r * l * cos).sqrt();
-    GeometryLanes {
-        s,
-        lever: rl * sin / s,
-        sin,
-        cos,
+    let (rl, r2_plus_l2) = (r * l, r * r + l * l);
+    Constants {
+        stiffness,
+        damping,
+        inv_inertia: T::splat(1.0) / p.get(J),
         rl,
+        r2_plus_l2,
+        rest_length: spring_length_squared(r2_plus_l2, rl, p.get(THETA0).sin_cos().1).sqrt(),
     }
 }
 
-/// [`rest_length`] of every lane: cached after the six parameters when prepared.
+/// eq. (27) geometry: the squared spring length `s(theta)^2 = r^2 + l^2 - 2 r l cos theta`.
 #[inline(always)]
-fn rest_length_lanes(p: &ParamLanes) -> Lanes {
-    if p.len() > THETA0 + 1 {
-        p.get(THETA0 + 1)
-    } else {
-        Lanes(std::array::from_fn(|l| rest_length(p.lane(l))))
+fn spring_length_squared<T: Real>(r2_plus_l2: T, rl: T, cos: T) -> T {
+    (rl * -2.0).mul_add(cos, r2_plus_l2)
+}
+
+/// The spring geometry at one angle and the two torques of eq. (27).
+struct Torques<T> {
+    cos: T,
+    /// `r l sin(theta)`
+    rl_sin: T,
+    /// `1 / s^2`
+    inv_s2: T,
+    /// `s(theta0) / s(theta)`
+    ratio: T,
+    /// `s'^2 = (r l sin(theta) / s)^2`
+    lever2: T,
+    /// eq. (27a), `T_k = k (1 - s(theta0)/s(theta)) r l sin(theta)`
+    spring: T,
+    /// eq. (27b), `T_b = b s'^2 theta'`
+    damper: T,
+}
+
+/// eq. (27): the spring torque in its potential-derived form (27a as printed inverts the ratio)
+/// and the damper torque, with the geometry they share. `1/s` is `sqrt(s^2) / s^2`: the square
+/// root and the division run side by side, which shortens the integrator's dependency chain.
+#[inline(always)]
+fn torques<T: Real>(theta: T, speed: T, c: &Constants<T>) -> Torques<T> {
+    let (sin, cos) = theta.sin_cos();
+    let s2 = spring_length_squared(c.r2_plus_l2, c.rl, cos);
+    let inv_s2 = T::splat(1.0) / s2;
+    let ratio = c.rest_length * (s2.sqrt() * inv_s2);
+    let rl_sin = c.rl * sin;
+    let lever2 = rl_sin * rl_sin * inv_s2;
+    let k_rl_sin = c.stiffness * rl_sin;
+    Torques {
+        cos,
+        rl_sin,
+        inv_s2,
+        ratio,
+        lever2,
+        spring: (-k_rl_sin).mul_add(ratio, k_rl_sin),
+        damper: c.damping * lever2 * speed,
     }
+}
+
+/// eq. (28): `theta'' = (u - T_k - T_b) / J`, and its Jacobians; the one kernel of the
+/// drivetrain, for scalars and lanes.
+#[inline(always)]
+fn linearisation<T: Real, P: Params<T> + ?Sized>(
+    x: &[T; 2],
+    u: f64,
+    p: &P,
+) -> Linearisation<2, T> {
+    let c = constants(p);
+    let speed = x[1];
+    let tq = torques(x[0], speed, &c);
+    // d/dtheta of (1 - s0/s) r l sin is s0 s'/s^2 r l sin = ratio s'^2, of r l sin it is r l cos;
+    // d/dtheta of s'^2 is 2 (r l sin / s^2) (r l cos - s'^2).
+    let rl_cos = c.rl * tq.cos;
+    let dspring = c.stiffness * tq.ratio.mul_add(tq.lever2, (T::splat(1.0) - tq.ratio) * rl_cos);
+    let dlever2 = tq.rl_sin * tq.inv_s2 * (rl_cos - tq.lever2) * 2.0;
+    let ddamper = c.damping * dlever2 * speed;
+    let (zero, one) = (T::splat(0.0), T::splat(1.0));
+    Linearisation {
+        f: [speed, (T::splat(u) - tq.spring - tq.damper) * c.inv_inertia],
+        dfdx: [
+            [zero, one],
+            [
+                -(dspring + ddamper) * c.inv_inertia,
+                -(c.damping * tq.lever2 * c.inv_inertia),
+            ],
+        ],
+        dfdu: [zero, c.inv_inertia],
+    }
+}
+
+/// eq. (28) without the Jacobians.
+#[inline(always)]
+fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], u: f64, p: &P) -> [T; 2] {
+    let c = constants(p);
+    let tq = torques(x[0], x[1], &c);
+    [x[1], (T::splat(u) - tq.spring - tq.damper) * c.inv_inertia]
 }
 
 impl Drivetrain {
@@ -163,23 +222,19 @@ impl Drivetrain {
     /// Spring torque `T_k(theta)`, eq. (27a) in its potential-derived form
     /// `k (1 - s(theta0)/s(theta)) r l sin(theta)`.
     pub fn spring_torque(theta: f64, p: &[f64]) -> f64 {
-        let g = geometry(theta, p);
-        p[K] * (1.0 - rest_length(p) / g.s) * g.rl * g.sin
+        torques(theta, 0.0, &constants(p)).spring
     }
 
     /// Damper torque `T_b(theta, theta')`, eq. (27b): `b (r l sin theta)^2 / s^2 theta'`.
     pub fn damper_torque(theta: f64, speed: f64, p: &[f64]) -> f64 {
-        let g = geometry(theta, p);
-        p[B] * g.lever * g.lever * speed
+        torques(theta, speed, &constants(p)).damper
     }
 
     /// The torque that holds the motion `(theta, theta', theta'')` exactly: eq. (28) solved for `u`
     /// (the computed-torque law).
     pub fn inverse_dynamics(theta: f64, speed: f64, accel: f64, p: &[f64]) -> f64 {
-        let g = geometry(theta, p);
-        let tk = p[K] * (1.0 - rest_length(p) / g.s) * g.rl * g.sin;
-        let tb = p[B] * g.lever * g.lever * speed;
-        p[J] * accel + tk + tb
+        let tq = torques(theta, speed, &constants(p));
+        p[J] * accel + tq.spring + tq.damper
     }
 }
 
@@ -194,79 +249,43 @@ impl Model<2> for Drivetrain {
 
     /// eq. (28): `J theta'' + T_k(theta) + T_b(theta, theta') = u`.
     fn f(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
-        [
-            x[1],
-            (u - Self::inverse_dynamics(x[0], x[1], 0.0, p)) / p[J],
-        ]
-    }
-
-    fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
-        let (theta, speed) = (x[0], x[1]);
-        let g = geometry(theta, p);
-        let s0 = rest_length(p);
-        let (k, b, inv_j) = (p[K], p[B], 1.0 / p[J]);
-        let ratio = s0 / g.s;
-        let tk = k * (1.0 - ratio) * g.rl * g.sin;
-        let lever2 = g.lever * g.lever;
-        let tb = b * lever2 * speed;
-        // d/dtheta of (1 - s0/s) is s0 s' / s^2; of s'^2 is 2 s' (r l cos - s'^2) / s.
-        let dtk = k * (ratio * g.lever / g.s * g.rl * g.sin + (1.0 - ratio) * g.rl * g.cos);
-        let dlever2 = 2.0 * g.lever * (g.rl * g.cos - lever2) / g.s;
-        let dtb_dtheta = b * dlever2 * speed;
-        Linearisation {
-            f: [speed, (u - tk - tb) * inv_j],
-            dfdx: [
-                [0.0, 1.0],
-                [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j],
-            ],
-            dfdu: [0.0, inv_j],
-        }
-    }
-
-    /// [`Model::f`] on lanes, term by term as the scalar version.
-    fn f_lanes(&self, x: &[Lanes; 2], u: f64, p: &ParamLanes) -> [Lanes; 2] {
-        let (theta, speed) = (x[0], x[1]);
-        let g = geometry_lanes(theta, p);
-        let tk = p.get(K) * (1.0 - rest_length_lanes(p) / g.s) * g.rl * g.sin;
-        let tb = p.get(B) * g.lever * g.lever * speed;
-        [speed, (u - (tk + tb)) / p.get(J)]
-    }
-
-    /// [`Model::linearise`] on lanes, term by term as the scalar version.
-    fn linearise_lanes(&self, x: &[Lanes; 2], u: f64, p: &ParamLanes) -> LinearisationLanes<2> {
-        let (theta, speed) = (x[0], x[1]);
-        let g = geometry_lanes(theta, p);
-        let s0 = rest_length_lanes(p);
-        let (k, b, inv_j) = (p.get(K), p.get(B), 1.0 / p.get(J));
-        let ratio = s0 / g.s;
-        let tk = k * (1.0 - ratio) * g.rl * g.sin;
-        let lever2 = g.lever * g.lever;
-        let tb = b * lever2 * speed;
-        let dtk = k * (ratio * g.lever / g.s * g.rl * g.sin + (1.0 - ratio) * g.rl * g.cos);
-        let dlever2 = 2.0 * g.lever * (g.rl * g.cos - lever2) / g.s;
-        let dtb_dtheta = b * dlever2 * speed;
-        let (zero, one) = (Lanes::splat(0.0), Lanes::splat(1.0));
-        LinearisationLanes {
-            f: [speed, (u - tk - tb) * inv_j],
-            dfdx: [
-                [zero, one],
-                [-(dtk + dtb_dtheta) * inv_j, -b * lever2 * inv_j],
-            ],
-            dfdu: [zero, inv_j],
-        }
+        rhs(x, u, p)
     }
 
     fn df_dx(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [[f64; 2]; 2] {
-        self.linearise(x, u, p).dfdx
+        linearisation(x, u, p).dfdx
     }
 
-    fn df_du(&self, _x: &[f64; 2], _u: f64, p: &[f64]) -> [f64; 2] {
-        [0.0, 1.0 / p[J]]
+    fn df_du(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
+        linearisation(x, u, p).dfdu
+    }
+
+    fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
+        linearisation(x, u, p)
+    }
+
+    #[inline(always)]
+    fn rhs<T: Real, P: Params<T> + ?Sized>(&self, x: &[T; 2], u: f64, p: &P) -> [T; 2] {
+        rhs(x, u, p)
+    }
+
+    #[inline(always)]
+    fn linearisation<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; 2],
+        u: f64,
+        p: &P,
+    ) -> Linearisation<2, T> {
+        linearisation(x, u, p)
     }
 
     fn prepare(&self, p: &mut Vec<f64>) {
         p.truncate(THETA0 + 1);
-        p.push(spring_length(p[R], p[L], p[THETA0].cos()));
+        let (r, l) = (p[R], p[L]);
+        let (rl, r2_plus_l2) = (r * l, r * r + l * l);
+        let rest_length = spring_length_squared(r2_plus_l2, rl, p[THETA0].cos()).sqrt();
+        p.extend([rest_length, r2_plus_l2, rl, 1.0 / p[J]]);
+        debug_assert_eq!(p.len(), PREPARED_LEN);
     }
 
     /// At rest at the rest angle (the paper's `h(omega)`).
@@ -293,8 +312,8 @@ mod tests {
     fn spring_torque_is_the_derivative_of_the_potential() {
         let p = params(1.1);
         let potential = |t: f64| {
-            let s = spring_length(1.0, 1.5, t.cos());
-            let s0 = spring_length(1.0, 1.5, 1.1f64.cos());
+            let s = (3.25 - 3.0 * t.cos()).sqrt();
+            let s0 = (3.25 - 3.0 * 1.1f64.cos()).sqrt();
             0.5 * (s - s0).powi(2)
         };
         for theta in [-2.0, 0.3, 1.1, 2.5, 4.0] {
@@ -346,13 +365,13 @@ mod tests {
         let raw = params(2.1);
         let mut prepared = raw.clone();
         m.prepare(&mut prepared);
-        assert_eq!(prepared.len(), 7);
+        assert_eq!(prepared.len(), PREPARED_LEN);
         let x = [0.3, -0.8];
         assert_eq!(m.f(&x, 0.4, &raw), m.f(&x, 0.4, &prepared));
         assert_eq!(m.linearise(&x, 0.4, &raw), m.linearise(&x, 0.4, &prepared));
         // Preparing twice is idempotent.
         m.prepare(&mut prepared);
-        assert_eq!(prepared.len(), 7);
+        assert_eq!(prepared.len(), PREPARED_LEN);
     }
 
     #[test]
@@ -374,21 +393,21 @@ mod tests {
         let pl = ParamLanes::new(&ps);
         for k in 0..50 {
             let x = [
-                Lanes(std::array::from_fn(|l| {
+                Lanes::new(std::array::from_fn(|l| {
                     -7.0 + 0.37 * (k * LANES + l) as f64
                 })),
-                Lanes(std::array::from_fn(|l| 2.0 * ((k + l) as f64).sin())),
+                Lanes::new(std::array::from_fn(|l| 2.0 * ((k + l) as f64).sin())),
             ];
             let u = 0.1 * k as f64 - 2.0;
-            let (f, lin) = (m.f_lanes(&x, u, &pl), m.linearise_lanes(&x, u, &pl));
+            let (f, lin) = (m.rhs(&x, u, &pl), m.linearisation(&x, u, &pl));
             for l in 0..LANES {
-                let xl = [x[0].0[l], x[1].0[l]];
+                let xl = [x[0].lane(l), x[1].lane(l)];
                 let (fs, ls) = (m.f(&xl, u, &ps[l]), m.linearise(&xl, u, &ps[l]));
-                let lane = lin.lane(l);
+                let lane = lin.point(l);
                 let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * (1.0 + b.abs());
                 for i in 0..2 {
                     assert!(
-                        close(f[i].0[l], fs[i]) && close(lane.f[i], ls.f[i]),
+                        close(f[i].lane(l), fs[i]) && close(lane.f[i], ls.f[i]),
                         "f {k} {l} {i}"
                     );
                     assert!(close(lane.dfdu[i], ls.dfdu[i]));

@@ -2,18 +2,18 @@
 //!
 //! The `q` collocation nodes of the decoupled propagation are independent: one RK4 stage can
 //! evaluate the model at all of them at once. [`Lanes`] holds one scalar per node and applies
-//! every operation lane by lane, so code written on it reads like the scalar code, rounds
-//! exactly like it, and compiles to vector instructions.
+//! every operation lane by lane, so code written on it reads like the scalar code. It is a
+//! `wide::f64x4`: one AVX register on an AVX target, so the vector code does not depend on the
+//! optimiser's choices (left to itself, it split four-lane arrays into halves).
 
-use crate::mathx::sin_cos_lanes;
+use crate::mathx::sin_cos_f64x4;
 use std::ops::{Add, Div, Mul, Neg, Sub};
+use wide::f64x4;
 
 /// Points per pack: one AVX2 register of `f64`.
 pub const LANES: usize = 4;
 
-/// `[f(0), f(1), ..]` for `N >= 1`. Unlike `std::array::from_fn`, whose per-element closure
-/// call the optimiser left out of line in the lane kernels (scalar code), this is a plain loop
-/// that inlines and vectorises.
+/// `[f(0), f(1), ..]` for `N >= 1`: a plain loop that inlines (the lane kernels' small arrays).
 #[inline(always)]
 pub fn build<T: Copy, const N: usize>(mut f: impl FnMut(usize) -> T) -> [T; N] {
     const { assert!(N > 0) };
@@ -25,39 +25,95 @@ pub fn build<T: Copy, const N: usize>(mut f: impl FnMut(usize) -> T) -> [T; N] {
 }
 
 /// One `f64` per lane.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Default, PartialEq)]
 #[repr(transparent)]
-pub struct Lanes(pub [f64; LANES]);
+pub struct Lanes(f64x4);
+
+/// A slice of `B x A` blocks of packs seen as its `f64` lanes (row-major blocks, lane `i` of
+/// entry `[b][a]` of block `k` at `((k B + b) A + a) LANES + i`).
+#[inline(always)]
+pub fn flat_blocks_mut<const A: usize, const B: usize>(blocks: &mut [[[Lanes; A]; B]]) -> &mut [f64] {
+    let len = blocks.len() * A * B * LANES;
+    // SAFETY: `Lanes` is `repr(transparent)` over `f64x4`, four `f64` without padding, and
+    // arrays of it have no padding either; the slice covers exactly the blocks' memory.
+    unsafe { std::slice::from_raw_parts_mut(blocks.as_mut_ptr().cast::<f64>(), len) }
+}
+
+impl std::fmt::Debug for Lanes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Lanes({:?})", self.to_array())
+    }
+}
 
 impl Lanes {
+    /// The lanes `v`.
+    #[inline(always)]
+    pub fn new(v: [f64; LANES]) -> Self {
+        Self(f64x4::from_array(v))
+    }
+
     /// The same value in every lane.
     #[inline(always)]
     pub fn splat(v: f64) -> Self {
-        Self([v; LANES])
+        Self(f64x4::splat(v))
+    }
+
+    /// The lanes as an array.
+    #[inline(always)]
+    pub fn to_array(self) -> [f64; LANES] {
+        self.0.to_array()
+    }
+
+    /// Lane `l`.
+    #[inline(always)]
+    pub fn lane(self, l: usize) -> f64 {
+        self.0.as_array()[l]
+    }
+
+    /// Sets lane `l`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, l: usize, v: f64) {
+        let mut a = self.0.to_array();
+        a[l] = v;
+        self.0 = f64x4::from_array(a);
     }
 
     /// `f(a_l)` in every lane.
     #[inline(always)]
     pub fn map(self, f: impl Fn(f64) -> f64) -> Self {
-        Self(build(|l| f(self.0[l])))
-    }
-
-    /// `f(a_l, b_l)` in every lane.
-    #[inline(always)]
-    pub fn zip(self, b: Self, f: impl Fn(f64, f64) -> f64) -> Self {
-        Self(build(|l| f(self.0[l], b.0[l])))
+        let a = self.to_array();
+        Self::new(build(|l| f(a[l])))
     }
 
     /// Square root per lane.
     #[inline(always)]
     pub fn sqrt(self) -> Self {
-        self.map(f64::sqrt)
+        Self(self.0.sqrt())
+    }
+
+    /// `self a + b` per lane for a scalar `a`, fused where the target has FMA.
+    #[inline(always)]
+    pub fn mul_add_scalar(self, a: f64, b: Self) -> Self {
+        Self(self.0.mul_add(f64x4::splat(a), b.0))
+    }
+
+    /// `self a + b` per lane, fused where the target has FMA.
+    #[inline(always)]
+    pub fn mul_add(self, a: Self, b: Self) -> Self {
+        Self(self.0.mul_add(a.0, b.0))
+    }
+
+    /// The sum of the lanes, pairwise.
+    #[inline(always)]
+    pub fn sum(self) -> f64 {
+        let a = self.to_array();
+        (a[0] + a[1]) + (a[2] + a[3])
     }
 
     /// `(sin, cos)` per lane, within 2 ulp of libm (see [`crate::mathx`]).
     #[inline(always)]
     pub fn sin_cos(self) -> (Self, Self) {
-        let (s, c) = sin_cos_lanes(self.0);
+        let (s, c) = sin_cos_f64x4(self.0);
         (Self(s), Self(c))
     }
 }
@@ -68,21 +124,21 @@ macro_rules! lane_op {
             type Output = Lanes;
             #[inline(always)]
             fn $method(self, b: Lanes) -> Lanes {
-                self.zip(b, |x, y| x $op y)
+                Lanes(self.0 $op b.0)
             }
         }
         impl $trait<f64> for Lanes {
             type Output = Lanes;
             #[inline(always)]
             fn $method(self, b: f64) -> Lanes {
-                self.map(|x| x $op b)
+                Lanes(self.0 $op f64x4::splat(b))
             }
         }
         impl $trait<Lanes> for f64 {
             type Output = Lanes;
             #[inline(always)]
             fn $method(self, b: Lanes) -> Lanes {
-                b.map(|y| self $op y)
+                Lanes(f64x4::splat(self) $op b.0)
             }
         }
     };
@@ -96,60 +152,14 @@ impl Neg for Lanes {
     type Output = Lanes;
     #[inline(always)]
     fn neg(self) -> Lanes {
-        self.map(|x| -x)
-    }
-}
-
-/// [`Linearisation`](super::Linearisation) of a pack of points: the same fields, one lane per
-/// point.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LinearisationLanes<const NX: usize> {
-    /// `f(x, u, p)`
-    pub f: [Lanes; NX],
-    /// `df/dx`, row-major
-    pub dfdx: [[Lanes; NX]; NX],
-    /// `df/du`
-    pub dfdu: [Lanes; NX],
-}
-
-impl<const NX: usize> Default for LinearisationLanes<NX> {
-    fn default() -> Self {
-        let zero = Lanes::default();
-        Self {
-            f: [zero; NX],
-            dfdx: [[zero; NX]; NX],
-            dfdu: [zero; NX],
-        }
-    }
-}
-
-impl<const NX: usize> LinearisationLanes<NX> {
-    /// Stores the linearisation of one point in lane `l`.
-    #[inline]
-    pub fn set_lane(&mut self, l: usize, lin: &super::Linearisation<NX>) {
-        for i in 0..NX {
-            self.f[i].0[l] = lin.f[i];
-            self.dfdu[i].0[l] = lin.dfdu[i];
-            for j in 0..NX {
-                self.dfdx[i][j].0[l] = lin.dfdx[i][j];
-            }
-        }
-    }
-
-    /// The linearisation in lane `l`.
-    pub fn lane(&self, l: usize) -> super::Linearisation<NX> {
-        super::Linearisation {
-            f: self.f.map(|v| v.0[l]),
-            dfdx: self.dfdx.map(|row| row.map(|v| v.0[l])),
-            dfdu: self.dfdu.map(|v| v.0[l]),
-        }
+        Lanes(-self.0)
     }
 }
 
 /// Lane `l` of a state pack.
 #[inline(always)]
 pub fn state_lane<const NX: usize>(x: &[Lanes; NX], l: usize) -> [f64; NX] {
-    build(|i| x[i].0[l])
+    build(|i| x[i].lane(l))
 }
 
 /// The parameter vectors of a pack's points, both as given (for per-point fallbacks) and
@@ -178,7 +188,7 @@ impl ParamLanes {
         let by_lane: [Vec<f64>; LANES] =
             std::array::from_fn(|l| vectors[l.min(vectors.len() - 1)].clone());
         let by_index = (0..len)
-            .map(|k| Lanes(std::array::from_fn(|l| by_lane[l][k])))
+            .map(|k| Lanes::new(std::array::from_fn(|l| by_lane[l][k])))
             .collect();
         Self {
             by_lane,
@@ -200,7 +210,7 @@ impl ParamLanes {
         }
         self.by_lane[l].copy_from_slice(values);
         for (k, v) in values.iter().enumerate() {
-            self.by_index[k].0[l] = *v;
+            self.by_index[k].set_lane(l, *v);
         }
         true
     }

@@ -7,23 +7,55 @@
 mod decay;
 mod drivetrain;
 pub mod lanes;
+pub mod real;
 
 pub use decay::Decay;
 pub use drivetrain::{Drivetrain, DrivetrainParams, PARAMETER_NAMES};
-use lanes::{state_lane, Lanes, LinearisationLanes, ParamLanes, LANES};
+pub use real::{Pair, PairParams, Params, Real};
+use real::state_point;
 
-/// Value and first derivatives of the right-hand side at one point.
+/// Value and first derivatives of the right-hand side at one point (`T = f64`) or at a pack of
+/// points (`T =` [`lanes::Lanes`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Linearisation<const NX: usize> {
+pub struct Linearisation<const NX: usize, T = f64> {
     /// `f(x, u, p)`
-    pub f: [f64; NX],
+    pub f: [T; NX],
     /// `df/dx`, row-major: `dfdx[i][j] = d f_i / d x_j`
-    pub dfdx: [[f64; NX]; NX],
+    pub dfdx: [[T; NX]; NX],
     /// `df/du`
-    pub dfdu: [f64; NX],
+    pub dfdu: [T; NX],
+}
+
+impl<const NX: usize, T: Real> Linearisation<NX, T> {
+    /// Point `l` of a pack's linearisation.
+    pub fn point(&self, l: usize) -> Linearisation<NX> {
+        Linearisation {
+            f: self.f.map(|v| v.lane(l)),
+            dfdx: self.dfdx.map(|row| row.map(|v| v.lane(l))),
+            dfdu: self.dfdu.map(|v| v.lane(l)),
+        }
+    }
+
+    /// The pack whose point `l` is `of(l)`.
+    pub fn from_points(of: impl Fn(usize) -> Linearisation<NX>) -> Self {
+        // Lanes past the type's width are not read.
+        let points: [Linearisation<NX>; real::MAX_WIDTH] =
+            std::array::from_fn(|l| of(l.min(T::WIDTH - 1)));
+        Self {
+            f: lanes::build(|i| T::from_fn(|l| points[l].f[i])),
+            dfdx: lanes::build(|i| lanes::build(|j| T::from_fn(|l| points[l].dfdx[i][j]))),
+            dfdu: lanes::build(|i| T::from_fn(|l| points[l].dfdu[i])),
+        }
+    }
 }
 
 /// A continuous-time model with `NX` states, one control input and named parameters.
+///
+/// A model implements the scalar right-hand side ([`Model::f`], [`Model::df_dx`],
+/// [`Model::df_du`]); the generic forms [`Model::rhs`] and [`Model::linearisation`], which the
+/// integrators call for scalars and for packs of [`lanes::LANES`] points, then evaluate it point
+/// by point. A model that wants the vector speed writes its equations once against [`Real`] and
+/// overrides the generic forms (the scalar ones then call them), as the drivetrain does.
 pub trait Model<const NX: usize>: Sync {
     /// Names of the entries of the parameter vector, in order.
     fn parameter_names(&self) -> &'static [&'static str];
@@ -34,8 +66,13 @@ pub trait Model<const NX: usize>: Sync {
     /// Right-hand side `f(x, u, p)`.
     fn f(&self, x: &[f64; NX], u: f64, p: &[f64]) -> [f64; NX];
 
-    /// `f` with its Jacobians. The default takes [`Model::df_dx`] and [`Model::df_du`];
-    /// models override it to share common subexpressions.
+    /// Analytic `df/dx`.
+    fn df_dx(&self, x: &[f64; NX], u: f64, p: &[f64]) -> [[f64; NX]; NX];
+
+    /// Analytic `df/du`.
+    fn df_du(&self, x: &[f64; NX], u: f64, p: &[f64]) -> [f64; NX];
+
+    /// `f` with its Jacobians at one point.
     fn linearise(&self, x: &[f64; NX], u: f64, p: &[f64]) -> Linearisation<NX> {
         Linearisation {
             f: self.f(x, u, p),
@@ -44,34 +81,26 @@ pub trait Model<const NX: usize>: Sync {
         }
     }
 
-    /// [`Model::f`] at a pack of points sharing the control `u` (lane `l`: state
-    /// `x[..][l]`, parameters `p.lane(l)`). The default evaluates one lane at a time; models
-    /// override it with lane-wise arithmetic that vectorises.
-    fn f_lanes(&self, x: &[Lanes; NX], u: f64, p: &ParamLanes) -> [Lanes; NX] {
-        let mut out = [Lanes::default(); NX];
-        for l in 0..LANES {
-            let f = self.f(&state_lane(x, l), u, p.lane(l));
-            for i in 0..NX {
-                out[i].0[l] = f[i];
-            }
-        }
-        out
+    /// [`Model::f`] at a point or a pack of points sharing the control `u`.
+    #[inline]
+    fn rhs<T: Real, P: Params<T> + ?Sized>(&self, x: &[T; NX], u: f64, p: &P) -> [T; NX] {
+        let points: [[f64; NX]; real::MAX_WIDTH] = std::array::from_fn(|l| {
+            let l = l.min(T::WIDTH - 1);
+            self.f(&state_point(x, l), u, p.point(l))
+        });
+        lanes::build(|i| T::from_fn(|l| points[l][i]))
     }
 
-    /// [`Model::linearise`] at a pack of points, as [`Model::f_lanes`].
-    fn linearise_lanes(&self, x: &[Lanes; NX], u: f64, p: &ParamLanes) -> LinearisationLanes<NX> {
-        let mut out = LinearisationLanes::default();
-        for l in 0..LANES {
-            out.set_lane(l, &self.linearise(&state_lane(x, l), u, p.lane(l)));
-        }
-        out
+    /// [`Model::linearise`] at a point or a pack of points sharing the control `u`.
+    #[inline]
+    fn linearisation<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; NX],
+        u: f64,
+        p: &P,
+    ) -> Linearisation<NX, T> {
+        Linearisation::from_points(|l| self.linearise(&state_point(x, l), u, p.point(l)))
     }
-
-    /// Analytic `df/dx`.
-    fn df_dx(&self, x: &[f64; NX], u: f64, p: &[f64]) -> [[f64; NX]; NX];
-
-    /// Analytic `df/du`.
-    fn df_du(&self, x: &[f64; NX], u: f64, p: &[f64]) -> [f64; NX];
 
     /// The state the system rests in for parameters `p` (the paper's `h(omega)`, eq 1).
     fn rest_state(&self, p: &[f64]) -> [f64; NX];

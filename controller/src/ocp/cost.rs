@@ -7,6 +7,8 @@
 //! integrated with the composite trapezoidal rule on the integrator's grid, so the states it
 //! samples are exactly the RK4 states the dynamics produce.
 
+use crate::model::lanes::{Lanes, LANES};
+
 /// `epsilon`, `Q` (diagonal) and `R` of eq. (25).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CostWeights<const NX: usize> {
@@ -53,5 +55,160 @@ pub(crate) fn trapezoid_weight(k: usize, steps: usize, h: f64) -> f64 {
         0.5 * h
     } else {
         h
+    }
+}
+
+/// eq. (25)'s running cost as a quadratic form in the node values, per state component `s`.
+///
+/// With the coefficients `x~_s = A v_s` of the node values `v_s` (eq. 15) and the weights
+/// `W_is` of [`CostWeights::coefficient_weights`], the integrand
+/// `sum_i W_is (x~_is - delta_i0 r_s)^2` is `v^T G v - 2 r w^T v + r^2 e` with
+/// `G_s = A^T diag(W_s) A` (`q x q`), `w_s = W_0s A_0` and `e_s = W_0s`. It is evaluated in the
+/// deviation `d = v - r 1` from the reference, `d^T G d + 2 r g1^T d + r^2 kappa` with
+/// `g1 = G 1 - w` and `kappa = 1^T G 1 - 2 w^T 1 + e` (both vanish, up to rounding, when `A`
+/// reproduces constants), so that large angles do not cancel against the reference. Half its
+/// gradient in `v` is `y = G d + r g1`, its Hessian `2 G`: the Gauss-Newton blocks need no
+/// per-coefficient residual rows.
+///
+/// Node vectors are stored in packs of [`LANES`] (node `j` in pack `j / LANES`, lane
+/// `j % LANES`), all components of a pack together; the padding lanes of `G` and `g1` are
+/// zero, so padding nodes never count.
+#[derive(Clone, Debug)]
+pub struct NodeCost<const NX: usize> {
+    nodes: usize,
+    packs: usize,
+    /// `G_s[j][pack c]` of every component `s` at `[j * packs + c][s]`.
+    gram: Vec<[Lanes; NX]>,
+    /// `g1_s` of every component at `[c][s]`.
+    g1: Vec<[Lanes; NX]>,
+    /// `kappa_s`.
+    kappa: [f64; NX],
+}
+
+impl<const NX: usize> NodeCost<NX> {
+    /// The quadratic form of `map` (`A`, `p x q` row-major) and the coefficient weights
+    /// (`p x NX` row-major).
+    pub fn new(map: &[f64], weights: &[f64], nodes: usize) -> Self {
+        let packs = nodes.div_ceil(LANES);
+        let zero = [Lanes::default(); NX];
+        let mut cost = Self {
+            nodes,
+            packs,
+            gram: vec![zero; nodes * packs],
+            g1: vec![zero; packs],
+            kappa: [0.0; NX],
+        };
+        cost.update(map, weights);
+        cost
+    }
+
+    /// Recomputes the form for a new map or new weights of the same sizes; allocates nothing.
+    pub fn update(&mut self, map: &[f64], weights: &[f64]) {
+        let (q, packs) = (self.nodes, self.packs);
+        let p = map.len() / q;
+        debug_assert_eq!(weights.len(), p * NX);
+        self.g1.fill([Lanes::default(); NX]);
+        for s in 0..NX {
+            let mut ones_g_ones = 0.0;
+            for j in 0..q {
+                let mut row_sum = 0.0;
+                for jj in 0..packs * LANES {
+                    let v: f64 = if jj < q {
+                        (0..p)
+                            .map(|i| weights[i * NX + s] * map[i * q + j] * map[i * q + jj])
+                            .sum()
+                    } else {
+                        0.0
+                    };
+                    self.gram[j * packs + jj / LANES][s].set_lane(jj % LANES, v);
+                    row_sum += v;
+                }
+                let w = weights[s] * map[j];
+                self.g1[j / LANES][s].set_lane(j % LANES, row_sum - w);
+                ones_g_ones += row_sum - 2.0 * w;
+            }
+            self.kappa[s] = ones_g_ones + weights[s];
+        }
+    }
+
+    /// Number of nodes `q`.
+    pub fn nodes(&self) -> usize {
+        self.nodes
+    }
+
+    /// Packs of [`LANES`] nodes.
+    pub fn packs(&self) -> usize {
+        self.packs
+    }
+
+    /// Row `j` of every `G_s`, one entry per pack.
+    #[inline(always)]
+    pub fn gram_row(&self, j: usize) -> &[[Lanes; NX]] {
+        &self.gram[j * self.packs..(j + 1) * self.packs]
+    }
+
+    /// The entry `(j, pack c)` of every `G_s`.
+    #[inline(always)]
+    pub fn gram(&self, j: usize, c: usize) -> &[Lanes; NX] {
+        &self.gram[j * self.packs + c]
+    }
+
+    /// `g1_s` of pack `c`.
+    #[inline(always)]
+    pub fn g1(&self, c: usize) -> &[Lanes; NX] {
+        &self.g1[c]
+    }
+
+    /// eq. (25)'s running cost, summed over the components, at the node deviations `dev`
+    /// (`d_s = v_s - r_s`, per pack) from the reference `r`, given `y_s = G_s d_s + r_s g1_s`
+    /// (per pack, [`NodeCost::gradient_into`]): `d^T G d + 2 r g1^T d + r^2 kappa` as
+    /// `d . (y + r g1) + r^2 kappa`.
+    #[inline]
+    pub fn value_at(&self, dev: &[[Lanes; NX]], y: &[[Lanes; NX]], r: [f64; NX]) -> f64 {
+        let mut acc = Lanes::default();
+        let mut kappa = 0.0;
+        for s in 0..NX {
+            for ((yc, dc), g1) in y.iter().zip(dev).zip(&self.g1) {
+                acc = dc[s].mul_add(g1[s].mul_add_scalar(r[s], yc[s]), acc);
+            }
+            kappa += r[s] * r[s] * self.kappa[s];
+        }
+        acc.sum() + kappa
+    }
+
+    /// Half the gradient of eq. (25)'s running cost in the node values, `y_s = G_s d_s + r_s
+    /// g1_s`, into `y` (per pack), two output packs at a time in registers.
+    #[inline]
+    pub fn gradient_into(&self, dev: &[[Lanes; NX]], r: [f64; NX], y: &mut [[Lanes; NX]]) {
+        let mut c = 0;
+        while c < self.packs {
+            let width = (self.packs - c).min(2);
+            let mut acc = [[Lanes::default(); NX]; 2];
+            for (w, a) in acc.iter_mut().enumerate().take(width) {
+                *a = std::array::from_fn(|s| self.g1[c + w][s] * r[s]);
+            }
+            for (jc, dc) in dev.iter().enumerate() {
+                for lane in 0..LANES.min(self.nodes - jc * LANES) {
+                    let j = jc * LANES + lane;
+                    let d: [f64; NX] = std::array::from_fn(|s| dc[s].lane(lane));
+                    for (w, a) in acc.iter_mut().enumerate().take(width) {
+                        let g = self.gram(j, c + w);
+                        for s in 0..NX {
+                            a[s] = g[s].mul_add_scalar(d[s], a[s]);
+                        }
+                    }
+                }
+            }
+            y[c..c + width].copy_from_slice(&acc[..width]);
+            c += width;
+        }
+    }
+
+    /// eq. (25)'s running cost at the node deviations `dev` from the reference `r`, summed over
+    /// the components, and half its gradient into `y` (per pack).
+    #[inline]
+    pub fn value_and_gradient(&self, dev: &[[Lanes; NX]], r: [f64; NX], y: &mut [[Lanes; NX]]) -> f64 {
+        self.gradient_into(dev, r, y);
+        self.value_at(dev, y, r)
     }
 }

@@ -5,30 +5,28 @@
 //! variable and an equality on the expected end state.
 
 mod computed_torque;
+mod condense;
 mod control;
 mod cost;
 mod coupled;
 mod end_constrained;
+mod local;
 mod montecarlo;
 mod normal_equations;
 mod qp;
 mod reference;
-mod sensitivity;
 mod shooting;
 mod sqp;
 
 pub use computed_torque::computed_torque;
+pub use condense::{Condenser, LocalBlocks};
 pub use control::{mass_matrix, ControlGrid};
-pub use cost::CostWeights;
+pub use cost::{CostWeights, NodeCost};
 pub use coupled::CoupledShooting;
 pub use end_constrained::{EndConstrainedReport, EndConstrainedSqp};
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
 pub use reference::{Ramp, Reference};
-pub use sensitivity::{
-    rk4_step_lanes, rk4_with_sensitivities, rk4_with_sensitivities_lanes, StepSensitivity,
-    StepSensitivityLanes,
-};
 pub use shooting::{DecoupledShooting, EndMean, Shooting, Trajectory};
 pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
 

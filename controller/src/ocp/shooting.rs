@@ -1,44 +1,19 @@
-//! Single shooting of the reformulated problem (26) with exact sensitivities: cost, gradient and
-//! Gauss-Newton Hessian in one forward sweep, into buffers sized at construction.
+//! Single shooting of the reformulated problem (26) with exact sensitivities: the forward pass
+//! integrates every node with its local sensitivities and collects one quadratic model per
+//! shooting interval; [`super::condense`] turns those into the knots' cost, gradient and
+//! Gauss-Newton Hessian. Every buffer is sized at construction.
 
+use super::condense::{Condenser, LocalBlocks};
+use super::local::{interval_state_block, PointScratch};
 use super::control::{mass_matrix, ControlGrid};
-use super::cost::{trapezoid_weight, CostWeights};
+use super::cost::{trapezoid_weight, CostWeights, NodeCost};
 use super::reference::Reference;
-use super::sensitivity::{rk4_step_lanes, rk4_with_sensitivities_lanes};
-use crate::model::lanes::{build, Lanes, ParamLanes, LANES};
-use crate::model::Model;
+use crate::model::lanes::{Lanes, ParamLanes, LANES};
+use crate::model::{Model, Pair, PairParams};
 use crate::propagate::{
-    propagate_decoupled, CoeffTrajectory, Collocation, PiecewiseLinear, TimeGrid,
+    propagate_decoupled, rk4_step_with, rk4_tangent_step, CoeffTrajectory, Collocation,
+    PiecewiseLinear, Tangent, TimeGrid,
 };
-
-/// Rows of knots are padded to a multiple of the vector width [`LANES`] so that every inner
-/// loop runs on whole AVX2 registers.
-#[inline]
-fn round_up(x: usize) -> usize {
-    x.div_ceil(LANES) * LANES
-}
-
-/// `y += a x` on slices whose length is a multiple of [`LANES`].
-#[inline]
-fn axpy_lanes(y: &mut [f64], a: f64, x: &[f64]) {
-    for (y4, x4) in y.chunks_exact_mut(LANES).zip(x.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            y4[l] += a * x4[l];
-        }
-    }
-}
-
-/// `a . b` over equal lengths that are multiples of [`LANES`], in [`LANES`] partial sums.
-#[inline]
-fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; LANES];
-    for (a4, b4) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += a4[l] * b4[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3])
-}
 
 /// A discretised OCP seen as a function of the control knots `U`.
 pub trait Shooting {
@@ -49,6 +24,17 @@ pub trait Shooting {
     /// (`grad K / 2 = J^T rho + eps R M U`) and [`Shooting::hessian`] (the Gauss-Newton
     /// `J^T J + eps R M`, row-major, symmetric). Must not allocate.
     fn evaluate(&mut self, u: &[f64], derivatives: bool) -> f64;
+
+    /// The first half of an evaluation with derivatives, for timing the two apart: the cost
+    /// and whatever [`Shooting::condense`] needs (single shooting: the forward pass with
+    /// sensitivities). `linearise` then `condense` is `evaluate(u, true)`.
+    fn linearise(&mut self, u: &[f64]) -> f64 {
+        self.evaluate(u, true)
+    }
+
+    /// The second half: the gradient and Hessian in the knots from the last
+    /// [`Shooting::linearise`].
+    fn condense(&mut self) {}
 
     /// Half the gradient of the last [`Shooting::evaluate`] with derivatives.
     fn gradient(&self) -> &[f64];
@@ -72,16 +58,15 @@ pub trait Trajectory: Shooting {
 /// The decoupled formulation: `q` node trajectories (eq 17) mapped to coefficients by `A`
 /// (eq 15) at every integrator step, then the cost (25).
 ///
-/// The sensitivities exploit the hat-function structure: within control interval `a` only the
-/// knots `a` and `a + 1` act, so the sensitivity of node `j` at a time `t` in the interval is
-/// `dx_j(t)/dU = P_j(t) S_j(a) + B_j(t) [e_a; e_{a+1}]`, with `S_j(a)` the dense sensitivity at
-/// the interval's start (columns `0..=a`), `P_j` the state-transition matrix from the start and
-/// `B_j` the two input gains. Only `P_j` and `B_j` (`NX x (NX + 2)`) are propagated at every
-/// integrator step. Every Jacobian row of the interval is `v^T Z` with
-/// `Z = [S_0(a); ...; S_{q-1}(a); e_a^T; e_{a+1}^T]` (`K = q NX + 2` rows), so the interval adds
-/// `Z^T G Z` to `J^T J` and `Z^T g` to `J^T rho`, with `G = R^T R`, `g = R^T rho` from the
-/// interval's short rows `R` (`K` wide instead of one per knot). `Z` is expanded (condensed)
-/// once per interval, and `S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}]` advances it.
+/// Forward pass: in control interval `a` only the knots `a`, `a + 1` act, so every node carries
+/// the *local* sensitivity of its state to its own state at the interval's start and to those two
+/// knots (a [`Tangent`], `NX x (NX + 2)`), the nodes advancing [`LANES`] at a time in lockstep.
+/// At each integrator point the running cost is a quadratic form in the node values
+/// ([`NodeCost`]), so its gradient and Gauss-Newton Hessian in the local variables follow from
+/// the tangents directly: `G_s` applied to the deviations and input gains, and the outer
+/// products of the state sensitivities summed over the interval and weighted by `G_s` at its
+/// end. [`LocalBlocks`] keeps the interval's transition, input gain and quadratic model;
+/// [`Condenser`] sweeps them backwards into the knots.
 pub struct DecoupledShooting<M, R, const NX: usize> {
     model: M,
     reference: R,
@@ -95,49 +80,73 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     t0: f64,
     /// The nodes' parameter vectors in packs of [`LANES`] (node `j` in pack `j / LANES`).
     params: Vec<ParamLanes>,
-    x: Vec<[f64; NX]>,
-    /// `S_j(a)`: node `j`'s state sensitivities at the start of the current interval, row
-    /// `j NX + l` of `stride` knots.
-    sens: Vec<f64>,
-    /// `P_j`: state-transition matrix of node `j` since the start of the current interval,
-    /// packed like `params`: `trans[j / LANES][s][l]` lane `j % LANES`.
-    trans: Vec<[[Lanes; NX]; NX]>,
-    /// `B_j`: sensitivity of node `j` to knots `a`, `a + 1` since the start of the interval,
-    /// packed: `gain[j / LANES][s][m]` lane `j % LANES`.
-    gain: Vec<[[Lanes; 2]; NX]>,
-    coeffs: Vec<f64>,
     /// `A`, row-major p x q.
     map: Vec<f64>,
-    /// Residuals `x~_is - target` of one grid point, `p x NX`.
-    wdiff: Vec<f64>,
-    /// The square-root-weighted Jacobian rows of the current interval in `Z` coordinates,
-    /// column-major (`K` columns of `row_capacity`): row `v` of coefficient `i`, state `s` has
-    /// `v[j NX + l] = sqrt(w) A_ij P_j[s][l]`, `v[q NX + m] = sqrt(w) sum_j A_ij B_j[s][m]`.
-    zrows: Vec<f64>,
-    /// Their square-root-weighted residuals.
-    zresid: Vec<f64>,
-    /// Rows stored in `zrows` so far this interval.
-    n_zrows: usize,
-    /// Column length of `zrows`: the most rows of one interval, rounded up to [`LANES`].
-    row_capacity: usize,
-    /// `sqrt(w_is)` of the coefficient weights, `p x NX`.
-    root_weights: Vec<f64>,
-    /// `sqrt(w_is) A_ij` at `[(s q + j) p + i]`.
-    root_weighted_map: Vec<f64>,
-    /// `G` of the current interval assembled, `K x K` row-major.
-    gram: Vec<f64>,
-    /// `g` of the current interval, `K`.
-    gram_rhs: Vec<f64>,
-    /// Scratch: `G Z`, `K x stride`.
-    gz: Vec<f64>,
-    /// Scratch: the previous sensitivity rows of one node.
-    old: Vec<f64>,
-    /// Row stride of the padded buffers: the knot count rounded up to [`LANES`].
-    stride: usize,
-    /// The Gauss-Newton Hessian while it accumulates, `stride` x `stride`.
-    hess_wide: Vec<f64>,
+    node_cost: NodeCost<NX>,
+    /// Node states at the current point, per pack (padding lanes repeat the last node).
+    states: Vec<[Lanes; NX]>,
+    /// Node states and local sensitivities inside the current interval, per pack.
+    tangents: Vec<Tangent<Lanes, NX, 2>>,
+    /// The tangents after each integrator step of the last two intervals (`2 x substeps x
+    /// packs`): a point's work runs after the next step is issued, so that it overlaps the
+    /// integrator's dependency chain, and `Qxx` is summed over an interval at its end.
+    record: Vec<Tangent<Lanes, NX, 2>>,
+    /// Trapezoid weight of each step of the interval.
+    point_weights: Vec<f64>,
+    point: PointScratch<NX>,
+    /// Scratch of [`interval_state_block`].
+    scaled_gains: Vec<[[f64; NX]; NX]>,
+    blocks: LocalBlocks<NX>,
+    condenser: Condenser<NX>,
     hess: Vec<f64>,
     grad: Vec<f64>,
+    /// `eps R M U` of the last evaluation.
+    control_grad: Vec<f64>,
+}
+
+/// One RK4 step of every pack of states, two packs at a time (see [`Pair`]).
+#[inline]
+fn step_states<M: Model<NX>, const NX: usize>(
+    model: &M,
+    states: &mut [[Lanes; NX]],
+    params: &[ParamLanes],
+    h: f64,
+    u: [f64; 3],
+) {
+    let mut xs = states.chunks_exact_mut(2);
+    let mut ps = params.chunks_exact(2);
+    for (x, p) in (&mut xs).zip(&mut ps) {
+        let pair: [Pair<Lanes>; NX] = std::array::from_fn(|s| Pair(x[0][s], x[1][s]));
+        let next = rk4_step_with(model, &pair, &PairParams(&p[0], &p[1]), h, u);
+        for s in 0..NX {
+            (x[0][s], x[1][s]) = (next[s].0, next[s].1);
+        }
+    }
+    for (x, p) in xs.into_remainder().iter_mut().zip(ps.remainder()) {
+        *x = rk4_step_with(model, x, p, h, u);
+    }
+}
+
+/// One RK4 step of every pack's state and local sensitivities, two packs at a time.
+#[inline]
+fn step_tangents<M: Model<NX>, const NX: usize>(
+    model: &M,
+    tangents: &mut [Tangent<Lanes, NX, 2>],
+    params: &[ParamLanes],
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; 2]; 3],
+) {
+    let mut ts = tangents.chunks_exact_mut(2);
+    let mut ps = params.chunks_exact(2);
+    for (t, p) in (&mut ts).zip(&mut ps) {
+        let pair = Tangent::pair(&t[0], &t[1]);
+        let next = rk4_tangent_step(model, &pair, &PairParams(&p[0], &p[1]), h, u, du);
+        (t[0], t[1]) = next.split();
+    }
+    for (t, p) in ts.into_remainder().iter_mut().zip(ps.remainder()) {
+        *t = rk4_tangent_step(model, t, p, h, u, du);
+    }
 }
 
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
@@ -151,59 +160,35 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         weights: CostWeights<NX>,
     ) -> Self {
         let n = grid.knots();
-        let stride = round_up(n);
         let (q, p) = (colloc.nodes(), colloc.basis_len());
         let coeff_weights = weights.coefficient_weights(&colloc.norms);
         let map: Vec<f64> = (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect();
         let packs = q.div_ceil(LANES);
-        let big_k = q * NX + 2;
-        let row_capacity = round_up(substeps * p * NX);
-        let mut shooting = Self {
+        let zero = [Lanes::default(); NX];
+        Self {
+            node_cost: NodeCost::new(&map, &coeff_weights, q),
             coeff_weights,
             mass: mass_matrix(&grid),
             model,
             reference,
             params: ParamLanes::pack_all(&colloc.params),
-            x: vec![[0.0; NX]; q],
-            sens: vec![0.0; q * NX * stride],
-            trans: vec![[[Lanes::default(); NX]; NX]; packs],
-            gain: vec![[[Lanes::default(); 2]; NX]; packs],
-            coeffs: vec![0.0; p * NX],
             map,
-            wdiff: vec![0.0; p * NX],
-            zrows: vec![0.0; big_k * row_capacity],
-            zresid: vec![0.0; row_capacity],
-            n_zrows: 0,
-            row_capacity,
-            root_weights: vec![0.0; p * NX],
-            root_weighted_map: vec![0.0; NX * q * p],
-            gram: vec![0.0; big_k * big_k],
-            gram_rhs: vec![0.0; big_k],
-            gz: vec![0.0; big_k * stride],
-            old: vec![0.0; NX * stride],
-            stride,
-            hess_wide: vec![0.0; stride * stride],
+            states: vec![zero; packs],
+            tangents: vec![Tangent::start(zero); packs],
+            record: vec![Tangent::start(zero); 2 * substeps * packs],
+            point_weights: vec![0.0; substeps],
+            point: PointScratch::new(q),
+            scaled_gains: vec![[[0.0; NX]; NX]; substeps * q],
+            blocks: LocalBlocks::new(grid.intervals, q),
+            condenser: Condenser::new(q),
             hess: vec![0.0; n * n],
             grad: vec![0.0; n],
+            control_grad: vec![0.0; n],
             colloc,
             grid,
             substeps,
             weights,
             t0: 0.0,
-        };
-        shooting.derive_root_weights();
-        shooting
-    }
-
-    /// `sqrt(w_is)` and `sqrt(w_is) A_ij` from the coefficient weights: whenever those change.
-    fn derive_root_weights(&mut self) {
-        let (q, p) = (self.colloc.nodes(), self.colloc.basis_len());
-        for (r, w) in self.root_weights.iter_mut().zip(&self.coeff_weights) {
-            *r = w.sqrt();
-        }
-        for (k, v) in self.root_weighted_map.iter_mut().enumerate() {
-            let (s, j, i) = (k / (q * p), (k / p) % q, k % p);
-            *v = self.root_weights[i * NX + s] * self.map[i * q + j];
         }
     }
 
@@ -244,7 +229,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         self.colloc.norms.fill(1.0);
         self.weights
             .coefficient_weights_into(&self.colloc.norms, &mut self.coeff_weights);
-        self.derive_root_weights();
+        self.node_cost.update(&self.map, &self.coeff_weights);
         true
     }
 
@@ -291,9 +276,94 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         propagate_decoupled(&self.model, &self.colloc, &input, self.time_grid())
     }
 
-    /// eq. (25), last term: `eps R U^T M U`; with `derivatives` adds `eps R M` to the Hessian
-    /// and `eps R M U` to the gradient.
-    fn control_cost(&mut self, u: &[f64], derivatives: bool) -> f64 {
+    /// The nodes' initial states, per pack (padding lanes repeat the last node).
+    fn load_initial_states(&mut self) {
+        let q = self.colloc.nodes();
+        for (k, x) in self.states.iter_mut().enumerate() {
+            *x = std::array::from_fn(|s| {
+                Lanes::new(std::array::from_fn(|l| {
+                    self.colloc.x0[(k * LANES + l).min(q - 1)][s]
+                }))
+            });
+        }
+    }
+
+    /// The stage controls of substep `sub` of interval `a` (hat functions, eq. 20) and their
+    /// derivatives in the interval's two knots.
+    fn stage_controls(&self, u: &[f64], a: usize, sub: usize) -> ([f64; 3], [[f64; 2]; 3]) {
+        let ss = self.substeps as f64;
+        let w = [
+            sub as f64 / ss,
+            (sub as f64 + 0.5) / ss,
+            (sub as f64 + 1.0) / ss,
+        ];
+        (
+            w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]),
+            w.map(|w| [1.0 - w, w]),
+        )
+    }
+
+    /// The running cost at integrator point `k` of the states in `states`.
+    fn cost_at_states(&mut self, k: usize) -> f64 {
+        let tg = self.time_grid();
+        let r = self.reference.value(self.t0 + tg.time(k));
+        let c = trapezoid_weight(k, tg.steps, tg.h);
+        let states = &self.states;
+        self.point.point_cost(&self.node_cost, |p| states[p], r, c)
+    }
+
+    /// The record of step `t` of interval `a`.
+    fn record_slot(&self, a: usize, t: usize) -> std::ops::Range<usize> {
+        let packs = self.states.len();
+        let start = ((a % 2) * self.substeps + t) * packs;
+        start..start + packs
+    }
+
+    /// The work of integrator point `k + 1` (after step `k`): its running cost and share of the
+    /// interval's model; after an interval's last point, the interval's blocks.
+    fn point_work(&mut self, k: usize) -> f64 {
+        let (a, t) = (k / self.substeps, k % self.substeps);
+        if t == 0 {
+            self.point.start_interval();
+        }
+        let tg = self.time_grid();
+        let r = self.reference.value(self.t0 + tg.time(k + 1));
+        let c = trapezoid_weight(k + 1, tg.steps, tg.h);
+        self.point_weights[t] = c;
+        let at = self.record_slot(a, t);
+        let value = self
+            .point
+            .add_point(&self.node_cost, &self.record[at], r, c);
+        if t + 1 == self.substeps {
+            self.finish_interval(a);
+        }
+        value
+    }
+
+    /// Interval `a`'s transitions, `Qxx` and sums into the local blocks.
+    fn finish_interval(&mut self, a: usize) {
+        let packs = self.states.len();
+        let first = self.record_slot(a, 0).start;
+        let points = &self.record[first..first + self.substeps * packs];
+        let mut block = self.blocks.interval_mut(a);
+        let last = &points[(self.substeps - 1) * packs..];
+        for ((tan, f), g) in last.iter().zip(block.phi.iter_mut()).zip(block.gamma.iter_mut()) {
+            *f = tan.dx;
+            *g = tan.dw;
+        }
+        interval_state_block(
+            &self.node_cost,
+            points,
+            &self.point_weights,
+            &mut self.scaled_gains,
+            block.qxx,
+        );
+        self.point.finish(&mut block);
+    }
+
+    /// eq. (25), last term: `eps R U^T M U`; keeps `eps R M U` (its half gradient) for
+    /// [`DecoupledShooting::add_control_derivatives`].
+    fn control_cost(&mut self, u: &[f64]) -> f64 {
         let (diag, off) = &self.mass;
         let w = self.weights.control_weight();
         let n = u.len();
@@ -307,264 +377,23 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
                 mu += off[k] * u[k + 1];
             }
             cost += w * u[k] * mu;
-            if derivatives {
-                self.grad[k] += w * mu;
-                self.hess[k * n + k] += w * diag[k];
-                if k + 1 < n {
-                    self.hess[k * n + k + 1] += w * off[k];
-                    self.hess[(k + 1) * n + k] += w * off[k];
-                }
-            }
+            self.control_grad[k] = w * mu;
         }
         cost
     }
 
-    /// Adds the running cost at the current grid point (time `t`, trapezoid weight `c`). With
-    /// `derivatives`, adds the point's share of `J^T J` and `J^T rho` to the interval's `G` and
-    /// `g` (see the type's docs).
-    fn accumulate(&mut self, t: f64, c: f64, derivatives: bool) -> f64 {
-        let (p, q) = (self.colloc.basis_len(), self.colloc.nodes());
-        // As Collocation::coefficients_into, in the same order of summation.
-        self.coeffs.fill(0.0);
-        for (j, v) in self.x.iter().enumerate() {
-            for (i, out) in self.coeffs.chunks_exact_mut(NX).enumerate() {
-                let a = self.map[i * q + j];
-                for s in 0..NX {
-                    out[s] += a * v[s];
-                }
+    /// The control term's share of the gradient (`eps R M U`) and Hessian (`eps R M`).
+    fn add_control_derivatives(&mut self) {
+        let (diag, off) = &self.mass;
+        let w = self.weights.control_weight();
+        let n = self.grad.len();
+        for k in 0..n {
+            self.grad[k] += self.control_grad[k];
+            self.hess[k * n + k] += w * diag[k];
+            if k + 1 < n {
+                self.hess[k * n + k + 1] += w * off[k];
+                self.hess[(k + 1) * n + k] += w * off[k];
             }
-        }
-        let r = self.reference.value(self.t0 + t);
-        let mut cost = 0.0;
-        for i in 0..p {
-            for s in 0..NX {
-                let target = if i == 0 { r[s] } else { 0.0 };
-                let diff = self.coeffs[i * NX + s] - target;
-                let wt = c * self.coeff_weights[i * NX + s];
-                cost += wt * diff * diff;
-                self.wdiff[i * NX + s] = diff;
-            }
-        }
-        if !derivatives {
-            return cost;
-        }
-        let qn = q * NX;
-        let Self {
-            wdiff,
-            zrows,
-            zresid,
-            n_zrows,
-            row_capacity,
-            root_weights,
-            root_weighted_map,
-            trans,
-            gain,
-            ..
-        } = self;
-        let cap = *row_capacity;
-        let sc = c.sqrt();
-        for s in 0..NX {
-            // Rows k0 + i, i < p: coefficient i of state s. Column j NX + l is
-            // sqrt(c w_is) A_ij P_j[s][l], column q NX + m is sum_j sqrt(c w_is) A_ij B_j[s][m].
-            let k0 = *n_zrows;
-            let weighted_map = &root_weighted_map[s * q * p..(s + 1) * q * p];
-            for m in 0..2 {
-                zrows[(qn + m) * cap + k0..][..p].fill(0.0);
-            }
-            for (j, wa) in weighted_map.chunks_exact(p).enumerate() {
-                let (pc, bc, lane) = (&trans[j / LANES], &gain[j / LANES], j % LANES);
-                for l in 0..NX {
-                    let y = sc * pc[s][l].0[lane];
-                    let dst = &mut zrows[(j * NX + l) * cap + k0..][..p];
-                    for (d, &w) in dst.iter_mut().zip(wa) {
-                        *d = y * w;
-                    }
-                }
-                for m in 0..2 {
-                    let b = sc * bc[s][m].0[lane];
-                    let dst = &mut zrows[(qn + m) * cap + k0..][..p];
-                    for (d, &w) in dst.iter_mut().zip(wa) {
-                        *d += b * w;
-                    }
-                }
-            }
-            for i in 0..p {
-                zresid[k0 + i] = sc * root_weights[i * NX + s] * wdiff[i * NX + s];
-            }
-            *n_zrows += p;
-        }
-        cost
-    }
-
-    /// Ends control interval `a`: adds `Z^T G Z` to the upper triangle of the Hessian and
-    /// `Z^T g` to the gradient, advances `S_j` to the next interval and restarts `P_j`, `B_j`,
-    /// `G`, `g`.
-    fn condense(&mut self, a: usize) {
-        let (n, w) = (self.stride, round_up(a + 2));
-        let q = self.colloc.nodes();
-        let qn = q * NX;
-        let big_k = qn + 2;
-        let (e0, e1) = (qn, qn + 1);
-        let Self {
-            sens,
-            trans,
-            gain,
-            zrows,
-            zresid,
-            n_zrows,
-            row_capacity,
-            gram,
-            gram_rhs,
-            gz,
-            old,
-            hess_wide,
-            grad,
-            ..
-        } = self;
-        // G = R^T R and g = R^T rho from the interval's rows R (columns zero-padded to a
-        // multiple of LANES rows).
-        let cap = *row_capacity;
-        let m = round_up(*n_zrows);
-        for col in zrows.chunks_exact_mut(cap) {
-            col[*n_zrows..m].fill(0.0);
-        }
-        zresid[*n_zrows..m].fill(0.0);
-        for r in 0..big_k {
-            let cr = &zrows[r * cap..r * cap + m];
-            gram_rhs[r] = dot_lanes(cr, &zresid[..m]);
-            for c in r..big_k {
-                let v = dot_lanes(cr, &zrows[c * cap..c * cap + m]);
-                gram[r * big_k + c] = v;
-                gram[c * big_k + r] = v;
-            }
-        }
-        *n_zrows = 0;
-        // G Z, row by row: the S rows over their first w knots, the unit rows at a, a + 1.
-        for r in 0..big_k {
-            let out = &mut gz[r * n..r * n + w];
-            out.fill(0.0);
-            let g = &gram[r * big_k..(r + 1) * big_k];
-            for (c, &gc) in g[..qn].iter().enumerate() {
-                axpy_lanes(out, gc, &sens[c * n..c * n + w]);
-            }
-            out[a] += g[e0];
-            out[a + 1] += g[e1];
-        }
-        // Z^T (G Z), upper triangle over the knots 0..=a+1, one register at a time.
-        for k in 0..a + 2 {
-            let mut gk = 0.0;
-            for r in 0..qn {
-                gk += sens[r * n + k] * gram_rhs[r];
-            }
-            if k == a {
-                gk += gram_rhs[e0];
-            }
-            if k == a + 1 {
-                gk += gram_rhs[e1];
-            }
-            grad[k] += gk;
-            for b in (k / LANES * LANES..w).step_by(LANES) {
-                let mut acc = [0.0; LANES];
-                for r in 0..qn {
-                    let z = sens[r * n + k];
-                    let t = &gz[r * n + b..r * n + b + LANES];
-                    for l in 0..LANES {
-                        acc[l] += z * t[l];
-                    }
-                }
-                if k == a || k == a + 1 {
-                    let r = if k == a { e0 } else { e1 };
-                    let t = &gz[r * n + b..r * n + b + LANES];
-                    for l in 0..LANES {
-                        acc[l] += t[l];
-                    }
-                }
-                let h = &mut hess_wide[k * n + b..k * n + b + LANES];
-                for l in 0..LANES {
-                    h[l] += acc[l];
-                }
-            }
-        }
-        // S_j(a + 1) = P_j S_j(a) + B_j [e_a; e_{a+1}].
-        for j in 0..q {
-            let block = &mut sens[j * NX * n..(j + 1) * NX * n];
-            old[..NX * n].copy_from_slice(block);
-            let (pc, bc, lane) = (&trans[j / LANES], &gain[j / LANES], j % LANES);
-            for s in 0..NX {
-                let row = &mut block[s * n..s * n + w];
-                row.fill(0.0);
-                for l in 0..NX {
-                    axpy_lanes(row, pc[s][l].0[lane], &old[l * n..l * n + w]);
-                }
-                row[a] += bc[s][0].0[lane];
-                row[a + 1] += bc[s][1].0[lane];
-            }
-        }
-        self.reset_interval();
-    }
-
-    /// `P_j = I`, `B_j = 0`, `G = 0`, `g = 0`: the start of a control interval.
-    fn reset_interval(&mut self) {
-        let identity = build(|i| build(|j| Lanes::splat(if i == j { 1.0 } else { 0.0 })));
-        self.trans.fill(identity);
-        self.gain.fill([[Lanes::default(); 2]; NX]);
-        self.n_zrows = 0;
-    }
-
-    /// Advances every node one RK4 step in interval `a` (substep `sub`), with `P_j` and `B_j`.
-    /// The nodes advance [`LANES`] at a time (one pack per vector register); a pack's unused
-    /// lanes repeat its last node and are discarded.
-    fn step(&mut self, u: &[f64], a: usize, sub: usize, h: f64, derivatives: bool) {
-        let ss = self.substeps as f64;
-        let w = [
-            sub as f64 / ss,
-            (sub as f64 + 0.5) / ss,
-            (sub as f64 + 1.0) / ss,
-        ];
-        let uv = w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]);
-        let du = w.map(|w| [1.0 - w, w]);
-        let Self {
-            model,
-            params,
-            x,
-            trans,
-            gain,
-            ..
-        } = self;
-        for (c, pc) in params.iter().enumerate() {
-            let (base, used) = (c * LANES, pc.used());
-            let xl: [Lanes; NX] = build(|s| Lanes(build(|l| x[base + l.min(used - 1)][s])));
-            if !derivatives {
-                let xn = rk4_step_lanes(model, &xl, pc, h, uv);
-                for l in 0..used {
-                    x[base + l] = build(|s| xn[s].0[l]);
-                }
-                continue;
-            }
-            let st = rk4_with_sensitivities_lanes(model, &xl, pc, h, uv, du);
-            for l in 0..used {
-                x[base + l] = build(|s| st.x[s].0[l]);
-            }
-            // P <- Phi P, B <- Phi B + Gamma, lane by lane.
-            let (p, b) = (trans[c], gain[c]);
-            trans[c] = build(|s| {
-                build(|k| {
-                    let mut v = st.phi[s][0] * p[0][k];
-                    for l in 1..NX {
-                        v = v + st.phi[s][l] * p[l][k];
-                    }
-                    v
-                })
-            });
-            gain[c] = build(|s| {
-                build(|m| {
-                    let mut v = st.gamma[m][s];
-                    for l in 0..NX {
-                        v = v + st.phi[s][l] * b[l][m];
-                    }
-                    v
-                })
-            });
         }
     }
 }
@@ -575,40 +404,59 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
     }
 
     fn evaluate(&mut self, u: &[f64], derivatives: bool) -> f64 {
-        let n = self.grid.knots();
-        debug_assert_eq!(u.len(), n);
-        self.x.copy_from_slice(&self.colloc.x0);
         if derivatives {
-            self.sens.fill(0.0);
-            self.hess_wide.fill(0.0);
-            self.grad.fill(0.0);
-            self.reset_interval();
+            let cost = self.linearise(u);
+            self.condense();
+            return cost;
         }
-        let tg = self.time_grid();
-        // At t = 0 the states do not depend on the controls: cost only.
-        let mut cost = self.accumulate(0.0, trapezoid_weight(0, tg.steps, tg.h), false);
+        debug_assert_eq!(u.len(), self.grid.knots());
+        self.load_initial_states();
+        let h = self.time_grid().h;
+        let mut cost = self.cost_at_states(0);
         for a in 0..self.grid.intervals {
             for sub in 0..self.substeps {
-                self.step(u, a, sub, tg.h, derivatives);
-                let k = a * self.substeps + sub + 1;
-                let c = trapezoid_weight(k, tg.steps, tg.h);
-                cost += self.accumulate(tg.time(k), c, derivatives);
-            }
-            if derivatives {
-                self.condense(a);
+                let (uv, _) = self.stage_controls(u, a, sub);
+                step_states(&self.model, &mut self.states, &self.params, h, uv);
+                cost += self.cost_at_states(a * self.substeps + sub + 1);
             }
         }
-        if derivatives {
-            // Mirror the upper triangle out of the padded accumulator.
-            let w = self.stride;
-            for a in 0..n {
-                for b in 0..n {
-                    let (i, j) = if a <= b { (a, b) } else { (b, a) };
-                    self.hess[a * n + b] = self.hess_wide[i * w + j];
+        cost + self.control_cost(u)
+    }
+
+    fn linearise(&mut self, u: &[f64]) -> f64 {
+        debug_assert_eq!(u.len(), self.grid.knots());
+        self.load_initial_states();
+        // At t = 0 the states do not depend on the controls: cost only.
+        let mut cost = self.cost_at_states(0);
+        let (intervals, substeps) = (self.grid.intervals, self.substeps);
+        for k in 0..intervals * substeps {
+            let (a, t) = (k / substeps, k % substeps);
+            if t == 0 {
+                for (tan, x) in self.tangents.iter_mut().zip(&self.states) {
+                    *tan = Tangent::start(*x);
                 }
             }
+            let (uv, du) = self.stage_controls(u, a, t);
+            let h = self.time_grid().h;
+            step_tangents(&self.model, &mut self.tangents, &self.params, h, uv, du);
+            for (x, tan) in self.states.iter_mut().zip(&self.tangents) {
+                *x = tan.x;
+            }
+            let at = self.record_slot(a, t);
+            self.record[at].copy_from_slice(&self.tangents);
+            // The previous point's work, independent of the step just issued.
+            if k > 0 {
+                cost += self.point_work(k - 1);
+            }
         }
-        cost + self.control_cost(u, derivatives)
+        cost += self.point_work(intervals * substeps - 1);
+        cost + self.control_cost(u)
+    }
+
+    fn condense(&mut self) {
+        self.condenser
+            .condense(&self.blocks, &mut self.hess, &mut self.grad);
+        self.add_control_derivatives();
     }
 
     fn gradient(&self) -> &[f64] {
@@ -652,27 +500,53 @@ pub trait EndMean<const NX: usize>: Shooting {
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> EndMean<NX> for DecoupledShooting<M, R, NX> {
     fn free_reference(&mut self) {
         self.coeff_weights[..NX].fill(0.0);
-        self.derive_root_weights();
+        self.node_cost.update(&self.map, &self.coeff_weights);
     }
 
     /// eq. (15) at `T`: the first row of `A` applied to the node states.
     fn end_mean(&self) -> [f64; NX] {
         let mut mean = [0.0; NX];
-        for (j, x) in self.x.iter().enumerate() {
+        for j in 0..self.colloc.nodes() {
+            let x = &self.states[j / LANES];
             for s in 0..NX {
-                mean[s] += self.map[j] * x[s];
+                mean[s] += self.map[j] * x[s].lane(j % LANES);
             }
         }
         mean
     }
 
+    /// The first row of `A` on the nodes' end-state sensitivities, swept back through the
+    /// intervals' transitions (as [`Condenser`] sweeps the cost).
     fn end_mean_jacobian(&self, s: usize, row: &mut [f64]) {
-        let n = self.stride;
+        let packs = self.blocks.packs();
+        let q = self.colloc.nodes();
         row.fill(0.0);
-        for j in 0..self.colloc.nodes() {
-            let sj = &self.sens[(j * NX + s) * n..(j * NX + s) * n + row.len()];
-            for (r, v) in row.iter_mut().zip(sj) {
-                *r += self.map[j] * v;
+        // adjoint[k][pack]: d x~_1s(T) / d x_k(start of the interval) per node.
+        // Offline only (section IV.B), so a small allocation is fine here.
+        let mut adjoint = vec![[Lanes::default(); NX]; packs];
+        for j in 0..q {
+            adjoint[j / LANES][s].set_lane(j % LANES, self.map[j]);
+        }
+        for a in (0..self.grid.intervals).rev() {
+            let (phi, gamma) = (self.blocks.phi(a), self.blocks.gamma(a));
+            for m in 0..2 {
+                let mut acc = Lanes::default();
+                for c in 0..packs {
+                    for k in 0..NX {
+                        acc = acc + gamma[c][k][m] * adjoint[c][k];
+                    }
+                }
+                row[a + m] += acc.sum();
+            }
+            for c in 0..packs {
+                let old = adjoint[c];
+                for l in 0..NX {
+                    let mut v = phi[c][0][l] * old[0];
+                    for k in 1..NX {
+                        v = v + phi[c][k][l] * old[k];
+                    }
+                    adjoint[c][l] = v;
+                }
             }
         }
     }

@@ -6,7 +6,7 @@ use crate::config::Config;
 use crate::model::{Drivetrain, Model};
 use crate::paper::{paper_rest_angle, REST_ANGLE};
 use crate::pce::{BasisKind, Chaos, Method};
-use crate::propagate::{Collocation, Initial, TimeGrid};
+use crate::propagate::{rk4_with_sensitivities, Collocation, Initial, TimeGrid};
 use crate::setup;
 use std::f64::consts::PI;
 use std::sync::OnceLock;

@@ -1,5 +1,6 @@
 //! Uncertainty propagation through ODEs (section III.C): the decoupled method (eq 17), the
-//! coupled method (eqs 18-19), and a Monte Carlo reference. Fixed-step RK4 throughout.
+//! coupled method (eqs 18-19), and a Monte Carlo reference. Fixed-step RK4 throughout, with the
+//! exact sensitivities of its steps for the optimal control problem.
 
 mod collocation;
 mod coupled;
@@ -7,6 +8,7 @@ mod decoupled;
 mod input;
 mod montecarlo;
 mod rk4;
+mod sensitivity;
 mod trajectory;
 
 pub use collocation::{Collocation, Initial};
@@ -14,7 +16,8 @@ pub use coupled::propagate_coupled;
 pub use decoupled::propagate_decoupled;
 pub use input::{Constant, Input, PiecewiseLinear};
 pub use montecarlo::{monte_carlo, simulate, McDesign, McSamples};
-pub use rk4::{rk4_step, TimeGrid};
+pub use rk4::{rk4_step, rk4_step_with, TimeGrid};
+pub use sensitivity::{rk4_tangent_step, rk4_with_sensitivities, StepSensitivity, Tangent};
 pub use trajectory::CoeffTrajectory;
 
 /// Decoupled (eq 17) or coupled (eqs 18-19) propagation.

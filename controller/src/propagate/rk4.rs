@@ -1,7 +1,8 @@
 //! Fixed-step classical Runge-Kutta.
 
 use super::Input;
-use crate::model::Model;
+use crate::model::lanes::build;
+use crate::model::{Model, Params, Real};
 
 /// A uniform time grid `t_k = k h`, `k = 0..=steps`, covering `[0, horizon]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -33,9 +34,46 @@ impl TimeGrid {
     }
 }
 
+/// `x + c k`, pointwise.
+#[inline(always)]
+pub(crate) fn shifted<T: Real, const NX: usize>(x: &[T; NX], c: f64, k: &[T; NX]) -> [T; NX] {
+    build(|i| k[i].mul_add(T::splat(c), x[i]))
+}
+
+/// `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`, pointwise.
+#[inline(always)]
+pub(crate) fn rk4_combine<T: Real, const NX: usize>(
+    x: &[T; NX],
+    h: f64,
+    k: [&[T; NX]; 4],
+) -> [T; NX] {
+    build(|i| {
+        let inner = (k[1][i] + k[2][i]).mul_add(T::splat(2.0), k[0][i] + k[3][i]);
+        inner.mul_add(T::splat(h / 6.0), x[i])
+    })
+}
+
+/// One classical Runge-Kutta step of `x' = f(x, u, p)` from `x` with the stage controls
+/// `u = [u(t), u(t + h/2), u(t + h)]`, for one point (`T = f64`) or a pack of points that share
+/// the controls (`T =` [`crate::model::lanes::Lanes`]).
 #[inline]
-fn axpy<const NX: usize>(x: &[f64; NX], a: f64, k: &[f64; NX]) -> [f64; NX] {
-    std::array::from_fn(|i| x[i] + a * k[i])
+pub fn rk4_step_with<M, T, P, const NX: usize>(
+    model: &M,
+    x: &[T; NX],
+    p: &P,
+    h: f64,
+    u: [f64; 3],
+) -> [T; NX]
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
+    let k1 = model.rhs(x, u[0], p);
+    let k2 = model.rhs(&shifted(x, 0.5 * h, &k1), u[1], p);
+    let k3 = model.rhs(&shifted(x, 0.5 * h, &k2), u[1], p);
+    let k4 = model.rhs(&shifted(x, h, &k3), u[2], p);
+    rk4_combine(x, h, [&k1, &k2, &k3, &k4])
 }
 
 /// One RK4 step of `x' = f(x, u(t), p)` from `t` to `t + h`.
@@ -47,12 +85,8 @@ pub fn rk4_step<M: Model<NX>, I: Input + ?Sized, const NX: usize>(
     input: &I,
     p: &[f64],
 ) -> [f64; NX] {
-    let (u0, um, u1) = (input.value(t), input.value(t + 0.5 * h), input.value(t + h));
-    let k1 = model.f(x, u0, p);
-    let k2 = model.f(&axpy(x, 0.5 * h, &k1), um, p);
-    let k3 = model.f(&axpy(x, 0.5 * h, &k2), um, p);
-    let k4 = model.f(&axpy(x, h, &k3), u1, p);
-    std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+    let u = [input.value(t), input.value(t + 0.5 * h), input.value(t + h)];
+    rk4_step_with(model, x, p, h, u)
 }
 
 #[cfg(test)]

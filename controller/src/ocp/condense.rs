@@ -1,0 +1,365 @@
+//! Condensing by backward recursion: the Gauss-Newton Hessian and gradient of problem (26) in
+//! the control knots, from one local quadratic model per shooting interval.
+//!
+//! Shooting interval `a` maps the stacked node states `X_a` (`NX q`) and its two knots
+//! `w_a = (u_a, u_{a+1})` to `X_{a+1} = F_a(X_a, w_a)`; the forward pass linearises it,
+//! `dX_{a+1} = Phi_a dX_a + Gamma_a dw_a` (block-diagonal: every node moves on its own), and
+//! collects the interval's share of the running cost as the quadratic model
+//! `1/2 [dX; dw]^T [Qxx Qxw; Qwx Qww] [dX; dw] + [gx; gw]^T [dX; dw]` (half-curvature convention,
+//! as the rest of the OCP). With the initial state fixed (`dX_0 = 0`), the condensed problem in
+//! the knots follows from the cost-to-go of the states, swept backwards:
+//!
+//! - `V_N = 0`, `V_a = Qxx_a + Phi_a^T V_{a+1} Phi_a` (`NX q x NX q`, dense: the cost couples the
+//!   nodes through the gPC map);
+//! - `lambda_N = 0`, `lambda_a = gx_a + Phi_a^T lambda_{a+1}`;
+//! - the gradient in `w_a`: `gw_a + Gamma_a^T lambda_{a+1}`;
+//! - the diagonal Hessian block: `Qww_a + Gamma_a^T V_{a+1} Gamma_a`;
+//! - the block between `w_b` and `w_a`, `b < a`: `Gamma_b^T Phi_{b+1}^T ... Phi_{a-1}^T C_a`
+//!   with `C_a = Phi_a^T V_{a+1} Gamma_a + Qxw_a`, one `Phi^T` per step back.
+//!
+//! The cost is `O(N (NX q)^2)` for the `V` sweep and `O(N^2 NX q)` for the off-diagonal blocks,
+//! instead of carrying the sensitivities of every state to every knot forwards. Knot `k` belongs
+//! to `w_{k-1}` and `w_k`; the blocks are scattered onto the knots at the end.
+
+use crate::model::lanes::{Lanes, LANES};
+
+/// The local quadratic models of all intervals, filled by the forward pass. Node vectors are in
+/// packs of [`LANES`] (node `j` in pack `j / LANES`), all state components of a pack together;
+/// padding lanes of the cost blocks are zero.
+#[derive(Clone, Debug)]
+pub struct LocalBlocks<const NX: usize> {
+    intervals: usize,
+    nodes: usize,
+    packs: usize,
+    /// `Phi_a` per pack at `[a * packs + c]`: `[k][l] = d x_k(end) / d x_l(start)`.
+    phi: Vec<[[Lanes; NX]; NX]>,
+    /// `Gamma_a` per pack at `[a * packs + c]`: `[k][m] = d x_k(end) / d u_{a+m}`.
+    gamma: Vec<[[Lanes; 2]; NX]>,
+    /// `Qxx_a` at `[(a * nodes + j) * packs + c]`: `[l][l'] = d^2 / dx_jl dx_j'l'` for the nodes
+    /// `j'` of pack `c`.
+    qxx: Vec<[[Lanes; NX]; NX]>,
+    /// `Qxw_a` per pack: `[l][m]`.
+    qxw: Vec<[[Lanes; 2]; NX]>,
+    /// `gx_a` per pack: `[l]`.
+    gx: Vec<[Lanes; NX]>,
+    /// `Qww_a`.
+    qww: Vec<[[f64; 2]; 2]>,
+    /// `gw_a`.
+    gw: Vec<[f64; 2]>,
+}
+
+/// The mutable parts of one interval's model, for the forward pass to fill.
+pub struct IntervalBlock<'a, const NX: usize> {
+    /// `Phi_a` per pack.
+    pub phi: &'a mut [[[Lanes; NX]; NX]],
+    /// `Gamma_a` per pack.
+    pub gamma: &'a mut [[[Lanes; 2]; NX]],
+    /// `Qxx_a`, `nodes` rows of `packs`.
+    pub qxx: &'a mut [[[Lanes; NX]; NX]],
+    /// `Qxw_a` per pack.
+    pub qxw: &'a mut [[[Lanes; 2]; NX]],
+    /// `gx_a` per pack.
+    pub gx: &'a mut [[Lanes; NX]],
+    /// `Qww_a`.
+    pub qww: &'a mut [[f64; 2]; 2],
+    /// `gw_a`.
+    pub gw: &'a mut [f64; 2],
+}
+
+impl<const NX: usize> LocalBlocks<NX> {
+    /// Storage for `intervals` intervals of `nodes` nodes.
+    pub fn new(intervals: usize, nodes: usize) -> Self {
+        let packs = nodes.div_ceil(LANES);
+        let zero = Lanes::default();
+        Self {
+            intervals,
+            nodes,
+            packs,
+            phi: vec![[[zero; NX]; NX]; intervals * packs],
+            gamma: vec![[[zero; 2]; NX]; intervals * packs],
+            qxx: vec![[[zero; NX]; NX]; intervals * nodes * packs],
+            qxw: vec![[[zero; 2]; NX]; intervals * packs],
+            gx: vec![[zero; NX]; intervals * packs],
+            qww: vec![[[0.0; 2]; 2]; intervals],
+            gw: vec![[0.0; 2]; intervals],
+        }
+    }
+
+    /// Number of intervals `N`.
+    pub fn intervals(&self) -> usize {
+        self.intervals
+    }
+
+    /// Packs of nodes.
+    pub fn packs(&self) -> usize {
+        self.packs
+    }
+
+    fn packs_of(&self, a: usize) -> std::ops::Range<usize> {
+        a * self.packs..(a + 1) * self.packs
+    }
+
+    /// `Phi_a` of every pack.
+    pub fn phi(&self, a: usize) -> &[[[Lanes; NX]; NX]] {
+        &self.phi[self.packs_of(a)]
+    }
+
+    /// `Gamma_a` of every pack.
+    pub fn gamma(&self, a: usize) -> &[[[Lanes; 2]; NX]] {
+        &self.gamma[self.packs_of(a)]
+    }
+
+    /// `Qxx_a`, `nodes` rows of `packs`.
+    pub fn qxx(&self, a: usize) -> &[[[Lanes; NX]; NX]] {
+        let size = self.nodes * self.packs;
+        &self.qxx[a * size..(a + 1) * size]
+    }
+
+    /// `Qxw_a` of every pack.
+    pub fn qxw(&self, a: usize) -> &[[[Lanes; 2]; NX]] {
+        &self.qxw[self.packs_of(a)]
+    }
+
+    /// `gx_a` of every pack.
+    pub fn gx(&self, a: usize) -> &[[Lanes; NX]] {
+        &self.gx[self.packs_of(a)]
+    }
+
+    /// Interval `a`'s model, to fill.
+    pub fn interval_mut(&mut self, a: usize) -> IntervalBlock<'_, NX> {
+        let packs = self.packs_of(a);
+        let size = self.nodes * self.packs;
+        IntervalBlock {
+            phi: &mut self.phi[packs.clone()],
+            gamma: &mut self.gamma[packs.clone()],
+            qxx: &mut self.qxx[a * size..(a + 1) * size],
+            qxw: &mut self.qxw[packs.clone()],
+            gx: &mut self.gx[packs],
+            qww: &mut self.qww[a],
+            gw: &mut self.gw[a],
+        }
+    }
+}
+
+/// The scratch of the backward sweep, sized at construction.
+#[derive(Clone, Debug)]
+pub struct Condenser<const NX: usize> {
+    nodes: usize,
+    packs: usize,
+    /// `V_{a+1}` as [`LocalBlocks`]' `Qxx`: `[j * packs + c][k][k']`.
+    v: Vec<[[Lanes; NX]; NX]>,
+    /// `V Phi` while `V` is updated.
+    v_phi: Vec<[[Lanes; NX]; NX]>,
+    /// `V_{a+1} Gamma_a` per pack: `[k][m]`.
+    v_gamma: Vec<[[Lanes; 2]; NX]>,
+    /// `C_a` pushed back towards earlier intervals, per pack: `[l][m]`.
+    reach: Vec<[[Lanes; 2]; NX]>,
+    /// `lambda_{a+1}` per pack.
+    lambda: Vec<[Lanes; NX]>,
+}
+
+/// `Phi^T z` for one pack: `out[l] = sum_k phi[k][l] z[k]`, for each of `W` columns.
+#[inline(always)]
+fn transposed_times<const NX: usize, const W: usize>(
+    phi: &[[Lanes; NX]; NX],
+    z: &[[Lanes; W]; NX],
+) -> [[Lanes; W]; NX] {
+    std::array::from_fn(|l| {
+        std::array::from_fn(|m| {
+            let mut v = phi[0][l] * z[0][m];
+            for k in 1..NX {
+                v = phi[k][l].mul_add(z[k][m], v);
+            }
+            v
+        })
+    })
+}
+
+impl<const NX: usize> Condenser<NX> {
+    /// Scratch for `nodes` nodes.
+    pub fn new(nodes: usize) -> Self {
+        let packs = nodes.div_ceil(LANES);
+        let zero = Lanes::default();
+        Self {
+            nodes,
+            packs,
+            v: vec![[[zero; NX]; NX]; nodes * packs],
+            v_phi: vec![[[zero; NX]; NX]; nodes * packs],
+            v_gamma: vec![[[zero; 2]; NX]; packs],
+            reach: vec![[[zero; 2]; NX]; packs],
+            lambda: vec![[zero; NX]; packs],
+        }
+    }
+
+    /// The knots' Gauss-Newton Hessian (`hess`, `(N + 1)^2` row-major, overwritten) and half
+    /// gradient (`grad`, overwritten) of the cost collected in `blocks`.
+    pub fn condense(&mut self, blocks: &LocalBlocks<NX>, hess: &mut [f64], grad: &mut [f64]) {
+        let n = blocks.intervals() + 1;
+        hess.fill(0.0);
+        grad.fill(0.0);
+        let zero = Lanes::default();
+        self.v.fill([[zero; NX]; NX]);
+        self.lambda.fill([zero; NX]);
+        for a in (0..blocks.intervals()).rev() {
+            self.times_gamma(blocks.gamma(a));
+            self.diagonal_block(blocks, a, &mut hess[..], grad, n);
+            self.reach_back(blocks, a, hess, n);
+            if a > 0 {
+                self.update_lambda(blocks, a);
+                self.update_v(blocks, a);
+            }
+        }
+    }
+
+    /// `v_gamma = V_{a+1} Gamma_a`, through the symmetry of `V`
+    /// (`V[(j,k),(j',k')] = V[(j',k'),(j,k)]`): rows of `V` scaled and summed, no horizontal sums.
+    fn times_gamma(&mut self, gamma: &[[[Lanes; 2]; NX]]) {
+        let (packs, q) = (self.packs, self.nodes);
+        self.v_gamma.fill([[Lanes::default(); 2]; NX]);
+        for jp in 0..q {
+            let g = &gamma[jp / LANES];
+            let lane = jp % LANES;
+            let row = &self.v[jp * packs..(jp + 1) * packs];
+            for (out, v) in self.v_gamma.iter_mut().zip(row) {
+                for kp in 0..NX {
+                    for m in 0..2 {
+                        let gs = g[kp][m].lane(lane);
+                        for k in 0..NX {
+                            out[k][m] = v[kp][k].mul_add_scalar(gs, out[k][m]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `Qww_a + Gamma_a^T V_{a+1} Gamma_a` and `gw_a + Gamma_a^T lambda_{a+1}` onto knots `a`,
+    /// `a + 1`.
+    fn diagonal_block(
+        &self,
+        blocks: &LocalBlocks<NX>,
+        a: usize,
+        hess: &mut [f64],
+        grad: &mut [f64],
+        n: usize,
+    ) {
+        let gamma = blocks.gamma(a);
+        let mut g = [Lanes::default(); 2];
+        let mut h = [[Lanes::default(); 2]; 2];
+        for ((gc, vg), lam) in gamma.iter().zip(&self.v_gamma).zip(&self.lambda) {
+            for k in 0..NX {
+                for m in 0..2 {
+                    g[m] = gc[k][m].mul_add(lam[k], g[m]);
+                    for mp in 0..2 {
+                        h[m][mp] = gc[k][m].mul_add(vg[k][mp], h[m][mp]);
+                    }
+                }
+            }
+        }
+        let (qww, gw) = (blocks.qww[a], blocks.gw[a]);
+        for m in 0..2 {
+            grad[a + m] += gw[m] + g[m].sum();
+            for mp in 0..2 {
+                hess[(a + m) * n + a + mp] += qww[m][mp] + h[m][mp].sum();
+            }
+        }
+    }
+
+    /// The blocks between `w_a` and every earlier `w_b`: `C_a = Phi_a^T V Gamma_a + Qxw_a` pushed
+    /// back one `Phi_b^T` at a time, each meeting `Gamma_b`.
+    fn reach_back(&mut self, blocks: &LocalBlocks<NX>, a: usize, hess: &mut [f64], n: usize) {
+        for ((r, (phi, qxw)), vg) in self
+            .reach
+            .iter_mut()
+            .zip(blocks.phi(a).iter().zip(blocks.qxw(a)))
+            .zip(&self.v_gamma)
+        {
+            let pushed = transposed_times(phi, vg);
+            *r = std::array::from_fn(|l| std::array::from_fn(|m| pushed[l][m] + qxw[l][m]));
+        }
+        for b in (0..a).rev() {
+            let mut h = [[Lanes::default(); 2]; 2];
+            for (gc, r) in blocks.gamma(b).iter().zip(&self.reach) {
+                for l in 0..NX {
+                    for mp in 0..2 {
+                        for m in 0..2 {
+                            h[mp][m] = gc[l][mp].mul_add(r[l][m], h[mp][m]);
+                        }
+                    }
+                }
+            }
+            for mp in 0..2 {
+                for m in 0..2 {
+                    let v = h[mp][m].sum();
+                    hess[(b + mp) * n + a + m] += v;
+                    hess[(a + m) * n + b + mp] += v;
+                }
+            }
+            if b == 0 {
+                break;
+            }
+            for (r, phi) in self.reach.iter_mut().zip(blocks.phi(b)) {
+                *r = transposed_times(phi, r);
+            }
+        }
+    }
+
+    /// `lambda_a = gx_a + Phi_a^T lambda_{a+1}`.
+    fn update_lambda(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
+        for ((lam, phi), gx) in self
+            .lambda
+            .iter_mut()
+            .zip(blocks.phi(a))
+            .zip(blocks.gx(a))
+        {
+            let pushed = transposed_times(phi, &lam.map(|v| [v]));
+            *lam = std::array::from_fn(|l| pushed[l][0] + gx[l]);
+        }
+    }
+
+    /// `V_a = Qxx_a + Phi_a^T V_{a+1} Phi_a`: the columns first (`V Phi`, per pack), then the
+    /// rows (`Phi^T (V Phi)`, a node's scalar per row).
+    fn update_v(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
+        let (packs, q) = (self.packs, self.nodes);
+        let phi = blocks.phi(a);
+        for (row_v, row_out) in self
+            .v
+            .chunks_exact(packs)
+            .zip(self.v_phi.chunks_exact_mut(packs))
+        {
+            for ((v, out), ph) in row_v.iter().zip(row_out.iter_mut()).zip(phi) {
+                *out = std::array::from_fn(|k| {
+                    std::array::from_fn(|lp| {
+                        let mut acc = v[k][0] * ph[0][lp];
+                        for kp in 1..NX {
+                            acc = v[k][kp].mul_add(ph[kp][lp], acc);
+                        }
+                        acc
+                    })
+                });
+            }
+        }
+        let qxx = blocks.qxx(a);
+        for j in 0..q {
+            let node = &phi[j / LANES];
+            let lane = j % LANES;
+            let f: [[f64; NX]; NX] = std::array::from_fn(|k| std::array::from_fn(|l| node[k][l].lane(lane)));
+            let rows = j * packs..(j + 1) * packs;
+            for ((v, vp), qx) in self.v[rows.clone()]
+                .iter_mut()
+                .zip(&self.v_phi[rows.clone()])
+                .zip(&qxx[rows])
+            {
+                *v = std::array::from_fn(|l| {
+                    std::array::from_fn(|lp| {
+                        let mut acc = qx[l][lp];
+                        for k in 0..NX {
+                            acc = vp[k][lp].mul_add_scalar(f[k][l], acc);
+                        }
+                        acc
+                    })
+                });
+            }
+        }
+    }
+}

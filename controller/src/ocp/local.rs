@@ -1,0 +1,243 @@
+//! One shooting interval's quadratic model, from the nodes' local sensitivities at its
+//! integrator points: the running cost of eq. (25) as a quadratic form in the node values
+//! ([`NodeCost`]) pulled back through the tangents.
+//!
+//! At each point `t` (trapezoid weight `c_t`, reference `r_t`) with node deviations `d_s`,
+//! state gains `P_s = d x_s / d x(start)` and input gains `B_s = d x_s / d (u_a, u_{a+1})`:
+//! the gradient in the local variables is `c_t [P_s; B_s]^T y_s` with `y_s = G_s d_s + r g1_s`,
+//! and the Gauss-Newton blocks are `c_t P_s^T G_s B_s`, `c_t B_s^T G_s B_s` and
+//! `c_t P_s^T G_s P_s`. The first three need `G_s` applied to `d_s` and `B_s` (three products a
+//! point, [`PointScratch`]); the last is `G_s o (sum_t c_t p p^T)` in node coordinates, so the
+//! outer products are summed over the interval in registers and weighted by `G_s` once, at its
+//! end ([`interval_state_block`]).
+
+use super::condense::IntervalBlock;
+use super::cost::NodeCost;
+use crate::model::lanes::{flat_blocks_mut, Lanes, LANES};
+use crate::propagate::Tangent;
+
+/// The tangents of every pack after one integrator step.
+pub type PointTangents<const NX: usize> = [Tangent<Lanes, NX, 2>];
+
+/// The per-point work space and the interval's running sums (all but `Qxx`).
+#[derive(Clone, Debug)]
+pub struct PointScratch<const NX: usize> {
+    nodes: usize,
+    packs: usize,
+    /// Deviation of the node values from the reference, per pack.
+    deviation: Vec<[Lanes; NX]>,
+    /// `y_s = G_s d_s + r_s g1_s` per pack.
+    cost_gradient: Vec<[Lanes; NX]>,
+    /// `G_s B_s` per pack: `[s][m]`.
+    weighted_input_gain: Vec<[[Lanes; 2]; NX]>,
+    /// Per node, the right-hand sides of the point's products with `G`: `d_s`, then `B_s`
+    /// (`[s][m]`), as scalars for broadcasting.
+    node_values: Vec<[[f64; 3]; NX]>,
+    /// `gx` per pack: `[l]`.
+    gx: Vec<[Lanes; NX]>,
+    /// `Qxw` per pack: `[l][m]`.
+    qxw: Vec<[[Lanes; 2]; NX]>,
+    gw: [Lanes; 2],
+    qww: [[Lanes; 2]; 2],
+}
+
+impl<const NX: usize> PointScratch<NX> {
+    /// Scratch for `nodes` nodes.
+    pub fn new(nodes: usize) -> Self {
+        let packs = nodes.div_ceil(LANES);
+        let zero = Lanes::default();
+        Self {
+            nodes,
+            packs,
+            deviation: vec![[zero; NX]; packs],
+            cost_gradient: vec![[zero; NX]; packs],
+            weighted_input_gain: vec![[[zero; 2]; NX]; packs],
+            node_values: vec![[[0.0; 3]; NX]; nodes],
+            gx: vec![[zero; NX]; packs],
+            qxw: vec![[[zero; 2]; NX]; packs],
+            gw: [zero; 2],
+            qww: [[zero; 2]; 2],
+        }
+    }
+
+    /// Clears the interval's sums.
+    pub fn start_interval(&mut self) {
+        let zero = Lanes::default();
+        self.gx.fill([zero; NX]);
+        self.qxw.fill([[zero; 2]; NX]);
+        self.gw = [zero; 2];
+        self.qww = [[zero; 2]; 2];
+    }
+
+    /// eq. (25)'s running cost at one point (trapezoid weight `c`, reference `r`) of the node
+    /// states `x(pack)`; leaves the deviations and `y` for [`PointScratch::add_point`].
+    #[inline(never)]
+    pub fn point_cost(
+        &mut self,
+        cost: &NodeCost<NX>,
+        x: impl Fn(usize) -> [Lanes; NX],
+        r: [f64; NX],
+        c: f64,
+    ) -> f64 {
+        for (k, d) in self.deviation.iter_mut().enumerate() {
+            let xk = x(k);
+            *d = std::array::from_fn(|s| xk[s] - r[s]);
+        }
+        c * cost.value_and_gradient(&self.deviation, r, &mut self.cost_gradient)
+    }
+
+    /// The running cost at a point with derivatives: `y_s = G_s d_s + r_s g1_s`, `G_s B_s`,
+    /// and the point's share of `gx`, `Qxw`, `gw`, `Qww`.
+    #[inline]
+    pub fn add_point(
+        &mut self,
+        cost: &NodeCost<NX>,
+        tangents: &PointTangents<NX>,
+        r: [f64; NX],
+        c: f64,
+    ) -> f64 {
+        for (k, (d, t)) in self.deviation.iter_mut().zip(tangents).enumerate() {
+            *d = std::array::from_fn(|s| t.x[s] - r[s]);
+            for lane in 0..LANES.min(self.nodes - k * LANES) {
+                self.node_values[k * LANES + lane] = std::array::from_fn(|s| {
+                    [d[s].lane(lane), t.dw[s][0].lane(lane), t.dw[s][1].lane(lane)]
+                });
+            }
+        }
+        self.apply_gram(cost, r);
+        let value = c * cost.value_at(&self.deviation, &self.cost_gradient, r);
+        let cl = Lanes::splat(c);
+        for (k, t) in tangents.iter().enumerate() {
+            let y: [Lanes; NX] = std::array::from_fn(|s| self.cost_gradient[k][s] * cl);
+            let gb: [[Lanes; 2]; NX] = std::array::from_fn(|s| {
+                std::array::from_fn(|m| self.weighted_input_gain[k][s][m] * cl)
+            });
+            let (gx, qxw) = (&mut self.gx[k], &mut self.qxw[k]);
+            for s in 0..NX {
+                for l in 0..NX {
+                    gx[l] = t.dx[s][l].mul_add(y[s], gx[l]);
+                    for m in 0..2 {
+                        qxw[l][m] = t.dx[s][l].mul_add(gb[s][m], qxw[l][m]);
+                    }
+                }
+                for m in 0..2 {
+                    self.gw[m] = t.dw[s][m].mul_add(y[s], self.gw[m]);
+                    for mp in 0..2 {
+                        self.qww[m][mp] = t.dw[s][m].mul_add(gb[s][mp], self.qww[m][mp]);
+                    }
+                }
+            }
+        }
+        value
+    }
+
+    /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: one pass over `G` with three right-hand sides,
+    /// two packs of outputs at a time with their accumulators in registers.
+    #[inline]
+    fn apply_gram(&mut self, cost: &NodeCost<NX>, r: [f64; NX]) {
+        let zero = Lanes::default();
+        let packs = self.packs;
+        let mut c = 0;
+        while c < packs {
+            let width = (packs - c).min(2);
+            let mut acc = [[[zero; 3]; NX]; 2];
+            for (w, a) in acc.iter_mut().enumerate().take(width) {
+                let g1 = cost.g1(c + w);
+                for s in 0..NX {
+                    a[s][0] = g1[s] * r[s];
+                }
+            }
+            for (j, v) in self.node_values.iter().enumerate() {
+                for (w, a) in acc.iter_mut().enumerate().take(width) {
+                    let g = cost.gram(j, c + w);
+                    for s in 0..NX {
+                        for i in 0..3 {
+                            a[s][i] = g[s].mul_add_scalar(v[s][i], a[s][i]);
+                        }
+                    }
+                }
+            }
+            for (w, a) in acc.iter().enumerate().take(width) {
+                self.cost_gradient[c + w] = std::array::from_fn(|s| a[s][0]);
+                self.weighted_input_gain[c + w] = std::array::from_fn(|s| [a[s][1], a[s][2]]);
+            }
+            c += width;
+        }
+    }
+
+    /// The interval's sums into `block` (all but `Qxx`).
+    pub fn finish(&self, block: &mut IntervalBlock<'_, NX>) {
+        block.gx.copy_from_slice(&self.gx);
+        block.qxw.copy_from_slice(&self.qxw);
+        *block.gw = self.gw.map(Lanes::sum);
+        *block.qww = self.qww.map(|row| row.map(Lanes::sum));
+    }
+}
+
+/// `Qxx = sum_s G_s o (sum_t c_t p_s p_s^T)` of one interval, from its points' tangents
+/// (`points[t * packs + c]`) and trapezoid weights, into `qxx` (`nodes` rows of packs,
+/// `[l][l']` blocks). The blocks right of (and on) the diagonal pack are summed over the points
+/// with the accumulators in registers; the rest follows by symmetry,
+/// `Qxx[(j,l),(j',l')] = Qxx[(j',l'),(j,l)]`. `scaled` is scratch for `c_t` times the state
+/// gains of every node (`points x nodes`), as scalars to broadcast.
+pub fn interval_state_block<const NX: usize>(
+    cost: &NodeCost<NX>,
+    points: &PointTangents<NX>,
+    weights: &[f64],
+    scaled: &mut [[[f64; NX]; NX]],
+    qxx: &mut [[[Lanes; NX]; NX]],
+) {
+    let (q, packs) = (cost.nodes(), cost.packs());
+    for (t, (tangents, &c)) in points.chunks_exact(packs).zip(weights).enumerate() {
+        for j in 0..q {
+            let dx = &tangents[j / LANES].dx;
+            scaled[t * q + j] = dx.map(|row| row.map(|v| c * v.lane(j % LANES)));
+        }
+    }
+    let zero = Lanes::default();
+    for j in 0..q {
+        for cc in j / LANES..packs {
+            let mut acc = [[[zero; NX]; NX]; NX];
+            for (t, tangents) in points.chunks_exact(packs).enumerate() {
+                let (left, right) = (&scaled[t * q + j], &tangents[cc].dx);
+                for s in 0..NX {
+                    for l in 0..NX {
+                        for lp in 0..NX {
+                            acc[s][l][lp] = right[s][lp].mul_add_scalar(left[s][l], acc[s][l][lp]);
+                        }
+                    }
+                }
+            }
+            let g = cost.gram(j, cc);
+            qxx[j * packs + cc] = std::array::from_fn(|l| {
+                std::array::from_fn(|lp| {
+                    let mut v = g[0] * acc[0][l][lp];
+                    for s in 1..NX {
+                        v = g[s].mul_add(acc[s][l][lp], v);
+                    }
+                    v
+                })
+            });
+        }
+    }
+    mirror_lower(qxx, q, packs);
+}
+
+/// Fills the blocks left of the diagonal pack from their mirror images.
+fn mirror_lower<const NX: usize>(qxx: &mut [[[Lanes; NX]; NX]], q: usize, packs: usize) {
+    // Flat: block (j, c) starts at (j * packs + c) * NX * NX * LANES, entry [l][l'] lane i after
+    // (l * NX + l') * LANES + i.
+    let flat = flat_blocks_mut(qxx);
+    let at = |j: usize, jp: usize, l: usize, lp: usize| {
+        ((j * packs + jp / LANES) * NX * NX + l * NX + lp) * LANES + jp % LANES
+    };
+    for j in LANES..q {
+        for jp in 0..j / LANES * LANES {
+            for l in 0..NX {
+                for lp in 0..NX {
+                    flat[at(j, jp, l, lp)] = flat[at(jp, j, lp, l)];
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,273 @@
+//! Exact first-order sensitivities of RK4 steps (discrete forward sensitivities), for one point
+//! or for a pack of points in lockstep.
+//!
+//! The shooting OCP needs, per shooting interval and node, only the *local* sensitivity of the
+//! state to the interval's start state and to the two control knots that act in it. A
+//! [`Tangent`] carries that through the RK4 substeps: each stage's derivative is the stage
+//! Jacobian applied to the stage point's tangent, plus the control's effect, so one step costs a
+//! few small matrix products on top of the model's linearisation.
+
+use super::rk4::{rk4_combine, shifted};
+use crate::model::lanes::build;
+use crate::model::{Linearisation, Model, Pair, Params, Real};
+
+/// A state and its local sensitivities: `dx` to the state at a reference time (`NX x NX`) and
+/// `dw` to `NU` control parameters (`NX x NU`), row-major.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tangent<T, const NX: usize, const NU: usize> {
+    /// The state.
+    pub x: [T; NX],
+    /// `dx / dx_ref`.
+    pub dx: [[T; NX]; NX],
+    /// `dx / dw`.
+    pub dw: [[T; NU]; NX],
+}
+
+impl<T: Real, const NX: usize, const NU: usize> Tangent<T, NX, NU> {
+    /// The start of a reference interval: `dx = I`, `dw = 0`.
+    #[inline(always)]
+    pub fn start(x: [T; NX]) -> Self {
+        Self {
+            x,
+            dx: build(|i| build(|j| T::splat(if i == j { 1.0 } else { 0.0 }))),
+            dw: [[T::splat(0.0); NU]; NX],
+        }
+    }
+}
+
+impl<T: Real, const NX: usize, const NU: usize> Tangent<Pair<T>, NX, NU> {
+    /// Two tangents side by side (see [`Pair`]).
+    #[inline(always)]
+    pub fn pair(a: &Tangent<T, NX, NU>, b: &Tangent<T, NX, NU>) -> Self {
+        Self {
+            x: build(|i| Pair(a.x[i], b.x[i])),
+            dx: build(|i| build(|j| Pair(a.dx[i][j], b.dx[i][j]))),
+            dw: std::array::from_fn(|i| std::array::from_fn(|m| Pair(a.dw[i][m], b.dw[i][m]))),
+        }
+    }
+
+    /// The two tangents of a pair.
+    #[inline(always)]
+    pub fn split(&self) -> (Tangent<T, NX, NU>, Tangent<T, NX, NU>) {
+        let half = |first: bool| Tangent {
+            x: build(|i| if first { self.x[i].0 } else { self.x[i].1 }),
+            dx: build(|i| build(|j| if first { self.dx[i][j].0 } else { self.dx[i][j].1 })),
+            dw: std::array::from_fn(|i| {
+                std::array::from_fn(|m| if first { self.dw[i][m].0 } else { self.dw[i][m].1 })
+            }),
+        };
+        (half(true), half(false))
+    }
+}
+
+/// One tangent column's stage derivative: `J c + f_u du`.
+#[inline(always)]
+fn stage_column<T: Real, const NX: usize>(
+    lin: &Linearisation<NX, T>,
+    c: &[T; NX],
+    du: Option<f64>,
+) -> [T; NX] {
+    build(|i| {
+        let mut v = match du {
+            Some(d) => lin.dfdu[i] * d,
+            None => lin.dfdx[i][0] * c[0],
+        };
+        let first = usize::from(du.is_none());
+        for l in first..NX {
+            v = lin.dfdx[i][l].mul_add(c[l], v);
+        }
+        v
+    })
+}
+
+/// One tangent column through the four stages of an RK4 step (the stage Jacobians `lin`),
+/// `du` the column's effect on the stage controls (`None`: a state column, no effect).
+#[inline(always)]
+fn column<T: Real, const NX: usize>(
+    c: &[T; NX],
+    lin: [&Linearisation<NX, T>; 4],
+    h: f64,
+    du: Option<[f64; 3]>,
+) -> [T; NX] {
+    let d = |i: usize| du.map(|d| d[i]);
+    let k1 = stage_column(lin[0], c, d(0));
+    let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1));
+    let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1));
+    let k4 = stage_column(lin[3], &shifted(c, h, &k3), d(2));
+    rk4_combine(c, h, [&k1, &k2, &k3, &k4])
+}
+
+/// One RK4 step of a state and its tangent: `x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4)` with the
+/// stage controls `u = [u(t), u(t + h/2), u(t + h)]`, and its exact derivatives, where stage
+/// control `i` moves by `du[i][m]` per unit of control parameter `m`. The state's four stages
+/// come first (each a model linearisation); then each tangent column runs through the same
+/// four stage Jacobians on its own, which keeps few values live at a time.
+#[inline]
+pub fn rk4_tangent_step<M, T, P, const NX: usize, const NU: usize>(
+    model: &M,
+    z: &Tangent<T, NX, NU>,
+    p: &P,
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; NU]; 3],
+) -> Tangent<T, NX, NU>
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
+    let x = &z.x;
+    let l1 = model.linearisation(x, u[0], p);
+    let l2 = model.linearisation(&shifted(x, 0.5 * h, &l1.f), u[1], p);
+    let l3 = model.linearisation(&shifted(x, 0.5 * h, &l2.f), u[1], p);
+    let l4 = model.linearisation(&shifted(x, h, &l3.f), u[2], p);
+    let lin = [&l1, &l2, &l3, &l4];
+    let mut out = Tangent {
+        x: rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]),
+        dx: z.dx,
+        dw: z.dw,
+    };
+    for j in 0..NX {
+        let c = column(&build(|i| z.dx[i][j]), lin, h, None);
+        for i in 0..NX {
+            out.dx[i][j] = c[i];
+        }
+    }
+    for m in 0..NU {
+        let c = column(
+            &build(|i| z.dw[i][m]),
+            lin,
+            h,
+            Some([du[0][m], du[1][m], du[2][m]]),
+        );
+        for i in 0..NX {
+            out.dw[i][m] = c[i];
+        }
+    }
+    out
+}
+
+/// One RK4 step and its derivatives at one point: `x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+#[derive(Clone, Copy, Debug)]
+pub struct StepSensitivity<const NX: usize> {
+    /// The next state.
+    pub x: [f64; NX],
+    /// `d x+ / d x`.
+    pub phi: [[f64; NX]; NX],
+    /// `d x+ / d theta_m` for the two control parameters the step depends on.
+    pub gamma: [[f64; NX]; 2],
+}
+
+/// RK4 step from `x` with controls `u = [u(t), u(t + h/2), u(t + h)]`, and the sensitivities to
+/// two control parameters whose effect on the three stage controls is `du[stage][m]`: the
+/// tangent of [`rk4_tangent_step`] started at the identity.
+pub fn rk4_with_sensitivities<M: Model<NX>, const NX: usize>(
+    model: &M,
+    x: &[f64; NX],
+    p: &[f64],
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; 2]; 3],
+) -> StepSensitivity<NX> {
+    let t = rk4_tangent_step(model, &Tangent::start(*x), p, h, u, du);
+    StepSensitivity {
+        x: t.x,
+        phi: t.dx,
+        gamma: build(|m| build(|i| t.dw[i][m])),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::lanes::{Lanes, ParamLanes, LANES};
+    use crate::model::{Drivetrain, Model};
+
+    fn step(x: [f64; 2], ua: f64, ub: f64) -> [f64; 2] {
+        let m = Drivetrain::default();
+        let p = m.nominal_parameters();
+        let w = [0.25, 0.375, 0.5];
+        let u = w.map(|w| (1.0 - w) * ua + w * ub);
+        let du = w.map(|w| [1.0 - w, w]);
+        rk4_with_sensitivities(&m, &x, &p, 0.05, u, du).x
+    }
+
+    #[test]
+    fn step_sensitivities_match_central_differences() {
+        let m = Drivetrain::default();
+        let p = m.nominal_parameters();
+        let (x, ua, ub) = ([0.9, 0.4], 0.7, -0.3);
+        let w = [0.25, 0.375, 0.5];
+        let u = w.map(|w| (1.0 - w) * ua + w * ub);
+        let du = w.map(|w| [1.0 - w, w]);
+        let s = rk4_with_sensitivities(&m, &x, &p, 0.05, u, du);
+        let h = 1e-6;
+        for j in 0..2 {
+            let (mut xp, mut xm) = (x, x);
+            xp[j] += h;
+            xm[j] -= h;
+            let (fp, fm) = (step(xp, ua, ub), step(xm, ua, ub));
+            for i in 0..2 {
+                let fd = (fp[i] - fm[i]) / (2.0 * h);
+                assert!((s.phi[i][j] - fd).abs() < 1e-8 * fd.abs().max(1.0));
+            }
+        }
+        let fd_a = step(x, ua + h, ub).map(|v| v / (2.0 * h));
+        let fd_am = step(x, ua - h, ub).map(|v| v / (2.0 * h));
+        let fd_b = step(x, ua, ub + h).map(|v| v / (2.0 * h));
+        let fd_bm = step(x, ua, ub - h).map(|v| v / (2.0 * h));
+        for i in 0..2 {
+            assert!((s.gamma[0][i] - (fd_a[i] - fd_am[i])).abs() < 1e-8);
+            assert!((s.gamma[1][i] - (fd_b[i] - fd_bm[i])).abs() < 1e-8);
+        }
+    }
+
+    /// A tangent carried through several steps is the product of the steps' sensitivities (the
+    /// chain rule the shooting relies on), and a pack of lanes gives each lane's scalar result.
+    #[test]
+    fn tangents_chain_and_lanes_match_points() {
+        let m = Drivetrain::default();
+        let ps: Vec<Vec<f64>> = (0..LANES)
+            .map(|l| {
+                let mut p = m.nominal_parameters();
+                p[5] = 0.9 + 0.3 * l as f64;
+                m.prepare(&mut p);
+                p
+            })
+            .collect();
+        let pack = ParamLanes::new(&ps);
+        let x0 = [Lanes::new([0.8, 1.2, 1.9, 2.3]), Lanes::new([0.1, -0.2, 0.3, 0.0])];
+        let du = [[0.9, 0.1], [0.85, 0.15], [0.8, 0.2]];
+        let mut z: Tangent<Lanes, 2, 2> = Tangent::start(x0);
+        for k in 0..5 {
+            let u = [0.5 + 0.1 * k as f64, 0.55 + 0.1 * k as f64, 0.6 + 0.1 * k as f64];
+            z = rk4_tangent_step(&m, &z, &pack, 0.01, u, du);
+        }
+        for l in 0..LANES {
+            let mut x = [x0[0].lane(l), x0[1].lane(l)];
+            let mut phi = [[1.0, 0.0], [0.0, 1.0]];
+            let mut gamma = [[0.0; 2]; 2]; // [i][m]
+            for k in 0..5 {
+                let u = [0.5 + 0.1 * k as f64, 0.55 + 0.1 * k as f64, 0.6 + 0.1 * k as f64];
+                let s = rk4_with_sensitivities(&m, &x, &ps[l], 0.01, u, du);
+                x = s.x;
+                let old = (phi, gamma);
+                for i in 0..2 {
+                    for j in 0..2 {
+                        phi[i][j] = s.phi[i][0] * old.0[0][j] + s.phi[i][1] * old.0[1][j];
+                        gamma[i][j] =
+                            s.phi[i][0] * old.1[0][j] + s.phi[i][1] * old.1[1][j] + s.gamma[j][i];
+                    }
+                }
+            }
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * (1.0 + b.abs());
+            for i in 0..2 {
+                assert!(close(z.x[i].lane(l), x[i]), "x lane {l}");
+                for j in 0..2 {
+                    assert!(close(z.dx[i][j].lane(l), phi[i][j]), "dx lane {l}");
+                    assert!(close(z.dw[i][j].lane(l), gamma[i][j]), "dw lane {l}");
+                }
+            }
+        }
+    }
+}
