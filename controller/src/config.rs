@@ -4,7 +4,7 @@
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
 use crate::model::{DrivetrainParams, PARAMETER_NAMES};
-use crate::pce::{Distribution, Method};
+use crate::pce::{Distribution, GridKind, Method};
 use crate::propagate::Coupling;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
@@ -222,6 +222,9 @@ pub struct GpcSpec {
     pub method: String,
     /// `decoupled` | `coupled`.
     pub coupling: String,
+    /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`), for `gpc
+    /// propagate` and `gpc ocp`.
+    pub grid: GridKind,
 }
 
 impl Default for GpcSpec {
@@ -231,6 +234,7 @@ impl Default for GpcSpec {
             nodes: 5,
             method: "projection".into(),
             coupling: "decoupled".into(),
+            grid: GridKind::Tensor,
         }
     }
 }
@@ -319,6 +323,8 @@ pub struct MpcSpec {
     pub iterations: usize,
     /// `clarabel` | `box` (warm-started box active set).
     pub qp: String,
+    /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
+    pub grid: GridKind,
 }
 
 impl Default for MpcSpec {
@@ -336,6 +342,7 @@ impl Default for MpcSpec {
             torque_max: 3.0,
             iterations: 1,
             qp: "clarabel".into(),
+            grid: GridKind::Tensor,
         }
     }
 }
@@ -493,7 +500,14 @@ impl Config {
         let g = &self.gpc;
         let method = Method::parse(&g.method).map_err(|m| invalid("gpc.method", m))?;
         Coupling::parse(&g.coupling).map_err(|m| invalid("gpc.coupling", m))?;
-        check_nodes("gpc", g.degree, g.nodes, method, self.uncertain.len())
+        check_nodes(
+            "gpc",
+            g.degree,
+            g.nodes,
+            method,
+            self.uncertain.len(),
+            g.grid,
+        )
     }
 
     fn validate_ocp(&self) -> Result<(), ConfigError> {
@@ -519,7 +533,14 @@ impl Config {
             ));
         }
         let method = Method::parse(&self.gpc.method).map_err(|m| invalid("gpc.method", m))?;
-        check_nodes("ocp", o.degree, o.nodes, method, self.uncertain.len())
+        check_nodes(
+            "ocp",
+            o.degree,
+            o.nodes,
+            method,
+            self.uncertain.len(),
+            self.gpc.grid,
+        )
     }
 
     fn validate_mpc(&self) -> Result<(), ConfigError> {
@@ -548,6 +569,7 @@ impl Config {
             m.nodes,
             Method::Projection,
             self.uncertain.len(),
+            m.grid,
         )
     }
 }
@@ -617,18 +639,21 @@ fn check_bounds(section: &str, lo: f64, hi: f64) -> Result<(), ConfigError> {
 }
 
 /// The node count must support the basis: PM and gLS need a rule exact to degree 2d
-/// (`q >= d + 1` nodes per dimension); LS needs at least as many points as basis functions.
+/// (`q >= d + 1` nodes per dimension); LS needs at least as many points as basis functions. A
+/// Smolyak grid has its level set from the degree (exact to `2 d + 1`) and does not use
+/// `nodes`; least squares on it is checked for rank when the map is built.
 fn check_nodes(
     section: &str,
     degree: usize,
     nodes: usize,
     method: Method,
     dims: usize,
+    grid: GridKind,
 ) -> Result<(), ConfigError> {
     if nodes == 0 {
         return Err(invalid(format!("{section}.nodes"), "must be at least 1"));
     }
-    if dims == 0 {
+    if dims == 0 || grid == GridKind::Smolyak {
         return Ok(());
     }
     let points = (nodes as f64).powi(dims as i32);

@@ -7,7 +7,7 @@ use crate::ocp::{
     ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting, EndConstrainedSqp,
     GaussNewton, Ramp, SqpOptions,
 };
-use crate::pce::{BasisKind, Chaos, Distribution, Method};
+use crate::pce::{BasisKind, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Collocation, Initial, TimeGrid};
 
 /// The uncertain parameters: indices into the drivetrain's parameter vector, distributions, and
@@ -68,14 +68,15 @@ pub fn time_grid(cfg: &Config) -> TimeGrid {
     TimeGrid::new(cfg.time.horizon, cfg.time.step)
 }
 
-/// An expansion of the configured uncertainty.
+/// An expansion of the configured uncertainty on the chosen grid.
 pub fn chaos(
     unc: &Uncertainty,
     degree: usize,
     nodes: usize,
     method: Method,
+    grid: GridKind,
 ) -> Result<Chaos, ConfigError> {
-    Chaos::new(&unc.dists, &unc.kinds, degree, nodes, method).map_err(|message| {
+    Chaos::with_grid(&unc.dists, &unc.kinds, degree, nodes, method, grid).map_err(|message| {
         ConfigError::Invalid {
             key: "uncertain".into(),
             message,
@@ -83,16 +84,17 @@ pub fn chaos(
     })
 }
 
-/// The collocation set of `[gpc]` (or of the given degree and nodes).
+/// The collocation set of the given degree, nodes, method and grid.
 pub fn collocation(
     cfg: &Config,
     unc: &Uncertainty,
     degree: usize,
     nodes: usize,
     method: Method,
+    grid: GridKind,
 ) -> Result<Collocation<2>, ConfigError> {
     let m = model(cfg);
-    let c = chaos(unc, degree, nodes, method)?;
+    let c = chaos(unc, degree, nodes, method, grid)?;
     Ok(Collocation::new(
         &m,
         &m.nominal_parameters(),
@@ -117,7 +119,7 @@ pub type OfflineCoupledOcp = GaussNewton<CoupledShooting<Drivetrain, Ramp, 2>, C
 fn ocp_parts(cfg: &Config) -> Result<(Collocation<2>, ControlGrid, CostWeights<2>), ConfigError> {
     let unc = Uncertainty::from_config(cfg)?;
     let o = &cfg.ocp;
-    let colloc = collocation(cfg, &unc, o.degree, o.nodes, method(cfg))?;
+    let colloc = collocation(cfg, &unc, o.degree, o.nodes, method(cfg), cfg.gpc.grid)?;
     let grid = ControlGrid {
         horizon: cfg.time.horizon,
         intervals: o.intervals,

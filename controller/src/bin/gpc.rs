@@ -210,6 +210,7 @@ fn run_propagate(
         cfg.gpc.degree,
         cfg.gpc.nodes,
         setup::method(&cfg),
+        cfg.gpc.grid,
     )?;
     let model = setup::model(&cfg);
     let tg = setup::time_grid(&cfg);

@@ -354,7 +354,8 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
         } = self;
         for (c, pack) in packs.iter().enumerate() {
             let (base, used) = (c * LANES, pack.used());
-            let mut x: [Lanes; NX] = build(|s| Lanes::new(build(|l| mean[base + l.min(used - 1)][s])));
+            let mut x: [Lanes; NX] =
+                build(|s| Lanes::new(build(|l| mean[base + l.min(used - 1)][s])));
             let mut p: [[Lanes; NX]; NX] =
                 build(|i| build(|j| Lanes::new(build(|l| cov[base + l.min(used - 1)][i][j]))));
             for k in 0..steps {

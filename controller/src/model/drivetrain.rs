@@ -177,18 +177,16 @@ fn torques<T: Real>(theta: T, speed: T, c: &Constants<T>) -> Torques<T> {
 /// eq. (28): `theta'' = (u - T_k - T_b) / J`, and its Jacobians; the one kernel of the
 /// drivetrain, for scalars and lanes.
 #[inline(always)]
-fn linearisation<T: Real, P: Params<T> + ?Sized>(
-    x: &[T; 2],
-    u: f64,
-    p: &P,
-) -> Linearisation<2, T> {
+fn linearisation<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], u: f64, p: &P) -> Linearisation<2, T> {
     let c = constants(p);
     let speed = x[1];
     let tq = torques(x[0], speed, &c);
     // d/dtheta of (1 - s0/s) r l sin is s0 s'/s^2 r l sin = ratio s'^2, of r l sin it is r l cos;
     // d/dtheta of s'^2 is 2 (r l sin / s^2) (r l cos - s'^2).
     let rl_cos = c.rl * tq.cos;
-    let dspring = c.stiffness * tq.ratio.mul_add(tq.lever2, (T::splat(1.0) - tq.ratio) * rl_cos);
+    let dspring = c.stiffness
+        * tq.ratio
+            .mul_add(tq.lever2, (T::splat(1.0) - tq.ratio) * rl_cos);
     let dlever2 = tq.rl_sin * tq.inv_s2 * (rl_cos - tq.lever2) * 2.0;
     let ddamper = c.damping * dlever2 * speed;
     let (zero, one) = (T::splat(0.0), T::splat(1.0));

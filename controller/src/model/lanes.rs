@@ -32,7 +32,9 @@ pub struct Lanes(f64x4);
 /// A slice of `B x A` blocks of packs seen as its `f64` lanes (row-major blocks, lane `i` of
 /// entry `[b][a]` of block `k` at `((k B + b) A + a) LANES + i`).
 #[inline(always)]
-pub fn flat_blocks_mut<const A: usize, const B: usize>(blocks: &mut [[[Lanes; A]; B]]) -> &mut [f64] {
+pub fn flat_blocks_mut<const A: usize, const B: usize>(
+    blocks: &mut [[[Lanes; A]; B]],
+) -> &mut [f64] {
     let len = blocks.len() * A * B * LANES;
     // SAFETY: `Lanes` is `repr(transparent)` over `f64x4`, four `f64` without padding, and
     // arrays of it have no padding either; the slice covers exactly the blocks' memory.

@@ -11,8 +11,8 @@ pub mod real;
 
 pub use decay::Decay;
 pub use drivetrain::{Drivetrain, DrivetrainParams, PARAMETER_NAMES};
-pub use real::{Pair, PairParams, Params, Real};
 use real::state_point;
+pub use real::{Pair, PairParams, Params, Real};
 
 /// Value and first derivatives of the right-hand side at one point (`T = f64`) or at a pack of
 /// points (`T =` [`lanes::Lanes`]).

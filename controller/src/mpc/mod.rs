@@ -10,7 +10,7 @@ use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, QpSolver, Ramp,
     SqpOptions, SqpStatus,
 };
-use crate::pce::{BasisRegenerator, Distribution, Method};
+use crate::pce::{BasisRegenerator, Distribution, GridKind, Method};
 use crate::propagate::{Collocation, Initial, PiecewiseLinear};
 use crate::setup::{self, Uncertainty};
 
@@ -112,6 +112,15 @@ impl Adaptation {
                     "the adaptive MPC estimates exactly one uncertain parameter, {} configured",
                     unc.indices.len()
                 ),
+            });
+        }
+        if cfg.mpc.grid != GridKind::Tensor {
+            return Err(ConfigError::Invalid {
+                key: "mpc.grid".into(),
+                message: "the adaptive MPC regenerates a one-dimensional Gauss rule of mpc.nodes \
+                          nodes: use grid = \"tensor\" (in one dimension the Smolyak grid is the \
+                          (degree + 1)-node Gauss rule, i.e. nodes = degree + 1)"
+                    .into(),
             });
         }
         let a: &AdaptiveSpec = &cfg.adaptive;
@@ -270,7 +279,7 @@ pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError
     let colloc = match mode {
         Mode::Robust | Mode::Adaptive => {
             let unc = Uncertainty::from_config(cfg)?;
-            setup::collocation(cfg, &unc, m.degree, m.nodes, Method::Projection)?
+            setup::collocation(cfg, &unc, m.degree, m.nodes, Method::Projection, m.grid)?
         }
         Mode::Nominal => {
             let none = Uncertainty {
@@ -278,7 +287,7 @@ pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError
                 dists: vec![],
                 kinds: vec![],
             };
-            let chaos = setup::chaos(&none, 0, 1, Method::Projection)?;
+            let chaos = setup::chaos(&none, 0, 1, Method::Projection, GridKind::Tensor)?;
             Collocation::new(
                 &model,
                 &model.nominal_parameters(),
@@ -573,5 +582,36 @@ mod tests {
         let cfg = Config::from_toml("uncertain = []").unwrap();
         let e = AnyMpc::from_config(&cfg, Mode::Adaptive).err().unwrap();
         assert!(e.to_string().contains("uncertain"), "{e}");
+    }
+
+    /// The real-time core was rewritten (local sensitivities, the cost as a quadratic form in
+    /// the node values, condensing by backward recursion, one vectorised drivetrain kernel); the
+    /// closed loop it drives must not change. Tracking costs of the previous implementation
+    /// (forward sensitivities to every knot, per-coefficient residual rows), printed to 16 digits
+    /// by the same in-process loop before the rewrite: 10 s, 1 kHz plant, 100 Hz control.
+    #[test]
+    fn closed_loop_costs_equal_those_before_the_rewrite() {
+        use std::f64::consts::FRAC_PI_4;
+        let before = [
+            (FRAC_PI_4 + 0.01, 3.220988873052083, 3.443958499272133),
+            (2.0 * FRAC_PI_4, 0.3430381711053765, 0.3712376666875096),
+            (3.0 * FRAC_PI_4 - 0.01, 2.039841087935635, 1.940212520396096),
+        ];
+        let cfg = Config::paper();
+        for (rest_angle, robust, nominal) in before {
+            let spec = ClosedLoopSpec {
+                duration: 10.0,
+                plant_hz: 1000.0,
+                control_hz: 100.0,
+                rest_angle,
+            };
+            for (mode, want) in [(Mode::Robust, robust), (Mode::Nominal, nominal)] {
+                let got = closed_loop(&cfg, mode, spec).unwrap().cost;
+                assert!(
+                    (got - want).abs() <= 1e-6 * want,
+                    "{mode:?} at {rest_angle}: {got} vs {want} before"
+                );
+            }
+        }
     }
 }

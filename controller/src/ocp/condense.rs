@@ -306,12 +306,7 @@ impl<const NX: usize> Condenser<NX> {
 
     /// `lambda_a = gx_a + Phi_a^T lambda_{a+1}`.
     fn update_lambda(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
-        for ((lam, phi), gx) in self
-            .lambda
-            .iter_mut()
-            .zip(blocks.phi(a))
-            .zip(blocks.gx(a))
-        {
+        for ((lam, phi), gx) in self.lambda.iter_mut().zip(blocks.phi(a)).zip(blocks.gx(a)) {
             let pushed = transposed_times(phi, &lam.map(|v| [v]));
             *lam = std::array::from_fn(|l| pushed[l][0] + gx[l]);
         }
@@ -343,7 +338,8 @@ impl<const NX: usize> Condenser<NX> {
         for j in 0..q {
             let node = &phi[j / LANES];
             let lane = j % LANES;
-            let f: [[f64; NX]; NX] = std::array::from_fn(|k| std::array::from_fn(|l| node[k][l].lane(lane)));
+            let f: [[f64; NX]; NX] =
+                std::array::from_fn(|k| std::array::from_fn(|l| node[k][l].lane(lane)));
             let rows = j * packs..(j + 1) * packs;
             for ((v, vp), qx) in self.v[rows.clone()]
                 .iter_mut()

@@ -207,8 +207,73 @@ impl<const NX: usize> NodeCost<NX> {
     /// eq. (25)'s running cost at the node deviations `dev` from the reference `r`, summed over
     /// the components, and half its gradient into `y` (per pack).
     #[inline]
-    pub fn value_and_gradient(&self, dev: &[[Lanes; NX]], r: [f64; NX], y: &mut [[Lanes; NX]]) -> f64 {
+    pub fn value_and_gradient(
+        &self,
+        dev: &[[Lanes; NX]],
+        r: [f64; NX],
+        y: &mut [[Lanes; NX]],
+    ) -> f64 {
         self.gradient_into(dev, r, y);
         self.value_at(dev, y, r)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The quadratic form in the node values equals eq. (25)'s coefficient form
+    /// `sum_i W_is (x~_is - delta_i0 r_s)^2` with `x~ = A v`, for maps that do and do not
+    /// reproduce constants, and its gradient is the coefficient form's `A^T W (A v - r e_0)`.
+    #[test]
+    fn node_form_equals_the_coefficient_form() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (p, q) in [(1, 1), (4, 5), (8, 15), (10, 25)] {
+            let map: Vec<f64> = (0..p * q).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let weights: Vec<f64> = (0..p * 2).map(|_| rng.random_range(0.1..2.0)).collect();
+            let cost = NodeCost::<2>::new(&map, &weights, q);
+            let packs = q.div_ceil(LANES);
+            for _ in 0..20 {
+                let v: Vec<[f64; 2]> = (0..q)
+                    .map(|_| [rng.random_range(5.0..15.0), rng.random_range(-3.0..3.0)])
+                    .collect();
+                let r = [rng.random_range(5.0..15.0), rng.random_range(-3.0..3.0)];
+                let mut want = 0.0;
+                let mut grad = vec![[0.0; 2]; q];
+                for s in 0..2 {
+                    for i in 0..p {
+                        let c: f64 = (0..q).map(|j| map[i * q + j] * v[j][s]).sum();
+                        let diff = c - if i == 0 { r[s] } else { 0.0 };
+                        want += weights[i * 2 + s] * diff * diff;
+                        for j in 0..q {
+                            grad[j][s] += weights[i * 2 + s] * map[i * q + j] * diff;
+                        }
+                    }
+                }
+                let dev: Vec<[Lanes; 2]> = (0..packs)
+                    .map(|c| {
+                        std::array::from_fn(|s| {
+                            Lanes::new(std::array::from_fn(|l| {
+                                v[(c * LANES + l).min(q - 1)][s] - r[s]
+                            }))
+                        })
+                    })
+                    .collect();
+                let mut y = vec![[Lanes::default(); 2]; packs];
+                let got = cost.value_and_gradient(&dev, r, &mut y);
+                assert!(
+                    (got - want).abs() <= 1e-12 * want,
+                    "{p}x{q}: {got} vs {want}"
+                );
+                let scale = grad.iter().flatten().fold(0.0f64, |m, g| m.max(g.abs()));
+                for j in 0..q {
+                    for s in 0..2 {
+                        let g = y[j / LANES][s].lane(j % LANES);
+                        assert!((g - grad[j][s]).abs() <= 1e-12 * scale, "{p}x{q} grad");
+                    }
+                }
+            }
+        }
     }
 }

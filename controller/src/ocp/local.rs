@@ -100,7 +100,11 @@ impl<const NX: usize> PointScratch<NX> {
             *d = std::array::from_fn(|s| t.x[s] - r[s]);
             for lane in 0..LANES.min(self.nodes - k * LANES) {
                 self.node_values[k * LANES + lane] = std::array::from_fn(|s| {
-                    [d[s].lane(lane), t.dw[s][0].lane(lane), t.dw[s][1].lane(lane)]
+                    [
+                        d[s].lane(lane),
+                        t.dw[s][0].lane(lane),
+                        t.dw[s][1].lane(lane),
+                    ]
                 });
             }
         }

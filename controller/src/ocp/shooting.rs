@@ -4,9 +4,9 @@
 //! Gauss-Newton Hessian. Every buffer is sized at construction.
 
 use super::condense::{Condenser, LocalBlocks};
-use super::local::{interval_state_block, PointScratch};
 use super::control::{mass_matrix, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights, NodeCost};
+use super::local::{interval_state_block, PointScratch};
 use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
@@ -347,7 +347,11 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let points = &self.record[first..first + self.substeps * packs];
         let mut block = self.blocks.interval_mut(a);
         let last = &points[(self.substeps - 1) * packs..];
-        for ((tan, f), g) in last.iter().zip(block.phi.iter_mut()).zip(block.gamma.iter_mut()) {
+        for ((tan, f), g) in last
+            .iter()
+            .zip(block.phi.iter_mut())
+            .zip(block.gamma.iter_mut())
+        {
             *f = tan.dx;
             *g = tan.dw;
         }

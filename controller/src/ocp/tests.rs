@@ -524,3 +524,108 @@ fn structured_sensitivities_match_the_dense_construction() {
         assert_eq!(s.evaluate(&u, false), k);
     }
 }
+
+/// Two uncertain parameters (rest angle and damping, uniform), as the real-time MPC plans with.
+const TWO_PARAMETERS: &str = r#"
+[[uncertain]]
+parameter = "rest_angle"
+distribution = "uniform"
+low = 0.7853981633974483
+high = 2.356194490192345
+[[uncertain]]
+parameter = "damping"
+distribution = "uniform"
+low = 0.3
+high = 0.7
+"#;
+
+/// The MPC's shooting problem of a config, built from the pieces (not through `mpc`).
+fn mpc_problem(
+    toml: &str,
+) -> (
+    DecoupledShooting<Drivetrain, Ramp, 2>,
+    CostWeights<2>,
+    usize,
+) {
+    let cfg = Config::from_toml(toml).unwrap();
+    let m = &cfg.mpc;
+    let unc = setup::Uncertainty::from_config(&cfg).unwrap();
+    let colloc =
+        setup::collocation(&cfg, &unc, m.degree, m.nodes, Method::Projection, m.grid).unwrap();
+    let grid = ControlGrid {
+        horizon: m.horizon,
+        intervals: m.intervals,
+    };
+    let weights = CostWeights {
+        epsilon: m.epsilon,
+        q: [m.q_weights[0], m.q_weights[1]],
+        r: m.r_weight,
+    };
+    let s = DecoupledShooting::new(setup::model(&cfg), Ramp, colloc, grid, m.substeps, weights);
+    (s, weights, m.substeps)
+}
+
+/// The condensed Gauss-Newton model (local sensitivities per interval, the cost as a quadratic
+/// form in the node values, the backward sweep) against the dense forward construction of every
+/// residual row, to 1e-10 relative, from a measured state: the real-time default (5 nodes), a
+/// node count that leaves a pack part-empty (9), two uncertain parameters on the tensor (25) and
+/// Smolyak grids, and the deterministic problem (1 node).
+#[test]
+fn condensing_matches_the_dense_construction_at_the_mpc_configurations() {
+    let cases = [
+        String::new(),
+        "[mpc]\ndegree = 3\nnodes = 9".to_string(),
+        TWO_PARAMETERS.to_string(),
+        format!("{TWO_PARAMETERS}\n[mpc]\ngrid = \"smolyak\""),
+        "uncertain = []".to_string(),
+    ];
+    for toml in &cases {
+        let (mut s, weights, substeps) = mpc_problem(toml);
+        s.set_initial_state([1.3, 0.4]);
+        let n = s.controls();
+        let u: Vec<f64> = (0..n).map(|k| 0.4 + 0.9 * (0.5 * k as f64).cos()).collect();
+        let k = s.evaluate(&u, true);
+        let (kd, gd, hd) = dense_reference(&s, weights, substeps, &u);
+        let nodes = s.collocation().nodes();
+        assert!((k - kd).abs() <= 1e-10 * kd, "{nodes} nodes: {k} vs {kd}");
+        let gscale = gd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in s.gradient().iter().zip(&gd) {
+            assert!(
+                (a - b).abs() <= 1e-10 * gscale,
+                "{nodes} nodes: grad {a} vs {b}"
+            );
+        }
+        let hscale = hd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (a, b) in s.hessian().iter().zip(&hd) {
+            assert!(
+                (a - b).abs() <= 1e-10 * hscale,
+                "{nodes} nodes: hess {a} vs {b}"
+            );
+        }
+        assert_eq!(s.evaluate(&u, false), k, "{nodes} nodes: cost-only path");
+    }
+}
+
+/// The gradient of the two-parameter problem (25 nodes, seven packs) against central finite
+/// differences of the cost.
+#[test]
+fn two_parameter_gradient_matches_central_finite_differences() {
+    let (mut s, _, _) = mpc_problem(TWO_PARAMETERS);
+    s.set_initial_state([1.1, -0.2]);
+    let n = s.controls();
+    let u: Vec<f64> = (0..n).map(|k| 0.9 + 0.4 * (0.3 * k as f64).sin()).collect();
+    s.evaluate(&u, true);
+    let grad: Vec<f64> = s.gradient().iter().map(|g| 2.0 * g).collect();
+    for k in 0..n {
+        let h = 1e-5;
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[k] += h;
+        um[k] -= h;
+        let fd = (s.evaluate(&up, false) - s.evaluate(&um, false)) / (2.0 * h);
+        assert!(
+            (grad[k] - fd).abs() <= 1e-6 * fd.abs().max(1e-3),
+            "knot {k}: {} vs fd {fd}",
+            grad[k]
+        );
+    }
+}

@@ -3,7 +3,7 @@
 use super::basis::PolyBasis;
 use super::distribution::Distribution;
 use super::family::{askey_basis, Basis1d};
-use super::grid::{tensor_grid, Grid};
+use super::grid::{smolyak_grid_of, tensor_grid, Grid, GridKind};
 use super::maps::{coefficient_map, Method};
 use super::moments;
 use super::stieltjes::arbitrary_basis;
@@ -29,7 +29,8 @@ impl BasisKind {
     }
 }
 
-/// Distributions, total-degree basis, tensor Gauss grid and coefficient map `A` (`p x q`).
+/// Distributions, total-degree basis, collocation grid (tensor or Smolyak) and coefficient map
+/// `A` (`p x q`).
 #[derive(Clone, Debug)]
 pub struct Chaos {
     /// One distribution per uncertain dimension.
@@ -56,6 +57,26 @@ impl Chaos {
         nodes_per_dim: usize,
         method: Method,
     ) -> Result<Self, String> {
+        Self::with_grid(
+            dists,
+            kinds,
+            degree,
+            nodes_per_dim,
+            method,
+            GridKind::Tensor,
+        )
+    }
+
+    /// [`Chaos::new`] on the chosen grid: the tensor grid of `nodes_per_dim`-point rules or the
+    /// Smolyak grid of level `degree + 1` built from the same measures' Gauss rules.
+    pub fn with_grid(
+        dists: &[Distribution],
+        kinds: &[BasisKind],
+        degree: usize,
+        nodes_per_dim: usize,
+        method: Method,
+        grid: GridKind,
+    ) -> Result<Self, String> {
         if dists.len() != kinds.len() {
             return Err(format!(
                 "{} distributions but {} basis kinds",
@@ -71,15 +92,24 @@ impl Chaos {
             .zip(kinds)
             .enumerate()
             .map(|(k, (d, kind))| {
-                univariate(d, *kind, degree, nodes_per_dim)
+                univariate(d, *kind, degree, nodes_per_dim.max(degree + 1))
                     .map_err(|e| format!("uncertain dimension {k}: {e}"))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let rules: Vec<_> = univariate
-            .iter()
-            .map(|b| b.gauss_rule(nodes_per_dim))
-            .collect();
-        let grid = tensor_grid(&rules);
+        let grid = match grid {
+            GridKind::Tensor => {
+                let rules: Vec<_> = univariate
+                    .iter()
+                    .map(|b| b.gauss_rule(nodes_per_dim))
+                    .collect();
+                tensor_grid(&rules)
+            }
+            GridKind::Smolyak => {
+                smolyak_grid_of(univariate.len(), GridKind::smolyak_level(degree), |k, l| {
+                    univariate[k].gauss_rule(l)
+                })
+            }
+        };
         let basis = PolyBasis::total_degree(univariate, degree);
         let map = coefficient_map(method, &basis, &grid)?;
         Ok(Self {
@@ -133,7 +163,8 @@ impl Chaos {
     }
 }
 
-/// Univariate basis of one dimension; arbitrary bases get a recurrence long enough for the grid.
+/// Univariate basis of one dimension; arbitrary bases get a recurrence long enough for the grid
+/// (tensor: `nodes`; Smolyak: `degree + 1`, at most `nodes.max(degree + 1)` either way).
 fn univariate(
     d: &Distribution,
     kind: BasisKind,

@@ -4,6 +4,35 @@ use super::family::Recurrence;
 use super::multiindex::binomial;
 use super::quadrature::{gauss_rule, GaussRule};
 
+/// How the collocation grid of several uncertain dimensions is built (`[gpc] grid`,
+/// `[mpc] grid`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GridKind {
+    /// The tensor product of `nodes`-point Gauss rules: `nodes^n` points.
+    #[default]
+    Tensor,
+    /// The Smolyak sparse grid of level `degree + 1` ([`smolyak_grid`]): exact for total degree
+    /// `2 degree + 1`, what projection on the total-degree basis needs (eq. 14); `nodes` is not
+    /// used.
+    Smolyak,
+}
+
+impl GridKind {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tensor => "tensor",
+            Self::Smolyak => "smolyak",
+        }
+    }
+
+    /// The Smolyak level for a basis of total degree `degree`.
+    pub fn smolyak_level(degree: usize) -> usize {
+        degree + 1
+    }
+}
+
 /// Collocation points in the STANDARD variables with weights summing to 1.
 #[derive(Clone, Debug)]
 pub struct Grid {
@@ -65,14 +94,20 @@ pub fn tensor_grid(rules: &[GaussRule]) -> Grid {
 /// # Panics
 /// If `level == 0` or a recurrence has fewer than `level` coefficients.
 pub fn smolyak_grid(recurrences: &[Recurrence], level: usize) -> Grid {
+    smolyak_grid_of(recurrences.len(), level, |k, l| {
+        gauss_rule(&recurrences[k], l)
+    })
+}
+
+/// [`smolyak_grid`] in `n` dimensions from the univariate `l`-point rule of dimension `k`,
+/// `rule(k, l)`.
+pub fn smolyak_grid_of(n: usize, level: usize, rule: impl Fn(usize, usize) -> GaussRule) -> Grid {
     assert!(level >= 1, "Smolyak level starts at 1");
-    let n = recurrences.len();
     if n == 0 {
         return tensor_grid(&[]);
     }
-    let rules: Vec<Vec<GaussRule>> = recurrences
-        .iter()
-        .map(|r| (1..=level).map(|l| gauss_rule(r, l)).collect())
+    let rules: Vec<Vec<GaussRule>> = (0..n)
+        .map(|k| (1..=level).map(|l| rule(k, l)).collect())
         .collect();
     let top = level + n - 1;
     let mut grid = Grid {

@@ -26,7 +26,7 @@ pub use basis::PolyBasis;
 pub use chaos::{BasisKind, Chaos};
 pub use distribution::Distribution;
 pub use family::{askey_basis, Basis1d, Family, Recurrence};
-pub use grid::{smolyak_grid, tensor_grid, Grid};
+pub use grid::{smolyak_grid, smolyak_grid_of, tensor_grid, Grid, GridKind};
 pub use maps::{
     coefficient_map, collocation_matrix, gram_matrix, least_squares_map, projection_map,
     weighted_least_squares_map, Method,

@@ -51,9 +51,23 @@ impl<T: Real, const NX: usize, const NU: usize> Tangent<Pair<T>, NX, NU> {
     pub fn split(&self) -> (Tangent<T, NX, NU>, Tangent<T, NX, NU>) {
         let half = |first: bool| Tangent {
             x: build(|i| if first { self.x[i].0 } else { self.x[i].1 }),
-            dx: build(|i| build(|j| if first { self.dx[i][j].0 } else { self.dx[i][j].1 })),
+            dx: build(|i| {
+                build(|j| {
+                    if first {
+                        self.dx[i][j].0
+                    } else {
+                        self.dx[i][j].1
+                    }
+                })
+            }),
             dw: std::array::from_fn(|i| {
-                std::array::from_fn(|m| if first { self.dw[i][m].0 } else { self.dw[i][m].1 })
+                std::array::from_fn(|m| {
+                    if first {
+                        self.dw[i][m].0
+                    } else {
+                        self.dw[i][m].1
+                    }
+                })
             }),
         };
         (half(true), half(false))
@@ -236,11 +250,18 @@ mod tests {
             })
             .collect();
         let pack = ParamLanes::new(&ps);
-        let x0 = [Lanes::new([0.8, 1.2, 1.9, 2.3]), Lanes::new([0.1, -0.2, 0.3, 0.0])];
+        let x0 = [
+            Lanes::new([0.8, 1.2, 1.9, 2.3]),
+            Lanes::new([0.1, -0.2, 0.3, 0.0]),
+        ];
         let du = [[0.9, 0.1], [0.85, 0.15], [0.8, 0.2]];
         let mut z: Tangent<Lanes, 2, 2> = Tangent::start(x0);
         for k in 0..5 {
-            let u = [0.5 + 0.1 * k as f64, 0.55 + 0.1 * k as f64, 0.6 + 0.1 * k as f64];
+            let u = [
+                0.5 + 0.1 * k as f64,
+                0.55 + 0.1 * k as f64,
+                0.6 + 0.1 * k as f64,
+            ];
             z = rk4_tangent_step(&m, &z, &pack, 0.01, u, du);
         }
         for l in 0..LANES {
@@ -248,7 +269,11 @@ mod tests {
             let mut phi = [[1.0, 0.0], [0.0, 1.0]];
             let mut gamma = [[0.0; 2]; 2]; // [i][m]
             for k in 0..5 {
-                let u = [0.5 + 0.1 * k as f64, 0.55 + 0.1 * k as f64, 0.6 + 0.1 * k as f64];
+                let u = [
+                    0.5 + 0.1 * k as f64,
+                    0.55 + 0.1 * k as f64,
+                    0.6 + 0.1 * k as f64,
+                ];
                 let s = rk4_with_sensitivities(&m, &x, &ps[l], 0.01, u, du);
                 x = s.x;
                 let old = (phi, gamma);
