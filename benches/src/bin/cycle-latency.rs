@@ -1,89 +1,295 @@
-//! Percentiles of one controller cycle at the real-time default (state in -> command out), in
-//! process, without IPC: what `cargo bench --bench controller_cycle` measures, with the tail
-//! that criterion does not report. `cycle-latency --help` for the options.
+//! Percentiles of one controller cycle (state in -> command out), in process, without IPC, and
+//! where its time goes: the tail that criterion does not report, at the real-time default or for
+//! the node counts of one, two and three uncertain parameters. `cycle-latency --help`.
 
+use anyhow::Context;
 use benches::{closed_loop_states, Replay};
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use controller::config::Config;
-use controller::mpc::Mode;
+use controller::mpc::{Mode, PhaseTimes};
 use controller::runtime::clock::monotonic_ns;
-use controller::runtime::stats::LatencyHistogram;
+use controller::runtime::stats::{LatencyHistogram, Percentiles};
 use controller::runtime::{ControllerCycle, CycleSettings, MpcPlanner};
+use serde::Serialize;
 use std::f64::consts::FRAC_PI_2;
+use std::path::PathBuf;
 
-/// Times controller cycles along a recorded closed loop and prints p50 / p99 / p99.9 / max.
+/// Times the controller cycle (checks, warm-start shift, real-time Gauss-Newton iteration, QP,
+/// command) along a recorded closed loop and prints p50 / p99 / p99.9 / max, with the median of
+/// each phase.
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(
+    version,
+    about = "Controller-cycle latency: percentiles and a per-phase breakdown, in process",
+    after_help = "Pin it to one core of an idle machine (taskset -c 1) for figures worth comparing."
+)]
 struct Args {
     /// Cycles to time per configuration (after 200 warm-up cycles).
     #[arg(long, default_value_t = 20_000)]
     cycles: u64,
     /// TOML configuration; default: the real-time default of `[mpc]`.
     #[arg(long, value_name = "F")]
-    config: Option<std::path::PathBuf>,
+    config: Option<PathBuf>,
+    /// QP solvers to time.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "clarabel,box")]
+    qp: Vec<Qp>,
+    /// The scaling table instead of the default: the robust MPC over one uncertain parameter
+    /// with 1, 5, 9, 15 and 25 nodes, over two (rest angle, damping) and three (and stiffness)
+    /// on the tensor and the Smolyak grid.
+    #[arg(long)]
+    scaling: bool,
+    /// With --scaling: an SVG plot of the cycle's p50 and p99 against the number of nodes.
+    #[arg(long, value_name = "FILE", requires = "scaling")]
+    plot: Option<PathBuf>,
     /// Print one JSON object per configuration instead of a table.
     #[arg(long)]
     json: bool,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+enum Qp {
+    Clarabel,
+    Box,
+}
+
+impl Qp {
+    fn name(self) -> &'static str {
+        match self {
+            Qp::Clarabel => "clarabel",
+            Qp::Box => "box",
+        }
+    }
+}
+
+/// One configuration to time.
+struct Case {
+    name: String,
+    mode: Mode,
+    cfg: Config,
+}
+
+/// The medians of the phases, us.
+#[derive(Clone, Copy, Debug, Serialize)]
+struct PhaseMedians {
+    shift: f64,
+    estimate: f64,
+    linearise: f64,
+    condense: f64,
+    qp: f64,
+    update: f64,
+}
+
+/// What one configuration gave.
+#[derive(Debug, Serialize)]
+struct Timed {
+    case: String,
+    mode: &'static str,
+    qp: &'static str,
+    nodes: usize,
+    cycle_us: Percentiles,
+    phases_p50_us: PhaseMedians,
+}
+
+const UNIFORM: &str = "distribution = \"uniform\"";
+
+fn rest_angle() -> String {
+    format!(
+        "[[uncertain]]\nparameter = \"rest_angle\"\n{UNIFORM}\nlow = 0.7853981633974483\n\
+         high = 2.356194490192345\n"
+    )
+}
+
+fn damping() -> String {
+    format!("[[uncertain]]\nparameter = \"damping\"\n{UNIFORM}\nlow = 0.3\nhigh = 0.7\n")
+}
+
+fn stiffness() -> String {
+    format!("[[uncertain]]\nparameter = \"stiffness\"\n{UNIFORM}\nlow = 0.8\nhigh = 1.2\n")
+}
+
+/// The scaling table's configurations, on top of `base`'s `[mpc]` settings other than the
+/// grid, degree and nodes.
+fn scaling_cases(base: &Config) -> anyhow::Result<Vec<Case>> {
+    let mut cases = Vec::new();
+    let mut add = |name: String, uncertain: String, degree: usize, nodes: usize, grid: &str| {
+        let toml = format!("{uncertain}[mpc]\ndegree = {degree}\nnodes = {nodes}\ngrid = \"{grid}\"\n");
+        let mut cfg = Config::from_toml(&toml).context("a scaling configuration")?;
+        let mpc = cfg.mpc.clone();
+        cfg.mpc = base.mpc.clone();
+        (cfg.mpc.degree, cfg.mpc.nodes, cfg.mpc.grid) = (mpc.degree, mpc.nodes, mpc.grid);
+        cases.push(Case {
+            name,
+            mode: Mode::Robust,
+            cfg,
+        });
+        anyhow::Ok(())
+    };
+    for q in [1, 5, 9, 15, 25] {
+        add(format!("1 param, q = {q}"), rest_angle(), 3.min(q - 1), q, "tensor")?;
+    }
+    let two = rest_angle() + &damping();
+    add("2 params, tensor".into(), two.clone(), 3, 5, "tensor")?;
+    add("2 params, Smolyak".into(), two, 3, 5, "smolyak")?;
+    let three = rest_angle() + &damping() + &stiffness();
+    add("3 params, tensor".into(), three.clone(), 3, 5, "tensor")?;
+    add("3 params, Smolyak".into(), three, 3, 5, "smolyak")?;
+    Ok(cases)
+}
+
+fn default_cases(base: &Config) -> Vec<Case> {
+    [Mode::Robust, Mode::Nominal]
+        .into_iter()
+        .map(|mode| Case {
+            name: mode.name().into(),
+            mode,
+            cfg: base.clone(),
+        })
+        .collect()
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let base = Config::load(args.config.as_deref())?;
+    let cases = if args.scaling {
+        scaling_cases(&base)?
+    } else {
+        default_cases(&base)
+    };
     if !args.json {
-        println!("controller cycle, {} cycles each (us)", args.cycles);
+        println!("controller cycle, {} cycles each (us); phases: medians", args.cycles);
         println!(
-            "{:<10} {:<9} {:>8} {:>8} {:>8} {:>8}",
-            "mode", "qp", "p50", "p99", "p99.9", "max"
+            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6}",
+            "case", "nodes", "qp", "p50", "p99", "p99.9", "max", "shift", "estim", "linear",
+            "condense", "qp", "update"
         );
     }
-    for qp in ["clarabel", "box"] {
-        for mode in [Mode::Robust, Mode::Nominal] {
-            let mut cfg = base.clone();
-            cfg.mpc.qp = qp.into();
-            let p = time_cycles(&cfg, mode, args.cycles)?;
+    let mut results = Vec::new();
+    for &qp in &args.qp {
+        for case in &cases {
+            let mut cfg = case.cfg.clone();
+            cfg.mpc.qp = qp.name().into();
+            let t = time_cycles(&cfg, case, qp, args.cycles)?;
             if args.json {
-                println!(
-                    "{}",
-                    serde_json::json!({"mode": mode.name(), "qp": qp, "cycle_us": p})
-                );
+                println!("{}", serde_json::to_string(&t)?);
             } else {
+                let (c, p) = (&t.cycle_us, &t.phases_p50_us);
                 println!(
-                    "{:<10} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
-                    mode.name(),
-                    qp,
-                    p.p50,
-                    p.p99,
-                    p.p999,
-                    p.max
+                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1}",
+                    t.case, t.nodes, t.qp, c.p50, c.p99, c.p999, c.max, p.shift, p.estimate,
+                    p.linearise, p.condense, p.qp, p.update
                 );
             }
+            results.push(t);
         }
+    }
+    if args.scaling && !args.json {
+        print_slopes(&results);
+    }
+    if let Some(path) = &args.plot {
+        plot(&results, path)?;
     }
     Ok(())
 }
 
-fn time_cycles(
-    cfg: &Config,
-    mode: Mode,
-    cycles: u64,
-) -> anyhow::Result<controller::runtime::stats::Percentiles> {
+/// The marginal cost of a node: the slope of p50 from 5 to 25 nodes, one parameter.
+fn print_slopes(results: &[Timed]) {
+    for qp in ["clarabel", "box"] {
+        let at = |q: usize| {
+            results
+                .iter()
+                .find(|t| t.qp == qp && t.case == format!("1 param, q = {q}"))
+                .map(|t| t.cycle_us.p50)
+        };
+        if let (Some(a), Some(b)) = (at(5), at(25)) {
+            println!("{qp}: p50 slope from 5 to 25 nodes {:.2} us per node", (b - a) / 20.0);
+        }
+    }
+}
+
+fn time_cycles(cfg: &Config, case: &Case, qp: Qp, cycles: u64) -> anyhow::Result<Timed> {
     let mut replay = Replay::new(closed_loop_states(cfg, FRAC_PI_2, 10.0));
     let settings = CycleSettings {
         budget_ns: u64::MAX,
         max_state_age_ns: u64::MAX,
         run_id: 1,
     };
-    let mut cycle = ControllerCycle::new(MpcPlanner::from_config(cfg, mode)?, settings);
+    let planner = MpcPlanner::from_config(cfg, case.mode)?;
+    let nodes = planner.mpc().nodes();
+    let mut cycle = ControllerCycle::new(planner, settings);
     let mut hist = LatencyHistogram::new();
+    let mut phases: [LatencyHistogram; 6] = std::array::from_fn(|_| LatencyHistogram::new());
     for i in 0..cycles + 200 {
         let t0 = monotonic_ns();
         let s = replay.next_state(t0);
         let ok = cycle.on_state(&s, t0).is_ok();
         let dt = monotonic_ns() - t0;
-        anyhow::ensure!(ok, "cycle {i} produced no command");
+        anyhow::ensure!(ok, "cycle {i} of {} produced no command", case.name);
         if i >= 200 {
             hist.record_ns(dt);
+            let p = cycle
+                .planner()
+                .last_outcome()
+                .map(|o| o.phases)
+                .unwrap_or_default();
+            for (h, ns) in phases.iter_mut().zip(phase_list(&p)) {
+                h.record_ns(ns);
+            }
         }
     }
-    Ok(hist.percentiles())
+    let m = |k: usize| phases[k].quantile_us(0.5);
+    Ok(Timed {
+        case: case.name.clone(),
+        mode: case.mode.name(),
+        qp: qp.name(),
+        nodes,
+        cycle_us: hist.percentiles(),
+        phases_p50_us: PhaseMedians {
+            shift: m(0),
+            estimate: m(1),
+            linearise: m(2),
+            condense: m(3),
+            qp: m(4),
+            update: m(5),
+        },
+    })
+}
+
+fn phase_list(p: &PhaseTimes) -> [u64; 6] {
+    [
+        p.shift_ns,
+        p.estimate_ns,
+        p.linearise_ns,
+        p.condense_ns,
+        p.qp_ns,
+        p.update_ns,
+    ]
+}
+
+/// p50 and p99 against nodes, one series per grid and QP.
+fn plot(results: &[Timed], path: &std::path::Path) -> anyhow::Result<()> {
+    use benches::{scaling_plot, ScalingSeries};
+    let mut series: Vec<ScalingSeries> = Vec::new();
+    for qp in ["clarabel", "box"] {
+        for (label, pick) in [
+            ("1 param", "1 param"),
+            ("2 params, tensor", "2 params, tensor"),
+            ("2 params, Smolyak", "2 params, Smolyak"),
+            ("3 params, tensor", "3 params, tensor"),
+            ("3 params, Smolyak", "3 params, Smolyak"),
+        ] {
+            let points: Vec<(f64, f64, f64)> = results
+                .iter()
+                .filter(|t| t.qp == qp && t.case.starts_with(pick))
+                .map(|t| (t.nodes as f64, t.cycle_us.p50, t.cycle_us.p99))
+                .collect();
+            if !points.is_empty() {
+                series.push(ScalingSeries {
+                    label: format!("{label}, {qp}"),
+                    points,
+                });
+            }
+        }
+    }
+    scaling_plot(&series, path).with_context(|| format!("writing the plot {}", path.display()))
 }

@@ -69,6 +69,39 @@ pub struct CycleOutcome {
     pub qp_iterations: u32,
     /// Predicted cost at the linearisation point.
     pub cost: f64,
+    /// Where the cycle's time went.
+    pub phases: PhaseTimes,
+}
+
+/// Where one cycle's time went, ns (`iterations` real-time iterations summed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct PhaseTimes {
+    /// Re-timing the previous plan to the measured time (the warm start) and setting the
+    /// measured state.
+    pub shift_ns: u64,
+    /// The adaptive MPC's posterior update and basis regeneration (0 otherwise).
+    pub estimate_ns: u64,
+    /// The forward pass: every node with its local sensitivities, the intervals' quadratic
+    /// models.
+    pub linearise_ns: u64,
+    /// The backward sweep into the knots' Hessian and gradient.
+    pub condense_ns: u64,
+    /// The QP.
+    pub qp_ns: u64,
+    /// Taking the step and checking the new plan.
+    pub update_ns: u64,
+}
+
+impl PhaseTimes {
+    /// The sum of the phases.
+    pub fn total_ns(&self) -> u64 {
+        self.shift_ns
+            + self.estimate_ns
+            + self.linearise_ns
+            + self.condense_ns
+            + self.qp_ns
+            + self.update_ns
+    }
 }
 
 /// The shooting problem of the controller.
@@ -262,6 +295,14 @@ impl AnyMpc {
         }
     }
 
+    /// The OCP's number of gPC nodes.
+    pub fn nodes(&self) -> usize {
+        match self {
+            Self::Clarabel(m) => m.sqp.shooting.collocation().nodes(),
+            Self::Box(m) => m.sqp.shooting.collocation().nodes(),
+        }
+    }
+
     /// Forgets the warm start; see [`Mpc::reset`].
     pub fn reset(&mut self, t: f64) {
         match self {
@@ -398,6 +439,8 @@ impl<Q: QpSolver> Mpc<Q> {
     /// real-time Gauss-Newton iterations. A failed iteration keeps the shifted plan. Allocates
     /// nothing (Clarabel's own solve aside, see the README).
     pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
+        let mut phases = PhaseTimes::default();
+        let clock = std::time::Instant::now();
         if self.plan_start.is_some_and(|start| t < start) {
             self.reset(t);
         }
@@ -415,6 +458,8 @@ impl<Q: QpSolver> Mpc<Q> {
                 a.regenerate(&mut self.sqp.shooting);
             }
         }
+        phases.estimate_ns = clock.elapsed().as_nanos() as u64;
+        let clock = std::time::Instant::now();
         self.shift_plan(t);
         self.plan_start = Some(t);
         let shooting = &mut self.sqp.shooting;
@@ -425,10 +470,19 @@ impl<Q: QpSolver> Mpc<Q> {
             iterations: 0,
             qp_iterations: 0,
             cost: f64::NAN,
+            phases,
         };
         self.scratch.copy_from_slice(&self.plan);
+        outcome.phases.shift_ns = clock.elapsed().as_nanos() as u64;
         for _ in 0..self.iterations {
-            match self.sqp.real_time_iteration(&mut self.scratch) {
+            let result = self.sqp.real_time_iteration(&mut self.scratch);
+            let times = self.sqp.iteration_times();
+            let p = &mut outcome.phases;
+            p.linearise_ns += times.linearise_ns;
+            p.condense_ns += times.condense_ns;
+            p.qp_ns += times.qp_ns;
+            p.update_ns += times.update_ns;
+            match result {
                 Ok((cost, qp)) => {
                     outcome.iterations += 1;
                     outcome.qp_iterations += qp;
@@ -442,11 +496,13 @@ impl<Q: QpSolver> Mpc<Q> {
                 }
             }
         }
+        let clock = std::time::Instant::now();
         if outcome.solved && self.scratch.iter().all(|u| u.is_finite()) {
             self.plan.copy_from_slice(&self.scratch);
         } else {
             outcome.solved = false;
         }
+        outcome.phases.update_ns += clock.elapsed().as_nanos() as u64;
         outcome
     }
 }

@@ -28,7 +28,7 @@ pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
 pub use reference::{Ramp, Reference};
 pub use shooting::{DecoupledShooting, EndMean, Shooting, Trajectory};
-pub use sqp::{GaussNewton, SqpOptions, SqpReport, SqpStatus};
+pub use sqp::{GaussNewton, IterationTimes, SqpOptions, SqpReport, SqpStatus};
 
 #[cfg(test)]
 mod tests;

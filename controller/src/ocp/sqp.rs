@@ -3,6 +3,25 @@
 
 use super::qp::{QpError, QpSolver};
 use super::shooting::Shooting;
+use std::time::Instant;
+
+/// Where the time of the last real-time iteration went, ns: the forward pass with
+/// sensitivities, the condensing into the knots, the QP, and the step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct IterationTimes {
+    /// [`Shooting::linearise`].
+    pub linearise_ns: u64,
+    /// [`Shooting::condense`].
+    pub condense_ns: u64,
+    /// The QP.
+    pub qp_ns: u64,
+    /// Taking the step.
+    pub update_ns: u64,
+}
+
+fn ns_since(t: Instant) -> u64 {
+    t.elapsed().as_nanos() as u64
+}
 
 /// Stopping and globalisation settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -87,6 +106,7 @@ pub struct GaussNewton<S, Q> {
     trial: Vec<f64>,
     lo: Vec<f64>,
     hi: Vec<f64>,
+    times: IterationTimes,
 }
 
 impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
@@ -103,7 +123,13 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             trial: vec![0.0; n],
             lo: vec![0.0; n],
             hi: vec![0.0; n],
+            times: IterationTimes::default(),
         }
+    }
+
+    /// Where the last [`GaussNewton::real_time_iteration`]'s time went.
+    pub fn iteration_times(&self) -> IterationTimes {
+        self.times
     }
 
     /// Infinity norm of `P(U - grad K) - U`, the first-order optimality measure under bounds,
@@ -136,14 +162,25 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     /// A real-time iteration: linearise at `u`, solve one QP, take the full step. Returns the
     /// cost at `u` (before the step) and the QP iterations.
     pub fn real_time_iteration(&mut self, u: &mut [f64]) -> Result<(f64, u32), SqpStatus> {
-        let cost = self.shooting.evaluate(u, true);
+        self.times = IterationTimes::default();
+        let t = Instant::now();
+        let cost = self.shooting.linearise(u);
+        self.times.linearise_ns = ns_since(t);
         if !cost.is_finite() {
             return Err(SqpStatus::NonFinite);
         }
-        let it = self.qp_step(u).map_err(SqpStatus::QpFailed)?;
+        let t = Instant::now();
+        self.shooting.condense();
+        self.times.condense_ns = ns_since(t);
+        let t = Instant::now();
+        let it = self.qp_step(u).map_err(SqpStatus::QpFailed);
+        self.times.qp_ns = ns_since(t);
+        let it = it?;
+        let t = Instant::now();
         for (x, d) in u.iter_mut().zip(&self.step) {
             *x += d;
         }
+        self.times.update_ns = ns_since(t);
         Ok((cost, it))
     }
 

@@ -2,7 +2,7 @@
 
 use super::planner::{Estimate, PlanOutcome, PlanStatus, Planner};
 use crate::config::{Config, ConfigError};
-use crate::mpc::{AnyMpc, Mode};
+use crate::mpc::{AnyMpc, CycleOutcome, Mode};
 
 /// [`AnyMpc`] behind the [`Planner`] interface: one cycle per state, the whole plan copied into
 /// the command. A failed cycle reports [`PlanStatus::Failed`], so that the controller cycle
@@ -11,6 +11,7 @@ pub struct MpcPlanner {
     mpc: AnyMpc,
     mode: Mode,
     last_time: f64,
+    last: Option<CycleOutcome>,
 }
 
 impl MpcPlanner {
@@ -21,7 +22,13 @@ impl MpcPlanner {
             mpc: AnyMpc::from_config(cfg, mode)?,
             mode,
             last_time: f64::NEG_INFINITY,
+            last: None,
         })
+    }
+
+    /// The last cycle's outcome (iterations, cost, where its time went).
+    pub fn last_outcome(&self) -> Option<&CycleOutcome> {
+        self.last.as_ref()
     }
 
     /// The controller inside.
@@ -41,6 +48,7 @@ impl Planner for MpcPlanner {
         }
         self.last_time = t;
         let outcome = self.mpc.cycle(t, state);
+        self.last = Some(outcome);
         let plan = self.mpc.plan();
         if !outcome.solved || plan.len() > knots.len() {
             return PlanOutcome::failed(t);
