@@ -14,10 +14,12 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config file {path}: {source}")]
+    #[error("cannot read config file {path}: {reason}")]
     Io {
         path: String,
-        source: std::io::Error,
+        /// The OS error, in the message only (not also as the error's source, which printed
+        /// it twice in an error chain).
+        reason: std::io::Error,
     },
     /// The TOML does not parse or has unknown keys.
     #[error("invalid config: {0}")]
@@ -370,9 +372,9 @@ impl Config {
         match path {
             None => Ok(Self::paper()),
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                let text = std::fs::read_to_string(p).map_err(|reason| ConfigError::Io {
                     path: p.display().to_string(),
-                    source,
+                    reason,
                 })?;
                 Self::from_toml(&text)
             }

@@ -13,20 +13,25 @@
 //! - [`mpc`]: receding horizon with warm start (robust, nominal, adaptive)
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
-//! [`config`] is the TOML schema shared by every command.
+//! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
+//! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
+//! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices.
 
 // Numerical kernels index several arrays in step; ranges read more clearly than zips there.
 #![allow(clippy::needless_range_loop)]
 
+pub mod campaign_job;
 pub mod config;
 pub mod estimate;
 pub mod mathx;
 pub mod model;
 pub mod mpc;
 pub mod ocp;
+pub mod output;
 pub mod paper;
 pub mod pce;
 pub mod plot;
+pub mod progress;
 pub mod propagate;
 pub mod runtime;
 pub mod setup;

@@ -1,7 +1,11 @@
-//! SVG figures: moments against Monte Carlo (the paper's Fig. 3) and the OCP's Figs. 4-5.
+//! SVG figures: moments against Monte Carlo (the paper's Fig. 3), the OCP's Figs. 4-5, cost
+//! histograms, and the pieces every figure of the binaries shares: tick labels without "-0.0",
+//! margins that keep the last tick label inside the picture, a legend strip above the panels
+//! (so that no legend covers data) and plot errors as sentences.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters_backend::DrawingErrorKind;
 use std::path::Path;
 
 /// A time series with an optional 99% band.
@@ -20,9 +24,164 @@ pub struct Band<'a> {
 
 /// One panel: a title, a y label and its series over the common time axis.
 pub struct Panel<'a> {
+    /// Caption above the panel.
     pub title: &'a str,
+    /// Label of the y axis.
     pub y_label: &'a str,
+    /// The series, drawn in order.
     pub series: Vec<Band<'a>>,
+}
+
+/// A plot that could not be drawn or written, as a sentence naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write the plot {path}: {reason}")]
+pub struct PlotError {
+    /// The SVG file.
+    pub path: String,
+    /// Why (the operating system's reason when the file could not be written).
+    pub reason: String,
+}
+
+impl PlotError {
+    /// From any error of plotters (or of the drawing code) while drawing `path`.
+    pub fn new(path: &Path, e: &(dyn std::error::Error + 'static)) -> Self {
+        Self {
+            path: path.display().to_string(),
+            reason: reason(e),
+        }
+    }
+}
+
+/// The reason inside plotters' nested error types: the I/O error of the SVG file, a font
+/// problem, or the error's own text.
+fn reason(e: &(dyn std::error::Error + 'static)) -> String {
+    match e.downcast_ref::<DrawingAreaErrorKind<std::io::Error>>() {
+        Some(DrawingAreaErrorKind::BackendError(DrawingErrorKind::DrawingError(io))) => {
+            io.to_string()
+        }
+        Some(DrawingAreaErrorKind::BackendError(DrawingErrorKind::FontError(f))) => {
+            format!("a font could not be loaded ({f})")
+        }
+        Some(DrawingAreaErrorKind::SharingError) => "the drawing area was shared".into(),
+        Some(DrawingAreaErrorKind::LayoutError) => "the panels do not fit the figure".into(),
+        None => e.to_string(),
+    }
+}
+
+/// Runs `draw`, turning any error into a [`PlotError`] for `path`.
+pub fn drawing(
+    path: &Path,
+    draw: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), PlotError> {
+    draw().map_err(|e| PlotError::new(path, e.as_ref()))
+}
+
+/// A tick label: plotters' own formatting, except that a value that rounds to zero is "0.0",
+/// never "-0.0".
+pub fn tick(v: &f64) -> String {
+    let s = plotters::data::float::FloatPrettyPrinter {
+        allow_scientific: false,
+        min_decimal: 1,
+        max_decimal: 5,
+    }
+    .print(*v);
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
+}
+
+/// Outer margin of a chart, pixels; the right one leaves room for half of the last x tick
+/// label, which plotters centres on the axis end.
+pub const MARGIN: u32 = 8;
+/// Right margin of a chart, pixels.
+pub const MARGIN_RIGHT: u32 = 24;
+
+/// Height of the legend strip above the panels, pixels.
+pub const LEGEND_HEIGHT: u32 = 34;
+
+/// How a legend entry is drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Swatch {
+    /// A line.
+    Line,
+    /// A filled band with its centre line.
+    Band,
+    /// A dot.
+    Dot,
+}
+
+/// One legend entry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LegendEntry {
+    /// The text.
+    pub label: String,
+    /// The colour.
+    pub color: RGBColor,
+    /// Line, band or dot.
+    pub swatch: Swatch,
+}
+
+impl LegendEntry {
+    /// A line entry.
+    pub fn line(label: impl Into<String>, color: RGBColor) -> Self {
+        Self {
+            label: label.into(),
+            color,
+            swatch: Swatch::Line,
+        }
+    }
+}
+
+/// Splits off a legend strip at the top of `area`, draws `entries` in it side by side (each
+/// once), and returns the rest for the panels.
+pub fn with_legend_strip<'a>(
+    area: &DrawingArea<SVGBackend<'a>, Shift>,
+    entries: &[LegendEntry],
+) -> Result<DrawingArea<SVGBackend<'a>, Shift>, Box<dyn std::error::Error>> {
+    let (strip, rest) = area.split_vertically(LEGEND_HEIGHT);
+    let font: TextStyle = ("sans-serif", 15).into_font().into();
+    let y = LEGEND_HEIGHT as i32 / 2;
+    let mut x = 16;
+    let mut seen: Vec<&LegendEntry> = Vec::new();
+    for e in entries {
+        if seen
+            .iter()
+            .any(|s| s.label == e.label && s.color == e.color)
+        {
+            continue;
+        }
+        seen.push(e);
+        match e.swatch {
+            Swatch::Band => {
+                strip.draw(&Rectangle::new(
+                    [(x, y - 7), (x + 24, y + 7)],
+                    e.color.mix(0.25).filled(),
+                ))?;
+                strip.draw(&PathElement::new(
+                    vec![(x, y), (x + 24, y)],
+                    e.color.stroke_width(2),
+                ))?;
+            }
+            Swatch::Line => {
+                strip.draw(&PathElement::new(
+                    vec![(x, y), (x + 24, y)],
+                    e.color.stroke_width(2),
+                ))?;
+            }
+            Swatch::Dot => {
+                strip.draw(&Circle::new((x + 12, y), 4, e.color.filled()))?;
+            }
+        }
+        let (w, h) = strip.estimate_text_size(&e.label, &font)?;
+        strip.draw(&Text::new(
+            e.label.clone(),
+            (x + 30, y - h as i32 / 2),
+            font.clone(),
+        ))?;
+        x += 30 + w as i32 + 24;
+    }
+    Ok(rest)
 }
 
 const Z99: f64 = 2.576;
@@ -55,7 +214,8 @@ fn draw_panel(
     let t_end = t.last().copied().unwrap_or(1.0);
     let mut chart = ChartBuilder::on(area)
         .caption(panel.title, ("sans-serif", 18))
-        .margin(8)
+        .margin(MARGIN)
+        .margin_right(MARGIN_RIGHT)
         .x_label_area_size(30)
         .y_label_area_size(50)
         .build_cartesian_2d(t[0]..t_end, lo..hi)?;
@@ -63,22 +223,20 @@ fn draw_panel(
         .configure_mesh()
         .x_desc("t [s]")
         .y_desc(panel.y_label)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
         .draw()?;
     for s in &panel.series {
         let color = s.color;
         if let Some(sd) = s.std {
-            let upper: Vec<(f64, f64)> = t
-                .iter()
-                .zip(s.mean)
-                .zip(sd)
-                .map(|((&t, m), d)| (t, m + Z99 * d))
-                .collect();
-            let lower: Vec<(f64, f64)> = t
-                .iter()
-                .zip(s.mean)
-                .zip(sd)
-                .map(|((&t, m), d)| (t, m - Z99 * d))
-                .collect();
+            let edge = |sign: f64| -> Vec<(f64, f64)> {
+                t.iter()
+                    .zip(s.mean)
+                    .zip(sd)
+                    .map(|((&t, m), d)| (t, m + sign * Z99 * d))
+                    .collect()
+            };
+            let (upper, lower) = (edge(1.0), edge(-1.0));
             if s.filled {
                 let mut poly = upper.clone();
                 poly.extend(lower.iter().rev());
@@ -91,32 +249,37 @@ fn draw_panel(
                 chart.draw_series(LineSeries::new(lower, color.stroke_width(1)))?;
             }
         }
-        chart
-            .draw_series(LineSeries::new(
-                t.iter().copied().zip(s.mean.iter().copied()),
-                color.stroke_width(2),
-            ))?
-            .label(s.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-            });
+        chart.draw_series(LineSeries::new(
+            t.iter().copied().zip(s.mean.iter().copied()),
+            color.stroke_width(2),
+        ))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
     Ok(())
 }
 
-/// Draws `columns` of panels (each column a list of rows) into one SVG.
-pub fn draw_grid(path: &Path, t: &[f64], columns: &[Vec<Panel>]) -> Result<(), String> {
+/// Draws `columns` of panels (each column a list of rows) into one SVG, under one legend strip
+/// of every series label.
+pub fn draw_grid(path: &Path, t: &[f64], columns: &[Vec<Panel>]) -> Result<(), PlotError> {
     let rows = columns.iter().map(Vec::len).max().unwrap_or(1);
-    let size = (560 * columns.len() as u32, 300 * rows as u32);
+    let size = (
+        560 * columns.len() as u32,
+        300 * rows as u32 + LEGEND_HEIGHT,
+    );
+    let legend: Vec<LegendEntry> = columns
+        .iter()
+        .flatten()
+        .flat_map(|p| &p.series)
+        .map(|s| LegendEntry {
+            label: s.label.to_string(),
+            color: s.color,
+            swatch: if s.filled { Swatch::Band } else { Swatch::Line },
+        })
+        .collect();
     let root = SVGBackend::new(path, size).into_drawing_area();
-    let run = || -> Result<(), Box<dyn std::error::Error>> {
+    drawing(path, || {
         root.fill(&WHITE)?;
-        let cells = root.split_evenly((rows, columns.len()));
+        let body = with_legend_strip(&root, &legend)?;
+        let cells = body.split_evenly((rows, columns.len()));
         for (c, column) in columns.iter().enumerate() {
             for (r, panel) in column.iter().enumerate() {
                 draw_panel(&cells[r * columns.len() + c], t, panel)?;
@@ -124,27 +287,30 @@ pub fn draw_grid(path: &Path, t: &[f64], columns: &[Vec<Panel>]) -> Result<(), S
         }
         root.present()?;
         Ok(())
-    };
-    run().map_err(|e| format!("cannot draw {}: {e}", path.display()))
+    })
 }
 
 /// One histogram: a label, its colour and the values.
 pub struct Histogram<'a> {
+    /// Legend label.
     pub label: &'a str,
+    /// Colour of its outline.
     pub color: RGBColor,
+    /// The values binned.
     pub values: &'a [f64],
 }
 
 /// Histograms of several sets of values over common bins (`bins` equal bins on a log10 axis of
 /// the values when `log`, linear otherwise), drawn as step outlines in one panel per `panels`
-/// entry (title, histograms).
+/// entry (title, histograms), with whole-number count ticks and one legend strip on top.
 pub fn draw_histograms(
     path: &Path,
     x_label: &str,
     bins: usize,
     log: bool,
     panels: &[(&str, Vec<Histogram>)],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
+    let bins = bins.max(1);
     let map = |v: f64| if log { v.max(1e-300).log10() } else { v };
     let all = panels
         .iter()
@@ -157,69 +323,110 @@ pub fn draw_histograms(
         });
     let (lo, hi) = if lo < hi {
         (lo, hi)
-    } else {
+    } else if lo.is_finite() {
         (lo - 0.5, lo + 0.5)
+    } else {
+        (0.0, 1.0)
     };
-    let width = (hi - lo) / bins.max(1) as f64;
+    let width = (hi - lo) / bins as f64;
     let counts = |values: &[f64]| {
-        let mut c = vec![0u32; bins.max(1)];
+        let mut c = vec![0u32; bins];
         for &v in values {
             let x = map(v);
             if x.is_finite() {
-                c[(((x - lo) / width) as usize).min(bins.max(1) - 1)] += 1;
+                c[(((x - lo) / width) as usize).min(bins - 1)] += 1;
             }
         }
         c
     };
-    let root = SVGBackend::new(path, (900, 320 * panels.len() as u32)).into_drawing_area();
-    let run = || -> Result<(), Box<dyn std::error::Error>> {
+    let legend: Vec<LegendEntry> = panels
+        .iter()
+        .flat_map(|(_, h)| h)
+        .map(|h| LegendEntry::line(h.label, h.color))
+        .collect();
+    let size = (900, 320 * panels.len().max(1) as u32 + LEGEND_HEIGHT);
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    drawing(path, || {
         root.fill(&WHITE)?;
-        let cells = root.split_evenly((panels.len(), 1));
+        let body = with_legend_strip(&root, &legend)?;
+        let cells = body.split_evenly((panels.len().max(1), 1));
         for ((title, hists), area) in panels.iter().zip(&cells) {
             let all_counts: Vec<Vec<u32>> = hists.iter().map(|h| counts(h.values)).collect();
-            let top = all_counts
-                .iter()
-                .flatten()
-                .copied()
-                .max()
-                .unwrap_or(1)
-                .max(1);
+            let top = all_counts.iter().flatten().copied().max().unwrap_or(1);
+            // An integer axis: count ticks are whole numbers.
+            let y_top = top + top / 10 + 1;
             let mut chart = ChartBuilder::on(area)
                 .caption(*title, ("sans-serif", 18))
-                .margin(8)
+                .margin(MARGIN)
+                .margin_right(MARGIN_RIGHT)
                 .x_label_area_size(30)
                 .y_label_area_size(50)
-                .build_cartesian_2d(lo..hi, 0.0..f64::from(top) * 1.1)?;
+                .build_cartesian_2d(lo..hi, 0u32..y_top)?;
             let desc = if log {
                 format!("log10 {x_label}")
             } else {
                 x_label.to_string()
             };
-            chart.configure_mesh().x_desc(desc).y_desc("draws").draw()?;
+            chart
+                .configure_mesh()
+                .x_desc(desc)
+                .y_desc("draws")
+                .x_label_formatter(&tick)
+                .y_labels((y_top as usize + 1).min(11))
+                .draw()?;
             for (h, c) in hists.iter().zip(&all_counts) {
-                let color = h.color;
-                let mut outline = vec![(lo, 0.0)];
+                let mut outline = vec![(lo, 0u32)];
                 for (i, &n) in c.iter().enumerate() {
                     let x0 = lo + i as f64 * width;
-                    outline.push((x0, f64::from(n)));
-                    outline.push((x0 + width, f64::from(n)));
+                    outline.push((x0, n));
+                    outline.push((x0 + width, n));
                 }
-                outline.push((hi, 0.0));
-                chart
-                    .draw_series(LineSeries::new(outline, color.stroke_width(2)))?
-                    .label(h.label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-                    });
+                outline.push((hi, 0));
+                chart.draw_series(LineSeries::new(outline, h.color.stroke_width(2)))?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
         }
         root.present()?;
         Ok(())
-    };
-    run().map_err(|e| format!("cannot draw {}: {e}", path.display()))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_have_no_negative_zero() {
+        assert_eq!(tick(&-1e-17), "0.0");
+        assert_eq!(tick(&0.0), "0.0");
+        assert_eq!(tick(&-0.5), "-0.5");
+        assert_eq!(tick(&2.0), "2.0");
+    }
+
+    #[test]
+    fn a_plot_into_a_missing_directory_is_a_sentence_naming_the_file() {
+        let path = std::env::temp_dir()
+            .join(format!("gpc-no-such-dir-{}", std::process::id()))
+            .join("fig.svg");
+        let t = [0.0, 1.0];
+        let mean = [0.0, 1.0];
+        let panel = Panel {
+            title: "x",
+            y_label: "y",
+            series: vec![Band {
+                label: "s",
+                mean: &mean,
+                std: None,
+                filled: false,
+                color: BLUE,
+            }],
+        };
+        let e = draw_grid(&path, &t, &[vec![panel]]).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with(&format!("cannot write the plot {}: ", path.display())),
+            "{msg}"
+        );
+        assert!(msg.contains("No such file or directory"), "{msg}");
+        assert!(!msg.contains("BackendError"), "{msg}");
+    }
 }

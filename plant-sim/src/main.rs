@@ -13,6 +13,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use controller::config::Config;
 use controller::model::Drivetrain;
+use controller::output::check_outputs;
 use controller::runtime::clock::{monotonic_ns, sleep_until_ns, Pacer};
 use controller::runtime::plant::{PlantCore, PlantRejection, PlantSettings};
 use controller::runtime::ports::{
@@ -42,8 +43,10 @@ const RING: usize = 256;
     about = "Hardware-in-the-loop drivetrain simulator: RK4 at a fixed rate, state out and \
              torque plans in over iceoryx2 shared memory",
     after_help = "Runs until --duration (plant time) ends or SIGTERM/SIGINT, then writes the run \
-                  summary JSON to --out (stdout without it). Exit codes: 0 success, 2 bad input, \
-                  1 other failure."
+                  summary JSON to --out (stdout without it). Refuses (exit 2) a channel on which \
+                  another plant-sim is alive. Exit codes: 0 success, 2 bad input (a flag, a \
+                  config key, an output path that cannot be written, a live plant on the \
+                  channel), 1 other failure."
 )]
 struct Args {
     /// TOML configuration (plant parameters, the rest-angle distribution); default: the paper's.
@@ -305,6 +308,10 @@ fn check(args: &Args) -> Result<Setup> {
 
 fn run(args: Args) -> Result<()> {
     let setup = check(&args)?;
+    check_outputs([
+        ("--out", args.out.as_deref()),
+        ("--record", args.record.as_deref()),
+    ])?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     let rt = RtOptions {
         priority: args.rt_priority,
@@ -332,8 +339,14 @@ fn run(args: Args) -> Result<()> {
 
     let names = &setup.names;
     let node = create_node("plant-sim")?;
-    let mut states =
-        LatestPublisher::<PlantState>::create(&node, &names.state, Some(&names.state_event))?;
+    // The state publisher first: a second plant on a live channel is refused before it
+    // creates any port that the running pair would see.
+    let mut states = LatestPublisher::<PlantState>::create_sole(
+        &node,
+        &names.state,
+        Some(&names.state_event),
+        "plant-sim",
+    )?;
     let mut commands = LatestSubscriber::<Command>::create(&node, &names.command)?;
     let waiter = EventWaiter::create(&node, &names.command_event)?;
     let mut telemetry =

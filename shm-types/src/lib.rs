@@ -29,8 +29,11 @@ pub const MAX_CHANNEL_LEN: usize = 200;
 /// The default channel prefix.
 pub const DEFAULT_CHANNEL: &str = "drivetrain";
 
-/// Publishers allowed per service (one live, one restarted while the dead one awaits cleanup).
-pub const MAX_PUBLISHERS: usize = 2;
+/// Publishers allowed per service: one. Each service has a single writer (the plant the states
+/// and its telemetry, the controller the commands and its telemetry), so a second plant or
+/// controller on a live channel cannot get a publisher; a dead writer's slot is freed by the
+/// dead-node cleanup a new writer runs before it creates its publisher.
+pub const MAX_PUBLISHERS: usize = 1;
 /// Subscribers allowed per service (the peer, a monitor, a restarted peer).
 pub const MAX_SUBSCRIBERS: usize = 4;
 /// Nodes allowed per service.

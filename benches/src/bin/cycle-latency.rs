@@ -11,9 +11,15 @@ use controller::runtime::stats::LatencyHistogram;
 use controller::runtime::{ControllerCycle, CycleSettings, MpcPlanner};
 use std::f64::consts::FRAC_PI_2;
 
-/// Times controller cycles along a recorded closed loop and prints p50 / p99 / p99.9 / max.
+// The command line of cycle-latency (its help text is the `about` below).
 #[derive(Parser, Debug)]
-#[command(version, about)]
+#[command(
+    version,
+    about = "Percentiles of one controller cycle at the real-time default (state in -> command \
+             out), in process along a recorded closed loop: p50 / p99 / p99.9 / max per mode and \
+             QP solver, as a table or JSON on stdout",
+    after_help = "Exit codes: 0 success, 2 bad input (a flag or config key), 1 other failure."
+)]
 struct Args {
     /// Cycles to time per configuration (after 200 warm-up cycles).
     #[arg(long, default_value_t = 20_000)]
@@ -26,8 +32,18 @@ struct Args {
     json: bool,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() {
     let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("cycle-latency: error: {e:#}");
+        std::process::exit(controller::runtime::exit_code(&e));
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    if args.cycles == 0 {
+        return Err(controller::runtime::BadInput("--cycles must be at least 1".into()).into());
+    }
     let base = Config::load(args.config.as_deref())?;
     if !args.json {
         println!("controller cycle, {} cycles each (us)", args.cycles);

@@ -4,6 +4,9 @@
 //!   statistics.
 //! - `controller demo` starts `plant-sim` and `controller run` as two processes, prints a status
 //!   line a second, and writes the summary JSON and an SVG plot.
+//! - `controller soak` checks both processes over many plant runs; `controller campaign` runs
+//!   the in-process Monte Carlo campaign (or one slice of it), `controller campaign-merge` joins
+//!   the slices.
 
 #[path = "controller/campaign.rs"]
 mod campaign;
@@ -17,6 +20,7 @@ mod soak;
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller::config::Config;
+use controller::output::check_outputs;
 use controller::runtime::rt::RtOptions;
 use controller::runtime::serve::{serve, ControllerReport, ServeSettings, WakeMode};
 use controller::runtime::signal::install_shutdown_handler;
@@ -38,7 +42,10 @@ static ALLOCATOR: controller::runtime::alloc_count::CountingAllocator =
     name = "controller",
     version,
     about = "Real-time receding-horizon gPC controller for the drivetrain, over iceoryx2",
-    after_help = "Exit codes: 0 success, 2 bad input, 1 other failure."
+    after_help = "Exit codes: 0 success, 2 bad input (a flag, a config key, an output path that \
+                  cannot be written, a channel that already has a live process in the same \
+                  role), 130 interrupted (SIGINT/SIGTERM; demo, soak and campaign write what \
+                  they have first), 1 other failure."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -57,7 +64,13 @@ enum Cmd {
     /// Closed-loop Monte Carlo campaign in process (no IPC, faster than real time): robust MPC
     /// against nominal MPC and an energy-matched nominal MPC over rest angles drawn from the
     /// prior, for several control rates and torque bounds; tables, JSON and histograms.
+    /// `--shard K/N` runs one of N slices of the draws.
+    #[command(allow_negative_numbers = true)]
     Campaign(campaign::CampaignArgs),
+    /// Join the JSON documents of a campaign's slices (`campaign --shard K/N`) into the one a
+    /// single run over all draws writes (draws, summaries and criteria recomputed); refuses
+    /// slices of different settings, overlapping or missing slices.
+    CampaignMerge(campaign::MergeArgs),
     /// Soak both processes: one `controller run` serves a sequence of plant-sim runs (rest
     /// angles drawn from the prior, the reference restarting with each), then the run is checked
     /// (every state answered or counted, no duplicate or out-of-order command, deadline misses,
@@ -106,9 +119,11 @@ struct ControllerOpts {
     /// Planning mode.
     #[arg(long, value_enum, default_value_t = Mode::Robust)]
     mode: Mode,
-    /// Prefix of the iceoryx2 service names.
-    #[arg(long, default_value = DEFAULT_CHANNEL, value_name = "NAME")]
-    channel: String,
+    /// Prefix of the iceoryx2 service names. Default: `drivetrain` for `run`; `demo` and
+    /// `soak` take a channel of their own (`demo-<pid>`, `soak-<pid>`), so that concurrent runs
+    /// never meet.
+    #[arg(long, value_name = "NAME")]
+    channel: Option<String>,
     /// Spin on the state subscriber instead of sleeping on the state event (lowest latency,
     /// burns a core; not for a loaded machine).
     #[arg(long)]
@@ -142,7 +157,8 @@ struct RunArgs {
     /// Where to write the statistics JSON (stdout without it).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
-    /// Record every cycle (plant time, state seq, cycle and solve time, status) as CSV.
+    /// Record every cycle (plant time, state seq, cycle and solve time, status, estimate,
+    /// the cycle's missed states, late plan and allocations) as CSV.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
     /// Rows reserved (and touched) for the recording at start-up; cycles beyond are counted
@@ -192,9 +208,21 @@ fn positive(flag: &str, v: f64) -> Result<()> {
 }
 
 impl ControllerOpts {
+    /// The channel: `--channel`, else `drivetrain` (`controller run`'s default; `demo` and
+    /// `soak` set their own first with [`ControllerOpts::default_channel`]).
+    fn channel(&self) -> &str {
+        self.channel.as_deref().unwrap_or(DEFAULT_CHANNEL)
+    }
+
+    /// Without `--channel`, a channel of this process's own: `<prefix>-<pid>`.
+    fn default_channel(&mut self, prefix: &str) {
+        self.channel
+            .get_or_insert_with(|| format!("{prefix}-{}", std::process::id()));
+    }
+
     fn check(&self) -> Result<Config> {
         let cfg = Config::load(self.config.as_deref())?;
-        ServiceNames::new(&self.channel).map_err(|e| bad(e.to_string()))?;
+        ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
         positive("--budget-us", self.budget_us)?;
         positive("--max-state-age-ms", self.max_state_age_ms)?;
         positive("--state-timeout-ms", self.state_timeout_ms)?;
@@ -215,7 +243,10 @@ fn serve_mode(
     serve_with(planner, cycle, settings)
 }
 
-type Served = (ControllerReport, controller::runtime::record::Recorder<11>);
+type Served = (
+    ControllerReport,
+    controller::runtime::record::Recorder<{ controller::runtime::serve::RECORD_COLUMNS }>,
+);
 
 fn serve_with<P: Planner>(
     planner: P,
@@ -241,12 +272,18 @@ fn run(a: RunArgs) -> Result<()> {
             a.artificial_delay_ms
         )));
     }
-    if a.record_rows > 100_000_000 {
+    const MAX_ROWS: usize = 100_000_000;
+    if a.record_rows > MAX_ROWS {
+        let gb = (MAX_ROWS * controller::runtime::serve::RECORD_COLUMNS * 8) as f64 / 1e9;
         return Err(bad(format!(
-            "--record-rows must be at most 100000000 (4.8 GB), got {}",
+            "--record-rows must be at most {MAX_ROWS} ({gb:.0} GB), got {}",
             a.record_rows
         )));
     }
+    check_outputs([
+        ("--out", a.out.as_deref()),
+        ("--record", a.record.as_deref()),
+    ])?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     let rt = RtOptions {
         priority: a.opts.rt_priority,
@@ -260,7 +297,7 @@ fn run(a: RunArgs) -> Result<()> {
         run_id: new_run_id(),
     };
     let settings = ServeSettings {
-        channel: a.opts.channel.clone(),
+        channel: a.opts.channel().to_string(),
         wake: if a.opts.busy_poll {
             WakeMode::BusyPoll
         } else {
@@ -299,6 +336,7 @@ fn main() {
         Cmd::Demo(a) => demo::demo(a),
         Cmd::Soak(a) => soak::soak(a),
         Cmd::Campaign(a) => campaign::campaign(a),
+        Cmd::CampaignMerge(a) => campaign::campaign_merge(a),
     };
     if let Err(e) = result {
         eprintln!("controller: error: {e:#}");

@@ -1,6 +1,7 @@
 //! `gpc`: offline analysis — Table I, uncertainty propagation, and the OCP of section V.B.
 //!
-//! Exit codes: 0 success, 2 bad input (message on stderr naming the problem), 1 other failure.
+//! Exit codes: 0 success, 2 bad input (message on stderr naming the problem: a flag, a config
+//! key, an output path that cannot be written), 1 other failure.
 
 use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError};
@@ -9,13 +10,14 @@ use controller::ocp::{
     computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
     Trajectory,
 };
+use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
-use controller::plot::{draw_grid, Band, Panel};
+use controller::plot::{draw_grid, Band, Panel, PlotError};
+use controller::progress::Progress;
 use controller::propagate::{
     monte_carlo, propagate, Constant, Coupling, McDesign, McSamples, PiecewiseLinear,
 };
 use controller::setup::{self, Uncertainty};
-use indicatif::{ProgressBar, ProgressStyle};
 use plotters::style::{RGBColor, BLACK};
 use rand::SeedableRng;
 use serde_json::json;
@@ -98,6 +100,18 @@ impl From<ConfigError> for Failure {
     }
 }
 
+impl From<OutputError> for Failure {
+    fn from(e: OutputError) -> Self {
+        Failure::BadInput(e.to_string())
+    }
+}
+
+impl From<PlotError> for Failure {
+    fn from(e: PlotError) -> Self {
+        Failure::Other(e.to_string())
+    }
+}
+
 fn other(e: impl std::fmt::Display) -> Failure {
     Failure::Other(e.to_string())
 }
@@ -147,24 +161,14 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
         .map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))
 }
 
-fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(what.to_string());
-    bar
-}
-
 fn run_table1(samples: usize, seed: u64, out: &Path) -> Result<(), Failure> {
     if samples < 2 {
         return Err(Failure::BadInput("--samples: need at least 2".into()));
     }
-    let bar = progress_bar(80, "table I");
-    let rows = table1(samples, seed, &|| bar.inc(1));
-    bar.finish_and_clear();
+    check_outputs([("--out", Some(out))])?;
+    let progress = Progress::new(80, "table I", "rows");
+    let rows = table1(samples, seed, &|| progress.inc());
+    progress.finish();
     print_table1(&rows);
     write_json(out, &json!({ "rows": rows }))
 }
@@ -204,6 +208,10 @@ fn run_propagate(
     let cfg = Config::load(config)?;
     let unc = Uncertainty::from_config(&cfg)?;
     let coupling = Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)?;
+    if mc == Some(0) {
+        return Err(Failure::BadInput("--mc: need at least 1 sample".into()));
+    }
+    check_outputs([("--out", Some(out)), ("--plot", plot)])?;
     let colloc = setup::collocation(
         &cfg,
         &unc,
@@ -292,7 +300,7 @@ fn plot_moments(
             }
         })
         .collect();
-    draw_grid(path, t, &[column]).map_err(Failure::Other)
+    Ok(draw_grid(path, t, &[column])?)
 }
 
 fn run_ocp(
@@ -306,6 +314,7 @@ fn run_ocp(
     if samples == 0 {
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }
+    check_outputs([("--out", Some(out)), ("--plot", plot)])?;
     if cfg.ocp.reference == "free" {
         return solve_free_ocp(
             &cfg,
@@ -495,6 +504,12 @@ fn plot_ocp<S: Trajectory>(
         t.iter().map(|&t| Ramp::speed(t)).collect(),
     ];
     let spacing = shooting.control_grid().spacing();
+    // With the free reference, eq. (29) is drawn for comparison only.
+    let reference_label = if cfg.ocp.reference == "free" {
+        "eq. (29) ramp (for comparison)"
+    } else {
+        "reference"
+    };
     struct Column {
         mean: [Vec<f64>; 2],
         std: [Vec<f64>; 2],
@@ -551,17 +566,26 @@ fn plot_ocp<S: Trajectory>(
             }
         })
         .collect();
+    let optimum = if cfg.ocp.reference == "free" {
+        [
+            "free-reference optimum (IV.B): angle",
+            "free-reference optimum (IV.B): speed",
+            "free-reference optimum (IV.B): torque",
+        ]
+    } else {
+        [
+            "robust gPC optimum: angle",
+            "robust gPC optimum: speed",
+            "robust gPC optimum: torque",
+        ]
+    };
     let titles = [
         [
             "computed torque: angle",
             "computed torque: speed",
             "computed torque: torque",
         ],
-        [
-            "robust gPC optimum: angle",
-            "robust gPC optimum: speed",
-            "robust gPC optimum: torque",
-        ],
+        optimum,
     ];
     let grid: Vec<Vec<Panel>> = columns
         .iter()
@@ -587,7 +611,7 @@ fn plot_ocp<S: Trajectory>(
                             color: BLACK,
                         },
                         Band {
-                            label: "reference",
+                            label: reference_label,
                             mean: &reference[s],
                             std: None,
                             filled: false,
@@ -617,5 +641,5 @@ fn plot_ocp<S: Trajectory>(
             panels
         })
         .collect();
-    draw_grid(path, &t, &grid).map_err(Failure::Other)
+    Ok(draw_grid(path, &t, &grid)?)
 }

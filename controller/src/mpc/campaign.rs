@@ -10,7 +10,7 @@ use crate::paper::REST_ANGLE;
 use crate::setup::Uncertainty;
 use rand::SeedableRng;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// A run "fails to rotate" when its final angle stays below this (one revolution from the
 /// start of the ramp, as in the paper's Monte Carlo check).
@@ -72,17 +72,44 @@ impl Controller {
 /// Whole seconds at which the adaptive MPC's estimate is recorded: `t = 0, 1, ..., 10`.
 pub const ESTIMATE_TIMES: usize = 11;
 
-/// The adaptive MPC's estimate at `t = 0, 1, ..., 10` s (NaN past the run's end).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+/// The adaptive MPC's estimate at `t = 0, 1, ..., 10` s (NaN past the run's end; JSON writes
+/// NaN as `null`, and reading takes `null` back as NaN).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EstimateTrace {
     /// Posterior mean.
+    #[serde(deserialize_with = "nan_if_null_array")]
     pub mean: [f64; ESTIMATE_TIMES],
     /// Lower end of the 99% credible interval.
+    #[serde(deserialize_with = "nan_if_null_array")]
     pub low99: [f64; ESTIMATE_TIMES],
     /// Upper end.
+    #[serde(deserialize_with = "nan_if_null_array")]
     pub high99: [f64; ESTIMATE_TIMES],
     /// Effective sample size.
+    #[serde(deserialize_with = "nan_if_null_array")]
     pub ess: [f64; ESTIMATE_TIMES],
+}
+
+/// A number that JSON may hold as `null` (serde_json writes NaN so): `null` reads as NaN.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// [`nan_if_null`] for the arrays of an [`EstimateTrace`].
+fn nan_if_null_array<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; ESTIMATE_TIMES], D::Error> {
+    let v = Vec::<Option<f64>>::deserialize(d)?;
+    let n = v.len();
+    let mut out = [f64::NAN; ESTIMATE_TIMES];
+    if n != ESTIMATE_TIMES {
+        return Err(serde::de::Error::invalid_length(
+            n,
+            &"an array of 11 numbers (t = 0, 1, ..., 10 s)",
+        ));
+    }
+    for (o, x) in out.iter_mut().zip(v) {
+        *o = x.unwrap_or(f64::NAN);
+    }
+    Ok(out)
 }
 
 impl EstimateTrace {
@@ -116,21 +143,65 @@ impl EstimateTrace {
 }
 
 /// One draw of a campaign.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DrawResult {
+    /// The draw's index in the campaign (0-based): its rest angle is the campaign's draw of
+    /// that index and its noise seed the noise seed plus the index, whichever slice runs it.
+    pub draw: usize,
     /// The plant's rest angle.
     pub rest_angle: f64,
     /// `int |x - r|^2 dt`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub cost: f64,
     /// `int u^2 dt`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub energy: f64,
     /// Whether the final angle passed [`ROTATION_THRESHOLD`].
     pub rotated: bool,
     /// Controller cycles whose solve failed.
     pub failed_cycles: usize,
     /// The adaptive MPC's estimate over time.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none", default)]
     pub estimate: Option<EstimateTrace>,
+}
+
+/// Consecutive draws of a campaign: `angles[i]` is the rest angle of draw `first + i`.
+#[derive(Clone, Copy, Debug)]
+pub struct DrawSet<'a> {
+    /// Index of the first draw in the campaign.
+    pub first: usize,
+    /// The rest angles.
+    pub angles: &'a [f64],
+}
+
+impl<'a> DrawSet<'a> {
+    /// All of `angles`, from draw 0.
+    pub fn all(angles: &'a [f64]) -> Self {
+        Self { first: 0, angles }
+    }
+
+    /// The draws `range` (campaign indices) of the campaign whose rest angles are `all`.
+    pub fn slice(all: &'a [f64], range: std::ops::Range<usize>) -> Self {
+        Self {
+            first: range.start,
+            angles: &all[range],
+        }
+    }
+
+    /// Number of draws.
+    pub fn len(&self) -> usize {
+        self.angles.len()
+    }
+
+    /// No draw at all.
+    pub fn is_empty(&self) -> bool {
+        self.angles.is_empty()
+    }
+}
+
+/// Never stop early (for [`run_controller_draws`]).
+pub fn never_stop() -> bool {
+    false
 }
 
 /// Statistics over the draws of one controller.
@@ -188,24 +259,43 @@ pub fn run_draws(
         Mode::Adaptive => Controller::Adaptive,
     };
     let none = Disturbances::default();
-    run_controller_draws(cfg, controller, duration, control_hz, angles, &none, tick)
+    let set = DrawSet::all(angles);
+    run_controller_draws(
+        cfg,
+        controller,
+        duration,
+        control_hz,
+        set,
+        &none,
+        tick,
+        &never_stop,
+    )
 }
 
-/// Runs `controller` on every rest angle (in parallel) with `disturbances`; draw `i` uses the
-/// noise seed `disturbances.seed + i`, so every controller sees the same noise on a draw.
+/// Runs `controller` on every draw of `draws` (in parallel) with `disturbances`; draw `i` uses
+/// the noise seed `disturbances.seed + i`, so every controller sees the same noise on a draw,
+/// in whichever slice of the campaign it runs. A draw not yet started when `stop()` turns true
+/// is skipped (an interrupted campaign): the result holds the finished draws, in index order.
+#[allow(clippy::too_many_arguments)]
 pub fn run_controller_draws(
     cfg: &Config,
     controller: Controller,
     duration: f64,
     control_hz: f64,
-    angles: &[f64],
+    draws: DrawSet,
     disturbances: &Disturbances,
     tick: &(dyn Fn() + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<DrawResult>, ConfigError> {
-    angles
+    let results: Vec<Option<DrawResult>> = draws
+        .angles
         .par_iter()
         .enumerate()
-        .map(|(i, &rest_angle)| {
+        .map(|(k, &rest_angle)| {
+            if stop() {
+                return Ok(None);
+            }
+            let i = draws.first + k;
             let spec = ClosedLoopSpec {
                 duration,
                 plant_hz: 1000.0,
@@ -218,16 +308,18 @@ pub fn run_controller_draws(
             };
             let r = controller.closed_loop(cfg, spec, &d)?;
             tick();
-            Ok(DrawResult {
+            Ok(Some(DrawResult {
+                draw: i,
                 rest_angle,
                 cost: r.cost,
                 energy: r.energy,
                 rotated: r.final_angle > ROTATION_THRESHOLD,
                 failed_cycles: r.failed_cycles,
                 estimate: EstimateTrace::from_rows(&r.estimates),
-            })
+            }))
         })
-        .collect()
+        .collect::<Result<_, ConfigError>>()?;
+    Ok(results.into_iter().flatten().collect())
 }
 
 /// The criteria for the adaptive MPC, from the same draws of each controller.
@@ -377,7 +469,9 @@ pub fn summarise(draws: &[DrawResult]) -> CampaignSummary {
 
 /// The control weight `R` of a nominal MPC that spends `energy` (mean `int u^2 dt` over
 /// `angles`): bisection on `log R` over `[1e-3, 1e3]`, `steps` halvings. The energy falls as `R`
-/// grows, so the bracket is kept on the right side of the target.
+/// grows, so the bracket is kept on the right side of the target. `None` when `stop()` turned
+/// true before the bisection ended.
+#[allow(clippy::too_many_arguments)]
 pub fn energy_matched_r(
     cfg: &Config,
     energy: f64,
@@ -386,28 +480,35 @@ pub fn energy_matched_r(
     angles: &[f64],
     steps: usize,
     tick: &(dyn Fn() + Sync),
-) -> Result<f64, ConfigError> {
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Option<f64>, ConfigError> {
     let (mut lo, mut hi) = (1e-3f64.ln(), 1e3f64.ln());
+    let none = Disturbances::default();
     for _ in 0..steps {
         let mid = 0.5 * (lo + hi);
         let mut c = cfg.clone();
         c.mpc.r_weight = mid.exp();
-        let e = summarise(&run_draws(
+        let set = DrawSet::all(angles);
+        let draws = run_controller_draws(
             &c,
-            Mode::Nominal,
+            Controller::Nominal,
             duration,
             control_hz,
-            angles,
+            set,
+            &none,
             tick,
-        )?)
-        .energy_mean;
-        if e > energy {
+            stop,
+        )?;
+        if draws.len() < angles.len() {
+            return Ok(None);
+        }
+        if summarise(&draws).energy_mean > energy {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    Ok((0.5 * (lo + hi)).exp())
+    Ok(Some((0.5 * (lo + hi)).exp()))
 }
 
 #[cfg(test)]
@@ -434,6 +535,7 @@ mod tests {
     #[test]
     fn summary_of_known_draws() {
         let d = |cost, energy, rotated| DrawResult {
+            draw: 0,
             rest_angle: 1.0,
             cost,
             energy,
@@ -456,7 +558,18 @@ mod tests {
         let tick = || none(());
         let robust = summarise(&run_draws(&cfg, Mode::Robust, 6.0, 50.0, &angles, &tick).unwrap());
         assert_eq!(robust.fail_fraction, 0.0);
-        let r = energy_matched_r(&cfg, robust.energy_mean, 6.0, 50.0, &angles, 12, &tick).unwrap();
+        let r = energy_matched_r(
+            &cfg,
+            robust.energy_mean,
+            6.0,
+            50.0,
+            &angles,
+            12,
+            &tick,
+            &never_stop,
+        )
+        .unwrap()
+        .expect("not stopped");
         let mut c = cfg.clone();
         c.mpc.r_weight = r;
         let tuned = summarise(&run_draws(&c, Mode::Nominal, 6.0, 50.0, &angles, &tick).unwrap());
@@ -470,6 +583,7 @@ mod tests {
 
     fn draw(rest_angle: f64, cost: f64, interval: Option<(f64, f64)>) -> DrawResult {
         DrawResult {
+            draw: 0,
             rest_angle,
             cost,
             energy: 1.0,
@@ -537,7 +651,9 @@ mod tests {
             ..Disturbances::default()
         };
         let tick = || {};
-        let run = |k| run_controller_draws(&cfg, k, 4.0, 50.0, &angles, &d, &tick).unwrap();
+        let set = DrawSet::all(&angles);
+        let run =
+            |k| run_controller_draws(&cfg, k, 4.0, 50.0, set, &d, &tick, &never_stop).unwrap();
         let (a, o) = (run(Controller::Adaptive), run(Controller::Oracle));
         assert!(a
             .iter()

@@ -26,7 +26,7 @@ pub struct ClosedLoopSpec {
 /// Disturbances of an in-process closed loop, all off by default: seeded measurement noise on
 /// the states the controller sees, process noise on the plant, and a plant damping that differs
 /// from the controller's model (a parameter the controller does not treat as uncertain).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Disturbances {
     /// Seed of the noise.
     pub seed: u64,

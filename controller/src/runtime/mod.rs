@@ -10,6 +10,7 @@
 //! - [`serve`]: the controller's loop
 //! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
 //! - [`soak`]: the checks of a recorded soak run
+//! - [`status`]: the demo's status line from consistent telemetry samples
 //! - [`plan`], [`reference`](mod@reference), [`stats`], [`record`], [`rt`], [`signal`]: the pieces
 
 pub mod alloc_count;
@@ -27,6 +28,7 @@ pub mod serve;
 pub mod signal;
 pub mod soak;
 pub mod stats;
+pub mod status;
 pub mod tracking;
 
 pub use cycle::{ControllerCycle, CycleSettings};
@@ -45,15 +47,38 @@ impl std::fmt::Display for BadInput {
 
 impl std::error::Error for BadInput {}
 
-/// The exit code for an error: 2 for [`BadInput`], a config error, or an incompatible service
-/// (another version holds it); 1 for anything else.
+/// The run was stopped by SIGINT or SIGTERM after it had written what it had: the binaries exit
+/// with code 130, as a shell does for a process killed by Ctrl-C.
+#[derive(Debug)]
+pub struct Interrupted(pub String);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// Exit code of an interrupted run (128 + SIGINT).
+pub const EXIT_INTERRUPTED: i32 = 130;
+
+/// The exit code for an error: 130 for [`Interrupted`]; 2 for [`BadInput`], a config error, an
+/// output path that cannot be written, or a port error of the input (an incompatible service, a
+/// channel with a live process in the same role); 1 for anything else.
 pub fn exit_code(e: &anyhow::Error) -> i32 {
     for cause in e.chain() {
-        if cause.is::<BadInput>() || cause.is::<crate::config::ConfigError>() {
+        if cause.is::<Interrupted>() {
+            return EXIT_INTERRUPTED;
+        }
+        if cause.is::<BadInput>()
+            || cause.is::<crate::config::ConfigError>()
+            || cause.is::<crate::output::OutputError>()
+        {
             return 2;
         }
         if let Some(p) = cause.downcast_ref::<ports::PortError>() {
-            if p.incompatible {
+            if p.bad_input {
                 return 2;
             }
         }
@@ -68,10 +93,13 @@ pub fn new_run_id() -> u32 {
     mixed.max(1)
 }
 
-/// Logs of the processes go to stderr, filtered by `RUST_LOG` (default: warnings and errors).
+/// Logs of the processes go to stderr, filtered by `RUST_LOG` (default: warnings and errors),
+/// coloured only when stderr is a terminal (a log file gets plain text).
 pub fn init_logging() {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),

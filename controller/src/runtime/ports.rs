@@ -8,9 +8,10 @@
 //! nanoseconds (not rounded to milliseconds like `WaitSet` timeouts).
 
 use super::clock::timespec_from_ns;
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -20,15 +21,16 @@ use std::fmt::Debug;
 /// The service type used everywhere: inter-process, single-threaded ports.
 pub type Ipc = ipc::Service;
 
-/// A start-up error from iceoryx2, with what was being done. `incompatible` is set when the
-/// service exists with another payload type or settings (another version of the program holds
-/// it): a problem of the input, exit code 2.
+/// A start-up error from iceoryx2, with what was being done. `bad_input` is set when the
+/// problem is the user's to fix, exit code 2: the service exists with another payload type or
+/// settings (another version of the program holds it), or the channel already has a live
+/// process in the role this one wants ([`LatestPublisher::create_sole`]).
 #[derive(Debug)]
 pub struct PortError {
     /// What failed, with iceoryx2's reason.
     pub message: String,
-    /// The service is held with an incompatible type or settings.
-    pub incompatible: bool,
+    /// A problem of the input (exit code 2), not of the system.
+    pub bad_input: bool,
 }
 
 impl std::fmt::Display for PortError {
@@ -50,7 +52,7 @@ fn port_error(what: impl std::fmt::Display, e: impl Debug) -> PortError {
     };
     PortError {
         message: format!("{what}: {reason}{hint}"),
-        incompatible,
+        bad_input: incompatible,
     }
 }
 
@@ -103,6 +105,78 @@ pub fn event_service(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<
         .map_err(|e| port_error(format!("opening event service {name}"), e))
 }
 
+/// How long [`LatestPublisher::create_sole`] waits for another process's cleanup of a dead
+/// node (about 3 ms here); start-up only.
+const DEAD_NODE_CLEANUP_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The channel prefix of a service name (`C/state` -> `C`).
+fn channel_of(service: &str) -> &str {
+    service.rsplit_once('/').map_or(service, |(c, _)| c)
+}
+
+/// The live process that publishes on the latest-value service `name` (the plant on
+/// `C/state`, the controller on `C/command`), described for a message, if there is one. Dead
+/// publishers (SIGKILLed processes) are removed first. For launchers that must not start a
+/// process into a channel that is taken.
+pub fn live_writer<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<Option<String>, PortError> {
+    let service = latest_value_service::<T>(node, name)?;
+    service.blocking_cleanup_dead_nodes(DEAD_NODE_CLEANUP_WAIT);
+    Ok(live_publisher(&service))
+}
+
+/// The error for a channel whose `name` already has a live writer `owner` in `role`: a problem
+/// of the input (exit code 2), named for the user.
+pub fn channel_taken(role: &str, name: &str, owner: &str) -> PortError {
+    PortError {
+        message: format!(
+            "channel {:?} already has a {role}: {owner} publishes on {name}; a second {role} \
+             would collide with it (stop it, or give this one another --channel)",
+            channel_of(name)
+        ),
+        bad_input: true,
+    }
+}
+
+/// The live process that publishes on `service`, described by its pid, executable and node
+/// name, if there is one. A node of another user (whose liveness cannot be read) counts as live.
+fn live_publisher<T: ZeroCopySend + Debug + Copy + 'static>(
+    service: &publish_subscribe::PortFactory<Ipc, T, ()>,
+) -> Option<String> {
+    let mut publishers = Vec::new();
+    service.dynamic_config().list_publishers(|p| {
+        publishers.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    let mut owner = None;
+    let _ = service.nodes(|state| {
+        if !publishers.contains(state.node_id()) {
+            return CallbackProgression::Continue;
+        }
+        owner = match &state {
+            NodeState::Alive(view) => Some(match view.details() {
+                Some(d) => format!(
+                    "process {} ({}, iceoryx2 node {:?})",
+                    d.process_id().value(),
+                    d.executable(),
+                    d.name().as_str()
+                ),
+                None => format!("iceoryx2 node {}", view.id()),
+            }),
+            NodeState::Inaccessible(id) => Some(format!("iceoryx2 node {id} of another user")),
+            NodeState::Dead(_) | NodeState::Undefined(_) => None,
+        };
+        if owner.is_some() {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    owner
+}
+
 /// A publisher plus the notifier of its event service.
 pub struct LatestPublisher<T: ZeroCopySend + Debug + Copy + 'static> {
     publisher: Publisher<Ipc, T, ()>,
@@ -122,6 +196,50 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
             .publisher_builder()
             .create()
             .map_err(|e| port_error(format!("creating a publisher on {name}"), e))?;
+        Self::with_publisher(node, service, publisher, event)
+    }
+
+    /// Creates the ports as the one writer of `name`, for `role` (what the process is, for the
+    /// message): refuses with a [`PortError`] that names the live owner (`bad_input`, exit 2)
+    /// when a live process already publishes there, and leaves that owner undisturbed (no port
+    /// of ours is created). A dead owner's publisher (a SIGKILLed process) is removed first,
+    /// so a restarted process takes the channel over.
+    ///
+    /// Every service has room for one publisher ([`MAX_PUBLISHERS`]), so two processes that
+    /// start at the same instant cannot both get it: the loser's creation fails, and is
+    /// reported the same way.
+    pub fn create_sole(
+        node: &Node<Ipc>,
+        name: &str,
+        event: Option<&str>,
+        role: &str,
+    ) -> Result<Self, PortError> {
+        let service = latest_value_service::<T>(node, name)?;
+        // Node creation already removed every dead node; this waits for a cleanup that another
+        // process may be running on this service right now.
+        service.blocking_cleanup_dead_nodes(DEAD_NODE_CLEANUP_WAIT);
+        let taken = |owner: String| channel_taken(role, name, &owner);
+        if let Some(owner) = live_publisher(&service) {
+            return Err(taken(owner));
+        }
+        let publisher = match service.publisher_builder().create() {
+            Ok(p) => p,
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                return Err(taken(live_publisher(&service).unwrap_or_else(|| {
+                    "a process that died and whose resources could not be removed".into()
+                })))
+            }
+            Err(e) => return Err(port_error(format!("creating a publisher on {name}"), e)),
+        };
+        Self::with_publisher(node, service, publisher, event)
+    }
+
+    fn with_publisher(
+        node: &Node<Ipc>,
+        service: publish_subscribe::PortFactory<Ipc, T, ()>,
+        publisher: Publisher<Ipc, T, ()>,
+        event: Option<&str>,
+    ) -> Result<Self, PortError> {
         let notifier = match event {
             Some(ev) => Some(
                 event_service(node, ev)?

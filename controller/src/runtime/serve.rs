@@ -42,8 +42,14 @@ pub struct ServeSettings {
 /// Telemetry is published this often (ns), after a cycle, outside its timing.
 pub const TELEMETRY_PERIOD_NS: u64 = 250_000_000;
 
-/// Column names of the per-cycle recording.
-pub const CYCLE_COLUMNS: [&str; 11] = [
+/// Columns of the per-cycle recording.
+pub const RECORD_COLUMNS: usize = 15;
+
+/// Column names of the per-cycle recording. The last four are the cycle's share of the
+/// counters (states it found missed before it, whether its plan was late) and its allocations
+/// (NaN when the process does not count them), so that a soak can judge the plant runs it
+/// completed apart from one it interrupted.
+pub const CYCLE_COLUMNS: [&str; RECORD_COLUMNS] = [
     "plant_time",
     "state_seq",
     "cycle_us",
@@ -55,6 +61,10 @@ pub const CYCLE_COLUMNS: [&str; 11] = [
     "estimate_low",
     "estimate_high",
     "ess",
+    "states_missed",
+    "plan_late",
+    "cycle_allocations",
+    "publish_allocations",
 ];
 
 /// The last parameter estimate a controller published (adaptive planners only).
@@ -150,16 +160,22 @@ pub struct ControllerReport {
 pub fn serve<P: Planner>(
     mut cycle: ControllerCycle<P>,
     settings: &ServeSettings,
-) -> Result<(ControllerReport, Recorder<11>), PortError> {
+) -> Result<(ControllerReport, Recorder<RECORD_COLUMNS>), PortError> {
     let names = ServiceNames::new(&settings.channel).map_err(|e| PortError {
         message: e.to_string(),
-        incompatible: false,
+        bad_input: false,
     })?;
     let node = create_node("controller")?;
+    // The command publisher first: a second controller on a live channel is refused before it
+    // creates any port that the running pair would see.
+    let mut commands = LatestPublisher::<Command>::create_sole(
+        &node,
+        &names.command,
+        Some(&names.command_event),
+        "controller",
+    )?;
     let mut states = LatestSubscriber::<PlantState>::create(&node, &names.state)?;
     let waiter = EventWaiter::create(&node, &names.state_event)?;
-    let mut commands =
-        LatestPublisher::<Command>::create(&node, &names.command, Some(&names.command_event))?;
     let mut telemetry =
         LatestPublisher::<ControllerTelemetry>::create(&node, &names.controller_telemetry, None)?;
     let mut recorder = Recorder::new(CYCLE_COLUMNS, settings.record_capacity);
@@ -218,6 +234,10 @@ pub fn serve<P: Planner>(
                 last_state_ns = recv_ns;
                 in_timeout = false;
                 let allocs_before = allocations();
+                let (missed_before, late_before) = {
+                    let k = cycle.counters();
+                    (k.states_missed, k.plans_late)
+                };
                 match cycle.on_state(&state, recv_ns) {
                     Ok(cmd) => {
                         let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
@@ -234,6 +254,11 @@ pub fn serve<P: Planner>(
                         let dt = done.saturating_sub(recv_ns);
                         cycle_hist.record_ns(dt);
                         last_plant_time = state.plant_time;
+                        let k = cycle.counters();
+                        let allocs_of = |from: Option<u64>, to: Option<u64>| match (from, to) {
+                            (Some(a), Some(b)) => (b - a) as f64,
+                            _ => f64::NAN,
+                        };
                         recorder.push([
                             state.plant_time,
                             state.seq as f64,
@@ -246,6 +271,10 @@ pub fn serve<P: Planner>(
                             est[1],
                             est[2],
                             est[3],
+                            (k.states_missed - missed_before) as f64,
+                            (k.plans_late - late_before) as f64,
+                            allocs_of(allocs_before, allocs_planned),
+                            allocs_of(allocs_planned, allocs_sent),
                         ]);
                         if let (Some(a0), Some(a1), Some(a2)) =
                             (allocs_before, allocs_planned, allocs_sent)

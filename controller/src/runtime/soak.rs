@@ -57,6 +57,64 @@ pub fn account_states(answered: impl IntoIterator<Item = u64>, published: u64) -
     acc
 }
 
+/// One plant run as the controller saw it, from the rows of its per-cycle recording (see
+/// [`super::serve::CYCLE_COLUMNS`]) with that run's id.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ControllerRun {
+    /// The answered state seqs, in the order answered.
+    pub answered: Vec<u64>,
+    /// States the controller counted as missed (its own counter, per cycle).
+    pub missed: u64,
+    /// Plans over budget.
+    pub late: u64,
+    /// The most allocations of one cycle proper (NaN if not counted).
+    pub cycle_allocations_max: f64,
+    /// Publications that allocated more than one (iceoryx2's loan).
+    pub publish_over_one: u64,
+}
+
+impl ControllerRun {
+    /// Cycles answered in this run.
+    pub fn cycles(&self) -> u64 {
+        self.answered.len() as u64
+    }
+}
+
+/// Splits a controller recording (`header`, `rows`) by plant run id.
+pub fn controller_runs(
+    header: &[String],
+    rows: &[Vec<f64>],
+) -> Result<std::collections::HashMap<u32, ControllerRun>, String> {
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| format!("the controller recording has no column {name}"))
+    };
+    let (seq, run, missed, late) = (
+        col("state_seq")?,
+        col("plant_run")?,
+        col("states_missed")?,
+        col("plan_late")?,
+    );
+    let (cycle_allocs, publish_allocs) = (col("cycle_allocations")?, col("publish_allocations")?);
+    let mut by_run: std::collections::HashMap<u32, ControllerRun> = Default::default();
+    for r in rows {
+        let e = by_run.entry(r[run] as u32).or_default();
+        e.answered.push(r[seq] as u64);
+        e.missed += r[missed] as u64;
+        e.late += r[late] as u64;
+        // NaN (not counted) wins over any count, so that a missing count cannot pass.
+        e.cycle_allocations_max = if r[cycle_allocs].is_nan() || e.cycle_allocations_max.is_nan() {
+            f64::NAN
+        } else {
+            e.cycle_allocations_max.max(r[cycle_allocs])
+        };
+        e.publish_over_one += u64::from(r[publish_allocs] > 1.0);
+    }
+    Ok(by_run)
+}
+
 /// How many times the command a plant held went back to an older one (seq decreasing): an
 /// out-of-order or duplicate command applied. Seq 0 (no command yet) is skipped.
 pub fn held_command_regressions(held: impl IntoIterator<Item = u64>) -> u64 {
@@ -170,6 +228,38 @@ mod tests {
         let none = account_states([], 5);
         assert_eq!(none.tail_unaccounted, 5);
         assert!(!none.complete());
+    }
+
+    #[test]
+    fn a_recording_splits_by_plant_run() {
+        let header: Vec<String> = [
+            "state_seq",
+            "plant_run",
+            "states_missed",
+            "plan_late",
+            "cycle_allocations",
+            "publish_allocations",
+        ]
+        .map(String::from)
+        .to_vec();
+        let rows = vec![
+            vec![1.0, 7.0, 0.0, 0.0, 1.0, 40.0],
+            vec![3.0, 7.0, 1.0, 1.0, 1.0, 1.0],
+            vec![1.0, 9.0, 0.0, 0.0, 2.0, 3.0],
+            vec![2.0, 9.0, 0.0, 0.0, 1.0, 1.0],
+        ];
+        let runs = controller_runs(&header, &rows).unwrap();
+        let a = &runs[&7];
+        assert_eq!(a.answered, vec![1, 3]);
+        assert_eq!((a.missed, a.late, a.cycles()), (1, 1, 2));
+        assert_eq!((a.cycle_allocations_max, a.publish_over_one), (1.0, 1));
+        assert_eq!(runs[&9].cycle_allocations_max, 2.0);
+        let mut uncounted = rows.clone();
+        uncounted[3][4] = f64::NAN;
+        assert!(controller_runs(&header, &uncounted).unwrap()[&9]
+            .cycle_allocations_max
+            .is_nan());
+        assert!(controller_runs(&header[..2], &rows).is_err());
     }
 
     #[test]

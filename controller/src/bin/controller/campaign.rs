@@ -1,24 +1,27 @@
 //! `controller campaign`: the closed-loop Monte Carlo campaign: the robust MPC against the
 //! nominal MPC, a nominal MPC whose control weight is tuned to spend the same energy, the
 //! adaptive MPC and an oracle (a nominal MPC given the true rest angle), optionally with
-//! measurement and process noise and a damping mismatch.
+//! measurement and process noise and a damping mismatch; one slice of it with `--shard K/N`.
+//! `controller campaign-merge`: joins the slices' JSON into the document one run gives.
+//! The campaign itself is `controller::campaign_job`; this file parses, prints and plots.
 
+use super::{bad, positive};
 use anyhow::{Context, Result};
 use clap::Args;
-use controller::config::Config;
-use controller::mpc::campaign::{
-    adaptive_criteria, draw_rest_angles, energy_matched_r, run_controller_draws, summarise,
-    AdaptiveCriteria, CampaignSummary, Controller as Kind, DrawResult, ESTIMATE_TIMES,
+use controller::campaign_job::{
+    self, parse_scenario, CampaignDoc, CampaignSpec, Hooks, ScenarioResult, Selection, Shard,
 };
+use controller::config::Config;
+use controller::mpc::campaign::ESTIMATE_TIMES;
 use controller::mpc::{closed_loop_with, ClosedLoopSpec, Disturbances, Mode};
-use controller::plot::{draw_histograms, Histogram};
-use controller::runtime::BadInput;
-use controller::setup::Uncertainty;
-use indicatif::{ProgressBar, ProgressStyle};
+use controller::output::check_outputs;
+use controller::plot::{self, draw_histograms, Histogram, PlotError};
+use controller::progress::Progress;
+use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
+use controller::runtime::Interrupted;
 use plotters::prelude::*;
 use plotters::style::RGBColor;
-use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct CampaignArgs {
@@ -31,6 +34,11 @@ pub struct CampaignArgs {
     /// Seed of the draws.
     #[arg(long, default_value_t = 1, value_name = "S")]
     seed: u64,
+    /// Run only the K-th of N disjoint slices of the draws (draw i keeps its rest angle and
+    /// noise seed); `controller campaign-merge` joins the N documents into the one a single run
+    /// writes.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<Shard>,
     /// Simulated seconds per run.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     duration: f64,
@@ -60,7 +68,8 @@ pub struct CampaignArgs {
     /// Seed of the noise (draw i uses seed + i, the same for every controller).
     #[arg(long, default_value_t = 1, value_name = "S")]
     noise_seed: u64,
-    /// Draws used to tune the energy-matched nominal MPC's control weight.
+    /// The first N draws, on which the energy-matched nominal MPC's control weight is tuned
+    /// (to the robust MPC's mean energy on those draws).
     #[arg(long, default_value_t = 100, value_name = "N")]
     tune_draws: usize,
     /// Bisection steps of that tuning.
@@ -81,91 +90,17 @@ pub struct CampaignArgs {
     posterior_angle: f64,
 }
 
-#[derive(Serialize)]
-struct Controller {
-    mode: &'static str,
-    r_weight: f64,
-    summary: CampaignSummary,
-    draws: Vec<DrawResult>,
-}
-
-#[derive(Serialize)]
-struct Scenario {
-    control_hz: f64,
-    torque_bound: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    robust: Option<Controller>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    nominal: Option<Controller>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    nominal_energy_matched: Option<Controller>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    adaptive: Option<Controller>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    oracle: Option<Controller>,
-    /// Issue 6's criteria (with adaptive, oracle, nominal and robust all run).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    criteria: Option<AdaptiveCriteria>,
-}
-
-/// Which controllers a campaign runs.
-#[derive(Clone, Copy, Debug, Default)]
-struct Selection {
-    robust: bool,
-    nominal: bool,
-    energy_matched: bool,
-    adaptive: bool,
-    oracle: bool,
-}
-
-fn parse_controllers(list: &str) -> Result<Selection> {
-    let mut s = Selection::default();
-    for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
-        match name {
-            "robust" => s.robust = true,
-            "nominal" => s.nominal = true,
-            "energy-matched" => s.energy_matched = true,
-            "adaptive" => s.adaptive = true,
-            "oracle" => s.oracle = true,
-            other => {
-                return Err(bad(format!(
-                    "--controllers: unknown controller {other:?} \
-                     (robust | nominal | energy-matched | adaptive | oracle)"
-                )))
-            }
-        }
-    }
-    if !(s.robust || s.nominal || s.energy_matched || s.adaptive || s.oracle) {
-        return Err(bad("--controllers: name at least one controller"));
-    }
-    Ok(s)
-}
-
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
-}
-
-fn parse_scenario(s: &str) -> Result<(f64, f64)> {
-    let (hz, bound) = s.split_once(':').ok_or_else(|| {
-        bad(format!(
-            "--scenario {s:?}: expected CONTROL_HZ:TORQUE_BOUND"
-        ))
-    })?;
-    let parse = |v: &str, what: &str| -> Result<f64> {
-        match v.trim().parse::<f64>() {
-            Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-            _ => Err(bad(format!(
-                "--scenario {s:?}: {what} must be a positive number"
-            ))),
-        }
-    };
-    let hz = parse(hz, "the control rate")?;
-    if hz > 1000.0 {
-        return Err(bad(format!(
-            "--scenario {s:?}: the control rate cannot exceed the plant's 1000 Hz"
-        )));
-    }
-    Ok((hz, parse(bound, "the torque bound")?))
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The slices' JSON documents (`controller campaign --shard K/N --out ...`), in any order.
+    #[arg(required = true, value_name = "FILE")]
+    files: Vec<PathBuf>,
+    /// Where to write the merged JSON.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// SVG histograms of the tracking cost, one panel per scenario.
+    #[arg(long, value_name = "FILE")]
+    plot: Option<PathBuf>,
 }
 
 impl CampaignArgs {
@@ -194,171 +129,148 @@ impl CampaignArgs {
         })
     }
 
-    fn check(&self) -> Result<(Config, Vec<(f64, f64)>)> {
+    /// The checked settings.
+    fn spec(&self) -> Result<CampaignSpec> {
         let cfg = Config::load(self.config.as_deref())?;
         if self.draws == 0 || self.tune_draws == 0 {
             return Err(bad("--draws and --tune-draws must be at least 1"));
         }
-        if !(self.duration.is_finite() && self.duration > 0.0) {
-            return Err(bad(format!(
-                "--duration must be positive, got {}",
-                self.duration
-            )));
-        }
+        positive("--duration", self.duration)?;
         let scenarios = self
             .scenarios
             .iter()
-            .map(|s| parse_scenario(s))
+            .map(|s| parse_scenario(s).map_err(|e| bad(format!("--scenario {e}"))))
             .collect::<Result<Vec<_>>>()?;
-        Ok((cfg, scenarios))
+        let selection =
+            Selection::parse(&self.controllers).map_err(|e| bad(format!("--controllers: {e}")))?;
+        if selection.adaptive {
+            // Fail early with the config's message if the adaptive MPC cannot be built.
+            controller::mpc::AnyMpc::from_config(&cfg, Mode::Adaptive)?;
+        }
+        // The campaign needs an uncertain rest angle: fail now, not after the first scenario.
+        campaign_job::prior_support(&cfg)?;
+        Ok(CampaignSpec {
+            cfg,
+            draws: self.draws,
+            seed: self.seed,
+            duration: self.duration,
+            scenarios,
+            controllers: self.controllers.clone(),
+            selection,
+            disturbances: self.disturbances()?,
+            tune_draws: self.tune_draws,
+            tune_steps: self.tune_steps,
+            shard: self.shard,
+        })
     }
 }
 
 pub fn campaign(a: CampaignArgs) -> Result<()> {
-    let (cfg, scenarios) = a.check()?;
-    let sel = parse_controllers(&a.controllers)?;
-    let dist = a.disturbances()?;
-    if sel.adaptive {
-        // Fail early with the config's message if the adaptive MPC cannot be built.
-        controller::mpc::AnyMpc::from_config(&cfg, Mode::Adaptive)?;
+    let spec = a.spec()?;
+    check_outputs([
+        ("--out", Some(a.out.as_path())),
+        ("--plot", a.plot.as_deref()),
+        ("--posterior-plot", a.posterior_plot.as_deref()),
+    ])?;
+    install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
+    if let Some(s) = spec.shard {
+        let r = spec.range();
+        eprintln!(
+            "campaign: slice {}/{} of {} draws: draws {}..{}",
+            s.index, s.count, spec.draws, r.start, r.end
+        );
     }
-    let angles = draw_rest_angles(&cfg, a.draws, a.seed)?;
-    let tune = &angles[..a.tune_draws.min(a.draws)];
-    let runs = [
-        sel.robust || sel.energy_matched,
-        sel.nominal,
-        sel.adaptive,
-        sel.oracle,
-    ]
-    .iter()
-    .filter(|b| **b)
-    .count()
-        + usize::from(sel.energy_matched);
-    let tuning = if sel.energy_matched {
-        a.tune_steps * tune.len()
-    } else {
-        0
-    };
-    let per_scenario = (runs * a.draws + tuning) as u64;
-    let bar = ProgressBar::new(per_scenario * scenarios.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} loops, eta {eta}")
-            .expect("valid template"),
-    );
-    let tick = || bar.inc(1);
-    let mut out = Vec::new();
-    for &(hz, bound) in &scenarios {
-        bar.set_message(format!("{hz} Hz, +-{bound}"));
-        let mut c = cfg.clone();
-        c.mpc.torque_min = -bound;
-        c.mpc.torque_max = bound;
-        let run = |cfg: &Config, kind: Kind| -> Result<Controller> {
-            let draws = run_controller_draws(cfg, kind, a.duration, hz, &angles, &dist, &tick)?;
-            Ok(Controller {
-                mode: kind.name(),
-                r_weight: cfg.mpc.r_weight,
-                summary: summarise(&draws),
-                draws,
-            })
-        };
-        let robust = if sel.robust || sel.energy_matched {
-            Some(run(&c, Kind::Robust)?)
-        } else {
-            None
-        };
-        let nominal = sel.nominal.then(|| run(&c, Kind::Nominal)).transpose()?;
-        let nominal_energy_matched = match (&robust, sel.energy_matched) {
-            (Some(robust), true) => {
-                // Tuned without disturbances, as before: R is a property of the controller.
-                let r = energy_matched_r(
-                    &c,
-                    robust.summary.energy_mean,
-                    a.duration,
-                    hz,
-                    tune,
-                    a.tune_steps,
-                    &tick,
-                )?;
-                let mut tuned = c.clone();
-                tuned.mpc.r_weight = r;
-                let mut m = run(&tuned, Kind::Nominal)?;
-                m.mode = "nominal, energy-matched";
-                Some(m)
-            }
-            _ => None,
-        };
-        let adaptive = sel.adaptive.then(|| run(&c, Kind::Adaptive)).transpose()?;
-        let oracle = sel.oracle.then(|| run(&c, Kind::Oracle)).transpose()?;
-        let criteria = match (&adaptive, &oracle, &nominal, &robust) {
-            (Some(ad), Some(or), Some(no), Some(ro)) => Some(adaptive_criteria(
-                &ad.draws,
-                &or.draws,
-                &no.draws,
-                &ro.draws,
-                support(&cfg)?,
-            )),
-            _ => None,
-        };
-        out.push(Scenario {
-            control_hz: hz,
-            torque_bound: bound,
-            robust: if sel.robust { robust } else { None },
-            nominal,
-            nominal_energy_matched,
-            adaptive,
-            oracle,
-            criteria,
-        });
-    }
-    bar.finish_and_clear();
-    print_table(&out);
-    print_criteria(&out);
-    let doc = serde_json::json!({
-        "draws": a.draws, "seed": a.seed, "duration_s": a.duration,
-        "disturbances": dist, "controllers": a.controllers, "scenarios": out,
-    });
-    std::fs::write(&a.out, serde_json::to_string_pretty(&doc)?)
+    let progress = Progress::new(spec.loops(), "campaign", "closed loops");
+    let tick = || progress.inc();
+    let doc = campaign_job::run(
+        &spec,
+        &Hooks {
+            tick: &tick,
+            stop: &shutdown_requested,
+        },
+    )?;
+    progress.finish();
+    print_table(&doc.scenarios);
+    print_criteria(&doc.scenarios);
+    std::fs::write(&a.out, doc.to_json())
         .with_context(|| format!("writing {}", a.out.display()))?;
+    if doc.interrupted {
+        eprintln!(
+            "campaign: interrupted: wrote the draws finished so far to {} (marked \
+             \"interrupted\"); no plots",
+            a.out.display()
+        );
+        return Err(Interrupted("campaign interrupted".into()).into());
+    }
     eprintln!("campaign: wrote {}", a.out.display());
     if let Some(path) = &a.plot {
-        plot(path, &out).map_err(anyhow::Error::msg)?;
+        plot_costs(path, &doc.scenarios)?;
         eprintln!("campaign: wrote {}", path.display());
     }
-    if let (Some(path), Some(first)) = (&a.posterior_plot, out.first()) {
-        let mut c = cfg.clone();
-        c.mpc.torque_min = -first.torque_bound;
-        c.mpc.torque_max = first.torque_bound;
-        let spec = ClosedLoopSpec {
-            duration: a.duration,
+    if let (Some(path), Some(first)) = (&a.posterior_plot, doc.scenarios.first()) {
+        let c = with_bound(&spec.cfg, first.torque_bound);
+        let run_spec = ClosedLoopSpec {
+            duration: spec.duration,
             plant_hz: 1000.0,
             control_hz: first.control_hz,
             rest_angle: a.posterior_angle,
         };
-        let run = closed_loop_with(&c, Mode::Adaptive, spec, &dist)?;
-        posterior_plot(path, first, &run, a.posterior_angle).map_err(anyhow::Error::msg)?;
+        let run = closed_loop_with(&c, Mode::Adaptive, run_spec, &spec.disturbances)?;
+        posterior_plot(path, first, &run, a.posterior_angle)?;
         eprintln!("campaign: wrote {}", path.display());
     }
     Ok(())
 }
 
-/// The support of the configured rest-angle prior (bounded priors; otherwise its 0.1% and
-/// 99.9% points are not needed here: the mean +- 3 std).
-fn support(cfg: &Config) -> Result<(f64, f64)> {
-    let unc = Uncertainty::from_config(cfg)?;
-    let d = unc
-        .dists
-        .first()
-        .ok_or_else(|| bad("no uncertain parameter"))?;
-    let (lo, hi) = d.standard_support();
-    if lo.is_finite() && hi.is_finite() {
-        Ok((d.to_physical(lo), d.to_physical(hi)))
+fn with_bound(cfg: &Config, bound: f64) -> Config {
+    let mut c = cfg.clone();
+    c.mpc.torque_min = -bound;
+    c.mpc.torque_max = bound;
+    c
+}
+
+pub fn campaign_merge(a: MergeArgs) -> Result<()> {
+    check_outputs([
+        ("--out", Some(a.out.as_path())),
+        ("--plot", a.plot.as_deref()),
+    ])?;
+    let mut files = Vec::with_capacity(a.files.len());
+    for path in &a.files {
+        let name = path.display().to_string();
+        let text =
+            std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read {name}: {e}")))?;
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| bad(format!("{name} is not a JSON document: {e}")))?;
+        files.push((name, value));
+    }
+    let doc: CampaignDoc = campaign_job::merge(&files).map_err(|e| bad(e.to_string()))?;
+    print_table(&doc.scenarios);
+    print_criteria(&doc.scenarios);
+    std::fs::write(&a.out, doc.to_json())
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    eprintln!(
+        "campaign-merge: {} files, {} draws: wrote {}",
+        files.len(),
+        doc.settings.draws,
+        a.out.display()
+    );
+    if let Some(path) = &a.plot {
+        plot_costs(path, &doc.scenarios)?;
+        eprintln!("campaign-merge: wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// A measured value for the tables: "not enough draws" where there is none to measure.
+fn measured(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
     } else {
-        let (m, s) = (d.mean(), d.variance().sqrt());
-        Ok((m - 3.0 * s, m + 3.0 * s))
+        "not enough draws".into()
     }
 }
 
-fn print_criteria(scenarios: &[Scenario]) {
+fn print_criteria(scenarios: &[ScenarioResult]) {
     for s in scenarios {
         let Some(c) = &s.criteria else { continue };
         println!();
@@ -366,10 +278,12 @@ fn print_criteria(scenarios: &[Scenario]) {
         println!("| criterion | target | measured | holds |");
         println!("|---|---|---|---|");
         let row = |name: &str, target: &str, v: f64, ok: bool| {
-            println!(
-                "| {name} | {target} | {v:.3} | {} |",
-                if ok { "yes" } else { "**no**" }
-            )
+            let holds = match (v.is_finite(), ok) {
+                (false, _) => "-",
+                (true, true) => "yes",
+                (true, false) => "**no**",
+            };
+            println!("| {name} | {target} | {} | {holds} |", measured(v, 3))
         };
         row(
             "median cost, adaptive / oracle",
@@ -420,13 +334,17 @@ fn print_criteria(scenarios: &[Scenario]) {
         );
         println!("|---|{}", "---|".repeat(ESTIMATE_TIMES));
         let line = |name: &str, v: &[f64], digits: usize| {
-            println!(
-                "| {name} | {} |",
-                v.iter()
-                    .map(|x| format!("{x:.digits$}"))
-                    .collect::<Vec<_>>()
-                    .join(" | ")
-            )
+            let cells: Vec<String> = v
+                .iter()
+                .map(|x| {
+                    if x.is_finite() {
+                        format!("{x:.digits$}")
+                    } else {
+                        "-".into()
+                    }
+                })
+                .collect();
+            println!("| {name} | {} |", cells.join(" | "))
         };
         line("coverage of the 99% interval", &c.coverage, 3);
         line("median width of the 99% interval (rad)", &c.width_median, 4);
@@ -434,24 +352,19 @@ fn print_criteria(scenarios: &[Scenario]) {
     }
 }
 
-fn print_table(scenarios: &[Scenario]) {
-    println!("| rate, bound | controller | R | cost median | cost mean | cost p90 | cost max | energy mean | fail to rotate |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+fn print_table(scenarios: &[ScenarioResult]) {
+    println!("| rate, bound | controller | R | draws | cost median | cost mean | cost p90 | cost max | energy mean | fail to rotate |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for s in scenarios {
-        for (name, c) in [
-            ("robust", &s.robust),
-            ("nominal", &s.nominal),
-            ("nominal, energy-matched", &s.nominal_energy_matched),
-            ("adaptive", &s.adaptive),
-            ("oracle", &s.oracle),
-        ] {
-            let Some(c) = c else { continue };
+        for (_, c) in s.controllers() {
             let m = &c.summary;
             println!(
-                "| {} Hz, +-{} | {name} | {:.3} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
+                "| {} Hz, +-{} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
                 s.control_hz,
                 s.torque_bound,
+                c.mode,
                 c.r_weight,
+                m.draws,
                 m.cost_median,
                 m.cost_mean,
                 m.cost_p90,
@@ -463,111 +376,91 @@ fn print_table(scenarios: &[Scenario]) {
     }
 }
 
-/// The tracking costs of one controller (index into the plot's names and colours).
-type CostSet = (usize, Vec<f64>);
+/// Colours of the controllers in the plots, by JSON key.
+fn colour(key: &str) -> RGBColor {
+    match key {
+        "robust" => RGBColor(20, 90, 200),
+        "nominal" => RGBColor(200, 40, 40),
+        "nominal_energy_matched" => RGBColor(230, 140, 20),
+        "adaptive" => RGBColor(30, 150, 60),
+        _ => RGBColor(120, 60, 160),
+    }
+}
 
-fn plot(path: &std::path::Path, scenarios: &[Scenario]) -> Result<(), String> {
-    let colours = [
-        RGBColor(20, 90, 200),
-        RGBColor(200, 40, 40),
-        RGBColor(230, 140, 20),
-        RGBColor(30, 150, 60),
-        RGBColor(120, 60, 160),
-    ];
-    let names = [
-        "robust",
-        "nominal",
-        "nominal, energy-matched",
-        "adaptive",
-        "oracle",
-    ];
-    let data: Vec<(String, Vec<CostSet>)> = scenarios
+fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotError> {
+    let data: Vec<(String, Vec<(&str, RGBColor, Vec<f64>)>)> = scenarios
         .iter()
         .map(|s| {
-            let sets = [
-                &s.robust,
-                &s.nominal,
-                &s.nominal_energy_matched,
-                &s.adaptive,
-                &s.oracle,
-            ]
-            .iter()
-            .enumerate()
-            .filter_map(|(i, c)| {
-                c.as_ref()
-                    .map(|c| (i, c.draws.iter().map(|d| d.cost).collect::<Vec<_>>()))
-            })
-            .collect();
-            (
-                format!(
-                    "tracking cost, {} Hz, torque +-{}",
-                    s.control_hz, s.torque_bound
-                ),
-                sets,
-            )
+            let sets = s
+                .controllers()
+                .map(|(key, c)| {
+                    let costs = c.draws.iter().map(|d| d.cost).collect::<Vec<_>>();
+                    (c.mode.as_str(), colour(key), costs)
+                })
+                .collect();
+            let title = format!(
+                "tracking cost, {} Hz, torque +-{}",
+                s.control_hz, s.torque_bound
+            );
+            (title, sets)
         })
         .collect();
     let panels: Vec<(&str, Vec<Histogram>)> = data
         .iter()
         .map(|(title, sets)| {
-            (
-                title.as_str(),
-                sets.iter()
-                    .map(|(i, v)| Histogram {
-                        label: names[*i],
-                        color: colours[*i],
-                        values: v,
-                    })
-                    .collect(),
-            )
+            let hists = sets
+                .iter()
+                .map(|(label, color, values)| Histogram {
+                    label,
+                    color: *color,
+                    values,
+                })
+                .collect();
+            (title.as_str(), hists)
         })
         .collect();
     draw_histograms(path, "int |x - r|^2 dt", 40, true, &panels)
 }
 
+/// Coverage of the 99% interval at t = 0, 1, ..., 10 s: the criteria's, or from the adaptive
+/// draws when the criteria were not computed (not all four controllers ran).
+fn coverage(scenario: &ScenarioResult) -> Option<Vec<f64>> {
+    if let Some(c) = &scenario.criteria {
+        return Some(c.coverage.clone());
+    }
+    let a = scenario.adaptive.as_ref()?;
+    let covered = |k: usize| {
+        let hits: Vec<f64> = a
+            .draws
+            .iter()
+            .filter_map(|d| d.estimate.map(|t| (t, d.rest_angle)))
+            .map(|(t, x)| f64::from(u8::from(t.low99[k] <= x && x <= t.high99[k])))
+            .collect();
+        hits.iter().sum::<f64>() / hits.len().max(1) as f64
+    };
+    Some((0..ESTIMATE_TIMES).map(covered).collect())
+}
+
 /// Left: coverage of the 99% interval over time; right: the posterior density of one run at
 /// t = 0, 1, ..., with the true rest angle.
 fn posterior_plot(
-    path: &std::path::Path,
-    scenario: &Scenario,
+    path: &Path,
+    scenario: &ScenarioResult,
     run: &controller::mpc::ClosedLoopResult,
     truth: f64,
-) -> Result<(), String> {
-    let e = |e: Box<dyn std::error::Error>| e.to_string();
+) -> Result<(), PlotError> {
     let root = SVGBackend::new(path, (1200, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| x.to_string())?;
-    let (left, right) = root.split_horizontally(500);
-    let coverage = scenario
-        .criteria
-        .as_ref()
-        .map(|c| c.coverage.clone())
-        .or_else(|| {
-            scenario.adaptive.as_ref().map(|a| {
-                (0..ESTIMATE_TIMES)
-                    .map(|k| {
-                        let v: Vec<f64> = a
-                            .draws
-                            .iter()
-                            .filter_map(|d| d.estimate)
-                            .zip(&a.draws)
-                            .map(|(t, d)| {
-                                f64::from(u8::from(
-                                    t.low99[k] <= d.rest_angle && d.rest_angle <= t.high99[k],
-                                ))
-                            })
-                            .collect();
-                        v.iter().sum::<f64>() / v.len().max(1) as f64
-                    })
-                    .collect()
-            })
-        });
-    (|| -> Result<(), Box<dyn std::error::Error>> {
+    let coverage = coverage(scenario);
+    plot::drawing(path, || {
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(500);
         let mut chart = ChartBuilder::on(&left)
             .caption(
                 "coverage of the 99% credible interval over the draws",
                 ("sans-serif", 16),
             )
             .margin(10)
+            .margin_right(plot::MARGIN_RIGHT)
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..10.0, 0.8..1.0)?;
@@ -575,6 +468,8 @@ fn posterior_plot(
             .configure_mesh()
             .x_desc("t (s)")
             .y_desc("fraction containing the true rest angle")
+            .x_label_formatter(&plot::tick)
+            .y_label_formatter(&plot::tick)
             .draw()?;
         if let Some(c) = &coverage {
             chart
@@ -629,6 +524,7 @@ fn posterior_plot(
                 ("sans-serif", 16),
             )
             .margin(10)
+            .margin_right(plot::MARGIN_RIGHT)
             .x_label_area_size(35)
             .y_label_area_size(60)
             .build_cartesian_2d(lo..hi, (1e-3f64..peak.max(1.0) * 1.5).log_scale())?;
@@ -636,6 +532,7 @@ fn posterior_plot(
             .configure_mesh()
             .x_desc("rest angle (rad)")
             .y_desc("posterior density (log)")
+            .x_label_formatter(&plot::tick)
             .draw()?;
         let n = run.posteriors.len().max(2) as f64;
         for (i, (t, w)) in run.posteriors.iter().enumerate() {
@@ -661,6 +558,5 @@ fn posterior_plot(
             .draw()?;
         root.present()?;
         Ok(())
-    })()
-    .map_err(e)
+    })
 }

@@ -4,10 +4,13 @@
 use super::ControllerOpts;
 use anyhow::{anyhow, bail, Context, Result};
 use controller::runtime::ports::Ipc;
+use controller::runtime::ports::{channel_taken, live_writer};
 use controller::runtime::signal::shutdown_requested;
+use controller::runtime::{BadInput, Interrupted};
+use iceoryx2::prelude::Node;
 use iceoryx2::prelude::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe;
-use shm_types::PlantState;
+use shm_types::{Command, PlantState, ServiceNames};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Proc, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -16,11 +19,14 @@ use std::time::{Duration, Instant};
 pub struct Guard {
     pub name: &'static str,
     pub child: Option<Child>,
+    /// Its exit status, once reaped.
+    status: Option<ExitStatus>,
 }
 
 impl Guard {
     /// Starts `program args` with stdin and stdout closed (stderr is inherited: the children's
-    /// warnings reach the user).
+    /// warnings reach the user). The child stays in this process's group, so a terminal's
+    /// Ctrl-C reaches it too (and it exits cleanly with its outputs written).
     pub fn spawn(name: &'static str, program: &Path, args: &[String]) -> Result<Self> {
         let child = Proc::new(program)
             .args(args)
@@ -31,6 +37,7 @@ impl Guard {
         Ok(Self {
             name,
             child: Some(child),
+            status: None,
         })
     }
 
@@ -41,13 +48,16 @@ impl Guard {
 
     pub fn signal(&self, sig: i32) {
         if let Some(c) = &self.child {
-            // SAFETY: plain syscall on our own child's pid.
+            // SAFETY: plain syscall on our own child's pid, not yet reaped.
             unsafe { libc::kill(c.id() as libc::pid_t, sig) };
         }
     }
 
-    /// The exit status if it has exited (then reaped and forgotten).
+    /// The exit status if it has exited (reaped then; the status is kept).
     pub fn try_wait(&mut self) -> Result<Option<ExitStatus>> {
+        if self.status.is_some() {
+            return Ok(self.status);
+        }
         let status = match &mut self.child {
             Some(c) => c
                 .try_wait()
@@ -56,12 +66,16 @@ impl Guard {
         };
         if status.is_some() {
             self.child = None;
+            self.status = status;
         }
         Ok(status)
     }
 
-    /// SIGTERM, then wait up to `timeout`, then SIGKILL.
+    /// SIGTERM, then wait up to `timeout`, then SIGKILL; the status at once if it has exited.
     pub fn stop(&mut self, timeout: Duration) -> Result<ExitStatus> {
+        if let Some(s) = self.try_wait()? {
+            return Ok(s);
+        }
         self.signal(libc::SIGTERM);
         let t0 = Instant::now();
         loop {
@@ -75,6 +89,7 @@ impl Guard {
                 );
                 self.signal(libc::SIGKILL);
                 let s = self.child.take().map(|mut c| c.wait()).transpose()?;
+                self.status = s;
                 return s.ok_or_else(|| anyhow!("{} vanished", self.name));
             }
             std::thread::sleep(Duration::from_millis(20));
@@ -147,7 +162,7 @@ fn run_args(o: &ControllerOpts, out: &Path, record: &Path, extra: &[String]) -> 
     let mut a: Vec<String> = vec![
         "run".into(),
         "--channel".into(),
-        o.channel.clone(),
+        o.channel().to_string(),
         "--mode".into(),
         o.mode.name().into(),
         "--budget-us".into(),
@@ -180,6 +195,29 @@ fn run_args(o: &ControllerOpts, out: &Path, record: &Path, extra: &[String]) -> 
     a
 }
 
+/// Refuses (exit 2) a channel on which a plant-sim or a controller already runs, before a
+/// launcher starts its own pair into it.
+pub fn ensure_channel_free(node: &Node<Ipc>, names: &ServiceNames) -> Result<()> {
+    if let Some(owner) = live_writer::<PlantState>(node, &names.state)? {
+        return Err(channel_taken("plant-sim", &names.state, &owner).into());
+    }
+    if let Some(owner) = live_writer::<Command>(node, &names.command)? {
+        return Err(channel_taken("controller", &names.command, &owner).into());
+    }
+    Ok(())
+}
+
+/// A child's exit status as an error: exit code 2 (it refused its input, and said why on
+/// stderr) is bad input here too.
+pub fn child_failed(what: &str, s: ExitStatus) -> anyhow::Error {
+    let msg = format!("{what} failed ({s})");
+    if s.code() == Some(2) {
+        BadInput(msg).into()
+    } else {
+        anyhow!(msg)
+    }
+}
+
 /// Starts `controller run` and waits (up to 30 s) until it subscribes to the state service,
 /// so that it hears the plant's first state.
 pub fn start_controller(
@@ -195,11 +233,16 @@ pub fn start_controller(
     let t0 = Instant::now();
     while state_service.dynamic_config().number_of_subscribers() <= before {
         if let Some(s) = ctrl.try_wait()? {
-            bail!("controller run exited before it was ready ({s})");
+            let msg = format!("controller run exited before it was ready ({s})");
+            return Err(if s.code() == Some(2) {
+                BadInput(msg).into()
+            } else {
+                anyhow!(msg)
+            });
         }
         if shutdown_requested() {
             ctrl.stop(Duration::from_secs(5))?;
-            bail!("interrupted while waiting for the controller");
+            return Err(Interrupted("interrupted while waiting for the controller".into()).into());
         }
         if t0.elapsed() > Duration::from_secs(30) {
             bail!("controller run did not subscribe to the plant's states within 30 s");

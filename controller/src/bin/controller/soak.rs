@@ -4,7 +4,8 @@
 //! every episode is compared with the exact in-process closed loop of the same rest angle.
 
 use super::launch::{
-    count, num, read_json, rss_kib, sibling_binary, side_path, start_controller, PlantRun,
+    count, ensure_channel_free, num, read_json, rss_kib, sibling_binary, side_path,
+    start_controller, PlantRun,
 };
 use super::{bad, positive, ControllerOpts};
 use anyhow::{anyhow, bail, Context, Result};
@@ -12,19 +13,24 @@ use clap::Args;
 use controller::config::Config;
 use controller::mpc::campaign::{draw_rest_angles, ROTATION_THRESHOLD};
 use controller::mpc::{closed_loop, ClosedLoopSpec};
+use controller::output::{check_outputs, prepare_dir};
+use controller::plot::{self, PlotError};
+use controller::progress::Progress;
 use controller::runtime::ports::{create_node, latest_value_service};
 use controller::runtime::record::read_csv;
 use controller::runtime::reference::ramp;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::soak::{
-    account_states, held_command_regressions, max_error_after, rss_figures, Check, RssFigures,
-    SeqAccount,
+    account_states, controller_runs, held_command_regressions, max_error_after, rss_figures, Check,
+    ControllerRun, RssFigures, SeqAccount,
 };
 use controller::runtime::tracking::tracking;
-use indicatif::{ProgressBar, ProgressStyle};
+use controller::runtime::Interrupted;
+use plotters::prelude::*;
 use rayon::prelude::*;
 use serde::Serialize;
 use shm_types::{PlantState, ServiceNames};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -38,7 +44,7 @@ pub struct SoakArgs {
     opts: ControllerOpts,
     #[command(flatten)]
     plant: super::launch::PlantDisturbance,
-    /// Total plant time, seconds (e.g. 3600 for an hour).
+    /// Total plant time, seconds (e.g. 3600 for an hour): a whole number of episodes.
     #[arg(long, default_value_t = 600.0, value_name = "S")]
     duration: f64,
     /// Plant time of one episode (one plant-sim run: a new rest angle, the reference restarts).
@@ -161,7 +167,16 @@ fn check(a: &SoakArgs) -> Result<Plan> {
             a.episode
         )));
     }
-    let n = (a.duration / a.episode).ceil() as usize;
+    let episodes = (a.duration / a.episode).round();
+    if episodes < 1.0 || (episodes * a.episode - a.duration).abs() > 1e-9 * a.duration {
+        return Err(bad(format!(
+            "--duration {} s is not a whole number of --episode {} s episodes (the soak runs \
+             whole episodes): give a multiple of --episode, or --episode {} (and a --settle \
+             below it) for one episode",
+            a.duration, a.episode, a.duration
+        )));
+    }
+    let n = episodes as usize;
     if n > 1_000_000 {
         return Err(bad(format!(
             "--duration / --episode gives {n} episodes; at most 1000000"
@@ -184,36 +199,76 @@ struct Live {
     interrupted: bool,
 }
 
-pub fn soak(a: SoakArgs) -> Result<()> {
+/// The soak's files next to its `--out`.
+struct SoakFiles {
+    episodes: PathBuf,
+    ctrl_json: PathBuf,
+    ctrl_csv: PathBuf,
+}
+
+impl SoakFiles {
+    fn next_to(out: &Path) -> Self {
+        Self {
+            episodes: side_path(out, "episodes"),
+            ctrl_json: side_path(out, "controller.json"),
+            ctrl_csv: side_path(out, "controller.csv"),
+        }
+    }
+
+    /// Every output can be written (checked, and the episodes folder created, before anything
+    /// starts).
+    fn prepare(&self, a: &SoakArgs) -> Result<()> {
+        check_outputs([
+            ("--out", Some(a.out.as_path())),
+            ("--plot", a.plot.as_deref()),
+            ("--out", Some(self.ctrl_json.as_path())),
+            ("--out", Some(self.ctrl_csv.as_path())),
+        ])?;
+        prepare_dir("--out", &self.episodes)?;
+        check_outputs([(
+            "--out",
+            Some(episode_path(&self.episodes, 0, "json").as_path()),
+        )])?;
+        Ok(())
+    }
+}
+
+pub fn soak(mut a: SoakArgs) -> Result<()> {
+    a.opts.default_channel("soak");
     let plan = check(&a)?;
+    let files = SoakFiles::next_to(&a.out);
+    files.prepare(&a)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
-    let dir = side_path(&a.out, "episodes");
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let ctrl_json = side_path(&a.out, "controller.json");
-    let ctrl_csv = side_path(&a.out, "controller.csv");
-    let _ = std::fs::remove_file(&ctrl_json);
+    let _ = std::fs::remove_file(&files.ctrl_json);
 
-    let live = run_episodes(&a, &plan, &plant_bin, &dir, &ctrl_json, &ctrl_csv)?;
+    let live = run_episodes(&a, &plan, &plant_bin, &files)?;
     println!("soak: checking {} episodes", live.ran);
-    let report = analyse(&a, &plan, &dir, &ctrl_json, &ctrl_csv, &live)?;
+    let report = analyse(&a, &plan, &files, &live)?;
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n")
         .with_context(|| format!("writing {}", a.out.display()))?;
     print_summary(&report);
     println!("soak: wrote {}", a.out.display());
     if let Some(p) = &a.plot {
-        plot_soak(p, &report, &live.rss, live.warm_up_s)
-            .with_context(|| format!("writing the plot {}", p.display()))?;
+        plot_soak(p, &report, &live.rss, live.warm_up_s)?;
         println!("soak: wrote {}", p.display());
     }
     if !a.keep_records {
-        let _ = std::fs::remove_file(&ctrl_csv);
-        for i in 0..live.ran {
-            let _ = std::fs::remove_file(episode_path(&dir, i, "csv"));
+        let _ = std::fs::remove_file(&files.ctrl_csv);
+        for i in 0..live.ran + usize::from(live.interrupted) {
+            let _ = std::fs::remove_file(episode_path(&files.episodes, i, "csv"));
         }
     }
     if !report.passed {
         bail!("soak: checks failed (see {})", a.out.display());
+    }
+    if live.interrupted {
+        return Err(Interrupted(format!(
+            "soak interrupted after {} complete episodes; they passed every check (see {})",
+            live.ran,
+            a.out.display()
+        ))
+        .into());
     }
     Ok(())
 }
@@ -223,27 +278,24 @@ fn episode_path(dir: &Path, i: usize, ext: &str) -> PathBuf {
 }
 
 /// Starts the controller, then the episodes one after the other, sampling the controller's
-/// RSS every 250 ms, until all ran or SIGINT/SIGTERM.
-fn run_episodes(
-    a: &SoakArgs,
-    plan: &Plan,
-    plant_bin: &Path,
-    dir: &Path,
-    ctrl_json: &Path,
-    ctrl_csv: &Path,
-) -> Result<Live> {
-    let names = ServiceNames::new(&a.opts.channel).map_err(|e| bad(e.to_string()))?;
+/// RSS every 250 ms, until all ran or SIGINT/SIGTERM (to the soak, or to its whole process
+/// group as a terminal's Ctrl-C sends, which reaches the children too). The episode an
+/// interruption cuts short is left out.
+fn run_episodes(a: &SoakArgs, plan: &Plan, plant_bin: &Path, files: &SoakFiles) -> Result<Live> {
+    let names = ServiceNames::new(a.opts.channel()).map_err(|e| bad(e.to_string()))?;
     let node = create_node("soak")?;
+    ensure_channel_free(&node, &names)?;
     let state_service = latest_value_service::<PlantState>(&node, &names.state)?;
     let rows = (a.episode * PUBLISH_HZ) as usize * plan.angles.len() + 1024;
     let extra = ["--record-rows".to_string(), rows.to_string()];
+    let (ctrl_json, ctrl_csv) = (&files.ctrl_json, &files.ctrl_csv);
     let mut ctrl = start_controller(&state_service, &a.opts, ctrl_json, ctrl_csv, &extra)?;
     let n = plan.angles.len();
     println!(
         "soak: {} mode, {n} episodes of {} s on channel {:?} (controller pid {})",
         a.opts.mode.name(),
         a.episode,
-        a.opts.channel,
+        a.opts.channel(),
         ctrl.pid()
     );
     let t0 = Instant::now();
@@ -252,9 +304,10 @@ fn run_episodes(
     let mut ran = 0;
     let mut interrupted = false;
     for (i, &angle) in plan.angles.iter().enumerate() {
+        let dir = &files.episodes;
         let (out, record) = (episode_path(dir, i, "json"), episode_path(dir, i, "csv"));
         let mut plant = PlantRun {
-            channel: &a.opts.channel,
+            channel: a.opts.channel(),
             config: a.opts.config.as_deref(),
             duration: a.episode,
             rest_angle: Some(angle),
@@ -267,22 +320,28 @@ fn run_episodes(
         }
         .start(plant_bin)?;
         let status = loop {
+            if shutdown_requested() {
+                interrupted = true;
+                break plant.stop(Duration::from_secs(10))?;
+            }
             if let Some(s) = plant.try_wait()? {
                 break s;
             }
             if let Some(s) = ctrl.try_wait()? {
+                if shutdown_requested() {
+                    // The group's SIGINT reached it first: the branch above stops the plant.
+                    continue;
+                }
                 plant.stop(Duration::from_secs(10))?;
                 bail!("controller run exited during the soak ({s})");
-            }
-            if shutdown_requested() {
-                interrupted = true;
-                break plant.stop(Duration::from_secs(10))?;
             }
             if let Some(k) = rss_kib(ctrl.pid()) {
                 rss.push((t0.elapsed().as_secs_f64(), k));
             }
             std::thread::sleep(Duration::from_millis(250));
         };
+        // A plant that the group's SIGINT stopped exits 0 before the soak looks at its flag.
+        interrupted |= shutdown_requested();
         if interrupted {
             println!("soak: interrupted during episode {}; it is left out", i + 1);
             break;
@@ -326,48 +385,62 @@ fn print_episode_line(i: usize, n: usize, angle: f64, out: &Path, rss: &[(f64, u
     );
 }
 
-/// The controller's recording split by plant run: run id -> answered state seqs in order.
-fn answered_by_run(ctrl_csv: &Path) -> Result<std::collections::HashMap<u32, Vec<u64>>> {
+/// The controller's recording split by plant run.
+fn controller_runs_of(ctrl_csv: &Path) -> Result<HashMap<u32, ControllerRun>> {
     let (header, rows) =
         read_csv(ctrl_csv).with_context(|| format!("reading {}", ctrl_csv.display()))?;
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| anyhow!("{} has no column {name}", ctrl_csv.display()))
-    };
-    let (seq, run) = (col("state_seq")?, col("plant_run")?);
-    let mut by_run: std::collections::HashMap<u32, Vec<u64>> = Default::default();
-    for r in rows {
-        by_run.entry(r[run] as u32).or_default().push(r[seq] as u64);
-    }
-    Ok(by_run)
+    controller_runs(&header, &rows).map_err(|e| anyhow!("{}: {e}", ctrl_csv.display()))
 }
 
-fn analyse(
-    a: &SoakArgs,
-    plan: &Plan,
-    dir: &Path,
-    ctrl_json: &Path,
-    ctrl_csv: &Path,
-    live: &Live,
-) -> Result<SoakReport> {
-    let cj = read_json(ctrl_json)?;
-    let by_run = answered_by_run(ctrl_csv)?;
-    let bar = ProgressBar::new(live.ran as u64).with_style(
-        ProgressStyle::with_template("soak: in-process reference {bar:30} {pos}/{len} {eta}")
-            .map_err(|e| anyhow!("{e}"))?,
-    );
+/// The controller's figures over the plant runs of the complete episodes (an interrupted
+/// episode's cycles, misses and allocations left out).
+struct ControllerFigures {
+    cycles: u64,
+    missed: u64,
+    late: u64,
+    cycle_allocations_max: f64,
+    publish_over_one: u64,
+}
+
+impl ControllerFigures {
+    fn of<'a>(runs: impl Iterator<Item = &'a ControllerRun>) -> Self {
+        let mut f = Self {
+            cycles: 0,
+            missed: 0,
+            late: 0,
+            cycle_allocations_max: 0.0,
+            publish_over_one: 0,
+        };
+        for r in runs {
+            f.cycles += r.cycles();
+            f.missed += r.missed;
+            f.late += r.late;
+            f.cycle_allocations_max = if r.cycle_allocations_max.is_nan() {
+                f64::NAN
+            } else {
+                f.cycle_allocations_max.max(r.cycle_allocations_max)
+            };
+            f.publish_over_one += r.publish_over_one;
+        }
+        f
+    }
+}
+
+fn analyse(a: &SoakArgs, plan: &Plan, files: &SoakFiles, live: &Live) -> Result<SoakReport> {
+    let cj = read_json(&files.ctrl_json)?;
+    let runs = controller_runs_of(&files.ctrl_csv)?;
+    let progress = Progress::new(live.ran as u64, "soak: in-process reference", "episodes");
     let mode = a.opts.mode.planning();
     let episodes: Vec<Episode> = (0..live.ran)
         .into_par_iter()
         .map(|i| {
-            let e = episode(a, plan, dir, i, &by_run, mode);
-            bar.inc(1);
+            let e = episode(a, plan, &files.episodes, i, &runs, mode);
+            progress.inc();
             e
         })
         .collect::<Result<_>>()?;
-    bar.finish_and_clear();
+    progress.finish();
+    let ctrl = ControllerFigures::of(episodes.iter().filter_map(|e| runs.get(&e.run_id)));
 
     let sum = |f: &dyn Fn(&Episode) -> u64| episodes.iter().map(f).sum::<u64>();
     let totals = Totals {
@@ -379,12 +452,12 @@ fn analyse(
         commands_lost: sum(&|e| e.states.published.saturating_sub(e.commands_applied)),
         plant_steps: sum(&|e| e.steps),
         plant_overruns: sum(&|e| e.overruns),
-        plans_late: count(&cj, &["deadline_misses"]),
+        plans_late: ctrl.late,
         watchdog_events: sum(&|e| e.watchdog_events),
         plant_restarts_seen: count(&cj, &["counters", "plant_restarts"]),
     };
     let rss = rss_figures(&live.rss, live.warm_up_s);
-    let checks = checks(a, &plan.cfg, &episodes, &totals, &cj, rss.as_ref());
+    let checks = checks(a, &plan.cfg, &episodes, &totals, &ctrl, rss.as_ref(), live);
     let worst = episodes
         .iter()
         .enumerate()
@@ -420,7 +493,7 @@ fn episode(
     plan: &Plan,
     dir: &Path,
     i: usize,
-    by_run: &std::collections::HashMap<u32, Vec<u64>>,
+    runs: &HashMap<u32, ControllerRun>,
     mode: controller::mpc::Mode,
 ) -> Result<Episode> {
     let pj = read_json(&episode_path(dir, i, "json"))?;
@@ -428,10 +501,8 @@ fn episode(
     let (_, rows) = read_csv(&csv).with_context(|| format!("reading {}", csv.display()))?;
     let run_id = count(&pj, &["run_id"]) as u32;
     let published = count(&pj, &["states_published"]);
-    let states = account_states(
-        by_run.get(&run_id).into_iter().flatten().copied(),
-        published,
-    );
+    let answered = runs.get(&run_id).map(|r| r.answered.as_slice());
+    let states = account_states(answered.into_iter().flatten().copied(), published);
     let samples: Vec<(f64, f64, f64)> = rows.iter().map(|r| (r[0], r[1], r[2])).collect();
     let track = tracking(&samples);
     let reference = closed_loop(
@@ -483,17 +554,21 @@ fn upstream_allocations_per_cycle(cfg: &Config) -> u64 {
     u64::from(cfg.mpc.qp != "box") * cfg.mpc.iterations as u64
 }
 
+/// The twelve checks over the complete episodes. The controller's own figures (missed states,
+/// late plans, allocations) are those of the complete episodes' plant runs, from its per-cycle
+/// recording, so that an interrupted episode can fail none of them.
 fn checks(
     a: &SoakArgs,
     cfg: &Config,
     episodes: &[Episode],
     t: &Totals,
-    cj: &serde_json::Value,
+    ctrl: &ControllerFigures,
     rss: Option<&RssFigures>,
+    live: &Live,
 ) -> Vec<Check> {
     let max_of = |f: &dyn Fn(&Episode) -> f64| episodes.iter().map(f).fold(0.0, f64::max);
-    let counted_missed = count(cj, &["messages", "states_missed"]);
-    let cycles = count(cj, &["counters", "commands_sent"]).max(1);
+    let counted_missed = ctrl.missed;
+    let cycles = ctrl.cycles.max(1);
     let regressions: u64 = episodes.iter().map(|e| e.held_command_regressions).sum();
     let rejected: u64 = episodes.iter().map(|e| e.commands_rejected).sum();
     let not_rotated = episodes
@@ -581,31 +656,38 @@ fn checks(
         },
         Check::at_most(
             "no_allocation_in_cycle",
-            cj["cycle_allocations"]["cycle_max"]
-                .as_f64()
-                .unwrap_or(f64::NAN),
+            ctrl.cycle_allocations_max,
             upstream_allocations_per_cycle(cfg) as f64,
             format!(
                 "most heap allocations in one cycle (state checks, planner, command) of the \
                  controller process, counting allocator, over {} cycles; the limit is \
                  Clarabel's one per QP solve",
-                count(cj, &["cycle_allocations", "cycles"])
+                ctrl.cycles
             ),
         ),
         Check::at_most(
             "publish_allocations",
-            count(cj, &["cycle_allocations", "publish_over_one"]) as f64,
+            ctrl.publish_over_one as f64,
             2.0 * episodes.len() as f64,
             "publications that allocated more than iceoryx2's one loan per sample; allowed: \
              two per plant run (iceoryx2 updates its connections when a plant connects and \
              when it leaves)",
         ),
-        Check::at_most(
-            "rss_flat_after_warm_up",
-            rss.map_or(f64::NAN, |r| r.growth_kib as f64),
-            a.max_rss_growth_kib as f64,
-            "growth of the controller's resident memory after the first episode, KiB",
-        ),
+        match (rss, live.interrupted) {
+            (None, true) => Check {
+                name: "rss_flat_after_warm_up",
+                passed: true,
+                value: f64::NAN,
+                limit: a.max_rss_growth_kib as f64,
+                detail: "not judged: interrupted before a sample after the first episode".into(),
+            },
+            _ => Check::at_most(
+                "rss_flat_after_warm_up",
+                rss.map_or(f64::NAN, |r| r.growth_kib as f64),
+                a.max_rss_growth_kib as f64,
+                "growth of the controller's resident memory after the first episode, KiB",
+            ),
+        },
     ]
 }
 
@@ -647,11 +729,23 @@ fn print_summary(r: &SoakReport) {
     }
 }
 
-fn plot_soak(path: &Path, r: &SoakReport, rss: &[(f64, u64)], warm_up: f64) -> Result<()> {
-    use plotters::prelude::*;
-    let e = |e: DrawingAreaErrorKind<std::io::Error>| anyhow!("{e:?}");
+fn plot_soak(
+    path: &Path,
+    r: &SoakReport,
+    rss: &[(f64, u64)],
+    warm_up: f64,
+) -> Result<(), PlotError> {
     let root = SVGBackend::new(path, (1000, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(e)?;
+    plot::drawing(path, || draw_soak(&root, r, rss, warm_up))
+}
+
+fn draw_soak(
+    root: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+    r: &SoakReport,
+    rss: &[(f64, u64)],
+    warm_up: f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    root.fill(&WHITE)?;
     let panels = root.split_evenly((2, 1));
     let t_end = rss.last().map_or(1.0, |s| s.0).max(1.0);
     let (lo, hi) = rss
@@ -668,21 +762,21 @@ fn plot_soak(path: &Path, r: &SoakReport, rss: &[(f64, u64)], warm_up: f64) -> R
             format!("controller RSS over the soak (warm-up ends at {warm_up:.0} s)"),
             ("sans-serif", 16),
         )
-        .margin(8)
+        .margin(plot::MARGIN)
+        .margin_right(plot::MARGIN_RIGHT)
         .x_label_area_size(30)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))
-        .map_err(e)?;
+        .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
     c.configure_mesh()
         .x_desc("wall time [s]")
         .y_desc("RSS [KiB]")
-        .draw()
-        .map_err(e)?;
+        .x_label_formatter(&plot::tick)
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()?;
     c.draw_series(LineSeries::new(
         rss.iter().map(|s| (s.0, s.1 as f64)),
         BLUE.stroke_width(2),
-    ))
-    .map_err(e)?;
+    ))?;
 
     let n = r.episode.len().max(1) as f64;
     let cmax = r
@@ -696,31 +790,30 @@ fn plot_soak(path: &Path, r: &SoakReport, rss: &[(f64, u64)], warm_up: f64) -> R
             "tracking cost per episode: two processes (dots) vs in-process loop (line)",
             ("sans-serif", 16),
         )
-        .margin(8)
+        .margin(plot::MARGIN)
+        .margin_right(plot::MARGIN_RIGHT)
         .x_label_area_size(30)
         .y_label_area_size(70)
-        .build_cartesian_2d(0.0..n + 1.0, 0.0..cmax * 1.1)
-        .map_err(e)?;
+        .build_cartesian_2d(0.0..n + 1.0, 0.0..cmax * 1.1)?;
     c.configure_mesh()
         .x_desc("episode")
         .y_desc("cost")
-        .draw()
-        .map_err(e)?;
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&plot::tick)
+        .draw()?;
     c.draw_series(LineSeries::new(
         r.episode
             .iter()
             .enumerate()
             .map(|(i, x)| (i as f64 + 1.0, x.cost_in_process)),
         RED.stroke_width(1),
-    ))
-    .map_err(e)?;
+    ))?;
     c.draw_series(
         r.episode
             .iter()
             .enumerate()
             .map(|(i, x)| Circle::new((i as f64 + 1.0, x.cost), 3, BLUE.filled())),
-    )
-    .map_err(e)?;
-    root.present().map_err(e)?;
+    )?;
+    root.present()?;
     Ok(())
 }

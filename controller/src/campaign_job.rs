@@ -1,0 +1,882 @@
+//! A closed-loop campaign as a job: what it runs ([`CampaignSpec`]), the slice of the draws it
+//! runs on one machine ([`Shard`], `--shard K/N`), what it leaves when interrupted, its JSON
+//! document ([`CampaignDoc`]), and the [`merge`] of the slices' documents into exactly the
+//! document that one run over all draws writes.
+//!
+//! Why the slices add up: draw `i` has the same rest angle (the campaign's seeded sequence) and
+//! the same noise seed (`noise seed + i`) in whichever slice runs it, every closed loop is
+//! deterministic, and everything computed over several draws (summaries, the adaptive MPC's
+//! criteria, the energy-matched nominal MPC's control weight) is computed from draws in index
+//! order. The energy-matched weight is tuned on the first `tune_draws` draws against the robust
+//! MPC's mean energy **on those same draws**, which every slice can compute (it runs the ones
+//! outside its own range), so every slice tunes the same weight.
+
+use crate::config::{Config, ConfigError};
+use crate::mpc::campaign::{
+    adaptive_criteria, draw_rest_angles, energy_matched_r, run_controller_draws, summarise,
+    AdaptiveCriteria, CampaignSummary, Controller as Kind, DrawResult, DrawSet,
+};
+use crate::mpc::Disturbances;
+use crate::setup::Uncertainty;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::ops::Range;
+
+/// Which controllers a campaign runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Selection {
+    /// The robust gPC MPC.
+    pub robust: bool,
+    /// The nominal MPC.
+    pub nominal: bool,
+    /// The nominal MPC with the control weight that spends the robust MPC's energy.
+    pub energy_matched: bool,
+    /// The adaptive gPC MPC.
+    pub adaptive: bool,
+    /// The nominal MPC given the true rest angle.
+    pub oracle: bool,
+}
+
+impl Selection {
+    /// Parses a comma-separated list of `robust`, `nominal`, `energy-matched`, `adaptive`,
+    /// `oracle`.
+    pub fn parse(list: &str) -> Result<Self, String> {
+        let mut s = Self::default();
+        for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+            match name {
+                "robust" => s.robust = true,
+                "nominal" => s.nominal = true,
+                "energy-matched" => s.energy_matched = true,
+                "adaptive" => s.adaptive = true,
+                "oracle" => s.oracle = true,
+                other => {
+                    return Err(format!(
+                        "unknown controller {other:?} \
+                         (robust | nominal | energy-matched | adaptive | oracle)"
+                    ))
+                }
+            }
+        }
+        if s == Self::default() {
+            return Err("name at least one controller".into());
+        }
+        Ok(s)
+    }
+
+    /// Closed loops per draw of the slice: each selected controller once, and the robust MPC
+    /// also when only the energy-matched one needs it.
+    fn runs_per_draw(&self) -> usize {
+        [
+            self.robust || self.energy_matched,
+            self.nominal,
+            self.energy_matched,
+            self.adaptive,
+            self.oracle,
+        ]
+        .iter()
+        .filter(|b| **b)
+        .count()
+    }
+}
+
+/// Parses a scenario `CONTROL_HZ:TORQUE_BOUND` (the control rate at most the plant's 1000 Hz).
+pub fn parse_scenario(s: &str) -> Result<(f64, f64), String> {
+    let (hz, bound) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?}: expected CONTROL_HZ:TORQUE_BOUND"))?;
+    let parse = |v: &str, what: &str| -> Result<f64, String> {
+        match v.trim().parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+            _ => Err(format!("{s:?}: {what} must be a positive number")),
+        }
+    };
+    let hz = parse(hz, "the control rate")?;
+    if hz > 1000.0 {
+        return Err(format!(
+            "{s:?}: the control rate cannot exceed the plant's 1000 Hz"
+        ));
+    }
+    Ok((hz, parse(bound, "the torque bound")?))
+}
+
+/// The `index`-th (1-based) of `count` disjoint, consecutive slices of a campaign's draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// Which slice, `1..=count`.
+    pub index: usize,
+    /// How many slices.
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+
+    /// `K/N` with `1 <= K <= N`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("expected K/N with 1 <= K <= N (e.g. 3/8), got {s:?}");
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (
+            k.trim().parse::<usize>().map_err(|_| bad())?,
+            n.trim().parse::<usize>().map_err(|_| bad())?,
+        );
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Self { index, count })
+    }
+}
+
+impl Shard {
+    /// The draws of this slice out of `draws`: `[(K-1) D / N, K D / N)`, so the N slices are
+    /// disjoint, cover every draw and differ in length by at most one.
+    pub fn range(&self, draws: usize) -> Range<usize> {
+        let at = |k: usize| k * draws / self.count;
+        at(self.index - 1)..at(self.index)
+    }
+}
+
+/// Everything a campaign (or one slice of it) runs.
+#[derive(Clone, Debug)]
+pub struct CampaignSpec {
+    /// The configuration (the MPC of `[mpc]`, the prior of the rest angle).
+    pub cfg: Config,
+    /// Draws of the whole campaign.
+    pub draws: usize,
+    /// Seed of the draws.
+    pub seed: u64,
+    /// Simulated seconds per closed loop.
+    pub duration: f64,
+    /// `(control rate, torque bound)` per scenario.
+    pub scenarios: Vec<(f64, f64)>,
+    /// The controller list as given (kept in the document).
+    pub controllers: String,
+    /// The parsed list.
+    pub selection: Selection,
+    /// Noise and mismatch.
+    pub disturbances: Disturbances,
+    /// Draws (the first ones) on which the energy-matched weight is tuned.
+    pub tune_draws: usize,
+    /// Bisection steps of that tuning.
+    pub tune_steps: usize,
+    /// The slice to run (`None`: all draws).
+    pub shard: Option<Shard>,
+}
+
+impl CampaignSpec {
+    /// The draws this run covers.
+    pub fn range(&self) -> Range<usize> {
+        self.shard.map_or(0..self.draws, |s| s.range(self.draws))
+    }
+
+    fn tune_range(&self) -> Range<usize> {
+        0..self.tune_draws.min(self.draws)
+    }
+
+    /// Closed loops this run will do (for a progress bar).
+    pub fn loops(&self) -> u64 {
+        let (mine, tune) = (self.range(), self.tune_range());
+        let tuning = if self.selection.energy_matched {
+            let overlap = mine.end.min(tune.end).saturating_sub(mine.start);
+            self.tune_steps * tune.len() + (tune.len() - overlap.min(tune.len()))
+        } else {
+            0
+        };
+        ((self.selection.runs_per_draw() * mine.len() + tuning) * self.scenarios.len()) as u64
+    }
+}
+
+/// One controller's draws in a scenario and their summary.
+#[derive(Clone, Debug, Serialize)]
+pub struct ControllerResult {
+    /// `robust`, `nominal`, `nominal, energy-matched`, `adaptive` or `oracle`.
+    pub mode: String,
+    /// The control weight R it ran with.
+    pub r_weight: f64,
+    /// Statistics over its draws.
+    pub summary: CampaignSummary,
+    /// Its draws, in index order.
+    pub draws: Vec<DrawResult>,
+}
+
+/// One scenario's controllers.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScenarioResult {
+    /// Control rate, Hz.
+    pub control_hz: f64,
+    /// Torque bound, N m.
+    pub torque_bound: f64,
+    /// The robust gPC MPC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust: Option<ControllerResult>,
+    /// The nominal MPC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nominal: Option<ControllerResult>,
+    /// The energy-matched nominal MPC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nominal_energy_matched: Option<ControllerResult>,
+    /// The adaptive gPC MPC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptive: Option<ControllerResult>,
+    /// The oracle.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<ControllerResult>,
+    /// The adaptive MPC's criteria (with adaptive, oracle, nominal and robust all run), over
+    /// the draws all four finished.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub criteria: Option<AdaptiveCriteria>,
+}
+
+impl ScenarioResult {
+    /// The controllers present, with their JSON keys.
+    pub fn controllers(&self) -> impl Iterator<Item = (&'static str, &ControllerResult)> {
+        [
+            ("robust", &self.robust),
+            ("nominal", &self.nominal),
+            ("nominal_energy_matched", &self.nominal_energy_matched),
+            ("adaptive", &self.adaptive),
+            ("oracle", &self.oracle),
+        ]
+        .into_iter()
+        .filter_map(|(k, c)| c.as_ref().map(|c| (k, c)))
+    }
+}
+
+/// Which slice a document holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct SliceInfo {
+    /// K of `--shard K/N`.
+    pub index: usize,
+    /// N.
+    pub count: usize,
+    /// Its first draw.
+    pub first: usize,
+    /// One past its last draw.
+    pub end: usize,
+}
+
+/// The settings every slice of a campaign shares; they are the document's first keys.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Settings {
+    /// Draws of the whole campaign.
+    pub draws: usize,
+    /// Seed of the draws.
+    pub seed: u64,
+    /// Simulated seconds per closed loop.
+    pub duration_s: f64,
+    /// Noise and mismatch.
+    pub disturbances: Disturbances,
+    /// The controller list.
+    pub controllers: String,
+    /// Draws the energy-matched weight is tuned on.
+    pub tune_draws: usize,
+    /// Bisection steps of the tuning.
+    pub tune_steps: usize,
+    /// The effective configuration.
+    pub config: Config,
+}
+
+/// The keys of [`Settings`] in a document (slices must agree on all of them).
+pub const SETTINGS_KEYS: [&str; 8] = [
+    "draws",
+    "seed",
+    "duration_s",
+    "disturbances",
+    "controllers",
+    "tune_draws",
+    "tune_steps",
+    "config",
+];
+
+/// A campaign's JSON document.
+#[derive(Clone, Debug, Serialize)]
+pub struct CampaignDoc {
+    /// The settings.
+    #[serde(flatten)]
+    pub settings: Settings,
+    /// The slice, for `--shard` runs (absent for a run over all draws and for a merge).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub shard: Option<SliceInfo>,
+    /// SIGINT/SIGTERM stopped the run: the document holds the draws finished until then.
+    pub interrupted: bool,
+    /// The scenarios.
+    pub scenarios: Vec<ScenarioResult>,
+}
+
+impl CampaignDoc {
+    /// The JSON text. Written through [`serde_json::Value`], so that a run and a merge of its
+    /// slices write byte-identical files.
+    pub fn to_json(&self) -> String {
+        let value = serde_json::to_value(self).expect("a campaign document serialises");
+        serde_json::to_string_pretty(&value).expect("a JSON value prints") + "\n"
+    }
+}
+
+/// The support of the configured rest-angle prior (a bounded prior's; otherwise its mean +- 3
+/// standard deviations): its outer 10% on each side are the adaptive criteria's "ends".
+pub fn prior_support(cfg: &Config) -> Result<(f64, f64), ConfigError> {
+    let unc = Uncertainty::from_config(cfg)?;
+    let d = unc.dists.first().ok_or_else(|| ConfigError::Invalid {
+        key: "uncertain".into(),
+        message: "the campaign needs an uncertain rest_angle".into(),
+    })?;
+    let (lo, hi) = d.standard_support();
+    if lo.is_finite() && hi.is_finite() {
+        Ok((d.to_physical(lo), d.to_physical(hi)))
+    } else {
+        let (m, s) = (d.mean(), d.variance().sqrt());
+        Ok((m - 3.0 * s, m + 3.0 * s))
+    }
+}
+
+/// What [`run`] needs besides the spec: a tick per finished closed loop and the interrupt flag.
+pub struct Hooks<'a> {
+    /// Called once per finished closed loop.
+    pub tick: &'a (dyn Fn() + Sync),
+    /// True once the run should stop (SIGINT): draws not yet started are skipped.
+    pub stop: &'a (dyn Fn() -> bool + Sync),
+}
+
+/// Runs the campaign (or its slice). When `hooks.stop()` turns true, the draws that finished
+/// are kept and the document is marked `interrupted`.
+pub fn run(spec: &CampaignSpec, hooks: &Hooks) -> Result<CampaignDoc, ConfigError> {
+    let all = draw_rest_angles(&spec.cfg, spec.draws, spec.seed)?;
+    let mut scenarios = Vec::new();
+    let mut complete = true;
+    for &(hz, bound) in &spec.scenarios {
+        if (hooks.stop)() {
+            complete = false;
+            break;
+        }
+        let (s, done) = run_scenario(spec, &all, hz, bound, hooks)?;
+        complete &= done;
+        scenarios.push(s);
+    }
+    Ok(CampaignDoc {
+        settings: settings(spec),
+        shard: spec.shard.map(|s| {
+            let r = s.range(spec.draws);
+            SliceInfo {
+                index: s.index,
+                count: s.count,
+                first: r.start,
+                end: r.end,
+            }
+        }),
+        interrupted: !complete,
+        scenarios,
+    })
+}
+
+fn settings(spec: &CampaignSpec) -> Settings {
+    Settings {
+        draws: spec.draws,
+        seed: spec.seed,
+        duration_s: spec.duration,
+        disturbances: spec.disturbances,
+        controllers: spec.controllers.clone(),
+        tune_draws: spec.tune_draws,
+        tune_steps: spec.tune_steps,
+        config: spec.cfg.clone(),
+    }
+}
+
+/// The configuration with the scenario's torque bound.
+fn with_bound(cfg: &Config, bound: f64) -> Config {
+    let mut c = cfg.clone();
+    c.mpc.torque_min = -bound;
+    c.mpc.torque_max = bound;
+    c
+}
+
+/// One scenario; the flag is false when an interruption left draws undone.
+fn run_scenario(
+    spec: &CampaignSpec,
+    all: &[f64],
+    hz: f64,
+    bound: f64,
+    hooks: &Hooks,
+) -> Result<(ScenarioResult, bool), ConfigError> {
+    let sel = spec.selection;
+    let c = with_bound(&spec.cfg, bound);
+    let mine = DrawSet::slice(all, spec.range());
+    let run = |cfg: &Config, kind: Kind| -> Result<ControllerResult, ConfigError> {
+        let draws = run_controller_draws(
+            cfg,
+            kind,
+            spec.duration,
+            hz,
+            mine,
+            &spec.disturbances,
+            hooks.tick,
+            hooks.stop,
+        )?;
+        Ok(ControllerResult {
+            mode: kind.name().into(),
+            r_weight: cfg.mpc.r_weight,
+            summary: summarise(&draws),
+            draws,
+        })
+    };
+    let robust = (sel.robust || sel.energy_matched)
+        .then(|| run(&c, Kind::Robust))
+        .transpose()?;
+    let nominal = sel.nominal.then(|| run(&c, Kind::Nominal)).transpose()?;
+    let nominal_energy_matched = match (&robust, sel.energy_matched) {
+        (Some(robust), true) => match energy_matched_weight(spec, all, &c, hz, robust, hooks)? {
+            Some(r) => {
+                let mut tuned = c.clone();
+                tuned.mpc.r_weight = r;
+                let mut m = run(&tuned, Kind::Nominal)?;
+                m.mode = "nominal, energy-matched".into();
+                Some(m)
+            }
+            None => None,
+        },
+        _ => None,
+    };
+    let adaptive = sel.adaptive.then(|| run(&c, Kind::Adaptive)).transpose()?;
+    let oracle = sel.oracle.then(|| run(&c, Kind::Oracle)).transpose()?;
+    let complete = [
+        &robust,
+        &nominal,
+        &nominal_energy_matched,
+        &adaptive,
+        &oracle,
+    ]
+    .iter()
+    .all(|c| c.as_ref().is_none_or(|c| c.draws.len() == mine.len()))
+        && (!sel.energy_matched || nominal_energy_matched.is_some());
+    let nonempty = |c: Option<ControllerResult>| c.filter(|c| !c.draws.is_empty());
+    let mut s = ScenarioResult {
+        control_hz: hz,
+        torque_bound: bound,
+        robust: if sel.robust { nonempty(robust) } else { None },
+        nominal: nonempty(nominal),
+        nominal_energy_matched: nonempty(nominal_energy_matched),
+        adaptive: nonempty(adaptive),
+        oracle: nonempty(oracle),
+        criteria: None,
+    };
+    s.criteria = criteria(&s, &spec.cfg)?;
+    Ok((s, complete))
+}
+
+/// The energy-matched nominal MPC's control weight: bisection on the tuning draws (without
+/// disturbances: R is a property of the controller) towards the robust MPC's mean energy on
+/// those draws (with the campaign's disturbances). `None` if interrupted.
+fn energy_matched_weight(
+    spec: &CampaignSpec,
+    all: &[f64],
+    cfg: &Config,
+    hz: f64,
+    robust: &ControllerResult,
+    hooks: &Hooks,
+) -> Result<Option<f64>, ConfigError> {
+    let tune = spec.tune_range();
+    let Some(target) = robust_energy_on(spec, all, cfg, hz, tune.clone(), &robust.draws, hooks)?
+    else {
+        return Ok(None);
+    };
+    energy_matched_r(
+        cfg,
+        target,
+        spec.duration,
+        hz,
+        &all[tune],
+        spec.tune_steps,
+        hooks.tick,
+        hooks.stop,
+    )
+}
+
+/// The robust MPC's mean energy on the draws `tune`: from `have` where this slice ran them,
+/// otherwise run here; summed in index order (the same number in every slice). `None` if
+/// interrupted.
+fn robust_energy_on(
+    spec: &CampaignSpec,
+    all: &[f64],
+    cfg: &Config,
+    hz: f64,
+    tune: Range<usize>,
+    have: &[DrawResult],
+    hooks: &Hooks,
+) -> Result<Option<f64>, ConfigError> {
+    let mut energy: Vec<Option<f64>> = vec![None; tune.len()];
+    for d in have.iter().filter(|d| tune.contains(&d.draw)) {
+        energy[d.draw - tune.start] = Some(d.energy);
+    }
+    for gap in missing_ranges(&energy) {
+        let range = tune.start + gap.start..tune.start + gap.end;
+        let extra = run_controller_draws(
+            cfg,
+            Kind::Robust,
+            spec.duration,
+            hz,
+            DrawSet::slice(all, range),
+            &spec.disturbances,
+            hooks.tick,
+            hooks.stop,
+        )?;
+        for d in extra {
+            energy[d.draw - tune.start] = Some(d.energy);
+        }
+    }
+    let values: Option<Vec<f64>> = energy.into_iter().collect();
+    Ok(values.map(|v| v.iter().sum::<f64>() / v.len().max(1) as f64))
+}
+
+/// The maximal runs of `None` in `v`, as index ranges.
+fn missing_ranges<T>(v: &[Option<T>]) -> Vec<Range<usize>> {
+    let mut out: Vec<Range<usize>> = Vec::new();
+    for (i, x) in v.iter().enumerate() {
+        if x.is_some() {
+            continue;
+        }
+        match out.last_mut() {
+            Some(r) if r.end == i => r.end = i + 1,
+            _ => out.push(i..i + 1),
+        }
+    }
+    out
+}
+
+/// The adaptive MPC's criteria when adaptive, oracle, nominal and robust all ran, over the
+/// draws all four finished (all of them unless interrupted).
+fn criteria(s: &ScenarioResult, cfg: &Config) -> Result<Option<AdaptiveCriteria>, ConfigError> {
+    let (Some(ad), Some(or), Some(no), Some(ro)) = (&s.adaptive, &s.oracle, &s.nominal, &s.robust)
+    else {
+        return Ok(None);
+    };
+    let sets = [&ad.draws, &or.draws, &no.draws, &ro.draws];
+    let common = |d: &DrawResult| sets.iter().all(|s| s.iter().any(|x| x.draw == d.draw));
+    let pick = |v: &[DrawResult]| v.iter().filter(|d| common(d)).copied().collect::<Vec<_>>();
+    Ok(Some(adaptive_criteria(
+        &pick(&ad.draws),
+        &pick(&or.draws),
+        &pick(&no.draws),
+        &pick(&ro.draws),
+        prior_support(cfg)?,
+    )))
+}
+
+/// Why slices cannot be merged (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct MergeError(pub String);
+
+fn merge_error(msg: impl Into<String>) -> MergeError {
+    MergeError(msg.into())
+}
+
+/// Joins the documents of a campaign's slices (`(file name, document)`) into the document one
+/// run over all draws writes: the draws in index order, summaries and criteria computed from
+/// them. Refuses documents of different settings, interrupted runs, draws that appear in two
+/// documents (overlapping slices) and draws that appear in none (a slice is missing).
+pub fn merge(files: &[(String, Value)]) -> Result<CampaignDoc, MergeError> {
+    let (first_name, first) = files
+        .first()
+        .ok_or_else(|| merge_error("no campaign documents to merge"))?;
+    for (name, doc) in files {
+        check_document(name, doc)?;
+        check_same_settings((first_name, first), (name, doc))?;
+    }
+    let settings: Settings = serde_json::from_value(first.clone())
+        .map_err(|e| merge_error(format!("{first_name}: unreadable settings: {e}")))?;
+    let scenario_count = scenarios_of(first).len();
+    let mut scenarios = Vec::with_capacity(scenario_count);
+    for k in 0..scenario_count {
+        scenarios.push(merge_scenario(files, k, &settings)?);
+    }
+    Ok(CampaignDoc {
+        settings,
+        shard: None,
+        interrupted: false,
+        scenarios,
+    })
+}
+
+fn scenarios_of(doc: &Value) -> &[Value] {
+    doc["scenarios"].as_array().map_or(&[], Vec::as_slice)
+}
+
+/// A campaign document that finished.
+fn check_document(name: &str, doc: &Value) -> Result<(), MergeError> {
+    if !doc.is_object() || !doc["scenarios"].is_array() || !doc["draws"].is_u64() {
+        return Err(merge_error(format!(
+            "{name} is not a campaign document (no \"draws\" and \"scenarios\")"
+        )));
+    }
+    if doc["interrupted"] == Value::Bool(true) {
+        return Err(merge_error(format!(
+            "{name} is an interrupted run: it lacks draws; run its slice again"
+        )));
+    }
+    Ok(())
+}
+
+/// Two documents of the same campaign: equal settings and the same scenarios and controllers.
+fn check_same_settings(a: (&str, &Value), b: (&str, &Value)) -> Result<(), MergeError> {
+    let differ = |what: String| {
+        merge_error(format!(
+            "{} and {} are not slices of one campaign: {what}",
+            a.0, b.0
+        ))
+    };
+    for key in SETTINGS_KEYS {
+        if a.1[key] != b.1[key] {
+            return Err(differ(if key == "config" {
+                "their configurations differ".into()
+            } else {
+                format!("{key} is {} in one and {} in the other", a.1[key], b.1[key])
+            }));
+        }
+    }
+    let (sa, sb) = (scenarios_of(a.1), scenarios_of(b.1));
+    if sa.len() != sb.len() {
+        return Err(differ(format!(
+            "{} scenarios against {}",
+            sa.len(),
+            sb.len()
+        )));
+    }
+    for (x, y) in sa.iter().zip(sb) {
+        let shape = |s: &Value| {
+            let keys: Vec<String> = s
+                .as_object()
+                .map(|o| o.keys().filter(|k| *k != "criteria").cloned().collect())
+                .unwrap_or_default();
+            let weights: Vec<Value> = keys
+                .iter()
+                .map(|k| s[k.as_str()]["r_weight"].clone())
+                .collect();
+            (
+                s["control_hz"].clone(),
+                s["torque_bound"].clone(),
+                keys,
+                weights,
+            )
+        };
+        if shape(x) != shape(y) {
+            return Err(differ(format!(
+                "the scenario {} Hz, +-{} has other controllers or control weights",
+                x["control_hz"], x["torque_bound"]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Scenario `k` of the merged document.
+fn merge_scenario(
+    files: &[(String, Value)],
+    k: usize,
+    settings: &Settings,
+) -> Result<ScenarioResult, MergeError> {
+    let head = &scenarios_of(&files[0].1)[k];
+    let number = |key: &str| head[key].as_f64().unwrap_or(f64::NAN);
+    let controller = |key: &str| -> Result<Option<ControllerResult>, MergeError> {
+        if head[key].is_null() {
+            return Ok(None);
+        }
+        let draws = merged_draws(files, k, key, settings.draws)?;
+        Ok(Some(ControllerResult {
+            mode: head[key]["mode"].as_str().unwrap_or(key).to_string(),
+            r_weight: head[key]["r_weight"].as_f64().unwrap_or(f64::NAN),
+            summary: summarise(&draws),
+            draws,
+        }))
+    };
+    let mut s = ScenarioResult {
+        control_hz: number("control_hz"),
+        torque_bound: number("torque_bound"),
+        robust: controller("robust")?,
+        nominal: controller("nominal")?,
+        nominal_energy_matched: controller("nominal_energy_matched")?,
+        adaptive: controller("adaptive")?,
+        oracle: controller("oracle")?,
+        criteria: None,
+    };
+    s.criteria = criteria(&s, &settings.config).map_err(|e| merge_error(e.to_string()))?;
+    Ok(s)
+}
+
+/// One controller's draws of scenario `k` from every file, in index order; each of the
+/// `total` draws exactly once.
+fn merged_draws(
+    files: &[(String, Value)],
+    k: usize,
+    key: &str,
+    total: usize,
+) -> Result<Vec<DrawResult>, MergeError> {
+    let mut slots: Vec<Option<(DrawResult, &str)>> = vec![None; total];
+    for (name, doc) in files {
+        let draws: Vec<DrawResult> =
+            serde_json::from_value(scenarios_of(doc)[k][key]["draws"].clone())
+                .map_err(|e| merge_error(format!("{name}: unreadable draws of {key}: {e}")))?;
+        for d in draws {
+            let slot = slots.get_mut(d.draw).ok_or_else(|| {
+                merge_error(format!(
+                    "{name}: draw {} is outside the campaign's {total} draws",
+                    d.draw
+                ))
+            })?;
+            if let Some((_, other)) = slot {
+                return Err(merge_error(format!(
+                    "draw {} is in both {other} and {name}: the slices overlap",
+                    d.draw
+                )));
+            }
+            *slot = Some((d, name));
+        }
+    }
+    let missing = missing_ranges(&slots);
+    if !missing.is_empty() {
+        let list: Vec<String> = missing
+            .iter()
+            .map(|r| format!("{}..{}", r.start, r.end))
+            .collect();
+        return Err(merge_error(format!(
+            "draws {} (of {key}) are in none of the files: a slice is missing",
+            list.join(", ")
+        )));
+    }
+    Ok(slots.into_iter().flatten().map(|(d, _)| d).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_are_disjoint_and_cover_every_draw() {
+        for draws in [0, 1, 7, 10, 1000] {
+            for count in 1..=9 {
+                let mut next = 0;
+                for index in 1..=count {
+                    let r = Shard { index, count }.range(draws);
+                    assert_eq!(r.start, next, "{draws} draws, {index}/{count}");
+                    assert!(r.len() <= draws / count + 1);
+                    next = r.end;
+                }
+                assert_eq!(next, draws);
+            }
+        }
+        assert_eq!("2/4".parse::<Shard>(), Ok(Shard { index: 2, count: 4 }));
+        for bad in ["0/4", "5/4", "4", "a/b", "1/0", ""] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn lists_and_scenarios_parse_or_name_the_problem() {
+        let s = Selection::parse("robust, oracle").unwrap();
+        assert!(s.robust && s.oracle && !s.nominal);
+        assert!(Selection::parse("robust,magic")
+            .unwrap_err()
+            .contains("magic"));
+        assert!(Selection::parse(" , ").is_err());
+        assert_eq!(parse_scenario("50:1.5"), Ok((50.0, 1.5)));
+        assert!(parse_scenario("2000:3").unwrap_err().contains("1000 Hz"));
+        assert!(parse_scenario("100").is_err());
+        assert!(parse_scenario("100:-1")
+            .unwrap_err()
+            .contains("torque bound"));
+    }
+
+    #[test]
+    fn missing_ranges_are_maximal_runs() {
+        let v = [None, None, Some(1), None, Some(2), None];
+        assert_eq!(missing_ranges(&v), vec![0..2, 3..4, 5..6]);
+        assert!(missing_ranges(&[Some(0)]).is_empty());
+    }
+
+    fn spec(draws: usize, shard: Option<Shard>) -> CampaignSpec {
+        CampaignSpec {
+            cfg: Config::paper(),
+            draws,
+            seed: 5,
+            duration: 1.0,
+            scenarios: vec![(50.0, 3.0)],
+            controllers: "robust,nominal,energy-matched".into(),
+            selection: Selection::parse("robust,nominal,energy-matched").unwrap(),
+            disturbances: Disturbances::default(),
+            tune_draws: 2,
+            tune_steps: 2,
+            shard,
+        }
+    }
+
+    fn count_loops(spec: &CampaignSpec) -> (CampaignDoc, u64) {
+        let n = std::sync::atomic::AtomicU64::new(0);
+        let tick = || {
+            n.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        };
+        let hooks = Hooks {
+            tick: &tick,
+            stop: &|| false,
+        };
+        let doc = run(spec, &hooks).unwrap();
+        (doc, n.into_inner())
+    }
+
+    #[test]
+    fn two_slices_merge_into_the_whole_run_and_the_loop_count_is_exact() {
+        let whole = spec(3, None);
+        let (all, loops) = count_loops(&whole);
+        assert_eq!(loops, whole.loops());
+        assert!(!all.interrupted);
+        let mut files = Vec::new();
+        for index in 1..=2 {
+            let s = spec(3, Some(Shard { index, count: 2 }));
+            let (doc, loops) = count_loops(&s);
+            assert_eq!(loops, s.loops(), "slice {index}");
+            let value: Value = serde_json::from_str(&doc.to_json()).unwrap();
+            files.push((format!("slice{index}.json"), value));
+        }
+        let merged = merge(&files).unwrap();
+        assert_eq!(merged.to_json(), all.to_json());
+        // The slice without the tuning draws tuned the same weight.
+        let r = |v: &Value| v["scenarios"][0]["nominal_energy_matched"]["r_weight"].clone();
+        assert_eq!(r(&files[0].1), r(&files[1].1));
+
+        files.pop();
+        let e = merge(&files).unwrap_err().to_string();
+        assert!(e.contains("a slice is missing"), "{e}");
+        files.push(files[0].clone());
+        let e = merge(&files).unwrap_err().to_string();
+        assert!(e.contains("overlap"), "{e}");
+    }
+
+    #[test]
+    fn an_interrupted_run_keeps_its_finished_draws_and_is_marked() {
+        let s = spec(4, None);
+        let done = std::sync::atomic::AtomicU64::new(0);
+        let tick = || {
+            done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        };
+        // Stop once three closed loops have finished (within the robust MPC's four draws).
+        let stop = || done.load(std::sync::atomic::Ordering::Relaxed) >= 3;
+        let doc = run(
+            &s,
+            &Hooks {
+                tick: &tick,
+                stop: &stop,
+            },
+        )
+        .unwrap();
+        assert!(doc.interrupted);
+        let robust = doc.scenarios[0].robust.as_ref().expect("robust draws");
+        // Draws already started when the flag turned finish; none starts after it.
+        assert!(robust.draws.len() >= 3, "{}", robust.draws.len());
+        assert!(
+            doc.scenarios[0].nominal.is_none(),
+            "no nominal draw should start"
+        );
+        assert_eq!(robust.summary.draws, robust.draws.len());
+        assert!(doc.scenarios[0].nominal_energy_matched.is_none());
+        let value: Value = serde_json::from_str(&doc.to_json()).unwrap();
+        assert_eq!(value["interrupted"], true);
+        let e = merge(&[("i.json".into(), value)]).unwrap_err().to_string();
+        assert!(e.contains("interrupted"), "{e}");
+    }
+}

@@ -1,0 +1,157 @@
+//! The demo's status line from the two processes' telemetry.
+//!
+//! Plant and controller publish their telemetry four times a second each, at unrelated
+//! instants. Counts from the newest sample of each can disagree (the plant's newer sample has
+//! received commands that the controller's older one had not yet counted as sent). So the plant
+//! samples are kept for a few seconds and the line pairs the controller's newest sample with the
+//! newest plant sample whose plant time is not after the controller's last answered state: every
+//! command that plant sample had received answered an earlier state, so the controller had sent
+//! it before it published its sample, and received <= sent always holds.
+
+use shm_types::{ControllerTelemetry, PlantTelemetry};
+use std::collections::VecDeque;
+
+/// Plant telemetry samples kept (four seconds at 4 Hz).
+const KEEP: usize = 16;
+
+/// The parameter estimate shown in the line (adaptive mode).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShownEstimate {
+    /// Posterior mean.
+    pub mean: f64,
+    /// 99% interval.
+    pub low: f64,
+    /// Its upper end.
+    pub high: f64,
+}
+
+/// The recent telemetry of both processes.
+#[derive(Clone, Debug, Default)]
+pub struct StatusSnapshots {
+    plant: VecDeque<PlantTelemetry>,
+    controller: Option<ControllerTelemetry>,
+}
+
+impl StatusSnapshots {
+    /// Nothing seen yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A new plant sample.
+    pub fn push_plant(&mut self, t: PlantTelemetry) {
+        if self.plant.len() == KEEP {
+            self.plant.pop_front();
+        }
+        self.plant.push_back(t);
+    }
+
+    /// A new controller sample.
+    pub fn set_controller(&mut self, t: ControllerTelemetry) {
+        self.controller = Some(t);
+    }
+
+    /// The newest consistent pair: the controller's newest sample and the newest plant sample
+    /// not after its last answered state. `None` until both exist and such a plant sample does.
+    pub fn pair(&self) -> Option<(&PlantTelemetry, &ControllerTelemetry)> {
+        let c = self.controller.as_ref()?;
+        let p = self
+            .plant
+            .iter()
+            .rev()
+            .find(|p| p.plant_time <= c.plant_time)?;
+        Some((p, c))
+    }
+}
+
+/// The status line: plant time, angle and its error against the reference `r1`, the cycle
+/// percentiles, commands sent / received / lost, deadline misses, watchdog events, and the
+/// estimate when there is one.
+pub fn status_line(
+    p: &PlantTelemetry,
+    c: &ControllerTelemetry,
+    r1: f64,
+    estimate: Option<ShownEstimate>,
+) -> String {
+    let mut line = format!(
+        "t={:6.2} s  angle={:7.3} rad  err={:+7.3}  cycle p50/p99={:6.1}/{:6.1} us  \
+         cmds sent/recv/lost={}/{}/{}  misses={}  watchdog={}",
+        p.plant_time,
+        p.angle,
+        p.angle - r1,
+        c.cycle_p50_us,
+        c.cycle_p99_us,
+        c.commands_sent,
+        p.commands_received,
+        p.states_published.saturating_sub(p.commands_received),
+        p.overruns + c.plans_late,
+        p.watchdog_events,
+    );
+    if let Some(e) = estimate.filter(|e| e.mean.is_finite()) {
+        line += &format!("  estimate={:.3} [{:.3}, {:.3}]", e.mean, e.low, e.high);
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plant(t: f64, received: u64) -> PlantTelemetry {
+        PlantTelemetry {
+            plant_time: t,
+            states_published: (t * 100.0) as u64 + 1,
+            commands_received: received,
+            ..PlantTelemetry::default()
+        }
+    }
+
+    #[test]
+    fn the_pair_never_shows_more_received_than_sent() {
+        let mut s = StatusSnapshots::new();
+        assert!(s.pair().is_none());
+        s.push_plant(plant(1.00, 100));
+        s.push_plant(plant(1.25, 125));
+        // The controller's sample is older than the newest plant sample.
+        s.set_controller(ControllerTelemetry {
+            plant_time: 1.12,
+            commands_sent: 113,
+            ..ControllerTelemetry::default()
+        });
+        let (p, c) = s.pair().unwrap();
+        assert_eq!(p.plant_time, 1.00);
+        assert!(p.commands_received <= c.commands_sent);
+        // Before the controller answered anything there is no consistent pair.
+        let mut early = StatusSnapshots::new();
+        early.push_plant(plant(0.25, 0));
+        early.set_controller(ControllerTelemetry::default());
+        assert!(early.pair().is_none());
+    }
+
+    #[test]
+    fn old_samples_are_dropped_and_the_line_shows_the_estimate() {
+        let mut s = StatusSnapshots::new();
+        for k in 0..40 {
+            s.push_plant(plant(k as f64 * 0.25, k));
+        }
+        assert_eq!(s.plant.len(), KEEP);
+        let c = ControllerTelemetry {
+            plant_time: 9.0,
+            commands_sent: 900,
+            ..ControllerTelemetry::default()
+        };
+        let line = status_line(
+            &plant(9.0, 36),
+            &c,
+            8.5,
+            Some(ShownEstimate {
+                mean: 0.9021,
+                low: 0.876,
+                high: 0.928,
+            }),
+        );
+        assert!(line.contains("estimate=0.902 [0.876, 0.928]"), "{line}");
+        assert!(line.contains("sent/recv/lost=900/36/865"), "{line}");
+        assert!(!status_line(&plant(9.0, 36), &c, 8.5, None).contains("estimate"));
+    }
+}
