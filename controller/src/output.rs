@@ -43,6 +43,14 @@ pub fn check_output(flag: &str, path: &Path) -> Result<(), OutputError> {
         ));
     }
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        // A file in the way reads better than the OS's "File exists".
+        if let Some(file) = parent.ancestors().find(|a| a.is_file()) {
+            return Err(fail(format!(
+                "cannot create its directory {}: {} is a file",
+                parent.display(),
+                file.display()
+            )));
+        }
         std::fs::create_dir_all(parent).map_err(|e| {
             fail(format!(
                 "cannot create its directory {}: {e}",

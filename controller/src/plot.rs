@@ -140,48 +140,83 @@ pub fn with_legend_strip<'a>(
     entries: &[LegendEntry],
 ) -> Result<DrawingArea<SVGBackend<'a>, Shift>, Box<dyn std::error::Error>> {
     let (strip, rest) = area.split_vertically(LEGEND_HEIGHT);
-    let font: TextStyle = ("sans-serif", 15).into_font().into();
     let y = LEGEND_HEIGHT as i32 / 2;
     let mut x = 16;
+    for e in distinct(entries) {
+        x += draw_entry(&strip, e, (x, y))? + 24;
+    }
+    Ok(rest)
+}
+
+/// Width of the legend column beside a panel, pixels.
+pub const LEGEND_WIDTH: u32 = 160;
+
+/// Splits off a legend column at the right of `area` (a panel with its own series), draws
+/// `entries` in it one under the other, and returns the rest for the chart: the legend never
+/// covers data.
+pub fn with_legend_column<'a>(
+    area: &DrawingArea<SVGBackend<'a>, Shift>,
+    entries: &[LegendEntry],
+) -> Result<DrawingArea<SVGBackend<'a>, Shift>, Box<dyn std::error::Error>> {
+    let (width, _) = area.dim_in_pixel();
+    let (chart, column) = area.split_horizontally(width.saturating_sub(LEGEND_WIDTH));
+    let mut y = 48;
+    for e in distinct(entries) {
+        draw_entry(&column, e, (4, y))?;
+        y += 22;
+    }
+    Ok(chart)
+}
+
+/// The entries, each (label and colour) once, in order.
+fn distinct(entries: &[LegendEntry]) -> Vec<&LegendEntry> {
     let mut seen: Vec<&LegendEntry> = Vec::new();
     for e in entries {
-        if seen
+        if !seen
             .iter()
             .any(|s| s.label == e.label && s.color == e.color)
         {
-            continue;
+            seen.push(e);
         }
-        seen.push(e);
-        match e.swatch {
-            Swatch::Band => {
-                strip.draw(&Rectangle::new(
-                    [(x, y - 7), (x + 24, y + 7)],
-                    e.color.mix(0.25).filled(),
-                ))?;
-                strip.draw(&PathElement::new(
-                    vec![(x, y), (x + 24, y)],
-                    e.color.stroke_width(2),
-                ))?;
-            }
-            Swatch::Line => {
-                strip.draw(&PathElement::new(
-                    vec![(x, y), (x + 24, y)],
-                    e.color.stroke_width(2),
-                ))?;
-            }
-            Swatch::Dot => {
-                strip.draw(&Circle::new((x + 12, y), 4, e.color.filled()))?;
-            }
-        }
-        let (w, h) = strip.estimate_text_size(&e.label, &font)?;
-        strip.draw(&Text::new(
-            e.label.clone(),
-            (x + 30, y - h as i32 / 2),
-            font.clone(),
-        ))?;
-        x += 30 + w as i32 + 24;
     }
-    Ok(rest)
+    seen
+}
+
+/// Draws one entry (swatch and label) centred vertically on `y`; returns its width.
+fn draw_entry(
+    area: &DrawingArea<SVGBackend, Shift>,
+    e: &LegendEntry,
+    (x, y): (i32, i32),
+) -> Result<i32, Box<dyn std::error::Error>> {
+    let font: TextStyle = ("sans-serif", 15).into_font().into();
+    match e.swatch {
+        Swatch::Band => {
+            area.draw(&Rectangle::new(
+                [(x, y - 7), (x + 24, y + 7)],
+                e.color.mix(0.25).filled(),
+            ))?;
+            area.draw(&PathElement::new(
+                vec![(x, y), (x + 24, y)],
+                e.color.stroke_width(2),
+            ))?;
+        }
+        Swatch::Line => {
+            area.draw(&PathElement::new(
+                vec![(x, y), (x + 24, y)],
+                e.color.stroke_width(2),
+            ))?;
+        }
+        Swatch::Dot => {
+            area.draw(&Circle::new((x + 12, y), 4, e.color.filled()))?;
+        }
+    }
+    let (w, h) = area.estimate_text_size(&e.label, &font)?;
+    area.draw(&Text::new(
+        e.label.clone(),
+        (x + 30, y - h as i32 / 2),
+        font,
+    ))?;
+    Ok(30 + w as i32)
 }
 
 const Z99: f64 = 2.576;

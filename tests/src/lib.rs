@@ -71,7 +71,11 @@ pub struct Proc {
     /// For messages.
     pub name: String,
     child: Option<Child>,
+    pid: u32,
     stderr_path: PathBuf,
+    stdout_path: Option<PathBuf>,
+    /// It leads a process group of its own (killed as a group on drop).
+    own_group: bool,
 }
 
 impl Proc {
@@ -88,14 +92,65 @@ impl Proc {
             .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
         Self {
             name: name.into(),
+            pid: child.id(),
             child: Some(child),
             stderr_path,
+            stdout_path: None,
+            own_group: false,
         }
     }
 
-    /// The process id.
+    /// Starts `program args` as the leader of a new process group (as a shell starts a job,
+    /// so that [`Proc::signal_group`] is a terminal's Ctrl-C), stdout to `dir/<name>.stdout`,
+    /// stderr to `dir/<name>.stderr`.
+    pub fn spawn_own_group(name: &str, program: &Path, args: &[&str], dir: &Path) -> Self {
+        use std::os::unix::process::CommandExt;
+        let stderr_path = dir.join(format!("{name}.stderr"));
+        let stdout_path = dir.join(format!("{name}.stdout"));
+        let err = std::fs::File::create(&stderr_path).expect("stderr file");
+        let out = std::fs::File::create(&stdout_path).expect("stdout file");
+        let child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(err)
+            .process_group(0)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+        Self {
+            name: name.into(),
+            pid: child.id(),
+            child: Some(child),
+            stderr_path,
+            stdout_path: Some(stdout_path),
+            own_group: true,
+        }
+    }
+
+    /// The process id (also after it exited).
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().map_or(0, |c| c.id())
+        self.pid
+    }
+
+    /// Sends a signal to its whole process group (it must lead one: [`Proc::spawn_own_group`]).
+    pub fn signal_group(&self, sig: i32) {
+        assert!(
+            self.own_group,
+            "{} does not lead a process group",
+            self.name
+        );
+        if let Some(c) = &self.child {
+            // SAFETY: plain syscall on the group our own child leads.
+            unsafe { libc::kill(-(c.id() as libc::pid_t), sig) };
+        }
+    }
+
+    /// Everything written to stdout so far (for [`Proc::spawn_own_group`]).
+    pub fn stdout(&self) -> String {
+        self.stdout_path
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .unwrap_or_default()
     }
 
     /// Sends a signal.
@@ -153,6 +208,11 @@ impl Proc {
 impl Drop for Proc {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
+            if self.own_group {
+                // Its children too (a soak's controller and plant).
+                // SAFETY: plain syscall on the group our own child leads.
+                unsafe { libc::kill(-(c.id() as libc::pid_t), libc::SIGKILL) };
+            }
             let _ = c.kill();
             let _ = c.wait();
         }

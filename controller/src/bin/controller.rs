@@ -339,7 +339,12 @@ fn main() {
         Cmd::CampaignMerge(a) => campaign::campaign_merge(a),
     };
     if let Err(e) = result {
-        eprintln!("controller: error: {e:#}");
-        std::process::exit(exit_code(&e));
+        let code = exit_code(&e);
+        if code == controller::runtime::EXIT_INTERRUPTED {
+            eprintln!("controller: {e:#}");
+        } else {
+            eprintln!("controller: error: {e:#}");
+        }
+        std::process::exit(code);
     }
 }

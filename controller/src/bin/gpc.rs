@@ -197,6 +197,7 @@ fn print_table1(rows: &[Table1Row]) {
 const GREY: RGBColor = RGBColor(90, 90, 90);
 const BLUE: RGBColor = RGBColor(30, 90, 200);
 const RED: RGBColor = RGBColor(200, 40, 40);
+const GREEN: RGBColor = RGBColor(30, 150, 60);
 
 fn run_propagate(
     config: Option<&Path>,
@@ -635,7 +636,7 @@ fn plot_ocp<S: Trajectory>(
                     mean: &c.torque,
                     std: None,
                     filled: false,
-                    color: BLUE,
+                    color: GREEN,
                 }],
             });
             panels

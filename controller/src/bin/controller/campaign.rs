@@ -261,12 +261,12 @@ pub fn campaign_merge(a: MergeArgs) -> Result<()> {
     Ok(())
 }
 
-/// A measured value for the tables: "not enough draws" where there is none to measure.
-fn measured(v: f64, digits: usize) -> String {
+/// A measured value for the tables, or why there is none.
+fn measured(v: f64, digits: usize, missing: &str) -> String {
     if v.is_finite() {
         format!("{v:.digits$}")
     } else {
-        "not enough draws".into()
+        missing.into()
     }
 }
 
@@ -277,13 +277,19 @@ fn print_criteria(scenarios: &[ScenarioResult]) {
         println!("Adaptive MPC, {} Hz, +-{}:", s.control_hz, s.torque_bound);
         println!("| criterion | target | measured | holds |");
         println!("|---|---|---|---|");
-        let row = |name: &str, target: &str, v: f64, ok: bool| {
+        let row_or = |name: &str, target: &str, v: f64, ok: bool, missing: &str| {
             let holds = match (v.is_finite(), ok) {
                 (false, _) => "-",
                 (true, true) => "yes",
                 (true, false) => "**no**",
             };
-            println!("| {name} | {target} | {} | {holds} |", measured(v, 3))
+            println!(
+                "| {name} | {target} | {} | {holds} |",
+                measured(v, 3, missing)
+            )
+        };
+        let row = |name: &str, target: &str, v: f64, ok: bool| {
+            row_or(name, target, v, ok, "not enough draws")
         };
         row(
             "median cost, adaptive / oracle",
@@ -318,11 +324,12 @@ fn print_criteria(scenarios: &[ScenarioResult]) {
             c.worst_ratio_to_robust,
             c.worst_ratio_to_robust <= 1.05,
         );
-        row(
+        row_or(
             "99% interval coverage at t = 5 s",
             ">= 0.97",
             c.coverage[5],
             c.coverage[5] >= 0.97,
+            "no estimate at 5 s (shorter runs)",
         );
         println!();
         println!(
@@ -387,8 +394,11 @@ fn colour(key: &str) -> RGBColor {
     }
 }
 
+/// One controller's tracking costs in a scenario: label, colour, costs.
+type CostSet<'a> = (&'a str, RGBColor, Vec<f64>);
+
 fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotError> {
-    let data: Vec<(String, Vec<(&str, RGBColor, Vec<f64>)>)> = scenarios
+    let data: Vec<(String, Vec<CostSet>)> = scenarios
         .iter()
         .map(|s| {
             let sets = s

@@ -8,7 +8,7 @@ use super::launch::{
 use super::{bad, positive, DemoArgs};
 use anyhow::{Context, Result};
 use controller::output::check_outputs;
-use controller::plot::{self, PlotError};
+use controller::plot::{self, LegendEntry, PlotError};
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::ports::{create_node, latest_value_service, LatestSubscriber};
 use controller::runtime::record::read_csv;
@@ -59,7 +59,9 @@ struct DemoReport {
     messages: Messages,
     deadline_misses: u64,
     watchdog_events: u64,
-    /// SIGINT/SIGTERM stopped the plant before its duration.
+    /// SIGINT/SIGTERM stopped the plant before its duration (the key only then: a complete
+    /// run has exactly the documented keys).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
     interrupted: bool,
     /// The adaptive MPC's last estimate (`controller.json`'s `last_estimate`).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -353,7 +355,12 @@ fn plot_run(
                 series: Series|
      -> Result<(), Box<dyn std::error::Error>> {
         let (lo, hi) = value_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let mut chart = ChartBuilder::on(area)
+        let legend: Vec<LegendEntry> = series
+            .iter()
+            .map(|(name, color, _)| LegendEntry::line(*name, *color))
+            .collect();
+        let area = plot::with_legend_column(area, &legend)?;
+        let mut chart = ChartBuilder::on(&area)
             .caption(title, ("sans-serif", 16))
             .margin(plot::MARGIN)
             .margin_right(plot::MARGIN_RIGHT)
@@ -367,17 +374,9 @@ fn plot_run(
             .x_label_formatter(&plot::tick)
             .y_label_formatter(&plot::tick)
             .draw()?;
-        for (name, color, pts) in series {
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
-                .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        for (_, color, pts) in series {
+            chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
         Ok(())
     };
     plot::drawing(path, || {

@@ -1,0 +1,194 @@
+//! Ctrl-C: SIGINT to the whole process group (what a terminal sends) and to the process alone.
+//! `controller soak` stops its children, judges only the complete episodes and exits 130 with
+//! every check passed; `controller demo` writes its summary and exits 130; `controller
+//! campaign` writes the draws it finished, marked `interrupted`, and exits 130.
+//!
+//! The soak runs are serialised (a lock), so that two soaks never load the machine at once.
+
+use std::sync::Mutex;
+use std::time::Duration;
+use system_tests::*;
+
+const LONG: Duration = Duration::from_secs(600);
+
+/// One soak at a time.
+static SOAK: Mutex<()> = Mutex::new(());
+
+/// Starts a soak of six 5 s episodes in its own process group, waits until two episodes are
+/// complete (the soak printed their lines), interrupts it with `interrupt`, and checks what it
+/// leaves.
+fn interrupted_soak(test: &str, interrupt: impl FnOnce(&Proc)) {
+    let _one = SOAK.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let mut soak = Proc::spawn_own_group(
+        "soak",
+        &bin("controller"),
+        &[
+            "soak",
+            "--channel",
+            &channel,
+            "--duration",
+            "30",
+            "--episode",
+            "5",
+            "--settle",
+            "3",
+            "--seed",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(
+        wait_for(LONG, || soak.stdout().contains("episode     2/6")
+            || soak.exited().is_some()),
+        "no second episode:\n{}",
+        soak.stdout()
+    );
+    assert!(
+        soak.exited().is_none(),
+        "the soak ended early:\n{}",
+        soak.stderr()
+    );
+    interrupt(&soak);
+    let s = soak.wait(LONG);
+    soak.assert_no_panic();
+    assert_eq!(
+        s.code(),
+        Some(130),
+        "{s}\nstdout:\n{}\nstderr:\n{}",
+        soak.stdout(),
+        soak.stderr()
+    );
+    let r = read_json(&out);
+    assert_eq!(r["interrupted"], true, "{r:#}");
+    let done = u(&r, &["episodes"]);
+    assert!((2..6).contains(&done), "{done} episodes:\n{r:#}");
+    assert_eq!(r["passed"], true, "{r:#}");
+    let checks = r["checks"].as_array().unwrap();
+    assert_eq!(checks.len(), 12, "{r:#}");
+    for c in checks {
+        assert_eq!(c["passed"], true, "{c:#}");
+    }
+    // Only the complete episodes are counted: 501 states and 5000 steps each.
+    assert_eq!(u(&r, &["totals", "states_published"]), done * 501, "{r:#}");
+    assert_eq!(u(&r, &["totals", "plant_steps"]), done * 5000, "{r:#}");
+    assert_eq!(u(&r, &["totals", "states_unaccounted"]), 0, "{r:#}");
+    assert!(
+        soak.stdout().contains("it is left out"),
+        "{}",
+        soak.stdout()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ctrl_c_to_the_soaks_process_group_exits_130_with_every_check_passed() {
+    interrupted_soak("soak-sigint-group", |p| p.signal_group(libc::SIGINT));
+}
+
+#[test]
+fn sigint_to_the_soak_alone_exits_130_with_every_check_passed() {
+    interrupted_soak("soak-sigint", |p| p.signal(libc::SIGINT));
+}
+
+/// The demo under Ctrl-C to its group: the plant and the controller stop with their outputs,
+/// the demo writes its summary of the run so far (marked) and exits 130.
+#[test]
+fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
+    let _one = SOAK.lock().unwrap_or_else(|e| e.into_inner());
+    let test = "demo-sigint-group";
+    let dir = scratch_dir(test);
+    let out = dir.join("run.json");
+    let mut demo = Proc::spawn_own_group(
+        "demo",
+        &bin("controller"),
+        &["demo", "--duration", "60", "--out", out.to_str().unwrap()],
+        &dir,
+    );
+    assert!(
+        wait_for(LONG, || demo.stdout().contains("cmds sent/recv/lost")
+            || demo.exited().is_some()),
+        "no status line:\n{}",
+        demo.stderr()
+    );
+    // Without --channel it runs on a channel of its own.
+    let own = format!("channel \"demo-{}\"", demo.pid());
+    assert!(demo.stdout().contains(&own), "{}", demo.stdout());
+    demo.signal_group(libc::SIGINT);
+    let s = demo.wait(LONG);
+    demo.assert_no_panic();
+    assert_eq!(
+        s.code(),
+        Some(130),
+        "{s}\n{}\n{}",
+        demo.stdout(),
+        demo.stderr()
+    );
+    let r = read_json(&out);
+    assert_eq!(r["interrupted"], true, "{r:#}");
+    let t = f(&r, &["duration_s"]);
+    assert!(t > 0.0 && t < 60.0, "{r:#}");
+    assert!(u(&r, &["messages", "commands_applied"]) > 0, "{r:#}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGINT to a campaign: it writes the draws finished so far, marked, and exits 130.
+#[test]
+fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
+    let test = "campaign-sigint";
+    let dir = scratch_dir(test);
+    let out = dir.join("c.json");
+    let mut campaign = Proc::spawn_own_group(
+        "campaign",
+        &bin("controller"),
+        &[
+            "campaign",
+            "--draws",
+            "400",
+            "--duration",
+            "3",
+            "--scenario",
+            "50:3",
+            "--controllers",
+            "robust,nominal",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    // Its stderr is a file: a plain progress line at the start and every 10 s.
+    let progressed = |p: &Proc| {
+        p.stderr()
+            .lines()
+            .filter_map(|l| l.strip_prefix("campaign: "))
+            .filter_map(|l| l.split('/').next()?.parse::<u64>().ok())
+            .any(|done| done > 0)
+    };
+    assert!(
+        wait_for(LONG, || progressed(&campaign)
+            || campaign.exited().is_some()),
+        "no progress line:\n{}",
+        campaign.stderr()
+    );
+    campaign.signal(libc::SIGINT);
+    let s = campaign.wait(LONG);
+    campaign.assert_no_panic();
+    assert_eq!(s.code(), Some(130), "{s}\n{}", campaign.stderr());
+    let r = read_json(&out);
+    assert_eq!(r["interrupted"], true);
+    let scenario = &r["scenarios"][0];
+    let robust = &scenario["robust"];
+    let draws = robust["draws"]
+        .as_array()
+        .expect("the robust draws finished");
+    assert!(!draws.is_empty() && draws.len() < 400, "{}", draws.len());
+    assert_eq!(u(robust, &["summary", "draws"]), draws.len() as u64);
+    let index: Vec<u64> = draws.iter().map(|d| u(d, &["draw"])).collect();
+    assert!(index.windows(2).all(|w| w[0] < w[1]), "{index:?}");
+    assert!(index.iter().all(|&i| i < 400));
+    let _ = std::fs::remove_dir_all(&dir);
+}
