@@ -262,7 +262,8 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
     if !report.passed {
         bail!("soak: checks failed (see {})", a.out.display());
     }
-    if live.interrupted {
+    // Also a Ctrl-C while the episodes were being checked (the checks finish first).
+    if live.interrupted || shutdown_requested() {
         return Err(Interrupted(format!(
             "soak interrupted after {} complete episodes; they passed every check (see {})",
             live.ran,
