@@ -380,8 +380,8 @@ fn settings(spec: &CampaignSpec) -> Settings {
     }
 }
 
-/// The configuration with the scenario's torque bound.
-fn with_bound(cfg: &Config, bound: f64) -> Config {
+/// The configuration with a scenario's torque bound.
+pub fn with_bound(cfg: &Config, bound: f64) -> Config {
     let mut c = cfg.clone();
     c.mpc.torque_min = -bound;
     c.mpc.torque_max = bound;

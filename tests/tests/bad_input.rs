@@ -98,6 +98,7 @@ fn help_exits_0() {
         ("controller", vec!["demo", "--help"]),
         ("controller", vec!["soak", "--help"]),
         ("controller", vec!["campaign", "--help"]),
+        ("controller", vec!["campaign-merge", "--help"]),
     ] {
         let (s, err) = run_to_end(&bin(p), &args, T);
         assert!(s.success(), "{p} {args:?}: {s}\n{err}");

@@ -3,7 +3,8 @@
 //! every check passed; `controller demo` writes its summary and exits 130; `controller
 //! campaign` writes the draws it finished, marked `interrupted`, and exits 130.
 //!
-//! The soak runs are serialised (a lock), so that two soaks never load the machine at once.
+//! The tests run one at a time (a lock): a soak's deadline-miss check must not share the
+//! machine with a second soak or a campaign on both cores.
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -11,14 +12,18 @@ use system_tests::*;
 
 const LONG: Duration = Duration::from_secs(600);
 
-/// One soak at a time.
-static SOAK: Mutex<()> = Mutex::new(());
+/// One test at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Starts a soak of six 5 s episodes in its own process group, waits until two episodes are
 /// complete (the soak printed their lines), interrupts it with `interrupt`, and checks what it
 /// leaves.
 fn interrupted_soak(test: &str, interrupt: impl FnOnce(&Proc)) {
-    let _one = SOAK.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let out = dir.join("soak.json");
@@ -99,7 +104,7 @@ fn sigint_to_the_soak_alone_exits_130_with_every_check_passed() {
 /// the demo writes its summary of the run so far (marked) and exits 130.
 #[test]
 fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
-    let _one = SOAK.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let test = "demo-sigint-group";
     let dir = scratch_dir(test);
     let out = dir.join("run.json");
@@ -139,6 +144,7 @@ fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
 /// SIGINT to a campaign: it writes the draws finished so far, marked, and exits 130.
 #[test]
 fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
+    let _one = one_at_a_time();
     let test = "campaign-sigint";
     let dir = scratch_dir(test);
     let out = dir.join("c.json");

@@ -9,7 +9,8 @@ use super::{bad, positive};
 use anyhow::{Context, Result};
 use clap::Args;
 use controller::campaign_job::{
-    self, parse_scenario, CampaignDoc, CampaignSpec, Hooks, ScenarioResult, Selection, Shard,
+    self, parse_scenario, with_bound, CampaignDoc, CampaignSpec, Hooks, ScenarioResult, Selection,
+    Shard,
 };
 use controller::config::Config;
 use controller::mpc::campaign::ESTIMATE_TIMES;
@@ -220,13 +221,6 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         eprintln!("campaign: wrote {}", path.display());
     }
     Ok(())
-}
-
-fn with_bound(cfg: &Config, bound: f64) -> Config {
-    let mut c = cfg.clone();
-    c.mpc.torque_min = -bound;
-    c.mpc.torque_max = bound;
-    c
 }
 
 pub fn campaign_merge(a: MergeArgs) -> Result<()> {
