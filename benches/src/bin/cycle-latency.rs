@@ -21,7 +21,9 @@ use std::path::PathBuf;
 #[command(
     version,
     about = "Controller-cycle latency: percentiles and a per-phase breakdown, in process",
-    after_help = "Pin it to one core of an idle machine (taskset -c 1) for figures worth comparing."
+    after_help = "Pin it to one core of an idle machine (taskset -c 1) for figures worth \
+                  comparing. Exit codes: 0 success, 2 bad input (a flag or config key), 1 other \
+                  failure."
 )]
 struct Args {
     /// Cycles to time per configuration (after 200 warm-up cycles).
@@ -148,8 +150,21 @@ fn default_cases(base: &Config) -> Vec<Case> {
         .collect()
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() {
     let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("cycle-latency: error: {e:#}");
+        std::process::exit(controller::runtime::exit_code(&e));
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    if args.cycles == 0 {
+        return Err(controller::runtime::BadInput("--cycles must be at least 1".into()).into());
+    }
+    if let Some(path) = &args.plot {
+        controller::output::check_output("--plot", path)?;
+    }
     let base = Config::load(args.config.as_deref())?;
     let cases = if args.scaling {
         scaling_cases(&base)?
