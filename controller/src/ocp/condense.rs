@@ -31,6 +31,9 @@ pub struct LocalBlocks<const NX: usize> {
     intervals: usize,
     nodes: usize,
     packs: usize,
+    /// The node states at the end of interval `a` (shooting node `a + 1`) per pack, at
+    /// `[a * packs + c]` (padding lanes repeat the last node).
+    states: Vec<[Lanes; NX]>,
     /// `Phi_a` per pack at `[a * packs + c]`: `[k][l] = d x_k(end) / d x_l(start)`.
     phi: Vec<[[Lanes; NX]; NX]>,
     /// `Gamma_a` per pack at `[a * packs + c]`: `[k][m] = d x_k(end) / d u_{a+m}`.
@@ -50,6 +53,8 @@ pub struct LocalBlocks<const NX: usize> {
 
 /// The mutable parts of one interval's model, for the forward pass to fill.
 pub struct IntervalBlock<'a, const NX: usize> {
+    /// The node states at the interval's end per pack.
+    pub states: &'a mut [[Lanes; NX]],
     /// `Phi_a` per pack.
     pub phi: &'a mut [[[Lanes; NX]; NX]],
     /// `Gamma_a` per pack.
@@ -75,6 +80,7 @@ impl<const NX: usize> LocalBlocks<NX> {
             intervals,
             nodes,
             packs,
+            states: vec![[zero; NX]; intervals * packs],
             phi: vec![[[zero; NX]; NX]; intervals * packs],
             gamma: vec![[[zero; 2]; NX]; intervals * packs],
             qxx: vec![[[zero; NX]; NX]; intervals * nodes * packs],
@@ -97,6 +103,17 @@ impl<const NX: usize> LocalBlocks<NX> {
 
     fn packs_of(&self, a: usize) -> std::ops::Range<usize> {
         a * self.packs..(a + 1) * self.packs
+    }
+
+    /// Number of nodes `q`.
+    pub fn nodes(&self) -> usize {
+        self.nodes
+    }
+
+    /// The node states at the end of interval `a` (shooting node `a + 1`), per pack: node `j`
+    /// in pack `j / LANES`, lane `j % LANES`.
+    pub fn end_states(&self, a: usize) -> &[[Lanes; NX]] {
+        &self.states[self.packs_of(a)]
     }
 
     /// `Phi_a` of every pack.
@@ -130,6 +147,7 @@ impl<const NX: usize> LocalBlocks<NX> {
         let packs = self.packs_of(a);
         let size = self.nodes * self.packs;
         IntervalBlock {
+            states: &mut self.states[packs.clone()],
             phi: &mut self.phi[packs.clone()],
             gamma: &mut self.gamma[packs.clone()],
             qxx: &mut self.qxx[a * size..(a + 1) * size],

@@ -233,6 +233,14 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         true
     }
 
+    /// The intervals' local models of the last [`Shooting::linearise`]: the node states at every
+    /// shooting node, the transitions `Phi_a` and input gains `Gamma_a` (with which any function
+    /// of the node states at the shooting nodes can be linearised in the knots), and the cost's
+    /// quadratic blocks.
+    pub fn local_blocks(&self) -> &LocalBlocks<NX> {
+        &self.blocks
+    }
+
     /// The collocation set.
     pub fn collocation(&self) -> &Collocation<NX> {
         &self.colloc
