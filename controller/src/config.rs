@@ -109,14 +109,23 @@ pub struct UncertainSpec {
     pub parameter: String,
     /// `uniform` | `normal` | `beta` | `gamma`.
     pub distribution: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub low: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub high: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mean: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub std: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub alpha: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub beta: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub shape: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub loc: Option<f64>,
     /// `askey` (default) | `arbitrary`: a basis generated numerically from the density.
     #[serde(default = "default_basis")]
@@ -192,7 +201,9 @@ impl UncertainSpec {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InitialSpec {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub angle: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub speed: Option<f64>,
 }
 
@@ -363,6 +374,13 @@ impl Config {
         }
         cfg.validate()?;
         Ok(cfg)
+    }
+
+    /// The whole configuration as TOML: every section and key with its value, defaults filled
+    /// in, absent optional keys left out. [`Config::from_toml`] of the text gives `self` back
+    /// (every `f64` exactly), and serialising that again gives the same text.
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        toml::to_string(self).map_err(|e| invalid("config", format!("cannot write as TOML: {e}")))
     }
 
     /// Reads and validates a file; `None` gives the paper's defaults.
@@ -707,6 +725,59 @@ mod tests {
         assert!(err("[adaptive]\ngrid_points = 4").contains("adaptive.grid_points"));
         assert!(err("[adaptive]\nmin_std = -1").contains("adaptive.min_std"));
         assert!(err("[adaptive]\nfoo = 1").contains("foo"));
+    }
+
+    /// `to_toml` reads back to the same `Config` (every f64 bit for bit) and prints the same text
+    /// again.
+    fn round_trips(cfg: &Config) -> String {
+        let text = cfg.to_toml().unwrap();
+        let back = Config::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(&back, cfg, "{text}");
+        assert_eq!(back.to_toml().unwrap(), text);
+        text
+    }
+
+    #[test]
+    fn the_toml_form_round_trips() {
+        let paper = round_trips(&Config::paper());
+        // Every section is written out, the paper's uncertain rest angle included, with pi/4
+        // and 3 pi/4 exact.
+        for section in [
+            "[plant]",
+            "[[uncertain]]",
+            "[initial]",
+            "[input]",
+            "[gpc]",
+            "[time]",
+            "[ocp]",
+            "[mpc]",
+            "[adaptive]",
+        ] {
+            assert!(paper.contains(section), "{section} missing:\n{paper}");
+        }
+        assert!(paper.contains("parameter = \"rest_angle\""), "{paper}");
+        assert!(!paper.contains("mean ="), "absent keys are left out:\n{paper}");
+        assert_eq!(Config::from_toml("").unwrap().to_toml().unwrap(), paper);
+
+        // No uncertainty: stays deterministic (an absent list would mean the paper's).
+        let det = Config::from_toml("uncertain = []").unwrap();
+        let text = round_trips(&det);
+        assert!(Config::from_toml(&text).unwrap().uncertain.is_empty());
+
+        // Optional keys, several parameters and families, values that are not short decimals.
+        let cfg = Config::from_toml(
+            "[initial]\nangle = 0.1\nspeed = -0.30000000000000004\n\
+             [[uncertain]]\nparameter = \"damping\"\ndistribution = \"gamma\"\n\
+             shape = 3.0\nscale = 0.1\nbasis = \"arbitrary\"\n\
+             [[uncertain]]\nparameter = \"rest_angle\"\ndistribution = \"normal\"\n\
+             mean = 1.5707963267948966\nstd = 1e-7\n\
+             [ocp]\nq_weights = [0.1, 3.0]\ntorque_min = -2.5e-3\n\
+             [time]\nhorizon = 12.345678901234567\n",
+        )
+        .unwrap();
+        let text = round_trips(&cfg);
+        assert!(text.contains("[[uncertain]]"), "{text}");
+        assert_eq!(Config::from_toml(&text).unwrap().uncertain.len(), 2);
     }
 
     #[test]

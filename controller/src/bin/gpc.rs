@@ -1,4 +1,5 @@
-//! `gpc`: offline analysis — Table I, uncertainty propagation, and the OCP of section V.B.
+//! `gpc`: offline analysis — Table I, uncertainty propagation, the OCP of section V.B, and the
+//! effective configuration.
 //!
 //! Exit codes: 0 success, 2 bad input (message on stderr naming the problem), 1 other failure.
 
@@ -27,7 +28,9 @@ use std::time::Instant;
 #[command(
     name = "gpc",
     version,
-    about = "Offline gPC analysis: Table I, propagation, and the robust OCP of section V.B"
+    about = "Offline gPC analysis: Table I, propagation, the robust OCP of section V.B, and the \
+             effective configuration",
+    after_help = "Exit codes: 0 success, 2 bad input, 1 other failure."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -84,6 +87,14 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// Print the effective configuration as TOML: every section and key, defaults filled in
+    /// (the paper's uncertain rest angle when `[[uncertain]]` is absent). `--config` reads the
+    /// output back to the same configuration.
+    Config {
+        /// TOML configuration (defaults: the paper's).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 /// A failure, split by exit code.
@@ -127,6 +138,7 @@ fn main() -> ExitCode {
             out,
             plot,
         } => run_ocp(config.as_deref(), samples, seed, &out, plot.as_deref()),
+        Command::Config { config } => run_config(config.as_deref()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -156,6 +168,16 @@ fn progress_bar(len: u64, what: &str) -> ProgressBar {
     );
     bar.set_message(what.to_string());
     bar
+}
+
+fn run_config(config: Option<&Path>) -> Result<(), Failure> {
+    let cfg = Config::load(config)?;
+    let text = cfg.to_toml()?;
+    // The same text whatever the source, so that the output read back prints itself.
+    print!(
+        "# The effective configuration: every key with its value (docs/configuration.md).\n\n{text}"
+    );
+    Ok(())
 }
 
 fn run_table1(samples: usize, seed: u64, out: &Path) -> Result<(), Failure> {
