@@ -756,7 +756,10 @@ mod tests {
             assert!(paper.contains(section), "{section} missing:\n{paper}");
         }
         assert!(paper.contains("parameter = \"rest_angle\""), "{paper}");
-        assert!(!paper.contains("mean ="), "absent keys are left out:\n{paper}");
+        assert!(
+            !paper.contains("mean ="),
+            "absent keys are left out:\n{paper}"
+        );
         assert_eq!(Config::from_toml("").unwrap().to_toml().unwrap(), paper);
 
         // No uncertainty: stays deterministic (an absent list would mean the paper's).

@@ -1,0 +1,334 @@
+//! The example configurations in `configs/` and `gpc config`.
+//!
+//! Every file passes `gpc config --config F`, whose output reads back to the same configuration
+//! and prints itself again; each is also used the way its comment and the README use it (with
+//! fast flags), so that an example that stops working fails here.
+
+use controller::config::Config;
+use controller::mpc::{closed_loop_with, AnyMpc, ClosedLoopSpec, Disturbances, Mode};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The files this test knows; a new file in `configs/` must be added here (and used below).
+const FILES: [&str; 6] = [
+    "adaptive.toml",
+    "box_qp.toml",
+    "coupled.toml",
+    "free_reference.toml",
+    "paper.toml",
+    "two_parameters.toml",
+];
+
+fn configs_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+fn config_path(name: &str) -> PathBuf {
+    configs_dir().join(name)
+}
+
+fn load(name: &str) -> Config {
+    Config::load(Some(&config_path(name))).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn run(exe: &str, args: &[&str]) -> Output {
+    Command::new(exe)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{exe}: {e}"))
+}
+
+fn gpc(args: &[&str]) -> Output {
+    run(env!("CARGO_BIN_EXE_gpc"), args)
+}
+
+fn stdout_of(o: &Output, what: &str) -> String {
+    assert!(
+        o.status.success(),
+        "{what}: {}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout.clone()).expect("utf-8")
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("gpc-configs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// `gpc config --config F` succeeds, its output is the loaded configuration, and that output
+/// read back prints the identical text.
+fn effective(path: Option<&Path>) -> String {
+    let mut args = vec!["config"];
+    if let Some(p) = path {
+        args.extend(["--config", s(p)]);
+    }
+    let text = stdout_of(&gpc(&args), &format!("gpc {args:?}"));
+    let loaded = Config::load(path).unwrap();
+    let parsed = Config::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+    assert_eq!(
+        parsed, loaded,
+        "{path:?}: the printed configuration differs\n{text}"
+    );
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let again = temp(&format!("again-{n}.toml"));
+    std::fs::write(&again, &text).unwrap();
+    let text2 = stdout_of(
+        &gpc(&["config", "--config", s(&again)]),
+        "gpc config (again)",
+    );
+    assert_eq!(text2, text, "{path:?}: the output does not print itself");
+    text
+}
+
+#[test]
+fn every_example_is_known_and_round_trips_through_gpc_config() {
+    let mut found: Vec<String> = std::fs::read_dir(configs_dir())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    found.sort();
+    assert_eq!(
+        found, FILES,
+        "configs/ holds other files than this test uses"
+    );
+    for name in FILES {
+        effective(Some(&config_path(name)));
+    }
+}
+
+#[test]
+fn gpc_config_without_a_file_is_the_paper_and_paper_toml_writes_out_exactly_that() {
+    let defaults = effective(None);
+    assert_eq!(Config::from_toml(&defaults).unwrap(), Config::paper());
+    // pi/4 and 3 pi/4 of the paper's uncertain rest angle survive the text exactly.
+    let u = &Config::from_toml(&defaults).unwrap().uncertain;
+    assert_eq!(u.len(), 1);
+    assert_eq!(u[0].low, Some(std::f64::consts::FRAC_PI_4));
+    assert_eq!(u[0].high, Some(3.0 * std::f64::consts::FRAC_PI_4));
+    assert_eq!(effective(Some(&config_path("paper.toml"))), defaults);
+    // A bad file: exit 2 naming the key, nothing on stdout.
+    let bad = temp("bad.toml");
+    std::fs::write(&bad, "[mpc]\nnodes = 0\n").unwrap();
+    let o = gpc(&["config", "--config", s(&bad)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("mpc.nodes"));
+    assert!(o.stdout.is_empty());
+    let o = gpc(&["config", "--config", s(&temp("missing.toml"))]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn paper_toml_propagates_like_no_config() {
+    let (a, b) = (temp("paper-a.json"), temp("paper-b.json"));
+    let cfg = config_path("paper.toml");
+    stdout_of(
+        &gpc(&["propagate", "--config", s(&cfg), "--out", s(&a)]),
+        "propagate",
+    );
+    stdout_of(&gpc(&["propagate", "--out", s(&b)]), "propagate");
+    assert_eq!(json(&a), json(&b));
+}
+
+#[test]
+fn free_reference_solves_section_iv_b() {
+    let out = temp("free.json");
+    let cfg = config_path("free_reference.toml");
+    stdout_of(
+        &gpc(&[
+            "ocp",
+            "--config",
+            s(&cfg),
+            "--samples",
+            "20",
+            "--out",
+            s(&out),
+        ]),
+        "gpc ocp",
+    );
+    let v = json(&out);
+    assert_eq!(v["reference"], "free");
+    assert!(v["end_state_violation"].as_f64().unwrap() < 1e-6, "{v}");
+    assert!(v["K"].as_f64().unwrap() < v["K_computed_torque"].as_f64().unwrap());
+}
+
+#[test]
+fn two_parameters_propagate_and_control_over_both() {
+    let cfg = load("two_parameters.toml");
+    let names: Vec<&str> = cfg.uncertain.iter().map(|u| u.parameter.as_str()).collect();
+    assert_eq!(names, ["rest_angle", "damping"]);
+    assert_eq!((cfg.mpc.degree, cfg.mpc.nodes), (3, 5));
+
+    let out = temp("two.json");
+    let path = config_path("two_parameters.toml");
+    stdout_of(
+        &gpc(&[
+            "propagate",
+            "--config",
+            s(&path),
+            "--mc",
+            "100",
+            "--out",
+            s(&out),
+        ]),
+        "gpc propagate",
+    );
+    let v = json(&out);
+    assert_eq!(v["basis_size"], 15, "C(2 + 4, 2)");
+    assert_eq!(v["nodes"], 25, "5 x 5");
+    // At t = 0 the angle's spread is the rest angle's alone: U(pi/4, 3 pi/4).
+    let std0 = std::f64::consts::FRAC_PI_2 / 12f64.sqrt();
+    assert!((v["std"][0][0].as_f64().unwrap() - std0).abs() < 1e-12);
+
+    // The robust MPC plans over the 25 nodes of both parameters.
+    let mut mpc = AnyMpc::from_config(&cfg, Mode::Robust).unwrap();
+    let outcome = mpc.cycle(0.0, [1.2, 0.0]);
+    assert!(outcome.solved, "{outcome:?}");
+    assert_eq!(mpc.plan().len(), cfg.mpc.intervals + 1);
+    assert!(mpc
+        .plan()
+        .iter()
+        .all(|u| (cfg.mpc.torque_min..=cfg.mpc.torque_max).contains(u)));
+}
+
+#[test]
+fn adaptive_widens_the_posterior_as_its_comment_says() {
+    let cfg = load("adaptive.toml");
+    assert_eq!(cfg.adaptive.speed_process, 0.05);
+    let noisy = Disturbances {
+        seed: 3,
+        angle_noise: 0.001,
+        speed_noise: 0.01,
+        ..Disturbances::default()
+    };
+    let spec = ClosedLoopSpec {
+        duration: 3.0,
+        plant_hz: 1000.0,
+        control_hz: 100.0,
+        rest_angle: 0.9,
+    };
+    let width = |cfg: &Config| {
+        let r = closed_loop_with(cfg, Mode::Adaptive, spec, &noisy).unwrap();
+        let last = r.estimates.last().copied().expect("estimates");
+        assert!(last[2] <= 0.9 && 0.9 <= last[3], "truth outside {last:?}");
+        assert!(
+            r.final_angle > r.samples[0][1] + 3.0,
+            "the loop does not rotate"
+        );
+        last[3] - last[2]
+    };
+    let (wide, sharp) = (width(&cfg), width(&Config::paper()));
+    assert!(
+        wide > 1.5 * sharp,
+        "99% width {wide} against the default's {sharp}"
+    );
+
+    // The README's campaign with it.
+    let out = temp("adaptive-campaign.json");
+    let o = run(
+        env!("CARGO_BIN_EXE_controller"),
+        &[
+            "campaign",
+            "--config",
+            s(&config_path("adaptive.toml")),
+            "--draws",
+            "1",
+            "--duration",
+            "2",
+            "--scenario",
+            "100:3",
+            "--controllers",
+            "adaptive",
+            "--angle-noise",
+            "0.001",
+            "--speed-noise",
+            "0.01",
+            "--out",
+            s(&out),
+        ],
+    );
+    stdout_of(&o, "controller campaign");
+    let v = json(&out);
+    let draws = v["scenarios"][0]["adaptive"]["draws"].as_array().unwrap();
+    assert_eq!(draws.len(), 1);
+    assert!(draws[0]["estimate"].is_object(), "{}", draws[0]);
+}
+
+#[test]
+fn box_qp_builds_the_box_solver_and_tracks() {
+    let cfg = load("box_qp.toml");
+    assert!(matches!(
+        AnyMpc::from_config(&cfg, Mode::Robust).unwrap(),
+        AnyMpc::Box(_)
+    ));
+    assert!(matches!(
+        AnyMpc::from_config(&Config::paper(), Mode::Robust).unwrap(),
+        AnyMpc::Clarabel(_)
+    ));
+    let out = temp("box-campaign.json");
+    let o = run(
+        env!("CARGO_BIN_EXE_controller"),
+        &[
+            "campaign",
+            "--config",
+            s(&config_path("box_qp.toml")),
+            "--draws",
+            "2",
+            "--duration",
+            "6",
+            "--scenario",
+            "100:3",
+            "--controllers",
+            "robust",
+            "--out",
+            s(&out),
+        ],
+    );
+    stdout_of(&o, "controller campaign");
+    let v = json(&out);
+    for d in v["scenarios"][0]["robust"]["draws"].as_array().unwrap() {
+        assert_eq!(d["rotated"], true, "{d}");
+        assert_eq!(d["failed_cycles"], 0, "{d}");
+    }
+}
+
+#[test]
+fn coupled_propagates_with_the_coupled_method() {
+    let cfg = load("coupled.toml");
+    assert_eq!(cfg.gpc.coupling, "coupled");
+    controller::setup::offline_coupled_ocp(&cfg).unwrap();
+    let out = temp("coupled.json");
+    stdout_of(
+        &gpc(&[
+            "propagate",
+            "--config",
+            s(&config_path("coupled.toml")),
+            "--out",
+            s(&out),
+        ]),
+        "gpc propagate",
+    );
+    let v = json(&out);
+    assert_eq!(v["t"].as_array().unwrap().len(), 1001);
+    // p = q (degree 4 on 5 nodes): the coupled moments equal the decoupled ones (footnote 2),
+    // and they move: scenario 2 rotates.
+    let dec = temp("decoupled.json");
+    stdout_of(&gpc(&["propagate", "--out", s(&dec)]), "gpc propagate");
+    let d = json(&dec);
+    let last = |v: &serde_json::Value| v["mean"][0].as_array().unwrap().last().unwrap().as_f64();
+    let (c_end, d_end) = (last(&v).unwrap(), last(&d).unwrap());
+    assert!((c_end - d_end).abs() < 1e-6, "{c_end} vs {d_end}");
+    assert!(c_end > 2.0 * std::f64::consts::PI, "{c_end}");
+}
