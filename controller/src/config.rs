@@ -546,6 +546,17 @@ impl Config {
         if m.intervals == 0 {
             return Err(invalid("mpc.intervals", "must be at least 1"));
         }
+        if m.intervals >= shm_types::MAX_KNOTS {
+            return Err(invalid(
+                "mpc.intervals",
+                format!(
+                    "must be at most {} (a command carries at most {} knots), got {}",
+                    shm_types::MAX_KNOTS - 1,
+                    shm_types::MAX_KNOTS,
+                    m.intervals
+                ),
+            ));
+        }
         if m.substeps == 0 {
             return Err(invalid("mpc.substeps", "must be at least 1"));
         }
@@ -716,6 +727,8 @@ mod tests {
         assert!(err("[ocp]\ntorque_min = 1\ntorque_max = 2").contains("ocp.torque_min"));
         assert!(err("[ocp]\ntorque_min = 3\ntorque_max = 2").contains("ocp.torque_min"));
         assert!(err("[ocp]\nintervals = 0").contains("ocp.intervals"));
+        assert!(Config::from_toml("[mpc]\nintervals = 63").is_ok());
+        assert!(err("[mpc]\nintervals = 64").contains("mpc.intervals"));
         assert!(err("[time]\nhorizon = -1").contains("time.horizon"));
         assert!(err("[plant]\ninertia = nan").contains("plant.inertia"));
         assert!(err("[gpc]\nmethod = \"magic\"").contains("gpc.method"));
