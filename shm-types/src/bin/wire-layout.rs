@@ -1,0 +1,277 @@
+//! `wire-layout`: prints the wire's layout as JSON, for clients in other languages to check
+//! their declarations against (`clients/python/tests/test_wire.py` does).
+//!
+//! For every payload type: its iceoryx2 type name, size, alignment, and each field's name,
+//! offset and size in declaration order; then the constants, status flags, solver statuses and
+//! service-name suffixes of `shm-types`.
+
+use shm_types::{
+    Command, ControllerTelemetry, PlantState, PlantTelemetry, ServiceNames, SolverStatus,
+    StatusFlags, ZeroCopySend, DEFAULT_CHANNEL, MAX_CHANNEL_LEN, MAX_KNOTS, MAX_LISTENERS,
+    MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS, MIN_KNOTS,
+};
+
+/// One field: name, offset, size.
+struct Field {
+    name: &'static str,
+    offset: usize,
+    size: usize,
+}
+
+/// One payload type.
+struct Layout {
+    rust_name: &'static str,
+    type_name: String,
+    size: usize,
+    align: usize,
+    fields: Vec<Field>,
+}
+
+/// The layout of `$t` with the listed fields, by `offset_of!` and the fields' own sizes.
+macro_rules! layout {
+    ($t:ty, [$($f:ident),* $(,)?]) => {{
+        let v = <$t>::default();
+        Layout {
+            rust_name: stringify!($t),
+            // SAFETY: `type_name` only returns the name given by `#[type_name]`.
+            type_name: unsafe { <$t as ZeroCopySend>::type_name() }.to_string(),
+            size: std::mem::size_of::<$t>(),
+            align: std::mem::align_of::<$t>(),
+            fields: vec![$(Field {
+                name: stringify!($f),
+                offset: std::mem::offset_of!($t, $f),
+                size: std::mem::size_of_val(&v.$f),
+            }),*],
+        }
+    }};
+}
+
+fn layouts() -> Vec<Layout> {
+    vec![
+        layout!(
+            PlantState,
+            [
+                seq,
+                plant_time,
+                timestamp_ns,
+                angle,
+                speed,
+                torque,
+                command_seq,
+                flags,
+                run_id
+            ]
+        ),
+        layout!(
+            Command,
+            [
+                seq,
+                answers_state_seq,
+                plan_start,
+                knot_spacing,
+                n_knots,
+                solver_status,
+                run_id,
+                reserved,
+                solve_time_us,
+                estimate,
+                estimate_low,
+                estimate_high,
+                ess,
+                knots
+            ]
+        ),
+        layout!(
+            PlantTelemetry,
+            [
+                plant_time,
+                angle,
+                speed,
+                torque,
+                steps,
+                states_published,
+                commands_received,
+                commands_rejected,
+                overruns,
+                watchdog_events,
+                round_trip_p50_us,
+                round_trip_p99_us,
+                flags,
+                reserved
+            ]
+        ),
+        layout!(
+            ControllerTelemetry,
+            [
+                plant_time,
+                states_received,
+                states_rejected,
+                commands_sent,
+                plans_failed,
+                plans_late,
+                cycle_p50_us,
+                cycle_p99_us,
+                cycle_max_us
+            ]
+        ),
+    ]
+}
+
+/// A JSON string literal (the names here are plain ASCII; quotes and backslashes escaped).
+fn q(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+fn object(entries: &[(String, String)], indent: &str) -> String {
+    let inner: Vec<String> = entries
+        .iter()
+        .map(|(k, v)| format!("{indent}  {}: {v}", q(k)))
+        .collect();
+    format!("{{\n{}\n{indent}}}", inner.join(",\n"))
+}
+
+fn json() -> String {
+    let types: Vec<(String, String)> = layouts()
+        .iter()
+        .map(|l| {
+            let fields: Vec<String> = l
+                .fields
+                .iter()
+                .map(|f| {
+                    format!(
+                        "{{\"name\": {}, \"offset\": {}, \"size\": {}}}",
+                        q(f.name),
+                        f.offset,
+                        f.size
+                    )
+                })
+                .collect();
+            let body = object(
+                &[
+                    ("type_name".into(), q(&l.type_name)),
+                    ("size".into(), l.size.to_string()),
+                    ("align".into(), l.align.to_string()),
+                    (
+                        "fields".into(),
+                        format!("[\n      {}\n    ]", fields.join(",\n      ")),
+                    ),
+                ],
+                "    ",
+            );
+            (l.rust_name.to_string(), body)
+        })
+        .collect();
+    let constants: Vec<(String, String)> = [
+        ("MAX_KNOTS", MAX_KNOTS),
+        ("MIN_KNOTS", MIN_KNOTS),
+        ("MAX_CHANNEL_LEN", MAX_CHANNEL_LEN),
+        ("MAX_PUBLISHERS", MAX_PUBLISHERS),
+        ("MAX_SUBSCRIBERS", MAX_SUBSCRIBERS),
+        ("MAX_NODES", MAX_NODES),
+        ("MAX_NOTIFIERS", MAX_NOTIFIERS),
+        ("MAX_LISTENERS", MAX_LISTENERS),
+    ]
+    .iter()
+    .map(|(k, v)| (k.to_string(), v.to_string()))
+    .chain(std::iter::once((
+        "DEFAULT_CHANNEL".to_string(),
+        q(DEFAULT_CHANNEL),
+    )))
+    .collect();
+    let flags: Vec<(String, String)> = StatusFlags::NAMES
+        .iter()
+        .map(|(f, n)| (n.to_string(), f.0.to_string()))
+        .collect();
+    let statuses: Vec<(String, String)> = SolverStatus::ALL
+        .iter()
+        .map(|s| (s.name().to_string(), s.to_u32().to_string()))
+        .collect();
+    let n = ServiceNames::new("C").expect("a valid channel");
+    let suffix = |s: &str| q(s.strip_prefix("C/").expect("channel prefix"));
+    let services: Vec<(String, String)> = [
+        ("state", &n.state),
+        ("state_event", &n.state_event),
+        ("command", &n.command),
+        ("command_event", &n.command_event),
+        ("plant_telemetry", &n.plant_telemetry),
+        ("controller_telemetry", &n.controller_telemetry),
+    ]
+    .iter()
+    .map(|(k, v)| (k.to_string(), suffix(v)))
+    .collect();
+    object(
+        &[
+            ("types".into(), object(&types, "  ")),
+            ("constants".into(), object(&constants, "  ")),
+            ("status_flags".into(), object(&flags, "  ")),
+            ("solver_status".into(), object(&statuses, "  ")),
+            ("service_suffixes".into(), object(&services, "  ")),
+        ],
+        "",
+    )
+}
+
+fn main() {
+    if let Some(arg) = std::env::args().nth(1) {
+        if arg == "--help" || arg == "-h" {
+            println!(
+                "wire-layout: prints the layout of the shm-types payloads (type names, sizes, \
+                 alignments, field offsets), constants, flags and service-name suffixes as JSON"
+            );
+            return;
+        }
+        eprintln!("wire-layout: error: unexpected argument {arg:?} (the only one is --help)");
+        std::process::exit(2);
+    }
+    println!("{}", json());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The listed fields tile each type without gaps: none is forgotten (the types have no
+    /// hidden padding).
+    #[test]
+    fn the_fields_cover_every_byte() {
+        for l in layouts() {
+            let mut end = 0;
+            for f in &l.fields {
+                assert_eq!(
+                    f.offset, end,
+                    "{}.{} does not follow on",
+                    l.rust_name, f.name
+                );
+                end += f.size;
+            }
+            assert_eq!(end, l.size, "{}: fields missing", l.rust_name);
+            assert!(l.type_name.starts_with("gpc_mpc::") && l.type_name.ends_with(".v1"));
+        }
+    }
+
+    #[test]
+    fn prints_json_with_every_type() {
+        let text = json();
+        for name in [
+            "PlantState",
+            "Command",
+            "PlantTelemetry",
+            "ControllerTelemetry",
+        ] {
+            assert!(text.contains(&format!("\"{name}\": {{")), "{text}");
+        }
+        assert!(text.contains("\"state_event\": \"state/event\""), "{text}");
+        assert_eq!(q("a\"b\\c"), "\"a\\\"b\\\\c\"");
+    }
+}
