@@ -1,7 +1,44 @@
 //! The controller command line. (Also makes `cargo test --workspace` build the controller
 //! binary, which the system tests in `tests/` start.)
 
+use std::path::Path;
 use std::process::Command;
+
+/// Targets declared `test = false` (no unit-test harness is built for them, which saves a
+/// link per target in `cargo test`) must have no unit tests, or those would never run.
+#[test]
+fn targets_without_a_test_harness_have_no_unit_tests() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut files = vec![];
+    for dir in [
+        "controller/src/bin",
+        "plant-sim/src",
+        "benches/src",
+        "tests/src",
+    ] {
+        let mut stack = vec![root.join(dir)];
+        while let Some(d) = stack.pop() {
+            for entry in std::fs::read_dir(&d).unwrap() {
+                let p = entry.unwrap().path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.extension().is_some_and(|e| e == "rs") {
+                    files.push(p);
+                }
+            }
+        }
+    }
+    assert!(files.len() >= 10, "{files:?}");
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        assert!(
+            !text.contains("#[test]") && !text.contains("#[cfg(test)]"),
+            "{} has unit tests but its target is `test = false` in its Cargo.toml: they would \
+             never run (remove `test = false`)",
+            f.display()
+        );
+    }
+}
 
 #[test]
 fn help_and_bad_flags() {
