@@ -1,4 +1,4 @@
-//! The `gpc` command line: JSON contracts of DESIGN.md and exit codes.
+//! The `gpc` command line: its JSON outputs and exit codes.
 
 use std::path::PathBuf;
 use std::process::Command;

@@ -119,7 +119,7 @@ struct Noise {
     seed: u64,
 }
 
-/// The summary JSON (DESIGN.md's keys first, then extras).
+/// The summary JSON (the keys the README lists first, then extras).
 #[derive(Serialize)]
 struct Report {
     rest_angle: f64,

@@ -249,7 +249,7 @@ fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `controller demo` starts both processes and writes the summary JSON of DESIGN.md and a plot.
+/// `controller demo` starts both processes and writes its summary JSON and a plot.
 #[test]
 fn demo_writes_the_summary_and_the_plot() {
     let test = "demo";

@@ -103,7 +103,7 @@ struct Scenario {
     adaptive: Option<Controller>,
     #[serde(skip_serializing_if = "Option::is_none")]
     oracle: Option<Controller>,
-    /// Issue 6's criteria (with adaptive, oracle, nominal and robust all run).
+    /// The adaptive MPC's criteria (with adaptive, oracle, nominal and robust all run).
     #[serde(skip_serializing_if = "Option::is_none")]
     criteria: Option<AdaptiveCriteria>,
 }

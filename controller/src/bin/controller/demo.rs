@@ -39,7 +39,7 @@ struct Messages {
     lost: u64,
 }
 
-/// The demo's summary JSON, keys as in DESIGN.md.
+/// The demo's summary JSON.
 #[derive(Serialize)]
 struct DemoReport {
     duration_s: f64,
