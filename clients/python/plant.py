@@ -509,7 +509,7 @@ def main(argv=None):
                   "is another build of plant-sim / controller running on this channel?",
                   file=sys.stderr)
             return 2
-        if "ExceedsMaxSupportedPublishers" in reason:
+        if "Publisher" in reason and ("Exceeds" in reason or "MaxSupported" in reason):
             print(f"plant.py: channel {a.channel!r} already has a live plant (one state "
                   "publisher per channel); stop it or choose another --channel",
                   file=sys.stderr)
