@@ -14,9 +14,11 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use shm_types::{MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
 use std::fmt::Debug;
+use std::mem::MaybeUninit;
 
 /// The service type used everywhere: inter-process, single-threaded ports.
 pub type Ipc = ipc::Service;
@@ -177,8 +179,21 @@ fn live_publisher<T: ZeroCopySend + Debug + Copy + 'static>(
     owner
 }
 
+/// A shared-memory sample loaned from a publisher and not yet written.
+type Loan<T> = SampleMutUninit<Ipc, MaybeUninit<T>, ()>;
+
 /// A publisher plus the notifier of its event service.
+///
+/// Publishing has three steps that a real-time loop can place apart: [`Self::publish`] writes
+/// the value into a shared-memory sample and sends it (from then on the subscribers see it),
+/// [`Self::notify`] wakes the listeners of the event service (a system call; waking a sleeping
+/// process on another CPU costs tens of microseconds on a virtual machine), and
+/// [`Self::prepare`] loans the sample the next [`Self::publish`] writes to, so that the loan
+/// (iceoryx2 allocates a small `Rc` per loan) happens outside the timed part of a cycle.
+/// [`Self::send`] does publish and notify in one.
 pub struct LatestPublisher<T: ZeroCopySend + Debug + Copy + 'static> {
+    // Declared before the publisher: a loaned sample goes back before its port is dropped.
+    loaned: Option<Loan<T>>,
     publisher: Publisher<Ipc, T, ()>,
     notifier: Option<Notifier<Ipc>>,
     service: publish_subscribe::PortFactory<Ipc, T, ()>,
@@ -250,6 +265,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
             None => None,
         };
         Ok(Self {
+            loaned: None,
             publisher,
             notifier,
             service,
@@ -258,22 +274,56 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
         })
     }
 
-    /// Sends a copy of `value` into a loaned shared-memory sample and notifies. Never blocks;
-    /// failures are counted and reported as `false`.
+    /// Writes `value` into a shared-memory sample (the one [`Self::prepare`] loaned, else a
+    /// new loan) and sends it: the subscribers see it from now on. Does not notify. Never
+    /// blocks; failures are counted and reported as `false`.
     #[inline]
-    pub fn send(&mut self, value: &T) -> bool {
-        let ok = match self.publisher.loan_uninit() {
-            Ok(sample) => sample.write_payload(*value).send().is_ok(),
+    pub fn publish(&mut self, value: &T) -> bool {
+        let loan = match self.loaned.take() {
+            Some(sample) => Ok(sample),
+            None => self.publisher.loan_uninit(),
+        };
+        let ok = match loan {
+            Ok(mut sample) => {
+                // One copy, straight into shared memory.
+                sample.payload_mut().write(*value);
+                // SAFETY: the payload was written just above.
+                unsafe { sample.assume_init() }.send().is_ok()
+            }
             Err(_) => false,
         };
         if !ok {
             self.send_errors += 1;
         }
-        if let Some(n) = &self.notifier {
-            if n.notify().is_err() {
-                self.notify_errors += 1;
-            }
+        ok
+    }
+
+    /// Notifies the listeners of the event service, if there is one (a system call that
+    /// wakes them). Never blocks; a failure is counted and reported as `false`.
+    #[inline]
+    pub fn notify(&mut self) -> bool {
+        let ok = self.notifier.as_ref().is_none_or(|n| n.notify().is_ok());
+        if !ok {
+            self.notify_errors += 1;
         }
+        ok
+    }
+
+    /// Loans the sample that the next [`Self::publish`] writes to, if none is loaned yet, so
+    /// that the loan is not on the publication's path. A failed loan is left to
+    /// [`Self::publish`] to retry and count.
+    #[inline]
+    pub fn prepare(&mut self) {
+        if self.loaned.is_none() {
+            self.loaned = self.publisher.loan_uninit().ok();
+        }
+    }
+
+    /// [`Self::publish`], then [`Self::notify`]: returns whether the value was sent.
+    #[inline]
+    pub fn send(&mut self, value: &T) -> bool {
+        let ok = self.publish(value);
+        self.notify();
         ok
     }
 

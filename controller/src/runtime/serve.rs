@@ -133,12 +133,17 @@ pub struct ControllerReport {
     pub planner: String,
     /// Event or busy-poll.
     pub wake: WakeMode,
-    /// State received -> command published, microseconds.
+    /// State received -> command published (in shared memory, visible to the plant),
+    /// microseconds.
     pub cycle_us: Percentiles,
     /// The planner call alone, microseconds.
     pub solve_us: Percentiles,
-    /// Publishing the command alone (loan, copy, send, notify), microseconds.
+    /// Publishing the command alone (writing it into the shared-memory sample loaned after
+    /// the previous cycle, and sending it), microseconds; part of `cycle_us`.
     pub publish_us: Percentiles,
+    /// Notifying the command's event service (waking the plant), after the cycle,
+    /// microseconds.
+    pub notify_us: Percentiles,
     /// Message counts.
     pub messages: ControllerMessages,
     /// Cycles over budget (bridged by the shifted previous plan).
@@ -181,6 +186,9 @@ pub fn serve<P: Planner>(
     let mut recorder = Recorder::new(CYCLE_COLUMNS, settings.record_capacity);
     let mut cycle_hist = LatencyHistogram::new();
     let mut publish_hist = LatencyHistogram::new();
+    let mut notify_hist = LatencyHistogram::new();
+    // The first cycle's sample, loaned at start-up.
+    commands.prepare();
 
     let start_ns = monotonic_ns();
     let mut last_state_ns = start_ns;
@@ -240,18 +248,27 @@ pub fn serve<P: Planner>(
                 };
                 match cycle.on_state(&state, recv_ns) {
                     Ok(cmd) => {
-                        let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
-                        let est = [cmd.estimate, cmd.estimate_low, cmd.estimate_high, cmd.ess];
                         if settings.artificial_delay_ns > 0 {
                             sleep_until_ns(recv_ns + settings.artificial_delay_ns);
                         }
                         let allocs_planned = allocations();
+                        // The command goes out before any bookkeeping: the cycle ends when it
+                        // is in shared memory, where the plant can take it.
                         let before_send = monotonic_ns();
-                        commands.send(cmd);
-                        let done = monotonic_ns();
+                        commands.publish(cmd);
+                        let published = monotonic_ns();
+                        // Then the plant is woken, and the sample for the next cycle loaned,
+                        // both outside the cycle's time (their allocations count as the
+                        // publication's).
+                        commands.notify();
+                        let notified = monotonic_ns();
+                        commands.prepare();
                         let allocs_sent = allocations();
-                        publish_hist.record_ns(done.saturating_sub(before_send));
-                        let dt = done.saturating_sub(recv_ns);
+                        let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
+                        let est = [cmd.estimate, cmd.estimate_low, cmd.estimate_high, cmd.ess];
+                        publish_hist.record_ns(published.saturating_sub(before_send));
+                        notify_hist.record_ns(notified.saturating_sub(published));
+                        let dt = published.saturating_sub(recv_ns);
                         cycle_hist.record_ns(dt);
                         last_plant_time = state.plant_time;
                         let k = cycle.counters();
@@ -325,6 +342,7 @@ pub fn serve<P: Planner>(
         cycle_us: cycle_hist.percentiles(),
         solve_us: cycle.solve_times().percentiles(),
         publish_us: publish_hist.percentiles(),
+        notify_us: notify_hist.percentiles(),
         messages: ControllerMessages {
             states_received: k.states_received,
             states_missed: k.states_missed,
