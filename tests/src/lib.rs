@@ -1,5 +1,6 @@
 //! Helpers for the system tests in `tests/`: locating the binaries, unique channels, child
-//! processes that die with the test, waiting on conditions with timeouts.
+//! processes that die with the test (the library's launcher), waiting on conditions with
+//! timeouts, the processes' reports and recordings read as their types.
 //!
 //! The binaries are looked for in the directory of the Cargo profile the tests were built
 //! with (`target/<profile>/`, the parent of the test executable's `deps/`), or in
@@ -7,9 +8,12 @@
 //! `controller` packages have integration tests of their own (Cargo builds a package's binaries
 //! for its integration tests, but not for another package's).
 
+use controller::runtime::launch::{subscribed_by, ChildProcess, Output, Spawn};
+pub use controller::runtime::plant_loop::{PlantRecord, PlantReport};
+pub use controller::runtime::serve::{ControllerRunReport, CycleRecord};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
 /// Directory holding `plant-sim` and `controller`.
@@ -67,82 +71,59 @@ pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
 }
 
 /// A child process whose stderr goes to a file; killed if the test ends without waiting for it.
+/// (The library's launcher, [`ChildProcess`], with the test's conveniences: panics with the
+/// child's stderr.)
 pub struct Proc {
     /// For messages.
     pub name: String,
-    child: Option<Child>,
-    pid: u32,
+    child: ChildProcess,
     stderr_path: PathBuf,
     stdout_path: Option<PathBuf>,
-    /// It leads a process group of its own (killed as a group on drop).
-    own_group: bool,
 }
 
 impl Proc {
-    /// Starts `program args`, stdout discarded, stderr to `dir/<name>.stderr`.
-    pub fn spawn(name: &str, program: &Path, args: &[&str], dir: &Path) -> Self {
+    fn start(name: &str, program: &Path, args: &[&str], dir: &Path, own_group: bool) -> Self {
         let stderr_path = dir.join(format!("{name}.stderr"));
-        let err = std::fs::File::create(&stderr_path).expect("stderr file");
-        let child = Command::new(program)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(err)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+        let stdout_path = own_group.then(|| dir.join(format!("{name}.stdout")));
+        let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+        let spawn = Spawn {
+            name,
+            program,
+            args: &args,
+            stdout: stdout_path.clone().map_or(Output::Null, Output::File),
+            stderr: Output::File(stderr_path.clone()),
+            own_group,
+        };
+        let child = ChildProcess::spawn(&spawn)
+            .unwrap_or_else(|e| panic!("starting {}: {e:#}", program.display()));
         Self {
             name: name.into(),
-            pid: child.id(),
-            child: Some(child),
+            child,
             stderr_path,
-            stdout_path: None,
-            own_group: false,
+            stdout_path,
         }
+    }
+
+    /// Starts `program args`, stdout discarded, stderr to `dir/<name>.stderr`.
+    pub fn spawn(name: &str, program: &Path, args: &[&str], dir: &Path) -> Self {
+        Self::start(name, program, args, dir, false)
     }
 
     /// Starts `program args` as the leader of a new process group (as a shell starts a job,
     /// so that [`Proc::signal_group`] is a terminal's Ctrl-C), stdout to `dir/<name>.stdout`,
     /// stderr to `dir/<name>.stderr`.
     pub fn spawn_own_group(name: &str, program: &Path, args: &[&str], dir: &Path) -> Self {
-        use std::os::unix::process::CommandExt;
-        let stderr_path = dir.join(format!("{name}.stderr"));
-        let stdout_path = dir.join(format!("{name}.stdout"));
-        let err = std::fs::File::create(&stderr_path).expect("stderr file");
-        let out = std::fs::File::create(&stdout_path).expect("stdout file");
-        let child = Command::new(program)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(err)
-            .process_group(0)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
-        Self {
-            name: name.into(),
-            pid: child.id(),
-            child: Some(child),
-            stderr_path,
-            stdout_path: Some(stdout_path),
-            own_group: true,
-        }
+        Self::start(name, program, args, dir, true)
     }
 
     /// The process id (also after it exited).
     pub fn pid(&self) -> u32 {
-        self.pid
+        self.child.pid()
     }
 
     /// Sends a signal to its whole process group (it must lead one: [`Proc::spawn_own_group`]).
     pub fn signal_group(&self, sig: i32) {
-        assert!(
-            self.own_group,
-            "{} does not lead a process group",
-            self.name
-        );
-        if let Some(c) = &self.child {
-            // SAFETY: plain syscall on the group our own child leads.
-            unsafe { libc::kill(-(c.id() as libc::pid_t), sig) };
-        }
+        self.child.signal_group(sig);
     }
 
     /// Everything written to stdout so far (for [`Proc::spawn_own_group`]).
@@ -155,36 +136,28 @@ impl Proc {
 
     /// Sends a signal.
     pub fn signal(&self, sig: i32) {
-        if let Some(c) = &self.child {
-            // SAFETY: plain syscall on our own child.
-            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
-        }
+        self.child.signal(sig);
     }
 
     /// Whether it has exited (reaping it).
     pub fn exited(&mut self) -> Option<ExitStatus> {
-        self.child
-            .as_mut()
-            .and_then(|c| c.try_wait().ok().flatten())
+        self.child.try_wait().ok().flatten()
     }
 
     /// Waits up to `timeout` for the exit; panics (after a kill) if it does not come.
     pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let mut status = None;
-        let ok = wait_for(timeout, || {
-            status = self.exited();
-            status.is_some()
-        });
-        if !ok {
-            let _ = self.child.as_mut().map(|c| c.kill());
-            panic!(
-                "{} did not exit within {timeout:?}; stderr:\n{}",
-                self.name,
-                self.stderr()
-            );
+        match self.child.wait_timeout(timeout) {
+            Ok(Some(s)) => s,
+            Ok(None) => {
+                let _ = self.child.kill();
+                panic!(
+                    "{} did not exit within {timeout:?}; stderr:\n{}",
+                    self.name,
+                    self.stderr()
+                );
+            }
+            Err(e) => panic!("waiting for {}: {e:#}", self.name),
         }
-        self.child = None;
-        status.expect("status")
     }
 
     /// SIGTERM, then [`Proc::wait`].
@@ -202,20 +175,6 @@ impl Proc {
     pub fn assert_no_panic(&self) {
         let e = self.stderr();
         assert!(!e.contains("panicked"), "{} panicked:\n{e}", self.name);
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            if self.own_group {
-                // Its children too (a soak's controller and plant).
-                // SAFETY: plain syscall on the group our own child leads.
-                unsafe { libc::kill(-(c.id() as libc::pid_t), libc::SIGKILL) };
-            }
-            let _ = c.kill();
-            let _ = c.wait();
-        }
     }
 }
 
@@ -243,7 +202,8 @@ pub fn read_json(path: &Path) -> Value {
         .unwrap_or_else(|e| panic!("parsing {}: {e}\n{text}", path.display()))
 }
 
-/// An unsigned integer field (panics with the document if absent).
+/// An unsigned integer field of a document without a type (the campaign's, the Python
+/// monitor's); panics with the document if absent.
 pub fn u(v: &Value, path: &[&str]) -> u64 {
     let mut cur = v;
     for p in path {
@@ -253,7 +213,7 @@ pub fn u(v: &Value, path: &[&str]) -> u64 {
         .unwrap_or_else(|| panic!("{path:?} is not an unsigned integer in {v:#}"))
 }
 
-/// A number field (panics with the document if absent).
+/// A number field of a document without a type; panics with the document if absent.
 pub fn f(v: &Value, path: &[&str]) -> f64 {
     let mut cur = v;
     for p in path {
@@ -261,6 +221,30 @@ pub fn f(v: &Value, path: &[&str]) -> f64 {
     }
     cur.as_f64()
         .unwrap_or_else(|| panic!("{path:?} is not a number in {v:#}"))
+}
+
+/// Reads a report (`plant.json`, `controller.json`, `run.json`, `soak.json`) as its type.
+pub fn read<T: serde::de::DeserializeOwned>(path: &Path) -> T {
+    controller::runtime::report::read_report(path).unwrap_or_else(|e| {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        panic!("{e:#}\n{text}")
+    })
+}
+
+/// Reads a plant's `plant.json`.
+pub fn read_plant(path: &Path) -> PlantReport {
+    read(path)
+}
+
+/// Reads a controller's `controller.json`.
+pub fn read_controller(path: &Path) -> ControllerRunReport {
+    read(path)
+}
+
+/// Reads a recording as rows `R` (a missing column panics with the file).
+pub fn read_rows<R: controller::runtime::record::Record>(path: &Path) -> Vec<R> {
+    controller::runtime::record::read_records(path)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
 
 /// Starts `controller run --channel <channel> <extra>` as `name` and waits up to `timeout` until
@@ -273,19 +257,20 @@ pub fn start_controller(
     dir: &Path,
     timeout: Duration,
 ) -> Proc {
-    use controller::runtime::ports::{create_node, latest_value_service};
-    use iceoryx2::prelude::PortFactory as _;
     let names = shm_types::ServiceNames::new(channel).expect("channel");
-    let node = create_node("systest").expect("node");
-    let service =
-        latest_value_service::<shm_types::PlantState>(&node, &names.state).expect("state service");
+    let node = controller::runtime::ports::create_node("systest").expect("node");
+    let service = controller::runtime::ports::latest_value_service::<shm_types::PlantState>(
+        &node,
+        &names.state,
+    )
+    .expect("state service");
     let mut args = vec!["run", "--channel", channel];
     args.extend_from_slice(extra);
     let mut ctrl = Proc::spawn(name, &bin("controller"), &args, dir);
     let mut exited = None;
     let ready = wait_for(timeout, || {
         exited = ctrl.exited();
-        exited.is_none() && service.dynamic_config().number_of_subscribers() >= 1
+        exited.is_none() && subscribed_by(&service, ctrl.pid())
     });
     assert!(
         exited.is_none(),

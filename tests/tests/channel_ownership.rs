@@ -3,6 +3,7 @@
 //! pair goes on undisturbed; launchers refuse a taken channel too; two demos on their default
 //! channels never meet. (A dead owner's channel is taken over: see `faults.rs`.)
 
+use controller::runtime::demo::DemoReport;
 use std::time::Duration;
 use system_tests::*;
 
@@ -93,13 +94,13 @@ fn a_second_plant_and_a_second_controller_on_a_live_channel_exit_2_and_the_pair_
     assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
     plant.assert_no_panic();
     ctrl.assert_no_panic();
-    let p = read_json(&pj);
-    let c = read_json(&cj);
-    assert_eq!(u(&p, &["steps"]), 6000, "{p:#}");
-    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
-    assert!(u(&p, &["commands_received"]) >= 480, "{p:#}");
-    assert_eq!(u(&c, &["counters", "plant_restarts"]), 0, "{c:#}");
-    assert_eq!(u(&c, &["messages", "states_rejected"]), 0, "{c:#}");
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
+    assert_eq!(p.steps, 6000, "{p:#?}");
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    assert!(p.commands_received >= 480, "{p:#?}");
+    assert_eq!(c.report.counters.plant_restarts, 0, "{c:#?}");
+    assert_eq!(c.report.messages.states_rejected, 0, "{c:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -130,9 +131,9 @@ fn two_demos_at_once_on_their_default_channels_both_succeed() {
         assert!(d.stdout().contains(&own), "{}", d.stdout());
     }
     for out in &outs {
-        let r = read_json(out);
-        assert_eq!(u(&r, &["messages", "states_published"]), 301, "{r:#}");
-        assert!(u(&r, &["messages", "commands_applied"]) >= 240, "{r:#}");
+        let r: DemoReport = read(out);
+        assert_eq!(r.messages.states_published, 301, "{r:#?}");
+        assert!(r.messages.commands_applied >= 240, "{r:#?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

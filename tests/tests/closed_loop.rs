@@ -4,6 +4,7 @@
 //! Nothing here asserts a wall-clock maximum: every wait is on a condition with a generous
 //! timeout, and timing figures are only checked for being present and finite.
 
+use controller::runtime::demo::DemoReport;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::Path;
 use std::time::Duration;
@@ -28,9 +29,8 @@ fn path_str(p: &Path) -> &str {
 
 /// Reads the plant recording: (t, angle, speed) rows.
 fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
-    let (header, rows) = controller::runtime::record::read_csv(csv).expect("plant csv");
-    assert_eq!(&header[..3], &["t", "angle", "speed"]);
-    rows.iter().map(|r| (r[0], r[1], r[2])).collect()
+    let rows: Vec<PlantRecord> = read_rows(csv);
+    rows.iter().map(|r| (r.t, r.angle, r.speed)).collect()
 }
 
 /// The MPC of the default config (`mode`) in an exact in-process loop.
@@ -47,8 +47,8 @@ fn in_process_loop(mode: &str, theta0: f64, duration: f64) -> controller::mpc::C
 }
 
 /// One closed loop of `duration` plant seconds at rest angle `theta0` with the MPC `mode`;
-/// checks counts, tracking, clean exits. Returns the controller's JSON.
-fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> serde_json::Value {
+/// checks counts, tracking, clean exits. Returns the controller's report.
+fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> ControllerRunReport {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
@@ -79,23 +79,22 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> serde_json
     plant.assert_no_panic();
     ctrl.assert_no_panic();
 
-    let p = read_json(&pj);
-    let c = read_json(&cj);
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
     // The plant ran its whole duration and published every 10th step (plus t = 0).
     let steps = (duration * 1000.0).round() as u64;
-    assert_eq!(u(&p, &["steps"]), steps);
-    let published = u(&p, &["states_published"]);
+    assert_eq!(p.steps, steps);
+    let published = p.states_published;
     assert_eq!(published, steps / 10 + 1);
-    assert!((f(&p, &["rest_angle"]) - theta0).abs() < 1e-12);
-    for key in ["overruns", "watchdog_events", "commands_rejected"] {
-        u(&p, &[key]);
-    }
-    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
+    assert!((p.rest_angle - theta0).abs() < 1e-12);
+    // (overruns, watchdog_events and commands_rejected are read: the report has them.)
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
 
     // Message counts are consistent along the chain plant -> controller -> plant.
-    let received = u(&c, &["messages", "states_received"]);
-    let sent = u(&c, &["messages", "commands_sent"]);
-    let applied = u(&p, &["commands_received"]);
+    let m = c.report.messages;
+    let received = m.states_received;
+    let sent = m.commands_sent;
+    let applied = p.commands_received;
     assert!(
         received <= published,
         "received {received} > published {published}"
@@ -103,19 +102,24 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> serde_json
     assert!(sent <= received, "sent {sent} > received {received}");
     assert!(applied <= sent, "applied {applied} > sent {sent}");
     assert_eq!(
-        u(&c, &["messages", "states_rejected"]) + sent,
+        m.states_rejected + sent,
         received,
-        "every received state is answered or rejected: {c:#}"
+        "every received state is answered or rejected: {c:#?}"
     );
     // Latest-value semantics may drop a state when a process is preempted for > 10 ms; on a
     // shared 2-core machine that is rare, so most states must still be answered.
     assert!(
         applied * 10 >= published * 8,
-        "only {applied} of {published} states answered: {p:#}\n{c:#}"
+        "only {applied} of {published} states answered: {p:#?}\n{c:#?}"
     );
-    for q in ["p50", "p99", "max"] {
-        assert!(f(&p, &["round_trip_us", q]).is_finite());
-        assert!(f(&c, &["cycle_us", q]) > 0.0);
+    let (rt, cycle) = (p.round_trip_us, c.report.cycle_us);
+    for (round_trip, cycle) in [
+        (rt.p50, cycle.p50),
+        (rt.p99, cycle.p99),
+        (rt.max, cycle.max),
+    ] {
+        assert!(round_trip.is_finite());
+        assert!(cycle > 0.0);
     }
 
     // The angle follows the in-process loop of the same controller.
@@ -178,14 +182,12 @@ fn closed_loop_tracks_at_the_low_end_of_the_support() {
 fn adaptive_closed_loop_learns_the_rest_angle() {
     let theta0 = FRAC_PI_4 + 0.1;
     let c = closed_loop("adaptive", "adaptive", theta0, 4.0);
-    assert_eq!(c["planner"], "adaptive-mpc");
-    let (lo, hi) = (
-        f(&c, &["last_estimate", "low"]),
-        f(&c, &["last_estimate", "high"]),
-    );
-    assert!(lo <= theta0 && theta0 <= hi, "{c:#}");
-    assert!(hi - lo < 0.2, "{c:#}");
-    assert!(f(&c, &["last_estimate", "ess"]) < 512.0, "{c:#}");
+    assert_eq!(c.report.planner, "adaptive-mpc");
+    let e = c.report.last_estimate.expect("the last estimate");
+    let (lo, hi) = (e.low, e.high);
+    assert!(lo <= theta0 && theta0 <= hi, "{c:#?}");
+    assert!(hi - lo < 0.2, "{c:#?}");
+    assert!(e.ess < 512.0, "{c:#?}");
 }
 
 #[test]
@@ -237,15 +239,15 @@ fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
     assert!(ps.success() && cs.success(), "plant {ps}, controller {cs}");
     plant.assert_no_panic();
     ctrl.assert_no_panic();
-    let p = read_json(&pj);
-    let c = read_json(&cj);
-    assert!(u(&p, &["commands_received"]) >= 100);
-    assert!(u(&p, &["commands_received"]) <= u(&c, &["messages", "commands_sent"]));
-    assert!(u(&c, &["messages", "states_received"]) <= u(&p, &["states_published"]));
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
+    assert!(p.commands_received >= 100);
+    assert!(p.commands_received <= c.report.messages.commands_sent);
+    assert!(c.report.messages.states_received <= p.states_published);
     // --seed draws from U(pi/4, 3pi/4).
-    let theta0 = f(&p, &["rest_angle"]);
+    let theta0 = p.rest_angle;
     assert!((FRAC_PI_4..=3.0 * FRAC_PI_4).contains(&theta0), "{theta0}");
-    assert!(f(&p, &["final_angle"]).is_finite());
+    assert!(p.final_angle.is_finite());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -277,8 +279,13 @@ fn demo_writes_the_summary_and_the_plot() {
     let s = demo.wait(LONG);
     assert!(s.success(), "demo: {s}\n{}", demo.stderr());
     demo.assert_no_panic();
-    let r = read_json(&out);
-    let keys: Vec<&str> = r.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    let doc = read_json(&out);
+    let keys: Vec<&str> = doc
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|k| k.as_str())
+        .collect();
     let mut want = vec![
         "duration_s",
         "rest_angle",
@@ -293,26 +300,30 @@ fn demo_writes_the_summary_and_the_plot() {
     let mut got = keys.clone();
     got.sort_unstable();
     want.sort_unstable();
-    assert_eq!(got, want, "{r:#}");
-    assert_eq!(r["mode"], "robust");
-    assert_eq!(f(&r, &["duration_s"]), 3.0);
-    for k in ["rms_angle", "rms_speed", "cost", "final_angle"] {
-        assert!(f(&r, &["tracking", k]).is_finite());
+    assert_eq!(got, want, "{doc:#}");
+    let r: DemoReport = read(&out);
+    assert_eq!(r.mode, "robust");
+    assert_eq!(r.duration_s, 3.0);
+    let t = r.tracking;
+    for v in [t.rms_angle, t.rms_speed, t.cost, t.final_angle] {
+        assert!(v.is_finite());
     }
-    for k in ["p50", "p99", "p999", "max"] {
-        assert!(f(&r, &["cycle_us", k]) > 0.0);
+    let c = r.cycle_us;
+    for v in [c.p50, c.p99, c.p999, c.max] {
+        assert!(v > 0.0);
     }
-    for k in ["p50", "p99", "max"] {
-        assert!(f(&r, &["round_trip_us", k]) > 0.0);
+    let rt = r.round_trip_us;
+    for v in [rt.p50, rt.p99, rt.max] {
+        assert!(v > 0.0);
     }
-    let m = |k: &str| u(&r, &["messages", k]);
-    assert_eq!(m("states_published"), 301);
-    assert!(m("states_received") <= m("states_published"));
-    assert!(m("commands_sent") <= m("states_received"));
-    assert!(m("commands_applied") <= m("commands_sent"));
-    assert_eq!(m("lost"), m("states_published") - m("commands_applied"));
+    let m = r.messages;
+    assert_eq!(m.states_published, 301);
+    assert!(m.states_received <= m.states_published);
+    assert!(m.commands_sent <= m.states_received);
+    assert!(m.commands_applied <= m.commands_sent);
+    assert_eq!(m.lost, m.states_published - m.commands_applied);
     // Starting at the nominal rest angle, the loop tracks well.
-    assert!(f(&r, &["tracking", "rms_angle"]) < TRACKING_BOUND);
+    assert!(r.tracking.rms_angle < TRACKING_BOUND);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");
     assert!(svg_text.starts_with("<svg") && svg_text.contains("angle"));
     let _ = std::fs::remove_dir_all(&dir);

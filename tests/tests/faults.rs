@@ -60,10 +60,10 @@ fn a_killed_controller_trips_the_watchdog_and_a_restarted_one_takes_over() {
     assert!(cs.success(), "controller2: {cs}\n{}", ctrl2.stderr());
     plant.assert_no_panic();
     ctrl2.assert_no_panic();
-    let p = read_json(&pj);
+    let p = read_plant(&pj);
     // The plant kept its rate through the outage: every step ran.
-    assert_eq!(u(&p, &["steps"]), 12_000);
-    assert!(u(&p, &["watchdog_events"]) >= 1);
+    assert_eq!(p.steps, 12_000);
+    assert!(p.watchdog_events >= 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -118,13 +118,13 @@ fn a_killed_plant_is_noticed_and_a_new_plant_is_served_without_a_controller_rest
     assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
     ctrl.assert_no_panic();
     plant2.assert_no_panic();
-    let p = read_json(&pj);
-    let c = read_json(&cj);
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
     // The new plant's 301 states were answered (latest-value semantics may drop the odd one).
-    assert!(u(&p, &["commands_received"]) >= 240, "{p:#}");
-    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
-    assert!(u(&c, &["counters", "plant_restarts"]) >= 1, "{c:#}");
-    assert!(u(&c, &["state_timeouts"]) >= 1, "{c:#}");
+    assert!(p.commands_received >= 240, "{p:#?}");
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    assert!(c.report.counters.plant_restarts >= 1, "{c:#?}");
+    assert!(c.report.state_timeouts >= 1, "{c:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -178,10 +178,10 @@ fn after_both_are_killed_a_new_pair_starts_despite_stale_shared_memory() {
     assert!(cs.success(), "controller2: {cs}\n{}", ctrl2.stderr());
     plant2.assert_no_panic();
     ctrl2.assert_no_panic();
-    let p = read_json(&pj);
-    assert_eq!(u(&p, &["steps"]), 3000, "{p:#}");
-    assert!(u(&p, &["commands_received"]) >= 240, "{p:#}");
-    assert_eq!(u(&p, &["watchdog_events"]), 0, "{p:#}");
+    let p = read_plant(&pj);
+    assert_eq!(p.steps, 3000, "{p:#?}");
+    assert!(p.commands_received >= 240, "{p:#?}");
+    assert_eq!(p.watchdog_events, 0, "{p:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -219,20 +219,19 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
     assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
     plant.assert_no_panic();
     ctrl.assert_no_panic();
-    let p = read_json(&pj);
-    let c = read_json(&cj);
-    assert_eq!(u(&p, &["steps"]), 3000, "the plant blocked: {p:#}");
-    let received = u(&p, &["commands_received"]);
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
+    assert_eq!(p.steps, 3000, "the plant blocked: {p:#?}");
+    let received = p.commands_received;
     // At most one command per 15 ms, at least a few dozen in 3 s.
-    assert!((30..=210).contains(&received), "{p:#}");
+    assert!((30..=210).contains(&received), "{p:#?}");
     // Every command answers a state older than the newest one published.
-    assert!(u(&p, &["late_commands"]) >= received - 2, "{p:#}");
-    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
-    assert_eq!(u(&p, &["watchdog_events"]), 0, "{p:#}");
-    assert!(u(&c, &["messages", "states_missed"]) >= 50, "{c:#}");
-    let (header, rows) = controller::runtime::record::read_csv(&pcsv).unwrap();
-    let col = header.iter().position(|h| h == "command_seq").unwrap();
-    let held: Vec<u64> = rows.iter().map(|r| r[col] as u64).collect();
+    assert!(p.late_commands >= received - 2, "{p:#?}");
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    assert_eq!(p.watchdog_events, 0, "{p:#?}");
+    assert!(c.report.messages.states_missed >= 50, "{c:#?}");
+    let rows: Vec<PlantRecord> = read_rows(&pcsv);
+    let held: Vec<u64> = rows.iter().map(|r| r.command_seq).collect();
     assert_eq!(
         controller::runtime::soak::held_command_regressions(held.iter().copied()),
         0

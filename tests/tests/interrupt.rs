@@ -6,6 +6,8 @@
 //! The tests run one at a time (a lock): a soak's deadline-miss check must not share the
 //! machine with a second soak or a campaign on both cores.
 
+use controller::runtime::demo::DemoReport;
+use controller::runtime::soak::SoakReport;
 use std::sync::Mutex;
 use std::time::Duration;
 use system_tests::*;
@@ -68,20 +70,19 @@ fn interrupted_soak(test: &str, interrupt: impl FnOnce(&Proc)) {
         soak.stdout(),
         soak.stderr()
     );
-    let r = read_json(&out);
-    assert_eq!(r["interrupted"], true, "{r:#}");
-    let done = u(&r, &["episodes"]);
-    assert!((2..6).contains(&done), "{done} episodes:\n{r:#}");
-    assert_eq!(r["passed"], true, "{r:#}");
-    let checks = r["checks"].as_array().unwrap();
-    assert_eq!(checks.len(), 12, "{r:#}");
-    for c in checks {
-        assert_eq!(c["passed"], true, "{c:#}");
+    let r: SoakReport = read(&out);
+    assert!(r.interrupted, "{r:#?}");
+    let done = r.episodes as u64;
+    assert!((2..6).contains(&done), "{done} episodes:\n{r:#?}");
+    assert!(r.passed, "{r:#?}");
+    assert_eq!(r.checks.len(), 12, "{r:#?}");
+    for c in &r.checks {
+        assert!(c.passed, "{c:#?}");
     }
     // Only the complete episodes are counted: 501 states and 5000 steps each.
-    assert_eq!(u(&r, &["totals", "states_published"]), done * 501, "{r:#}");
-    assert_eq!(u(&r, &["totals", "plant_steps"]), done * 5000, "{r:#}");
-    assert_eq!(u(&r, &["totals", "states_unaccounted"]), 0, "{r:#}");
+    assert_eq!(r.totals.states_published, done * 501, "{r:#?}");
+    assert_eq!(r.totals.plant_steps, done * 5000, "{r:#?}");
+    assert_eq!(r.totals.states_unaccounted, 0, "{r:#?}");
     assert!(
         soak.stdout().contains("it is left out"),
         "{}",
@@ -133,11 +134,11 @@ fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
         demo.stdout(),
         demo.stderr()
     );
-    let r = read_json(&out);
-    assert_eq!(r["interrupted"], true, "{r:#}");
-    let t = f(&r, &["duration_s"]);
-    assert!(t > 0.0 && t < 60.0, "{r:#}");
-    assert!(u(&r, &["messages", "commands_applied"]) > 0, "{r:#}");
+    let r: DemoReport = read(&out);
+    assert!(r.interrupted, "{r:#?}");
+    let t = r.duration_s;
+    assert!(t > 0.0 && t < 60.0, "{r:#?}");
+    assert!(r.messages.commands_applied > 0, "{r:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -13,7 +13,7 @@ const REST: f64 = 1.2;
 
 /// Runs plant-sim for 2 s without a controller; returns the published angles by seq, the
 /// recorded (true) angles and the summary JSON.
-fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, serde_json::Value) {
+fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, PlantReport) {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let names = ServiceNames::new(&channel).unwrap();
@@ -44,10 +44,9 @@ fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, serde_json::
     });
     assert!(done, "plant-sim did not finish: {}", plant.stderr());
     plant.assert_no_panic();
-    let p = read_json(&pj);
-    let (header, rows) = controller::runtime::record::read_csv(&csv).unwrap();
-    let col = header.iter().position(|h| h == "angle").unwrap();
-    let truth = rows.iter().map(|r| r[col]).collect();
+    let p = read_plant(&pj);
+    let rows: Vec<PlantRecord> = read_rows(&csv);
+    let truth = rows.iter().map(|r| r.angle).collect();
     let _ = std::fs::remove_dir_all(&dir);
     (seen, truth, p)
 }
@@ -65,7 +64,7 @@ fn measurement_noise_is_seeded_and_reaches_the_published_states_only() {
     let std = (dev.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
     assert!(mean.abs() < 0.004, "mean {mean}");
     assert!((0.007..0.013).contains(&std), "std {std}");
-    assert_eq!(f(&p, &["noise", "angle"]), 0.01);
+    assert_eq!(p.noise.angle, 0.01);
     // The same seed gives the same noise on every state both runs saw.
     let (b, _, _) = run("noise-b", &noise);
     let common: Vec<u64> = a.keys().filter(|k| b.contains_key(k)).copied().collect();
@@ -83,9 +82,6 @@ fn process_noise_moves_the_true_state_and_scale_changes_the_plant() {
     );
     let moved = truth.iter().map(|x| (x - REST).abs()).fold(0.0, f64::max);
     assert!(moved > 1e-4, "the true state did not move: {moved}");
-    assert!(
-        (f(&p, &["parameters", "damping"]) - 0.6).abs() < 1e-12,
-        "{p:#}"
-    );
-    assert_eq!(f(&p, &["parameters", "inertia"]), 1.0);
+    assert!((p.parameters.damping - 0.6).abs() < 1e-12, "{p:#?}");
+    assert_eq!(p.parameters.inertia, 1.0);
 }

@@ -151,42 +151,41 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
         );
     }
 
-    let p = read_json(&pj);
-    let c = read_json(&cj);
+    // The Python plant's JSON reads as plant-sim's report.
+    let p = read_plant(&pj);
+    let c = read_controller(&cj);
     // The plant ran its whole duration: 1 kHz RK4 steps, a state every 10th (plus t = 0).
     let steps = (duration * 1000.0).round() as u64;
-    assert_eq!(u(&p, &["steps"]), steps, "{p:#}");
-    let published = u(&p, &["states_published"]);
+    assert_eq!(p.steps, steps, "{p:#?}");
+    let published = p.states_published;
     assert_eq!(published, steps / 10 + 1);
-    assert_eq!(u(&p, &["commands_rejected"]), 0, "{p:#}");
-    assert!((f(&p, &["rest_angle"]) - theta0).abs() < 1e-12);
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    assert!((p.rest_angle - theta0).abs() < 1e-12);
 
     // The controller answered the Python plant's states, and the plant applied the answers.
-    let received = u(&c, &["messages", "states_received"]);
-    let sent = u(&c, &["messages", "commands_sent"]);
-    let applied = u(&p, &["commands_received"]);
+    let m = c.report.messages;
+    let received = m.states_received;
+    let sent = m.commands_sent;
+    let applied = p.commands_received;
     assert!(received <= published && sent <= received && applied <= sent);
     assert_eq!(
-        u(&c, &["messages", "states_rejected"]),
-        0,
-        "the controller refused Python states: {c:#}"
+        m.states_rejected, 0,
+        "the controller refused Python states: {c:#?}"
     );
     assert!(
         applied * 10 >= published * 8,
-        "only {applied} of {published} states answered: {p:#}\n{c:#}"
+        "only {applied} of {published} states answered: {p:#?}\n{c:#?}"
     );
-    assert_eq!(u(&c, &["counters", "plant_restarts"]), 0, "{c:#}");
+    assert_eq!(c.report.counters.plant_restarts, 0, "{c:#?}");
     // The controller saw the plant's run id and strictly increasing sequence numbers.
-    let (header, rows) = controller::runtime::record::read_csv(&ccsv).expect("controller csv");
-    let col = |name: &str| header.iter().position(|h| h == name).expect(name);
-    let (seq_col, run_col) = (col("state_seq"), col("plant_run"));
+    let rows: Vec<CycleRecord> = read_rows(&ccsv);
     assert_eq!(rows.len() as u64, sent);
-    assert!(rows.iter().all(|r| r[run_col] == u(&p, &["run_id"]) as f64));
-    assert!(rows.windows(2).all(|w| w[1][seq_col] > w[0][seq_col]));
+    assert!(rows.iter().all(|r| r.plant_run == p.run_id));
+    assert!(rows.windows(2).all(|w| w[1].state_seq > w[0].state_seq));
 
     // The angle follows the in-process loop of the same controller at every state ...
-    let (pheader, prows) = controller::runtime::record::read_csv(&pcsv).expect("plant csv");
-    assert_eq!(&pheader[..3], &["t", "angle", "speed"]);
+    // (the Python plant's recording reads as plant-sim's).
+    let prows: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(prows.len() as u64, published);
     let reference = controller::mpc::closed_loop(
         &controller::config::Config::paper(),
@@ -202,7 +201,7 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
     let mut worst: (f64, f64) = (0.0, 0.0);
     let mut compared = 0;
     for row in &prows {
-        let (t, angle) = (row[0], row[1]);
+        let (t, angle) = (row.t, row.angle);
         let Some(r) = reference.samples.get((t * 100.0).round() as usize) else {
             continue;
         };
@@ -229,7 +228,7 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
         worst.1
     );
     // ... tracks the ramp: r1(10) = 5 pi, far beyond the rest angle.
-    let final_angle = f(&p, &["final_angle"]);
+    let final_angle = p.final_angle;
     let r1 = controller::runtime::reference::ramp(duration).angle;
     assert!(
         (final_angle - r1).abs() < 0.5,

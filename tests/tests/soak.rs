@@ -1,6 +1,7 @@
 //! The closed-loop soak: `controller soak` runs both processes over several episodes and checks
 //! its own recordings. Alone in its test binary, so that no other test loads the machine.
 
+use controller::runtime::soak::SoakReport;
 use std::f64::consts::{FRAC_PI_4, PI};
 use std::time::Duration;
 use system_tests::*;
@@ -31,39 +32,31 @@ fn a_one_minute_soak_passes_every_check() {
         ],
         LONG,
     );
-    let r = read_json(&out);
-    assert!(s.success(), "soak failed: {s}\n{err}\n{r:#}");
-    assert_eq!(r["passed"], true, "{r:#}");
-    assert_eq!(u(&r, &["episodes"]), 6);
-    let checks = r["checks"].as_array().unwrap();
-    assert_eq!(checks.len(), 12, "{r:#}");
-    for c in checks {
-        assert_eq!(c["passed"], true, "{c:#}");
+    let r: SoakReport = read(&out);
+    assert!(s.success(), "soak failed: {s}\n{err}\n{r:#?}");
+    assert!(r.passed, "{r:#?}");
+    assert_eq!(r.episodes, 6);
+    assert_eq!(r.checks.len(), 12, "{r:#?}");
+    for c in &r.checks {
+        assert!(c.passed, "{c:#?}");
     }
     // 1001 states per 10 s episode (t = 0 included), all answered or counted.
-    assert_eq!(u(&r, &["totals", "states_published"]), 6 * 1001);
-    assert_eq!(
-        u(&r, &["totals", "states_answered"]) + u(&r, &["totals", "states_missed"]),
-        6 * 1001
-    );
-    assert_eq!(u(&r, &["totals", "states_unaccounted"]), 0);
+    let t = r.totals;
+    assert_eq!(t.states_published, 6 * 1001);
+    assert_eq!(t.states_answered + t.states_missed, 6 * 1001);
+    assert_eq!(t.states_unaccounted, 0);
     // The controller saw each new plant run (five restarts after the first).
-    assert_eq!(u(&r, &["totals", "plant_restarts_seen"]), 5);
-    assert_eq!(u(&r, &["totals", "plant_steps"]), 60_000);
-    assert!(u(&r, &["rss", "samples"]) >= 100, "{r:#}");
+    assert_eq!(t.plant_restarts_seen, 5);
+    assert_eq!(t.plant_steps, 60_000);
+    assert!(r.rss.expect("RSS figures").samples >= 100, "{r:#?}");
     // Rest angles drawn from the prior: distinct, inside its support.
-    let angles: Vec<f64> = r["episode"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["rest_angle"].as_f64().unwrap())
-        .collect();
+    let angles: Vec<f64> = r.episode.iter().map(|e| e.rest_angle).collect();
     for a in &angles {
         assert!((FRAC_PI_4..=3.0 * FRAC_PI_4).contains(a), "{angles:?}");
     }
     assert!(angles.windows(2).all(|w| w[0] != w[1]), "{angles:?}");
-    for e in r["episode"].as_array().unwrap() {
-        assert!(f(e, &["final_angle"]) > 2.0 * PI, "{e:#}");
+    for e in &r.episode {
+        assert!(e.final_angle > 2.0 * PI, "{e:#?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -96,15 +89,14 @@ fn a_failing_check_fails_the_soak() {
     );
     assert_eq!(s.code(), Some(1), "{s}\n{err}");
     assert!(err.contains("checks failed"), "{err}");
-    let r = read_json(&out);
-    assert_eq!(r["passed"], false);
-    let tracking = r["checks"]
-        .as_array()
-        .unwrap()
+    let r: SoakReport = read(&out);
+    assert!(!r.passed);
+    let tracking = r
+        .checks
         .iter()
-        .find(|c| c["name"] == "tracking_error_after_settle")
+        .find(|c| c.name == "tracking_error_after_settle")
         .expect("tracking check");
-    assert_eq!(tracking["passed"], false, "{tracking:#}");
-    assert!(f(tracking, &["value"]) > 1e-6);
+    assert!(!tracking.passed, "{tracking:#?}");
+    assert!(tracking.value > 1e-6);
     let _ = std::fs::remove_dir_all(&dir);
 }

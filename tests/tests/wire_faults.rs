@@ -91,10 +91,11 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     let cs = ctrl.terminate(Duration::from_secs(30));
     assert!(cs.success(), "{cs}\n{}", ctrl.stderr());
     ctrl.assert_no_panic();
-    let c = read_json(&cj);
-    assert_eq!(u(&c, &["counters", "states_rejected_invalid"]), 2, "{c:#}");
-    assert_eq!(u(&c, &["counters", "states_rejected_order"]), 1, "{c:#}");
-    assert_eq!(u(&c, &["counters", "commands_sent"]), 3, "{c:#}");
+    let c = read_controller(&cj);
+    let k = c.report.counters;
+    assert_eq!(k.states_rejected_invalid, 2, "{c:#?}");
+    assert_eq!(k.states_rejected_order, 1, "{c:#?}");
+    assert_eq!(k.commands_sent, 3, "{c:#?}");
     let err = ctrl.stderr();
     for reason in [
         "state field angle is not finite",
@@ -172,11 +173,11 @@ fn the_plant_rejects_bad_commands_keeps_its_rate_and_applies_good_ones() {
     let ps = plant.wait(LONG);
     assert!(ps.success(), "{ps}\n{}", plant.stderr());
     plant.assert_no_panic();
-    let p = read_json(&pj);
-    assert_eq!(u(&p, &["steps"]), 6000, "{p:#}");
-    assert_eq!(u(&p, &["commands_received"]), 2, "{p:#}");
-    assert_eq!(u(&p, &["rejected_invalid"]), 2, "{p:#}");
-    assert_eq!(u(&p, &["rejected_not_newer"]), 1, "{p:#}");
+    let p = read_plant(&pj);
+    assert_eq!(p.steps, 6000, "{p:#?}");
+    assert_eq!(p.commands_received, 2, "{p:#?}");
+    assert_eq!(p.rejected_invalid, 2, "{p:#?}");
+    assert_eq!(p.rejected_not_newer, 1, "{p:#?}");
     let err = plant.stderr();
     for reason in [
         "invalid command",

@@ -12,8 +12,6 @@
 mod campaign;
 #[path = "controller/demo.rs"]
 mod demo;
-#[path = "controller/launch.rs"]
-mod launch;
 #[path = "controller/soak.rs"]
 mod soak;
 
@@ -21,15 +19,20 @@ use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller::config::Config;
 use controller::output::check_outputs;
+use controller::runtime::launch::PlantDisturbance;
+use controller::runtime::record::Recorder;
+use controller::runtime::report::write_report;
 use controller::runtime::rt::RtOptions;
-use controller::runtime::serve::{serve, ControllerReport, ServeSettings, WakeMode};
+use controller::runtime::serve::{
+    serve, ControllerReport, ControllerRunReport, CycleRecord, ServeSettings, WakeMode,
+};
 use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::{
     exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
 use serde::Serialize;
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Counts allocations, so that `controller.json` (and the soak) can show that the control cycle
 /// allocates nothing of its own.
@@ -171,19 +174,53 @@ struct RunArgs {
     artificial_delay_ms: f64,
 }
 
+/// plant-sim's noise and mismatch options, passed through by `demo` and `soak` (plant-sim
+/// checks them).
+#[derive(clap::Args, Debug, Clone, Default)]
+struct PlantDisturbanceArgs {
+    /// Measurement noise on the angle plant-sim publishes (std, rad; off by default).
+    #[arg(long, value_name = "STD")]
+    angle_noise: Option<f64>,
+    /// Measurement noise on the published speed (std, rad/s).
+    #[arg(long, value_name = "STD")]
+    speed_noise: Option<f64>,
+    /// Process noise: a torque disturbance per plant step (std, N m).
+    #[arg(long, value_name = "STD")]
+    torque_noise: Option<f64>,
+    /// Seed of plant-sim's noise.
+    #[arg(long, value_name = "S")]
+    noise_seed: Option<u64>,
+    /// Model mismatch unknown to the controller: plant-sim's `--scale KEY=FACTOR` (repeatable).
+    #[arg(long = "scale", value_name = "KEY=FACTOR")]
+    scale: Vec<String>,
+}
+
+impl PlantDisturbanceArgs {
+    fn disturbance(&self) -> PlantDisturbance {
+        PlantDisturbance {
+            angle_noise: self.angle_noise,
+            speed_noise: self.speed_noise,
+            torque_noise: self.torque_noise,
+            noise_seed: self.noise_seed,
+            scale: self.scale.clone(),
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 struct DemoArgs {
     #[command(flatten)]
     opts: ControllerOpts,
     #[command(flatten)]
-    plant: launch::PlantDisturbance,
+    plant: PlantDisturbanceArgs,
     /// Plant time to run, seconds.
     #[arg(long, default_value_t = 20.0, value_name = "S")]
     duration: f64,
     /// The plant's true rest angle, rad.
     #[arg(long, value_name = "A", conflicts_with = "seed")]
     rest_angle: Option<f64>,
-    /// Draw the plant's rest angle from the configured distribution with this seed.
+    /// plant-sim's `--seed`: draw the plant's uncertain parameters (the rest angle by default)
+    /// from their configured distributions with this seed.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
     /// Summary JSON; the processes' own outputs go next to it (`<stem>.plant.json`,
@@ -220,6 +257,45 @@ impl ControllerOpts {
             .get_or_insert_with(|| format!("{prefix}-{}", std::process::id()));
     }
 
+    /// `controller run` arguments that pass these options on, writing `out` and `record`,
+    /// plus `extra`.
+    fn run_args(&self, out: &Path, record: &Path, extra: &[String]) -> Vec<String> {
+        let mut a: Vec<String> = vec![
+            "run".into(),
+            "--channel".into(),
+            self.channel().to_string(),
+            "--mode".into(),
+            self.mode.name().into(),
+            "--budget-us".into(),
+            self.budget_us.to_string(),
+            "--max-state-age-ms".into(),
+            self.max_state_age_ms.to_string(),
+            "--state-timeout-ms".into(),
+            self.state_timeout_ms.to_string(),
+            "--out".into(),
+            out.display().to_string(),
+            "--record".into(),
+            record.display().to_string(),
+        ];
+        if let Some(c) = &self.config {
+            a.extend(["--config".into(), c.display().to_string()]);
+        }
+        if self.busy_poll {
+            a.push("--busy-poll".into());
+        }
+        if let Some(p) = self.rt_priority {
+            a.extend(["--rt-priority".into(), p.to_string()]);
+        }
+        if let Some(c) = self.cpu {
+            a.extend(["--cpu".into(), c.to_string()]);
+        }
+        if self.mlockall {
+            a.push("--mlockall".into());
+        }
+        a.extend(extra.iter().cloned());
+        a
+    }
+
     fn check(&self) -> Result<Config> {
         let cfg = Config::load(self.config.as_deref())?;
         ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
@@ -243,10 +319,7 @@ fn serve_mode(
     serve_with(planner, cycle, settings)
 }
 
-type Served = (
-    ControllerReport,
-    controller::runtime::record::Recorder<{ controller::runtime::serve::RECORD_COLUMNS }>,
-);
+type Served = (ControllerReport, Recorder<CycleRecord>);
 
 fn serve_with<P: Planner>(
     planner: P,
@@ -254,14 +327,6 @@ fn serve_with<P: Planner>(
     settings: &ServeSettings,
 ) -> Result<Served> {
     Ok(serve(ControllerCycle::new(planner, cycle), settings)?)
-}
-
-/// `controller run`'s JSON.
-#[derive(Serialize)]
-struct RunReport<'a> {
-    mode: &'static str,
-    #[serde(flatten)]
-    report: &'a ControllerReport,
 }
 
 fn run(a: RunArgs) -> Result<()> {
@@ -274,7 +339,7 @@ fn run(a: RunArgs) -> Result<()> {
     }
     const MAX_ROWS: usize = 100_000_000;
     if a.record_rows > MAX_ROWS {
-        let gb = (MAX_ROWS * controller::runtime::serve::RECORD_COLUMNS * 8) as f64 / 1e9;
+        let gb = (MAX_ROWS * std::mem::size_of::<CycleRecord>()) as f64 / 1e9;
         return Err(bad(format!(
             "--record-rows must be at most {MAX_ROWS} ({gb:.0} GB), got {}",
             a.record_rows
@@ -315,15 +380,13 @@ fn run(a: RunArgs) -> Result<()> {
             .write_csv(path)
             .with_context(|| format!("writing the recording {}", path.display()))?;
     }
-    let json = serde_json::to_string_pretty(&RunReport {
-        mode: a.opts.mode.name(),
-        report: &report,
-    })?;
+    let report = ControllerRunReport {
+        mode: a.opts.mode.name().to_string(),
+        report,
+    };
     match &a.out {
-        Some(p) => {
-            std::fs::write(p, json + "\n").with_context(|| format!("writing {}", p.display()))?
-        }
-        None => println!("{json}"),
+        Some(p) => write_report(p, &report)?,
+        None => println!("{}", serde_json::to_string_pretty(&report)?),
     }
     Ok(())
 }

@@ -5,7 +5,7 @@ use super::clock::monotonic_ns;
 use super::plan::shift_plan;
 use super::planner::{PlanStatus, Planner};
 use super::stats::LatencyHistogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use shm_types::{Command, PlantState, SolverStatus, StateRejection, MAX_KNOTS, MIN_KNOTS};
 
 /// Settings of a [`ControllerCycle`].
@@ -68,7 +68,7 @@ impl std::fmt::Display for StateIssue {
 }
 
 /// The controller's counters.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CycleCounters {
     /// States taken from the subscriber.
     pub states_received: u64,

@@ -7,22 +7,31 @@
 //! - [`planner`]: the [`Planner`] trait and the computed-torque [`FeedforwardPlanner`]
 //! - [`mpc_planner`]: the receding-horizon gPC controller as a [`Planner`]
 //! - [`cycle`]: one controller cycle (checks, plan, fallback to the shifted previous plan)
-//! - [`serve`]: the controller's loop
-//! - [`plant`]: the plant's logic (RK4, held plan, watchdog), used by `plant-sim`
-//! - [`soak`]: the checks of a recorded soak run
+//! - [`serve`]: the controller's loop (`controller run`)
+//! - [`plant`]: the plant's logic (RK4, held plan, watchdog, counters)
+//! - [`plant_loop`]: the plant's loop (`plant-sim`)
+//! - [`launch`]: starting and stopping the processes (the demo, the soak, the system tests)
+//! - [`demo`]: `controller demo`'s run and summary
+//! - [`soak`]: `controller soak`'s episodes and checks
 //! - [`status`]: the demo's status line from consistent telemetry samples
-//! - [`plan`], [`reference`](mod@reference), [`stats`], [`record`], [`rt`], [`signal`]: the pieces
+//! - [`report`], [`record`]: the JSON reports and CSV recordings, written and read as types
+//! - [`plan`], [`reference`](mod@reference), [`stats`], [`tracking`], [`rt`], [`signal`]: the
+//!   pieces
 
 pub mod alloc_count;
 pub mod clock;
 pub mod cycle;
+pub mod demo;
+pub mod launch;
 pub mod mpc_planner;
 pub mod plan;
 pub mod planner;
 pub mod plant;
+pub mod plant_loop;
 pub mod ports;
 pub mod record;
 pub mod reference;
+pub mod report;
 pub mod rt;
 pub mod serve;
 pub mod signal;

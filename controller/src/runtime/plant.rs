@@ -1,10 +1,11 @@
 //! The plant's logic without the process around it: fixed-step RK4 of a model, the held plan,
-//! the watchdog. `plant-sim` wraps it in a paced loop with iceoryx2 ports; tests drive it
-//! directly, faster than real time.
+//! the watchdog, the state messages and the plant's counters. [`super::plant_loop`] wraps it in
+//! a paced loop with iceoryx2 ports; tests drive it directly, faster than real time.
 
 use super::plan::Plan;
 use crate::model::Model;
-use shm_types::{Command, CommandRejection, StatusFlags};
+use serde::{Deserialize, Serialize};
+use shm_types::{Command, CommandRejection, PlantState, StatusFlags};
 
 /// Why the plant refused a command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -28,6 +29,30 @@ impl std::fmt::Display for PlantRejection {
                 write!(f, "command seq {seq} is not newer than the held seq {held}")
             }
         }
+    }
+}
+
+/// The plant's counters, kept by [`PlantCore`] as the commands and states pass through it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PlantCounters {
+    /// States published ([`PlantCore::measure`]); the last one's seq.
+    pub states_published: u64,
+    /// Commands accepted.
+    pub commands_received: u64,
+    /// Commands refused by [`Command::validate`].
+    pub rejected_invalid: u64,
+    /// Commands refused as not newer than the held one.
+    pub rejected_not_newer: u64,
+    /// Accepted commands that answered an older state than the newest one published.
+    pub late_commands: u64,
+    /// Entries into the watchdog state.
+    pub watchdog_events: u64,
+}
+
+impl PlantCounters {
+    /// Every refused command.
+    pub fn commands_rejected(&self) -> u64 {
+        self.rejected_invalid + self.rejected_not_newer
     }
 }
 
@@ -79,7 +104,7 @@ pub struct PlantCore<M: Model<2>> {
     held_run: u32,
     last_command_ns: u64,
     flags: StatusFlags,
-    watchdog_events: u64,
+    counters: PlantCounters,
     disturbance: f64,
 }
 
@@ -98,7 +123,7 @@ impl<M: Model<2>> PlantCore<M> {
             held_run: 0,
             last_command_ns: 0,
             flags: StatusFlags::NO_COMMAND_YET,
-            watchdog_events: 0,
+            counters: PlantCounters::default(),
             disturbance: 0.0,
         }
     }
@@ -141,7 +166,36 @@ impl<M: Model<2>> PlantCore<M> {
 
     /// Entries into the watchdog state.
     pub fn watchdog_events(&self) -> u64 {
-        self.watchdog_events
+        self.counters.watchdog_events
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &PlantCounters {
+        &self.counters
+    }
+
+    /// The state message of the current state, with the next sequence number (counted as
+    /// published): `noise` is added to the measured `[angle, speed]` (the true state stays),
+    /// `extra` to the status flags.
+    pub fn measure(
+        &mut self,
+        timestamp_ns: u64,
+        noise: [f64; 2],
+        extra: StatusFlags,
+        run_id: u32,
+    ) -> PlantState {
+        self.counters.states_published += 1;
+        PlantState {
+            seq: self.counters.states_published,
+            plant_time: self.time(),
+            timestamp_ns,
+            angle: self.x[0] + noise[0],
+            speed: self.x[1] + noise[1],
+            torque: self.torque,
+            command_seq: self.held_seq,
+            flags: (self.flags | extra).0,
+            run_id,
+        }
     }
 
     /// The true parameters.
@@ -154,10 +208,12 @@ impl<M: Model<2>> PlantCore<M> {
     pub fn accept(&mut self, cmd: &Command, now_ns: u64) -> Result<(), PlantRejection> {
         if let Err(r) = cmd.validate() {
             self.flags.set(StatusFlags::COMMAND_REJECTED, true);
+            self.counters.rejected_invalid += 1;
             return Err(PlantRejection::Invalid(r));
         }
         if cmd.run_id == self.held_run && cmd.seq <= self.held_seq {
             self.flags.set(StatusFlags::COMMAND_REJECTED, true);
+            self.counters.rejected_not_newer += 1;
             return Err(PlantRejection::NotNewer {
                 seq: cmd.seq,
                 held: self.held_seq,
@@ -168,6 +224,10 @@ impl<M: Model<2>> PlantCore<M> {
         self.held_run = cmd.run_id;
         self.last_command_ns = now_ns;
         self.flags.set(StatusFlags::COMMAND_REJECTED, false);
+        self.counters.commands_received += 1;
+        if cmd.answers_state_seq < self.counters.states_published {
+            self.counters.late_commands += 1;
+        }
         Ok(())
     }
 
@@ -206,7 +266,7 @@ impl<M: Model<2>> PlantCore<M> {
             Some(plan) => Some(*plan),
         };
         if flags.contains(StatusFlags::WATCHDOG) && !self.flags.contains(StatusFlags::WATCHDOG) {
-            self.watchdog_events += 1;
+            self.counters.watchdog_events += 1;
         }
         let x = match usable {
             Some(plan) => {
@@ -368,6 +428,38 @@ mod tests {
         assert_eq!(p.accept(&strong, 0), Ok(()));
         assert_eq!(p.step(0), 10.0);
         assert!(p.flags().contains(StatusFlags::TORQUE_CLIPPED));
+    }
+
+    #[test]
+    fn the_core_counts_states_and_commands() {
+        let mut p = plant(FRAC_PI_2);
+        let s = p.measure(5, [0.25, -0.5], StatusFlags::OVERRUN, 3);
+        assert_eq!((s.seq, s.timestamp_ns, s.run_id), (1, 5, 3));
+        assert_eq!((s.angle, s.speed), (FRAC_PI_2 + 0.25, -0.5));
+        assert!(StatusFlags(s.flags).contains(StatusFlags::OVERRUN | StatusFlags::NO_COMMAND_YET));
+        p.measure(6, [0.0; 2], StatusFlags::NONE, 3);
+        let mut c = command(1, 0.0, &[1.0, 1.0]);
+        c.answers_state_seq = 2;
+        p.accept(&c, 0).unwrap();
+        let mut late = command(2, 0.0, &[1.0, 1.0]);
+        late.answers_state_seq = 1;
+        p.accept(&late, 0).unwrap();
+        assert!(p.accept(&late, 0).is_err());
+        assert!(p.accept(&command(3, 0.0, &[f64::NAN, 1.0]), 0).is_err());
+        let k = *p.counters();
+        assert_eq!(
+            (k.states_published, k.commands_received, k.late_commands),
+            (2, 2, 1)
+        );
+        assert_eq!(
+            (
+                k.rejected_invalid,
+                k.rejected_not_newer,
+                k.commands_rejected()
+            ),
+            (1, 1, 2)
+        );
+        assert_eq!(p.measure(7, [0.0; 2], StatusFlags::NONE, 3).command_seq, 2);
     }
 
     #[test]

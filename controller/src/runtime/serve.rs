@@ -1,4 +1,9 @@
 //! The controller process's loop: wait for a state, run the cycle, publish the command.
+//!
+//! The cycle ([`ControllerCycle::on_state`]) is timed from taking the state to the command in
+//! shared memory, where the plant can take it; the command goes out before any bookkeeping.
+//! Then, outside the cycle's time, the plant is woken (the command event), the sample for the
+//! next command is loaned, and the histograms, the recording and the telemetry are updated.
 
 use super::alloc_count::allocations;
 use super::clock::{monotonic_ns, sleep_until_ns};
@@ -8,11 +13,11 @@ use super::ports::{create_node, EventWaiter, LatestPublisher, LatestSubscriber, 
 use super::record::Recorder;
 use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use shm_types::{Command, ControllerTelemetry, PlantState, ServiceNames};
 
 /// How the controller learns of a new state.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WakeMode {
     /// Sleep on the state event service (default: leaves the CPU to others).
@@ -42,33 +47,50 @@ pub struct ServeSettings {
 /// Telemetry is published this often (ns), after a cycle, outside its timing.
 pub const TELEMETRY_PERIOD_NS: u64 = 250_000_000;
 
-/// Columns of the per-cycle recording.
-pub const RECORD_COLUMNS: usize = 15;
-
-/// Column names of the per-cycle recording. The last four are the cycle's share of the
-/// counters (states it found missed before it, whether its plan was late) and its allocations
-/// (NaN when the process does not count them), so that a soak can judge the plant runs it
-/// completed apart from one it interrupted.
-pub const CYCLE_COLUMNS: [&str; RECORD_COLUMNS] = [
-    "plant_time",
-    "state_seq",
-    "cycle_us",
-    "solve_us",
-    "solver_status",
-    "angle",
-    "plant_run",
-    "estimate",
-    "estimate_low",
-    "estimate_high",
-    "ess",
-    "states_missed",
-    "plan_late",
-    "cycle_allocations",
-    "publish_allocations",
-];
+crate::record! {
+    /// One row of the controller's per-cycle recording (`controller run --record`), one per
+    /// answered state. The columns after `ess` are the cycle's share of the counters (states
+    /// it found missed before it, whether its plan was late) and its allocations (NaN when the
+    /// process does not count them), so that a soak can judge the plant runs it completed
+    /// apart from one it interrupted.
+    pub struct CycleRecord {
+        /// Plant time of the state, s.
+        plant_time: f64,
+        /// The state's sequence number.
+        state_seq: u64,
+        /// State taken -> command published, microseconds.
+        cycle_us: f64,
+        /// The planner alone, microseconds.
+        solve_us: f64,
+        /// The command's solver status (`shm_types::SolverStatus` code).
+        solver_status: u32,
+        /// The measured angle, rad.
+        angle: f64,
+        /// The plant run id of the state.
+        plant_run: u32,
+        /// The published estimate (NaN unless the planner estimates).
+        estimate: f64,
+        /// Its 99% interval, lower end.
+        estimate_low: f64,
+        /// Upper end.
+        estimate_high: f64,
+        /// Effective sample size of the posterior.
+        ess: f64,
+        /// States found missed before this one.
+        states_missed: u64,
+        /// 1 if the plan was late.
+        plan_late: u64,
+        /// Allocations of the cycle proper (NaN: not counted).
+        cycle_allocations: f64,
+        /// Allocations of the publication (NaN: not counted).
+        publish_allocations: f64,
+        /// Notifying the command event after the cycle, microseconds.
+        notify_us: f64,
+    }
+}
 
 /// The last parameter estimate a controller published (adaptive planners only).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PublishedEstimate {
     /// Posterior mean.
     pub estimate: f64,
@@ -81,7 +103,7 @@ pub struct PublishedEstimate {
 }
 
 /// Message counts of a controller run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ControllerMessages {
     /// States taken from the subscriber.
     pub states_received: u64,
@@ -98,7 +120,7 @@ pub struct ControllerMessages {
 /// Heap allocations inside answered cycles, counted by
 /// [`super::alloc_count::CountingAllocator`] when the process installs it: the cycle proper
 /// (checks, planner, command) and the publication (iceoryx2) apart.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CycleAllocations {
     /// Cycles measured.
     pub cycles: u64,
@@ -126,8 +148,8 @@ impl CycleAllocations {
     }
 }
 
-/// What `controller run` writes.
-#[derive(Clone, Debug, Serialize)]
+/// The figures of a controller run, as [`serve`] measured them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControllerReport {
     /// Planner name.
     pub planner: String,
@@ -143,6 +165,7 @@ pub struct ControllerReport {
     pub publish_us: Percentiles,
     /// Notifying the command's event service (waking the plant), after the cycle,
     /// microseconds.
+    #[serde(default)]
     pub notify_us: Percentiles,
     /// Message counts.
     pub messages: ControllerMessages,
@@ -160,201 +183,241 @@ pub struct ControllerReport {
     pub last_estimate: Option<PublishedEstimate>,
 }
 
-/// Runs the controller until shutdown. Everything is allocated before the loop; the loop
-/// allocates nothing (log lines for rejected states are rate-limited and only in fault paths).
-pub fn serve<P: Planner>(
-    mut cycle: ControllerCycle<P>,
-    settings: &ServeSettings,
-) -> Result<(ControllerReport, Recorder<RECORD_COLUMNS>), PortError> {
-    let names = ServiceNames::new(&settings.channel).map_err(|e| PortError {
-        message: e.to_string(),
-        bad_input: false,
-    })?;
-    let node = create_node("controller")?;
-    // The command publisher first: a second controller on a live channel is refused before it
-    // creates any port that the running pair would see.
-    let mut commands = LatestPublisher::<Command>::create_sole(
-        &node,
-        &names.command,
-        Some(&names.command_event),
-        "controller",
-    )?;
-    let mut states = LatestSubscriber::<PlantState>::create(&node, &names.state)?;
-    let waiter = EventWaiter::create(&node, &names.state_event)?;
-    let mut telemetry =
-        LatestPublisher::<ControllerTelemetry>::create(&node, &names.controller_telemetry, None)?;
-    let mut recorder = Recorder::new(CYCLE_COLUMNS, settings.record_capacity);
-    let mut cycle_hist = LatencyHistogram::new();
-    let mut publish_hist = LatencyHistogram::new();
-    let mut notify_hist = LatencyHistogram::new();
-    // The first cycle's sample, loaned at start-up.
-    commands.prepare();
+/// What `controller run` writes (`controller.json`): the planning mode, then the figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControllerRunReport {
+    /// `robust`, `nominal` or `adaptive`.
+    pub mode: String,
+    /// The run's figures (their keys at the top level of the document).
+    #[serde(flatten)]
+    pub report: ControllerReport,
+}
 
-    let start_ns = monotonic_ns();
-    let mut last_state_ns = start_ns;
-    let mut in_timeout = false;
-    let mut state_timeouts = 0u64;
-    let mut next_telemetry_ns = start_ns + TELEMETRY_PERIOD_NS;
-    let mut last_plant_time = 0.0;
-    let mut logged = 0u32;
-    let mut allocs = CycleAllocations::default();
-    tracing::info!(
-        planner = cycle.planner().name(),
-        channel = %settings.channel,
-        "controller ready"
-    );
+/// The controller's ports.
+struct ControllerPorts {
+    commands: LatestPublisher<Command>,
+    states: LatestSubscriber<PlantState>,
+    waiter: EventWaiter,
+    telemetry: LatestPublisher<ControllerTelemetry>,
+    // Declared last: dropped after its ports.
+    _node: iceoryx2::prelude::Node<super::ports::Ipc>,
+}
 
-    while !shutdown_requested() {
-        let now = monotonic_ns();
-        if let Some(max) = settings.max_runtime_ns {
-            if now.saturating_sub(start_ns) > max {
-                break;
-            }
-        }
-        let got = match settings.wake {
+impl ControllerPorts {
+    fn create(channel: &str) -> Result<Self, PortError> {
+        let names = ServiceNames::new(channel).map_err(|e| PortError {
+            message: e.to_string(),
+            bad_input: false,
+        })?;
+        let node = create_node("controller")?;
+        // The command publisher first: a second controller on a live channel is refused
+        // before it creates any port that the running pair would see.
+        let mut commands = LatestPublisher::<Command>::create_sole(
+            &node,
+            &names.command,
+            Some(&names.command_event),
+            "controller",
+        )?;
+        // The first cycle's sample, loaned at start-up.
+        commands.prepare();
+        Ok(Self {
+            commands,
+            states: LatestSubscriber::create(&node, &names.state)?,
+            waiter: EventWaiter::create(&node, &names.state_event)?,
+            telemetry: LatestPublisher::create(&node, &names.controller_telemetry, None)?,
+            _node: node,
+        })
+    }
+
+    /// The newest state, waiting for one as `wake` says (up to 50 ms with events).
+    fn next_state(&mut self, wake: WakeMode) -> Option<PlantState> {
+        match wake {
             WakeMode::Event => {
                 // Take a state that is already there first; sleep only if none is.
-                match states.take_latest() {
-                    Some(s) => Some(s),
-                    None => match waiter.wait_ns(50_000_000) {
-                        Wake::Notified => states.take_latest(),
-                        Wake::Error => {
-                            // Do not spin on a failing ppoll.
-                            sleep_until_ns(monotonic_ns() + 1_000_000);
-                            None
-                        }
-                        Wake::Timeout | Wake::Interrupted => None,
-                    },
+                if let Some(s) = self.states.take_latest() {
+                    return Some(s);
+                }
+                match self.waiter.wait_ns(50_000_000) {
+                    Wake::Notified => self.states.take_latest(),
+                    Wake::Error => {
+                        // Do not spin on a failing ppoll.
+                        sleep_until_ns(monotonic_ns() + 1_000_000);
+                        None
+                    }
+                    Wake::Timeout | Wake::Interrupted => None,
                 }
             }
             WakeMode::BusyPoll => {
-                let s = states.take_latest();
+                let s = self.states.take_latest();
                 if s.is_none() {
                     std::hint::spin_loop();
                 }
                 s
             }
-        };
-        let now = monotonic_ns();
-        match got {
-            Some(state) => {
-                let recv_ns = now;
-                last_state_ns = recv_ns;
-                in_timeout = false;
-                let allocs_before = allocations();
-                let (missed_before, late_before) = {
-                    let k = cycle.counters();
-                    (k.states_missed, k.plans_late)
-                };
-                match cycle.on_state(&state, recv_ns) {
-                    Ok(cmd) => {
-                        if settings.artificial_delay_ns > 0 {
-                            sleep_until_ns(recv_ns + settings.artificial_delay_ns);
-                        }
-                        let allocs_planned = allocations();
-                        // The command goes out before any bookkeeping: the cycle ends when it
-                        // is in shared memory, where the plant can take it.
-                        let before_send = monotonic_ns();
-                        commands.publish(cmd);
-                        let published = monotonic_ns();
-                        // Then the plant is woken, and the sample for the next cycle loaned,
-                        // both outside the cycle's time (their allocations count as the
-                        // publication's).
-                        commands.notify();
-                        let notified = monotonic_ns();
-                        commands.prepare();
-                        let allocs_sent = allocations();
-                        let (status, solve) = (cmd.solver_status, cmd.solve_time_us);
-                        let est = [cmd.estimate, cmd.estimate_low, cmd.estimate_high, cmd.ess];
-                        publish_hist.record_ns(published.saturating_sub(before_send));
-                        notify_hist.record_ns(notified.saturating_sub(published));
-                        let dt = published.saturating_sub(recv_ns);
-                        cycle_hist.record_ns(dt);
-                        last_plant_time = state.plant_time;
-                        let k = cycle.counters();
-                        let allocs_of = |from: Option<u64>, to: Option<u64>| match (from, to) {
-                            (Some(a), Some(b)) => (b - a) as f64,
-                            _ => f64::NAN,
-                        };
-                        recorder.push([
-                            state.plant_time,
-                            state.seq as f64,
-                            dt as f64 / 1000.0,
-                            solve,
-                            status as f64,
-                            state.angle,
-                            state.run_id as f64,
-                            est[0],
-                            est[1],
-                            est[2],
-                            est[3],
-                            (k.states_missed - missed_before) as f64,
-                            (k.plans_late - late_before) as f64,
-                            allocs_of(allocs_before, allocs_planned),
-                            allocs_of(allocs_planned, allocs_sent),
-                        ]);
-                        if let (Some(a0), Some(a1), Some(a2)) =
-                            (allocs_before, allocs_planned, allocs_sent)
-                        {
-                            allocs.record(a1 - a0, a2 - a1);
-                        }
-                    }
-                    Err(issue) => {
-                        if logged < 20 {
-                            logged += 1;
-                            tracing::warn!(seq = state.seq, "state not answered: {issue}");
-                        }
-                    }
-                }
-            }
-            None => {
-                if !in_timeout && now.saturating_sub(last_state_ns) > settings.state_timeout_ns {
-                    in_timeout = true;
-                    state_timeouts += 1;
-                    tracing::warn!(
-                        "no plant state for {} ms: holding",
-                        settings.state_timeout_ns / 1_000_000
-                    );
-                }
-            }
-        }
-        if now >= next_telemetry_ns {
-            next_telemetry_ns = now + TELEMETRY_PERIOD_NS;
-            let k = cycle.counters();
-            telemetry.send(&ControllerTelemetry {
-                plant_time: last_plant_time,
-                states_received: k.states_received,
-                states_rejected: k.states_rejected(),
-                commands_sent: k.commands_sent,
-                plans_failed: k.plans_failed,
-                plans_late: k.plans_late,
-                cycle_p50_us: cycle_hist.quantile_us(0.5),
-                cycle_p99_us: cycle_hist.quantile_us(0.99),
-                cycle_max_us: cycle_hist.percentiles().max,
-            });
         }
     }
+}
 
+/// The clock and allocation counter readings of one answered cycle.
+struct CycleMarks {
+    received_ns: u64,
+    published_ns: u64,
+    notified_ns: u64,
+    /// Time spent publishing alone.
+    publish_ns: u64,
+    /// Allocation counts before the cycle, after the plan, after the publication.
+    allocations: [Option<u64>; 3],
+    /// Counters before the cycle: states missed, plans late.
+    missed_before: u64,
+    late_before: u64,
+}
+
+/// The loop's figures besides the cycle's own.
+struct Bookkeeping {
+    recorder: Recorder<CycleRecord>,
+    cycle_hist: LatencyHistogram,
+    publish_hist: LatencyHistogram,
+    notify_hist: LatencyHistogram,
+    allocs: CycleAllocations,
+    state_timeouts: u64,
+    last_plant_time: f64,
+    logged: u32,
+}
+
+impl Bookkeeping {
+    /// Records an answered cycle (after its command went out).
+    fn answered(&mut self, state: &PlantState, cmd: &Command, k: &CycleCounters, m: &CycleMarks) {
+        let cycle_ns = m.published_ns.saturating_sub(m.received_ns);
+        let notify_ns = m.notified_ns.saturating_sub(m.published_ns);
+        self.cycle_hist.record_ns(cycle_ns);
+        self.publish_hist.record_ns(m.publish_ns);
+        self.notify_hist.record_ns(notify_ns);
+        self.last_plant_time = state.plant_time;
+        let [a0, a1, a2] = m.allocations;
+        let between = |from: Option<u64>, to: Option<u64>| match (from, to) {
+            (Some(a), Some(b)) => (b - a) as f64,
+            _ => f64::NAN,
+        };
+        self.recorder.push(CycleRecord {
+            plant_time: state.plant_time,
+            state_seq: state.seq,
+            cycle_us: cycle_ns as f64 / 1000.0,
+            solve_us: cmd.solve_time_us,
+            solver_status: cmd.solver_status,
+            angle: state.angle,
+            plant_run: state.run_id,
+            estimate: cmd.estimate,
+            estimate_low: cmd.estimate_low,
+            estimate_high: cmd.estimate_high,
+            ess: cmd.ess,
+            states_missed: k.states_missed - m.missed_before,
+            plan_late: k.plans_late - m.late_before,
+            cycle_allocations: between(a0, a1),
+            publish_allocations: between(a1, a2),
+            notify_us: notify_ns as f64 / 1000.0,
+        });
+        if let (Some(a0), Some(a1), Some(a2)) = (a0, a1, a2) {
+            self.allocs.record(a1 - a0, a2 - a1);
+        }
+    }
+}
+
+/// Answers one state: the cycle, the command out, the plant woken; then the bookkeeping.
+fn answer<P: Planner>(
+    cycle: &mut ControllerCycle<P>,
+    ports: &mut ControllerPorts,
+    books: &mut Bookkeeping,
+    state: &PlantState,
+    settings: &ServeSettings,
+) {
+    let received_ns = monotonic_ns();
+    let allocations_before = allocations();
+    let (missed_before, late_before) = {
+        let k = cycle.counters();
+        (k.states_missed, k.plans_late)
+    };
+    let cmd = match cycle.on_state(state, received_ns) {
+        Ok(cmd) => cmd,
+        Err(issue) => {
+            if books.logged < 20 {
+                books.logged += 1;
+                tracing::warn!(seq = state.seq, "state not answered: {issue}");
+            }
+            return;
+        }
+    };
+    if settings.artificial_delay_ns > 0 {
+        sleep_until_ns(received_ns + settings.artificial_delay_ns);
+    }
+    let allocations_planned = allocations();
+    let before_publish = monotonic_ns();
+    ports.commands.publish(cmd);
+    let published_ns = monotonic_ns();
+    // Off the cycle's time: wake the plant, loan the next command's sample (their
+    // allocations count as the publication's).
+    ports.commands.notify();
+    let notified_ns = monotonic_ns();
+    ports.commands.prepare();
+    let marks = CycleMarks {
+        received_ns,
+        published_ns,
+        notified_ns,
+        publish_ns: published_ns.saturating_sub(before_publish),
+        allocations: [allocations_before, allocations_planned, allocations()],
+        missed_before,
+        late_before,
+    };
+    if let Some(cmd) = cycle.last_command() {
+        books.answered(state, cmd, cycle.counters(), &marks);
+    }
+}
+
+fn send_telemetry<P: Planner>(
+    cycle: &ControllerCycle<P>,
+    ports: &mut ControllerPorts,
+    books: &Bookkeeping,
+) {
+    let k = cycle.counters();
+    ports.telemetry.send(&ControllerTelemetry {
+        plant_time: books.last_plant_time,
+        states_received: k.states_received,
+        states_rejected: k.states_rejected(),
+        commands_sent: k.commands_sent,
+        plans_failed: k.plans_failed,
+        plans_late: k.plans_late,
+        cycle_p50_us: books.cycle_hist.quantile_us(0.5),
+        cycle_p99_us: books.cycle_hist.quantile_us(0.99),
+        cycle_max_us: books.cycle_hist.percentiles().max,
+    });
+}
+
+fn report<P: Planner>(
+    cycle: &ControllerCycle<P>,
+    ports: &ControllerPorts,
+    books: &Bookkeeping,
+    wake: WakeMode,
+) -> ControllerReport {
     let k = *cycle.counters();
-    let report = ControllerReport {
+    let send_errors = ports.commands.send_errors;
+    ControllerReport {
         planner: cycle.planner().name().to_string(),
-        wake: settings.wake,
-        cycle_us: cycle_hist.percentiles(),
+        wake,
+        cycle_us: books.cycle_hist.percentiles(),
         solve_us: cycle.solve_times().percentiles(),
-        publish_us: publish_hist.percentiles(),
-        notify_us: notify_hist.percentiles(),
+        publish_us: books.publish_hist.percentiles(),
+        notify_us: books.notify_hist.percentiles(),
         messages: ControllerMessages {
             states_received: k.states_received,
             states_missed: k.states_missed,
             states_rejected: k.states_rejected(),
-            commands_sent: k.commands_sent - commands.send_errors.min(k.commands_sent),
-            send_errors: commands.send_errors,
+            commands_sent: k.commands_sent - send_errors.min(k.commands_sent),
+            send_errors,
         },
         deadline_misses: k.plans_late,
         counters: k,
-        state_timeouts,
-        record_dropped: recorder.dropped(),
-        cycle_allocations: allocations().map(|_| allocs),
+        state_timeouts: books.state_timeouts,
+        record_dropped: books.recorder.dropped(),
+        cycle_allocations: allocations().map(|_| books.allocs),
         last_estimate: cycle
             .last_command()
             .filter(|c| c.estimate.is_finite())
@@ -364,6 +427,68 @@ pub fn serve<P: Planner>(
                 high: c.estimate_high,
                 ess: c.ess,
             }),
+    }
+}
+
+/// Runs the controller until shutdown. Everything is allocated before the loop; the loop
+/// allocates nothing (log lines for rejected states are rate-limited and only in fault paths).
+pub fn serve<P: Planner>(
+    mut cycle: ControllerCycle<P>,
+    settings: &ServeSettings,
+) -> Result<(ControllerReport, Recorder<CycleRecord>), PortError> {
+    let mut ports = ControllerPorts::create(&settings.channel)?;
+    let mut books = Bookkeeping {
+        recorder: Recorder::new(settings.record_capacity),
+        cycle_hist: LatencyHistogram::new(),
+        publish_hist: LatencyHistogram::new(),
+        notify_hist: LatencyHistogram::new(),
+        allocs: CycleAllocations::default(),
+        state_timeouts: 0,
+        last_plant_time: 0.0,
+        logged: 0,
     };
-    Ok((report, recorder))
+    let start_ns = monotonic_ns();
+    let mut last_state_ns = start_ns;
+    let mut in_timeout = false;
+    let mut next_telemetry_ns = start_ns + TELEMETRY_PERIOD_NS;
+    tracing::info!(
+        planner = cycle.planner().name(),
+        channel = %settings.channel,
+        "controller ready"
+    );
+
+    while !shutdown_requested() {
+        let now = monotonic_ns();
+        if settings
+            .max_runtime_ns
+            .is_some_and(|max| now.saturating_sub(start_ns) > max)
+        {
+            break;
+        }
+        match ports.next_state(settings.wake) {
+            Some(state) => {
+                last_state_ns = monotonic_ns();
+                in_timeout = false;
+                answer(&mut cycle, &mut ports, &mut books, &state, settings);
+            }
+            None => {
+                let now = monotonic_ns();
+                if !in_timeout && now.saturating_sub(last_state_ns) > settings.state_timeout_ns {
+                    in_timeout = true;
+                    books.state_timeouts += 1;
+                    tracing::warn!(
+                        "no plant state for {} ms: holding",
+                        settings.state_timeout_ns / 1_000_000
+                    );
+                }
+            }
+        }
+        let now = monotonic_ns();
+        if now >= next_telemetry_ns {
+            next_telemetry_ns = now + TELEMETRY_PERIOD_NS;
+            send_telemetry(&cycle, &mut ports, &books);
+        }
+    }
+    let report = report(&cycle, &ports, &books, settings.wake);
+    Ok((report, books.recorder))
 }

@@ -1,10 +1,47 @@
-//! Checks of a recorded closed-loop soak: pure functions over the controller's per-cycle
-//! recording and the plant's per-state recordings, so that each check is testable on its own.
+//! The soak: one `controller run` serves a sequence of `plant-sim` runs (episodes), each with
+//! a rest angle drawn from the prior and the reference restarting at t = 0; afterwards the
+//! recordings are checked and every episode is compared with the exact in-process closed loop
+//! of the same rest angle.
+//!
+//! - [`SoakPlan::new`] checks the settings and draws the rest angles;
+//! - [`run_episodes`] runs the processes (the controller once, a plant per episode) through
+//!   [`super::launch`], sampling the controller's resident memory;
+//! - [`analyse`] reads the recordings back and makes the [`SoakReport`] (`soak.json`) with its
+//!   twelve [`Check`]s.
+//!
+//! The checks themselves are pure functions over the controller's per-cycle recording and the
+//! plant's per-state recordings, so that each is testable on its own.
 
-use serde::Serialize;
+use super::launch::{
+    rss_kib, side_path, start_controller, ChildProcess, PlantArgs, PlantDisturbance, Spawn,
+};
+use super::plant_loop::{PlantRecord, PlantReport};
+use super::record::read_records;
+use super::reference::ramp;
+use super::report::{f64_or_nan, read_report};
+use super::serve::{ControllerRunReport, CycleRecord};
+use super::signal::shutdown_requested;
+use super::stats::Percentiles;
+use super::tracking::tracking;
+use super::BadInput;
+use crate::config::Config;
+use crate::mpc::campaign::{draw_rest_angles, ROTATION_THRESHOLD};
+use crate::mpc::{closed_loop, ClosedLoopSpec, Mode};
+use crate::progress::Progress;
+use anyhow::{bail, Context, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The plant's integration and publication rates (plant-sim's defaults, which the soak uses).
+pub const PLANT_HZ: f64 = 1000.0;
+/// States per second.
+pub const PUBLISH_HZ: f64 = 100.0;
 
 /// How the controller answered one plant run's states, from its per-cycle recording.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SeqAccount {
     /// States the plant published in this run.
     pub published: u64,
@@ -57,8 +94,8 @@ pub fn account_states(answered: impl IntoIterator<Item = u64>, published: u64) -
     acc
 }
 
-/// One plant run as the controller saw it, from the rows of its per-cycle recording (see
-/// [`super::serve::CYCLE_COLUMNS`]) with that run's id.
+/// One plant run as the controller saw it, from the rows of its per-cycle recording
+/// ([`CycleRecord`]) with that run's id.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ControllerRun {
     /// The answered state seqs, in the order answered.
@@ -80,39 +117,24 @@ impl ControllerRun {
     }
 }
 
-/// Splits a controller recording (`header`, `rows`) by plant run id.
-pub fn controller_runs(
-    header: &[String],
-    rows: &[Vec<f64>],
-) -> Result<std::collections::HashMap<u32, ControllerRun>, String> {
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| h == name)
-            .ok_or_else(|| format!("the controller recording has no column {name}"))
-    };
-    let (seq, run, missed, late) = (
-        col("state_seq")?,
-        col("plant_run")?,
-        col("states_missed")?,
-        col("plan_late")?,
-    );
-    let (cycle_allocs, publish_allocs) = (col("cycle_allocations")?, col("publish_allocations")?);
-    let mut by_run: std::collections::HashMap<u32, ControllerRun> = Default::default();
+/// Splits a controller recording by plant run id.
+pub fn controller_runs(rows: &[CycleRecord]) -> HashMap<u32, ControllerRun> {
+    let mut by_run: HashMap<u32, ControllerRun> = HashMap::new();
     for r in rows {
-        let e = by_run.entry(r[run] as u32).or_default();
-        e.answered.push(r[seq] as u64);
-        e.missed += r[missed] as u64;
-        e.late += r[late] as u64;
+        let e = by_run.entry(r.plant_run).or_default();
+        e.answered.push(r.state_seq);
+        e.missed += r.states_missed;
+        e.late += r.plan_late;
         // NaN (not counted) wins over any count, so that a missing count cannot pass.
-        e.cycle_allocations_max = if r[cycle_allocs].is_nan() || e.cycle_allocations_max.is_nan() {
-            f64::NAN
-        } else {
-            e.cycle_allocations_max.max(r[cycle_allocs])
-        };
-        e.publish_over_one += u64::from(r[publish_allocs] > 1.0);
+        e.cycle_allocations_max =
+            if r.cycle_allocations.is_nan() || e.cycle_allocations_max.is_nan() {
+                f64::NAN
+            } else {
+                e.cycle_allocations_max.max(r.cycle_allocations)
+            };
+        e.publish_over_one += u64::from(r.publish_allocations > 1.0);
     }
-    Ok(by_run)
+    by_run
 }
 
 /// How many times the command a plant held went back to an older one (seq decreasing): an
@@ -144,7 +166,7 @@ pub fn max_error_after(
 }
 
 /// Resident memory over a soak.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RssFigures {
     /// RSS at the end of the warm-up, KiB.
     pub after_warm_up_kib: u64,
@@ -178,15 +200,17 @@ pub fn rss_figures(samples: &[(f64, u64)], warm_up: f64) -> Option<RssFigures> {
 }
 
 /// One named check of a soak with its measured value and limit.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Check {
     /// Short name.
-    pub name: &'static str,
+    pub name: String,
     /// Whether it held.
     pub passed: bool,
-    /// The measured value.
+    /// The measured value (`null` in JSON when not a number).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub value: f64,
-    /// The limit it was held to.
+    /// The limit it was held to (`null` in JSON when infinite: not checked).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub limit: f64,
     /// What it means.
     pub detail: String,
@@ -194,10 +218,21 @@ pub struct Check {
 
 impl Check {
     /// A check that `value <= limit`.
-    pub fn at_most(name: &'static str, value: f64, limit: f64, detail: impl Into<String>) -> Self {
+    pub fn at_most(name: &str, value: f64, limit: f64, detail: impl Into<String>) -> Self {
         Self {
-            name,
+            name: name.into(),
             passed: value <= limit,
+            value,
+            limit,
+            detail: detail.into(),
+        }
+    }
+
+    /// A check that is not judged (it passes): `value` for the record, why in `detail`.
+    pub fn not_judged(name: &str, value: f64, limit: f64, detail: impl Into<String>) -> Self {
+        Self {
+            name: name.into(),
+            passed: true,
             value,
             limit,
             detail: detail.into(),
@@ -205,9 +240,756 @@ impl Check {
     }
 }
 
+/// One episode's figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// The plant's true rest angle.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub rest_angle: f64,
+    /// The plant run's id.
+    pub run_id: u32,
+    /// Tracking cost over the episode (two processes).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub cost: f64,
+    /// The same of the exact in-process loop.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub cost_in_process: f64,
+    /// RMS angle error.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub rms_angle: f64,
+    /// Largest angle error after the settle time.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub max_error_after_settle: f64,
+    /// Largest angle gap to the in-process loop.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub deviation_from_in_process: f64,
+    /// The plant's final angle.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub final_angle: f64,
+    /// How the controller answered the states.
+    pub states: SeqAccount,
+    /// Commands the plant applied.
+    pub commands_applied: u64,
+    /// Commands the plant refused.
+    pub commands_rejected: u64,
+    /// Times the plant's held command went back.
+    pub held_command_regressions: u64,
+    /// Commands that answered an older state than the newest.
+    pub late_commands: u64,
+    /// Plant periods skipped.
+    pub overruns: u64,
+    /// Plant steps.
+    pub steps: u64,
+    /// Watchdog entries.
+    pub watchdog_events: u64,
+    /// Largest round trip, microseconds.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub round_trip_max_us: f64,
+}
+
+/// Sums over the complete episodes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Totals {
+    /// States the plants published.
+    pub states_published: u64,
+    /// States the controller answered.
+    pub states_answered: u64,
+    /// States skipped (counted as missed).
+    pub states_missed: u64,
+    /// States neither answered nor counted (must be 0).
+    pub states_unaccounted: u64,
+    /// Commands the plants applied.
+    pub commands_applied: u64,
+    /// States not answered by an applied command.
+    pub commands_lost: u64,
+    /// Plant steps.
+    pub plant_steps: u64,
+    /// Plant periods skipped.
+    pub plant_overruns: u64,
+    /// Controller plans over budget.
+    pub plans_late: u64,
+    /// Watchdog entries.
+    pub watchdog_events: u64,
+    /// Plant restarts the controller saw (a new plant run id).
+    pub plant_restarts_seen: u64,
+}
+
+/// What `controller soak` writes (`soak.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SoakReport {
+    /// Plant time of the complete episodes, s.
+    pub duration_s: f64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Complete episodes.
+    pub episodes: usize,
+    /// The planning mode.
+    pub mode: String,
+    /// Seed of the rest angles.
+    pub seed: u64,
+    /// SIGINT/SIGTERM cut the soak short (the episode it interrupted is left out).
+    pub interrupted: bool,
+    /// Every check passed.
+    pub passed: bool,
+    /// The twelve checks.
+    pub checks: Vec<Check>,
+    /// Sums over the episodes.
+    pub totals: Totals,
+    /// The controller's cycle times over the whole soak.
+    pub cycle_us: Percentiles,
+    /// The largest round trip of any episode, microseconds.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub round_trip_max_us: f64,
+    /// The controller's resident memory.
+    pub rss: Option<RssFigures>,
+    /// The episode with the largest error after the settle time (from 1).
+    pub worst_episode: Option<usize>,
+    /// Every complete episode.
+    pub episode: Vec<Episode>,
+}
+
+/// The limits of the checks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SoakLimits {
+    /// Deadline misses allowed, as a fraction of plant periods and of controller cycles.
+    pub max_miss_fraction: f64,
+    /// Largest angle error allowed after the settle time, rad.
+    pub max_angle_error: f64,
+    /// Settle time of an episode, s.
+    pub settle: f64,
+    /// Largest angle deviation from the in-process closed loop, rad.
+    pub max_deviation: f64,
+    /// Largest growth of the controller's RSS after the first episode, KiB.
+    pub max_rss_growth_kib: u64,
+}
+
+/// A checked soak: its settings and the episodes' rest angles.
+#[derive(Clone, Debug)]
+pub struct SoakPlan {
+    /// The configuration (of the controller and the plants).
+    pub cfg: Config,
+    /// Its file, passed on to the plants.
+    pub config_path: Option<PathBuf>,
+    /// The planning mode.
+    pub mode: Mode,
+    /// Plant time of one episode, s.
+    pub episode: f64,
+    /// Seed of the rest angles.
+    pub seed: u64,
+    /// The rest angle of each episode.
+    pub angles: Vec<f64>,
+    /// The limits of the checks.
+    pub limits: SoakLimits,
+    /// The plants' noise and mismatch.
+    pub disturbance: PlantDisturbance,
+    /// The plants' SCHED_FIFO priority and mlockall.
+    pub rt_priority: Option<i32>,
+    /// mlockall for the plants.
+    pub mlockall: bool,
+}
+
+fn bad(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
+fn positive(flag: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(format!("{flag} must be a positive number, got {v}")))
+    }
+}
+
+/// The soak's durations as given: total and per episode, seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SoakLength {
+    /// Total plant time (`--duration`).
+    pub duration: f64,
+    /// One episode (`--episode`).
+    pub episode: f64,
+}
+
+impl SoakLength {
+    /// The number of episodes: the duration must be a whole number of episodes.
+    fn episodes(&self) -> Result<usize> {
+        let (duration, episode) = (self.duration, self.episode);
+        let n = (duration / episode).round();
+        if n < 1.0 || (n * episode - duration).abs() > 1e-9 * duration {
+            return Err(bad(format!(
+                "--duration {duration} s is not a whole number of --episode {episode} s \
+                 episodes (the soak runs whole episodes): give a multiple of --episode, or \
+                 --episode {duration} (and a --settle below it) for one episode"
+            )));
+        }
+        if n > 1_000_000.0 {
+            return Err(bad(format!(
+                "--duration / --episode gives {n} episodes; at most 1000000"
+            )));
+        }
+        Ok(n as usize)
+    }
+}
+
+fn check_limits(l: &SoakLimits, episode: f64) -> Result<()> {
+    positive("--max-angle-error", l.max_angle_error)?;
+    positive("--max-deviation", l.max_deviation)?;
+    if !(l.max_miss_fraction.is_finite() && (0.0..=1.0).contains(&l.max_miss_fraction)) {
+        return Err(bad(format!(
+            "--max-miss-fraction must lie in [0, 1], got {}",
+            l.max_miss_fraction
+        )));
+    }
+    if !(l.settle.is_finite() && l.settle >= 0.0 && l.settle < episode) {
+        return Err(bad(format!(
+            "--settle must lie in [0, --episode = {episode}), got {}",
+            l.settle
+        )));
+    }
+    Ok(())
+}
+
+impl SoakPlan {
+    /// Checks the durations and limits (a [`BadInput`] naming the flag) and draws the rest
+    /// angles from the configured prior with `seed` (the nominal rest angle without an
+    /// uncertain one). `plan.config_path`, `rt_priority`, `mlockall` and `disturbance` are
+    /// left at their defaults for the caller to set.
+    pub fn new(
+        cfg: Config,
+        mode: Mode,
+        length: SoakLength,
+        seed: u64,
+        limits: SoakLimits,
+    ) -> Result<Self> {
+        positive("--duration", length.duration)?;
+        positive("--episode", length.episode)?;
+        check_limits(&limits, length.episode)?;
+        if length.episode * PLANT_HZ < 1.0 || (length.episode * PUBLISH_HZ).fract().abs() > 1e-9 {
+            return Err(bad(format!(
+                "--episode must be a whole number of 10 ms state periods, got {}",
+                length.episode
+            )));
+        }
+        let n = length.episodes()?;
+        let angles = if cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
+            draw_rest_angles(&cfg, n, seed)?
+        } else {
+            vec![cfg.plant.rest_angle; n]
+        };
+        Ok(Self {
+            cfg,
+            config_path: None,
+            mode,
+            episode: length.episode,
+            seed,
+            angles,
+            limits,
+            disturbance: PlantDisturbance::default(),
+            rt_priority: None,
+            mlockall: false,
+        })
+    }
+
+    /// Rows the controller's recording needs: every state of every episode, and a margin.
+    pub fn record_rows(&self) -> usize {
+        (self.episode * PUBLISH_HZ) as usize * self.angles.len() + 1024
+    }
+}
+
+/// The soak's files next to its `--out`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SoakFiles {
+    /// The episodes' folder (`<stem>.episodes/`).
+    pub episodes: PathBuf,
+    /// The controller's `controller.json`.
+    pub ctrl_json: PathBuf,
+    /// The controller's recording.
+    pub ctrl_csv: PathBuf,
+}
+
+impl SoakFiles {
+    /// The files next to `out`.
+    pub fn next_to(out: &Path) -> Self {
+        Self {
+            episodes: side_path(out, "episodes"),
+            ctrl_json: side_path(out, "controller.json"),
+            ctrl_csv: side_path(out, "controller.csv"),
+        }
+    }
+
+    /// Episode `i`'s plant output with extension `ext` (`json` or `csv`).
+    pub fn episode(&self, i: usize, ext: &str) -> PathBuf {
+        self.episodes.join(format!("episode{:05}.{ext}", i + 1))
+    }
+}
+
+/// What the live part of the soak leaves behind.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Live {
+    /// Complete episodes.
+    pub ran: usize,
+    /// The controller's RSS samples, `(wall s, KiB)`.
+    pub rss: Vec<(f64, u64)>,
+    /// Wall time at the end of the first episode (half the only one's), s.
+    pub warm_up_s: f64,
+    /// Wall time of the whole, s.
+    pub wall_s: f64,
+    /// SIGINT/SIGTERM cut it short.
+    pub interrupted: bool,
+}
+
+/// How the soak starts its processes.
+#[derive(Clone, Debug)]
+pub struct SoakProcesses<'a> {
+    /// The channel.
+    pub channel: &'a str,
+    /// The controller executable and its `run` arguments (channel, mode, outputs...).
+    pub controller: (&'a Path, &'a [String]),
+    /// The plant-sim executable.
+    pub plant: &'a Path,
+}
+
+/// Starts the controller, then the episodes one after the other, sampling the controller's
+/// RSS every 250 ms, until all ran or SIGINT/SIGTERM (to the soak, or to its whole process
+/// group as a terminal's Ctrl-C sends, which reaches the children too). The episode an
+/// interruption cuts short is left out. `say` gets the progress lines.
+pub fn run_episodes(
+    plan: &SoakPlan,
+    procs: &SoakProcesses,
+    files: &SoakFiles,
+    say: &mut dyn FnMut(String),
+) -> Result<Live> {
+    let (program, args) = procs.controller;
+    let spawn = Spawn::new("controller run", program, args);
+    let mut ctrl = start_controller(&spawn, procs.channel, Duration::from_secs(30))?;
+    let n = plan.angles.len();
+    say(format!(
+        "soak: {} mode, {n} episodes of {} s on channel {:?} (controller pid {})",
+        plan.mode.name(),
+        plan.episode,
+        procs.channel,
+        ctrl.pid()
+    ));
+    let t0 = Instant::now();
+    let mut live = Live {
+        ran: 0,
+        rss: Vec::new(),
+        warm_up_s: f64::NAN,
+        wall_s: 0.0,
+        interrupted: false,
+    };
+    for (i, &angle) in plan.angles.iter().enumerate() {
+        let (out, record) = (files.episode(i, "json"), files.episode(i, "csv"));
+        let mut plant = PlantArgs {
+            channel: procs.channel,
+            config: plan.config_path.as_deref(),
+            duration: plan.episode,
+            rest_angle: Some(angle),
+            seed: None,
+            out: &out,
+            record: &record,
+            rt_priority: plan.rt_priority,
+            mlockall: plan.mlockall,
+            disturbance: &plan.disturbance,
+        }
+        .start(procs.plant)?;
+        let status = watch_episode(&mut plant, &mut ctrl, &mut live, t0)?;
+        // A plant that the group's SIGINT stopped exits 0 before the soak looks at its flag.
+        live.interrupted |= shutdown_requested();
+        if live.interrupted {
+            say(format!(
+                "soak: interrupted during episode {}; it is left out",
+                i + 1
+            ));
+            break;
+        }
+        if !status.success() {
+            bail!("plant-sim failed in episode {} ({status})", i + 1);
+        }
+        live.ran += 1;
+        if i == 0 || n == 1 {
+            live.warm_up_s = t0.elapsed().as_secs_f64() * if n == 1 { 0.5 } else { 1.0 };
+        }
+        say(episode_line(
+            i,
+            n,
+            angle,
+            &out,
+            &live.rss,
+            t0.elapsed().as_secs_f64(),
+        ));
+    }
+    let cs = ctrl.stop(Duration::from_secs(30))?;
+    if !cs.success() {
+        bail!("controller run failed ({cs})");
+    }
+    live.wall_s = t0.elapsed().as_secs_f64();
+    Ok(live)
+}
+
+/// Waits for one episode's plant, sampling the controller's RSS; stops the plant on
+/// SIGINT/SIGTERM (marking `live` interrupted).
+fn watch_episode(
+    plant: &mut ChildProcess,
+    ctrl: &mut ChildProcess,
+    live: &mut Live,
+    t0: Instant,
+) -> Result<std::process::ExitStatus> {
+    loop {
+        if shutdown_requested() {
+            live.interrupted = true;
+            return plant.stop(Duration::from_secs(10));
+        }
+        if let Some(s) = plant.try_wait()? {
+            return Ok(s);
+        }
+        if let Some(s) = ctrl.try_wait()? {
+            if shutdown_requested() {
+                // The group's SIGINT reached it first: the branch above stops the plant.
+                continue;
+            }
+            plant.stop(Duration::from_secs(10))?;
+            bail!("controller run exited during the soak ({s})");
+        }
+        if let Some(k) = rss_kib(ctrl.pid()) {
+            live.rss.push((t0.elapsed().as_secs_f64(), k));
+        }
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+fn episode_line(
+    i: usize,
+    n: usize,
+    angle: f64,
+    out: &Path,
+    rss: &[(f64, u64)],
+    wall: f64,
+) -> String {
+    let p: Option<PlantReport> = read_report(out).ok();
+    let field = |f: fn(&PlantReport) -> u64| p.as_ref().map_or(0, f);
+    format!(
+        "soak: episode {:>5}/{n}  wall {:7.1} s  rest angle {angle:.3}  final angle {:6.2}  \
+         commands {}/{}  overruns {}  watchdog {}  controller RSS {} KiB",
+        i + 1,
+        wall,
+        p.as_ref().map_or(f64::NAN, |p| p.final_angle),
+        field(|p| p.commands_received),
+        field(|p| p.states_published),
+        field(|p| p.overruns),
+        field(|p| p.watchdog_events),
+        rss.last().map_or(0, |r| r.1),
+    )
+}
+
+/// The controller's figures over the plant runs of the complete episodes (an interrupted
+/// episode's cycles, misses and allocations left out).
+struct ControllerFigures {
+    cycles: u64,
+    missed: u64,
+    late: u64,
+    cycle_allocations_max: f64,
+    publish_over_one: u64,
+}
+
+impl ControllerFigures {
+    fn of<'a>(runs: impl Iterator<Item = &'a ControllerRun>) -> Self {
+        let mut f = Self {
+            cycles: 0,
+            missed: 0,
+            late: 0,
+            cycle_allocations_max: 0.0,
+            publish_over_one: 0,
+        };
+        for r in runs {
+            f.cycles += r.cycles();
+            f.missed += r.missed;
+            f.late += r.late;
+            f.cycle_allocations_max = if r.cycle_allocations_max.is_nan() {
+                f64::NAN
+            } else {
+                f.cycle_allocations_max.max(r.cycle_allocations_max)
+            };
+            f.publish_over_one += r.publish_over_one;
+        }
+        f
+    }
+}
+
+/// The soak's report from its recordings: every complete episode against the in-process
+/// loop of its rest angle (in parallel), the totals and the twelve checks.
+pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakReport> {
+    let ctrl_report: ControllerRunReport = read_report(&files.ctrl_json)?;
+    let rows: Vec<CycleRecord> = read_records(&files.ctrl_csv)
+        .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
+    let runs = controller_runs(&rows);
+    let progress = Progress::new(live.ran as u64, "soak: in-process reference", "episodes");
+    let episodes: Vec<Episode> = (0..live.ran)
+        .into_par_iter()
+        .map(|i| {
+            let e = episode(plan, files, i, &runs);
+            progress.inc();
+            e
+        })
+        .collect::<Result<_>>()?;
+    progress.finish();
+    let ctrl = ControllerFigures::of(episodes.iter().filter_map(|e| runs.get(&e.run_id)));
+    let totals = totals(&episodes, &ctrl, ctrl_report.report.counters.plant_restarts);
+    let rss = rss_figures(&live.rss, live.warm_up_s);
+    let checks = checks(plan, &episodes, &totals, &ctrl, rss.as_ref(), live);
+    let worst = episodes
+        .iter()
+        .enumerate()
+        .max_by(|x, y| {
+            x.1.max_error_after_settle
+                .total_cmp(&y.1.max_error_after_settle)
+        })
+        .map(|(i, _)| i + 1);
+    Ok(SoakReport {
+        duration_s: episodes.len() as f64 * plan.episode,
+        wall_s: live.wall_s,
+        episodes: episodes.len(),
+        mode: plan.mode.name().to_string(),
+        seed: plan.seed,
+        interrupted: live.interrupted,
+        passed: checks.iter().all(|c| c.passed),
+        checks,
+        totals,
+        cycle_us: ctrl_report.report.cycle_us,
+        round_trip_max_us: episodes
+            .iter()
+            .map(|e| e.round_trip_max_us)
+            .fold(0.0, f64::max),
+        rss,
+        worst_episode: worst,
+        episode: episodes,
+    })
+}
+
+fn totals(episodes: &[Episode], ctrl: &ControllerFigures, restarts: u64) -> Totals {
+    let sum = |f: &dyn Fn(&Episode) -> u64| episodes.iter().map(f).sum::<u64>();
+    Totals {
+        states_published: sum(&|e| e.states.published),
+        states_answered: sum(&|e| e.states.answered),
+        states_missed: sum(&|e| e.states.gaps),
+        states_unaccounted: sum(&|e| e.states.tail_unaccounted + e.states.not_increasing),
+        commands_applied: sum(&|e| e.commands_applied),
+        commands_lost: sum(&|e| e.states.published.saturating_sub(e.commands_applied)),
+        plant_steps: sum(&|e| e.steps),
+        plant_overruns: sum(&|e| e.overruns),
+        plans_late: ctrl.late,
+        watchdog_events: sum(&|e| e.watchdog_events),
+        plant_restarts_seen: restarts,
+    }
+}
+
+/// One episode from its recordings, with the in-process closed loop of the same rest angle.
+fn episode(
+    plan: &SoakPlan,
+    files: &SoakFiles,
+    i: usize,
+    runs: &HashMap<u32, ControllerRun>,
+) -> Result<Episode> {
+    let p: PlantReport = read_report(&files.episode(i, "json"))?;
+    let csv = files.episode(i, "csv");
+    let rows: Vec<PlantRecord> =
+        read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
+    let answered = runs.get(&p.run_id).map(|r| r.answered.as_slice());
+    let states = account_states(answered.into_iter().flatten().copied(), p.states_published);
+    let samples: Vec<(f64, f64, f64)> = rows.iter().map(|r| (r.t, r.angle, r.speed)).collect();
+    let track = tracking(&samples);
+    let reference = closed_loop(
+        &plan.cfg,
+        plan.mode,
+        ClosedLoopSpec {
+            duration: plan.episode,
+            plant_hz: PLANT_HZ,
+            control_hz: PUBLISH_HZ,
+            rest_angle: plan.angles[i],
+        },
+    )?;
+    // Both loops sample at the state period: compare at equal times.
+    let deviation = samples
+        .iter()
+        .filter_map(|&(t, angle, _)| {
+            let k = (t * PUBLISH_HZ).round() as usize;
+            reference.samples.get(k).map(|s| (s[1] - angle).abs())
+        })
+        .fold(0.0, f64::max);
+    Ok(Episode {
+        rest_angle: plan.angles[i],
+        run_id: p.run_id,
+        cost: track.cost,
+        cost_in_process: reference.cost,
+        rms_angle: track.rms_angle,
+        max_error_after_settle: max_error_after(
+            samples.iter().map(|s| (s.0, s.1)),
+            plan.limits.settle,
+            |t| ramp(t).angle,
+        ),
+        deviation_from_in_process: deviation,
+        final_angle: p.final_angle,
+        states,
+        commands_applied: p.commands_received,
+        commands_rejected: p.commands_rejected,
+        held_command_regressions: held_command_regressions(rows.iter().map(|r| r.command_seq)),
+        late_commands: p.late_commands,
+        overruns: p.overruns,
+        steps: p.steps,
+        watchdog_events: p.watchdog_events,
+        round_trip_max_us: p.round_trip_us.max,
+    })
+}
+
+/// Allocations one cycle may make upstream (see the README): Clarabel's timer map once per QP
+/// solve (the box QP none).
+fn upstream_allocations_per_cycle(cfg: &Config) -> u64 {
+    u64::from(cfg.mpc.qp != "box") * cfg.mpc.iterations as u64
+}
+
+/// The twelve checks over the complete episodes. The controller's own figures (missed states,
+/// late plans, allocations) are those of the complete episodes' plant runs, from its per-cycle
+/// recording, so that an interrupted episode can fail none of them.
+fn checks(
+    plan: &SoakPlan,
+    episodes: &[Episode],
+    t: &Totals,
+    ctrl: &ControllerFigures,
+    rss: Option<&RssFigures>,
+    live: &Live,
+) -> Vec<Check> {
+    let l = &plan.limits;
+    let max_of = |f: &dyn Fn(&Episode) -> f64| episodes.iter().map(f).fold(0.0, f64::max);
+    let cycles = ctrl.cycles.max(1);
+    let regressions: u64 = episodes.iter().map(|e| e.held_command_regressions).sum();
+    let rejected: u64 = episodes.iter().map(|e| e.commands_rejected).sum();
+    let not_rotated = episodes
+        .iter()
+        .filter(|e| e.final_angle.is_nan() || e.final_angle <= ROTATION_THRESHOLD)
+        .count();
+    vec![
+        Check::at_most(
+            "every_state_answered_or_counted",
+            t.states_unaccounted as f64,
+            0.0,
+            "states neither answered nor counted as missed (after the last answer of a plant \
+             run, or answered twice / out of order)",
+        ),
+        Check::at_most(
+            "missed_count_matches",
+            (ctrl.missed as f64 - t.states_missed as f64).abs(),
+            0.0,
+            format!(
+                "the controller's own missed count ({}) against the gaps in its answers ({})",
+                ctrl.missed, t.states_missed
+            ),
+        ),
+        Check::at_most(
+            "no_out_of_order_command_applied",
+            regressions as f64,
+            0.0,
+            "times the plant's held command went back to an older one",
+        ),
+        Check::at_most(
+            "no_command_rejected",
+            rejected as f64,
+            0.0,
+            "commands the plant rejected (invalid or not newer)",
+        ),
+        Check::at_most(
+            "plant_deadline_misses",
+            t.plant_overruns as f64 / t.plant_steps.max(1) as f64,
+            l.max_miss_fraction,
+            format!(
+                "skipped plant periods / periods ({} of {})",
+                t.plant_overruns, t.plant_steps
+            ),
+        ),
+        Check::at_most(
+            "controller_deadline_misses",
+            t.plans_late as f64 / cycles as f64,
+            l.max_miss_fraction,
+            format!("plans over budget / cycles ({} of {cycles})", t.plans_late),
+        ),
+        Check::at_most(
+            "tracking_error_after_settle",
+            max_of(&|e| e.max_error_after_settle),
+            l.max_angle_error,
+            format!(
+                "largest |angle - r1| after {} s in any episode, rad",
+                l.settle
+            ),
+        ),
+        Check::at_most(
+            "every_episode_rotates",
+            not_rotated as f64,
+            0.0,
+            "episodes whose final angle stays below 2 pi",
+        ),
+        matches_in_process(plan, max_of(&|e| e.deviation_from_in_process)),
+        Check::at_most(
+            "no_allocation_in_cycle",
+            ctrl.cycle_allocations_max,
+            upstream_allocations_per_cycle(&plan.cfg) as f64,
+            format!(
+                "most heap allocations in one cycle (state checks, planner, command) of the \
+                 controller process, counting allocator, over {} cycles; the limit is \
+                 Clarabel's one per QP solve",
+                ctrl.cycles
+            ),
+        ),
+        Check::at_most(
+            "publish_allocations",
+            ctrl.publish_over_one as f64,
+            2.0 * episodes.len() as f64,
+            "publications that allocated more than iceoryx2's one loan per sample; allowed: \
+             two per plant run (iceoryx2 updates its connections when a plant connects and \
+             when it leaves)",
+        ),
+        rss_flat(l, rss, live.interrupted),
+    ]
+}
+
+fn matches_in_process(plan: &SoakPlan, deviation: f64) -> Check {
+    const NAME: &str = "matches_in_process_loop";
+    if plan.disturbance.is_none() {
+        Check::at_most(
+            NAME,
+            deviation,
+            plan.limits.max_deviation,
+            "largest angle gap to the exact in-process closed loop of the same rest angle, rad",
+        )
+    } else {
+        Check::not_judged(
+            NAME,
+            deviation,
+            f64::INFINITY,
+            "not checked: the plant has noise or a mismatch that the in-process loop does not",
+        )
+    }
+}
+
+fn rss_flat(l: &SoakLimits, rss: Option<&RssFigures>, interrupted: bool) -> Check {
+    const NAME: &str = "rss_flat_after_warm_up";
+    match (rss, interrupted) {
+        (None, true) => Check::not_judged(
+            NAME,
+            f64::NAN,
+            l.max_rss_growth_kib as f64,
+            "not judged: interrupted before a sample after the first episode",
+        ),
+        _ => Check::at_most(
+            NAME,
+            rss.map_or(f64::NAN, |r| r.growth_kib as f64),
+            l.max_rss_growth_kib as f64,
+            "growth of the controller's resident memory after the first episode, KiB",
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::runtime::record::Record;
 
     #[test]
     fn a_complete_run_with_gaps_is_complete() {
@@ -232,34 +1014,38 @@ mod tests {
 
     #[test]
     fn a_recording_splits_by_plant_run() {
-        let header: Vec<String> = [
-            "state_seq",
-            "plant_run",
-            "states_missed",
-            "plan_late",
-            "cycle_allocations",
-            "publish_allocations",
-        ]
-        .map(String::from)
-        .to_vec();
+        let row =
+            |seq: u64, run: u32, missed: u64, late: u64, cycle: f64, publish: f64| CycleRecord {
+                state_seq: seq,
+                plant_run: run,
+                states_missed: missed,
+                plan_late: late,
+                cycle_allocations: cycle,
+                publish_allocations: publish,
+                ..CycleRecord::from_values(&[])
+            };
         let rows = vec![
-            vec![1.0, 7.0, 0.0, 0.0, 1.0, 40.0],
-            vec![3.0, 7.0, 1.0, 1.0, 1.0, 1.0],
-            vec![1.0, 9.0, 0.0, 0.0, 2.0, 3.0],
-            vec![2.0, 9.0, 0.0, 0.0, 1.0, 1.0],
+            row(1, 7, 0, 0, 1.0, 40.0),
+            row(3, 7, 1, 1, 1.0, 1.0),
+            row(1, 9, 0, 0, 2.0, 3.0),
+            row(2, 9, 0, 0, 1.0, 1.0),
         ];
-        let runs = controller_runs(&header, &rows).unwrap();
+        let runs = controller_runs(&rows);
         let a = &runs[&7];
         assert_eq!(a.answered, vec![1, 3]);
         assert_eq!((a.missed, a.late, a.cycles()), (1, 1, 2));
         assert_eq!((a.cycle_allocations_max, a.publish_over_one), (1.0, 1));
         assert_eq!(runs[&9].cycle_allocations_max, 2.0);
         let mut uncounted = rows.clone();
-        uncounted[3][4] = f64::NAN;
-        assert!(controller_runs(&header, &uncounted).unwrap()[&9]
+        uncounted[3].cycle_allocations = f64::NAN;
+        assert!(controller_runs(&uncounted)[&9]
             .cycle_allocations_max
             .is_nan());
-        assert!(controller_runs(&header[..2], &rows).is_err());
+        // A recording without the columns the soak needs does not read.
+        let path = std::env::temp_dir().join(format!("soak-rows-{}.csv", std::process::id()));
+        std::fs::write(&path, "state_seq,plant_run\n1,7\n").unwrap();
+        assert!(read_records::<CycleRecord>(&path).is_err());
+        std::fs::remove_file(&path).ok();
     }
 
     #[test]

@@ -1,18 +1,23 @@
 //! Tracking figures of a recorded run against the reference of eq. (29).
 
 use super::reference::ramp;
+use super::report::f64_or_nan;
 use serde::{Deserialize, Serialize};
 
 /// Tracking figures over a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Tracking {
     /// Root mean square of `angle - r1` over the samples.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub rms_angle: f64,
     /// Root mean square of `speed - r2`.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub rms_speed: f64,
     /// `integral (angle - r1)^2 + (speed - r2)^2 dt` (trapezoid rule over the samples).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub cost: f64,
     /// The last sample's angle.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub final_angle: f64,
 }
 

@@ -1,104 +1,34 @@
 //! `controller demo`: both processes, the start-up scenario, a status line a second, the
-//! summary JSON and the plot.
+//! summary JSON and the plot. The run and the summary are `controller::runtime::demo`.
 
-use super::launch::{
-    child_failed, count, ensure_channel_free, num, read_json, sibling_binary, side_path,
-    start_controller, PlantRun,
-};
 use super::{bad, positive, DemoArgs};
 use anyhow::{Context, Result};
 use controller::output::check_outputs;
 use controller::plot::{self, LegendEntry, PlotError};
-use controller::runtime::clock::monotonic_ns;
-use controller::runtime::ports::{create_node, latest_value_service, LatestSubscriber};
-use controller::runtime::record::read_csv;
+use controller::runtime::demo::{
+    plant_samples, run_pair, summarise, DemoFiles, DemoProcesses, DemoReport,
+};
+use controller::runtime::launch::{sibling_binary, PlantArgs};
+use controller::runtime::plant_loop::PlantRecord;
+use controller::runtime::record::read_records;
 use controller::runtime::reference::ramp;
-use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
-use controller::runtime::status::{status_line, ShownEstimate, StatusSnapshots};
-use controller::runtime::tracking::{tracking, Tracking};
+use controller::runtime::report::write_report;
+use controller::runtime::serve::CycleRecord;
+use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::Interrupted;
-use serde::Serialize;
-use shm_types::{Command, ControllerTelemetry, PlantState, PlantTelemetry, ServiceNames};
-use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::path::Path;
 
-#[derive(Serialize)]
-struct CycleUs {
-    p50: f64,
-    p99: f64,
-    p999: f64,
-    max: f64,
-}
-
-#[derive(Serialize)]
-struct RoundTripUs {
-    p50: f64,
-    p99: f64,
-    max: f64,
-}
-
-#[derive(Serialize)]
-struct Messages {
-    states_published: u64,
-    states_received: u64,
-    commands_sent: u64,
-    commands_applied: u64,
-    lost: u64,
-}
-
-/// The demo's summary JSON: the documented keys, then `interrupted` and (adaptive mode) the
-/// last published estimate.
-#[derive(Serialize)]
-struct DemoReport {
-    duration_s: f64,
-    rest_angle: f64,
-    mode: &'static str,
-    tracking: Tracking,
-    cycle_us: CycleUs,
-    round_trip_us: RoundTripUs,
-    messages: Messages,
-    deadline_misses: u64,
-    watchdog_events: u64,
-    /// SIGINT/SIGTERM stopped the plant before its duration (the key only then: a complete
-    /// run has exactly the documented keys).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    interrupted: bool,
-    /// The adaptive MPC's last estimate (`controller.json`'s `last_estimate`).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    last_estimate: Option<serde_json::Value>,
-}
-
-/// The demo's output files: the summary, the plot, and the processes' own outputs beside the
-/// summary.
-struct DemoFiles {
-    plant_json: PathBuf,
-    plant_csv: PathBuf,
-    ctrl_json: PathBuf,
-    ctrl_csv: PathBuf,
-}
-
-impl DemoFiles {
-    fn next_to(out: &Path) -> Self {
-        Self {
-            plant_json: side_path(out, "plant.json"),
-            plant_csv: side_path(out, "plant.csv"),
-            ctrl_json: side_path(out, "controller.json"),
-            ctrl_csv: side_path(out, "controller.csv"),
-        }
-    }
-
-    /// Every output can be written (checked before anything starts).
-    fn check(&self, a: &DemoArgs) -> Result<()> {
-        check_outputs([
-            ("--out", Some(a.out.as_path())),
-            ("--plot", a.plot.as_deref()),
-            ("--out", Some(self.plant_json.as_path())),
-            ("--out", Some(self.plant_csv.as_path())),
-            ("--out", Some(self.ctrl_json.as_path())),
-            ("--out", Some(self.ctrl_csv.as_path())),
-        ])?;
-        Ok(())
-    }
+/// Every output can be written (checked before anything starts).
+fn check_files(a: &DemoArgs, files: &DemoFiles) -> Result<()> {
+    check_outputs([
+        ("--out", Some(a.out.as_path())),
+        ("--plot", a.plot.as_deref()),
+        ("--out", Some(files.plant_json.as_path())),
+        ("--out", Some(files.plant_csv.as_path())),
+        ("--out", Some(files.ctrl_json.as_path())),
+        ("--out", Some(files.ctrl_csv.as_path())),
+    ])?;
+    Ok(())
 }
 
 fn check(a: &DemoArgs) -> Result<controller::config::Config> {
@@ -109,10 +39,10 @@ fn check(a: &DemoArgs) -> Result<controller::config::Config> {
             return Err(bad(format!("--rest-angle must be finite, got {r}")));
         }
     }
-    if a.seed.is_some() && !cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
+    if a.seed.is_some() && cfg.uncertain.is_empty() {
         return Err(bad(
-            "--seed draws the rest angle from its [[uncertain]] distribution, but the config \
-             has no uncertain rest_angle",
+            "--seed draws the plant's [[uncertain]] parameters from their distributions, but \
+             the config has none (not even an uncertain rest_angle)",
         ));
     }
     Ok(cfg)
@@ -122,17 +52,38 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     a.opts.default_channel("demo");
     check(&a)?;
     let files = DemoFiles::next_to(&a.out);
-    files.check(&a)?;
+    check_files(&a, &files)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     for p in [&files.plant_json, &files.ctrl_json] {
         let _ = std::fs::remove_file(p);
     }
-    let interrupted = run_pair(&a, &files, &plant_bin)?;
+    let me = std::env::current_exe().context("locating the controller executable")?;
+    let run_args = a.opts.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
+    let disturbance = a.plant.disturbance();
+    let o = &a.opts;
+    let processes = DemoProcesses {
+        channel: o.channel(),
+        mode: o.mode.name(),
+        controller: (&me, &run_args),
+        plant_program: &plant_bin,
+        plant: PlantArgs {
+            channel: o.channel(),
+            config: o.config.as_deref(),
+            duration: a.duration,
+            rest_angle: a.rest_angle,
+            seed: a.seed,
+            out: &files.plant_json,
+            record: &files.plant_csv,
+            rt_priority: o.rt_priority,
+            mlockall: o.mlockall,
+            disturbance: &disturbance,
+        },
+    };
+    let interrupted = run_pair(&processes, &mut |line| println!("{line}"))?;
 
-    let report = summarise(&a, &files, interrupted)?;
-    std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n")
-        .with_context(|| format!("writing {}", a.out.display()))?;
+    let report = summarise(o.mode.name(), &files, interrupted)?;
+    write_report(&a.out, &report)?;
     print_final_line(&report);
     println!("demo: wrote {}", a.out.display());
     if let Some(plot) = &a.plot {
@@ -147,148 +98,11 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
-/// Starts both processes, prints the status line each second until the plant finishes (or
-/// SIGINT/SIGTERM), stops the controller. Returns whether it was interrupted.
-fn run_pair(a: &DemoArgs, files: &DemoFiles, plant_bin: &Path) -> Result<bool> {
-    let o = &a.opts;
-    let names = ServiceNames::new(o.channel()).map_err(|e| bad(e.to_string()))?;
-    let node = create_node("demo")?;
-    ensure_channel_free(&node, &names)?;
-    let state_service = latest_value_service::<PlantState>(&node, &names.state)?;
-    let mut plant_tel = LatestSubscriber::<PlantTelemetry>::create(&node, &names.plant_telemetry)?;
-    let mut ctrl_tel =
-        LatestSubscriber::<ControllerTelemetry>::create(&node, &names.controller_telemetry)?;
-    // The commands carry the adaptive MPC's estimate.
-    let mut commands = LatestSubscriber::<Command>::create(&node, &names.command)?;
-
-    // The controller first, so that it hears the plant's first state.
-    let mut ctrl = start_controller(&state_service, o, &files.ctrl_json, &files.ctrl_csv, &[])?;
-    let mut plant = PlantRun {
-        channel: o.channel(),
-        config: o.config.as_deref(),
-        duration: a.duration,
-        rest_angle: a.rest_angle,
-        seed: a.seed,
-        out: &files.plant_json,
-        record: &files.plant_csv,
-        rt_priority: o.rt_priority,
-        mlockall: o.mlockall,
-        disturbance: &a.plant,
-    }
-    .start(plant_bin)?;
-    println!(
-        "demo: {} mode, {} s on channel {:?} (plant-sim pid {}, controller pid {})",
-        o.mode.name(),
-        a.duration,
-        o.channel(),
-        plant.pid(),
-        ctrl.pid(),
-    );
-
-    let mut next = monotonic_ns() + 1_000_000_000;
-    let mut snapshots = StatusSnapshots::new();
-    let mut estimate = None;
-    let plant_status = loop {
-        if shutdown_requested() {
-            println!("demo: interrupted; stopping the plant");
-            break plant.stop(Duration::from_secs(10))?;
-        }
-        if let Some(s) = plant.try_wait()? {
-            break s;
-        }
-        if let Some(s) = ctrl.try_wait()? {
-            if shutdown_requested() {
-                // The group's SIGINT reached it first: the interrupted branch stops the plant.
-                continue;
-            }
-            plant.stop(Duration::from_secs(10))?;
-            return Err(child_failed("controller run (exited during the demo)", s));
-        }
-        // Every plant sample is kept: the line pairs it with the controller's consistently.
-        if let Some(t) = plant_tel.take_latest() {
-            snapshots.push_plant(t);
-        }
-        if let Some(t) = ctrl_tel.take_latest() {
-            snapshots.set_controller(t);
-        }
-        if let Some(c) = commands.take_latest() {
-            estimate = Some(ShownEstimate {
-                mean: c.estimate,
-                low: c.estimate_low,
-                high: c.estimate_high,
-            });
-        }
-        let now = monotonic_ns();
-        if now >= next {
-            next += 1_000_000_000;
-            match snapshots.pair() {
-                Some((p, c)) => {
-                    println!("{}", status_line(p, c, ramp(p.plant_time).angle, estimate))
-                }
-                None => println!("demo: waiting for the first answered state"),
-            }
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let interrupted = shutdown_requested();
-    let ctrl_status = ctrl.stop(Duration::from_secs(10))?;
-    drop((plant_tel, ctrl_tel, commands, state_service, node));
-    if !plant_status.success() {
-        return Err(child_failed("plant-sim", plant_status));
-    }
-    if !ctrl_status.success() {
-        return Err(child_failed("controller run", ctrl_status));
-    }
-    Ok(interrupted)
-}
-
-/// The summary from the processes' outputs.
-fn summarise(a: &DemoArgs, files: &DemoFiles, interrupted: bool) -> Result<DemoReport> {
-    let pj = read_json(&files.plant_json)?;
-    let cj = read_json(&files.ctrl_json)?;
-    let (_, prow) = read_csv(&files.plant_csv)
-        .with_context(|| format!("reading {}", files.plant_csv.display()))?;
-    let samples: Vec<(f64, f64, f64)> = prow.iter().map(|r| (r[0], r[1], r[2])).collect();
-    let states_published = count(&pj, &["states_published"]);
-    let commands_applied = count(&pj, &["commands_received"]);
-    Ok(DemoReport {
-        duration_s: num(&pj, &["plant_time"]),
-        rest_angle: num(&pj, &["rest_angle"]),
-        mode: a.opts.mode.name(),
-        tracking: tracking(&samples),
-        cycle_us: CycleUs {
-            p50: num(&cj, &["cycle_us", "p50"]),
-            p99: num(&cj, &["cycle_us", "p99"]),
-            p999: num(&cj, &["cycle_us", "p999"]),
-            max: num(&cj, &["cycle_us", "max"]),
-        },
-        round_trip_us: RoundTripUs {
-            p50: num(&pj, &["round_trip_us", "p50"]),
-            p99: num(&pj, &["round_trip_us", "p99"]),
-            max: num(&pj, &["round_trip_us", "max"]),
-        },
-        messages: Messages {
-            states_published,
-            states_received: count(&cj, &["messages", "states_received"]),
-            commands_sent: count(&cj, &["messages", "commands_sent"]),
-            commands_applied,
-            lost: states_published.saturating_sub(commands_applied),
-        },
-        deadline_misses: count(&pj, &["overruns"]) + count(&cj, &["deadline_misses"]),
-        watchdog_events: count(&pj, &["watchdog_events"]),
-        interrupted,
-        last_estimate: Some(cj["last_estimate"].clone()).filter(|e| e.is_object()),
-    })
-}
-
 fn print_final_line(report: &DemoReport) {
     let estimate = match &report.last_estimate {
         Some(e) => format!(
             ", estimate {:.4} rad (99% interval [{:.4}, {:.4}], ESS {:.1})",
-            num(e, &["estimate"]),
-            num(e, &["low"]),
-            num(e, &["high"]),
-            num(e, &["ess"])
+            e.estimate, e.low, e.high, e.ess
         ),
         None => String::new(),
     };
@@ -308,24 +122,19 @@ fn print_final_line(report: &DemoReport) {
 
 /// The plot from the recordings.
 fn plot_files(plot: &Path, files: &DemoFiles, report: &DemoReport) -> Result<()> {
-    let (_, prow) = read_csv(&files.plant_csv)
+    let plant: Vec<PlantRecord> = read_records(&files.plant_csv)
         .with_context(|| format!("reading {}", files.plant_csv.display()))?;
-    let (header, crow) = read_csv(&files.ctrl_csv)
+    let cycles: Vec<CycleRecord> = read_records(&files.ctrl_csv)
         .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
-    let samples: Vec<(f64, f64, f64)> = prow.iter().map(|r| (r[0], r[1], r[2])).collect();
-    let cycles: Vec<(f64, f64)> = crow.iter().map(|r| (r[0], r[2])).collect();
-    let torque: Vec<(f64, f64)> = prow.iter().map(|r| (r[0], r[3])).collect();
-    let col = |name: &str| header.iter().position(|h| h == name);
-    let estimates: Vec<[f64; 4]> =
-        match (col("estimate"), col("estimate_low"), col("estimate_high")) {
-            (Some(m), Some(l), Some(h)) => crow
-                .iter()
-                .filter(|r| r[m].is_finite())
-                .map(|r| [r[0], r[m], r[l], r[h]])
-                .collect(),
-            _ => Vec::new(),
-        };
-    plot_run(plot, &samples, &torque, &cycles, &estimates, report)?;
+    let samples = plant_samples(&plant);
+    let cycle_times: Vec<(f64, f64)> = cycles.iter().map(|r| (r.plant_time, r.cycle_us)).collect();
+    let torque: Vec<(f64, f64)> = plant.iter().map(|r| (r.t, r.torque)).collect();
+    let estimates: Vec<[f64; 4]> = cycles
+        .iter()
+        .filter(|r| r.estimate.is_finite())
+        .map(|r| [r.plant_time, r.estimate, r.estimate_low, r.estimate_high])
+        .collect();
+    plot_run(plot, &samples, &torque, &cycle_times, &estimates, report)?;
     Ok(())
 }
 

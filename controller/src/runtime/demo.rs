@@ -1,0 +1,258 @@
+//! `controller demo`: both processes on one channel for the start-up scenario, a status line a
+//! second, and the summary ([`DemoReport`], `run.json`) from the processes' own outputs.
+
+use super::launch::{
+    child_failed, ensure_channel_free, side_path, start_controller, ChildProcess, PlantArgs, Spawn,
+};
+use super::plant_loop::{PlantRecord, PlantReport};
+use super::ports::{create_node, LatestSubscriber};
+use super::record::read_records;
+use super::reference::ramp;
+use super::report::{f64_or_nan, read_report};
+use super::serve::{ControllerRunReport, PublishedEstimate};
+use super::signal::shutdown_requested;
+use super::stats::Percentiles;
+use super::status::{status_line, ShownEstimate, StatusSnapshots};
+use super::tracking::{tracking, Tracking};
+use super::BadInput;
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use shm_types::{Command, ControllerTelemetry, PlantTelemetry, ServiceNames};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The messages along the loop plant -> controller -> plant.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LoopMessages {
+    /// States the plant published.
+    pub states_published: u64,
+    /// States the controller took.
+    pub states_received: u64,
+    /// Commands the controller published.
+    pub commands_sent: u64,
+    /// Commands the plant applied.
+    pub commands_applied: u64,
+    /// States not answered by an applied command: overwritten before the controller took
+    /// them, rejected, or unanswered at shutdown (normally the last one).
+    pub lost: u64,
+}
+
+impl LoopMessages {
+    /// The counts of one run from both reports.
+    pub fn of(plant: &PlantReport, ctrl: &ControllerRunReport) -> Self {
+        Self {
+            states_published: plant.states_published,
+            states_received: ctrl.report.messages.states_received,
+            commands_sent: ctrl.report.messages.commands_sent,
+            commands_applied: plant.commands_received,
+            lost: plant
+                .states_published
+                .saturating_sub(plant.commands_received),
+        }
+    }
+}
+
+/// What `controller demo` writes (`run.json`): the documented keys, then `interrupted` and
+/// (adaptive mode) the last published estimate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DemoReport {
+    /// Plant time run, s.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub duration_s: f64,
+    /// The plant's true rest angle.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub rest_angle: f64,
+    /// The planning mode.
+    pub mode: String,
+    /// Tracking of the reference over the plant's recorded states.
+    pub tracking: Tracking,
+    /// The controller's cycle: state taken -> command published, microseconds.
+    pub cycle_us: Percentiles,
+    /// The plant's round trip: state published -> answering command held, microseconds.
+    pub round_trip_us: Percentiles,
+    /// The message counts.
+    pub messages: LoopMessages,
+    /// Plant periods missed plus controller plans over budget.
+    pub deadline_misses: u64,
+    /// Watchdog entries of the plant.
+    pub watchdog_events: u64,
+    /// SIGINT/SIGTERM stopped the plant before its duration (the key only then: a complete
+    /// run has exactly the documented keys).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
+    /// The adaptive MPC's last estimate (`controller.json`'s `last_estimate`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_estimate: Option<PublishedEstimate>,
+}
+
+/// The demo's output files beside its summary.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DemoFiles {
+    /// The plant's report.
+    pub plant_json: PathBuf,
+    /// The plant's recording.
+    pub plant_csv: PathBuf,
+    /// The controller's report.
+    pub ctrl_json: PathBuf,
+    /// The controller's recording.
+    pub ctrl_csv: PathBuf,
+}
+
+impl DemoFiles {
+    /// `<stem>.plant.json`, `<stem>.plant.csv`, `<stem>.controller.json` and
+    /// `<stem>.controller.csv` next to `out`.
+    pub fn next_to(out: &Path) -> Self {
+        Self {
+            plant_json: side_path(out, "plant.json"),
+            plant_csv: side_path(out, "plant.csv"),
+            ctrl_json: side_path(out, "controller.json"),
+            ctrl_csv: side_path(out, "controller.csv"),
+        }
+    }
+}
+
+/// The two processes of a demo.
+#[derive(Clone, Debug)]
+pub struct DemoProcesses<'a> {
+    /// The channel.
+    pub channel: &'a str,
+    /// The planning mode, for the first line.
+    pub mode: &'a str,
+    /// The controller executable and its `run` arguments.
+    pub controller: (&'a Path, &'a [String]),
+    /// The plant-sim executable.
+    pub plant_program: &'a Path,
+    /// Its run.
+    pub plant: PlantArgs<'a>,
+}
+
+/// Starts both processes (the controller first, so that it hears the plant's first state),
+/// gives `say` a status line each second until the plant finishes (or SIGINT/SIGTERM), stops
+/// the controller. Returns whether it was interrupted.
+pub fn run_pair(p: &DemoProcesses, say: &mut dyn FnMut(String)) -> Result<bool> {
+    let names = ServiceNames::new(p.channel).map_err(|e| BadInput(e.to_string()))?;
+    let node = create_node("demo")?;
+    ensure_channel_free(&node, &names)?;
+    let mut plant_tel = LatestSubscriber::<PlantTelemetry>::create(&node, &names.plant_telemetry)?;
+    let mut ctrl_tel =
+        LatestSubscriber::<ControllerTelemetry>::create(&node, &names.controller_telemetry)?;
+    // The commands carry the adaptive MPC's estimate.
+    let mut commands = LatestSubscriber::<Command>::create(&node, &names.command)?;
+
+    let (program, args) = p.controller;
+    let spawn = Spawn::new("controller run", program, args);
+    let mut ctrl = start_controller(&spawn, p.channel, Duration::from_secs(30))?;
+    let mut plant = p.plant.start(p.plant_program)?;
+    say(format!(
+        "demo: {} mode, {} s on channel {:?} (plant-sim pid {}, controller pid {})",
+        p.mode,
+        p.plant.duration,
+        p.channel,
+        plant.pid(),
+        ctrl.pid(),
+    ));
+    let mut status = Status {
+        snapshots: StatusSnapshots::new(),
+        estimate: None,
+        next_ns: super::clock::monotonic_ns() + 1_000_000_000,
+    };
+    let plant_status = loop {
+        if shutdown_requested() {
+            say("demo: interrupted; stopping the plant".into());
+            break plant.stop(Duration::from_secs(10))?;
+        }
+        if let Some(s) = plant.try_wait()? {
+            break s;
+        }
+        if let Some(s) = ctrl.try_wait()? {
+            if shutdown_requested() {
+                // The group's SIGINT reached it first: the interrupted branch stops the plant.
+                continue;
+            }
+            plant.stop(Duration::from_secs(10))?;
+            return Err(child_failed("controller run (exited during the demo)", s));
+        }
+        // Every plant sample is kept: the line pairs it with the controller's consistently.
+        if let Some(t) = plant_tel.take_latest() {
+            status.snapshots.push_plant(t);
+        }
+        if let Some(t) = ctrl_tel.take_latest() {
+            status.snapshots.set_controller(t);
+        }
+        if let Some(c) = commands.take_latest() {
+            status.estimate = Some(ShownEstimate {
+                mean: c.estimate,
+                low: c.estimate_low,
+                high: c.estimate_high,
+            });
+        }
+        if let Some(line) = status.line_due() {
+            say(line);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let interrupted = shutdown_requested();
+    finish(plant_status, &mut ctrl)?;
+    drop((plant_tel, ctrl_tel, commands, node));
+    Ok(interrupted)
+}
+
+/// Stops the controller; either process's failure is the error.
+fn finish(plant_status: std::process::ExitStatus, ctrl: &mut ChildProcess) -> Result<()> {
+    let ctrl_status = ctrl.stop(Duration::from_secs(10))?;
+    if !plant_status.success() {
+        return Err(child_failed("plant-sim", plant_status));
+    }
+    if !ctrl_status.success() {
+        return Err(child_failed("controller run", ctrl_status));
+    }
+    Ok(())
+}
+
+/// The status line's state.
+struct Status {
+    snapshots: StatusSnapshots,
+    estimate: Option<ShownEstimate>,
+    next_ns: u64,
+}
+
+impl Status {
+    /// The line, once a second.
+    fn line_due(&mut self) -> Option<String> {
+        let now = super::clock::monotonic_ns();
+        if now < self.next_ns {
+            return None;
+        }
+        self.next_ns += 1_000_000_000;
+        Some(match self.snapshots.pair() {
+            Some((p, c)) => status_line(p, c, ramp(p.plant_time).angle, self.estimate),
+            None => "demo: waiting for the first answered state".into(),
+        })
+    }
+}
+
+/// The plant's recorded states as `(t, angle, speed)`.
+pub fn plant_samples(rows: &[PlantRecord]) -> Vec<(f64, f64, f64)> {
+    rows.iter().map(|r| (r.t, r.angle, r.speed)).collect()
+}
+
+/// The summary from the processes' outputs.
+pub fn summarise(mode: &str, files: &DemoFiles, interrupted: bool) -> Result<DemoReport> {
+    let plant: PlantReport = read_report(&files.plant_json)?;
+    let ctrl: ControllerRunReport = read_report(&files.ctrl_json)?;
+    let rows: Vec<PlantRecord> = read_records(&files.plant_csv)
+        .with_context(|| format!("reading {}", files.plant_csv.display()))?;
+    Ok(DemoReport {
+        duration_s: plant.plant_time,
+        rest_angle: plant.rest_angle,
+        mode: mode.to_string(),
+        tracking: tracking(&plant_samples(&rows)),
+        cycle_us: ctrl.report.cycle_us,
+        round_trip_us: plant.round_trip_us,
+        messages: LoopMessages::of(&plant, &ctrl),
+        deadline_misses: plant.overruns + ctrl.report.deadline_misses,
+        watchdog_events: plant.watchdog_events,
+        interrupted,
+        last_estimate: ctrl.report.last_estimate,
+    })
+}
