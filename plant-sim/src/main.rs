@@ -38,9 +38,8 @@ struct Args {
     /// The true rest angle, rad (unknown to the controller).
     #[arg(long, value_name = "A", conflicts_with = "seed")]
     rest_angle: Option<f64>,
-    /// Draw every `[[uncertain]]` parameter of the config (the rest angle by default) from its
-    /// distribution with this seed. Without --rest-angle and --seed the nominal `[plant]`
-    /// values are used.
+    /// Draw the true rest angle from the configured distribution with this seed.
+    /// Without --rest-angle and --seed the nominal `[plant] rest_angle` is used.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
     /// Integration rate, Hz.

@@ -247,6 +247,18 @@ pub fn read_rows<R: controller::runtime::record::Record>(path: &Path) -> Vec<R> 
         .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
 
+/// The header of a recording (its first line's column names).
+pub fn csv_header(path: &Path) -> Vec<String> {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    text.lines()
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(str::to_string)
+        .collect()
+}
+
 /// Starts `controller run --channel <channel> <extra>` as `name` and waits up to `timeout` until
 /// it subscribes to the state service, so that it hears the plant's first state. Panics with its
 /// stderr if it exits first (a start-up error fails at once) or never subscribes.

@@ -29,6 +29,7 @@ fn path_str(p: &Path) -> &str {
 
 /// Reads the plant recording: (t, angle, speed) rows.
 fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
+    assert_eq!(&csv_header(csv)[..3], &["t", "angle", "speed"]);
     let rows: Vec<PlantRecord> = read_rows(csv);
     rows.iter().map(|r| (r.t, r.angle, r.speed)).collect()
 }

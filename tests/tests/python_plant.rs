@@ -185,6 +185,7 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
 
     // The angle follows the in-process loop of the same controller at every state ...
     // (the Python plant's recording reads as plant-sim's).
+    assert_eq!(&csv_header(&pcsv)[..3], &["t", "angle", "speed"]);
     let prows: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(prows.len() as u64, published);
     let reference = controller::mpc::closed_loop(

@@ -219,8 +219,7 @@ struct DemoArgs {
     /// The plant's true rest angle, rad.
     #[arg(long, value_name = "A", conflicts_with = "seed")]
     rest_angle: Option<f64>,
-    /// plant-sim's `--seed`: draw the plant's uncertain parameters (the rest angle by default)
-    /// from their configured distributions with this seed.
+    /// Draw the plant's rest angle from the configured distribution with this seed.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
     /// Summary JSON; the processes' own outputs go next to it (`<stem>.plant.json`,

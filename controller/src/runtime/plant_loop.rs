@@ -22,7 +22,8 @@ use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
 use super::{new_run_id, BadInput};
 use crate::config::Config;
-use crate::model::{Drivetrain, DrivetrainParams, PARAMETER_NAMES};
+use crate::model::{Drivetrain, DrivetrainParams};
+use crate::paper::REST_ANGLE;
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -196,26 +197,23 @@ fn parameter_mut<'p>(p: &'p mut DrivetrainParams, name: &str) -> Option<&'p mut 
     })
 }
 
-/// The configured plant with every `[[uncertain]]` parameter drawn from its distribution, in
-/// the configuration's order, from one generator seeded with `seed`. (With the rest angle as
-/// the only uncertain parameter this is the draw `--seed` has always made.)
-pub fn draw_parameters(cfg: &Config, seed: u64) -> Result<DrivetrainParams> {
-    let uncertain = cfg.uncertain_parameters()?;
-    if uncertain.is_empty() {
-        return Err(bad(
-            "--seed draws the [[uncertain]] parameters from their distributions, but the \
-             config has none (not even an uncertain rest_angle)",
-        ));
-    }
+/// The true rest angle drawn with `seed` from its `[[uncertain]]` distribution (one draw of a
+/// ChaCha8 generator seeded with `seed`: what `--seed` has always drawn). Any other uncertain
+/// parameter keeps its configured value.
+pub fn draw_rest_angle(cfg: &Config, seed: u64) -> Result<f64> {
+    let dist = cfg
+        .uncertain_parameters()?
+        .into_iter()
+        .find(|(i, _)| *i == REST_ANGLE)
+        .map(|(_, d)| d)
+        .ok_or_else(|| {
+            bad(
+                "--seed draws the rest angle from its [[uncertain]] distribution, but the \
+                 config has no uncertain rest_angle",
+            )
+        })?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut p = cfg.plant;
-    for (index, dist) in uncertain {
-        let value = dist.to_physical(dist.sample_standard(&mut rng));
-        if let Some(slot) = parameter_mut(&mut p, PARAMETER_NAMES[index]) {
-            *slot = value;
-        }
-    }
-    Ok(p)
+    Ok(dist.to_physical(dist.sample_standard(&mut rng)))
 }
 
 /// Applies `--scale KEY=FACTOR` to the true parameters.
@@ -294,8 +292,8 @@ fn check_limits(f: &PlantFlags) -> Result<()> {
     Ok(())
 }
 
-/// The true parameters: the configured plant, its uncertain parameters drawn with `--seed`,
-/// or its rest angle set by `--rest-angle`; then `--scale`.
+/// The true parameters: the configured plant with its rest angle set by `--rest-angle` or
+/// drawn with `--seed`; then `--scale`.
 fn true_parameters(cfg: &Config, f: &PlantFlags) -> Result<DrivetrainParams> {
     let mut params = match (f.rest_angle, f.seed) {
         (Some(a), _) => {
@@ -307,7 +305,10 @@ fn true_parameters(cfg: &Config, f: &PlantFlags) -> Result<DrivetrainParams> {
                 ..cfg.plant
             }
         }
-        (None, Some(seed)) => draw_parameters(cfg, seed)?,
+        (None, Some(seed)) => DrivetrainParams {
+            rest_angle: draw_rest_angle(cfg, seed)?,
+            ..cfg.plant
+        },
         (None, None) => cfg.plant,
     };
     non_negative_std("--angle-noise", f.noise.angle)?;
@@ -691,17 +692,20 @@ mod tests {
         }
     }
 
-    /// With the rest angle as the only uncertain parameter, `--seed` draws what it always drew.
+    /// `--seed` draws what it always drew: the rest angle, one draw from its distribution.
     #[test]
     fn the_seeded_rest_angle_is_the_draw_it_always_was() {
         let cfg = Config::paper();
         let (index, dist) = cfg.uncertain_parameters().unwrap()[0];
-        assert_eq!(PARAMETER_NAMES[index], "rest_angle");
+        assert_eq!(index, REST_ANGLE);
         for seed in [0, 3, 11] {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let before = dist.to_physical(dist.sample_standard(&mut rng));
-            let p = draw_parameters(&cfg, seed).unwrap();
-            assert_eq!(p.rest_angle.to_bits(), before.to_bits(), "seed {seed}");
+            let angle = draw_rest_angle(&cfg, seed).unwrap();
+            assert_eq!(angle.to_bits(), before.to_bits(), "seed {seed}");
+            let setup = PlantSetup::new(&cfg, &flags(Some(seed))).unwrap();
+            let p = setup.settings.parameters;
+            assert_eq!(p.rest_angle.to_bits(), before.to_bits());
             assert_eq!(
                 DrivetrainParams {
                     rest_angle: cfg.plant.rest_angle,
@@ -709,29 +713,10 @@ mod tests {
                 },
                 cfg.plant
             );
+            assert_eq!(setup.core.params(), p.to_vec().as_slice());
+            assert_eq!(setup.core.state(), [p.rest_angle, 0.0]);
         }
-    }
-
-    /// Every uncertain parameter is drawn, inside its support, in the config's order.
-    #[test]
-    fn the_seed_draws_every_uncertain_parameter() {
-        let text = std::fs::read_to_string(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/two_parameters.toml"),
-        )
-        .unwrap();
-        let cfg = Config::from_toml(&text).unwrap();
-        let p = draw_parameters(&cfg, 7).unwrap();
-        assert!((0.3..=0.7).contains(&p.damping) && p.damping != cfg.plant.damping);
-        let one = draw_parameters(&Config::paper(), 7).unwrap();
-        assert_eq!(
-            p.rest_angle, one.rest_angle,
-            "the rest angle is drawn first"
-        );
-        let setup = PlantSetup::new(&cfg, &flags(Some(7))).unwrap();
-        assert_eq!(setup.settings.parameters, p);
-        assert_eq!(setup.core.params(), p.to_vec().as_slice());
-        assert_eq!(setup.core.state(), [p.rest_angle, 0.0]);
-        // Without an uncertain parameter there is nothing to draw: bad input naming it.
+        // Without an uncertain rest angle there is nothing to draw: bad input naming it.
         let mut none = Config::paper();
         none.uncertain.clear();
         let e = PlantSetup::new(&none, &flags(Some(1))).unwrap_err();

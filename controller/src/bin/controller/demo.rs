@@ -39,10 +39,10 @@ fn check(a: &DemoArgs) -> Result<controller::config::Config> {
             return Err(bad(format!("--rest-angle must be finite, got {r}")));
         }
     }
-    if a.seed.is_some() && cfg.uncertain.is_empty() {
+    if a.seed.is_some() && !cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
         return Err(bad(
-            "--seed draws the plant's [[uncertain]] parameters from their distributions, but \
-             the config has none (not even an uncertain rest_angle)",
+            "--seed draws the rest angle from its [[uncertain]] distribution, but the config \
+             has no uncertain rest_angle",
         ));
     }
     Ok(cfg)
