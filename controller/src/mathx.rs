@@ -62,6 +62,33 @@ pub fn fma(a: f64, b: f64, c: f64) -> f64 {
     }
 }
 
+/// Largest `|delta|` [`rotate`] serves: there the Taylor series below are exact to below
+/// `1e-17` (the first omitted terms, `delta^11 / 11!` and `delta^10 / 10!`).
+pub const ROTATE_LIMIT: f64 = 0.1;
+
+/// `(sin(a + delta), cos(a + delta))` from `sin a`, `cos a` by the angle-addition formulas,
+/// with `sin delta`, `cos delta` from their Taylor series to degree 9 and 8 (valid for
+/// `|delta| <=` [`ROTATE_LIMIT`]). An integrator's stages sit a small step from where the step
+/// began, so their angles' sine and cosine are rotations of the start's, at a fifth of the
+/// cost of a reduction and the two kernels.
+#[inline(always)]
+pub fn rotate(sin: f64x4, cos: f64x4, delta: f64x4) -> (f64x4, f64x4) {
+    let d2 = delta * delta;
+    let s = poly(d2, 1.0 / 362_880.0, -1.0 / 5040.0)
+        .mul_add(d2, f64x4::splat(1.0 / 120.0))
+        .mul_add(d2, f64x4::splat(-1.0 / 6.0))
+        * d2;
+    let sin_d = s.mul_add(delta, delta);
+    let cos_d = poly(d2, 1.0 / 40_320.0, -1.0 / 720.0)
+        .mul_add(d2, f64x4::splat(1.0 / 24.0))
+        .mul_add(d2, f64x4::splat(-0.5))
+        .mul_add(d2, f64x4::splat(1.0));
+    (
+        sin.mul_add(cos_d, cos * sin_d),
+        cos.mul_add(cos_d, -(sin * sin_d)),
+    )
+}
+
 /// `(sin x, cos x)` of four lanes at once, within 2 ulp of libm (see the module docs). The
 /// arithmetic is `wide::f64x4`, one AVX register per value on an AVX target.
 #[inline(always)]
@@ -221,6 +248,30 @@ mod tests {
         }
         let worst = max_ulps(&xs);
         assert!(worst <= 2.0, "{worst} ulp");
+    }
+
+    /// The rotation of `(sin a, cos a)` by small angles agrees with libm at `a + delta` to
+    /// 4e-16 (the rounding of the few operations), up to the limit it serves.
+    #[test]
+    fn rotation_matches_libm() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut worst: f64 = 0.0;
+        for _ in 0..200_000 {
+            let a: [f64; 4] = std::array::from_fn(|_| rng.random_range(-30.0..30.0));
+            let d: [f64; 4] =
+                std::array::from_fn(|_| rng.random_range(-ROTATE_LIMIT..ROTATE_LIMIT));
+            let (s, c) = (a.map(f64::sin), a.map(f64::cos));
+            let (rs, rc) = rotate(f64x4::from(s), f64x4::from(c), f64x4::from(d));
+            let (rs, rc) = (rs.to_array(), rc.to_array());
+            for l in 0..4 {
+                let (ws, wc) = (a[l] + d[l]).sin_cos();
+                // The angle a + d itself rounds: compare at the exact sum's neighbourhood.
+                let slack = (a[l] + d[l]).abs() * f64::EPSILON;
+                worst = worst.max(((rs[l] - ws).abs() - slack).max(0.0));
+                worst = worst.max(((rc[l] - wc).abs() - slack).max(0.0));
+            }
+        }
+        assert!(worst <= 4e-16, "{worst:e}");
     }
 
     /// The bound the model kernels rely on: an absolute error of at most 1e-15 against libm

@@ -11,6 +11,7 @@ use rand_distr::{Distribution as _, Normal};
 struct Drift;
 
 impl Model<1> for Drift {
+    type Memo<T: crate::model::Real> = ();
     fn parameter_names(&self) -> &'static [&'static str] {
         &["rate", "offset"]
     }

@@ -10,6 +10,7 @@ pub struct Decay;
 const NAMES: &[&str] = &["rate", "initial"];
 
 impl Model<1> for Decay {
+    type Memo<T: crate::model::Real> = ();
     fn parameter_names(&self) -> &'static [&'static str] {
         NAMES
     }

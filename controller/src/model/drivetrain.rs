@@ -155,8 +155,8 @@ struct Torques<T> {
 /// and the damper torque, with the geometry they share. `1/s` is `sqrt(s^2) / s^2`: the square
 /// root and the division run side by side, which shortens the integrator's dependency chain.
 #[inline(always)]
-fn torques<T: Real>(theta: T, speed: T, c: &Constants<T>) -> Torques<T> {
-    let (sin, cos) = theta.sin_cos();
+fn torques<T: Real>(trig: (T, T), speed: T, c: &Constants<T>) -> Torques<T> {
+    let (sin, cos) = trig;
     let s2 = spring_length_squared(c.r2_plus_l2, c.rl, cos);
     let inv_s2 = T::splat(1.0) / s2;
     let ratio = c.rest_length * (s2.sqrt() * inv_s2);
@@ -177,10 +177,15 @@ fn torques<T: Real>(theta: T, speed: T, c: &Constants<T>) -> Torques<T> {
 /// eq. (28): `theta'' = (u - T_k - T_b) / J`, and its Jacobians; the one kernel of the
 /// drivetrain, for scalars and lanes.
 #[inline(always)]
-fn linearisation<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], u: f64, p: &P) -> Linearisation<2, T> {
+fn linearisation<T: Real, P: Params<T> + ?Sized>(
+    x: &[T; 2],
+    trig: (T, T),
+    u: f64,
+    p: &P,
+) -> Linearisation<2, T> {
     let c = constants(p);
     let speed = x[1];
-    let tq = torques(x[0], speed, &c);
+    let tq = torques(trig, speed, &c);
     // d/dtheta of (1 - s0/s) r l sin is s0 s'/s^2 r l sin = ratio s'^2, of r l sin it is r l cos;
     // d/dtheta of s'^2 is 2 (r l sin / s^2) (r l cos - s'^2).
     let rl_cos = c.rl * tq.cos;
@@ -205,9 +210,9 @@ fn linearisation<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], u: f64, p: &P) -> L
 
 /// eq. (28) without the Jacobians.
 #[inline(always)]
-fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], u: f64, p: &P) -> [T; 2] {
+fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], trig: (T, T), u: f64, p: &P) -> [T; 2] {
     let c = constants(p);
-    let tq = torques(x[0], x[1], &c);
+    let tq = torques(trig, x[1], &c);
     [x[1], (T::splat(u) - tq.spring - tq.damper) * c.inv_inertia]
 }
 
@@ -220,18 +225,18 @@ impl Drivetrain {
     /// Spring torque `T_k(theta)`, eq. (27a) in its potential-derived form
     /// `k (1 - s(theta0)/s(theta)) r l sin(theta)`.
     pub fn spring_torque(theta: f64, p: &[f64]) -> f64 {
-        torques(theta, 0.0, &constants(p)).spring
+        torques(theta.sin_cos(), 0.0, &constants(p)).spring
     }
 
     /// Damper torque `T_b(theta, theta')`, eq. (27b): `b (r l sin theta)^2 / s^2 theta'`.
     pub fn damper_torque(theta: f64, speed: f64, p: &[f64]) -> f64 {
-        torques(theta, speed, &constants(p)).damper
+        torques(theta.sin_cos(), speed, &constants(p)).damper
     }
 
     /// The torque that holds the motion `(theta, theta', theta'')` exactly: eq. (28) solved for `u`
     /// (the computed-torque law).
     pub fn inverse_dynamics(theta: f64, speed: f64, accel: f64, p: &[f64]) -> f64 {
-        let tq = torques(theta, speed, &constants(p));
+        let tq = torques(theta.sin_cos(), speed, &constants(p));
         p[J] * accel + tq.spring + tq.damper
     }
 }
@@ -247,24 +252,24 @@ impl Model<2> for Drivetrain {
 
     /// eq. (28): `J theta'' + T_k(theta) + T_b(theta, theta') = u`.
     fn f(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
-        rhs(x, u, p)
+        rhs(x, x[0].sin_cos(), u, p)
     }
 
     fn df_dx(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [[f64; 2]; 2] {
-        linearisation(x, u, p).dfdx
+        self.linearise(x, u, p).dfdx
     }
 
     fn df_du(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
-        linearisation(x, u, p).dfdu
+        self.linearise(x, u, p).dfdu
     }
 
     fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
-        linearisation(x, u, p)
+        linearisation(x, x[0].sin_cos(), u, p)
     }
 
     #[inline(always)]
     fn rhs<T: Real, P: Params<T> + ?Sized>(&self, x: &[T; 2], u: f64, p: &P) -> [T; 2] {
-        rhs(x, u, p)
+        rhs(x, x[0].sin_cos(), u, p)
     }
 
     #[inline(always)]
@@ -274,7 +279,43 @@ impl Model<2> for Drivetrain {
         u: f64,
         p: &P,
     ) -> Linearisation<2, T> {
-        linearisation(x, u, p)
+        linearisation(x, x[0].sin_cos(), u, p)
+    }
+
+    /// The angle's sine and cosine.
+    type Memo<T: Real> = (T, T);
+
+    #[inline(always)]
+    fn memo<T: Real>(&self, x: &[T; 2]) -> (T, T) {
+        x[0].sin_cos()
+    }
+
+    /// Rotated by the angle's change ([`Real::sin_cos_near`]).
+    #[inline(always)]
+    fn memo_at<T: Real>(&self, x: &[T; 2], memo: &(T, T), dx: &[T; 2]) -> (T, T) {
+        x[0].sin_cos_near(*memo, dx[0])
+    }
+
+    #[inline(always)]
+    fn rhs_memo<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; 2],
+        memo: &(T, T),
+        u: f64,
+        p: &P,
+    ) -> [T; 2] {
+        rhs(x, *memo, u, p)
+    }
+
+    #[inline(always)]
+    fn linearisation_memo<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; 2],
+        memo: &(T, T),
+        u: f64,
+        p: &P,
+    ) -> Linearisation<2, T> {
+        linearisation(x, *memo, u, p)
     }
 
     fn prepare(&self, p: &mut Vec<f64>) {

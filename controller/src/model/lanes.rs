@@ -66,9 +66,10 @@ impl Lanes {
         self.0.to_array()
     }
 
-    /// Lane `l`.
+    /// Lane `l`, read in place (by reference, so that a pack in memory is read with one scalar
+    /// load instead of a copy to the stack and back).
     #[inline(always)]
-    pub fn lane(self, l: usize) -> f64 {
+    pub fn lane(&self, l: usize) -> f64 {
         self.0.as_array()[l]
     }
 
@@ -103,6 +104,21 @@ impl Lanes {
     #[inline(always)]
     pub fn mul_add(self, a: Self, b: Self) -> Self {
         Self(self.0.mul_add(a.0, b.0))
+    }
+
+    /// `(sin, cos)` of `self = a + delta` from `near = (sin a, cos a)`: the rotation
+    /// [`crate::mathx::rotate`] where every `|delta| <= 0.1`, else [`Lanes::sin_cos`] of `self`.
+    #[inline(always)]
+    pub fn sin_cos_near(self, near: (Self, Self), delta: Self) -> (Self, Self) {
+        let small = delta
+            .0
+            .abs()
+            .simd_le(f64x4::splat(crate::mathx::ROTATE_LIMIT));
+        if small.to_bitmask() != 0b1111 {
+            return self.sin_cos();
+        }
+        let (s, c) = crate::mathx::rotate(near.0 .0, near.1 .0, delta.0);
+        (Self(s), Self(c))
     }
 
     /// The sum of the lanes, pairwise.

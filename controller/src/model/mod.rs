@@ -102,6 +102,49 @@ pub trait Model<const NX: usize>: Sync {
         Linearisation::from_points(|l| self.linearise(&state_point(x, l), u, p.point(l)))
     }
 
+    /// What the right-hand side needs of the state that is costly from scratch but cheap to
+    /// carry to a nearby state (the drivetrain: the angle's sine and cosine). An RK4 step
+    /// evaluates it once at its start ([`Model::memo`]) and carries it to the three other stage
+    /// points ([`Model::memo_at`]). `()` where there is nothing to carry; a model with a memo
+    /// overrides the four memo methods together.
+    type Memo<T: Real>: Copy + Default;
+
+    /// The memo at `x`.
+    #[inline(always)]
+    fn memo<T: Real>(&self, _x: &[T; NX]) -> Self::Memo<T> {
+        Self::Memo::<T>::default()
+    }
+
+    /// The memo at `x = from + dx` given `memo` at `from`.
+    #[inline(always)]
+    fn memo_at<T: Real>(&self, _x: &[T; NX], memo: &Self::Memo<T>, _dx: &[T; NX]) -> Self::Memo<T> {
+        *memo
+    }
+
+    /// [`Model::rhs`] given the memo at `x`.
+    #[inline(always)]
+    fn rhs_memo<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; NX],
+        _memo: &Self::Memo<T>,
+        u: f64,
+        p: &P,
+    ) -> [T; NX] {
+        self.rhs(x, u, p)
+    }
+
+    /// [`Model::linearisation`] given the memo at `x`.
+    #[inline(always)]
+    fn linearisation_memo<T: Real, P: Params<T> + ?Sized>(
+        &self,
+        x: &[T; NX],
+        _memo: &Self::Memo<T>,
+        u: f64,
+        p: &P,
+    ) -> Linearisation<NX, T> {
+        self.linearisation(x, u, p)
+    }
+
     /// The state the system rests in for parameters `p` (the paper's `h(omega)`, eq 1).
     fn rest_state(&self, p: &[f64]) -> [f64; NX];
 

@@ -17,6 +17,7 @@ pub const MAX_WIDTH: usize = 2 * LANES;
 /// A real number, or a pack of them operated on lane by lane.
 pub trait Real:
     Copy
+    + Default
     + Add<Output = Self>
     + Sub<Output = Self>
     + Mul<Output = Self>
@@ -47,6 +48,15 @@ pub trait Real:
 
     /// `self a + b`, fused where the target has FMA ([`crate::mathx::fma`]).
     fn mul_add(self, a: Self, b: Self) -> Self;
+
+    /// `(sin, cos)` of `self = a + delta` given `near = (sin a, cos a)`. A point (`f64`): libm's
+    /// `sin_cos(self)`, as [`Real::sin_cos`]. Packs: the rotation of `near` by `delta`
+    /// ([`crate::mathx::rotate`]), a handful of operations instead of a full reduction, where
+    /// every `|delta| <= 0.1`, else `sin_cos(self)`.
+    #[inline(always)]
+    fn sin_cos_near(self, _near: (Self, Self), _delta: Self) -> (Self, Self) {
+        self.sin_cos()
+    }
 }
 
 impl Real for f64 {
@@ -93,7 +103,7 @@ impl Real for Lanes {
 
     #[inline(always)]
     fn lane(self, l: usize) -> f64 {
-        Lanes::lane(self, l)
+        Lanes::lane(&self, l)
     }
 
     #[inline(always)]
@@ -114,6 +124,11 @@ impl Real for Lanes {
     #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
         Lanes::mul_add(self, a, b)
+    }
+
+    #[inline(always)]
+    fn sin_cos_near(self, near: (Self, Self), delta: Self) -> (Self, Self) {
+        Lanes::sin_cos_near(self, near, delta)
     }
 }
 
@@ -192,6 +207,13 @@ impl<T: Real> Real for Pair<T> {
     #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
         Pair(self.0.mul_add(a.0, b.0), self.1.mul_add(a.1, b.1))
+    }
+
+    #[inline(always)]
+    fn sin_cos_near(self, near: (Self, Self), delta: Self) -> (Self, Self) {
+        let (s0, c0) = self.0.sin_cos_near((near.0 .0, near.1 .0), delta.0);
+        let (s1, c1) = self.1.sin_cos_near((near.0 .1, near.1 .1), delta.1);
+        (Pair(s0, s1), Pair(c0, c1))
     }
 }
 

@@ -166,8 +166,6 @@ pub struct Condenser<const NX: usize> {
     packs: usize,
     /// `V_{a+1}` as [`LocalBlocks`]' `Qxx`: `[j * packs + c][k][k']`.
     v: Vec<[[Lanes; NX]; NX]>,
-    /// `V Phi` while `V` is updated.
-    v_phi: Vec<[[Lanes; NX]; NX]>,
     /// `V_{a+1} Gamma_a` per pack: `[k][m]`.
     v_gamma: Vec<[[Lanes; 2]; NX]>,
     /// `C_a` pushed back towards earlier intervals, per pack: `[l][m]`.
@@ -202,7 +200,6 @@ impl<const NX: usize> Condenser<NX> {
             nodes,
             packs,
             v: vec![[[zero; NX]; NX]; nodes * packs],
-            v_phi: vec![[[zero; NX]; NX]; nodes * packs],
             v_gamma: vec![[[zero; 2]; NX]; packs],
             reach: vec![[[zero; 2]; NX]; packs],
             lambda: vec![[zero; NX]; packs],
@@ -230,24 +227,25 @@ impl<const NX: usize> Condenser<NX> {
     }
 
     /// `v_gamma = V_{a+1} Gamma_a`, through the symmetry of `V`
-    /// (`V[(j,k),(j',k')] = V[(j',k'),(j,k)]`): rows of `V` scaled and summed, no horizontal sums.
+    /// (`V[(j,k),(j',k')] = V[(j',k'),(j,k)]`): rows of `V` scaled and summed, one output pack at
+    /// a time with its accumulators in registers, no horizontal sums.
     fn times_gamma(&mut self, gamma: &[[[Lanes; 2]; NX]]) {
         let (packs, q) = (self.packs, self.nodes);
-        self.v_gamma.fill([[Lanes::default(); 2]; NX]);
-        for jp in 0..q {
-            let g = &gamma[jp / LANES];
-            let lane = jp % LANES;
-            let row = &self.v[jp * packs..(jp + 1) * packs];
-            for (out, v) in self.v_gamma.iter_mut().zip(row) {
+        for (c, out) in self.v_gamma.iter_mut().enumerate() {
+            let mut acc = [[Lanes::default(); 2]; NX];
+            for jp in 0..q {
+                let (g, lane) = (&gamma[jp / LANES], jp % LANES);
+                let v = &self.v[jp * packs + c];
                 for kp in 0..NX {
                     for m in 0..2 {
                         let gs = g[kp][m].lane(lane);
                         for k in 0..NX {
-                            out[k][m] = v[kp][k].mul_add_scalar(gs, out[k][m]);
+                            acc[k][m] = v[kp][k].mul_add_scalar(gs, acc[k][m]);
                         }
                     }
                 }
             }
+            *out = acc;
         }
     }
 
@@ -330,18 +328,19 @@ impl<const NX: usize> Condenser<NX> {
         }
     }
 
-    /// `V_a = Qxx_a + Phi_a^T V_{a+1} Phi_a`: the columns first (`V Phi`, per pack), then the
-    /// rows (`Phi^T (V Phi)`, a node's scalar per row).
+    /// `V_a = Qxx_a + Phi_a^T V_{a+1} Phi_a`, block by block in place: each `(node j, pack c)`
+    /// block of `V` is multiplied by `Phi` of the pack's nodes on the right and of node `j` on the
+    /// left, and `Qxx` added.
     fn update_v(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
         let (packs, q) = (self.packs, self.nodes);
-        let phi = blocks.phi(a);
-        for (row_v, row_out) in self
-            .v
-            .chunks_exact(packs)
-            .zip(self.v_phi.chunks_exact_mut(packs))
-        {
-            for ((v, out), ph) in row_v.iter().zip(row_out.iter_mut()).zip(phi) {
-                *out = std::array::from_fn(|k| {
+        let (phi, qxx) = (blocks.phi(a), blocks.qxx(a));
+        for j in 0..q {
+            let (node, lane) = (&phi[j / LANES], j % LANES);
+            let left: [[f64; NX]; NX] =
+                std::array::from_fn(|k| std::array::from_fn(|l| node[k][l].lane(lane)));
+            let rows = j * packs..(j + 1) * packs;
+            for ((v, qx), ph) in self.v[rows.clone()].iter_mut().zip(&qxx[rows]).zip(phi) {
+                let right: [[Lanes; NX]; NX] = std::array::from_fn(|k| {
                     std::array::from_fn(|lp| {
                         let mut acc = v[k][0] * ph[0][lp];
                         for kp in 1..NX {
@@ -350,25 +349,11 @@ impl<const NX: usize> Condenser<NX> {
                         acc
                     })
                 });
-            }
-        }
-        let qxx = blocks.qxx(a);
-        for j in 0..q {
-            let node = &phi[j / LANES];
-            let lane = j % LANES;
-            let f: [[f64; NX]; NX] =
-                std::array::from_fn(|k| std::array::from_fn(|l| node[k][l].lane(lane)));
-            let rows = j * packs..(j + 1) * packs;
-            for ((v, vp), qx) in self.v[rows.clone()]
-                .iter_mut()
-                .zip(&self.v_phi[rows.clone()])
-                .zip(&qxx[rows])
-            {
                 *v = std::array::from_fn(|l| {
                     std::array::from_fn(|lp| {
                         let mut acc = qx[l][lp];
                         for k in 0..NX {
-                            acc = vp[k][lp].mul_add_scalar(f[k][l], acc);
+                            acc = right[k][lp].mul_add_scalar(left[k][l], acc);
                         }
                         acc
                     })

@@ -40,6 +40,18 @@ pub(crate) fn shifted<T: Real, const NX: usize>(x: &[T; NX], c: f64, k: &[T; NX]
     build(|i| k[i].mul_add(T::splat(c), x[i]))
 }
 
+/// An RK4 stage point `x + c k` and its offset `c k` from `x` (with which a model carries its
+/// memo there, [`Model::memo_at`]).
+#[inline(always)]
+pub(crate) fn stage_point<T: Real, const NX: usize>(
+    x: &[T; NX],
+    c: f64,
+    k: &[T; NX],
+) -> ([T; NX], [T; NX]) {
+    let d: [T; NX] = build(|i| k[i] * c);
+    (build(|i| x[i] + d[i]), d)
+}
+
 /// `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`, pointwise.
 #[inline(always)]
 pub(crate) fn rk4_combine<T: Real, const NX: usize>(
@@ -69,10 +81,14 @@ where
     T: Real,
     P: Params<T> + ?Sized,
 {
-    let k1 = model.rhs(x, u[0], p);
-    let k2 = model.rhs(&shifted(x, 0.5 * h, &k1), u[1], p);
-    let k3 = model.rhs(&shifted(x, 0.5 * h, &k2), u[1], p);
-    let k4 = model.rhs(&shifted(x, h, &k3), u[2], p);
+    let m1 = model.memo(x);
+    let k1 = model.rhs_memo(x, &m1, u[0], p);
+    let (x2, d2) = stage_point(x, 0.5 * h, &k1);
+    let k2 = model.rhs_memo(&x2, &model.memo_at(&x2, &m1, &d2), u[1], p);
+    let (x3, d3) = stage_point(x, 0.5 * h, &k2);
+    let k3 = model.rhs_memo(&x3, &model.memo_at(&x3, &m1, &d3), u[1], p);
+    let (x4, d4) = stage_point(x, h, &k3);
+    let k4 = model.rhs_memo(&x4, &model.memo_at(&x4, &m1, &d4), u[2], p);
     rk4_combine(x, h, [&k1, &k2, &k3, &k4])
 }
 

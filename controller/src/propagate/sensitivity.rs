@@ -7,7 +7,7 @@
 //! Jacobian applied to the stage point's tangent, plus the control's effect, so one step costs a
 //! few small matrix products on top of the model's linearisation.
 
-use super::rk4::{rk4_combine, shifted};
+use super::rk4::{rk4_combine, shifted, stage_point};
 use crate::model::lanes::build;
 use crate::model::{Linearisation, Model, Pair, Params, Real};
 
@@ -131,10 +131,14 @@ where
     P: Params<T> + ?Sized,
 {
     let x = &z.x;
-    let l1 = model.linearisation(x, u[0], p);
-    let l2 = model.linearisation(&shifted(x, 0.5 * h, &l1.f), u[1], p);
-    let l3 = model.linearisation(&shifted(x, 0.5 * h, &l2.f), u[1], p);
-    let l4 = model.linearisation(&shifted(x, h, &l3.f), u[2], p);
+    let m1 = model.memo(x);
+    let l1 = model.linearisation_memo(x, &m1, u[0], p);
+    let (x2, d2) = stage_point(x, 0.5 * h, &l1.f);
+    let l2 = model.linearisation_memo(&x2, &model.memo_at(&x2, &m1, &d2), u[1], p);
+    let (x3, d3) = stage_point(x, 0.5 * h, &l2.f);
+    let l3 = model.linearisation_memo(&x3, &model.memo_at(&x3, &m1, &d3), u[1], p);
+    let (x4, d4) = stage_point(x, h, &l3.f);
+    let l4 = model.linearisation_memo(&x4, &model.memo_at(&x4, &m1, &d4), u[2], p);
     let lin = [&l1, &l2, &l3, &l4];
     let mut out = Tangent {
         x: rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]),

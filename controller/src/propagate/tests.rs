@@ -118,6 +118,7 @@ fn projection_equals_weighted_least_squares_for_an_exact_rule() {
 /// `x' = p^3`, `x(0) = 0`: the response `t p^3` is a cubic in the standard variable.
 struct Cubic;
 impl Model<1> for Cubic {
+    type Memo<T: crate::model::Real> = ();
     fn parameter_names(&self) -> &'static [&'static str] {
         &["p"]
     }

@@ -278,6 +278,7 @@ mod tests {
         // x' = [x1, -x0] (u = 0 with a linear spring), exact solution cos / -sin.
         struct Osc;
         impl Model<2> for Osc {
+            type Memo<T: crate::model::Real> = ();
             fn parameter_names(&self) -> &'static [&'static str] {
                 &[]
             }
