@@ -282,6 +282,9 @@ impl Model<2> for Drivetrain {
         linearisation(x, x[0].sin_cos(), u, p)
     }
 
+    /// `theta' = theta'`: the angle's derivative is the speed.
+    const KINEMATIC: usize = 1;
+
     /// The angle's sine and cosine.
     type Memo<T: Real> = (T, T);
 

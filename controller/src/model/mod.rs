@@ -102,6 +102,12 @@ pub trait Model<const NX: usize>: Sync {
         Linearisation::from_points(|l| self.linearise(&state_point(x, l), u, p.point(l)))
     }
 
+    /// How many leading state components are positions whose derivatives are the next ones
+    /// (`x_i' = x_{i + KINEMATIC}` for `i < KINEMATIC`), as a mechanical system written in first
+    /// order has: those Jacobian rows are unit rows without a control derivative, and the
+    /// sensitivity propagation copies instead of multiplying them. 0 for a general model.
+    const KINEMATIC: usize = 0;
+
     /// What the right-hand side needs of the state that is costly from scratch but cheap to
     /// carry to a nearby state (the drivetrain: the angle's sine and cosine). An RK4 step
     /// evaluates it once at its start ([`Model::memo`]) and carries it to the three other stage

@@ -74,14 +74,19 @@ impl<T: Real, const NX: usize, const NU: usize> Tangent<Pair<T>, NX, NU> {
     }
 }
 
-/// One tangent column's stage derivative: `J c + f_u du`.
+/// One tangent column's stage derivative: `J c + f_u du`; the first `kinematic` rows are unit
+/// rows ([`Model::KINEMATIC`]).
 #[inline(always)]
 fn stage_column<T: Real, const NX: usize>(
     lin: &Linearisation<NX, T>,
     c: &[T; NX],
     du: Option<f64>,
+    kinematic: usize,
 ) -> [T; NX] {
     build(|i| {
+        if i < kinematic {
+            return c[i + kinematic];
+        }
         let mut v = match du {
             Some(d) => lin.dfdu[i] * d,
             None => lin.dfdx[i][0] * c[0],
@@ -102,12 +107,13 @@ fn column<T: Real, const NX: usize>(
     lin: [&Linearisation<NX, T>; 4],
     h: f64,
     du: Option<[f64; 3]>,
+    kinematic: usize,
 ) -> [T; NX] {
     let d = |i: usize| du.map(|d| d[i]);
-    let k1 = stage_column(lin[0], c, d(0));
-    let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1));
-    let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1));
-    let k4 = stage_column(lin[3], &shifted(c, h, &k3), d(2));
+    let k1 = stage_column(lin[0], c, d(0), kinematic);
+    let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1), kinematic);
+    let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1), kinematic);
+    let k4 = stage_column(lin[3], &shifted(c, h, &k3), d(2), kinematic);
     rk4_combine(c, h, [&k1, &k2, &k3, &k4])
 }
 
@@ -146,7 +152,7 @@ where
         dw: z.dw,
     };
     for j in 0..NX {
-        let c = column(&build(|i| z.dx[i][j]), lin, h, None);
+        let c = column(&build(|i| z.dx[i][j]), lin, h, None, M::KINEMATIC);
         for i in 0..NX {
             out.dx[i][j] = c[i];
         }
@@ -157,6 +163,7 @@ where
             lin,
             h,
             Some([du[0][m], du[1][m], du[2][m]]),
+            M::KINEMATIC,
         );
         for i in 0..NX {
             out.dw[i][m] = c[i];
