@@ -127,25 +127,29 @@ fn step_states<M: Model<NX>, const NX: usize>(
     }
 }
 
-/// One RK4 step of every pack's state and local sensitivities, two packs at a time.
+/// One RK4 step of every pack's state and local sensitivities from `from` into `to`, two packs
+/// at a time.
 #[inline]
 fn step_tangents<M: Model<NX>, const NX: usize>(
     model: &M,
-    tangents: &mut [Tangent<Lanes, NX, 2>],
+    from: &[Tangent<Lanes, NX, 2>],
+    to: &mut [Tangent<Lanes, NX, 2>],
     params: &[ParamLanes],
     h: f64,
     u: [f64; 3],
     du: [[f64; 2]; 3],
 ) {
-    let mut ts = tangents.chunks_exact_mut(2);
+    let mut ts = to.chunks_exact_mut(2);
+    let mut fs = from.chunks_exact(2);
     let mut ps = params.chunks_exact(2);
-    for (t, p) in (&mut ts).zip(&mut ps) {
-        let pair = Tangent::pair(&t[0], &t[1]);
+    for ((t, f), p) in (&mut ts).zip(&mut fs).zip(&mut ps) {
+        let pair = Tangent::pair(&f[0], &f[1]);
         let next = rk4_tangent_step(model, &pair, &PairParams(&p[0], &p[1]), h, u, du);
         (t[0], t[1]) = next.split();
     }
-    for (t, p) in ts.into_remainder().iter_mut().zip(ps.remainder()) {
-        *t = rk4_tangent_step(model, t, p, h, u, du);
+    let rest = ts.into_remainder().iter_mut().zip(fs.remainder());
+    for ((t, f), p) in rest.zip(ps.remainder()) {
+        *t = rk4_tangent_step(model, f, p, h, u, du);
     }
 }
 
@@ -355,13 +359,9 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let points = &self.record[first..first + self.substeps * packs];
         let mut block = self.blocks.interval_mut(a);
         let last = &points[(self.substeps - 1) * packs..];
-        for ((tan, f), g) in last
-            .iter()
-            .zip(block.phi.iter_mut())
-            .zip(block.gamma.iter_mut())
-        {
-            *f = tan.dx;
-            *g = tan.dw;
+        for (k, tan) in last.iter().enumerate() {
+            (block.states[k], block.phi[k], block.gamma[k]) = (tan.x, tan.dx, tan.dw);
+            self.states[k] = tan.x;
         }
         interval_state_block(
             &self.node_cost,
@@ -444,18 +444,35 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
         for k in 0..intervals * substeps {
             let (a, t) = (k / substeps, k % substeps);
             if t == 0 {
-                for (tan, x) in self.tangents.iter_mut().zip(&self.states) {
-                    *tan = Tangent::start(*x);
+                // The interval starts where the last one ended (its last record), or at x0.
+                let previous = (a > 0).then(|| self.record_slot(a - 1, substeps - 1));
+                for (k, tan) in self.tangents.iter_mut().enumerate() {
+                    let x = match &previous {
+                        Some(r) => self.record[r.start + k].x,
+                        None => self.states[k],
+                    };
+                    *tan = Tangent::start(x);
                 }
             }
             let (uv, du) = self.stage_controls(u, a, t);
             let h = self.time_grid().h;
-            step_tangents(&self.model, &mut self.tangents, &self.params, h, uv, du);
-            for (x, tan) in self.states.iter_mut().zip(&self.tangents) {
-                *x = tan.x;
-            }
+            // Step from the interval's start (t = 0) or the previous record into this one.
             let at = self.record_slot(a, t);
-            self.record[at].copy_from_slice(&self.tangents);
+            let (before, rest) = self.record.split_at_mut(at.start);
+            let from = if t == 0 {
+                &self.tangents[..]
+            } else {
+                &before[at.start - at.len()..]
+            };
+            step_tangents(
+                &self.model,
+                from,
+                &mut rest[..at.len()],
+                &self.params,
+                h,
+                uv,
+                du,
+            );
             // The previous point's work, independent of the step just issued.
             if k > 0 {
                 cost += self.point_work(k - 1);

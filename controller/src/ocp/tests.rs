@@ -629,3 +629,39 @@ fn two_parameter_gradient_matches_central_finite_differences() {
         );
     }
 }
+
+/// The node states the linearisation keeps at every shooting node (for constraints on them) are
+/// the decoupled propagation's (eq. 17) at those times, and the end mean is its `x~_1(T)`.
+#[test]
+fn local_blocks_keep_the_node_states_at_every_shooting_node() {
+    let (mut s, _, _) = mpc_problem(TWO_PARAMETERS);
+    s.set_initial_state([1.2, 0.3]);
+    let n = s.controls();
+    let u: Vec<f64> = (0..n).map(|k| 0.6 + 0.2 * (k as f64).sin()).collect();
+    s.linearise(&u);
+    let traj = s.trajectory(&u);
+    let per_interval = s.time_grid().steps / s.grid().intervals;
+    let colloc = s.collocation();
+    let blocks = s.local_blocks();
+    for a in 0..s.grid().intervals {
+        let k = (a + 1) * per_interval;
+        for st in 0..2 {
+            // Map the kept node states to coefficients and compare with the propagation's.
+            for i in 0..colloc.basis_len() {
+                let c: f64 = (0..colloc.nodes())
+                    .map(|j| colloc.map[(i, j)] * blocks.end_states(a)[j / 4][st].lane(j % 4))
+                    .sum();
+                let want = traj.coeff(k, i, st);
+                assert!(
+                    (c - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                    "a {a} i {i} s {st}"
+                );
+            }
+        }
+    }
+    let end = s.end_mean();
+    for st in 0..2 {
+        let want = traj.coeff(traj.t.len() - 1, 0, st);
+        assert!((end[st] - want).abs() <= 1e-12 * (1.0 + want.abs()));
+    }
+}
