@@ -334,7 +334,8 @@ pub struct MpcSpec {
     pub torque_max: f64,
     /// Gauss-Newton iterations per cycle (at least one).
     pub iterations: usize,
-    /// `clarabel` | `box` (warm-started box active set).
+    /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
+    /// `clarabel` (interior point).
     pub qp: String,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
@@ -354,7 +355,7 @@ impl Default for MpcSpec {
             torque_min: -3.0,
             torque_max: 3.0,
             iterations: 1,
-            qp: "clarabel".into(),
+            qp: "box".into(),
             grid: GridKind::Tensor,
         }
     }

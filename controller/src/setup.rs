@@ -4,8 +4,8 @@
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting, EndConstrainedSqp,
-    GaussNewton, Ramp, SqpOptions,
+    BoxQp, ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting,
+    EndConstrainedSqp, GaussNewton, Ramp, SqpOptions,
 };
 use crate::pce::{BasisKind, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Collocation, Initial, TimeGrid};
@@ -109,8 +109,9 @@ pub fn method(cfg: &Config) -> Method {
     Method::parse(&cfg.gpc.method).expect("validated with the config")
 }
 
-/// The offline OCP of section V.B (`[ocp]`), decoupled, with Clarabel QPs.
-pub type OfflineOcp = GaussNewton<DecoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
+/// The offline OCP of section V.B (`[ocp]`), decoupled, with the box active-set QP: the problem
+/// is box-constrained, and that QP solves it exactly, and fastest.
+pub type OfflineOcp = GaussNewton<DecoupledShooting<Drivetrain, Ramp, 2>, BoxQp>;
 
 /// The offline OCP of section V.B with the coupled propagation (eqs 18-19).
 pub type OfflineCoupledOcp = GaussNewton<CoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
@@ -153,7 +154,7 @@ pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
     let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
     Ok(GaussNewton::new(
         shooting,
-        ClarabelQp::new(grid.knots()),
+        BoxQp::new(grid.knots()),
         o.torque_min,
         o.torque_max,
         SqpOptions::default(),

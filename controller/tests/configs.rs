@@ -12,7 +12,7 @@ use std::process::{Command, Output};
 /// The files this test knows; a new file in `configs/` must be added here (and used below).
 const FILES: [&str; 6] = [
     "adaptive.toml",
-    "box_qp.toml",
+    "clarabel_qp.toml",
     "coupled.toml",
     "free_reference.toml",
     "paper.toml",
@@ -267,23 +267,23 @@ fn adaptive_widens_the_posterior_as_its_comment_says() {
 }
 
 #[test]
-fn box_qp_builds_the_box_solver_and_tracks() {
-    let cfg = load("box_qp.toml");
+fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
+    let cfg = load("clarabel_qp.toml");
     assert!(matches!(
         AnyMpc::from_config(&cfg, Mode::Robust).unwrap(),
-        AnyMpc::Box(_)
+        AnyMpc::Clarabel(_)
     ));
     assert!(matches!(
         AnyMpc::from_config(&Config::paper(), Mode::Robust).unwrap(),
-        AnyMpc::Clarabel(_)
+        AnyMpc::Box(_)
     ));
-    let out = temp("box-campaign.json");
+    let out = temp("clarabel-campaign.json");
     let o = run(
         env!("CARGO_BIN_EXE_controller"),
         &[
             "campaign",
             "--config",
-            s(&config_path("box_qp.toml")),
+            s(&config_path("clarabel_qp.toml")),
             "--draws",
             "2",
             "--duration",

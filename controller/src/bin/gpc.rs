@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
+    computed_torque, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
     Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
@@ -363,9 +363,9 @@ fn run_ocp(
 }
 
 /// Solves from computed torque, checks both policies by Monte Carlo, writes the JSON and plot.
-fn solve_ocp<S: Trajectory>(
+fn solve_ocp<S: Trajectory, Q: QpSolver>(
     cfg: &Config,
-    mut ocp: GaussNewton<S, ClarabelQp>,
+    mut ocp: GaussNewton<S, Q>,
     samples: usize,
     seed: u64,
     out: &Path,

@@ -364,8 +364,11 @@ impl<Q: QpSolver> Mpc<Q> {
             max_iterations: spec.iterations,
             ..SqpOptions::default()
         };
+        let mut sqp = GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options);
+        // The QP solver set up on the first plan's problem (from rest at the nodes).
+        sqp.prime(&plan);
         Self {
-            sqp: GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options),
+            sqp,
             scratch: vec![0.0; grid.knots()],
             plan,
             plan_start: None,

@@ -39,6 +39,10 @@ pub trait QpSolver {
         hi: &[f64],
         d: &mut [f64],
     ) -> Result<QpInfo, QpError>;
+
+    /// Prepares the solver for QPs like this one (at start-up, outside the real-time path; may
+    /// allocate). The default does nothing.
+    fn prime(&mut self, _h: &[f64], _g: &[f64], _lo: &[f64], _hi: &[f64]) {}
 }
 
 fn finite(v: &[f64]) -> bool {
@@ -48,6 +52,8 @@ fn finite(v: &[f64]) -> bool {
 /// Clarabel interior-point QP, kept alive between solves.
 pub struct ClarabelQp {
     n: usize,
+    /// Whether the solver was set up on representative data with equilibration.
+    equilibrate: bool,
     solver: Option<DefaultSolver<f64>>,
     p_values: Vec<f64>,
     q_values: Vec<f64>,
@@ -60,6 +66,7 @@ impl ClarabelQp {
     pub fn new(n: usize) -> Self {
         let mut qp = Self {
             n,
+            equilibrate: false,
             solver: None,
             p_values: vec![0.0; n * (n + 1) / 2],
             q_values: vec![0.0; n],
@@ -75,14 +82,24 @@ impl ClarabelQp {
         qp
     }
 
-    fn settings() -> DefaultSettings<f64> {
+    /// Clarabel's settings for a solver kept alive and updated: presolve and zero-dropping off
+    /// (the sparsity pattern must not change), no iterative refinement (it costs half again
+    /// per iteration and changes nothing at these sizes), equilibration only when set up on
+    /// representative data ([`QpSolver::prime`]: updates reuse the scaling of the set-up, and
+    /// that of zero data is none), steps to 0.999 of the distance to the cone's boundary (0.99
+    /// by default; 4 iterations instead of 5 on the MPC's QP, none failed in closed loops with
+    /// bounds of +-3, +-1.2 and +-0.8 that the plan rides), and the default tolerances (1e-8):
+    /// the closed loop's tracking cost is then that of an exact QP to 5e-8, where 1e-6 would save
+    /// an iteration and move it by up to 3e-6 (README).
+    fn settings(equilibrate: bool) -> DefaultSettings<f64> {
         DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)
             .input_sparse_dropzeros(false)
-            .equilibrate_enable(false)
+            .equilibrate_enable(equilibrate)
             .iterative_refinement_enable(false)
             .max_iter(100)
+            .max_step_fraction(0.999)
             .build()
             .expect("valid Clarabel settings")
     }
@@ -121,7 +138,7 @@ impl ClarabelQp {
             (0..n).flat_map(|_| [1.0, -1.0]).collect(),
         );
         let cones = [SupportedConeT::NonnegativeConeT(2 * n)];
-        DefaultSolver::new(&p, g, &a, &self.b, &cones, Self::settings())
+        DefaultSolver::new(&p, g, &a, &self.b, &cones, Self::settings(self.equilibrate))
             .map_err(|e| QpError::Failed(format!("setup: {e}")))
     }
 }
@@ -164,6 +181,27 @@ impl QpSolver for ClarabelQp {
                 })
             }
             status => Err(QpError::Failed(format!("{status:?}"))),
+        }
+    }
+
+    /// Sets Clarabel up again on this data with its equilibration on (then solves it once, so
+    /// that its timers exist before the first real solve): the scaling, computed once and
+    /// reused by every update, then fits the problem; from zero data the interior point needs
+    /// one more iteration (6 against 5 on the MPC's QP). Keeps the previous solver if the data
+    /// is unusable.
+    fn prime(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) {
+        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+            return;
+        }
+        self.pack_upper(h);
+        self.pack_bounds(lo, hi);
+        self.equilibrate = true;
+        match self.build(g) {
+            Ok(mut s) => {
+                s.solve();
+                self.solver = Some(s);
+            }
+            Err(_) => self.equilibrate = false,
         }
     }
 }

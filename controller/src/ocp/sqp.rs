@@ -127,6 +127,20 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
         }
     }
 
+    /// Prepares the QP solver for the problem at `u` ([`QpSolver::prime`]): one evaluation with
+    /// derivatives at `u` and the QP of a step from there. At start-up only (may allocate).
+    pub fn prime(&mut self, u: &[f64]) {
+        if !self.shooting.evaluate(u, true).is_finite() {
+            return;
+        }
+        for i in 0..u.len() {
+            self.lo[i] = self.lower[i] - u[i];
+            self.hi[i] = self.upper[i] - u[i];
+        }
+        let (h, g) = (self.shooting.hessian(), self.shooting.gradient());
+        self.qp.prime(h, g, &self.lo, &self.hi);
+    }
+
     /// Where the last [`GaussNewton::real_time_iteration`]'s time went.
     pub fn iteration_times(&self) -> IterationTimes {
         self.times
@@ -223,28 +237,36 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
                     .zip(&self.step)
                     .map(|(g, d)| g * d)
                     .sum::<f64>();
+            // The full Gauss-Newton step is tried with derivatives: when it is accepted (near
+            // the optimum, nearly always) the next iteration's linearisation is already done.
             let mut alpha = 1.0;
+            let mut derivatives_at_trial = true;
             let accepted = loop {
                 for i in 0..u.len() {
                     self.trial[i] = u[i] + alpha * self.step[i];
                 }
-                let trial_cost = self.shooting.evaluate(&self.trial, false);
+                let trial_cost = self.shooting.evaluate(&self.trial, derivatives_at_trial);
                 if trial_cost.is_finite()
                     && trial_cost <= cost + self.options.armijo * alpha * slope.min(0.0)
                 {
-                    break true;
+                    break Some(trial_cost);
                 }
+                derivatives_at_trial = false;
                 alpha *= 0.5;
                 if alpha < self.options.min_step {
-                    break false;
+                    break None;
                 }
             };
-            if !accepted {
+            let Some(trial_cost) = accepted else {
                 self.shooting.evaluate(u, true);
                 return report(cost, it + 1, qp_iterations, pg, SqpStatus::LineSearchFailed);
-            }
+            };
             u.copy_from_slice(&self.trial);
-            cost = self.shooting.evaluate(u, true);
+            cost = if derivatives_at_trial {
+                trial_cost
+            } else {
+                self.shooting.evaluate(u, true)
+            };
         }
         let pg = self.projected_gradient(u);
         report(
