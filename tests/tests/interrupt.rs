@@ -142,9 +142,12 @@ fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
 }
 
 /// SIGINT to a campaign: it writes the draws finished so far, marked, and exits 130.
+/// The campaign is sized to run for minutes (a 3 s loop takes ~4 ms): the signal goes after
+/// the first progress line that counts finished loops, ~10 s in.
 #[test]
 fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let _one = one_at_a_time();
+    const DRAWS: usize = 40_000;
     let test = "campaign-sigint";
     let dir = scratch_dir(test);
     let out = dir.join("c.json");
@@ -154,7 +157,7 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
         &[
             "campaign",
             "--draws",
-            "400",
+            &DRAWS.to_string(),
             "--duration",
             "3",
             "--scenario",
@@ -191,10 +194,10 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let draws = robust["draws"]
         .as_array()
         .expect("the robust draws finished");
-    assert!(!draws.is_empty() && draws.len() < 400, "{}", draws.len());
+    assert!(!draws.is_empty() && draws.len() < DRAWS, "{}", draws.len());
     assert_eq!(u(robust, &["summary", "draws"]), draws.len() as u64);
     let index: Vec<u64> = draws.iter().map(|d| u(d, &["draw"])).collect();
     assert!(index.windows(2).all(|w| w[0] < w[1]), "{index:?}");
-    assert!(index.iter().all(|&i| i < 400));
+    assert!(index.iter().all(|&i| (i as usize) < DRAWS));
     let _ = std::fs::remove_dir_all(&dir);
 }
