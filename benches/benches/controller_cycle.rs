@@ -1,7 +1,7 @@
-//! Issue 4: one controller cycle at the real-time default, state in -> command out (checks,
+//! One controller cycle at the real-time default, state in -> command out (checks,
 //! shifted warm start, one Gauss-Newton iteration with its QP, the command), for the robust and
 //! the nominal MPC with either QP solver. The parts (sensitivities, QP) are in `ocp.rs`.
-//! Issue 6: the adaptive MPC's cycle (posterior update on the grid, basis, Gauss rule and map
+//! The adaptive MPC's cycle (posterior update on the grid, basis, Gauss rule and map
 //! regenerated for it every cycle, then the same iteration) against the robust one.
 
 use benches::{closed_loop_states, Replay};

@@ -1,4 +1,4 @@
-//! Issue 2 speed: propagation of scenario 2 (d = 4, q = 5, 10 s at 0.01), Monte Carlo with 500
+//! Propagation of scenario 2 (d = 4, q = 5, 10 s at 0.01), Monte Carlo with 500
 //! samples on the same grid, and building a Gauss rule and the PM map for d = 7, q = 15.
 
 use controller::model::{Drivetrain, Model};

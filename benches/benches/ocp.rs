@@ -1,4 +1,4 @@
-//! Issue 3 speed: the full section V.B problem from computed torque, and one Gauss-Newton
+//! The full section V.B problem from computed torque, and one Gauss-Newton
 //! iteration (sensitivities + QP) at the controller's real-time default.
 
 use controller::config::Config;
