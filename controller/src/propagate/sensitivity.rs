@@ -7,7 +7,7 @@
 //! Jacobian applied to the stage point's tangent, plus the control's effect, so one step costs a
 //! few small matrix products on top of the model's linearisation.
 
-use super::rk4::{rk4_combine, shifted};
+use super::rk4::{rk4_combine, shifted, stage_point};
 use crate::model::lanes::build;
 use crate::model::{Linearisation, Model, Pair, Params, Real};
 
@@ -74,14 +74,19 @@ impl<T: Real, const NX: usize, const NU: usize> Tangent<Pair<T>, NX, NU> {
     }
 }
 
-/// One tangent column's stage derivative: `J c + f_u du`.
+/// One tangent column's stage derivative: `J c + f_u du`; the first `kinematic` rows are unit
+/// rows ([`Model::KINEMATIC`]).
 #[inline(always)]
 fn stage_column<T: Real, const NX: usize>(
     lin: &Linearisation<NX, T>,
     c: &[T; NX],
     du: Option<f64>,
+    kinematic: usize,
 ) -> [T; NX] {
     build(|i| {
+        if i < kinematic {
+            return c[i + kinematic];
+        }
         let mut v = match du {
             Some(d) => lin.dfdu[i] * d,
             None => lin.dfdx[i][0] * c[0],
@@ -102,12 +107,13 @@ fn column<T: Real, const NX: usize>(
     lin: [&Linearisation<NX, T>; 4],
     h: f64,
     du: Option<[f64; 3]>,
+    kinematic: usize,
 ) -> [T; NX] {
     let d = |i: usize| du.map(|d| d[i]);
-    let k1 = stage_column(lin[0], c, d(0));
-    let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1));
-    let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1));
-    let k4 = stage_column(lin[3], &shifted(c, h, &k3), d(2));
+    let k1 = stage_column(lin[0], c, d(0), kinematic);
+    let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1), kinematic);
+    let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1), kinematic);
+    let k4 = stage_column(lin[3], &shifted(c, h, &k3), d(2), kinematic);
     rk4_combine(c, h, [&k1, &k2, &k3, &k4])
 }
 
@@ -131,10 +137,14 @@ where
     P: Params<T> + ?Sized,
 {
     let x = &z.x;
-    let l1 = model.linearisation(x, u[0], p);
-    let l2 = model.linearisation(&shifted(x, 0.5 * h, &l1.f), u[1], p);
-    let l3 = model.linearisation(&shifted(x, 0.5 * h, &l2.f), u[1], p);
-    let l4 = model.linearisation(&shifted(x, h, &l3.f), u[2], p);
+    let m1 = model.memo(x);
+    let l1 = model.linearisation_memo(x, &m1, u[0], p);
+    let (x2, d2) = stage_point(x, 0.5 * h, &l1.f);
+    let l2 = model.linearisation_memo(&x2, &model.memo_at(&x2, &m1, &d2), u[1], p);
+    let (x3, d3) = stage_point(x, 0.5 * h, &l2.f);
+    let l3 = model.linearisation_memo(&x3, &model.memo_at(&x3, &m1, &d3), u[1], p);
+    let (x4, d4) = stage_point(x, h, &l3.f);
+    let l4 = model.linearisation_memo(&x4, &model.memo_at(&x4, &m1, &d4), u[2], p);
     let lin = [&l1, &l2, &l3, &l4];
     let mut out = Tangent {
         x: rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]),
@@ -142,7 +152,7 @@ where
         dw: z.dw,
     };
     for j in 0..NX {
-        let c = column(&build(|i| z.dx[i][j]), lin, h, None);
+        let c = column(&build(|i| z.dx[i][j]), lin, h, None, M::KINEMATIC);
         for i in 0..NX {
             out.dx[i][j] = c[i];
         }
@@ -153,6 +163,7 @@ where
             lin,
             h,
             Some([du[0][m], du[1][m], du[2][m]]),
+            M::KINEMATIC,
         );
         for i in 0..NX {
             out.dw[i][m] = c[i];
