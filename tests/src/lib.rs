@@ -8,7 +8,7 @@
 //! `controller` packages have integration tests of their own (Cargo builds a package's binaries
 //! for its integration tests, but not for another package's).
 
-use controller::runtime::launch::{subscribed_by, ChildProcess, Output, Spawn};
+use controller::runtime::launch::{ChildProcess, Output, Spawn};
 pub use controller::runtime::plant_loop::{PlantRecord, PlantReport};
 pub use controller::runtime::serve::{ControllerRunReport, CycleRecord};
 use serde_json::Value;
@@ -259,9 +259,11 @@ pub fn csv_header(path: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Starts `controller run --channel <channel> <extra>` as `name` and waits up to `timeout` until
-/// it subscribes to the state service, so that it hears the plant's first state. Panics with its
-/// stderr if it exits first (a start-up error fails at once) or never subscribes.
+/// Starts `controller run --channel <channel> <extra>` as `name` with the library's launcher
+/// (`controller::runtime::launch::start_controller`, as `controller demo` and `controller soak`
+/// start it), which waits up to `timeout` until it subscribes to the state service, so that it
+/// hears the plant's first state. Panics with its stderr if it exits first (a start-up error
+/// fails at once) or never subscribes.
 pub fn start_controller(
     name: &str,
     channel: &str,
@@ -269,32 +271,30 @@ pub fn start_controller(
     dir: &Path,
     timeout: Duration,
 ) -> Proc {
-    let names = shm_types::ServiceNames::new(channel).expect("channel");
-    let node = controller::runtime::ports::create_node("systest").expect("node");
-    let service = controller::runtime::ports::latest_value_service::<shm_types::PlantState>(
-        &node,
-        &names.state,
-    )
-    .expect("state service");
-    let mut args = vec!["run", "--channel", channel];
-    args.extend_from_slice(extra);
-    let mut ctrl = Proc::spawn(name, &bin("controller"), &args, dir);
-    let mut exited = None;
-    let ready = wait_for(timeout, || {
-        exited = ctrl.exited();
-        exited.is_none() && subscribed_by(&service, ctrl.pid())
-    });
-    assert!(
-        exited.is_none(),
-        "{name} exited at start-up ({exited:?}):\n{}",
-        ctrl.stderr()
-    );
-    assert!(
-        ready,
-        "{name} did not subscribe within {timeout:?}:\n{}",
-        ctrl.stderr()
-    );
-    ctrl
+    let stderr_path = dir.join(format!("{name}.stderr"));
+    let mut args: Vec<String> = vec!["run".into(), "--channel".into(), channel.into()];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let program = bin("controller");
+    let spawn = Spawn {
+        name,
+        program: &program,
+        args: &args,
+        stdout: Output::Null,
+        stderr: Output::File(stderr_path.clone()),
+        own_group: false,
+    };
+    match controller::runtime::launch::start_controller(&spawn, channel, timeout) {
+        Ok(child) => Proc {
+            name: name.into(),
+            child,
+            stderr_path,
+            stdout_path: None,
+        },
+        Err(e) => panic!(
+            "{name} did not start within {timeout:?}: {e:#}\n{}",
+            std::fs::read_to_string(&stderr_path).unwrap_or_default()
+        ),
+    }
 }
 
 /// The plant's telemetry on a channel: the newest sample, and waits on conditions over it.
