@@ -161,9 +161,9 @@ impl<S: EndMean<NX>, const NX: usize> EndConstrainedSqp<S, NX> {
             .verbose(false)
             .max_iter(100)
             .build()
-            .map_err(|e| QpError::Failed(format!("settings: {e}")))?;
+            .map_err(|_| QpError::Setup)?;
         let mut solver = DefaultSolver::new(&p, g, &a, &b, &cones, settings)
-            .map_err(|e| QpError::Failed(format!("setup: {e}")))?;
+            .map_err(|_| QpError::Setup)?;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
@@ -174,7 +174,7 @@ impl<S: EndMean<NX>, const NX: usize> EndConstrainedSqp<S, NX> {
                 self.lambda.copy_from_slice(&solver.solution.z[..NX]);
                 Ok(())
             }
-            status => Err(QpError::Failed(format!("{status:?}"))),
+            status => Err(QpError::Status(status)),
         }
     }
 

@@ -9,12 +9,25 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-/// Why a QP failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+/// Why a QP failed. `Copy` and without text: it is made on the real-time path, where nothing
+/// may allocate; [`std::fmt::Display`] words it when it is reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum QpError {
-    /// The solver stopped without a solution; the status says why.
-    #[error("QP solver failed: {0}")]
-    Failed(String),
+    /// Clarabel stopped without a solution; its status says why.
+    #[error("QP solver stopped with status {0:?}")]
+    Status(SolverStatus),
+    /// Clarabel refused the problem or the settings at set-up.
+    #[error("QP solver set-up failed")]
+    Setup,
+    /// Clarabel refused a data update (the sparsity pattern or a dimension changed).
+    #[error("QP data update refused")]
+    Update,
+    /// The Hessian on the free variables is not positive definite (box active set).
+    #[error("QP Hessian not positive definite")]
+    NotPositiveDefinite,
+    /// The active-set iteration limit was reached.
+    #[error("QP active-set iteration limit reached")]
+    IterationLimit,
     /// Non-finite data.
     #[error("QP data is not finite")]
     NonFinite,
@@ -139,7 +152,7 @@ impl ClarabelQp {
         );
         let cones = [SupportedConeT::NonnegativeConeT(2 * n)];
         DefaultSolver::new(&p, g, &a, &self.b, &cones, Self::settings(self.equilibrate))
-            .map_err(|e| QpError::Failed(format!("setup: {e}")))
+            .map_err(|_| QpError::Setup)
     }
 }
 
@@ -160,7 +173,7 @@ impl QpSolver for ClarabelQp {
         self.q_values.copy_from_slice(g);
         match self.solver.as_mut() {
             Some(s) => {
-                let update = |e: clarabel::solver::DataUpdateError| QpError::Failed(e.to_string());
+                let update = |_: clarabel::solver::DataUpdateError| QpError::Update;
                 s.update_P(&self.p_values).map_err(update)?;
                 s.update_q(&self.q_values).map_err(update)?;
                 s.update_b(&self.b).map_err(update)?;
@@ -180,7 +193,7 @@ impl QpSolver for ClarabelQp {
                     iterations: s.solution.iterations,
                 })
             }
-            status => Err(QpError::Failed(format!("{status:?}"))),
+            status => Err(QpError::Status(status)),
         }
     }
 
@@ -270,7 +283,7 @@ fn cholesky_solve(a: &mut [f64], b: &mut [f64], m: usize) -> Result<(), QpError>
             diag -= a[j * m + k] * a[j * m + k];
         }
         if diag.is_nan() || diag <= 1e-14 * (1.0 + a[j * m + j].abs()) {
-            return Err(QpError::Failed("Hessian not positive definite".into()));
+            return Err(QpError::NotPositiveDefinite);
         }
         let l = diag.sqrt();
         a[j * m + j] = l;
@@ -369,7 +382,7 @@ impl QpSolver for BoxQp {
                 }
             }
         }
-        Err(QpError::Failed("active-set iteration limit".into()))
+        Err(QpError::IterationLimit)
     }
 }
 

@@ -52,7 +52,7 @@ impl Default for SqpOptions {
 }
 
 /// How a solve ended.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SqpStatus {
     /// Projected gradient below tolerance.
     Converged,
