@@ -2,7 +2,7 @@
 //! coefficient vector `X~` (p x NX) itself, and its sensitivities to the knots are propagated
 //! through each RK4 step exactly.
 
-use super::control::{mass_matrix, ControlGrid};
+use super::control::{ControlCost, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights};
 use super::normal_equations::{round_up, NormalEquations};
 use super::reference::Reference;
@@ -19,9 +19,10 @@ pub struct CoupledShooting<M, R, const NX: usize> {
     colloc: Collocation<NX>,
     grid: ControlGrid,
     substeps: usize,
-    weights: CostWeights<NX>,
     coeff_weights: Vec<f64>,
-    mass: (Vec<f64>, Vec<f64>),
+    control: ControlCost,
+    /// The control cost's half gradient, scratch.
+    control_grad: Vec<f64>,
     /// `A`, row-major p x q, and `Psi`, row-major q x p.
     map: Vec<f64>,
     psi: Vec<f64>,
@@ -64,7 +65,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
         };
         Self {
             coeff_weights: weights.coefficient_weights(&colloc.norms),
-            mass: mass_matrix(&grid),
+            control: ControlCost::new(&grid, weights.control_weight()),
+            control_grad: vec![0.0; n],
             map: (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect(),
             psi: (0..q * p).map(|k| colloc.psi[(k / p, k % p)]).collect(),
             x: vec![0.0; m],
@@ -85,7 +87,6 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
             colloc,
             grid,
             substeps,
-            weights,
         }
     }
 
@@ -267,27 +268,12 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
 
     /// eq. (25), last term, and its derivatives.
     fn control_cost(&mut self, u: &[f64], derivatives: bool) -> f64 {
-        let (diag, off) = &self.mass;
-        let w = self.weights.control_weight();
-        let n = u.len();
-        let mut cost = 0.0;
-        for k in 0..n {
-            let mut mu = diag[k] * u[k];
-            if k > 0 {
-                mu += off[k - 1] * u[k - 1];
+        let cost = self.control.value(u, &mut self.control_grad);
+        if derivatives {
+            for (g, c) in self.grad.iter_mut().zip(&self.control_grad) {
+                *g += c;
             }
-            if k + 1 < n {
-                mu += off[k] * u[k + 1];
-            }
-            cost += w * u[k] * mu;
-            if derivatives {
-                self.grad[k] += w * mu;
-                self.hess[k * n + k] += w * diag[k];
-                if k + 1 < n {
-                    self.hess[k * n + k + 1] += w * off[k];
-                    self.hess[(k + 1) * n + k] += w * off[k];
-                }
-            }
+            self.control.add_hessian(&mut self.hess);
         }
         cost
     }

@@ -162,8 +162,8 @@ impl<S: EndMean<NX>, const NX: usize> EndConstrainedSqp<S, NX> {
             .max_iter(100)
             .build()
             .map_err(|_| QpError::Setup)?;
-        let mut solver = DefaultSolver::new(&p, g, &a, &b, &cones, settings)
-            .map_err(|_| QpError::Setup)?;
+        let mut solver =
+            DefaultSolver::new(&p, g, &a, &b, &cones, settings).map_err(|_| QpError::Setup)?;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {

@@ -4,7 +4,7 @@
 //! Gauss-Newton Hessian. Every buffer is sized at construction.
 
 use super::condense::{Condenser, LocalBlocks};
-use super::control::{mass_matrix, ControlGrid};
+use super::control::{ControlCost, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights, NodeCost};
 use super::local::{interval_state_block, PointScratch};
 use super::reference::Reference;
@@ -75,7 +75,7 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     substeps: usize,
     weights: CostWeights<NX>,
     coeff_weights: Vec<f64>,
-    mass: (Vec<f64>, Vec<f64>),
+    control: ControlCost,
     /// The time of the reference at the start of the horizon.
     t0: f64,
     /// The nodes' parameter vectors in packs of [`LANES`] (node `j` in pack `j / LANES`).
@@ -172,7 +172,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         Self {
             node_cost: NodeCost::new(&map, &coeff_weights, q),
             coeff_weights,
-            mass: mass_matrix(&grid),
+            control: ControlCost::new(&grid, weights.control_weight()),
             model,
             reference,
             params: ParamLanes::pack_all(&colloc.params),
@@ -373,40 +373,17 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         self.point.finish(&mut block);
     }
 
-    /// eq. (25), last term: `eps R U^T M U`; keeps `eps R M U` (its half gradient) for
+    /// eq. (25), last term; keeps its half gradient for
     /// [`DecoupledShooting::add_control_derivatives`].
     fn control_cost(&mut self, u: &[f64]) -> f64 {
-        let (diag, off) = &self.mass;
-        let w = self.weights.control_weight();
-        let n = u.len();
-        let mut cost = 0.0;
-        for k in 0..n {
-            let mut mu = diag[k] * u[k];
-            if k > 0 {
-                mu += off[k - 1] * u[k - 1];
-            }
-            if k + 1 < n {
-                mu += off[k] * u[k + 1];
-            }
-            cost += w * u[k] * mu;
-            self.control_grad[k] = w * mu;
-        }
-        cost
+        self.control.value(u, &mut self.control_grad)
     }
 
-    /// The control term's share of the gradient (`eps R M U`) and Hessian (`eps R M`).
     fn add_control_derivatives(&mut self) {
-        let (diag, off) = &self.mass;
-        let w = self.weights.control_weight();
-        let n = self.grad.len();
-        for k in 0..n {
-            self.grad[k] += self.control_grad[k];
-            self.hess[k * n + k] += w * diag[k];
-            if k + 1 < n {
-                self.hess[k * n + k + 1] += w * off[k];
-                self.hess[(k + 1) * n + k] += w * off[k];
-            }
+        for (g, c) in self.grad.iter_mut().zip(&self.control_grad) {
+            *g += c;
         }
+        self.control.add_hessian(&mut self.hess);
     }
 }
 
