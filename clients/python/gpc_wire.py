@@ -45,6 +45,7 @@ NO_COMMAND_YET = 1 << 3  # no command received yet (safe torque, not a watchdog 
 OVERRUN = 1 << 4  # a period was missed since the previous state
 COMMAND_REJECTED = 1 << 5  # the last received command was rejected
 TORQUE_CLIPPED = 1 << 6  # the plan's torque was clipped to the plant's limit
+CONSTRAINT_SOFTENED = 1 << 7  # the held command's plan relaxes a soft chance constraint
 STATUS_FLAGS = {
     "watchdog": WATCHDOG,
     "plan_exhausted": PLAN_EXHAUSTED,
@@ -53,6 +54,7 @@ STATUS_FLAGS = {
     "overrun": OVERRUN,
     "command_rejected": COMMAND_REJECTED,
     "torque_clipped": TORQUE_CLIPPED,
+    "constraint_softened": CONSTRAINT_SOFTENED,
 }
 
 # How the plan of a Command came about (Command.solver_status).
@@ -62,6 +64,8 @@ SOLVER_STATUS = {
     "failed_shifted": 2,
     "late_shifted": 3,
     "fallback": 4,
+    "softened": 5,  # solved, but a soft chance constraint's slack is active
+    "infeasible_shifted": 6,  # hard chance constraints infeasible: the previous plan, shifted
 }
 
 

@@ -167,6 +167,10 @@ class PlantCore:
         self.held_run = cmd.run_id
         self.last_command_ns = now_ns
         self.flags &= ~wire.COMMAND_REJECTED
+        if cmd.solver_status == wire.SOLVER_STATUS["softened"]:
+            self.flags |= wire.CONSTRAINT_SOFTENED
+        else:
+            self.flags &= ~wire.CONSTRAINT_SOFTENED
         return None
 
     def step(self, now_ns):

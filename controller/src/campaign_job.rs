@@ -13,8 +13,9 @@
 
 use crate::config::{Config, ConfigError};
 use crate::mpc::campaign::{
-    adaptive_criteria, draw_rest_angles, energy_matched_r, run_controller_draws, summarise,
-    AdaptiveCriteria, CampaignSummary, Controller as Kind, DrawResult, DrawSet,
+    adaptive_criteria, draw_parameters, energy_matched_r, run_controller_draws, summarise,
+    summarise_violation, AdaptiveCriteria, CampaignSummary, Controller as Kind, DrawResult,
+    DrawSet, PriorDraws, ViolationSummary,
 };
 use crate::mpc::Disturbances;
 use crate::setup::Uncertainty;
@@ -33,13 +34,19 @@ pub struct Selection {
     pub energy_matched: bool,
     /// The adaptive gPC MPC.
     pub adaptive: bool,
-    /// The nominal MPC given the true rest angle.
+    /// The nominal MPC given the true parameters.
     pub oracle: bool,
+    /// The robust MPC with the constraints on the mean only.
+    pub robust_mean: bool,
+    /// The robust MPC with the constraints at every quadrature node.
+    pub robust_nodes: bool,
+    /// The robust MPC without the constraints (measured against them).
+    pub robust_unconstrained: bool,
 }
 
 impl Selection {
     /// Parses a comma-separated list of `robust`, `nominal`, `energy-matched`, `adaptive`,
-    /// `oracle`.
+    /// `oracle`, `robust-mean`, `robust-nodes`, `robust-unconstrained`.
     pub fn parse(list: &str) -> Result<Self, String> {
         let mut s = Self::default();
         for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
@@ -49,10 +56,13 @@ impl Selection {
                 "energy-matched" => s.energy_matched = true,
                 "adaptive" => s.adaptive = true,
                 "oracle" => s.oracle = true,
+                "robust-mean" => s.robust_mean = true,
+                "robust-nodes" => s.robust_nodes = true,
+                "robust-unconstrained" => s.robust_unconstrained = true,
                 other => {
                     return Err(format!(
-                        "unknown controller {other:?} \
-                         (robust | nominal | energy-matched | adaptive | oracle)"
+                        "unknown controller {other:?} (robust | nominal | energy-matched | \
+                         adaptive | oracle | robust-mean | robust-nodes | robust-unconstrained)"
                     ))
                 }
             }
@@ -72,6 +82,9 @@ impl Selection {
             self.energy_matched,
             self.adaptive,
             self.oracle,
+            self.robust_mean,
+            self.robust_nodes,
+            self.robust_unconstrained,
         ]
         .iter()
         .filter(|b| **b)
@@ -148,6 +161,8 @@ pub struct CampaignSpec {
     pub duration: f64,
     /// `(control rate, torque bound)` per scenario.
     pub scenarios: Vec<(f64, f64)>,
+    /// The constraints' probabilities to run each scenario at (empty: the configured ones).
+    pub probabilities: Vec<f64>,
     /// The controller list as given (kept in the document).
     pub controllers: String,
     /// The parsed list.
@@ -181,7 +196,21 @@ impl CampaignSpec {
         } else {
             0
         };
-        ((self.selection.runs_per_draw() * mine.len() + tuning) * self.scenarios.len()) as u64
+        let runs = self.scenarios.len() * self.probabilities.len().max(1);
+        ((self.selection.runs_per_draw() * mine.len() + tuning) * runs) as u64
+    }
+
+    /// `(control rate, torque bound, probability)` of every scenario run.
+    fn runs(&self) -> Vec<(f64, f64, Option<f64>)> {
+        let ps: Vec<Option<f64>> = if self.probabilities.is_empty() {
+            vec![None]
+        } else {
+            self.probabilities.iter().map(|&p| Some(p)).collect()
+        };
+        self.scenarios
+            .iter()
+            .flat_map(|&(hz, b)| ps.iter().map(move |&p| (hz, b, p)))
+            .collect()
     }
 }
 
@@ -194,8 +223,24 @@ pub struct ControllerResult {
     pub r_weight: f64,
     /// Statistics over its draws.
     pub summary: CampaignSummary,
+    /// With `[[constraint]]`: the true state against the constraints over its draws.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub violation: Option<ViolationSummary>,
     /// Its draws, in index order.
     pub draws: Vec<DrawResult>,
+}
+
+impl ControllerResult {
+    /// `mode` over `draws`, with their summaries.
+    fn new(mode: String, r_weight: f64, draws: Vec<DrawResult>) -> Self {
+        Self {
+            mode,
+            r_weight,
+            summary: summarise(&draws),
+            violation: summarise_violation(&draws),
+            draws,
+        }
+    }
 }
 
 /// One scenario's controllers.
@@ -205,6 +250,10 @@ pub struct ScenarioResult {
     pub control_hz: f64,
     /// Torque bound, N m.
     pub torque_bound: f64,
+    /// The constraints' probability this scenario ran at (`--probability`; absent: the
+    /// configured ones).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
     /// The robust gPC MPC.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust: Option<ControllerResult>,
@@ -220,6 +269,15 @@ pub struct ScenarioResult {
     /// The oracle.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub oracle: Option<ControllerResult>,
+    /// The robust MPC with the constraints on the mean.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust_mean: Option<ControllerResult>,
+    /// The robust MPC with the constraints at every quadrature node.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust_nodes: Option<ControllerResult>,
+    /// The robust MPC without the constraints.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust_unconstrained: Option<ControllerResult>,
     /// The adaptive MPC's criteria (with adaptive, oracle, nominal and robust all run), over
     /// the draws all four finished.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -235,6 +293,9 @@ impl ScenarioResult {
             ("nominal_energy_matched", &self.nominal_energy_matched),
             ("adaptive", &self.adaptive),
             ("oracle", &self.oracle),
+            ("robust_mean", &self.robust_mean),
+            ("robust_nodes", &self.robust_nodes),
+            ("robust_unconstrained", &self.robust_unconstrained),
         ]
         .into_iter()
         .filter_map(|(k, c)| c.as_ref().map(|c| (k, c)))
@@ -339,15 +400,15 @@ pub struct Hooks<'a> {
 /// Runs the campaign (or its slice). When `hooks.stop()` turns true, the draws that finished
 /// are kept and the document is marked `interrupted`.
 pub fn run(spec: &CampaignSpec, hooks: &Hooks) -> Result<CampaignDoc, ConfigError> {
-    let all = draw_rest_angles(&spec.cfg, spec.draws, spec.seed)?;
+    let all = draw_parameters(&spec.cfg, spec.draws, spec.seed)?;
     let mut scenarios = Vec::new();
     let mut complete = true;
-    for &(hz, bound) in &spec.scenarios {
+    for (hz, bound, p) in spec.runs() {
         if (hooks.stop)() {
             complete = false;
             break;
         }
-        let (s, done) = run_scenario(spec, &all, hz, bound, hooks)?;
+        let (s, done) = run_scenario(spec, &all, (hz, bound, p), hooks)?;
         complete &= done;
         scenarios.push(s);
     }
@@ -388,16 +449,19 @@ pub fn with_bound(cfg: &Config, bound: f64) -> Config {
     c
 }
 
-/// One scenario; the flag is false when an interruption left draws undone.
+/// One scenario (at the constraints' probability `p`, if given); the flag is false when an
+/// interruption left draws undone.
 fn run_scenario(
     spec: &CampaignSpec,
-    all: &[f64],
-    hz: f64,
-    bound: f64,
+    all: &PriorDraws,
+    (hz, bound, p): (f64, f64, Option<f64>),
     hooks: &Hooks,
 ) -> Result<(ScenarioResult, bool), ConfigError> {
     let sel = spec.selection;
-    let c = with_bound(&spec.cfg, bound);
+    let mut c = with_bound(&spec.cfg, bound);
+    if let Some(p) = p {
+        c = c.with_constraint_probability(p);
+    }
     let mine = DrawSet::slice(all, spec.range());
     let run = |cfg: &Config, kind: Kind| -> Result<ControllerResult, ConfigError> {
         let draws = run_controller_draws(
@@ -410,12 +474,11 @@ fn run_scenario(
             hooks.tick,
             hooks.stop,
         )?;
-        Ok(ControllerResult {
-            mode: kind.name().into(),
-            r_weight: cfg.mpc.r_weight,
-            summary: summarise(&draws),
+        Ok(ControllerResult::new(
+            kind.name().into(),
+            cfg.mpc.r_weight,
             draws,
-        })
+        ))
     };
     let robust = (sel.robust || sel.energy_matched)
         .then(|| run(&c, Kind::Robust))
@@ -436,12 +499,27 @@ fn run_scenario(
     };
     let adaptive = sel.adaptive.then(|| run(&c, Kind::Adaptive)).transpose()?;
     let oracle = sel.oracle.then(|| run(&c, Kind::Oracle)).transpose()?;
+    let robust_mean = sel
+        .robust_mean
+        .then(|| run(&c, Kind::RobustMean))
+        .transpose()?;
+    let robust_nodes = sel
+        .robust_nodes
+        .then(|| run(&c, Kind::RobustNodes))
+        .transpose()?;
+    let robust_unconstrained = sel
+        .robust_unconstrained
+        .then(|| run(&c, Kind::RobustUnconstrained))
+        .transpose()?;
     let complete = [
         &robust,
         &nominal,
         &nominal_energy_matched,
         &adaptive,
         &oracle,
+        &robust_mean,
+        &robust_nodes,
+        &robust_unconstrained,
     ]
     .iter()
     .all(|c| c.as_ref().is_none_or(|c| c.draws.len() == mine.len()))
@@ -450,11 +528,15 @@ fn run_scenario(
     let mut s = ScenarioResult {
         control_hz: hz,
         torque_bound: bound,
+        probability: p,
         robust: if sel.robust { nonempty(robust) } else { None },
         nominal: nonempty(nominal),
         nominal_energy_matched: nonempty(nominal_energy_matched),
         adaptive: nonempty(adaptive),
         oracle: nonempty(oracle),
+        robust_mean: nonempty(robust_mean),
+        robust_nodes: nonempty(robust_nodes),
+        robust_unconstrained: nonempty(robust_unconstrained),
         criteria: None,
     };
     s.criteria = criteria(&s, &spec.cfg)?;
@@ -466,7 +548,7 @@ fn run_scenario(
 /// those draws (with the campaign's disturbances). `None` if interrupted.
 fn energy_matched_weight(
     spec: &CampaignSpec,
-    all: &[f64],
+    all: &PriorDraws,
     cfg: &Config,
     hz: f64,
     robust: &ControllerResult,
@@ -482,7 +564,7 @@ fn energy_matched_weight(
         target,
         spec.duration,
         hz,
-        &all[tune],
+        DrawSet::slice(all, tune),
         spec.tune_steps,
         hooks.tick,
         hooks.stop,
@@ -494,7 +576,7 @@ fn energy_matched_weight(
 /// interrupted.
 fn robust_energy_on(
     spec: &CampaignSpec,
-    all: &[f64],
+    all: &PriorDraws,
     cfg: &Config,
     hz: f64,
     tune: Range<usize>,
@@ -549,7 +631,7 @@ fn criteria(s: &ScenarioResult, cfg: &Config) -> Result<Option<AdaptiveCriteria>
     };
     let sets = [&ad.draws, &or.draws, &no.draws, &ro.draws];
     let common = |d: &DrawResult| sets.iter().all(|s| s.iter().any(|x| x.draw == d.draw));
-    let pick = |v: &[DrawResult]| v.iter().filter(|d| common(d)).copied().collect::<Vec<_>>();
+    let pick = |v: &[DrawResult]| v.iter().filter(|d| common(d)).cloned().collect::<Vec<_>>();
     Ok(Some(adaptive_criteria(
         &pick(&ad.draws),
         &pick(&or.draws),
@@ -652,6 +734,7 @@ fn check_same_settings(a: (&str, &Value), b: (&str, &Value)) -> Result<(), Merge
             (
                 s["control_hz"].clone(),
                 s["torque_bound"].clone(),
+                s["probability"].clone(),
                 keys,
                 weights,
             )
@@ -679,21 +762,24 @@ fn merge_scenario(
             return Ok(None);
         }
         let draws = merged_draws(files, k, key, settings.draws)?;
-        Ok(Some(ControllerResult {
-            mode: head[key]["mode"].as_str().unwrap_or(key).to_string(),
-            r_weight: head[key]["r_weight"].as_f64().unwrap_or(f64::NAN),
-            summary: summarise(&draws),
+        Ok(Some(ControllerResult::new(
+            head[key]["mode"].as_str().unwrap_or(key).to_string(),
+            head[key]["r_weight"].as_f64().unwrap_or(f64::NAN),
             draws,
-        }))
+        )))
     };
     let mut s = ScenarioResult {
         control_hz: number("control_hz"),
         torque_bound: number("torque_bound"),
+        probability: head["probability"].as_f64(),
         robust: controller("robust")?,
         nominal: controller("nominal")?,
         nominal_energy_matched: controller("nominal_energy_matched")?,
         adaptive: controller("adaptive")?,
         oracle: controller("oracle")?,
+        robust_mean: controller("robust_mean")?,
+        robust_nodes: controller("robust_nodes")?,
+        robust_unconstrained: controller("robust_unconstrained")?,
         criteria: None,
     };
     s.criteria = criteria(&s, &settings.config).map_err(|e| merge_error(e.to_string()))?;
@@ -797,6 +883,7 @@ mod tests {
             seed: 5,
             duration: 1.0,
             scenarios: vec![(50.0, 3.0)],
+            probabilities: vec![],
             controllers: "robust,nominal,energy-matched".into(),
             selection: Selection::parse("robust,nominal,energy-matched").unwrap(),
             disturbances: Disturbances::default(),

@@ -4,6 +4,7 @@
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
 use crate::model::{DrivetrainParams, PARAMETER_NAMES};
+use crate::ocp::{ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening};
 use crate::pce::{Distribution, GridKind, Method};
 use crate::propagate::Coupling;
 use serde::{Deserialize, Serialize};
@@ -58,6 +59,122 @@ pub struct Config {
     pub mpc: MpcSpec,
     /// The adaptive MPC's estimator and basis regeneration (`--mode adaptive`).
     pub adaptive: AdaptiveSpec,
+    /// Chance constraints on the states, for the MPC and the offline OCP (none by default).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub constraint: Vec<ConstraintSpec>,
+}
+
+/// The slack weight when `[[constraint]]` gives none.
+pub const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
+
+/// One chance constraint: `[[constraint]]`. At every shooting node inside the plant-time window
+/// `[from, until)`, the state must stay within `upper` and/or `lower` with `probability`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// `angle` | `speed` | `angle_error` | `speed_error` (error = state - reference).
+    pub state: ConstrainedState,
+    /// Upper bound, physical units.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub upper: Option<f64>,
+    /// Lower bound.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub lower: Option<f64>,
+    /// Probability that it holds at each shooting node, in (0, 1) (default 0.95; with both
+    /// bounds, of both together). Used by `moment`; `nodes` and `mean` do not depend on it.
+    #[serde(default = "default_probability")]
+    pub probability: f64,
+    /// `moment` (default) | `nodes` | `mean`.
+    #[serde(default)]
+    pub method: ConstraintMethod,
+    /// `cantelli` (default) | `gaussian`; `method = "moment"` only.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub tightening: Option<Tightening>,
+    /// Start of the plant-time window, s (default: from the start).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub from: Option<f64>,
+    /// End of the window (exclusive), s (default: no end).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub until: Option<f64>,
+    /// L1 penalty per unit of slack, added to the cost `K` (default 1e4); 0 turns the slack
+    /// off: a hard constraint.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub slack_weight: Option<f64>,
+}
+
+fn default_probability() -> f64 {
+    0.95
+}
+
+impl ConstraintSpec {
+    /// The constraint as the OCP takes it (after [`Config::validate`]).
+    pub fn to_constraint(&self) -> ChanceConstraint {
+        let weight = self.slack_weight.unwrap_or(DEFAULT_SLACK_WEIGHT);
+        ChanceConstraint {
+            state: self.state,
+            upper: self.upper,
+            lower: self.lower,
+            probability: self.probability,
+            method: self.method,
+            tightening: self.tightening.unwrap_or_default(),
+            from: self.from.unwrap_or(f64::NEG_INFINITY),
+            until: self.until.unwrap_or(f64::INFINITY),
+            slack_weight: (weight > 0.0).then_some(weight),
+        }
+    }
+
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        if self.upper.is_none() && self.lower.is_none() {
+            return Err(invalid(key, "needs an upper and/or a lower bound"));
+        }
+        for (name, v) in [("upper", self.upper), ("lower", self.lower)] {
+            if let Some(v) = v {
+                finite(&format!("{key}.{name}"), v)?;
+            }
+        }
+        if let (Some(u), Some(l)) = (self.upper, self.lower) {
+            if l >= u {
+                return Err(invalid(
+                    format!("{key}.lower"),
+                    format!("must be < {key}.upper ({l} >= {u})"),
+                ));
+            }
+        }
+        let p = self.probability;
+        if !(p > 0.0 && p < 1.0) {
+            return Err(invalid(
+                format!("{key}.probability"),
+                format!("must lie in (0, 1), got {p}"),
+            ));
+        }
+        if self.tightening.is_some() && self.method != ConstraintMethod::Moment {
+            return Err(invalid(
+                format!("{key}.tightening"),
+                format!(
+                    "applies to method = \"moment\" only (this constraint's method is \"{}\")",
+                    self.method.name()
+                ),
+            ));
+        }
+        if let Some(f) = self.from {
+            finite(&format!("{key}.from"), f)?;
+        }
+        if let Some(u) = self.until {
+            if u.is_nan() {
+                return Err(invalid(format!("{key}.until"), "must be a number, got NaN"));
+            }
+            if u <= self.from.unwrap_or(f64::NEG_INFINITY) {
+                return Err(invalid(
+                    format!("{key}.until"),
+                    format!("must be > {key}.from ({u} <= {})", self.from.unwrap_or(0.0)),
+                ));
+            }
+        }
+        if let Some(w) = self.slack_weight {
+            non_negative(&format!("{key}.slack_weight"), w)?;
+        }
+        Ok(())
+    }
 }
 
 /// `[adaptive]`: the online estimator of the uncertain parameter and the regeneration of the
@@ -462,7 +579,41 @@ impl Config {
         }
         self.validate_ocp()?;
         self.validate_mpc()?;
-        self.validate_adaptive()
+        self.validate_adaptive()?;
+        for (i, c) in self.constraint.iter().enumerate() {
+            c.validate(&format!("constraint[{i}]"))?;
+        }
+        Ok(())
+    }
+
+    /// The chance constraints of `[[constraint]]`, as the OCP takes them.
+    pub fn chance_constraints(&self) -> Vec<ChanceConstraint> {
+        self.constraint
+            .iter()
+            .map(ConstraintSpec::to_constraint)
+            .collect()
+    }
+
+    /// The configuration with every constraint imposed by `method` (the campaign's
+    /// `robust-mean` and `robust-nodes`); the tightening goes with `moment` only.
+    pub fn with_constraint_method(&self, method: ConstraintMethod) -> Self {
+        let mut c = self.clone();
+        for k in &mut c.constraint {
+            if k.method != method {
+                k.method = method;
+                k.tightening = None;
+            }
+        }
+        c
+    }
+
+    /// The configuration with every constraint's probability set to `p`.
+    pub fn with_constraint_probability(&self, p: f64) -> Self {
+        let mut c = self.clone();
+        for k in &mut c.constraint {
+            k.probability = p;
+        }
+        c
     }
 
     fn validate_adaptive(&self) -> Result<(), ConfigError> {

@@ -65,9 +65,12 @@ impl StatusFlags {
     pub const COMMAND_REJECTED: Self = Self(1 << 5);
     /// The torque of the plan was clipped to the plant's limits.
     pub const TORQUE_CLIPPED: Self = Self(1 << 6);
+    /// The held command's plan relaxes a soft chance constraint (its status is
+    /// [`SolverStatus::Softened`]).
+    pub const CONSTRAINT_SOFTENED: Self = Self(1 << 7);
 
     /// Every flag with its name, for printing.
-    pub const NAMES: [(Self, &'static str); 7] = [
+    pub const NAMES: [(Self, &'static str); 8] = [
         (Self::WATCHDOG, "watchdog"),
         (Self::PLAN_EXHAUSTED, "plan_exhausted"),
         (Self::COMMAND_TIMEOUT, "command_timeout"),
@@ -75,6 +78,7 @@ impl StatusFlags {
         (Self::OVERRUN, "overrun"),
         (Self::COMMAND_REJECTED, "command_rejected"),
         (Self::TORQUE_CLIPPED, "torque_clipped"),
+        (Self::CONSTRAINT_SOFTENED, "constraint_softened"),
     ];
 
     /// Whether every bit of `other` is set.
@@ -233,16 +237,24 @@ pub enum SolverStatus {
     LateShifted = 3,
     /// A fallback law produced the plan.
     Fallback = 4,
+    /// Solved within the budget, but a soft chance constraint could not hold: its slack is
+    /// active, the plan relaxes the constraint.
+    Softened = 5,
+    /// The hard chance constraints could not hold within the torque bounds (the QP was
+    /// infeasible); the plan is the previous one, shifted.
+    InfeasibleShifted = 6,
 }
 
 impl SolverStatus {
     /// Every status, for printing and tests.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 7] = [
         Self::Ok,
         Self::MaxIterations,
         Self::FailedShifted,
         Self::LateShifted,
         Self::Fallback,
+        Self::Softened,
+        Self::InfeasibleShifted,
     ];
 
     /// The wire value.
@@ -258,6 +270,8 @@ impl SolverStatus {
             2 => Some(Self::FailedShifted),
             3 => Some(Self::LateShifted),
             4 => Some(Self::Fallback),
+            5 => Some(Self::Softened),
+            6 => Some(Self::InfeasibleShifted),
             _ => None,
         }
     }
@@ -270,6 +284,8 @@ impl SolverStatus {
             Self::FailedShifted => "failed_shifted",
             Self::LateShifted => "late_shifted",
             Self::Fallback => "fallback",
+            Self::Softened => "softened",
+            Self::InfeasibleShifted => "infeasible_shifted",
         }
     }
 }
@@ -663,7 +679,7 @@ mod tests {
             assert_eq!(SolverStatus::from_u32(s.to_u32()), Some(s));
             assert!(!s.name().is_empty());
         }
-        assert_eq!(SolverStatus::from_u32(5), None);
+        assert_eq!(SolverStatus::from_u32(SolverStatus::ALL.len() as u32), None);
     }
 
     #[test]

@@ -2,15 +2,17 @@
 //! the exact in-process loop ([`super::closed_loop()`]), in parallel over the cores. It compares
 //! controllers fairly: same draws, same plant, same duration.
 
-use super::{
-    closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode,
-};
+use super::closed_loop::closed_loop_measured;
+use super::{ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode, Violation};
 use crate::config::{Config, ConfigError};
+use crate::model::{DrivetrainParams, PARAMETER_NAMES};
+use crate::ocp::ConstraintMethod;
 use crate::paper::REST_ANGLE;
 use crate::setup::Uncertainty;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize};
+use std::collections::BTreeMap;
 
 /// A run "fails to rotate" when its final angle stays below this (one revolution from the
 /// start of the ramp, as in the paper's Monte Carlo check).
@@ -25,20 +27,31 @@ pub enum Controller {
     Nominal,
     /// The adaptive gPC MPC ([`Mode::Adaptive`]).
     Adaptive,
-    /// A nominal MPC given the plant's true rest angle.
+    /// A nominal MPC given the plant's true parameters.
     Oracle,
+    /// The robust MPC with every `[[constraint]]` imposed on the mean only.
+    RobustMean,
+    /// The robust MPC with every `[[constraint]]` imposed at every quadrature node.
+    RobustNodes,
+    /// The robust MPC without the constraints (measured against them all the same).
+    RobustUnconstrained,
 }
 
 impl Controller {
-    /// Parses `robust` | `nominal` | `adaptive` | `oracle`.
+    /// Parses `robust` | `nominal` | `adaptive` | `oracle` | `robust-mean` | `robust-nodes` |
+    /// `robust-unconstrained`.
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "robust" => Ok(Self::Robust),
             "nominal" => Ok(Self::Nominal),
             "adaptive" => Ok(Self::Adaptive),
             "oracle" => Ok(Self::Oracle),
+            "robust-mean" => Ok(Self::RobustMean),
+            "robust-nodes" => Ok(Self::RobustNodes),
+            "robust-unconstrained" => Ok(Self::RobustUnconstrained),
             other => Err(format!(
-                "unknown controller \"{other}\" (robust | nominal | adaptive | oracle)"
+                "unknown controller \"{other}\" (robust | nominal | adaptive | oracle | \
+                 robust-mean | robust-nodes | robust-unconstrained)"
             )),
         }
     }
@@ -50,22 +63,64 @@ impl Controller {
             Self::Nominal => "nominal",
             Self::Adaptive => "adaptive",
             Self::Oracle => "oracle",
+            Self::RobustMean => "robust-mean",
+            Self::RobustNodes => "robust-nodes",
+            Self::RobustUnconstrained => "robust-unconstrained",
         }
     }
 
-    /// One closed loop of this controller.
+    /// One closed loop of this controller on a plant with the true parameters `parameters`
+    /// (`(index, value)`, after the spec's rest angle), measured against the configuration's
+    /// constraints.
     pub fn closed_loop(
         &self,
         cfg: &Config,
         spec: ClosedLoopSpec,
         disturbances: &Disturbances,
+        parameters: &[(usize, f64)],
     ) -> Result<ClosedLoopResult, ConfigError> {
+        let measure = cfg.chance_constraints();
+        let run = |c: &Config, mode| {
+            closed_loop_measured(c, mode, spec, disturbances, parameters, &measure)
+        };
         match self {
-            Self::Robust => closed_loop_with(cfg, Mode::Robust, spec, disturbances),
-            Self::Nominal => closed_loop_with(cfg, Mode::Nominal, spec, disturbances),
-            Self::Adaptive => closed_loop_with(cfg, Mode::Adaptive, spec, disturbances),
-            Self::Oracle => oracle_closed_loop(cfg, spec, disturbances),
+            Self::Robust => run(cfg, Mode::Robust),
+            Self::Nominal => run(cfg, Mode::Nominal),
+            Self::Adaptive => run(cfg, Mode::Adaptive),
+            Self::Oracle => {
+                let mut c = cfg.clone();
+                c.plant.rest_angle = spec.rest_angle;
+                for &(i, v) in parameters {
+                    set_parameter(&mut c.plant, i, v);
+                }
+                run(&c, Mode::Nominal)
+            }
+            Self::RobustMean => run(
+                &cfg.with_constraint_method(ConstraintMethod::Mean),
+                Mode::Robust,
+            ),
+            Self::RobustNodes => run(
+                &cfg.with_constraint_method(ConstraintMethod::Nodes),
+                Mode::Robust,
+            ),
+            Self::RobustUnconstrained => {
+                let mut c = cfg.clone();
+                c.constraint.clear();
+                run(&c, Mode::Robust)
+            }
         }
+    }
+}
+
+/// Sets parameter `index` (in [`PARAMETER_NAMES`] order) of `p`.
+fn set_parameter(p: &mut DrivetrainParams, index: usize, v: f64) {
+    match index {
+        0 => p.inertia = v,
+        1 => p.radius = v,
+        2 => p.stiffness = v,
+        3 => p.damping = v,
+        4 => p.distance = v,
+        _ => p.rest_angle = v,
     }
 }
 
@@ -143,13 +198,16 @@ impl EstimateTrace {
 }
 
 /// One draw of a campaign.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DrawResult {
     /// The draw's index in the campaign (0-based): its rest angle is the campaign's draw of
     /// that index and its noise seed the noise seed plus the index, whichever slice runs it.
     pub draw: usize,
     /// The plant's rest angle.
     pub rest_angle: f64,
+    /// The drawn value of every uncertain parameter, by name.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, f64>,
     /// `int |x - r|^2 dt`.
     #[serde(deserialize_with = "nan_if_null")]
     pub cost: f64,
@@ -163,28 +221,76 @@ pub struct DrawResult {
     /// The adaptive MPC's estimate over time.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub estimate: Option<EstimateTrace>,
+    /// With `[[constraint]]`: the true state against the constraints.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub violation: Option<Violation>,
+    /// With `[[constraint]]`: cycles whose plan relaxed a soft constraint.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub softened_cycles: Option<usize>,
+    /// With `[[constraint]]`: cycles whose hard constraints were infeasible.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub infeasible_cycles: Option<usize>,
 }
 
-/// Consecutive draws of a campaign: `angles[i]` is the rest angle of draw `first + i`.
+/// The campaign's draws of every uncertain parameter from its prior.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorDraws {
+    /// The uncertain parameters' indices in the drivetrain's vector, in `[[uncertain]]` order.
+    pub indices: Vec<usize>,
+    /// Per draw, the value of each uncertain parameter (in that order).
+    pub values: Vec<Vec<f64>>,
+    /// Per draw, the plant's rest angle: drawn, or the configured one when it is not uncertain.
+    pub rest_angles: Vec<f64>,
+}
+
+impl PriorDraws {
+    /// The draws given by their rest angles alone (the rest angle the one uncertain parameter).
+    pub fn rest_angles(angles: &[f64]) -> Self {
+        Self {
+            indices: vec![REST_ANGLE],
+            values: angles.iter().map(|&a| vec![a]).collect(),
+            rest_angles: angles.to_vec(),
+        }
+    }
+
+    /// Number of draws.
+    pub fn len(&self) -> usize {
+        self.rest_angles.len()
+    }
+
+    /// No draw.
+    pub fn is_empty(&self) -> bool {
+        self.rest_angles.is_empty()
+    }
+}
+
+/// Consecutive draws of a campaign: draw `first + i` has the rest angle `angles[i]` and the
+/// uncertain parameters' values `values[i]`.
 #[derive(Clone, Copy, Debug)]
 pub struct DrawSet<'a> {
     /// Index of the first draw in the campaign.
     pub first: usize,
     /// The rest angles.
     pub angles: &'a [f64],
+    /// The uncertain parameters' values, per draw.
+    pub values: &'a [Vec<f64>],
+    /// Their indices in the drivetrain's parameter vector.
+    pub indices: &'a [usize],
 }
 
 impl<'a> DrawSet<'a> {
-    /// All of `angles`, from draw 0.
-    pub fn all(angles: &'a [f64]) -> Self {
-        Self { first: 0, angles }
+    /// All of `draws`, from draw 0.
+    pub fn all(draws: &'a PriorDraws) -> Self {
+        Self::slice(draws, 0..draws.len())
     }
 
-    /// The draws `range` (campaign indices) of the campaign whose rest angles are `all`.
-    pub fn slice(all: &'a [f64], range: std::ops::Range<usize>) -> Self {
+    /// The draws `range` (campaign indices) of the campaign's `all`.
+    pub fn slice(all: &'a PriorDraws, range: std::ops::Range<usize>) -> Self {
         Self {
             first: range.start,
-            angles: &all[range],
+            angles: &all.rest_angles[range.clone()],
+            values: &all.values[range],
+            indices: &all.indices,
         }
     }
 
@@ -196,6 +302,23 @@ impl<'a> DrawSet<'a> {
     /// No draw at all.
     pub fn is_empty(&self) -> bool {
         self.angles.is_empty()
+    }
+
+    /// The `(index, value)` pairs of draw `k` of this set.
+    fn parameters(&self, k: usize) -> Vec<(usize, f64)> {
+        self.indices
+            .iter()
+            .copied()
+            .zip(self.values[k].iter().copied())
+            .collect()
+    }
+
+    /// The drawn values of draw `k` by parameter name.
+    fn named(&self, k: usize) -> BTreeMap<String, f64> {
+        self.parameters(k)
+            .into_iter()
+            .map(|(i, v)| (PARAMETER_NAMES[i].to_string(), v))
+            .collect()
     }
 }
 
@@ -223,6 +346,70 @@ pub struct CampaignSummary {
     pub fail_fraction: f64,
     /// Failed solves over all draws.
     pub failed_cycles: usize,
+}
+
+/// The constraints over the draws of one controller.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ViolationSummary {
+    /// Fraction of draws with at least one violating plant step.
+    pub draws_fraction: f64,
+    /// Violating plant steps over all plant steps inside the windows, all draws together.
+    pub time_fraction: f64,
+    /// The largest excess over a bound in any draw.
+    pub max_excess: f64,
+    /// Cycles whose plan relaxed a soft constraint, over all draws.
+    pub softened_cycles: usize,
+    /// Cycles whose hard constraints were infeasible, over all draws.
+    pub infeasible_cycles: usize,
+}
+
+/// The constraint statistics of `draws` (`None` when they carry none: no constraints).
+pub fn summarise_violation(draws: &[DrawResult]) -> Option<ViolationSummary> {
+    let v: Vec<Violation> = draws.iter().filter_map(|d| d.violation).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let steps: usize = v.iter().map(|x| x.steps).sum();
+    let violating: usize = v.iter().map(|x| x.violating_steps).sum();
+    Some(ViolationSummary {
+        draws_fraction: v.iter().filter(|x| x.any).count() as f64 / v.len() as f64,
+        time_fraction: violating as f64 / steps.max(1) as f64,
+        max_excess: v.iter().fold(0.0, |m, x| m.max(x.max_excess)),
+        softened_cycles: draws.iter().filter_map(|d| d.softened_cycles).sum(),
+        infeasible_cycles: draws.iter().filter_map(|d| d.infeasible_cycles).sum(),
+    })
+}
+
+/// `n` draws (seeded) of every uncertain parameter from its distribution: per draw, one sample
+/// of each in `[[uncertain]]` order from one seeded stream, so that a configuration whose only
+/// uncertain parameter is the rest angle draws exactly [`draw_rest_angles`].
+pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, ConfigError> {
+    let unc = Uncertainty::from_config(cfg)?;
+    if unc.indices.is_empty() {
+        return Err(ConfigError::Invalid {
+            key: "uncertain".into(),
+            message: "the campaign draws the uncertain parameters: configure at least one".into(),
+        });
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let values: Vec<Vec<f64>> = (0..n)
+        .map(|_| {
+            unc.dists
+                .iter()
+                .map(|d| d.to_physical(d.sample_standard(&mut rng)))
+                .collect()
+        })
+        .collect();
+    let at = unc.indices.iter().position(|&i| i == REST_ANGLE);
+    let rest_angles = values
+        .iter()
+        .map(|v| at.map_or(cfg.plant.rest_angle, |k| v[k]))
+        .collect();
+    Ok(PriorDraws {
+        indices: unc.indices,
+        values,
+        rest_angles,
+    })
 }
 
 /// `n` rest angles drawn (seeded) from the configured rest-angle distribution.
@@ -259,7 +446,8 @@ pub fn run_draws(
         Mode::Adaptive => Controller::Adaptive,
     };
     let none = Disturbances::default();
-    let set = DrawSet::all(angles);
+    let draws = PriorDraws::rest_angles(angles);
+    let set = DrawSet::all(&draws);
     run_controller_draws(
         cfg,
         controller,
@@ -306,16 +494,21 @@ pub fn run_controller_draws(
                 seed: disturbances.seed.wrapping_add(i as u64),
                 ..*disturbances
             };
-            let r = controller.closed_loop(cfg, spec, &d)?;
+            let r = controller.closed_loop(cfg, spec, &d, &draws.parameters(k))?;
             tick();
+            let constrained = r.violation.is_some();
             Ok(Some(DrawResult {
                 draw: i,
                 rest_angle,
+                parameters: draws.named(k),
                 cost: r.cost,
                 energy: r.energy,
                 rotated: r.final_angle > ROTATION_THRESHOLD,
                 failed_cycles: r.failed_cycles,
                 estimate: EstimateTrace::from_rows(&r.estimates),
+                violation: r.violation,
+                softened_cycles: constrained.then_some(r.softened_cycles),
+                infeasible_cycles: constrained.then_some(r.infeasible_cycles),
             }))
         })
         .collect::<Result<_, ConfigError>>()?;
@@ -468,7 +661,7 @@ pub fn summarise(draws: &[DrawResult]) -> CampaignSummary {
 }
 
 /// The control weight `R` of a nominal MPC that spends `energy` (mean `int u^2 dt` over
-/// `angles`): bisection on `log R` over `[1e-3, 1e3]`, `steps` halvings. The energy falls as `R`
+/// `draws`): bisection on `log R` over `[1e-3, 1e3]`, `steps` halvings. The energy falls as `R`
 /// grows, so the bracket is kept on the right side of the target. `None` when `stop()` turned
 /// true before the bisection ended.
 #[allow(clippy::too_many_arguments)]
@@ -477,7 +670,7 @@ pub fn energy_matched_r(
     energy: f64,
     duration: f64,
     control_hz: f64,
-    angles: &[f64],
+    draws: DrawSet,
     steps: usize,
     tick: &(dyn Fn() + Sync),
     stop: &(dyn Fn() -> bool + Sync),
@@ -488,21 +681,20 @@ pub fn energy_matched_r(
         let mid = 0.5 * (lo + hi);
         let mut c = cfg.clone();
         c.mpc.r_weight = mid.exp();
-        let set = DrawSet::all(angles);
-        let draws = run_controller_draws(
+        let runs = run_controller_draws(
             &c,
             Controller::Nominal,
             duration,
             control_hz,
-            set,
+            draws,
             &none,
             tick,
             stop,
         )?;
-        if draws.len() < angles.len() {
+        if runs.len() < draws.len() {
             return Ok(None);
         }
-        if summarise(&draws).energy_mean > energy {
+        if summarise(&runs).energy_mean > energy {
             lo = mid;
         } else {
             hi = mid;
@@ -537,11 +729,15 @@ mod tests {
         let d = |cost, energy, rotated| DrawResult {
             draw: 0,
             rest_angle: 1.0,
+            parameters: BTreeMap::new(),
             cost,
             energy,
             rotated,
             failed_cycles: 0,
             estimate: None,
+            violation: None,
+            softened_cycles: None,
+            infeasible_cycles: None,
         };
         let s = summarise(&[d(3.0, 1.0, true), d(1.0, 2.0, true), d(2.0, 3.0, false)]);
         assert_eq!(s.draws, 3);
@@ -558,12 +754,13 @@ mod tests {
         let tick = || none(());
         let robust = summarise(&run_draws(&cfg, Mode::Robust, 6.0, 50.0, &angles, &tick).unwrap());
         assert_eq!(robust.fail_fraction, 0.0);
+        let draws = PriorDraws::rest_angles(&angles);
         let r = energy_matched_r(
             &cfg,
             robust.energy_mean,
             6.0,
             50.0,
-            &angles,
+            DrawSet::all(&draws),
             12,
             &tick,
             &never_stop,
@@ -585,6 +782,7 @@ mod tests {
         DrawResult {
             draw: 0,
             rest_angle,
+            parameters: BTreeMap::new(),
             cost,
             energy: 1.0,
             rotated: true,
@@ -595,6 +793,9 @@ mod tests {
                 high99: [hi; ESTIMATE_TIMES],
                 ess: [10.0; ESTIMATE_TIMES],
             }),
+            violation: None,
+            softened_cycles: None,
+            infeasible_cycles: None,
         }
     }
 
@@ -651,7 +852,8 @@ mod tests {
             ..Disturbances::default()
         };
         let tick = || {};
-        let set = DrawSet::all(&angles);
+        let draws = PriorDraws::rest_angles(&angles);
+        let set = DrawSet::all(&draws);
         let run =
             |k| run_controller_draws(&cfg, k, 4.0, 50.0, set, &d, &tick, &never_stop).unwrap();
         let (a, o) = (run(Controller::Adaptive), run(Controller::Oracle));

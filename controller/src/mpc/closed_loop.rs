@@ -4,7 +4,7 @@
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
-use crate::ocp::Ramp;
+use crate::ocp::{ChanceConstraint, Ramp};
 use crate::paper::REST_ANGLE;
 use crate::propagate::{rk4_step, PiecewiseLinear};
 use rand::SeedableRng;
@@ -53,6 +53,43 @@ impl Default for Disturbances {
     }
 }
 
+/// The true plant state against the configured chance constraints over the plant steps inside
+/// their windows: a step violates when any constraint whose window holds it is violated.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Violation {
+    /// Whether any plant step violated a constraint.
+    pub any: bool,
+    /// Violating steps over the steps inside the windows.
+    pub time_fraction: f64,
+    /// The largest excess over a bound, in the constrained state's units (0 without violation).
+    pub max_excess: f64,
+    /// Plant steps inside the windows.
+    pub steps: usize,
+    /// Of them, the violating ones.
+    pub violating_steps: usize,
+}
+
+impl Violation {
+    /// Counts plant step `x` at time `t` against `constraints`.
+    pub fn count(&mut self, constraints: &[ChanceConstraint], x: [f64; 2], t: f64) {
+        let mut inside = false;
+        let mut excess = 0.0f64;
+        for c in constraints.iter().filter(|c| c.active_at(t)) {
+            inside = true;
+            excess = excess.max(c.excess(c.state.value(x, t, &Ramp)));
+        }
+        if inside {
+            self.steps += 1;
+            if excess > 0.0 {
+                self.violating_steps += 1;
+                self.any = true;
+                self.max_excess = self.max_excess.max(excess);
+            }
+        }
+        self.time_fraction = self.violating_steps as f64 / self.steps.max(1) as f64;
+    }
+}
+
 /// Times (s) at which [`ClosedLoopResult::posteriors`] records the adaptive MPC's posterior.
 pub const POSTERIOR_SNAPSHOTS: [f64; 9] = [0.0, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0];
 
@@ -73,6 +110,12 @@ pub struct ClosedLoopResult {
     pub failed_cycles: usize,
     /// Controller cycles.
     pub cycles: usize,
+    /// Cycles whose plan relaxed a soft chance constraint (a slack was active).
+    pub softened_cycles: usize,
+    /// Cycles whose hard constraints were infeasible (counted in `failed_cycles` too).
+    pub infeasible_cycles: usize,
+    /// With `[[constraint]]`: the true state against the constraints (`None` without).
+    pub violation: Option<Violation>,
     /// `[t, angle, speed]` at every controller cycle (the state the controller measured).
     #[serde(skip)]
     pub samples: Vec<[f64; 3]>,
@@ -115,12 +158,46 @@ pub fn closed_loop_with(
     spec: ClosedLoopSpec,
     disturbances: &Disturbances,
 ) -> Result<ClosedLoopResult, ConfigError> {
+    closed_loop_with_parameters(cfg, mode, spec, disturbances, &[])
+}
+
+/// [`closed_loop_with`] on a plant whose parameters `(index, value)` (indices into the
+/// drivetrain's parameter vector, e.g. the drawn values of every uncertain parameter) replace the
+/// configured ones, after the spec's rest angle (and before the damping factor).
+pub fn closed_loop_with_parameters(
+    cfg: &Config,
+    mode: Mode,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+    parameters: &[(usize, f64)],
+) -> Result<ClosedLoopResult, ConfigError> {
+    let measure = cfg.chance_constraints();
+    closed_loop_measured(cfg, mode, spec, disturbances, parameters, &measure)
+}
+
+/// [`closed_loop_with_parameters`] measured against `measure` (the configuration's own
+/// constraints, or those of another controller's configuration: a controller run without them
+/// is measured against them all the same).
+pub(crate) fn closed_loop_measured(
+    cfg: &Config,
+    mode: Mode,
+    spec: ClosedLoopSpec,
+    disturbances: &Disturbances,
+    parameters: &[(usize, f64)],
+    measure: &[ChanceConstraint],
+) -> Result<ClosedLoopResult, ConfigError> {
     let d = *disturbances;
     let mut mpc = AnyMpc::from_config(cfg, mode)?;
     let plant = Drivetrain::new(cfg.plant);
     let mut p = plant.nominal_parameters();
     p[REST_ANGLE] = spec.rest_angle;
+    for &(i, v) in parameters {
+        p[i] = v;
+    }
     p[3] *= d.damping_factor;
+    let constraints = measure;
+    let mut violation = (!constraints.is_empty()).then(Violation::default);
+    let (mut softened, mut infeasible) = (0, 0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(d.seed);
     let mut gauss = move || -> f64 { StandardNormal.sample(&mut rng) };
     let posterior_grid: Vec<f64> = mpc
@@ -176,6 +253,8 @@ pub fn closed_loop_with(
             if !outcome.solved {
                 failed += 1;
             }
+            softened += usize::from(outcome.solved && outcome.softened > 0);
+            infeasible += usize::from(outcome.infeasible);
             plan.copy_from_slice(mpc.plan());
             plan_start = t;
         }
@@ -191,6 +270,9 @@ pub fn closed_loop_with(
         energy += u * u * h;
         e_angle += da * da;
         e_speed += ds * ds;
+        if let Some(v) = violation.as_mut() {
+            v.count(constraints, x, t);
+        }
         x = rk4_step(&plant, &x, t, h, &input, &p);
         if d.process_noise > 0.0 {
             x[1] += d.process_noise * h.sqrt() * gauss();
@@ -205,6 +287,9 @@ pub fn closed_loop_with(
         final_angle: x[0],
         failed_cycles: failed,
         cycles,
+        softened_cycles: softened,
+        infeasible_cycles: infeasible,
+        violation,
         samples,
         estimates,
         posteriors,

@@ -7,8 +7,8 @@ pub use crate::estimate::Estimate;
 use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    BoxQp, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton, QpSolver, Ramp,
-    SqpOptions, SqpStatus,
+    BoxQp, ChanceConstrained, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton,
+    QpSolver, Ramp, SqpOptions, SqpStatus,
 };
 use crate::pce::{BasisRegenerator, Distribution, GridKind, Method};
 use crate::propagate::{Collocation, Initial, PiecewiseLinear};
@@ -17,8 +17,8 @@ use crate::setup::{self, Uncertainty};
 pub mod campaign;
 mod closed_loop;
 pub use closed_loop::{
-    closed_loop, closed_loop_with, oracle_closed_loop, ClosedLoopResult, ClosedLoopSpec,
-    Disturbances, POSTERIOR_SNAPSHOTS,
+    closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
+    ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
 };
 
 /// Which uncertainty the controller plans against.
@@ -71,6 +71,14 @@ pub struct CycleOutcome {
     pub cost: f64,
     /// Where the cycle's time went.
     pub phases: PhaseTimes,
+    /// Constraint groups (constraint, side, shooting node) whose slack was active in the last
+    /// iteration: the plan relaxes a soft constraint there (0 without constraints).
+    pub softened: u32,
+    /// The largest slack of the last iteration, in the constrained state's units.
+    pub max_slack: f64,
+    /// The cycle failed because its hard constraints could not hold within the torque bounds
+    /// (the QP was infeasible): the plan is the shifted previous one.
+    pub infeasible: bool,
 }
 
 /// Where one cycle's time went, ns (`iterations` real-time iterations summed).
@@ -86,6 +94,9 @@ pub struct PhaseTimes {
     pub linearise_ns: u64,
     /// The backward sweep into the knots' Hessian and gradient.
     pub condense_ns: u64,
+    /// The chance constraints' rows: node-state sensitivities, linearised moments, screening
+    /// (0 without constraints).
+    pub constraints_ns: u64,
     /// The QP.
     pub qp_ns: u64,
     /// Taking the step and checking the new plan.
@@ -99,6 +110,7 @@ impl PhaseTimes {
             + self.estimate_ns
             + self.linearise_ns
             + self.condense_ns
+            + self.constraints_ns
             + self.qp_ns
             + self.update_ns
     }
@@ -117,6 +129,7 @@ pub struct Mpc<Q> {
     torque_bounds: (f64, f64),
     nominal: Vec<f64>,
     adaptive: Option<Box<Adaptation>>,
+    chance: Option<Box<ChanceConstrained>>,
 }
 
 /// The adaptive part of an [`Mpc`]: the posterior of the uncertain parameter and the in-place
@@ -247,14 +260,43 @@ impl AnyMpc {
             Mode::Adaptive => Some(Box::new(Adaptation::from_config(cfg)?)),
             _ => None,
         };
+        let chance = match cfg.constraint.is_empty() {
+            true => None,
+            false if cfg.mpc.qp == "box" => {
+                return Err(ConfigError::Invalid {
+                    key: "mpc.qp".into(),
+                    message: "the box QP cannot impose [[constraint]] (box bounds only): use \
+                              qp = \"clarabel\" or remove the constraints"
+                        .into(),
+                })
+            }
+            false => Some(Box::new(
+                ChanceConstrained::new(&cfg.chance_constraints(), &shooting).map_err(|e| {
+                    ConfigError::Invalid {
+                        key: "constraint".into(),
+                        message: e.to_string(),
+                    }
+                })?,
+            )),
+        };
         Ok(match cfg.mpc.qp.as_str() {
             "box" => Self::Box(Box::new(
                 Mpc::new(shooting, BoxQp::new(n), &cfg.mpc).with_adaptation(adaptive),
             )),
             _ => Self::Clarabel(Box::new(
-                Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc).with_adaptation(adaptive),
+                Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc)
+                    .with_adaptation(adaptive)
+                    .with_constraints(chance),
             )),
         })
+    }
+
+    /// The chance constraints' rows and QP; `None` without `[[constraint]]`.
+    pub fn constraints(&self) -> Option<&ChanceConstrained> {
+        match self {
+            Self::Clarabel(m) => m.constraints(),
+            Self::Box(m) => m.constraints(),
+        }
     }
 
     /// The adaptive MPC's current estimate of the uncertain parameter (posterior mean, 99%
@@ -373,7 +415,19 @@ impl<Q: QpSolver> Mpc<Q> {
             torque_bounds,
             nominal,
             adaptive: None,
+            chance: None,
         }
+    }
+
+    /// Imposes chance constraints (or none, with `None`) in every real-time iteration.
+    pub fn with_constraints(mut self, chance: Option<Box<ChanceConstrained>>) -> Self {
+        self.chance = chance;
+        self
+    }
+
+    /// The chance constraints, if any.
+    pub fn constraints(&self) -> Option<&ChanceConstrained> {
+        self.chance.as_deref()
     }
 
     /// Makes the controller adaptive (or not, with `None`): the OCP's basis is regenerated at
@@ -471,10 +525,39 @@ impl<Q: QpSolver> Mpc<Q> {
             qp_iterations: 0,
             cost: f64::NAN,
             phases,
+            softened: 0,
+            max_slack: 0.0,
+            infeasible: false,
         };
         self.scratch.copy_from_slice(&self.plan);
         outcome.phases.shift_ns = clock.elapsed().as_nanos() as u64;
         for _ in 0..self.iterations {
+            if let Some(chance) = self.chance.as_deref_mut() {
+                let result = chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &Ramp, t);
+                let times = chance.times();
+                let p = &mut outcome.phases;
+                p.linearise_ns += times.linearise_ns;
+                p.condense_ns += times.condense_ns;
+                p.constraints_ns += times.constraints_ns;
+                p.qp_ns += times.qp_ns;
+                p.update_ns += times.update_ns;
+                match result {
+                    Ok(step) => {
+                        outcome.iterations += 1;
+                        outcome.qp_iterations += step.qp_iterations;
+                        (outcome.softened, outcome.max_slack) = (step.softened, step.max_slack);
+                        if outcome.cost.is_nan() {
+                            outcome.cost = step.cost;
+                        }
+                    }
+                    Err(failure) => {
+                        outcome.solved = false;
+                        outcome.infeasible = failure.is_infeasible();
+                        break;
+                    }
+                }
+                continue;
+            }
             let result = self.sqp.real_time_iteration(&mut self.scratch);
             let times = self.sqp.iteration_times();
             let p = &mut outcome.phases;

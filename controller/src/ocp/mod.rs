@@ -4,8 +4,11 @@
 //! warm-started active-set method; and section IV.B's variant with the reference as a decision
 //! variable and an equality on the expected end state.
 
+mod chance_sqp;
 mod computed_torque;
 mod condense;
+mod cone_qp;
+mod constraint;
 mod control;
 mod cost;
 mod coupled;
@@ -18,8 +21,14 @@ mod reference;
 mod shooting;
 mod sqp;
 
+pub use chance_sqp::{ChanceConstrained, ChanceFailure, ChanceReport, ChanceStep, ChanceTimes};
 pub use computed_torque::computed_torque;
 pub use condense::{Condenser, LocalBlocks};
+pub use cone_qp::{ClarabelStatus, ConeQp, ConeQpError, ConeQpInfo, SOFTENED};
+pub use constraint::{
+    cantelli_kappa, moments, normal_cdf, normal_quantile, ChanceConstraint, ConstrainedState,
+    ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening,
+};
 pub use control::{mass_matrix, ControlGrid};
 pub use cost::{CostWeights, NodeCost};
 pub use coupled::CoupledShooting;

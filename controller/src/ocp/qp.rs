@@ -75,7 +75,9 @@ impl ClarabelQp {
         qp
     }
 
-    fn settings() -> DefaultSettings<f64> {
+    /// The settings of every persistent Clarabel solver of the OCP (this one and
+    /// [`super::ConeQp`]): presolve and zero-dropping off for the data-updating API.
+    pub(crate) fn settings() -> DefaultSettings<f64> {
         DefaultSettingsBuilder::default()
             .verbose(false)
             .presolve_enable(false)

@@ -363,6 +363,9 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             *f = tan.dx;
             *g = tan.dw;
         }
+        for (x, tan) in block.states.iter_mut().zip(last) {
+            *x = tan.x;
+        }
         interval_state_block(
             &self.node_cost,
             points,

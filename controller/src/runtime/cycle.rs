@@ -88,6 +88,10 @@ pub struct CycleCounters {
     pub plans_late: u64,
     /// Planner failures with nothing left to bridge: no command went out.
     pub plans_unbridged: u64,
+    /// Of the failed plans, those whose hard chance constraints were infeasible.
+    pub plans_infeasible: u64,
+    /// Plans that relax a soft chance constraint (status `softened`).
+    pub plans_softened: u64,
     /// Plant restarts seen (a new plant run id).
     pub plant_restarts: u64,
 }
@@ -190,7 +194,8 @@ impl<P: Planner> ControllerCycle<P> {
         self.solve.record_ns(solve_ns);
 
         let n = out.n_knots;
-        let valid = out.status != PlanStatus::Failed
+        let failed = matches!(out.status, PlanStatus::Failed | PlanStatus::Infeasible);
+        let valid = !failed
             && (MIN_KNOTS..=MAX_KNOTS).contains(&n)
             && out.knot_spacing.is_finite()
             && out.knot_spacing > 0.0
@@ -210,13 +215,19 @@ impl<P: Planner> ControllerCycle<P> {
             match out.status {
                 PlanStatus::MaxIterations => SolverStatus::MaxIterations,
                 PlanStatus::Fallback => SolverStatus::Fallback,
+                PlanStatus::Softened => {
+                    self.counters.plans_softened += 1;
+                    SolverStatus::Softened
+                }
                 _ => SolverStatus::Ok,
             }
         } else {
+            let infeasible = out.status == PlanStatus::Infeasible;
             if late && valid {
                 self.counters.plans_late += 1;
             } else {
                 self.counters.plans_failed += 1;
+                self.counters.plans_infeasible += u64::from(infeasible);
             }
             if !(self.have_plan && shift_plan(&mut self.cmd, s.plant_time)) {
                 self.counters.plans_unbridged += 1;
@@ -225,6 +236,8 @@ impl<P: Planner> ControllerCycle<P> {
             }
             if late && valid {
                 SolverStatus::LateShifted
+            } else if infeasible {
+                SolverStatus::InfeasibleShifted
             } else {
                 SolverStatus::FailedShifted
             }

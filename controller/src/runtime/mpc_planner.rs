@@ -50,6 +50,12 @@ impl Planner for MpcPlanner {
         let outcome = self.mpc.cycle(t, state);
         self.last = Some(outcome);
         let plan = self.mpc.plan();
+        if outcome.infeasible {
+            return PlanOutcome {
+                status: PlanStatus::Infeasible,
+                ..PlanOutcome::failed(t)
+            };
+        }
         if !outcome.solved || plan.len() > knots.len() {
             return PlanOutcome::failed(t);
         }
@@ -58,7 +64,11 @@ impl Planner for MpcPlanner {
             n_knots: plan.len(),
             knot_spacing: self.mpc.spacing(),
             plan_start: t,
-            status: PlanStatus::Ok,
+            status: if outcome.softened > 0 {
+                PlanStatus::Softened
+            } else {
+                PlanStatus::Ok
+            },
         }
     }
 

@@ -14,8 +14,13 @@ pub enum PlanStatus {
     MaxIterations,
     /// A fallback law produced the plan (still a valid plan).
     Fallback,
+    /// A valid plan that relaxes a soft chance constraint (its slack is active).
+    Softened,
     /// No usable plan: the cycle publishes the shifted previous plan instead.
     Failed,
+    /// No usable plan because the hard chance constraints are infeasible: the cycle publishes
+    /// the shifted previous plan and says why.
+    Infeasible,
 }
 
 /// What [`Planner::plan`] produced. The knot values themselves are in the caller's buffer.

@@ -4,7 +4,7 @@
 
 use super::plan::Plan;
 use crate::model::Model;
-use shm_types::{Command, CommandRejection, StatusFlags};
+use shm_types::{Command, CommandRejection, SolverStatus, StatusFlags};
 
 /// Why the plant refused a command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -168,6 +168,8 @@ impl<M: Model<2>> PlantCore<M> {
         self.held_run = cmd.run_id;
         self.last_command_ns = now_ns;
         self.flags.set(StatusFlags::COMMAND_REJECTED, false);
+        let softened = cmd.status() == Some(SolverStatus::Softened);
+        self.flags.set(StatusFlags::CONSTRAINT_SOFTENED, softened);
         Ok(())
     }
 

@@ -46,7 +46,9 @@ pub struct CampaignArgs {
     /// Scenarios as `CONTROL_HZ:TORQUE_BOUND`; repeat the flag for several.
     #[arg(long = "scenario", value_name = "HZ:BOUND", default_values_t = ["100:3".to_string(), "20:3".to_string(), "100:1.2".to_string()])]
     scenarios: Vec<String>,
-    /// Controllers, comma-separated: robust, nominal, energy-matched, adaptive, oracle.
+    /// Controllers, comma-separated: robust, nominal, energy-matched, adaptive, oracle, and
+    /// with `[[constraint]]` in the config robust-mean, robust-nodes (the robust MPC with the
+    /// constraints on the mean or at every node) and robust-unconstrained (without them).
     #[arg(
         long,
         default_value = "robust,nominal,energy-matched",
@@ -89,6 +91,15 @@ pub struct CampaignArgs {
     /// The rest angle of the run whose posterior `--posterior-plot` draws.
     #[arg(long, default_value_t = 0.85, value_name = "RAD")]
     posterior_angle: f64,
+    /// Run every scenario with every `[[constraint]]`'s probability set to P (repeat the flag
+    /// for several: each is a scenario of its own); default: the configured probabilities.
+    #[arg(long = "probability", value_name = "P")]
+    probabilities: Vec<f64>,
+    /// SVG calibration plot (with `[[constraint]]`): the target probability against the
+    /// achieved fraction of plant steps that satisfy the constraints, and the tracking cost
+    /// against the probability, per controller and scenario.
+    #[arg(long, value_name = "FILE")]
+    calibration_plot: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -148,6 +159,39 @@ impl CampaignArgs {
             // Fail early with the config's message if the adaptive MPC cannot be built.
             controller::mpc::AnyMpc::from_config(&cfg, Mode::Adaptive)?;
         }
+        if cfg.constraint.is_empty() {
+            for (on, name) in [
+                (selection.robust_mean, "robust-mean"),
+                (selection.robust_nodes, "robust-nodes"),
+                (selection.robust_unconstrained, "robust-unconstrained"),
+            ] {
+                if on {
+                    return Err(bad(format!(
+                        "--controllers: {name} compares ways of imposing [[constraint]]: the \
+                         configuration has none"
+                    )));
+                }
+            }
+            if !self.probabilities.is_empty() {
+                return Err(bad(
+                    "--probability sets the probability of [[constraint]]: the configuration \
+                     has none",
+                ));
+            }
+            if self.calibration_plot.is_some() {
+                return Err(bad(
+                    "--calibration-plot needs [[constraint]] in the configuration",
+                ));
+            }
+        } else {
+            // The constrained MPC needs the Clarabel QP: refuse the box QP now.
+            controller::mpc::AnyMpc::from_config(&cfg, Mode::Robust)?;
+        }
+        for &p in &self.probabilities {
+            if !(p > 0.0 && p < 1.0) {
+                return Err(bad(format!("--probability must lie in (0, 1), got {p}")));
+            }
+        }
         // The campaign needs an uncertain rest angle: fail now, not after the first scenario.
         campaign_job::prior_support(&cfg)?;
         Ok(CampaignSpec {
@@ -156,6 +200,7 @@ impl CampaignArgs {
             seed: self.seed,
             duration: self.duration,
             scenarios,
+            probabilities: self.probabilities.clone(),
             controllers: self.controllers.clone(),
             selection,
             disturbances: self.disturbances()?,
@@ -172,6 +217,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         ("--out", Some(a.out.as_path())),
         ("--plot", a.plot.as_deref()),
         ("--posterior-plot", a.posterior_plot.as_deref()),
+        ("--calibration-plot", a.calibration_plot.as_deref()),
     ])?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     if let Some(s) = spec.shard {
@@ -206,6 +252,10 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     eprintln!("campaign: wrote {}", a.out.display());
     if let Some(path) = &a.plot {
         plot_costs(path, &doc.scenarios)?;
+        eprintln!("campaign: wrote {}", path.display());
+    }
+    if let Some(path) = &a.calibration_plot {
+        calibration_plot(path, &doc.scenarios, &spec.cfg)?;
         eprintln!("campaign: wrote {}", path.display());
     }
     if let (Some(path), Some(first)) = (&a.posterior_plot, doc.scenarios.first()) {
@@ -360,9 +410,8 @@ fn print_table(scenarios: &[ScenarioResult]) {
         for (_, c) in s.controllers() {
             let m = &c.summary;
             println!(
-                "| {} Hz, +-{} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
-                s.control_hz,
-                s.torque_bound,
+                "| {} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
+                scenario_name(s),
                 c.mode,
                 c.r_weight,
                 m.draws,
@@ -375,6 +424,38 @@ fn print_table(scenarios: &[ScenarioResult]) {
             );
         }
     }
+    if !scenarios
+        .iter()
+        .any(|s| s.controllers().any(|(_, c)| c.violation.is_some()))
+    {
+        return;
+    }
+    println!();
+    println!("| rate, bound | controller | draws violating | plant steps violating | largest excess | softened cycles | infeasible cycles |");
+    println!("|---|---|---|---|---|---|---|");
+    for s in scenarios {
+        for (_, c) in s.controllers() {
+            let Some(v) = &c.violation else { continue };
+            println!(
+                "| {} | {} | {:.1}% | {:.2}% | {:.4} | {} | {} |",
+                scenario_name(s),
+                c.mode,
+                100.0 * v.draws_fraction,
+                100.0 * v.time_fraction,
+                v.max_excess,
+                v.softened_cycles,
+                v.infeasible_cycles
+            );
+        }
+    }
+}
+
+/// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run).
+fn scenario_name(s: &ScenarioResult) -> String {
+    match s.probability {
+        Some(p) => format!("{} Hz, +-{}, p = {p}", s.control_hz, s.torque_bound),
+        None => format!("{} Hz, +-{}", s.control_hz, s.torque_bound),
+    }
 }
 
 /// Colours of the controllers in the plots, by JSON key.
@@ -384,6 +465,9 @@ fn colour(key: &str) -> RGBColor {
         "nominal" => RGBColor(200, 40, 40),
         "nominal_energy_matched" => RGBColor(230, 140, 20),
         "adaptive" => RGBColor(30, 150, 60),
+        "robust_mean" => RGBColor(0, 170, 190),
+        "robust_nodes" => RGBColor(140, 90, 40),
+        "robust_unconstrained" => RGBColor(110, 110, 110),
         _ => RGBColor(120, 60, 160),
     }
 }
@@ -402,10 +486,7 @@ fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotError
                     (c.mode.as_str(), colour(key), costs)
                 })
                 .collect();
-            let title = format!(
-                "tracking cost, {} Hz, torque +-{}",
-                s.control_hz, s.torque_bound
-            );
+            let title = format!("tracking cost, {}", scenario_name(s));
             (title, sets)
         })
         .collect();
@@ -560,6 +641,110 @@ fn posterior_plot(
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
             .draw()?;
+        root.present()?;
+        Ok(())
+    })
+}
+
+/// The calibration plot: per controller and `(rate, bound)`, the fraction of plant steps inside
+/// the windows that satisfy the constraints against the target probability (left, with the
+/// diagonal: on or above it the target holds per step), and the median tracking cost against
+/// the probability (right: the price of safety).
+fn calibration_plot(
+    path: &Path,
+    scenarios: &[ScenarioResult],
+    cfg: &Config,
+) -> Result<(), PlotError> {
+    let configured = cfg.constraint.first().map_or(f64::NAN, |c| c.probability);
+    // (label, key) -> points (p, satisfied, cost median)
+    let mut series: Vec<(String, &'static str, Vec<(f64, f64, f64)>)> = Vec::new();
+    for s in scenarios {
+        let p = s.probability.unwrap_or(configured);
+        for (key, c) in s.controllers() {
+            let Some(v) = &c.violation else { continue };
+            let label = format!("{}, {} Hz, +-{}", c.mode, s.control_hz, s.torque_bound);
+            let point = (p, 1.0 - v.time_fraction, c.summary.cost_median);
+            match series.iter_mut().find(|(l, _, _)| *l == label) {
+                Some((_, _, pts)) => pts.push(point),
+                None => series.push((label, key, vec![point])),
+            }
+        }
+    }
+    for (_, _, pts) in &mut series {
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let all = || series.iter().flat_map(|(_, _, p)| p.iter());
+    let p_lo = all().map(|p| p.0).fold(1.0f64, f64::min);
+    let sat_lo = all().map(|p| p.1).fold(p_lo, f64::min);
+    let lo = (sat_lo - 0.02).max(0.0);
+    let cost_hi = all().map(|p| p.2).fold(0.0f64, f64::max) * 1.15;
+    let root = SVGBackend::new(path, (1200, 480)).into_drawing_area();
+    plot::drawing(path, || {
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(600);
+        let mut chart = ChartBuilder::on(&left)
+            .caption(
+                "plant steps satisfying the constraints against the target",
+                ("sans-serif", 16),
+            )
+            .margin(10)
+            .margin_right(plot::MARGIN_RIGHT)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(lo..1.0, lo..1.0)?;
+        chart
+            .configure_mesh()
+            .x_desc("target probability p")
+            .y_desc("achieved fraction of steps satisfied")
+            .x_label_formatter(&plot::tick)
+            .y_label_formatter(&plot::tick)
+            .draw()?;
+        chart
+            .draw_series(LineSeries::new(vec![(lo, lo), (1.0, 1.0)], BLACK.mix(0.5)))?
+            .label("target (diagonal)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
+        for (label, key, pts) in &series {
+            let c = colour(key);
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|p| (p.0, p.1)),
+                    c.stroke_width(2),
+                ))?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()?;
+        let mut chart = ChartBuilder::on(&right)
+            .caption(
+                "the price of safety: tracking cost against p",
+                ("sans-serif", 16),
+            )
+            .margin(10)
+            .margin_right(plot::MARGIN_RIGHT)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(lo..1.0, 0.0..cost_hi.max(1e-3))?;
+        chart
+            .configure_mesh()
+            .x_desc("target probability p")
+            .y_desc("median of int |x - r|^2 dt")
+            .x_label_formatter(&plot::tick)
+            .y_label_formatter(&plot::tick)
+            .draw()?;
+        for (_, key, pts) in &series {
+            let c = colour(key);
+            chart.draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.2)),
+                c.stroke_width(2),
+            ))?;
+            chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.2), 3, c.filled())))?;
+        }
         root.present()?;
         Ok(())
     })

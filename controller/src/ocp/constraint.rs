@@ -1,0 +1,837 @@
+//! Chance constraints on the uncertain states at the shooting nodes, from the gPC expansion, and
+//! their linearisation in the knots for the Gauss-Newton QP.
+//!
+//! A constraint bounds one state (or its error against the reference) at every shooting node of
+//! its plant-time window, to hold with probability `p`:
+//!
+//! - `moment`: `mean + kappa std <= upper` (and/or `mean - kappa std >= lower`), mean and
+//!   variance of eq. (6) from the coefficients of eq. (15). In the QP the coefficients are affine
+//!   in the step `d` (`c = c0 + S d`), so the constraint is a second-order cone,
+//!   `kappa ||W (c0_1 + S_1 d)|| <= upper - (m0 + s^T d)`, `W = diag(<Psi_i^2>)^(1/2)` over the
+//!   non-constant basis functions. `kappa = sqrt(p / (1 - p))` (Cantelli's one-sided inequality:
+//!   it holds for every distribution with that mean and variance) or the normal quantile;
+//! - `nodes`: the bound at every quadrature node (linear rows): robust over the nodes;
+//! - `mean`: on the expected value only (one linear row).
+//!
+//! Every (constraint, side, shooting node) is one *group* with one slack (soft constraints): a
+//! cone, or one linear row per node (`nodes`), or one row (`mean`, or any method when the
+//! expansion is a single point, as the nominal MPC's). Groups outside the window are kept in the
+//! QP (its sparsity pattern is fixed) with trivially satisfied data.
+//!
+//! The rows need the sensitivity of every node state at every shooting node to every knot: the
+//! forward recursion `S_{a+1} = Phi_a S_a + Gamma_a [e_a; e_{a+1}]`, `S_0 = 0` (the initial
+//! state is measured), on the intervals' transitions and input gains of the last
+//! linearisation ([`LocalBlocks`]); `O(N^2 q)`.
+
+use super::condense::LocalBlocks;
+use super::control::ControlGrid;
+use super::reference::Reference;
+use crate::model::lanes::{Lanes, LANES};
+use crate::propagate::Collocation;
+use serde::{Deserialize, Serialize};
+
+/// The state a constraint bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConstrainedState {
+    /// The angle, rad.
+    Angle,
+    /// The speed, rad/s.
+    Speed,
+    /// The angle minus the reference angle of eq. (29), rad.
+    AngleError,
+    /// The speed minus the reference speed, rad/s.
+    SpeedError,
+}
+
+impl ConstrainedState {
+    /// The state component: 0 (angle) or 1 (speed).
+    pub fn component(self) -> usize {
+        match self {
+            Self::Angle | Self::AngleError => 0,
+            Self::Speed | Self::SpeedError => 1,
+        }
+    }
+
+    /// Whether the reference is subtracted.
+    pub fn is_error(self) -> bool {
+        matches!(self, Self::AngleError | Self::SpeedError)
+    }
+
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Angle => "angle",
+            Self::Speed => "speed",
+            Self::AngleError => "angle_error",
+            Self::SpeedError => "speed_error",
+        }
+    }
+
+    /// The constrained value of a state `x` at plant time `t` against `reference`.
+    pub fn value<R: Reference<2>>(self, x: [f64; 2], t: f64, reference: &R) -> f64 {
+        let s = self.component();
+        if self.is_error() {
+            x[s] - reference.value(t)[s]
+        } else {
+            x[s]
+        }
+    }
+}
+
+/// How a constraint is imposed on the expansion.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConstraintMethod {
+    /// Mean +- kappa std within the bound: a second-order cone in the QP.
+    #[default]
+    Moment,
+    /// The bound at every quadrature node: linear rows, robust over the nodes.
+    Nodes,
+    /// The bound on the expected value only.
+    Mean,
+}
+
+impl ConstraintMethod {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Moment => "moment",
+            Self::Nodes => "nodes",
+            Self::Mean => "mean",
+        }
+    }
+}
+
+/// How the moment method turns the probability into a multiple of the standard deviation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Tightening {
+    /// Cantelli's one-sided inequality, `kappa = sqrt(p / (1 - p))`: distribution-free.
+    #[default]
+    Cantelli,
+    /// The normal quantile, `kappa = Phi^-1(p)`: exact for a Gaussian state only.
+    Gaussian,
+}
+
+impl Tightening {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cantelli => "cantelli",
+            Self::Gaussian => "gaussian",
+        }
+    }
+
+    /// `kappa` for a one-sided probability `p` in (0, 1).
+    pub fn kappa(self, p: f64) -> f64 {
+        match self {
+            Self::Cantelli => cantelli_kappa(p),
+            Self::Gaussian => normal_quantile(p),
+        }
+    }
+
+    /// The probability this tightening assigns to `mean + lambda std <= bound` holding when the
+    /// bound is `lambda` standard deviations from the mean: Cantelli's lower bound
+    /// `lambda^2 / (1 + lambda^2)` (0 for `lambda <= 0`), or `Phi(lambda)`.
+    pub fn probability(self, lambda: f64) -> f64 {
+        match self {
+            Self::Cantelli if lambda <= 0.0 => 0.0,
+            Self::Cantelli => lambda * lambda / (1.0 + lambda * lambda),
+            Self::Gaussian => normal_cdf(lambda),
+        }
+    }
+}
+
+/// Cantelli's one-sided inequality `P(X - mu >= k sigma) <= 1 / (1 + k^2)`: the `kappa` with
+/// which `mu + kappa sigma <= b` implies `P(X <= b) >= p`, `sqrt(p / (1 - p))`.
+pub fn cantelli_kappa(p: f64) -> f64 {
+    (p / (1.0 - p)).sqrt()
+}
+
+/// The standard normal distribution function `Phi(x) = erfc(-x / sqrt 2) / 2`.
+pub fn normal_cdf(x: f64) -> f64 {
+    0.5 * erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// The complementary error function, to about 1e-15 relative: the Maclaurin series of `erf`
+/// for `|x| < 2.5`, the continued fraction of `erfc` (Lentz) beyond.
+fn erfc(x: f64) -> f64 {
+    if x.is_nan() {
+        return f64::NAN;
+    }
+    if x < 0.0 {
+        return 2.0 - erfc(-x);
+    }
+    if x < 2.5 {
+        // erf(x) = 2/sqrt(pi) sum (-1)^n x^(2n+1) / (n! (2n+1))
+        let (mut term, mut sum) = (x, x);
+        let x2 = x * x;
+        for n in 1..200 {
+            term *= -x2 / n as f64;
+            let add = term / (2 * n + 1) as f64;
+            sum += add;
+            if add.abs() < 1e-17 * sum.abs() {
+                break;
+            }
+        }
+        return 1.0 - std::f64::consts::FRAC_2_SQRT_PI * sum;
+    }
+    if x > 27.0 {
+        return 0.0;
+    }
+    // erfc(x) = exp(-x^2)/sqrt(pi) * 1/(x + (1/2)/(x + 1/(x + (3/2)/(x + ...))))
+    let tiny = 1e-300;
+    let mut f = x;
+    let (mut c, mut d) = (x, 0.0);
+    for n in 1..500 {
+        let a = n as f64 * 0.5;
+        d = x + a * d;
+        d = if d.abs() < tiny { tiny } else { d };
+        c = x + a / c;
+        c = if c.abs() < tiny { tiny } else { c };
+        d = 1.0 / d;
+        let delta = c * d;
+        f *= delta;
+        if (delta - 1.0).abs() < 1e-16 {
+            break;
+        }
+    }
+    (-x * x).exp() / (f * std::f64::consts::PI.sqrt())
+}
+
+/// The standard normal quantile `Phi^-1(p)`: Acklam's rational approximation (relative error
+/// 1.2e-9) polished by one Newton step on [`normal_cdf`].
+pub fn normal_quantile(p: f64) -> f64 {
+    if !(p > 0.0 && p < 1.0) {
+        return if p == 0.0 {
+            f64::NEG_INFINITY
+        } else if p == 1.0 {
+            f64::INFINITY
+        } else {
+            f64::NAN
+        };
+    }
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383_577_518_672_69e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    let x = if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    };
+    let density = (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    x - (normal_cdf(x) - p) / density
+}
+
+/// The mean and variance of one output from its gPC coefficients, eq. (6): `mean = c_1 <Psi_1^2>`
+/// and `variance = sum_{i > 1} c_i^2 <Psi_i^2>` (`Psi_1 = 1`, so `<Psi_1^2> = 1` and the second
+/// moment minus the squared mean leaves the non-constant terms).
+pub fn moments(coefficients: &[f64], norms: &[f64]) -> (f64, f64) {
+    let mean = coefficients[0] * norms[0];
+    let var = coefficients[1..]
+        .iter()
+        .zip(&norms[1..])
+        .map(|(c, n)| c * c * n)
+        .sum();
+    (mean, var)
+}
+
+/// One chance constraint as the OCP sees it (the config's `[[constraint]]`, checked).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChanceConstraint {
+    /// The bounded state.
+    pub state: ConstrainedState,
+    /// Upper bound, physical units.
+    pub upper: Option<f64>,
+    /// Lower bound.
+    pub lower: Option<f64>,
+    /// Probability that the constraint holds at each shooting node, in (0, 1).
+    pub probability: f64,
+    /// How it is imposed.
+    pub method: ConstraintMethod,
+    /// The moment method's tightening.
+    pub tightening: Tightening,
+    /// Start of the plant-time window, s.
+    pub from: f64,
+    /// End of the window (exclusive), s.
+    pub until: f64,
+    /// Penalty per unit of slack added to the cost `K`; `None`: a hard constraint.
+    pub slack_weight: Option<f64>,
+}
+
+impl ChanceConstraint {
+    /// The probability each side must hold with: `p`, or with both bounds `1 - (1 - p) / 2`
+    /// per side, so that both together hold with at least `p` (the union bound).
+    pub fn side_probability(&self) -> f64 {
+        if self.upper.is_some() && self.lower.is_some() {
+            1.0 - 0.5 * (1.0 - self.probability)
+        } else {
+            self.probability
+        }
+    }
+
+    /// The moment method's `kappa` (per side).
+    pub fn kappa(&self) -> f64 {
+        self.tightening.kappa(self.side_probability())
+    }
+
+    /// Whether plant time `t` lies in the window `[from, until)`.
+    pub fn active_at(&self, t: f64) -> bool {
+        self.from <= t && t < self.until
+    }
+
+    /// How far a value lies outside the bounds (0 inside).
+    pub fn excess(&self, v: f64) -> f64 {
+        let above = self.upper.map_or(0.0, |u| v - u);
+        let below = self.lower.map_or(0.0, |l| l - v);
+        above.max(below).max(0.0)
+    }
+
+    /// The sides present: `true` for the upper bound, `false` for the lower, with the bound.
+    fn sides(&self) -> impl Iterator<Item = (bool, f64)> {
+        self.upper
+            .map(|u| (true, u))
+            .into_iter()
+            .chain(self.lower.map(|l| (false, l)))
+    }
+}
+
+/// What a group of rows is in the QP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GroupKind {
+    /// Linear rows `a^T d - e <= beta`, `first..first + count` of the linear rows.
+    Linear {
+        /// First linear row.
+        first: usize,
+        /// Rows (nodes for `nodes`, else 1).
+        count: usize,
+    },
+    /// The cone `||zc + zs d|| <= beta - s^T d + e`, cone `index`.
+    Cone {
+        /// Cone index.
+        index: usize,
+    },
+}
+
+/// One (constraint, side, shooting node): its rows and its slack.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Group {
+    /// Index of the constraint.
+    pub constraint: usize,
+    /// The upper (true) or the lower bound.
+    pub upper: bool,
+    /// The shooting node `k` in `1..=N` (plan time `k Delta`): its state depends on the knots
+    /// `0..=k`.
+    pub node: usize,
+    /// The rows.
+    pub kind: GroupKind,
+    /// Its slack variable (soft constraints), an index among the slacks.
+    pub slack: Option<usize>,
+    /// Slack penalty in the QP's units (the QP models `K / 2`): half the constraint's weight.
+    pub penalty: f64,
+}
+
+/// The constraint rows of one linearisation, sized at construction: every group's data in the
+/// QP's form, its current value and whether it is inside its window.
+#[derive(Clone, Debug)]
+pub struct ConstraintRows {
+    constraints: Vec<ChanceConstraint>,
+    groups: Vec<Group>,
+    /// Knots `n = N + 1`.
+    knots: usize,
+    intervals: usize,
+    nodes: usize,
+    basis: usize,
+    /// Whether the expansion is a single point (every method is then the one linear row).
+    point: bool,
+    /// Linear rows: `a` (row-major, `knots` each) and `beta`.
+    lin_a: Vec<f64>,
+    lin_beta: Vec<f64>,
+    /// Cones: `s` (`knots` each), `beta`, `zc` (`basis - 1` each), `zs` (`(basis - 1) x knots`).
+    cone_s: Vec<f64>,
+    cone_beta: Vec<f64>,
+    cone_zc: Vec<f64>,
+    cone_zs: Vec<f64>,
+    /// Per group: inside the window, and the constraint's value (`<= 0`: holds) at the
+    /// linearisation point.
+    active: Vec<bool>,
+    value: Vec<f64>,
+    /// Sensitivities of the node states at the shooting nodes to the knots, per pack:
+    /// `[(a * packs + c) * knots + col]`.
+    sens: Vec<[Lanes; 2]>,
+    /// Scratch: node values and their sensitivities, coefficients and theirs.
+    y: Vec<f64>,
+    dy: Vec<f64>,
+    coef: Vec<f64>,
+    dcoef: Vec<f64>,
+    /// Mean and standard deviation of each group's state at the last linearisation (moment
+    /// groups and single points; NaN for the others).
+    mean: Vec<f64>,
+    std: Vec<f64>,
+}
+
+impl ConstraintRows {
+    /// The rows of `constraints` on a control grid of `grid.intervals` intervals with `nodes`
+    /// quadrature nodes and `basis` basis functions. Allocates here only.
+    pub fn new(
+        constraints: &[ChanceConstraint],
+        grid: ControlGrid,
+        nodes: usize,
+        basis: usize,
+    ) -> Self {
+        let (intervals, knots) = (grid.intervals, grid.knots());
+        let point = nodes == 1 || basis == 1;
+        let mut groups = Vec::new();
+        let (mut lin, mut cones, mut slacks) = (0, 0, 0);
+        for (ci, c) in constraints.iter().enumerate() {
+            for (upper, _) in c.sides() {
+                for node in 1..=intervals {
+                    let kind = match (point, c.method) {
+                        (false, ConstraintMethod::Moment) => {
+                            cones += 1;
+                            GroupKind::Cone { index: cones - 1 }
+                        }
+                        (false, ConstraintMethod::Nodes) => {
+                            lin += nodes;
+                            GroupKind::Linear {
+                                first: lin - nodes,
+                                count: nodes,
+                            }
+                        }
+                        _ => {
+                            lin += 1;
+                            GroupKind::Linear {
+                                first: lin - 1,
+                                count: 1,
+                            }
+                        }
+                    };
+                    let slack = c.slack_weight.map(|_| {
+                        slacks += 1;
+                        slacks - 1
+                    });
+                    groups.push(Group {
+                        constraint: ci,
+                        upper,
+                        node,
+                        kind,
+                        slack,
+                        penalty: 0.5 * c.slack_weight.unwrap_or(0.0),
+                    });
+                }
+            }
+        }
+        let packs = nodes.div_ceil(LANES);
+        let z = basis.saturating_sub(1);
+        let g = groups.len();
+        Self {
+            constraints: constraints.to_vec(),
+            knots,
+            intervals,
+            nodes,
+            basis,
+            point,
+            lin_a: vec![0.0; lin * knots],
+            lin_beta: vec![1.0; lin],
+            cone_s: vec![0.0; cones * knots],
+            cone_beta: vec![1.0; cones],
+            cone_zc: vec![0.0; cones * z],
+            cone_zs: vec![0.0; cones * z * knots],
+            active: vec![false; g],
+            value: vec![f64::NEG_INFINITY; g],
+            sens: vec![[Lanes::default(); 2]; intervals * packs * knots],
+            y: vec![0.0; nodes],
+            dy: vec![0.0; nodes * knots],
+            coef: vec![0.0; basis],
+            dcoef: vec![0.0; basis * knots],
+            mean: vec![f64::NAN; g],
+            std: vec![f64::NAN; g],
+            groups,
+        }
+    }
+
+    /// The constraints.
+    pub fn constraints(&self) -> &[ChanceConstraint] {
+        &self.constraints
+    }
+
+    /// The groups, in the QP's order.
+    pub fn groups(&self) -> &[Group] {
+        &self.groups
+    }
+
+    /// Knots (the QP's step variables).
+    pub fn knots(&self) -> usize {
+        self.knots
+    }
+
+    /// Linear rows.
+    pub fn linear_rows(&self) -> usize {
+        self.lin_beta.len()
+    }
+
+    /// Cones.
+    pub fn cones(&self) -> usize {
+        self.cone_beta.len()
+    }
+
+    /// The dimension of each cone: 1 + (basis - 1).
+    pub fn cone_dim(&self) -> usize {
+        self.basis
+    }
+
+    /// Slack variables.
+    pub fn slacks(&self) -> usize {
+        self.groups.iter().filter(|g| g.slack.is_some()).count()
+    }
+
+    /// Linear row `r`: `a` (one entry per knot) and `beta`.
+    pub fn linear(&self, r: usize) -> (&[f64], f64) {
+        (
+            &self.lin_a[r * self.knots..(r + 1) * self.knots],
+            self.lin_beta[r],
+        )
+    }
+
+    /// Cone `k`: `s`, `beta`, `zc` and `zs` (row-major, `basis - 1` rows of `knots`).
+    pub fn cone(&self, k: usize) -> (&[f64], f64, &[f64], &[f64]) {
+        let (n, z) = (self.knots, self.basis - 1);
+        (
+            &self.cone_s[k * n..(k + 1) * n],
+            self.cone_beta[k],
+            &self.cone_zc[k * z..(k + 1) * z],
+            &self.cone_zs[k * z * n..(k + 1) * z * n],
+        )
+    }
+
+    /// Whether group `g` lies inside its window.
+    pub fn is_active(&self, g: usize) -> bool {
+        self.active[g]
+    }
+
+    /// Group `g`'s constraint value at the linearisation point: `mean + kappa std - upper`
+    /// (moment), the largest node value minus the bound (nodes), the mean minus the bound
+    /// (mean); mirrored for lower bounds; `<= 0` where it holds; `-inf` outside the window.
+    pub fn value(&self, g: usize) -> f64 {
+        self.value[g]
+    }
+
+    /// The largest violation `max(0, value)` over the groups.
+    pub fn max_violation(&self) -> f64 {
+        self.value.iter().fold(0.0, |m, v| m.max(*v))
+    }
+
+    /// The sum of the groups' violations, each weighted by `weight(group)`.
+    pub fn weighted_violation(&self, weight: impl Fn(&Group) -> f64) -> f64 {
+        self.groups
+            .iter()
+            .zip(&self.value)
+            .map(|(g, v)| weight(g) * v.max(0.0))
+            .sum()
+    }
+
+    /// Mean and standard deviation of group `g`'s state at its node (NaN unless the group is a
+    /// cone or a single point, or outside the window).
+    pub fn moments_of(&self, g: usize) -> (f64, f64) {
+        (self.mean[g], self.std[g])
+    }
+
+    /// Fills every row from the last linearisation of a decoupled shooting problem: `blocks`
+    /// (node states, transitions and input gains), the collocation set (map `A`, norms), the
+    /// reference (for error states) and the plant time `t0` of the horizon's start. Allocates
+    /// nothing.
+    pub fn build<R: Reference<2>>(
+        &mut self,
+        blocks: &LocalBlocks<2>,
+        colloc: &Collocation<2>,
+        grid: ControlGrid,
+        reference: &R,
+        t0: f64,
+    ) {
+        debug_assert_eq!(blocks.intervals(), self.intervals);
+        debug_assert_eq!(colloc.nodes(), self.nodes);
+        self.sensitivities(blocks);
+        for gi in 0..self.groups.len() {
+            let g = self.groups[gi];
+            let c = self.constraints[g.constraint];
+            let t = t0 + grid.knot_time(g.node);
+            self.active[gi] = c.active_at(t);
+            self.mean[gi] = f64::NAN;
+            self.std[gi] = f64::NAN;
+            if !self.active[gi] {
+                self.deactivate(g.kind);
+                self.value[gi] = f64::NEG_INFINITY;
+                continue;
+            }
+            let offset = if c.state.is_error() {
+                reference.value(t)[c.state.component()]
+            } else {
+                0.0
+            };
+            self.node_values(blocks, g.node, c.state.component(), offset);
+            let bound = if g.upper { c.upper } else { c.lower }.unwrap_or(f64::NAN);
+            // Upper: value - bound <= 0; lower: bound - value <= 0.
+            let sign = if g.upper { 1.0 } else { -1.0 };
+            self.value[gi] = match g.kind {
+                GroupKind::Linear { first, count } if count == self.nodes && !self.point => {
+                    let mut worst = f64::NEG_INFINITY;
+                    for j in 0..count {
+                        let r = first + j;
+                        let row = &mut self.lin_a[r * self.knots..(r + 1) * self.knots];
+                        for (a, dy) in row.iter_mut().zip(&self.dy[j * self.knots..]) {
+                            *a = sign * dy;
+                        }
+                        self.lin_beta[r] = sign * (bound - self.y[j]);
+                        worst = worst.max(-self.lin_beta[r]);
+                    }
+                    worst
+                }
+                GroupKind::Linear { first, .. } => {
+                    let (mean, std) = self.coefficients(colloc);
+                    (self.mean[gi], self.std[gi]) = (mean, std);
+                    let n = self.knots;
+                    let norm0 = colloc.norms[0];
+                    let row = &mut self.lin_a[first * n..(first + 1) * n];
+                    for (a, ds) in row.iter_mut().zip(&self.dcoef[..n]) {
+                        *a = sign * ds * norm0;
+                    }
+                    self.lin_beta[first] = sign * (bound - mean);
+                    -self.lin_beta[first]
+                }
+                GroupKind::Cone { index } => {
+                    let (mean, std) = self.coefficients(colloc);
+                    (self.mean[gi], self.std[gi]) = (mean, std);
+                    let (n, z) = (self.knots, self.basis - 1);
+                    let kappa = c.kappa();
+                    let norm0 = colloc.norms[0];
+                    for (s, ds) in self.cone_s[index * n..(index + 1) * n]
+                        .iter_mut()
+                        .zip(&self.dcoef[..n])
+                    {
+                        *s = sign * ds * norm0;
+                    }
+                    self.cone_beta[index] = sign * (bound - mean);
+                    for i in 0..z {
+                        let w = kappa * colloc.norms[i + 1].sqrt();
+                        self.cone_zc[index * z + i] = w * self.coef[i + 1];
+                        let zs = &mut self.cone_zs[(index * z + i) * n..(index * z + i + 1) * n];
+                        for (v, ds) in zs.iter_mut().zip(&self.dcoef[(i + 1) * n..(i + 2) * n]) {
+                            *v = w * ds;
+                        }
+                    }
+                    kappa * std - self.cone_beta[index]
+                }
+            };
+        }
+    }
+
+    /// Trivially satisfied data for a group outside its window: `0 <= 1`, `||0|| <= 1`.
+    fn deactivate(&mut self, kind: GroupKind) {
+        let n = self.knots;
+        match kind {
+            GroupKind::Linear { first, count } => {
+                self.lin_a[first * n..(first + count) * n].fill(0.0);
+                self.lin_beta[first..first + count].fill(1.0);
+            }
+            GroupKind::Cone { index } => {
+                let z = self.basis - 1;
+                self.cone_s[index * n..(index + 1) * n].fill(0.0);
+                self.cone_beta[index] = 1.0;
+                self.cone_zc[index * z..(index + 1) * z].fill(0.0);
+                self.cone_zs[index * z * n..(index + 1) * z * n].fill(0.0);
+            }
+        }
+    }
+
+    /// The forward recursion of the node states' sensitivities to the knots, every shooting
+    /// node: `S_{a+1} = Phi_a S_a + Gamma_a [e_a; e_{a+1}]` with `S_0 = 0`.
+    fn sensitivities(&mut self, blocks: &LocalBlocks<2>) {
+        let (n, packs) = (self.knots, blocks.packs());
+        let zero = [Lanes::default(); 2];
+        for a in 0..self.intervals {
+            let (phi, gamma) = (blocks.phi(a), blocks.gamma(a));
+            for c in 0..packs {
+                let at = (a * packs + c) * n;
+                for col in 0..n {
+                    let prev = if a == 0 || col > a {
+                        zero
+                    } else {
+                        self.sens[((a - 1) * packs + c) * n + col]
+                    };
+                    let (f, g) = (&phi[c], &gamma[c]);
+                    let mut next: [Lanes; 2] =
+                        std::array::from_fn(|k| f[k][1].mul_add(prev[1], f[k][0] * prev[0]));
+                    if col == a || col == a + 1 {
+                        let m = col - a;
+                        for k in 0..2 {
+                            next[k] = next[k] + g[k][m];
+                        }
+                    }
+                    self.sens[at + col] = next;
+                }
+            }
+        }
+    }
+
+    /// Node values (minus `offset`) of component `s` at shooting node `node` into `y`, and
+    /// their sensitivities to the knots into `dy` (`nodes x knots`).
+    fn node_values(&mut self, blocks: &LocalBlocks<2>, node: usize, s: usize, offset: f64) {
+        let (n, packs, a) = (self.knots, blocks.packs(), node - 1);
+        let states = blocks.end_states(a);
+        for j in 0..self.nodes {
+            let (c, l) = (j / LANES, j % LANES);
+            self.y[j] = states[c][s].lane(l) - offset;
+            let base = (a * packs + c) * n;
+            for col in 0..n {
+                self.dy[j * n + col] = self.sens[base + col][s].lane(l);
+            }
+        }
+    }
+
+    /// eq. (15) on the node values: coefficients `coef = A y` and their sensitivities
+    /// `dcoef = A dy`; returns the mean and standard deviation of eq. (6).
+    fn coefficients(&mut self, colloc: &Collocation<2>) -> (f64, f64) {
+        let n = self.knots;
+        self.coef.fill(0.0);
+        self.dcoef.fill(0.0);
+        for i in 0..self.basis {
+            for j in 0..self.nodes {
+                let a = colloc.map[(i, j)];
+                self.coef[i] += a * self.y[j];
+                let (out, dy) = (
+                    &mut self.dcoef[i * n..(i + 1) * n],
+                    &self.dy[j * n..(j + 1) * n],
+                );
+                for (o, d) in out.iter_mut().zip(dy) {
+                    *o += a * d;
+                }
+            }
+        }
+        let (mean, var) = moments(&self.coef, &colloc.norms);
+        (mean, var.max(0.0).sqrt())
+    }
+
+    /// Whether every row of group `g` holds for every step in the box `lo <= d <= hi` (then
+    /// the group cannot be active in the QP). Conservative: bounds the linear parts by the box
+    /// corners and the cone's norm by the triangle inequality.
+    pub fn never_active(&self, g: usize, lo: &[f64], hi: &[f64]) -> bool {
+        if !self.active[g] {
+            return true;
+        }
+        let max_dot = |a: &[f64]| -> f64 {
+            a.iter()
+                .zip(lo.iter().zip(hi))
+                .map(|(a, (l, h))| (a * l).max(a * h))
+                .sum()
+        };
+        match self.groups[g].kind {
+            GroupKind::Linear { first, count } => (first..first + count).all(|r| {
+                let (a, beta) = self.linear(r);
+                max_dot(a) < beta
+            }),
+            GroupKind::Cone { index } => {
+                let (s, beta, zc, zs) = self.cone(index);
+                let n = self.knots;
+                let mut norm = zc.iter().map(|v| v * v).sum::<f64>().sqrt();
+                for col in 0..n {
+                    let reach = lo[col].abs().max(hi[col].abs());
+                    let column = (0..zc.len())
+                        .map(|i| zs[i * n + col].powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    norm += reach * column;
+                }
+                norm < beta - max_dot(s)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tightenings_have_their_closed_forms() {
+        // Cantelli at p = 0.95: sqrt(19); its probability inverts it.
+        assert!((cantelli_kappa(0.95) - 19f64.sqrt()).abs() < 1e-15);
+        let k = Tightening::Cantelli.kappa(0.9);
+        assert!((Tightening::Cantelli.probability(k) - 0.9).abs() < 1e-15);
+        // Normal quantiles to 1e-12 (reference values to 16 digits).
+        for (p, x) in [
+            (0.5, 0.0),
+            (0.9, 1.2815515655446004),
+            (0.95, 1.6448536269514722),
+            (0.99, 2.3263478740408408),
+            (0.999, 3.090232306167813),
+            (0.01, -2.3263478740408408),
+        ] {
+            assert!(
+                (normal_quantile(p) - x).abs() < 1e-12,
+                "{p}: {}",
+                normal_quantile(p)
+            );
+            assert!((normal_cdf(x) - p).abs() < 1e-14, "{x}: {}", normal_cdf(x));
+        }
+        // The tails: Phi(-6) = 9.865876450377e-10, Phi(-3) = 1.349898031630095e-3.
+        assert!((normal_cdf(-6.0) / 9.865876450376946e-10 - 1.0).abs() < 1e-12);
+        assert!((normal_cdf(-3.0) / 1.3498980316300946e-3 - 1.0).abs() < 1e-13);
+    }
+
+    #[test]
+    fn both_sides_split_the_probability_and_the_window_is_half_open() {
+        let c = ChanceConstraint {
+            state: ConstrainedState::Speed,
+            upper: Some(2.0),
+            lower: Some(-1.0),
+            probability: 0.9,
+            method: ConstraintMethod::Moment,
+            tightening: Tightening::Cantelli,
+            from: 1.0,
+            until: 2.0,
+            slack_weight: None,
+        };
+        assert!((c.side_probability() - 0.95).abs() < 1e-15);
+        assert!((c.kappa() - 19f64.sqrt()).abs() < 1e-12);
+        assert!(c.active_at(1.0) && c.active_at(1.999) && !c.active_at(2.0) && !c.active_at(0.5));
+        assert_eq!(c.excess(2.5), 0.5);
+        assert_eq!(c.excess(-1.25), 0.25);
+        assert_eq!(c.excess(0.0), 0.0);
+    }
+}
