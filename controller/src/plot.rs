@@ -284,10 +284,11 @@ fn draw_panel(
                 chart.draw_series(LineSeries::new(lower, color.stroke_width(1)))?;
             }
         }
-        chart.draw_series(LineSeries::new(
-            t.iter().copied().zip(s.mean.iter().copied()),
-            color.stroke_width(2),
-        ))?;
+        // Non-finite values (a bound outside its window) split the line into segments.
+        let points: Vec<(f64, f64)> = t.iter().copied().zip(s.mean.iter().copied()).collect();
+        for run in points.split(|p| !p.1.is_finite()).filter(|r| !r.is_empty()) {
+            chart.draw_series(LineSeries::new(run.iter().copied(), color.stroke_width(2)))?;
+        }
     }
     Ok(())
 }

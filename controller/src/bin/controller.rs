@@ -222,6 +222,7 @@ impl ControllerOpts {
 
     fn check(&self) -> Result<Config> {
         let cfg = Config::load(self.config.as_deref())?;
+        controller::mpc::check_qp(&cfg)?;
         ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
         positive("--budget-us", self.budget_us)?;
         positive("--max-state-age-ms", self.max_state_age_ms)?;

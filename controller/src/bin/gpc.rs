@@ -8,8 +8,8 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, ClarabelQp, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo, Ramp,
-    Trajectory,
+    computed_torque, ChanceConstrained, ClarabelQp, CostWeights, GaussNewton, PolicyCheck,
+    PolicyMonteCarlo, Ramp, SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
@@ -220,6 +220,7 @@ const GREY: RGBColor = RGBColor(90, 90, 90);
 const BLUE: RGBColor = RGBColor(30, 90, 200);
 const RED: RGBColor = RGBColor(200, 40, 40);
 const GREEN: RGBColor = RGBColor(30, 150, 60);
+const ORANGE: RGBColor = RGBColor(230, 120, 0);
 
 fn run_propagate(
     config: Option<&Path>,
@@ -339,6 +340,23 @@ fn run_ocp(
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }
     check_outputs([("--out", Some(out)), ("--plot", plot)])?;
+    if !cfg.constraint.is_empty() {
+        if cfg.ocp.reference == "free" {
+            return Err(Failure::BadInput(
+                "invalid config: constraint: [[constraint]] is implemented for ocp.reference = \
+                 \"ramp\" only"
+                    .into(),
+            ));
+        }
+        if Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? != Coupling::Decoupled {
+            return Err(Failure::BadInput(
+                "invalid config: constraint: [[constraint]] is implemented for gpc.coupling = \
+                 \"decoupled\" only"
+                    .into(),
+            ));
+        }
+        return solve_constrained_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot);
+    }
     if cfg.ocp.reference == "free" {
         return solve_free_ocp(
             &cfg,
@@ -496,6 +514,122 @@ fn solve_free_ocp(
     Ok(())
 }
 
+/// `[[constraint]]` on the section V.B problem: solves from computed torque with the chance
+/// constraints at the shooting nodes (SQP, constrained QPs, L1 merit), checks both policies by
+/// Monte Carlo on the true model (the fraction of samples satisfying each constraint at each
+/// shooting node of its window), writes the JSON and the plot with the bounds.
+fn solve_constrained_ocp(
+    cfg: &Config,
+    mut ocp: setup::OfflineOcp,
+    samples: usize,
+    seed: u64,
+    out: &Path,
+    plot: Option<&Path>,
+) -> Result<(), Failure> {
+    let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
+    let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
+    let constraints = cfg.chance_constraints();
+    let mut chance = ChanceConstrained::new(&constraints, &ocp.shooting)
+        .map_err(|e| Failure::Other(e.to_string()))?;
+    let mut u = u_ct.clone();
+    let start = Instant::now();
+    let options = SqpOptions {
+        max_iterations: 200,
+        ..SqpOptions::default()
+    };
+    let report = chance.solve(&mut ocp, &mut u, &Ramp, options);
+    let seconds = start.elapsed().as_secs_f64();
+    warn_unless_optimal(&report.status, report.iterations);
+    let params = ocp_samples(cfg, &model, samples, seed)?;
+    let check = policy_check(cfg, &model, &params, grid, tg);
+    let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
+    // The gPC moments and the Monte Carlo fraction satisfied at every shooting node.
+    let rows = chance.rows();
+    let input = PiecewiseLinear {
+        start: 0.0,
+        spacing: grid.spacing(),
+        knots: &u,
+    };
+    let runs: Vec<Vec<[f64; 2]>> = params
+        .iter()
+        .map(|p| {
+            controller::propagate::simulate(
+                &model,
+                p,
+                setup::initial(cfg).state(&model, p),
+                &input,
+                tg,
+            )
+        })
+        .collect();
+    let per_step = tg.steps / grid.intervals;
+    let mut per_constraint: Vec<serde_json::Value> = Vec::new();
+    for (ci, c) in constraints.iter().enumerate() {
+        let mut nodes = Vec::new();
+        let (mut worst_mc, mut worst_value) = (1.0f64, f64::NEG_INFINITY);
+        for (gi, g) in rows.groups().iter().enumerate() {
+            if g.constraint != ci || !rows.is_active(gi) {
+                continue;
+            }
+            let t = grid.knot_time(g.node);
+            let bound = if g.upper { c.upper } else { c.lower }.unwrap_or(f64::NAN);
+            let holds = runs
+                .iter()
+                .filter(|x| {
+                    let v = c.state.value(x[g.node * per_step], t, &Ramp);
+                    if g.upper {
+                        v <= bound
+                    } else {
+                        v >= bound
+                    }
+                })
+                .count() as f64
+                / runs.len() as f64;
+            let (mean, std) = rows.moments_of(gi);
+            worst_mc = worst_mc.min(holds);
+            worst_value = worst_value.max(rows.value(gi));
+            nodes.push(json!({
+                "t": t, "side": if g.upper { "upper" } else { "lower" }, "bound": bound,
+                "value": rows.value(gi), "mean": mean, "std": std,
+                "slack": chance.qp().slack_of(gi), "mc_fraction_satisfied": holds,
+            }));
+        }
+        per_constraint.push(json!({
+            "state": c.state.name(), "method": c.method.name(), "probability": c.probability,
+            "largest_value": worst_value, "mc_lowest_fraction_satisfied": worst_mc,
+            "nodes": nodes,
+        }));
+    }
+    let doc = json!({
+        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
+        "iterations": report.iterations, "qp_iterations": report.qp_iterations,
+        "status": format!("{:?}", report.status), "qp_error": report.qp_error.map(|e| e.to_string()),
+        "max_violation": report.max_violation, "max_slack": report.max_slack,
+        "predicted_decrease": report.predicted_decrease, "solve_seconds": seconds,
+        "constraints": per_constraint,
+        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
+    });
+    write_json(out, &doc)?;
+    println!(
+        "chance-constrained: K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}), largest constraint value {:.2e}, largest slack {:.2e}\nMonte Carlo ({samples}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
+        report.cost, report.iterations, seconds * 1e3, report.status, report.max_violation,
+        report.max_slack, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
+    );
+    for c in &per_constraint {
+        println!(
+            "constraint on {} ({}, p = {}): lowest Monte Carlo fraction satisfied at a shooting node {:.4}",
+            c["state"].as_str().unwrap_or(""),
+            c["method"].as_str().unwrap_or(""),
+            c["probability"],
+            c["mc_lowest_fraction_satisfied"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    if let Some(path) = plot {
+        plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
+    }
+    Ok(())
+}
+
 fn mc_json(m: &PolicyMonteCarlo) -> serde_json::Value {
     json!({ "K": m.k, "rotating": m.rotating })
 }
@@ -590,7 +724,45 @@ fn plot_ocp<S: Trajectory>(
             }
         })
         .collect();
-    let optimum = if cfg.ocp.reference == "free" {
+    // The chance constraints' bounds (NaN outside their windows), on their state's panel.
+    let bounds: Vec<(usize, String, Vec<f64>)> = cfg
+        .chance_constraints()
+        .iter()
+        .flat_map(|c| {
+            let sides = [(c.upper, "upper"), (c.lower, "lower")];
+            let t = &t;
+            sides.into_iter().filter_map(move |(b, side)| {
+                let b = b?;
+                let s = c.state.component();
+                let values = t
+                    .iter()
+                    .map(|&t| {
+                        if !c.active_at(t) {
+                            f64::NAN
+                        } else if c.state.is_error() {
+                            b + [Ramp::angle(t), Ramp::speed(t)][s]
+                        } else {
+                            b
+                        }
+                    })
+                    .collect();
+                let label = format!(
+                    "{side} bound on {} ({}, p = {})",
+                    c.state.name(),
+                    c.method.name(),
+                    c.probability
+                );
+                Some((s, label, values))
+            })
+        })
+        .collect();
+    let optimum = if !cfg.constraint.is_empty() {
+        [
+            "chance-constrained gPC optimum: angle",
+            "chance-constrained gPC optimum: speed",
+            "chance-constrained gPC optimum: torque",
+        ]
+    } else if cfg.ocp.reference == "free" {
         [
             "free-reference optimum (IV.B): angle",
             "free-reference optimum (IV.B): speed",
@@ -648,7 +820,16 @@ fn plot_ocp<S: Trajectory>(
                             filled: false,
                             color: BLUE,
                         },
-                    ],
+                    ]
+                    .into_iter()
+                    .chain(bounds.iter().filter(|b| b.0 == s).map(|b| Band {
+                        label: &b.1,
+                        mean: &b.2,
+                        std: None,
+                        filled: false,
+                        color: ORANGE,
+                    }))
+                    .collect(),
                 })
                 .collect();
             panels.push(Panel {

@@ -260,16 +260,9 @@ impl AnyMpc {
             Mode::Adaptive => Some(Box::new(Adaptation::from_config(cfg)?)),
             _ => None,
         };
+        check_qp(cfg)?;
         let chance = match cfg.constraint.is_empty() {
             true => None,
-            false if cfg.mpc.qp == "box" => {
-                return Err(ConfigError::Invalid {
-                    key: "mpc.qp".into(),
-                    message: "the box QP cannot impose [[constraint]] (box bounds only): use \
-                              qp = \"clarabel\" or remove the constraints"
-                        .into(),
-                })
-            }
             false => Some(Box::new(
                 ChanceConstrained::new(&cfg.chance_constraints(), &shooting).map_err(|e| {
                     ConfigError::Invalid {
@@ -352,6 +345,20 @@ impl AnyMpc {
             Self::Box(m) => m.reset(t),
         }
     }
+}
+
+/// The real-time QP can impose the configuration's constraints: the box QP (`[mpc] qp = "box"`)
+/// has box bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`).
+pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
+    if !cfg.constraint.is_empty() && cfg.mpc.qp == "box" {
+        return Err(ConfigError::Invalid {
+            key: "mpc.qp".into(),
+            message: "the box QP cannot impose [[constraint]] (box bounds only): use qp = \
+                      \"clarabel\" or remove the constraints"
+                .into(),
+        });
+    }
+    Ok(())
 }
 
 /// The truncated OCP of `[mpc]`: the configured uncertainty (robust) or none (nominal), the

@@ -11,6 +11,11 @@
 //! window; groups outside the window get trivially satisfied data instead of leaving the
 //! problem. Presolve and zero-dropping are off (the data-updating API needs that), with the
 //! settings of the box-only [`super::ClarabelQp`].
+//!
+//! Each slack enters scaled, `e = e^ / max(rho, 1)`, so that its penalty in the QP is at most 1
+//! (an equivalent problem): with the default weight the raw penalty (5000) is far from the
+//! problem's other scales and costs the interior-point method about half as many iterations
+//! again (measured: 15 against 10 per solve with one speed constraint on 20 nodes).
 
 use super::constraint::{ConstraintRows, GroupKind};
 use super::qp::ClarabelQp;
@@ -106,9 +111,10 @@ pub struct ConeQp {
     a_values: Vec<f64>,
     entries: Vec<Entry>,
     b: Vec<f64>,
-    /// Slack index of each group, and its penalty.
+    /// Slack index of each group, its penalty and its scale (`e = scale * e^`).
     group_slack: Vec<Option<usize>>,
     penalties: Vec<f64>,
+    scales: Vec<f64>,
     slack_values: Vec<f64>,
     /// Duals of the last solve, per group (the cone's first component, or the sum over the
     /// group's linear rows).
@@ -199,13 +205,22 @@ impl ConeQp {
             colptr.push(rowval.len());
         }
         let m = cone_row0 + cones * cone_dim;
-        let mut penalties = vec![0.0; slacks];
+        let (mut penalties, mut scales) = (vec![0.0; slacks], vec![1.0; slacks]);
         let mut group_slack = Vec::with_capacity(groups.len());
         for g in groups {
             if let Some(s) = g.slack {
-                penalties[s] = g.penalty;
+                scales[s] = 1.0 / g.penalty.max(1.0);
+                penalties[s] = g.penalty * scales[s];
             }
             group_slack.push(g.slack);
+        }
+        // The slack columns' entries in the constraint rows carry the scale.
+        for col in 0..slacks {
+            for k in colptr[n + col]..colptr[n + col + 1] {
+                if rowval[k] != slack_row0 + col {
+                    entries[k] = Entry::Const(-scales[col]);
+                }
+            }
         }
         let vars = n + slacks;
         let mut qp = Self {
@@ -222,6 +237,7 @@ impl ConeQp {
             b: vec![0.0; m],
             group_slack,
             penalties,
+            scales,
             slack_values: vec![0.0; slacks],
             group_dual: vec![0.0; groups.len()],
             group_kind: groups.iter().map(|g| g.kind).collect(),
@@ -393,8 +409,8 @@ impl ConeQp {
             *x = x.clamp(*l, *u);
         }
         let (mut max_slack, mut softened) = (0.0f64, 0u32);
-        for (v, x) in self.slack_values.iter_mut().zip(&x[n..]) {
-            *v = x.max(0.0);
+        for ((v, x), scale) in self.slack_values.iter_mut().zip(&x[n..]).zip(&self.scales) {
+            *v = (scale * x).max(0.0);
             max_slack = max_slack.max(*v);
             softened += u32::from(*v > SOFTENED);
         }

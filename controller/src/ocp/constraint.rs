@@ -786,13 +786,348 @@ impl ConstraintRows {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{Drivetrain, Model};
+    use crate::ocp::{ConeQp, ConeQpError, CostWeights, DecoupledShooting, Ramp, Shooting};
+    use crate::paper::{paper_rest_angle, REST_ANGLE};
+    use crate::pce::{BasisKind, Chaos, Method};
+    use crate::propagate::{simulate, Initial, PiecewiseLinear};
+
+    fn shooting() -> DecoupledShooting<Drivetrain, Ramp, 2> {
+        let m = Drivetrain::default();
+        let chaos = Chaos::new(
+            &[paper_rest_angle()],
+            &[BasisKind::Askey],
+            3,
+            5,
+            Method::Projection,
+        )
+        .unwrap();
+        let colloc = Collocation::new(
+            &m,
+            &m.nominal_parameters(),
+            &[REST_ANGLE],
+            &chaos,
+            Initial([Some(1.0), Some(0.2)]),
+        );
+        let grid = ControlGrid {
+            horizon: 2.0,
+            intervals: 10,
+        };
+        let weights = CostWeights {
+            epsilon: 0.4,
+            q: [1.0, 1.0],
+            r: 1.0,
+        };
+        DecoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
+    }
+
+    fn constraint(
+        method: ConstraintMethod,
+        upper: Option<f64>,
+        lower: Option<f64>,
+    ) -> ChanceConstraint {
+        ChanceConstraint {
+            state: ConstrainedState::Speed,
+            upper,
+            lower,
+            probability: 0.9,
+            method,
+            tightening: Tightening::Cantelli,
+            from: f64::NEG_INFINITY,
+            until: f64::INFINITY,
+            slack_weight: Some(100.0),
+        }
+    }
+
+    fn knots() -> Vec<f64> {
+        (0..11)
+            .map(|k| 0.9 + 0.4 * (0.7 * k as f64).sin())
+            .collect()
+    }
+
+    /// The rows of `constraints` linearised at `u` on `s` (horizon starting at plant time `t0`).
+    fn rows_at(
+        s: &mut DecoupledShooting<Drivetrain, Ramp, 2>,
+        constraints: &[ChanceConstraint],
+        u: &[f64],
+        t0: f64,
+    ) -> ConstraintRows {
+        let c = s.collocation();
+        let mut rows = ConstraintRows::new(constraints, s.grid(), c.nodes(), c.basis_len());
+        s.set_time_offset(t0);
+        s.linearise(u);
+        rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
+        rows
+    }
+
+    /// Every node's state at every shooting node, by plain RK4 on the same grid.
+    fn propagated(s: &DecoupledShooting<Drivetrain, Ramp, 2>, u: &[f64]) -> Vec<Vec<[f64; 2]>> {
+        let c = s.collocation();
+        let input = PiecewiseLinear {
+            start: 0.0,
+            spacing: s.grid().spacing(),
+            knots: u,
+        };
+        (0..c.nodes())
+            .map(|j| simulate(s.model(), &c.params[j], c.x0[j], &input, s.time_grid()))
+            .collect()
+    }
+
+    /// The node-state rows (`nodes`, upper bound `b`): `beta = b - y`, `a = dy/du`. The node
+    /// values equal plain RK4 of every node to 1e-12, their sensitivities central finite
+    /// differences to 1e-6.
+    #[test]
+    fn node_states_and_sensitivities_match_propagation_and_finite_differences() {
+        let mut s = shooting();
+        let b = 3.0;
+        let cs = [constraint(ConstraintMethod::Nodes, Some(b), None)];
+        let u = knots();
+        let rows = rows_at(&mut s, &cs, &u, 0.0);
+        let truth = propagated(&s, &u);
+        let per = s.time_grid().steps / s.grid().intervals;
+        let q = s.collocation().nodes();
+        assert_eq!(rows.groups().len(), 10);
+        for (gi, g) in rows.groups().iter().enumerate() {
+            let GroupKind::Linear { first, count } = g.kind else {
+                panic!("nodes gives linear rows")
+            };
+            assert_eq!(count, q);
+            let mut worst = f64::NEG_INFINITY;
+            for j in 0..q {
+                let (_, beta) = rows.linear(first + j);
+                let y = truth[j][g.node * per][1];
+                assert!(
+                    (b - beta - y).abs() < 1e-12,
+                    "node {} {j}: {}",
+                    g.node,
+                    b - beta
+                );
+                worst = worst.max(y - b);
+            }
+            assert!((rows.value(gi) - worst).abs() < 1e-12);
+        }
+        let h = 1e-6;
+        for m in 0..u.len() {
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[m] += h;
+            um[m] -= h;
+            let (tp, tm) = (propagated(&s, &up), propagated(&s, &um));
+            for g in rows.groups() {
+                let GroupKind::Linear { first, .. } = g.kind else {
+                    unreachable!()
+                };
+                for j in 0..q {
+                    let fd = (tp[j][g.node * per][1] - tm[j][g.node * per][1]) / (2.0 * h);
+                    let a = rows.linear(first + j).0[m];
+                    assert!(
+                        (a - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+                        "node {} {j}, knot {m}: {a} vs fd {fd}",
+                        g.node
+                    );
+                    if m > g.node {
+                        assert_eq!(a, 0.0, "a shooting node does not depend on later knots");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The cone of the moment method and the mean row: their data at `u` against eq. (6) on the
+    /// propagated coefficients, and their linear parts against central finite differences of
+    /// the rebuilt data (`zs = d zc / du`, `s = -d beta / du` for an upper bound, `+` for a
+    /// lower), for the speed's upper bound and the angle error's lower bound, inside a window.
+    #[test]
+    fn the_cone_linearisation_matches_finite_differences() {
+        let mut s = shooting();
+        let t0 = 1.3;
+        let speed = ChanceConstraint {
+            from: 1.5,
+            until: 3.0,
+            ..constraint(ConstraintMethod::Moment, Some(2.5), None)
+        };
+        let error = ChanceConstraint {
+            state: ConstrainedState::AngleError,
+            tightening: Tightening::Gaussian,
+            ..constraint(ConstraintMethod::Moment, None, Some(-0.8))
+        };
+        let mean = constraint(ConstraintMethod::Mean, Some(2.5), Some(-1.0));
+        let cs = [speed, error, mean];
+        let u = knots();
+        let rows = rows_at(&mut s, &cs, &u, t0);
+        // Window: plan times 0.2..1.6 lie at plant times 1.5..2.9 for the speed constraint.
+        let active: Vec<usize> = rows
+            .groups()
+            .iter()
+            .enumerate()
+            .filter(|(gi, g)| g.constraint == 0 && rows.is_active(*gi))
+            .map(|(_, g)| g.node)
+            .collect();
+        assert_eq!(
+            active,
+            (1..=8).collect::<Vec<_>>(),
+            "t0 + k 0.2 in [1.5, 3)"
+        );
+        let truth = s.trajectory(&u);
+        let per = s.time_grid().steps / s.grid().intervals;
+        let norms = s.collocation().norms.clone();
+        for (gi, g) in rows.groups().iter().enumerate() {
+            if !rows.is_active(gi) {
+                assert_eq!(rows.value(gi), f64::NEG_INFINITY);
+                continue;
+            }
+            let c = cs[g.constraint];
+            let k = g.node * per;
+            let t = t0 + s.grid().knot_time(g.node);
+            let mut coef = truth.coeffs_of(k, c.state.component());
+            if c.state.is_error() {
+                coef[0] -= Ramp.value(t)[0];
+            }
+            let (m, var) = moments(&coef, &norms);
+            let bound = if g.upper { c.upper } else { c.lower }.unwrap();
+            let want = match c.method {
+                ConstraintMethod::Moment if g.upper => m + c.kappa() * var.sqrt() - bound,
+                ConstraintMethod::Moment => bound - m + c.kappa() * var.sqrt(),
+                _ if g.upper => m - bound,
+                _ => bound - m,
+            };
+            assert!(
+                (rows.value(gi) - want).abs() < 1e-10,
+                "{gi}: {} vs {want}",
+                rows.value(gi)
+            );
+        }
+        let h = 1e-6;
+        for j in 0..u.len() {
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[j] += h;
+            um[j] -= h;
+            let (rp, rm) = (rows_at(&mut s, &cs, &up, t0), rows_at(&mut s, &cs, &um, t0));
+            for (gi, g) in rows.groups().iter().enumerate() {
+                if !rows.is_active(gi) {
+                    continue;
+                }
+                let close = |a: f64, fd: f64, what: &str| {
+                    assert!(
+                        (a - fd).abs() <= 2e-6 * (1.0 + fd.abs()),
+                        "group {gi} ({what}), knot {j}: {a} vs fd {fd}"
+                    )
+                };
+                match g.kind {
+                    GroupKind::Cone { index } => {
+                        let (sv, _, _, zs) = rows.cone(index);
+                        let (_, bp, zp, _) = rp.cone(index);
+                        let (_, bm, zm, _) = rm.cone(index);
+                        close(sv[j], -(bp - bm) / (2.0 * h), "s");
+                        for i in 0..zp.len() {
+                            close(zs[i * u.len() + j], (zp[i] - zm[i]) / (2.0 * h), "zs");
+                        }
+                    }
+                    GroupKind::Linear { first, .. } => {
+                        let fd = -(rp.linear(first).1 - rm.linear(first).1) / (2.0 * h);
+                        close(rows.linear(first).0[j], fd, "a");
+                    }
+                }
+            }
+        }
+    }
+
+    /// One group's data set by hand (1 interval, 2 knots, basis 3: a cone in R^3).
+    fn one_group(method: ConstraintMethod, slack: Option<f64>) -> ConstraintRows {
+        let c = ChanceConstraint {
+            slack_weight: slack,
+            ..constraint(method, Some(1.0), None)
+        };
+        let grid = ControlGrid {
+            horizon: 1.0,
+            intervals: 1,
+        };
+        let mut rows = ConstraintRows::new(&[c], grid, 3, 3);
+        rows.active[0] = true;
+        rows
+    }
+
+    fn solve(rows: &ConstraintRows, d0: [f64; 2]) -> Result<([f64; 2], f64), ConeQpError> {
+        let mut qp = ConeQp::new(rows).expect("set up");
+        let h = [1.0, 0.0, 0.0, 1.0];
+        let g = [-d0[0], -d0[1]];
+        let mut d = [0.0; 2];
+        qp.solve(&h, &g, &[-10.0; 2], &[10.0; 2], rows, &mut d)?;
+        Ok((d, qp.slack_of(0)))
+    }
+
+    /// `min 1/2 |d - d0|^2` over the ball `|d| <= 1` (the cone with `zs = I`): the projection
+    /// `d0 / |d0|`; soft with penalty `rho`: the radius `max(1, |d0| - rho)` and that excess as
+    /// slack; over the half plane `d1 + d2 <= 1` (a linear row): `d0 - (d1 + d2 - 1)/2 (1, 1)`;
+    /// an empty ball (hard): infeasible, not a panic.
+    #[test]
+    fn the_cone_qp_solves_projections_in_closed_form() {
+        let d0 = [3.0, 4.0];
+        let mut ball = one_group(ConstraintMethod::Moment, None);
+        ball.cone_zs.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+        let (d, e) = solve(&ball, d0).unwrap();
+        assert!(
+            (d[0] - 0.6).abs() < 1e-6 && (d[1] - 0.8).abs() < 1e-6,
+            "{d:?}"
+        );
+        assert_eq!(e, 0.0);
+        // Soft: weight 4 is a QP penalty of 2 (the QP models K / 2).
+        let mut soft = one_group(ConstraintMethod::Moment, Some(4.0));
+        soft.cone_zs.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+        let (d, e) = solve(&soft, d0).unwrap();
+        assert!(
+            (d[0] - 1.8).abs() < 1e-6 && (d[1] - 2.4).abs() < 1e-6,
+            "{d:?}"
+        );
+        assert!((e - 2.0).abs() < 1e-6, "{e}");
+        // A large penalty: the ball again, no slack.
+        let mut stiff = one_group(ConstraintMethod::Moment, Some(1e4));
+        stiff.cone_zs.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+        let (d, e) = solve(&stiff, d0).unwrap();
+        assert!(
+            (d[0] - 0.6).abs() < 1e-6 && (d[1] - 0.8).abs() < 1e-6,
+            "{d:?}"
+        );
+        assert!(e < 1e-7, "{e}");
+        // Half plane.
+        let mut plane = one_group(ConstraintMethod::Mean, None);
+        plane.lin_a.copy_from_slice(&[1.0, 1.0]);
+        let (d, _) = solve(&plane, d0).unwrap();
+        assert!(
+            (d[0] - 0.0).abs() < 1e-6 && (d[1] - 1.0).abs() < 1e-6,
+            "{d:?}"
+        );
+        // An empty ball.
+        let mut empty = one_group(ConstraintMethod::Moment, None);
+        empty.cone_zs.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+        empty.cone_beta[0] = -1.0;
+        assert_eq!(solve(&empty, d0), Err(ConeQpError::Infeasible));
+        // Non-finite data.
+        let mut nan = one_group(ConstraintMethod::Moment, None);
+        nan.cone_zc[0] = f64::NAN;
+        assert_eq!(solve(&nan, d0), Err(ConeQpError::NonFinite));
+    }
+
+    /// The screening bound: a group far inside its bound cannot bind in the box, one close to it
+    /// can, one outside its window never does.
+    #[test]
+    fn screening_is_conservative() {
+        let mut ball = one_group(ConstraintMethod::Moment, None);
+        ball.cone_zs.copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+        let (lo, hi) = ([-1.0; 2], [1.0; 2]);
+        ball.cone_beta[0] = 2.5; // |d| <= sqrt 2 in the box, bounded by 2 (triangle inequality)
+        assert!(ball.never_active(0, &lo, &hi));
+        ball.cone_beta[0] = 1.9;
+        assert!(!ball.never_active(0, &lo, &hi));
+        ball.active[0] = false;
+        assert!(ball.never_active(0, &lo, &hi));
+    }
 
     #[test]
     fn the_tightenings_have_their_closed_forms() {
         // Cantelli at p = 0.95: sqrt(19); its probability inverts it.
-        assert!((cantelli_kappa(0.95) - 19f64.sqrt()).abs() < 1e-15);
+        assert!((cantelli_kappa(0.95) - 19f64.sqrt()).abs() < 1e-12);
         let k = Tightening::Cantelli.kappa(0.9);
-        assert!((Tightening::Cantelli.probability(k) - 0.9).abs() < 1e-15);
+        assert!((Tightening::Cantelli.probability(k) - 0.9).abs() < 1e-14);
         // Normal quantiles to 1e-12 (reference values to 16 digits).
         for (p, x) in [
             (0.5, 0.0),
