@@ -102,7 +102,9 @@ pub fn scaling_plot(series: &[ScalingSeries], path: &std::path::Path) -> anyhow:
             .draw_series(LineSeries::new(p50.clone(), color.stroke_width(2)))
             .map_err(|e| anyhow::anyhow!("{e}"))?
             .label(&s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+            });
         chart
             .draw_series(p50.iter().map(|&p| Circle::new(p, 4, color.filled())))
             .map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -975,6 +975,55 @@ mod tests {
     }
 
     #[test]
+    fn constraint_keys_are_checked_and_named() {
+        let c = |body: &str| format!("[[constraint]]\nstate = \"speed\"\n{body}");
+        assert!(err(&c("probability = 0.9")).contains("constraint[0]"));
+        assert!(err(&c("upper = 1\nprobability = 1.0")).contains("constraint[0].probability"));
+        assert!(err(&c("upper = 1\nprobability = 0")).contains("constraint[0].probability"));
+        assert!(err(&c("upper = 1\nlower = 2")).contains("constraint[0].lower"));
+        assert!(err(&c("upper = nan")).contains("constraint[0].upper"));
+        assert!(err(&c("upper = 1\nmethod = \"nodes\"\ntightening = \"gaussian\""))
+            .contains("constraint[0].tightening"));
+        assert!(err(&c("upper = 1\nfrom = 2\nuntil = 1")).contains("constraint[0].until"));
+        assert!(err(&c("upper = 1\nfrom = inf")).contains("constraint[0].from"));
+        assert!(err(&c("upper = 1\nslack_weight = -1")).contains("constraint[0].slack_weight"));
+        // Serde names the key of a bad choice and of an unknown key.
+        assert!(err("[[constraint]]\nstate = \"torque\"\nupper = 1").contains("state"));
+        assert!(err(&c("upper = 1\nmethod = \"magic\"")).contains("method"));
+        assert!(err(&c("upper = 1\nbound = 2")).contains("bound"));
+        assert!(err("[[constraint]]\nupper = 1").contains("state"));
+        // The second entry is named by its index.
+        let two = format!("{}\nupper = 1\n{}", c(""), c("upper = 1\nprobability = 2"));
+        assert!(err(&two).contains("constraint[1].probability"));
+        // Defaults: moment, Cantelli, the whole run, soft with weight 1e4; 0 is hard.
+        let k = Config::from_toml(&c("upper = 2")).unwrap().chance_constraints()[0];
+        assert_eq!((k.method, k.tightening), (ConstraintMethod::Moment, Tightening::Cantelli));
+        assert_eq!((k.from, k.until), (f64::NEG_INFINITY, f64::INFINITY));
+        assert_eq!((k.probability, k.slack_weight), (0.95, Some(DEFAULT_SLACK_WEIGHT)));
+        let hard = Config::from_toml(&c("upper = 2\nslack_weight = 0")).unwrap();
+        assert_eq!(hard.chance_constraints()[0].slack_weight, None);
+    }
+
+    #[test]
+    fn constraints_round_trip_and_absent_ones_are_not_written() {
+        assert!(!round_trips(&Config::paper()).contains("constraint"));
+        let cfg = Config::from_toml(
+            "[[constraint]]\nstate = \"speed_error\"\nupper = 0.3\nlower = -0.25\n\
+             probability = 0.9\ntightening = \"gaussian\"\nfrom = 1.5\nuntil = 1e9\n\
+             slack_weight = 0\n[[constraint]]\nstate = \"angle\"\nlower = 0.5\n\
+             method = \"nodes\"\n",
+        )
+        .unwrap();
+        let text = round_trips(&cfg);
+        assert_eq!(text.matches("[[constraint]]").count(), 2, "{text}");
+        assert!(text.contains("state = \"speed_error\""), "{text}");
+        let k = cfg.with_constraint_method(ConstraintMethod::Mean);
+        assert!(k.constraint.iter().all(|c| c.method == ConstraintMethod::Mean));
+        assert!(k.constraint.iter().all(|c| c.tightening.is_none()));
+        k.validate().unwrap();
+    }
+
+    #[test]
     fn least_squares_needs_enough_points() {
         assert!(
             Config::from_toml("[gpc]\nmethod = \"least-squares\"\ndegree = 4\nnodes = 5").is_ok()

@@ -10,12 +10,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The files this test knows; a new file in `configs/` must be added here (and used below).
-const FILES: [&str; 6] = [
+const FILES: [&str; 7] = [
     "adaptive.toml",
     "box_qp.toml",
     "coupled.toml",
     "free_reference.toml",
     "paper.toml",
+    "speed_limit.toml",
     "two_parameters.toml",
 ];
 
@@ -331,4 +332,135 @@ fn coupled_propagates_with_the_coupled_method() {
     let (c_end, d_end) = (last(&v).unwrap(), last(&d).unwrap());
     assert!((c_end - d_end).abs() < 1e-6, "{c_end} vs {d_end}");
     assert!(c_end > 2.0 * std::f64::consts::PI, "{c_end}");
+}
+
+/// The campaign draws both uncertain parameters of `two_parameters.toml` and every draw's
+/// record carries them.
+#[test]
+fn two_parameters_campaign_draws_both() {
+    let out = temp("two-campaign.json");
+    let o = run(
+        env!("CARGO_BIN_EXE_controller"),
+        &[
+            "campaign",
+            "--config",
+            s(&config_path("two_parameters.toml")),
+            "--draws",
+            "2",
+            "--duration",
+            "2",
+            "--scenario",
+            "50:3",
+            "--controllers",
+            "robust",
+            "--out",
+            s(&out),
+        ],
+    );
+    stdout_of(&o, "controller campaign");
+    let v = json(&out);
+    let draws = v["scenarios"][0]["robust"]["draws"].as_array().unwrap();
+    assert_eq!(draws.len(), 2);
+    for d in draws {
+        let p = d["parameters"].as_object().expect("parameters");
+        assert_eq!(p.len(), 2, "{d}");
+        assert_eq!(p["rest_angle"], d["rest_angle"]);
+        let damping = p["damping"].as_f64().unwrap();
+        assert!((0.3..=0.7).contains(&damping), "{damping}");
+        assert!(d.get("violation").is_none(), "no constraints, no violation: {d}");
+    }
+    assert_ne!(draws[0]["parameters"]["damping"], draws[1]["parameters"]["damping"]);
+}
+
+/// `speed_limit.toml` as its comment and the README use it: offline, the chance-constrained
+/// optimum holds the limit at every shooting node of the window, by its moments and by Monte
+/// Carlo on the true model (at least the target probability per node), and its plot is written;
+/// the campaign with every constraint controller at two probabilities records the violations
+/// per draw and per controller (summaries consistent with the draws) and draws the calibration
+/// plot.
+#[test]
+fn speed_limit_holds_offline_and_its_campaign_records_violations() {
+    let path = config_path("speed_limit.toml");
+    let cfg = load("speed_limit.toml");
+    assert_eq!(cfg.constraint.len(), 1);
+    let (ocp, plot) = (temp("limit-ocp.json"), temp("limit-ocp.svg"));
+    stdout_of(
+        &gpc(&[
+            "ocp", "--config", s(&path), "--samples", "300", "--out", s(&ocp), "--plot", s(&plot),
+        ]),
+        "gpc ocp",
+    );
+    let v = json(&ocp);
+    let c = &v["constraints"][0];
+    assert_eq!(c["state"], "speed");
+    assert!(c["largest_value"].as_f64().unwrap() <= 1e-6, "{c}");
+    let nodes = c["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 6, "shooting nodes at 2.5, 2.75, ..., 3.75 s");
+    for n in nodes {
+        assert!(n["mc_fraction_satisfied"].as_f64().unwrap() >= 0.95, "{n}");
+        let (m, sd) = (n["mean"].as_f64().unwrap(), n["std"].as_f64().unwrap());
+        assert!(m + 19f64.sqrt() * sd <= 1.95 + 1e-6, "{n}");
+    }
+    assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
+
+    let (out, cal) = (temp("limit-campaign.json"), temp("limit-calibration.svg"));
+    let o = run(
+        env!("CARGO_BIN_EXE_controller"),
+        &[
+            "campaign",
+            "--config",
+            s(&path),
+            "--draws",
+            "3",
+            "--duration",
+            "4.5",
+            "--scenario",
+            "100:3",
+            "--controllers",
+            "robust,robust-mean,robust-nodes,nominal,robust-unconstrained",
+            "--probability",
+            "0.9",
+            "--probability",
+            "0.95",
+            "--angle-noise",
+            "0.001",
+            "--speed-noise",
+            "0.01",
+            "--out",
+            s(&out),
+            "--calibration-plot",
+            s(&cal),
+        ],
+    );
+    let table = stdout_of(&o, "controller campaign");
+    assert!(table.contains("plant steps violating"), "{table}");
+    let v = json(&out);
+    let scenarios = v["scenarios"].as_array().unwrap();
+    assert_eq!(scenarios.len(), 2);
+    for (sc, p) in scenarios.iter().zip([0.9, 0.95]) {
+        assert_eq!(sc["probability"], p);
+        for key in ["robust", "robust_mean", "robust_nodes", "nominal", "robust_unconstrained"] {
+            let c = &sc[key];
+            let draws = c["draws"].as_array().unwrap_or_else(|| panic!("{key}"));
+            assert_eq!(draws.len(), 3);
+            let (mut any, mut steps, mut bad, mut worst) = (0, 0u64, 0u64, 0.0f64);
+            for d in draws {
+                let w = &d["violation"];
+                for k in ["any", "time_fraction", "max_excess"] {
+                    assert!(!w[k].is_null(), "{key}: {d}");
+                }
+                any += usize::from(w["any"] == true);
+                steps += w["steps"].as_u64().unwrap();
+                bad += w["violating_steps"].as_u64().unwrap();
+                worst = worst.max(w["max_excess"].as_f64().unwrap());
+                assert_eq!(w["steps"], 1500, "plant steps in [2.5, 4) at 1 kHz");
+                assert!(d["softened_cycles"].is_u64() && d["infeasible_cycles"].is_u64());
+            }
+            let sum = &c["violation"];
+            assert_eq!(sum["draws_fraction"].as_f64().unwrap(), any as f64 / 3.0);
+            assert_eq!(sum["time_fraction"].as_f64().unwrap(), bad as f64 / steps as f64);
+            assert_eq!(sum["max_excess"].as_f64().unwrap(), worst);
+        }
+    }
+    assert!(std::fs::metadata(&cal).unwrap().len() > 1000);
 }

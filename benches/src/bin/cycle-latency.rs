@@ -33,7 +33,12 @@ struct Args {
     #[arg(long, value_name = "F")]
     config: Option<PathBuf>,
     /// QP solvers to time.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "clarabel,box")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "clarabel,box"
+    )]
     qp: Vec<Qp>,
     /// The scaling table instead of the default: the robust MPC over one uncertain parameter
     /// with 1, 5, 9, 15 and 25 nodes, over two (rest angle, damping) and three (and stiffness)
@@ -115,7 +120,8 @@ fn stiffness() -> String {
 fn scaling_cases(base: &Config) -> anyhow::Result<Vec<Case>> {
     let mut cases = Vec::new();
     let mut add = |name: String, uncertain: String, degree: usize, nodes: usize, grid: &str| {
-        let toml = format!("{uncertain}[mpc]\ndegree = {degree}\nnodes = {nodes}\ngrid = \"{grid}\"\n");
+        let toml =
+            format!("{uncertain}[mpc]\ndegree = {degree}\nnodes = {nodes}\ngrid = \"{grid}\"\n");
         let mut cfg = Config::from_toml(&toml).context("a scaling configuration")?;
         let mpc = cfg.mpc.clone();
         cfg.mpc = base.mpc.clone();
@@ -128,7 +134,13 @@ fn scaling_cases(base: &Config) -> anyhow::Result<Vec<Case>> {
         anyhow::Ok(())
     };
     for q in [1, 5, 9, 15, 25] {
-        add(format!("1 param, q = {q}"), rest_angle(), 3.min(q - 1), q, "tensor")?;
+        add(
+            format!("1 param, q = {q}"),
+            rest_angle(),
+            3.min(q - 1),
+            q,
+            "tensor",
+        )?;
     }
     let two = rest_angle() + &damping();
     add("2 params, tensor".into(), two.clone(), 3, 5, "tensor")?;
@@ -172,11 +184,25 @@ fn run(args: &Args) -> anyhow::Result<()> {
         default_cases(&base)
     };
     if !args.json {
-        println!("controller cycle, {} cycles each (us); phases: medians", args.cycles);
+        println!(
+            "controller cycle, {} cycles each (us); phases: medians",
+            args.cycles
+        );
         println!(
             "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6}",
-            "case", "nodes", "qp", "p50", "p99", "p99.9", "max", "shift", "estim", "linear",
-            "condense", "qp", "update"
+            "case",
+            "nodes",
+            "qp",
+            "p50",
+            "p99",
+            "p99.9",
+            "max",
+            "shift",
+            "estim",
+            "linear",
+            "condense",
+            "qp",
+            "update"
         );
     }
     let mut results = Vec::new();
@@ -217,7 +243,10 @@ fn print_slopes(results: &[Timed]) {
                 .map(|t| t.cycle_us.p50)
         };
         if let (Some(a), Some(b)) = (at(5), at(25)) {
-            println!("{qp}: p50 slope from 5 to 25 nodes {:.2} us per node", (b - a) / 20.0);
+            println!(
+                "{qp}: p50 slope from 5 to 25 nodes {:.2} us per node",
+                (b - a) / 20.0
+            );
         }
     }
 }

@@ -724,6 +724,136 @@ mod tests {
         assert!((mean - std::f64::consts::FRAC_PI_2).abs() < 4.0 * se);
     }
 
+    /// Every uncertain parameter is drawn from its own prior, seeded; with the rest angle the
+    /// only one, the draws are [`draw_rest_angles`]' (the campaigns before the extension).
+    #[test]
+    fn every_uncertain_parameter_is_drawn_and_the_one_parameter_draws_are_unchanged() {
+        let cfg = Config::paper();
+        let d = draw_parameters(&cfg, 50, 7).unwrap();
+        assert_eq!(d.rest_angles, draw_rest_angles(&cfg, 50, 7).unwrap());
+        assert_eq!(d.indices, vec![REST_ANGLE]);
+        let two = Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/two_parameters.toml"
+        ))))
+        .unwrap();
+        let d = draw_parameters(&two, 400, 7).unwrap();
+        assert_eq!(d, draw_parameters(&two, 400, 7).unwrap());
+        assert_ne!(d, draw_parameters(&two, 400, 8).unwrap());
+        let unc = Uncertainty::from_config(&two).unwrap();
+        assert_eq!(d.indices, unc.indices);
+        for (k, dist) in unc.dists.iter().enumerate() {
+            let v: Vec<f64> = d.values.iter().map(|x| x[k]).collect();
+            let (lo, hi) = dist.standard_support();
+            let (lo, hi) = (dist.to_physical(lo), dist.to_physical(hi));
+            assert!(v.iter().all(|x| (lo..=hi).contains(x)), "{k}");
+            // Uniform priors: the mean within 4 standard errors of the midpoint.
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let se = (hi - lo) / 12f64.sqrt() / (v.len() as f64).sqrt();
+            assert!((mean - 0.5 * (lo + hi)).abs() < 4.0 * se, "{k}: {mean}");
+        }
+        let rest = unc.indices.iter().position(|&i| i == REST_ANGLE).unwrap();
+        assert!(d.values.iter().zip(&d.rest_angles).all(|(v, a)| v[rest] == *a));
+        // Without an uncertain rest angle the plant keeps the configured one.
+        let mut damping_only = two.clone();
+        damping_only.uncertain.retain(|u| u.parameter == "damping");
+        let d = draw_parameters(&damping_only, 5, 1).unwrap();
+        assert!(d.rest_angles.iter().all(|a| *a == two.plant.rest_angle));
+    }
+
+    /// The plant of the in-process loop takes every drawn value: a robust draw's result is the
+    /// closed loop of a plant with both drawn parameters, which differs from a plant with the
+    /// drawn rest angle alone; its record names both; the oracle knows both.
+    #[test]
+    fn the_plant_takes_every_drawn_parameter() {
+        let two = Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/two_parameters.toml"
+        ))))
+        .unwrap();
+        let draws = draw_parameters(&two, 2, 3).unwrap();
+        let tick = || {};
+        let none = Disturbances::default();
+        let run = |kind| {
+            run_controller_draws(
+                &two,
+                kind,
+                2.0,
+                50.0,
+                DrawSet::all(&draws),
+                &none,
+                &tick,
+                &never_stop,
+            )
+            .unwrap()
+        };
+        let (robust, oracle) = (run(Controller::Robust), run(Controller::Oracle));
+        let damping = crate::model::PARAMETER_NAMES
+            .iter()
+            .position(|n| *n == "damping")
+            .unwrap();
+        for ((r, o), v) in robust.iter().zip(&oracle).zip(&draws.values) {
+            let names: Vec<&str> = r.parameters.keys().map(String::as_str).collect();
+            assert_eq!(names, ["damping", "rest_angle"]);
+            assert_eq!((r.parameters["rest_angle"], r.parameters["damping"]), (v[0], v[1]));
+            assert_eq!(r.rest_angle, v[0]);
+            let spec = ClosedLoopSpec {
+                duration: 2.0,
+                plant_hz: 1000.0,
+                control_hz: 50.0,
+                rest_angle: v[0],
+            };
+            let pairs = [(REST_ANGLE, v[0]), (damping, v[1])];
+            let both =
+                super::super::closed_loop_with_parameters(&two, Mode::Robust, spec, &none, &pairs)
+                    .unwrap();
+            let rest_only = super::super::closed_loop_with(&two, Mode::Robust, spec, &none).unwrap();
+            assert_eq!(r.cost, both.cost);
+            assert_ne!(r.cost, rest_only.cost, "the drawn damping reaches the plant");
+            // The oracle: a nominal MPC whose model has both true values.
+            let mut truth = two.clone();
+            truth.plant.rest_angle = v[0];
+            truth.plant.damping = v[1];
+            let nominal =
+                super::super::closed_loop_with(&truth, Mode::Nominal, spec, &none).unwrap();
+            assert_eq!(o.cost, nominal.cost);
+        }
+    }
+
+    /// The controller statistics of known draws: the fraction of draws with a violation, the
+    /// violating steps over all steps of all draws, the largest excess, the cycle counts.
+    #[test]
+    fn violation_summary_of_known_draws() {
+        let d = |steps, violating, excess: f64, softened| DrawResult {
+            draw: 0,
+            rest_angle: 1.0,
+            parameters: BTreeMap::new(),
+            cost: 1.0,
+            energy: 1.0,
+            rotated: true,
+            failed_cycles: 0,
+            estimate: None,
+            violation: Some(Violation {
+                any: violating > 0,
+                time_fraction: violating as f64 / steps as f64,
+                max_excess: excess,
+                steps,
+                violating_steps: violating,
+            }),
+            softened_cycles: Some(softened),
+            infeasible_cycles: Some(1),
+        };
+        let s = summarise_violation(&[d(100, 0, 0.0, 2), d(100, 30, 0.4, 0), d(200, 10, 0.1, 5)])
+            .unwrap();
+        assert!((s.draws_fraction - 2.0 / 3.0).abs() < 1e-15);
+        assert!((s.time_fraction - 40.0 / 400.0).abs() < 1e-15);
+        assert_eq!(s.max_excess, 0.4);
+        assert_eq!((s.softened_cycles, s.infeasible_cycles), (7, 3));
+        let mut free = d(1, 0, 0.0, 0);
+        free.violation = None;
+        assert!(summarise_violation(&[free]).is_none());
+    }
+
     #[test]
     fn summary_of_known_draws() {
         let d = |cost, energy, rotated| DrawResult {

@@ -368,6 +368,37 @@ mod tests {
         assert!(a.posteriors.len() >= 8, "{}", a.posteriors.len());
     }
 
+    /// A step counts inside any constraint's window, and violates when any constraint holding it
+    /// is broken; error states subtract the reference at the step's plant time.
+    #[test]
+    fn violations_are_counted_per_plant_step() {
+        use crate::ocp::{ConstrainedState, ConstraintMethod, Tightening};
+        let c = |state, upper, lower, from, until| ChanceConstraint {
+            state,
+            upper,
+            lower,
+            probability: 0.9,
+            method: ConstraintMethod::Moment,
+            tightening: Tightening::Cantelli,
+            from,
+            until,
+            slack_weight: None,
+        };
+        let cs = [
+            c(ConstrainedState::Speed, Some(2.0), None, 1.0, 2.0),
+            c(ConstrainedState::AngleError, None, Some(-0.5), 1.5, 3.0),
+        ];
+        let mut v = Violation::default();
+        v.count(&cs, [0.0, 5.0], 0.5); // outside both windows
+        v.count(&cs, [Ramp::angle(1.2), 2.5], 1.2); // speed 0.5 over
+        v.count(&cs, [Ramp::angle(1.7) - 0.75, 1.0], 1.7); // angle error 0.25 under
+        v.count(&cs, [Ramp::angle(2.5), 9.0], 2.5); // speed outside its window
+        assert_eq!((v.steps, v.violating_steps), (3, 2));
+        assert!(v.any);
+        assert!((v.max_excess - 0.5).abs() < 1e-12);
+        assert!((v.time_fraction - 2.0 / 3.0).abs() < 1e-15);
+    }
+
     #[test]
     fn disturbances_off_reproduce_the_plain_loop_and_mismatch_changes_it() {
         let cfg = Config::paper();
