@@ -451,7 +451,9 @@ pub struct MpcSpec {
     pub torque_max: f64,
     /// Gauss-Newton iterations per cycle (at least one).
     pub iterations: usize,
-    /// `clarabel` | `box` (warm-started box active set).
+    /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
+    /// `clarabel` (interior point). Absent from a file with `[[constraint]]`: `clarabel`
+    /// ([`Config::from_toml`]); `box` with constraints is refused ([`crate::mpc::check_qp`]).
     pub qp: String,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
@@ -471,7 +473,7 @@ impl Default for MpcSpec {
             torque_min: -3.0,
             torque_max: 3.0,
             iterations: 1,
-            qp: "clarabel".into(),
+            qp: "box".into(),
             grid: GridKind::Tensor,
         }
     }
@@ -487,16 +489,26 @@ impl Config {
     }
 
     /// Parses TOML text and validates it. An absent `[[uncertain]]` means the paper's uncertain
-    /// rest angle; `uncertain = []` makes the problem deterministic.
+    /// rest angle; `uncertain = []` makes the problem deterministic. An absent `[mpc] qp` means
+    /// `box`, or `clarabel` when the file has `[[constraint]]` (the box QP cannot impose them).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
         let has_uncertain = table.contains_key("uncertain");
+        let has_qp = table
+            .get("mpc")
+            .and_then(|m| m.as_table())
+            .is_some_and(|m| m.contains_key("qp"));
         let mut cfg: Config = toml::from_str(text)
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
         if !has_uncertain {
             cfg.uncertain = vec![UncertainSpec::paper_rest_angle()];
+        }
+        if !has_qp && !cfg.constraint.is_empty() {
+            // The box QP has box bounds only: with constraints the default is the one that can
+            // impose them. An explicit `qp = "box"` is kept, and refused where the MPC is built.
+            cfg.mpc.qp = "clarabel".into();
         }
         cfg.validate()?;
         Ok(cfg)
@@ -982,8 +994,10 @@ mod tests {
         assert!(err(&c("upper = 1\nprobability = 0")).contains("constraint[0].probability"));
         assert!(err(&c("upper = 1\nlower = 2")).contains("constraint[0].lower"));
         assert!(err(&c("upper = nan")).contains("constraint[0].upper"));
-        assert!(err(&c("upper = 1\nmethod = \"nodes\"\ntightening = \"gaussian\""))
-            .contains("constraint[0].tightening"));
+        assert!(err(&c(
+            "upper = 1\nmethod = \"nodes\"\ntightening = \"gaussian\""
+        ))
+        .contains("constraint[0].tightening"));
         assert!(err(&c("upper = 1\nfrom = 2\nuntil = 1")).contains("constraint[0].until"));
         assert!(err(&c("upper = 1\nfrom = inf")).contains("constraint[0].from"));
         assert!(err(&c("upper = 1\nslack_weight = -1")).contains("constraint[0].slack_weight"));
@@ -996,12 +1010,39 @@ mod tests {
         let two = format!("{}\nupper = 1\n{}", c(""), c("upper = 1\nprobability = 2"));
         assert!(err(&two).contains("constraint[1].probability"));
         // Defaults: moment, Cantelli, the whole run, soft with weight 1e4; 0 is hard.
-        let k = Config::from_toml(&c("upper = 2")).unwrap().chance_constraints()[0];
-        assert_eq!((k.method, k.tightening), (ConstraintMethod::Moment, Tightening::Cantelli));
+        let k = Config::from_toml(&c("upper = 2"))
+            .unwrap()
+            .chance_constraints()[0];
+        assert_eq!(
+            (k.method, k.tightening),
+            (ConstraintMethod::Moment, Tightening::Cantelli)
+        );
         assert_eq!((k.from, k.until), (f64::NEG_INFINITY, f64::INFINITY));
-        assert_eq!((k.probability, k.slack_weight), (0.95, Some(DEFAULT_SLACK_WEIGHT)));
+        assert_eq!(
+            (k.probability, k.slack_weight),
+            (0.95, Some(DEFAULT_SLACK_WEIGHT))
+        );
         let hard = Config::from_toml(&c("upper = 2\nslack_weight = 0")).unwrap();
         assert_eq!(hard.chance_constraints()[0].slack_weight, None);
+    }
+
+    /// The `[mpc] qp` default depends on the constraints: the box QP without, Clarabel with
+    /// (the box QP cannot impose them); an explicit choice is kept either way, and the resolved
+    /// choice is what the file round-trips to.
+    #[test]
+    fn the_qp_default_is_clarabel_with_constraints() {
+        let limit = "[[constraint]]\nstate = \"speed\"\nupper = 2\n";
+        let qp = |text: &str| Config::from_toml(text).unwrap().mpc.qp;
+        assert_eq!(qp(""), "box");
+        assert_eq!(qp("[mpc]\nhorizon = 2.0\n"), "box");
+        assert_eq!(qp(limit), "clarabel");
+        assert_eq!(qp(&format!("[mpc]\nhorizon = 2.0\n{limit}")), "clarabel");
+        assert_eq!(qp(&format!("[mpc]\nqp = \"box\"\n{limit}")), "box");
+        assert_eq!(qp("[mpc]\nqp = \"clarabel\"\n"), "clarabel");
+        let cfg = Config::from_toml(limit).unwrap();
+        let text = cfg.to_toml().unwrap();
+        assert!(text.contains("qp = \"clarabel\""), "{text}");
+        assert_eq!(Config::from_toml(&text).unwrap(), cfg);
     }
 
     #[test]
@@ -1018,7 +1059,10 @@ mod tests {
         assert_eq!(text.matches("[[constraint]]").count(), 2, "{text}");
         assert!(text.contains("state = \"speed_error\""), "{text}");
         let k = cfg.with_constraint_method(ConstraintMethod::Mean);
-        assert!(k.constraint.iter().all(|c| c.method == ConstraintMethod::Mean));
+        assert!(k
+            .constraint
+            .iter()
+            .all(|c| c.method == ConstraintMethod::Mean));
         assert!(k.constraint.iter().all(|c| c.tightening.is_none()));
         k.validate().unwrap();
     }

@@ -168,7 +168,9 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
 /// solved by the unconstrained QP on the same data.
 #[test]
 fn a_bound_that_never_binds_gives_exactly_the_unconstrained_plan() {
-    let free = Config::paper();
+    // The unconstrained MPC on the QP the constrained one uses (the default with constraints).
+    let mut free = Config::paper();
+    free.mpc.qp = "clarabel".into();
     let states = closed_loop(&free, Mode::Robust, spec(4.0, 1.0))
         .unwrap()
         .samples;
@@ -267,7 +269,13 @@ fn infeasible_hard_constraints_fall_back_and_soft_ones_soften() {
             "[[constraint]]\nstate = \"speed\"\nupper = -50.0\nfrom = 2.5\nslack_weight = {weight}\n"
         ));
         let planner = MpcPlanner::from_config(&c, Mode::Robust).unwrap();
-        let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
+        // No budget and no state age: the statuses must not depend on the machine's load.
+        let settings = CycleSettings {
+            budget_ns: u64::MAX / 4,
+            max_state_age_ns: u64::MAX / 4,
+            ..CycleSettings::default()
+        };
+        let mut cycle = ControllerCycle::new(planner, settings);
         let mut plant = PlantCore::new(
             Drivetrain::new(c.plant),
             c.plant.to_vec(),
@@ -386,6 +394,11 @@ fn the_box_qp_refuses_constraints() {
         .err()
         .expect("refused");
     assert!(e.to_string().contains("mpc.qp"), "{e}");
+    assert!(e.to_string().contains("box bounds only"), "{e}");
+    // Without the key, a file with constraints gets Clarabel, which imposes them.
+    let default = cfg(SPEED_LIMIT);
+    assert_eq!(default.mpc.qp, "clarabel");
+    AnyMpc::from_config(&default, Mode::Robust).expect("the default QP takes constraints");
     let dir = std::env::temp_dir().join(format!("gpc-chance-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("box.toml");
@@ -411,6 +424,7 @@ fn the_box_qp_refuses_constraints() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{a:?}: {err}");
         assert!(err.contains("mpc.qp"), "{a:?}: {err}");
+        assert!(err.contains("box bounds only"), "{a:?}: {err}");
         assert!(!dir.join("unused.json").exists());
     }
 }

@@ -12,7 +12,7 @@ use std::process::{Command, Output};
 /// The files this test knows; a new file in `configs/` must be added here (and used below).
 const FILES: [&str; 7] = [
     "adaptive.toml",
-    "box_qp.toml",
+    "clarabel_qp.toml",
     "coupled.toml",
     "free_reference.toml",
     "paper.toml",
@@ -268,23 +268,23 @@ fn adaptive_widens_the_posterior_as_its_comment_says() {
 }
 
 #[test]
-fn box_qp_builds_the_box_solver_and_tracks() {
-    let cfg = load("box_qp.toml");
+fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
+    let cfg = load("clarabel_qp.toml");
     assert!(matches!(
         AnyMpc::from_config(&cfg, Mode::Robust).unwrap(),
-        AnyMpc::Box(_)
+        AnyMpc::Clarabel(_)
     ));
     assert!(matches!(
         AnyMpc::from_config(&Config::paper(), Mode::Robust).unwrap(),
-        AnyMpc::Clarabel(_)
+        AnyMpc::Box(_)
     ));
-    let out = temp("box-campaign.json");
+    let out = temp("clarabel-campaign.json");
     let o = run(
         env!("CARGO_BIN_EXE_controller"),
         &[
             "campaign",
             "--config",
-            s(&config_path("box_qp.toml")),
+            s(&config_path("clarabel_qp.toml")),
             "--draws",
             "2",
             "--duration",
@@ -367,9 +367,15 @@ fn two_parameters_campaign_draws_both() {
         assert_eq!(p["rest_angle"], d["rest_angle"]);
         let damping = p["damping"].as_f64().unwrap();
         assert!((0.3..=0.7).contains(&damping), "{damping}");
-        assert!(d.get("violation").is_none(), "no constraints, no violation: {d}");
+        assert!(
+            d.get("violation").is_none(),
+            "no constraints, no violation: {d}"
+        );
     }
-    assert_ne!(draws[0]["parameters"]["damping"], draws[1]["parameters"]["damping"]);
+    assert_ne!(
+        draws[0]["parameters"]["damping"],
+        draws[1]["parameters"]["damping"]
+    );
 }
 
 /// `speed_limit.toml` as its comment and the README use it: offline, the chance-constrained
@@ -386,7 +392,15 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
     let (ocp, plot) = (temp("limit-ocp.json"), temp("limit-ocp.svg"));
     stdout_of(
         &gpc(&[
-            "ocp", "--config", s(&path), "--samples", "300", "--out", s(&ocp), "--plot", s(&plot),
+            "ocp",
+            "--config",
+            s(&path),
+            "--samples",
+            "300",
+            "--out",
+            s(&ocp),
+            "--plot",
+            s(&plot),
         ]),
         "gpc ocp",
     );
@@ -439,7 +453,13 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
     assert_eq!(scenarios.len(), 2);
     for (sc, p) in scenarios.iter().zip([0.9, 0.95]) {
         assert_eq!(sc["probability"], p);
-        for key in ["robust", "robust_mean", "robust_nodes", "nominal", "robust_unconstrained"] {
+        for key in [
+            "robust",
+            "robust_mean",
+            "robust_nodes",
+            "nominal",
+            "robust_unconstrained",
+        ] {
             let c = &sc[key];
             let draws = c["draws"].as_array().unwrap_or_else(|| panic!("{key}"));
             assert_eq!(draws.len(), 3);
@@ -458,7 +478,10 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
             }
             let sum = &c["violation"];
             assert_eq!(sum["draws_fraction"].as_f64().unwrap(), any as f64 / 3.0);
-            assert_eq!(sum["time_fraction"].as_f64().unwrap(), bad as f64 / steps as f64);
+            assert_eq!(
+                sum["time_fraction"].as_f64().unwrap(),
+                bad as f64 / steps as f64
+            );
             assert_eq!(sum["max_excess"].as_f64().unwrap(), worst);
         }
     }

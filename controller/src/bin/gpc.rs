@@ -8,8 +8,8 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, ChanceConstrained, ClarabelQp, CostWeights, GaussNewton, PolicyCheck,
-    PolicyMonteCarlo, Ramp, SqpOptions, Trajectory,
+    computed_torque, ChanceConstrained, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo,
+    QpSolver, Ramp, SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
@@ -381,9 +381,9 @@ fn run_ocp(
 }
 
 /// Solves from computed torque, checks both policies by Monte Carlo, writes the JSON and plot.
-fn solve_ocp<S: Trajectory>(
+fn solve_ocp<S: Trajectory, Q: QpSolver>(
     cfg: &Config,
-    mut ocp: GaussNewton<S, ClarabelQp>,
+    mut ocp: GaussNewton<S, Q>,
     samples: usize,
     seed: u64,
     out: &Path,

@@ -753,7 +753,11 @@ mod tests {
             assert!((mean - 0.5 * (lo + hi)).abs() < 4.0 * se, "{k}: {mean}");
         }
         let rest = unc.indices.iter().position(|&i| i == REST_ANGLE).unwrap();
-        assert!(d.values.iter().zip(&d.rest_angles).all(|(v, a)| v[rest] == *a));
+        assert!(d
+            .values
+            .iter()
+            .zip(&d.rest_angles)
+            .all(|(v, a)| v[rest] == *a));
         // Without an uncertain rest angle the plant keeps the configured one.
         let mut damping_only = two.clone();
         damping_only.uncertain.retain(|u| u.parameter == "damping");
@@ -795,7 +799,10 @@ mod tests {
         for ((r, o), v) in robust.iter().zip(&oracle).zip(&draws.values) {
             let names: Vec<&str> = r.parameters.keys().map(String::as_str).collect();
             assert_eq!(names, ["damping", "rest_angle"]);
-            assert_eq!((r.parameters["rest_angle"], r.parameters["damping"]), (v[0], v[1]));
+            assert_eq!(
+                (r.parameters["rest_angle"], r.parameters["damping"]),
+                (v[0], v[1])
+            );
             assert_eq!(r.rest_angle, v[0]);
             let spec = ClosedLoopSpec {
                 duration: 2.0,
@@ -807,9 +814,13 @@ mod tests {
             let both =
                 super::super::closed_loop_with_parameters(&two, Mode::Robust, spec, &none, &pairs)
                     .unwrap();
-            let rest_only = super::super::closed_loop_with(&two, Mode::Robust, spec, &none).unwrap();
+            let rest_only =
+                super::super::closed_loop_with(&two, Mode::Robust, spec, &none).unwrap();
             assert_eq!(r.cost, both.cost);
-            assert_ne!(r.cost, rest_only.cost, "the drawn damping reaches the plant");
+            assert_ne!(
+                r.cost, rest_only.cost,
+                "the drawn damping reaches the plant"
+            );
             // The oracle: a nominal MPC whose model has both true values.
             let mut truth = two.clone();
             truth.plant.rest_angle = v[0];

@@ -348,13 +348,16 @@ impl AnyMpc {
 }
 
 /// The real-time QP can impose the configuration's constraints: the box QP (`[mpc] qp = "box"`)
-/// has box bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`).
+/// has box bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`). A file with
+/// constraints and no `qp` key gets Clarabel ([`Config::from_toml`]); a [`Config`] built in code
+/// keeps whatever `mpc.qp` it was given.
 pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
     if !cfg.constraint.is_empty() && cfg.mpc.qp == "box" {
         return Err(ConfigError::Invalid {
             key: "mpc.qp".into(),
-            message: "the box QP cannot impose [[constraint]] (box bounds only): use qp = \
-                      \"clarabel\" or remove the constraints"
+            message: "the box QP cannot impose [[constraint]] (it has box bounds only): set \
+                      qp = \"clarabel\" (the default with constraints: remove the key) or remove \
+                      the constraints"
                 .into(),
         });
     }
@@ -413,8 +416,11 @@ impl<Q: QpSolver> Mpc<Q> {
             max_iterations: spec.iterations,
             ..SqpOptions::default()
         };
+        let mut sqp = GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options);
+        // The QP solver set up on the first plan's problem (from rest at the nodes).
+        sqp.prime(&plan);
         Self {
-            sqp: GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options),
+            sqp,
             scratch: vec![0.0; grid.knots()],
             plan,
             plan_start: None,

@@ -9,8 +9,8 @@
 //! construction: the full upper triangle of `H` (slack columns empty), and in `A` every entry a
 //! row may ever use (a shooting node's state depends on the knots up to its own), whatever the
 //! window; groups outside the window get trivially satisfied data instead of leaving the
-//! problem. Presolve and zero-dropping are off (the data-updating API needs that), with the
-//! settings of the box-only [`super::ClarabelQp`].
+//! problem. Presolve and zero-dropping are off (the data-updating API needs that), and so are
+//! equilibration and iterative refinement (`cone_settings`).
 //!
 //! Each slack enters scaled, `e = e^ / max(rho, 1)`, so that its penalty in the QP is at most 1
 //! (an equivalent problem): with the default weight the raw penalty (5000) is far from the
@@ -18,9 +18,10 @@
 //! again (measured: 15 against 10 per solve with one speed constraint on 20 nodes).
 
 use super::constraint::{ConstraintRows, GroupKind};
-use super::qp::ClarabelQp;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
 
 /// Why a cone QP failed. `Copy` and without text, so that the real-time path reports it
 /// without allocating.
@@ -280,7 +281,7 @@ impl ConeQp {
             &a,
             &qp.b,
             &cone_list,
-            ClarabelQp::settings(),
+            cone_settings(),
         )
         .map_err(|_| ConeQpError::Setup)?;
         solver.solve();
@@ -430,4 +431,19 @@ impl ConeQp {
             objective: s.solution.obj_val,
         })
     }
+}
+
+/// Clarabel's settings for the persistent cone QP: presolve and zero-dropping off (the data-
+/// updating API keeps the sparsity pattern), no equilibration (the solver is set up on zero
+/// data, whose scaling would be none) and no iterative refinement.
+fn cone_settings() -> DefaultSettings<f64> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .equilibrate_enable(false)
+        .iterative_refinement_enable(false)
+        .max_iter(100)
+        .build()
+        .expect("valid Clarabel settings")
 }
