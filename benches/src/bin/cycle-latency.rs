@@ -51,6 +51,12 @@ struct Args {
     /// Print one JSON object per configuration instead of a table.
     #[arg(long)]
     json: bool,
+    /// Also time each mode with one chance constraint on the speed, `speed <= V` with
+    /// probability 0.95 (moment, Cantelli, the default slack) at every shooting node of every
+    /// cycle, in the same run and on the same recorded states as the unconstrained one
+    /// (Clarabel only: the box QP cannot impose it).
+    #[arg(long, value_name = "V", conflicts_with = "scaling")]
+    speed_limit: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -151,15 +157,31 @@ fn scaling_cases(base: &Config) -> anyhow::Result<Vec<Case>> {
     Ok(cases)
 }
 
-fn default_cases(base: &Config) -> Vec<Case> {
-    [Mode::Robust, Mode::Nominal]
-        .into_iter()
-        .map(|mode| Case {
+fn default_cases(base: &Config, speed_limit: Option<f64>) -> anyhow::Result<Vec<Case>> {
+    let mut cases = Vec::new();
+    for mode in [Mode::Robust, Mode::Nominal] {
+        cases.push(Case {
             name: mode.name().into(),
             mode,
             cfg: base.clone(),
-        })
-        .collect()
+        });
+        if let Some(v) = speed_limit {
+            let limit = format!("[[constraint]]\nstate = \"speed\"\nupper = {v:?}\n");
+            let mut cfg = base.clone();
+            cfg.constraint.extend(
+                Config::from_toml(&limit)
+                    .context("--speed-limit")?
+                    .constraint,
+            );
+            cfg.validate().context("--speed-limit")?;
+            cases.push(Case {
+                name: format!("{}, speed<={v}", mode.name()),
+                mode,
+                cfg,
+            });
+        }
+    }
+    Ok(cases)
 }
 
 fn main() {
@@ -181,7 +203,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let cases = if args.scaling {
         scaling_cases(&base)?
     } else {
-        default_cases(&base)
+        default_cases(&base, args.speed_limit)?
     };
     if !args.json {
         println!(
@@ -208,6 +230,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for &qp in &args.qp {
         for case in &cases {
+            if qp == Qp::Box && !case.cfg.constraint.is_empty() {
+                continue;
+            }
             let mut cfg = case.cfg.clone();
             cfg.mpc.qp = qp.name().into();
             let t = time_cycles(&cfg, case, qp, args.cycles)?;
@@ -252,7 +277,10 @@ fn print_slopes(results: &[Timed]) {
 }
 
 fn time_cycles(cfg: &Config, case: &Case, qp: Qp, cycles: u64) -> anyhow::Result<Timed> {
-    let mut replay = Replay::new(closed_loop_states(cfg, FRAC_PI_2, 10.0));
+    // The states of the unconstrained closed loop, whatever the case's constraints.
+    let mut free = cfg.clone();
+    free.constraint.clear();
+    let mut replay = Replay::new(closed_loop_states(&free, FRAC_PI_2, 10.0));
     let settings = CycleSettings {
         budget_ns: u64::MAX,
         max_state_age_ns: u64::MAX,

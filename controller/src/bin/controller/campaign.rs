@@ -657,7 +657,8 @@ fn calibration_plot(
 ) -> Result<(), PlotError> {
     let configured = cfg.constraint.first().map_or(f64::NAN, |c| c.probability);
     // (label, key) -> points (p, satisfied, cost median)
-    let mut series: Vec<(String, &'static str, Vec<(f64, f64, f64)>)> = Vec::new();
+    type Series = (String, &'static str, Vec<(f64, f64, f64)>);
+    let mut series: Vec<Series> = Vec::new();
     for s in scenarios {
         let p = s.probability.unwrap_or(configured);
         for (key, c) in s.controllers() {
