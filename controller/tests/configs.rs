@@ -10,13 +10,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The files this test knows; a new file in `configs/` must be added here (and used below).
-const FILES: [&str; 7] = [
+const FILES: [&str; 8] = [
     "adaptive.toml",
     "clarabel_qp.toml",
     "coupled.toml",
     "free_reference.toml",
     "paper.toml",
     "speed_limit.toml",
+    "three_parameters.toml",
     "two_parameters.toml",
 ];
 
@@ -376,6 +377,64 @@ fn two_parameters_campaign_draws_both() {
         draws[0]["parameters"]["damping"],
         draws[1]["parameters"]["damping"]
     );
+}
+
+/// `three_parameters.toml` as its comment says: 20 basis functions on 4 x 4 x 4 nodes, offline
+/// and in the robust MPC, and a campaign that draws all three parameters of the plant.
+#[test]
+fn three_parameters_propagate_control_and_campaign_over_all_three() {
+    let cfg = load("three_parameters.toml");
+    let names: Vec<&str> = cfg.uncertain.iter().map(|u| u.parameter.as_str()).collect();
+    assert_eq!(names, ["rest_angle", "damping", "stiffness"]);
+
+    let out = temp("three.json");
+    let path = config_path("three_parameters.toml");
+    stdout_of(
+        &gpc(&["propagate", "--config", s(&path), "--out", s(&out)]),
+        "gpc propagate",
+    );
+    let v = json(&out);
+    assert_eq!(v["basis_size"], 20, "C(3 + 3, 3)");
+    assert_eq!(v["nodes"], 64, "4 x 4 x 4");
+
+    let mut mpc = AnyMpc::from_config(&cfg, Mode::Robust).unwrap();
+    assert_eq!(mpc.nodes(), 64);
+    let outcome = mpc.cycle(0.0, [1.2, 0.0]);
+    assert!(outcome.solved, "{outcome:?}");
+    assert!(mpc
+        .plan()
+        .iter()
+        .all(|u| (cfg.mpc.torque_min..=cfg.mpc.torque_max).contains(u)));
+
+    let out = temp("three-campaign.json");
+    let o = run(
+        env!("CARGO_BIN_EXE_controller"),
+        &[
+            "campaign",
+            "--config",
+            s(&path),
+            "--draws",
+            "2",
+            "--duration",
+            "1",
+            "--scenario",
+            "50:3",
+            "--controllers",
+            "robust",
+            "--out",
+            s(&out),
+        ],
+    );
+    stdout_of(&o, "controller campaign");
+    let v = json(&out);
+    let draws = v["scenarios"][0]["robust"]["draws"].as_array().unwrap();
+    assert_eq!(draws.len(), 2);
+    for d in draws {
+        let p = d["parameters"].as_object().expect("parameters");
+        assert_eq!(p.len(), 3, "{d}");
+        let stiffness = p["stiffness"].as_f64().unwrap();
+        assert!((0.8..=1.2).contains(&stiffness), "{stiffness}");
+    }
 }
 
 /// `speed_limit.toml` as its comment and the README use it: offline, the chance-constrained
