@@ -4,6 +4,7 @@
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
 use crate::model::{DrivetrainParams, PARAMETER_NAMES};
+use crate::ocp::{ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening};
 use crate::pce::{Distribution, GridKind, Method};
 use crate::propagate::Coupling;
 use serde::{Deserialize, Serialize};
@@ -58,6 +59,122 @@ pub struct Config {
     pub mpc: MpcSpec,
     /// The adaptive MPC's estimator and basis regeneration (`--mode adaptive`).
     pub adaptive: AdaptiveSpec,
+    /// Chance constraints on the states, for the MPC and the offline OCP (none by default).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub constraint: Vec<ConstraintSpec>,
+}
+
+/// The slack weight when `[[constraint]]` gives none.
+pub const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
+
+/// One chance constraint: `[[constraint]]`. At every shooting node inside the plant-time window
+/// `[from, until)`, the state must stay within `upper` and/or `lower` with `probability`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstraintSpec {
+    /// `angle` | `speed` | `angle_error` | `speed_error` (error = state - reference).
+    pub state: ConstrainedState,
+    /// Upper bound, physical units.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub upper: Option<f64>,
+    /// Lower bound.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub lower: Option<f64>,
+    /// Probability that it holds at each shooting node, in (0, 1) (default 0.95; with both
+    /// bounds, of both together). Used by `moment`; `nodes` and `mean` do not depend on it.
+    #[serde(default = "default_probability")]
+    pub probability: f64,
+    /// `moment` (default) | `nodes` | `mean`.
+    #[serde(default)]
+    pub method: ConstraintMethod,
+    /// `cantelli` (default) | `gaussian`; `method = "moment"` only.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub tightening: Option<Tightening>,
+    /// Start of the plant-time window, s (default: from the start).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub from: Option<f64>,
+    /// End of the window (exclusive), s (default: no end).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub until: Option<f64>,
+    /// L1 penalty per unit of slack, added to the cost `K` (default 1e4); 0 turns the slack
+    /// off: a hard constraint.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub slack_weight: Option<f64>,
+}
+
+fn default_probability() -> f64 {
+    0.95
+}
+
+impl ConstraintSpec {
+    /// The constraint as the OCP takes it (after [`Config::validate`]).
+    pub fn to_constraint(&self) -> ChanceConstraint {
+        let weight = self.slack_weight.unwrap_or(DEFAULT_SLACK_WEIGHT);
+        ChanceConstraint {
+            state: self.state,
+            upper: self.upper,
+            lower: self.lower,
+            probability: self.probability,
+            method: self.method,
+            tightening: self.tightening.unwrap_or_default(),
+            from: self.from.unwrap_or(f64::NEG_INFINITY),
+            until: self.until.unwrap_or(f64::INFINITY),
+            slack_weight: (weight > 0.0).then_some(weight),
+        }
+    }
+
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        if self.upper.is_none() && self.lower.is_none() {
+            return Err(invalid(key, "needs an upper and/or a lower bound"));
+        }
+        for (name, v) in [("upper", self.upper), ("lower", self.lower)] {
+            if let Some(v) = v {
+                finite(&format!("{key}.{name}"), v)?;
+            }
+        }
+        if let (Some(u), Some(l)) = (self.upper, self.lower) {
+            if l >= u {
+                return Err(invalid(
+                    format!("{key}.lower"),
+                    format!("must be < {key}.upper ({l} >= {u})"),
+                ));
+            }
+        }
+        let p = self.probability;
+        if !(p > 0.0 && p < 1.0) {
+            return Err(invalid(
+                format!("{key}.probability"),
+                format!("must lie in (0, 1), got {p}"),
+            ));
+        }
+        if self.tightening.is_some() && self.method != ConstraintMethod::Moment {
+            return Err(invalid(
+                format!("{key}.tightening"),
+                format!(
+                    "applies to method = \"moment\" only (this constraint's method is \"{}\")",
+                    self.method.name()
+                ),
+            ));
+        }
+        if let Some(f) = self.from {
+            finite(&format!("{key}.from"), f)?;
+        }
+        if let Some(u) = self.until {
+            if u.is_nan() {
+                return Err(invalid(format!("{key}.until"), "must be a number, got NaN"));
+            }
+            if u <= self.from.unwrap_or(f64::NEG_INFINITY) {
+                return Err(invalid(
+                    format!("{key}.until"),
+                    format!("must be > {key}.from ({u} <= {})", self.from.unwrap_or(0.0)),
+                ));
+            }
+        }
+        if let Some(w) = self.slack_weight {
+            non_negative(&format!("{key}.slack_weight"), w)?;
+        }
+        Ok(())
+    }
 }
 
 /// `[adaptive]`: the online estimator of the uncertain parameter and the regeneration of the
@@ -335,7 +452,8 @@ pub struct MpcSpec {
     /// Gauss-Newton iterations per cycle (at least one).
     pub iterations: usize,
     /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
-    /// `clarabel` (interior point).
+    /// `clarabel` (interior point). Absent from a file with `[[constraint]]`: `clarabel`
+    /// ([`Config::from_toml`]); `box` with constraints is refused ([`crate::mpc::check_qp`]).
     pub qp: String,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
@@ -371,16 +489,26 @@ impl Config {
     }
 
     /// Parses TOML text and validates it. An absent `[[uncertain]]` means the paper's uncertain
-    /// rest angle; `uncertain = []` makes the problem deterministic.
+    /// rest angle; `uncertain = []` makes the problem deterministic. An absent `[mpc] qp` means
+    /// `box`, or `clarabel` when the file has `[[constraint]]` (the box QP cannot impose them).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
         let has_uncertain = table.contains_key("uncertain");
+        let has_qp = table
+            .get("mpc")
+            .and_then(|m| m.as_table())
+            .is_some_and(|m| m.contains_key("qp"));
         let mut cfg: Config = toml::from_str(text)
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
         if !has_uncertain {
             cfg.uncertain = vec![UncertainSpec::paper_rest_angle()];
+        }
+        if !has_qp && !cfg.constraint.is_empty() {
+            // The box QP has box bounds only: with constraints the default is the one that can
+            // impose them. An explicit `qp = "box"` is kept, and refused where the MPC is built.
+            cfg.mpc.qp = "clarabel".into();
         }
         cfg.validate()?;
         Ok(cfg)
@@ -463,7 +591,41 @@ impl Config {
         }
         self.validate_ocp()?;
         self.validate_mpc()?;
-        self.validate_adaptive()
+        self.validate_adaptive()?;
+        for (i, c) in self.constraint.iter().enumerate() {
+            c.validate(&format!("constraint[{i}]"))?;
+        }
+        Ok(())
+    }
+
+    /// The chance constraints of `[[constraint]]`, as the OCP takes them.
+    pub fn chance_constraints(&self) -> Vec<ChanceConstraint> {
+        self.constraint
+            .iter()
+            .map(ConstraintSpec::to_constraint)
+            .collect()
+    }
+
+    /// The configuration with every constraint imposed by `method` (the campaign's
+    /// `robust-mean` and `robust-nodes`); the tightening goes with `moment` only.
+    pub fn with_constraint_method(&self, method: ConstraintMethod) -> Self {
+        let mut c = self.clone();
+        for k in &mut c.constraint {
+            if k.method != method {
+                k.method = method;
+                k.tightening = None;
+            }
+        }
+        c
+    }
+
+    /// The configuration with every constraint's probability set to `p`.
+    pub fn with_constraint_probability(&self, p: f64) -> Self {
+        let mut c = self.clone();
+        for k in &mut c.constraint {
+            k.probability = p;
+        }
+        c
     }
 
     fn validate_adaptive(&self) -> Result<(), ConfigError> {
@@ -822,6 +984,87 @@ mod tests {
         let text = round_trips(&cfg);
         assert!(text.contains("[[uncertain]]"), "{text}");
         assert_eq!(Config::from_toml(&text).unwrap().uncertain.len(), 2);
+    }
+
+    #[test]
+    fn constraint_keys_are_checked_and_named() {
+        let c = |body: &str| format!("[[constraint]]\nstate = \"speed\"\n{body}");
+        assert!(err(&c("probability = 0.9")).contains("constraint[0]"));
+        assert!(err(&c("upper = 1\nprobability = 1.0")).contains("constraint[0].probability"));
+        assert!(err(&c("upper = 1\nprobability = 0")).contains("constraint[0].probability"));
+        assert!(err(&c("upper = 1\nlower = 2")).contains("constraint[0].lower"));
+        assert!(err(&c("upper = nan")).contains("constraint[0].upper"));
+        assert!(err(&c(
+            "upper = 1\nmethod = \"nodes\"\ntightening = \"gaussian\""
+        ))
+        .contains("constraint[0].tightening"));
+        assert!(err(&c("upper = 1\nfrom = 2\nuntil = 1")).contains("constraint[0].until"));
+        assert!(err(&c("upper = 1\nfrom = inf")).contains("constraint[0].from"));
+        assert!(err(&c("upper = 1\nslack_weight = -1")).contains("constraint[0].slack_weight"));
+        // Serde names the key of a bad choice and of an unknown key.
+        assert!(err("[[constraint]]\nstate = \"torque\"\nupper = 1").contains("state"));
+        assert!(err(&c("upper = 1\nmethod = \"magic\"")).contains("method"));
+        assert!(err(&c("upper = 1\nbound = 2")).contains("bound"));
+        assert!(err("[[constraint]]\nupper = 1").contains("state"));
+        // The second entry is named by its index.
+        let two = format!("{}\nupper = 1\n{}", c(""), c("upper = 1\nprobability = 2"));
+        assert!(err(&two).contains("constraint[1].probability"));
+        // Defaults: moment, Cantelli, the whole run, soft with weight 1e4; 0 is hard.
+        let k = Config::from_toml(&c("upper = 2"))
+            .unwrap()
+            .chance_constraints()[0];
+        assert_eq!(
+            (k.method, k.tightening),
+            (ConstraintMethod::Moment, Tightening::Cantelli)
+        );
+        assert_eq!((k.from, k.until), (f64::NEG_INFINITY, f64::INFINITY));
+        assert_eq!(
+            (k.probability, k.slack_weight),
+            (0.95, Some(DEFAULT_SLACK_WEIGHT))
+        );
+        let hard = Config::from_toml(&c("upper = 2\nslack_weight = 0")).unwrap();
+        assert_eq!(hard.chance_constraints()[0].slack_weight, None);
+    }
+
+    /// The `[mpc] qp` default depends on the constraints: the box QP without, Clarabel with
+    /// (the box QP cannot impose them); an explicit choice is kept either way, and the resolved
+    /// choice is what the file round-trips to.
+    #[test]
+    fn the_qp_default_is_clarabel_with_constraints() {
+        let limit = "[[constraint]]\nstate = \"speed\"\nupper = 2\n";
+        let qp = |text: &str| Config::from_toml(text).unwrap().mpc.qp;
+        assert_eq!(qp(""), "box");
+        assert_eq!(qp("[mpc]\nhorizon = 2.0\n"), "box");
+        assert_eq!(qp(limit), "clarabel");
+        assert_eq!(qp(&format!("[mpc]\nhorizon = 2.0\n{limit}")), "clarabel");
+        assert_eq!(qp(&format!("[mpc]\nqp = \"box\"\n{limit}")), "box");
+        assert_eq!(qp("[mpc]\nqp = \"clarabel\"\n"), "clarabel");
+        let cfg = Config::from_toml(limit).unwrap();
+        let text = cfg.to_toml().unwrap();
+        assert!(text.contains("qp = \"clarabel\""), "{text}");
+        assert_eq!(Config::from_toml(&text).unwrap(), cfg);
+    }
+
+    #[test]
+    fn constraints_round_trip_and_absent_ones_are_not_written() {
+        assert!(!round_trips(&Config::paper()).contains("constraint"));
+        let cfg = Config::from_toml(
+            "[[constraint]]\nstate = \"speed_error\"\nupper = 0.3\nlower = -0.25\n\
+             probability = 0.9\ntightening = \"gaussian\"\nfrom = 1.5\nuntil = 1e9\n\
+             slack_weight = 0\n[[constraint]]\nstate = \"angle\"\nlower = 0.5\n\
+             method = \"nodes\"\n",
+        )
+        .unwrap();
+        let text = round_trips(&cfg);
+        assert_eq!(text.matches("[[constraint]]").count(), 2, "{text}");
+        assert!(text.contains("state = \"speed_error\""), "{text}");
+        let k = cfg.with_constraint_method(ConstraintMethod::Mean);
+        assert!(k
+            .constraint
+            .iter()
+            .all(|c| c.method == ConstraintMethod::Mean));
+        assert!(k.constraint.iter().all(|c| c.tightening.is_none()));
+        k.validate().unwrap();
     }
 
     #[test]

@@ -5,7 +5,7 @@
 use super::plan::Plan;
 use crate::model::Model;
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, CommandRejection, PlantState, StatusFlags};
+use shm_types::{Command, CommandRejection, PlantState, SolverStatus, StatusFlags};
 
 /// Why the plant refused a command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -224,6 +224,8 @@ impl<M: Model<2>> PlantCore<M> {
         self.held_run = cmd.run_id;
         self.last_command_ns = now_ns;
         self.flags.set(StatusFlags::COMMAND_REJECTED, false);
+        let softened = cmd.status() == Some(SolverStatus::Softened);
+        self.flags.set(StatusFlags::CONSTRAINT_SOFTENED, softened);
         self.counters.commands_received += 1;
         if cmd.answers_state_seq < self.counters.states_published {
             self.counters.late_commands += 1;
