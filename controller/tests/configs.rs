@@ -337,19 +337,20 @@ fn coupled_propagates_with_the_coupled_method() {
 
 /// The campaign draws both uncertain parameters of `two_parameters.toml` and every draw's
 /// record carries them.
-#[test]
-fn two_parameters_campaign_draws_both() {
-    let out = temp("two-campaign.json");
+/// Two draws of a `duration`-second robust campaign at 50 Hz, +-3 on config `name`.
+fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<serde_json::Value> {
+    let out = temp(out);
+    let duration = duration.to_string();
     let o = run(
         env!("CARGO_BIN_EXE_controller"),
         &[
             "campaign",
             "--config",
-            s(&config_path("two_parameters.toml")),
+            s(&config_path(name)),
             "--draws",
             "2",
             "--duration",
-            "2",
+            &duration,
             "--scenario",
             "50:3",
             "--controllers",
@@ -359,10 +360,18 @@ fn two_parameters_campaign_draws_both() {
         ],
     );
     stdout_of(&o, "controller campaign");
-    let v = json(&out);
-    let draws = v["scenarios"][0]["robust"]["draws"].as_array().unwrap();
+    let draws = json(&out)["scenarios"][0]["robust"]["draws"]
+        .as_array()
+        .expect("the robust draws")
+        .clone();
     assert_eq!(draws.len(), 2);
-    for d in draws {
+    draws
+}
+
+#[test]
+fn two_parameters_campaign_draws_both() {
+    let draws = robust_campaign_draws("two_parameters.toml", 2, "two-campaign.json");
+    for d in &draws {
         let p = d["parameters"].as_object().expect("parameters");
         assert_eq!(p.len(), 2, "{d}");
         assert_eq!(p["rest_angle"], d["rest_angle"]);
@@ -406,30 +415,8 @@ fn three_parameters_propagate_control_and_campaign_over_all_three() {
         .iter()
         .all(|u| (cfg.mpc.torque_min..=cfg.mpc.torque_max).contains(u)));
 
-    let out = temp("three-campaign.json");
-    let o = run(
-        env!("CARGO_BIN_EXE_controller"),
-        &[
-            "campaign",
-            "--config",
-            s(&path),
-            "--draws",
-            "2",
-            "--duration",
-            "1",
-            "--scenario",
-            "50:3",
-            "--controllers",
-            "robust",
-            "--out",
-            s(&out),
-        ],
-    );
-    stdout_of(&o, "controller campaign");
-    let v = json(&out);
-    let draws = v["scenarios"][0]["robust"]["draws"].as_array().unwrap();
-    assert_eq!(draws.len(), 2);
-    for d in draws {
+    let draws = robust_campaign_draws("three_parameters.toml", 1, "three-campaign.json");
+    for d in &draws {
         let p = d["parameters"].as_object().expect("parameters");
         assert_eq!(p.len(), 3, "{d}");
         let stiffness = p["stiffness"].as_f64().unwrap();
