@@ -558,7 +558,7 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// The criteria of issue 6 from draw-aligned results (`adaptive[i]`, `oracle[i]`, ... share
+/// The adaptive campaign's criteria from draw-aligned results (`adaptive[i]`, `oracle[i]`, ... share
 /// the rest angle); `support` is the prior's support (its outer 10% on each side are the
 /// "ends").
 pub fn adaptive_criteria(
