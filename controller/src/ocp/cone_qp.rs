@@ -18,6 +18,7 @@
 //! again (measured: 15 against 10 per solve with one speed constraint on 20 nodes).
 
 use super::constraint::{ConstraintRows, GroupKind};
+use super::qp::pack_upper_triangle;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -312,14 +313,7 @@ impl ConeQp {
 
     /// The full upper triangle of the knots' block of `h` in CSC order.
     fn pack_upper(&mut self, h: &[f64]) {
-        let n = self.n;
-        let mut k = 0;
-        for col in 0..n {
-            for row in 0..=col {
-                self.p_values[k] = h[row * n + col];
-                k += 1;
-            }
-        }
+        pack_upper_triangle(h, self.n, &mut self.p_values);
     }
 
     /// Solves for the step `d` (length `knots`) with the Hessian `h` (row-major), gradient `g`,

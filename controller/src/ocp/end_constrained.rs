@@ -8,7 +8,7 @@
 //! (the end-state rows as a zero cone beside the box), plus an l1 merit function for the line
 //! search.
 
-use super::qp::QpError;
+use super::qp::{pack_upper_triangle, upper_triangle_csc, QpError};
 use super::shooting::EndMean;
 use super::sqp::{SqpOptions, SqpStatus};
 use clarabel::algebra::CscMatrix;
@@ -125,12 +125,9 @@ impl<S: EndMean<NX>, const NX: usize> EndConstrainedSqp<S, NX> {
         if !(h.iter().chain(g).chain(&self.jac).all(|v| v.is_finite())) {
             return Err(QpError::NonFinite);
         }
-        let colptr = (0..=n).map(|col| col * (col + 1) / 2).collect();
-        let rowval = (0..n).flat_map(|col| 0..=col).collect();
-        let pval = (0..n)
-            .flat_map(|col| (0..=col).map(move |row| h[row * n + col]))
-            .collect();
-        let p = CscMatrix::new(n, n, colptr, rowval, pval);
+        let mut pval = vec![0.0; n * (n + 1) / 2];
+        pack_upper_triangle(h, n, &mut pval);
+        let p = upper_triangle_csc(n, pval);
         // A = [C; I; -I], b = [-c; upper - u; u - lower]: C d = -c (zero cone) and the box.
         let m = NX + 2 * n;
         let a = CscMatrix::new(

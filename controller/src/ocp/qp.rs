@@ -58,6 +58,27 @@ pub trait QpSolver {
     fn prime(&mut self, _h: &[f64], _g: &[f64], _lo: &[f64], _hi: &[f64]) {}
 }
 
+/// The full upper triangle of the row-major `n x n` block of `h` in CSC order (column by
+/// column) into the front of `values`: Clarabel's `P` values for the pattern of
+/// [`upper_triangle_csc`]. Allocation-free, for the solvers' data updates.
+pub(super) fn pack_upper_triangle(h: &[f64], n: usize, values: &mut [f64]) {
+    let mut k = 0;
+    for col in 0..n {
+        for row in 0..=col {
+            values[k] = h[row * n + col];
+            k += 1;
+        }
+    }
+}
+
+/// The dense upper-triangular `n x n` CSC matrix with `values` in the order of
+/// [`pack_upper_triangle`].
+pub(super) fn upper_triangle_csc(n: usize, values: Vec<f64>) -> CscMatrix<f64> {
+    let colptr = (0..=n).map(|c| c * (c + 1) / 2).collect();
+    let rowval = (0..n).flat_map(|c| 0..=c).collect();
+    CscMatrix::new(n, n, colptr, rowval, values)
+}
+
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -117,16 +138,8 @@ impl ClarabelQp {
             .expect("valid Clarabel settings")
     }
 
-    /// The full upper triangle of `h` in CSC order (column by column).
     fn pack_upper(&mut self, h: &[f64]) {
-        let n = self.n;
-        let mut k = 0;
-        for col in 0..n {
-            for row in 0..=col {
-                self.p_values[k] = h[row * n + col];
-                k += 1;
-            }
-        }
+        pack_upper_triangle(h, self.n, &mut self.p_values);
     }
 
     fn pack_bounds(&mut self, lo: &[f64], hi: &[f64]) {
@@ -139,9 +152,7 @@ impl ClarabelQp {
 
     fn build(&self, g: &[f64]) -> Result<DefaultSolver<f64>, QpError> {
         let n = self.n;
-        let colptr = (0..=n).map(|c| c * (c + 1) / 2).collect();
-        let rowval = (0..n).flat_map(|c| 0..=c).collect();
-        let p = CscMatrix::new(n, n, colptr, rowval, self.p_values.clone());
+        let p = upper_triangle_csc(n, self.p_values.clone());
         // A = [I; -I]: x <= hi and -x <= -lo.
         let a = CscMatrix::new(
             2 * n,
