@@ -5,7 +5,7 @@
 //! regenerated for it every cycle, then the same iteration) against the robust one.
 
 use benches::{closed_loop_states, Replay};
-use controller::config::Config;
+use controller::config::{Config, QpKind};
 use controller::mpc::Mode;
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::{ControllerCycle, CycleSettings, MpcPlanner};
@@ -14,10 +14,10 @@ use std::f64::consts::FRAC_PI_2;
 
 fn cycle(c: &mut Criterion) {
     let mut g = c.benchmark_group("controller_cycle");
-    for qp in ["clarabel", "box"] {
+    for qp in [QpKind::Clarabel, QpKind::Box] {
         for mode in [Mode::Robust, Mode::Nominal, Mode::Adaptive] {
             let mut cfg = Config::paper();
-            cfg.mpc.qp = qp.into();
+            cfg.mpc.qp = qp;
             let mut replay = Replay::new(closed_loop_states(&cfg, FRAC_PI_2, 10.0));
             let planner = MpcPlanner::from_config(&cfg, mode).expect("valid config");
             let settings = CycleSettings {
@@ -26,7 +26,7 @@ fn cycle(c: &mut Criterion) {
                 run_id: 1,
             };
             let mut cycle = ControllerCycle::new(planner, settings);
-            g.bench_function(format!("{}_{qp}", mode.name()), |b| {
+            g.bench_function(format!("{}_{}", mode.name(), qp.name()), |b| {
                 b.iter(|| {
                     let now = monotonic_ns();
                     let s = replay.next_state(now);

@@ -1,8 +1,9 @@
 //! Propagation of scenario 2 (d = 4, q = 5, 10 s at 0.01), Monte Carlo with 500
 //! samples on the same grid, and building a Gauss rule and the PM map for d = 7, q = 15.
 
+use controller::model::REST_ANGLE;
 use controller::model::{Drivetrain, Model};
-use controller::paper::{paper_rest_angle, REST_ANGLE};
+use controller::paper::paper_rest_angle;
 use controller::pce::{BasisKind, Chaos, Method};
 use controller::propagate::{
     monte_carlo, propagate_coupled, propagate_decoupled, Collocation, Constant, Initial, McDesign,

@@ -7,8 +7,9 @@
 //!
 //! `cargo run --release -p controller --example gpc_vs_monte_carlo`
 
+use controller::model::REST_ANGLE;
 use controller::model::{Drivetrain, Model};
-use controller::paper::{paper_rest_angle, REST_ANGLE};
+use controller::paper::paper_rest_angle;
 use controller::pce::{BasisKind, Chaos, Method};
 use controller::propagate::{
     monte_carlo, propagate_decoupled, Collocation, Constant, Initial, McDesign, TimeGrid,

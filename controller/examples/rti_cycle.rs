@@ -12,7 +12,7 @@ fn main() {
     let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(2000);
     let mut cfg = Config::paper();
     if let Some(qp) = args.next() {
-        cfg.mpc.qp = qp;
+        cfg.mpc.qp = clap::ValueEnum::from_str(&qp, false).expect("clarabel | box");
     }
     let mut mpc = AnyMpc::from_config(&cfg, Mode::Robust).expect("default config is valid");
     let mut hist = hdrhistogram::Histogram::<u64>::new(3).expect("histogram");
@@ -33,7 +33,7 @@ fn main() {
     let us = |q: f64| hist.value_at_quantile(q) as f64 / 1e3;
     println!(
         "{n} cycles ({}): p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us, failed {failures}",
-        cfg.mpc.qp,
+        cfg.mpc.qp.name(),
         us(0.5),
         us(0.99),
         us(0.999),

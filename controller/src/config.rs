@@ -3,12 +3,12 @@
 //! Every key defaults to the paper's value, so an empty file reproduces the paper. Unknown keys,
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
-use crate::model::{DrivetrainParams, PARAMETER_NAMES};
+use crate::model::{DrivetrainParams, PARAMETER_NAMES, REST_ANGLE};
 use crate::ocp::{ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening};
-use crate::pce::{Distribution, GridKind, Method};
+use crate::paper::paper_rest_angle;
+use crate::pce::{BasisKind, Distribution, GridKind, Method};
 use crate::propagate::Coupling;
 use serde::{Deserialize, Serialize};
-use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::Path;
 
 /// A configuration error; the message names the offending key.
@@ -227,7 +227,7 @@ pub struct UncertainSpec {
     /// Any key of `[plant]`.
     pub parameter: String,
     /// `uniform` | `normal` | `beta` | `gamma`.
-    pub distribution: String,
+    pub distribution: Family,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub low: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -247,22 +247,51 @@ pub struct UncertainSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub loc: Option<f64>,
     /// `askey` (default) | `arbitrary`: a basis generated numerically from the density.
-    #[serde(default = "default_basis")]
-    pub basis: String,
+    #[serde(default)]
+    pub basis: BasisKind,
 }
 
-fn default_basis() -> String {
-    "askey".into()
+/// The family of an uncertain parameter's distribution (`[[uncertain]] distribution`); its
+/// keys are checked by [`UncertainSpec::to_distribution`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Family {
+    /// `low`, `high`.
+    Uniform,
+    /// `mean`, `std`.
+    Normal,
+    /// `alpha`, `beta`, `low`, `high`.
+    Beta,
+    /// `shape`, `scale`, optional `loc`.
+    Gamma,
+}
+
+impl Family {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Uniform => "uniform",
+            Self::Normal => "normal",
+            Self::Beta => "beta",
+            Self::Gamma => "gamma",
+        }
+    }
 }
 
 impl UncertainSpec {
-    /// The paper's `theta0 = pi/2 + w pi/4`, `w ~ U(-1, 1)`.
+    /// The paper's uncertain rest angle ([`crate::paper::paper_rest_angle`]).
     pub fn paper_rest_angle() -> Self {
-        Self {
-            parameter: "rest_angle".into(),
-            distribution: "uniform".into(),
-            low: Some(FRAC_PI_2 - FRAC_PI_4),
-            high: Some(FRAC_PI_2 + FRAC_PI_4),
+        Self::new(REST_ANGLE, paper_rest_angle(), BasisKind::Askey)
+    }
+
+    /// The entry making parameter `index` (in [`PARAMETER_NAMES`] order) a random variable of
+    /// distribution `dist`, with the basis `basis`.
+    pub fn new(index: usize, dist: Distribution, basis: BasisKind) -> Self {
+        let mut spec = Self {
+            parameter: PARAMETER_NAMES[index].into(),
+            distribution: Family::Uniform,
+            low: None,
+            high: None,
             mean: None,
             std: None,
             alpha: None,
@@ -270,8 +299,32 @@ impl UncertainSpec {
             shape: None,
             scale: None,
             loc: None,
-            basis: default_basis(),
+            basis,
+        };
+        match dist {
+            Distribution::Uniform { low, high } => {
+                (spec.low, spec.high) = (Some(low), Some(high));
+            }
+            Distribution::Normal { mean, std } => {
+                spec.distribution = Family::Normal;
+                (spec.mean, spec.std) = (Some(mean), Some(std));
+            }
+            Distribution::Beta {
+                alpha,
+                beta,
+                low,
+                high,
+            } => {
+                spec.distribution = Family::Beta;
+                (spec.alpha, spec.beta) = (Some(alpha), Some(beta));
+                (spec.low, spec.high) = (Some(low), Some(high));
+            }
+            Distribution::Gamma { shape, scale, loc } => {
+                spec.distribution = Family::Gamma;
+                (spec.shape, spec.scale, spec.loc) = (Some(shape), Some(scale), Some(loc));
+            }
         }
+        spec
     }
 
     /// The distribution this entry describes; `key` prefixes error messages.
@@ -280,36 +333,30 @@ impl UncertainSpec {
             v.ok_or_else(|| {
                 invalid(
                     format!("{key}.{name}"),
-                    format!("required for distribution \"{}\"", self.distribution),
+                    format!("required for distribution \"{}\"", self.distribution.name()),
                 )
             })
         };
-        let d = match self.distribution.as_str() {
-            "uniform" => Distribution::Uniform {
+        let d = match self.distribution {
+            Family::Uniform => Distribution::Uniform {
                 low: need(self.low, "low")?,
                 high: need(self.high, "high")?,
             },
-            "normal" => Distribution::Normal {
+            Family::Normal => Distribution::Normal {
                 mean: need(self.mean, "mean")?,
                 std: need(self.std, "std")?,
             },
-            "beta" => Distribution::Beta {
+            Family::Beta => Distribution::Beta {
                 alpha: need(self.alpha, "alpha")?,
                 beta: need(self.beta, "beta")?,
                 low: need(self.low, "low")?,
                 high: need(self.high, "high")?,
             },
-            "gamma" => Distribution::Gamma {
+            Family::Gamma => Distribution::Gamma {
                 shape: need(self.shape, "shape")?,
                 scale: need(self.scale, "scale")?,
                 loc: self.loc.unwrap_or(0.0),
             },
-            other => {
-                return Err(invalid(
-                    format!("{key}.distribution"),
-                    format!("unknown distribution \"{other}\" (uniform | normal | beta | gamma)"),
-                ))
-            }
         };
         d.validate().map_err(|m| invalid(key, m))?;
         Ok(d)
@@ -349,9 +396,9 @@ pub struct GpcSpec {
     /// Gauss nodes per uncertain dimension.
     pub nodes: usize,
     /// `projection` | `least-squares` | `weighted-least-squares`.
-    pub method: String,
+    pub method: Method,
     /// `decoupled` | `coupled`.
-    pub coupling: String,
+    pub coupling: Coupling,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`), for `gpc
     /// propagate` and `gpc ocp`.
     pub grid: GridKind,
@@ -362,8 +409,8 @@ impl Default for GpcSpec {
         Self {
             degree: 4,
             nodes: 5,
-            method: "projection".into(),
-            coupling: "decoupled".into(),
+            method: Method::Projection,
+            coupling: Coupling::Decoupled,
             grid: GridKind::Tensor,
         }
     }
@@ -404,7 +451,7 @@ pub struct OcpSpec {
     pub torque_max: f64,
     /// `ramp`: track eq. (29); `free`: section IV.B, the reference is a decision variable
     /// (`r = x~_1`) and the expected end state must equal eq. (29) at the horizon.
-    pub reference: String,
+    pub reference: ReferenceKind,
     /// Chaos degree of the OCP (the paper: 7).
     pub degree: usize,
     /// Gauss nodes of the OCP (the paper: 15).
@@ -422,11 +469,50 @@ impl Default for OcpSpec {
             r_weight: 1.0,
             torque_min: -10.0,
             torque_max: 10.0,
-            reference: "ramp".into(),
+            reference: ReferenceKind::Ramp,
             degree: 7,
             nodes: 15,
             substeps: 25,
         }
+    }
+}
+
+/// `[ocp] reference`: what the offline OCP's reference is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReferenceKind {
+    /// Track the ramp of eq. (29).
+    #[default]
+    Ramp,
+    /// Section IV.B: the reference is a decision variable, the expected end state held at
+    /// eq. (29)'s value at the horizon.
+    Free,
+}
+
+/// `[mpc] qp`: the real-time QP solver.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum QpKind {
+    /// Clarabel's interior point: takes chance constraints.
+    Clarabel,
+    /// The warm-started box active set: exact for the box-constrained QP, the fastest; box
+    /// bounds only.
+    Box,
+}
+
+impl QpKind {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clarabel => "clarabel",
+            Self::Box => "box",
+        }
+    }
+}
+
+impl std::fmt::Display for QpKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -454,7 +540,7 @@ pub struct MpcSpec {
     /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
     /// `clarabel` (interior point). Absent from a file with `[[constraint]]`: `clarabel`
     /// ([`Config::from_toml`]); `box` with constraints is refused ([`crate::mpc::check_qp`]).
-    pub qp: String,
+    pub qp: QpKind,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
 }
@@ -473,7 +559,7 @@ impl Default for MpcSpec {
             torque_min: -3.0,
             torque_max: 3.0,
             iterations: 1,
-            qp: "box".into(),
+            qp: QpKind::Box,
             grid: GridKind::Tensor,
         }
     }
@@ -500,15 +586,23 @@ impl Config {
             .get("mpc")
             .and_then(|m| m.as_table())
             .is_some_and(|m| m.contains_key("qp"));
-        let mut cfg: Config = toml::from_str(text)
-            .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        let mut cfg: Config = toml::from_str(text).map_err(|e: toml::de::Error| {
+            let message = e.to_string().trim().to_string();
+            // Serde's error for a bad choice (an unknown variant) names the value, not its key:
+            // the key is found from the error's position in the text.
+            let key = e.span().and_then(|span| key_at(text, span.start));
+            ConfigError::Parse(match key {
+                Some(key) if !message.contains(&key) => format!("{key}: {message}"),
+                _ => message,
+            })
+        })?;
         if !has_uncertain {
             cfg.uncertain = vec![UncertainSpec::paper_rest_angle()];
         }
         if !has_qp && !cfg.constraint.is_empty() {
             // The box QP has box bounds only: with constraints the default is the one that can
             // impose them. An explicit `qp = "box"` is kept, and refused where the MPC is built.
-            cfg.mpc.qp = "clarabel".into();
+            cfg.mpc.qp = QpKind::Clarabel;
         }
         cfg.validate()?;
         Ok(cfg)
@@ -557,12 +651,6 @@ impl Config {
                 return Err(invalid(
                     format!("{key}.parameter"),
                     format!("\"{}\" is uncertain twice", u.parameter),
-                ));
-            }
-            if u.basis != "askey" && u.basis != "arbitrary" {
-                return Err(invalid(
-                    format!("{key}.basis"),
-                    format!("unknown basis \"{}\" (askey | arbitrary)", u.basis),
                 ));
             }
             out.push((index, u.to_distribution(&key)?));
@@ -681,13 +769,11 @@ impl Config {
 
     fn validate_gpc(&self) -> Result<(), ConfigError> {
         let g = &self.gpc;
-        let method = Method::parse(&g.method).map_err(|m| invalid("gpc.method", m))?;
-        Coupling::parse(&g.coupling).map_err(|m| invalid("gpc.coupling", m))?;
         check_nodes(
             "gpc",
             g.degree,
             g.nodes,
-            method,
+            g.method,
             self.uncertain.len(),
             g.grid,
         )
@@ -703,24 +789,17 @@ impl Config {
         }
         check_weights("ocp", o.epsilon, &o.q_weights, o.r_weight)?;
         check_bounds("ocp", o.torque_min, o.torque_max)?;
-        if o.reference != "ramp" && o.reference != "free" {
-            return Err(invalid(
-                "ocp.reference",
-                format!("unknown reference \"{}\" (ramp | free)", o.reference),
-            ));
-        }
-        if o.reference == "free" && self.gpc.coupling != "decoupled" {
+        if o.reference == ReferenceKind::Free && self.gpc.coupling != Coupling::Decoupled {
             return Err(invalid(
                 "ocp.reference",
                 "\"free\" (section IV.B) is implemented for gpc.coupling = \"decoupled\" only",
             ));
         }
-        let method = Method::parse(&self.gpc.method).map_err(|m| invalid("gpc.method", m))?;
         check_nodes(
             "ocp",
             o.degree,
             o.nodes,
-            method,
+            self.gpc.method,
             self.uncertain.len(),
             self.gpc.grid,
         )
@@ -751,12 +830,6 @@ impl Config {
         }
         check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
         check_bounds("mpc", m.torque_min, m.torque_max)?;
-        if m.qp != "clarabel" && m.qp != "box" {
-            return Err(invalid(
-                "mpc.qp",
-                format!("unknown QP solver \"{}\" (clarabel | box)", m.qp),
-            ));
-        }
         check_nodes(
             "mpc",
             m.degree,
@@ -766,6 +839,47 @@ impl Config {
             m.grid,
         )
     }
+}
+
+/// The dotted key whose value is at byte `offset` of the TOML `text`: the key before the `=` on
+/// that line, after the last table header above it (`[a]` gives `a.key`, the `i`-th `[[a]]`
+/// gives `a[i].key`). `None` where the line has no `key =`.
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let before = text.get(..offset)?;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = &text[line_start..];
+    let line = &line[..line.find('\n').unwrap_or(line.len())];
+    let key = line.split_once('=')?.0.trim().trim_matches('"');
+    if key.is_empty() || key.starts_with('[') {
+        return None;
+    }
+    let headers: Vec<&str> = text[..line_start].lines().map(str::trim).collect();
+    let Some(header) = headers.iter().rev().find(|l| l.starts_with('[')) else {
+        return Some(key.to_string());
+    };
+    let section = match header.strip_prefix("[[") {
+        Some(rest) => {
+            let name = rest.split("]]").next().unwrap_or_default().trim();
+            let count = headers
+                .iter()
+                .filter(|l| {
+                    l.strip_prefix("[[")
+                        .and_then(|r| r.split("]]").next())
+                        .map(str::trim)
+                        == Some(name)
+                })
+                .count();
+            format!("{name}[{}]", count - 1)
+        }
+        None => header
+            .trim_start_matches('[')
+            .split(']')
+            .next()
+            .unwrap_or_default()
+            .trim()
+            .to_string(),
+    };
+    Some(format!("{section}.{key}"))
 }
 
 fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
@@ -1032,7 +1146,7 @@ mod tests {
     #[test]
     fn the_qp_default_is_clarabel_with_constraints() {
         let limit = "[[constraint]]\nstate = \"speed\"\nupper = 2\n";
-        let qp = |text: &str| Config::from_toml(text).unwrap().mpc.qp;
+        let qp = |text: &str| Config::from_toml(text).unwrap().mpc.qp.name();
         assert_eq!(qp(""), "box");
         assert_eq!(qp("[mpc]\nhorizon = 2.0\n"), "box");
         assert_eq!(qp(limit), "clarabel");

@@ -1,6 +1,6 @@
 //! Reproductions of the paper's experiments: Table I (section V.A).
 
-use crate::model::{Drivetrain, Model};
+use crate::model::{Drivetrain, Model, REST_ANGLE};
 use crate::pce::{BasisKind, Chaos, Distribution, Method};
 use crate::propagate::{
     monte_carlo, propagate, Collocation, Constant, Coupling, Initial, McDesign, McSamples, TimeGrid,
@@ -16,9 +16,6 @@ pub fn paper_rest_angle() -> Distribution {
         high: FRAC_PI_2 + FRAC_PI_4,
     }
 }
-
-/// Index of the rest angle in the drivetrain's parameter vector.
-pub const REST_ANGLE: usize = 5;
 
 /// Torque step of each scenario of section V.A.
 pub fn scenario_torque(scenario: u8) -> f64 {

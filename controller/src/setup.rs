@@ -29,18 +29,17 @@ impl Uncertainty {
         Ok(Self {
             indices: pairs.iter().map(|(i, _)| *i).collect(),
             dists: pairs.iter().map(|(_, d)| *d).collect(),
-            kinds: cfg
-                .uncertain
-                .iter()
-                .map(|u| {
-                    if u.basis == "arbitrary" {
-                        BasisKind::Arbitrary
-                    } else {
-                        BasisKind::Askey
-                    }
-                })
-                .collect(),
+            kinds: cfg.uncertain.iter().map(|u| u.basis).collect(),
         })
+    }
+
+    /// No uncertain parameter: the deterministic problem.
+    pub fn none() -> Self {
+        Self {
+            indices: vec![],
+            dists: vec![],
+            kinds: vec![],
+        }
     }
 
     /// `(index, distribution)` pairs, as Monte Carlo takes them.
@@ -68,45 +67,135 @@ pub fn time_grid(cfg: &Config) -> TimeGrid {
     TimeGrid::new(cfg.time.horizon, cfg.time.step)
 }
 
-/// An expansion of the configured uncertainty on the chosen grid.
-pub fn chaos(
-    unc: &Uncertainty,
-    degree: usize,
-    nodes: usize,
-    method: Method,
-    grid: GridKind,
-) -> Result<Chaos, ConfigError> {
-    Chaos::with_grid(&unc.dists, &unc.kinds, degree, nodes, method, grid).map_err(|message| {
+/// How one problem expands its uncertainty: total degree, Gauss nodes per dimension, the
+/// coefficient map and the collocation grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Expansion {
+    /// Total degree `d`.
+    pub degree: usize,
+    /// Gauss nodes per uncertain dimension (tensor grid).
+    pub nodes: usize,
+    /// Eq. (9), (11) or (13).
+    pub method: Method,
+    /// Tensor or Smolyak.
+    pub grid: GridKind,
+}
+
+impl Expansion {
+    /// `[gpc]`: the expansion of `gpc propagate`.
+    pub fn propagation(cfg: &Config) -> Self {
+        let g = &cfg.gpc;
+        Self {
+            degree: g.degree,
+            nodes: g.nodes,
+            method: g.method,
+            grid: g.grid,
+        }
+    }
+}
+
+/// A chaos expansion of `unc`.
+pub fn chaos(unc: &Uncertainty, e: Expansion) -> Result<Chaos, ConfigError> {
+    Chaos::with_grid(&unc.dists, &unc.kinds, e.degree, e.nodes, e.method, e.grid).map_err(|e| {
         ConfigError::Invalid {
             key: "uncertain".into(),
-            message,
+            message: e.to_string(),
         }
     })
 }
 
-/// The collocation set of the given degree, nodes, method and grid.
+/// The collocation set of `model` (at its nominal parameters, `unc` made random) from the
+/// initial state `initial`, expanded by `e`.
 pub fn collocation(
-    cfg: &Config,
+    model: &Drivetrain,
+    initial: Initial<2>,
     unc: &Uncertainty,
-    degree: usize,
-    nodes: usize,
-    method: Method,
-    grid: GridKind,
+    e: Expansion,
 ) -> Result<Collocation<2>, ConfigError> {
-    let m = model(cfg);
-    let c = chaos(unc, degree, nodes, method, grid)?;
+    let c = chaos(unc, e)?;
     Ok(Collocation::new(
-        &m,
-        &m.nominal_parameters(),
+        model,
+        &model.nominal_parameters(),
         &unc.indices,
         &c,
-        initial(cfg),
+        initial,
     ))
 }
 
-/// The method of `[gpc]`.
-pub fn method(cfg: &Config) -> Method {
-    Method::parse(&cfg.gpc.method).expect("validated with the config")
+/// The typed settings of one shooting problem, `[ocp]` (section V.B) or `[mpc]` (the real-time
+/// one): the two sections spell the same problem with different defaults.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProblemSettings {
+    /// The expansion of the uncertainty.
+    pub expansion: Expansion,
+    /// Horizon and control intervals.
+    pub grid: ControlGrid,
+    /// RK4 substeps per control interval.
+    pub substeps: usize,
+    /// `epsilon`, `Q`, `R` of eq. (3).
+    pub weights: CostWeights<2>,
+    /// `(torque_min, torque_max)`.
+    pub torque_bounds: (f64, f64),
+}
+
+impl ProblemSettings {
+    /// `[ocp]` over `[time] horizon`, with `[gpc] method` and `grid`.
+    pub fn offline(cfg: &Config) -> Self {
+        let o = &cfg.ocp;
+        Self {
+            expansion: Expansion {
+                degree: o.degree,
+                nodes: o.nodes,
+                method: cfg.gpc.method,
+                grid: cfg.gpc.grid,
+            },
+            grid: ControlGrid {
+                horizon: cfg.time.horizon,
+                intervals: o.intervals,
+            },
+            substeps: o.substeps,
+            weights: weights(o.epsilon, &o.q_weights, o.r_weight),
+            torque_bounds: (o.torque_min, o.torque_max),
+        }
+    }
+
+    /// `[mpc]`, by projection (eq. 9).
+    pub fn real_time(cfg: &Config) -> Self {
+        let m = &cfg.mpc;
+        Self {
+            expansion: Expansion {
+                degree: m.degree,
+                nodes: m.nodes,
+                method: Method::Projection,
+                grid: m.grid,
+            },
+            grid: ControlGrid {
+                horizon: m.horizon,
+                intervals: m.intervals,
+            },
+            substeps: m.substeps,
+            weights: weights(m.epsilon, &m.q_weights, m.r_weight),
+            torque_bounds: (m.torque_min, m.torque_max),
+        }
+    }
+
+    /// The decoupled shooting problem of these settings over `colloc`, tracking the ramp.
+    pub fn decoupled(
+        &self,
+        model: Drivetrain,
+        colloc: Collocation<2>,
+    ) -> DecoupledShooting<Drivetrain, Ramp, 2> {
+        DecoupledShooting::new(model, Ramp, colloc, self.grid, self.substeps, self.weights)
+    }
+}
+
+/// The weights of a validated config: `q_weights` has two entries.
+fn weights(epsilon: f64, q: &[f64], r: f64) -> CostWeights<2> {
+    CostWeights {
+        epsilon,
+        q: [q[0], q[1]],
+        r,
+    }
 }
 
 /// The offline OCP of section V.B (`[ocp]`), decoupled, with the box active-set QP: the problem
@@ -116,47 +205,37 @@ pub type OfflineOcp = GaussNewton<DecoupledShooting<Drivetrain, Ramp, 2>, BoxQp>
 /// The offline OCP of section V.B with the coupled propagation (eqs 18-19).
 pub type OfflineCoupledOcp = GaussNewton<CoupledShooting<Drivetrain, Ramp, 2>, ClarabelQp>;
 
-/// The pieces of the section V.B problem: collocation set, control grid, weights.
-fn ocp_parts(cfg: &Config) -> Result<(Collocation<2>, ControlGrid, CostWeights<2>), ConfigError> {
+/// The section V.B problem's settings, model and collocation set.
+fn ocp_parts(cfg: &Config) -> Result<(ProblemSettings, Drivetrain, Collocation<2>), ConfigError> {
+    let settings = ProblemSettings::offline(cfg);
+    let model = model(cfg);
     let unc = Uncertainty::from_config(cfg)?;
-    let o = &cfg.ocp;
-    let colloc = collocation(cfg, &unc, o.degree, o.nodes, method(cfg), cfg.gpc.grid)?;
-    let grid = ControlGrid {
-        horizon: cfg.time.horizon,
-        intervals: o.intervals,
-    };
-    let weights = CostWeights {
-        epsilon: o.epsilon,
-        q: [o.q_weights[0], o.q_weights[1]],
-        r: o.r_weight,
-    };
-    Ok((colloc, grid, weights))
+    let colloc = collocation(&model, initial(cfg), &unc, settings.expansion)?;
+    Ok((settings, model, colloc))
 }
 
 /// The coupled variant of [`offline_ocp`].
 pub fn offline_coupled_ocp(cfg: &Config) -> Result<OfflineCoupledOcp, ConfigError> {
-    let (colloc, grid, weights) = ocp_parts(cfg)?;
-    let o = &cfg.ocp;
-    let shooting = CoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
+    let (p, model, colloc) = ocp_parts(cfg)?;
+    let shooting = CoupledShooting::new(model, Ramp, colloc, p.grid, p.substeps, p.weights);
     Ok(GaussNewton::new(
         shooting,
-        ClarabelQp::new(grid.knots()),
-        o.torque_min,
-        o.torque_max,
+        ClarabelQp::new(p.grid.knots()),
+        p.torque_bounds.0,
+        p.torque_bounds.1,
         SqpOptions::default(),
     ))
 }
 
 /// Builds the section V.B problem from `[ocp]`, `[gpc] method` and the uncertainty.
 pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
-    let (colloc, grid, weights) = ocp_parts(cfg)?;
-    let o = &cfg.ocp;
-    let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
+    let (p, model, colloc) = ocp_parts(cfg)?;
+    let shooting = p.decoupled(model, colloc);
     Ok(GaussNewton::new(
         shooting,
-        BoxQp::new(grid.knots()),
-        o.torque_min,
-        o.torque_max,
+        BoxQp::new(p.grid.knots()),
+        p.torque_bounds.0,
+        p.torque_bounds.1,
         SqpOptions::default(),
     ))
 }
@@ -167,15 +246,13 @@ pub type OfflineFreeOcp = EndConstrainedSqp<DecoupledShooting<Drivetrain, Ramp, 
 
 /// Builds the section IV.B variant of [`offline_ocp`].
 pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
-    let (colloc, grid, weights) = ocp_parts(cfg)?;
-    let o = &cfg.ocp;
-    let shooting = DecoupledShooting::new(model(cfg), Ramp, colloc, grid, o.substeps, weights);
-    let t = grid.horizon;
+    let (p, model, colloc) = ocp_parts(cfg)?;
+    let t = p.grid.horizon;
     Ok(EndConstrainedSqp::new(
-        shooting,
+        p.decoupled(model, colloc),
         [Ramp::angle(t), Ramp::speed(t)],
-        o.torque_min,
-        o.torque_max,
+        p.torque_bounds.0,
+        p.torque_bounds.1,
         // Without the mean-tracking residuals, the variance residuals dominate and do not vanish
         // at the optimum: Gauss-Newton converges linearly here (about 0.93 per iteration on
         // section V.B), hence more iterations than the default.

@@ -4,7 +4,7 @@
 //! restart. Checked with the controller process's own counting allocator
 //! (`runtime::alloc_count`, per thread), as `tests/tests/no_alloc.rs` does for the rest.
 
-use controller::config::Config;
+use controller::config::{Config, QpKind};
 use controller::mpc::{closed_loop, AnyMpc, ClosedLoopSpec, Mode};
 use controller::runtime::alloc_count::{self, CountingAllocator};
 
@@ -24,7 +24,7 @@ fn the_adaptive_cycle_allocates_nothing() {
     // The counter counts: an allocation on this thread is seen.
     assert!(allocations(|| drop(std::hint::black_box(vec![0u8; 64]))) > 0);
     let mut cfg = Config::paper();
-    cfg.mpc.qp = "box".into();
+    cfg.mpc.qp = QpKind::Box;
     let spec = ClosedLoopSpec {
         duration: 3.0,
         plant_hz: 1000.0,

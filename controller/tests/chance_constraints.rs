@@ -3,7 +3,8 @@
 //! forms; and the fallbacks of the real-time path (infeasible hard constraints, softened plans,
 //! the box QP's refusal).
 
-use controller::config::Config;
+use controller::config::{Config, QpKind};
+use controller::model::REST_ANGLE;
 use controller::model::{Drivetrain, Model};
 use controller::mpc::{
     closed_loop, closed_loop_with, mpc_shooting, AnyMpc, ClosedLoopSpec, Disturbances, Mode,
@@ -12,7 +13,6 @@ use controller::ocp::{
     computed_torque, ChanceConstraint, ConstrainedState, ConstraintMethod, ConstraintRows, Ramp,
     Shooting, Tightening,
 };
-use controller::paper::REST_ANGLE;
 use controller::pce::{GridKind, Method};
 use controller::propagate::{simulate, PiecewiseLinear};
 use controller::setup::{self, Uncertainty};
@@ -67,10 +67,12 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
     let m = &config.mpc;
     let chaos = setup::chaos(
         &unc,
-        m.degree,
-        m.nodes,
-        Method::Projection,
-        GridKind::Tensor,
+        setup::Expansion {
+            degree: m.degree,
+            nodes: m.nodes,
+            method: Method::Projection,
+            grid: GridKind::Tensor,
+        },
     )
     .unwrap();
     let dist = unc.dists[0];
@@ -170,7 +172,7 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
 fn a_bound_that_never_binds_gives_exactly_the_unconstrained_plan() {
     // The unconstrained MPC on the QP the constrained one uses (the default with constraints).
     let mut free = Config::paper();
-    free.mpc.qp = "clarabel".into();
+    free.mpc.qp = QpKind::Clarabel;
     let states = closed_loop(&free, Mode::Robust, spec(4.0, 1.0))
         .unwrap()
         .samples;
@@ -397,7 +399,7 @@ fn the_box_qp_refuses_constraints() {
     assert!(e.to_string().contains("box bounds only"), "{e}");
     // Without the key, a file with constraints gets Clarabel, which imposes them.
     let default = cfg(SPEED_LIMIT);
-    assert_eq!(default.mpc.qp, "clarabel");
+    assert_eq!(default.mpc.qp, QpKind::Clarabel);
     AnyMpc::from_config(&default, Mode::Robust).expect("the default QP takes constraints");
     let dir = std::env::temp_dir().join(format!("gpc-chance-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

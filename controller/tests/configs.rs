@@ -4,7 +4,7 @@
 //! and prints itself again; each is also used the way its comment and the README use it (with
 //! fast flags), so that an example that stops working fails here.
 
-use controller::config::Config;
+use controller::config::{Config, QpKind};
 use controller::mpc::{closed_loop_with, AnyMpc, ClosedLoopSpec, Disturbances, Mode};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -271,14 +271,16 @@ fn adaptive_widens_the_posterior_as_its_comment_says() {
 #[test]
 fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
     let cfg = load("clarabel_qp.toml");
-    assert!(matches!(
-        AnyMpc::from_config(&cfg, Mode::Robust).unwrap(),
-        AnyMpc::Clarabel(_)
-    ));
-    assert!(matches!(
-        AnyMpc::from_config(&Config::paper(), Mode::Robust).unwrap(),
-        AnyMpc::Box(_)
-    ));
+    assert_eq!(
+        AnyMpc::from_config(&cfg, Mode::Robust).unwrap().qp(),
+        Some(QpKind::Clarabel)
+    );
+    assert_eq!(
+        AnyMpc::from_config(&Config::paper(), Mode::Robust)
+            .unwrap()
+            .qp(),
+        Some(QpKind::Box)
+    );
     let out = temp("clarabel-campaign.json");
     let o = run(
         env!("CARGO_BIN_EXE_controller"),
@@ -309,7 +311,7 @@ fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
 #[test]
 fn coupled_propagates_with_the_coupled_method() {
     let cfg = load("coupled.toml");
-    assert_eq!(cfg.gpc.coupling, "coupled");
+    assert_eq!(cfg.gpc.coupling, controller::propagate::Coupling::Coupled);
     controller::setup::offline_coupled_ocp(&cfg).unwrap();
     let out = temp("coupled.json");
     stdout_of(

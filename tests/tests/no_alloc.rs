@@ -9,7 +9,7 @@
 //! that at no more than one allocation per published sample, so any allocation of our own in the
 //! loop still fails it.
 
-use controller::config::Config;
+use controller::config::{Config, QpKind};
 use controller::model::Drivetrain;
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::plant::{PlantCore, PlantSettings};
@@ -179,10 +179,10 @@ fn the_real_time_paths_do_not_allocate() {
 fn the_mpc_cycle_does_not_allocate() {
     use controller::mpc::Mode;
     use controller::runtime::MpcPlanner;
-    for qp in ["clarabel", "box"] {
+    for qp in [QpKind::Clarabel, QpKind::Box] {
         for mode in [Mode::Robust, Mode::Nominal] {
             let mut cfg = Config::paper();
-            cfg.mpc.qp = qp.into();
+            cfg.mpc.qp = qp;
             let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
             let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
             let new_plant = || {
@@ -225,7 +225,7 @@ fn the_mpc_cycle_does_not_allocate() {
             // (`Timers::reset_timer("solve")` clears its children): one small allocation per QP,
             // upstream, and pinned here at that. The box active-set QP allocates nothing.
             let qp_solves = 120 * cfg.mpc.iterations as u64;
-            let allowed = if qp == "clarabel" { qp_solves } else { 0 };
+            let allowed = if qp == QpKind::Clarabel { qp_solves } else { 0 };
             assert!(
                 n <= allowed,
                 "{qp} {mode:?}: {n} allocations in 120 MPC cycles ({qp_solves} QP solves)"

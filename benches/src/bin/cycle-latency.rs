@@ -4,8 +4,8 @@
 
 use anyhow::Context;
 use benches::{closed_loop_states, Replay};
-use clap::{Parser, ValueEnum};
-use controller::config::Config;
+use clap::Parser;
+use controller::config::{Config, QpKind};
 use controller::mpc::{Mode, PhaseTimes};
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::stats::{LatencyHistogram, Percentiles};
@@ -39,7 +39,7 @@ struct Args {
         value_delimiter = ',',
         default_value = "clarabel,box"
     )]
-    qp: Vec<Qp>,
+    qp: Vec<QpKind>,
     /// The scaling table instead of the default: the robust MPC over one uncertain parameter
     /// with 1, 5, 9, 15 and 25 nodes, over two (rest angle, damping) and three (and stiffness)
     /// on the tensor and the Smolyak grid.
@@ -57,22 +57,6 @@ struct Args {
     /// (Clarabel only: the box QP cannot impose it).
     #[arg(long, value_name = "V", conflicts_with = "scaling")]
     speed_limit: Option<f64>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "lowercase")]
-enum Qp {
-    Clarabel,
-    Box,
-}
-
-impl Qp {
-    fn name(self) -> &'static str {
-        match self {
-            Qp::Clarabel => "clarabel",
-            Qp::Box => "box",
-        }
-    }
 }
 
 /// One configuration to time.
@@ -230,11 +214,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for &qp in &args.qp {
         for case in &cases {
-            if qp == Qp::Box && !case.cfg.constraint.is_empty() {
+            if qp == QpKind::Box && !case.cfg.constraint.is_empty() {
                 continue;
             }
             let mut cfg = case.cfg.clone();
-            cfg.mpc.qp = qp.name().into();
+            cfg.mpc.qp = qp;
             let t = time_cycles(&cfg, case, qp, args.cycles)?;
             if args.json {
                 println!("{}", serde_json::to_string(&t)?);
@@ -276,7 +260,7 @@ fn print_slopes(results: &[Timed]) {
     }
 }
 
-fn time_cycles(cfg: &Config, case: &Case, qp: Qp, cycles: u64) -> anyhow::Result<Timed> {
+fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Result<Timed> {
     // The states of the unconstrained closed loop, whatever the case's constraints.
     let mut free = cfg.clone();
     free.constraint.clear();

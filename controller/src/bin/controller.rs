@@ -16,8 +16,9 @@ mod demo;
 mod soak;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use controller::config::Config;
+use controller::mpc::Mode;
 use controller::output::check_outputs;
 use controller::runtime::launch::PlantDisturbance;
 use controller::runtime::record::Recorder;
@@ -30,7 +31,6 @@ use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::{
     exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
-use serde::Serialize;
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
 use std::path::{Path, PathBuf};
 
@@ -80,37 +80,6 @@ enum Cmd {
     /// tracking, memory); exit 1 if a check fails.
     #[command(allow_negative_numbers = true)]
     Soak(soak::SoakArgs),
-}
-
-/// Robust (uncertain rest angle) or nominal (theta0 = pi/2) planning.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "lowercase")]
-enum Mode {
-    /// The robust gPC MPC over the rest-angle distribution.
-    Robust,
-    /// A deterministic MPC at the nominal rest angle.
-    Nominal,
-    /// The gPC MPC over the posterior of the rest angle, learnt online from the measured states
-    /// (`[adaptive]`); the estimate and its 99% interval go out in every command.
-    Adaptive,
-}
-
-impl Mode {
-    fn name(self) -> &'static str {
-        match self {
-            Mode::Robust => "robust",
-            Mode::Nominal => "nominal",
-            Mode::Adaptive => "adaptive",
-        }
-    }
-
-    fn planning(self) -> controller::mpc::Mode {
-        match self {
-            Mode::Robust => controller::mpc::Mode::Robust,
-            Mode::Nominal => controller::mpc::Mode::Nominal,
-            Mode::Adaptive => controller::mpc::Mode::Adaptive,
-        }
-    }
 }
 
 /// Settings shared by `run` and `demo` (the demo passes them on to `run`).
@@ -315,7 +284,7 @@ fn serve_mode(
     cycle: CycleSettings,
     settings: &ServeSettings,
 ) -> Result<Served> {
-    let planner = MpcPlanner::from_config(cfg, mode.planning())?;
+    let planner = MpcPlanner::from_config(cfg, mode)?;
     serve_with(planner, cycle, settings)
 }
 

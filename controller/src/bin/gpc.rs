@@ -5,7 +5,7 @@
 //! key, an output path that cannot be written), 1 other failure.
 
 use clap::{Parser, Subcommand};
-use controller::config::{Config, ConfigError};
+use controller::config::{Config, ConfigError, ReferenceKind};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
     computed_torque, ChanceConstrained, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo,
@@ -231,20 +231,18 @@ fn run_propagate(
 ) -> Result<(), Failure> {
     let cfg = Config::load(config)?;
     let unc = Uncertainty::from_config(&cfg)?;
-    let coupling = Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)?;
+    let coupling = cfg.gpc.coupling;
     if mc == Some(0) {
         return Err(Failure::BadInput("--mc: need at least 1 sample".into()));
     }
     check_outputs([("--out", Some(out)), ("--plot", plot)])?;
-    let colloc = setup::collocation(
-        &cfg,
-        &unc,
-        cfg.gpc.degree,
-        cfg.gpc.nodes,
-        setup::method(&cfg),
-        cfg.gpc.grid,
-    )?;
     let model = setup::model(&cfg);
+    let colloc = setup::collocation(
+        &model,
+        setup::initial(&cfg),
+        &unc,
+        setup::Expansion::propagation(&cfg),
+    )?;
     let tg = setup::time_grid(&cfg);
     let input = Constant(cfg.input.torque);
     let traj = propagate(coupling, &model, &colloc, &input, tg);
@@ -341,14 +339,14 @@ fn run_ocp(
     }
     check_outputs([("--out", Some(out)), ("--plot", plot)])?;
     if !cfg.constraint.is_empty() {
-        if cfg.ocp.reference == "free" {
+        if cfg.ocp.reference == ReferenceKind::Free {
             return Err(Failure::BadInput(
                 "invalid config: constraint: [[constraint]] is implemented for ocp.reference = \
                  \"ramp\" only"
                     .into(),
             ));
         }
-        if Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? != Coupling::Decoupled {
+        if cfg.gpc.coupling != Coupling::Decoupled {
             return Err(Failure::BadInput(
                 "invalid config: constraint: [[constraint]] is implemented for gpc.coupling = \
                  \"decoupled\" only"
@@ -357,7 +355,7 @@ fn run_ocp(
         }
         return solve_constrained_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot);
     }
-    if cfg.ocp.reference == "free" {
+    if cfg.ocp.reference == ReferenceKind::Free {
         return solve_free_ocp(
             &cfg,
             setup::offline_free_ocp(&cfg)?,
@@ -367,7 +365,7 @@ fn run_ocp(
             plot,
         );
     }
-    match Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? {
+    match cfg.gpc.coupling {
         Coupling::Decoupled => solve_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot),
         Coupling::Coupled => solve_ocp(
             &cfg,
@@ -663,7 +661,7 @@ fn plot_ocp<S: Trajectory>(
     ];
     let spacing = shooting.control_grid().spacing();
     // With the free reference, eq. (29) is drawn for comparison only.
-    let reference_label = if cfg.ocp.reference == "free" {
+    let reference_label = if cfg.ocp.reference == ReferenceKind::Free {
         "eq. (29) ramp (for comparison)"
     } else {
         "reference"
@@ -762,7 +760,7 @@ fn plot_ocp<S: Trajectory>(
             "chance-constrained gPC optimum: speed",
             "chance-constrained gPC optimum: torque",
         ]
-    } else if cfg.ocp.reference == "free" {
+    } else if cfg.ocp.reference == ReferenceKind::Free {
         [
             "free-reference optimum (IV.B): angle",
             "free-reference optimum (IV.B): speed",

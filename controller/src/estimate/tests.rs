@@ -1,6 +1,7 @@
 use super::*;
 use crate::model::Drivetrain;
-use crate::paper::{paper_rest_angle, REST_ANGLE};
+use crate::model::REST_ANGLE;
+use crate::paper::paper_rest_angle;
 use crate::propagate::{rk4_step, PiecewiseLinear};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

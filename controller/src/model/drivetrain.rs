@@ -27,7 +27,9 @@ const R: usize = 1;
 const K: usize = 2;
 const B: usize = 3;
 const L: usize = 4;
-const THETA0: usize = 5;
+const THETA0: usize = REST_ANGLE;
+/// Index of the rest angle `theta0` in the parameter vector ([`PARAMETER_NAMES`] order).
+pub const REST_ANGLE: usize = 5;
 /// Derived constants that [`Model::prepare`] appends after the six parameters: the spring's rest
 /// length `s(theta0)`, `r^2 + l^2`, `r l` and `1 / J`.
 const REST_LENGTH: usize = 6;

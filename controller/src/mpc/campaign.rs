@@ -5,9 +5,9 @@
 use super::closed_loop::closed_loop_measured;
 use super::{ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode, Violation};
 use crate::config::{Config, ConfigError};
+use crate::model::REST_ANGLE;
 use crate::model::{DrivetrainParams, PARAMETER_NAMES};
 use crate::ocp::ConstraintMethod;
-use crate::paper::REST_ANGLE;
 use crate::setup::Uncertainty;
 use rand::SeedableRng;
 use rayon::prelude::*;

@@ -3,9 +3,9 @@
 
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
+use crate::model::REST_ANGLE;
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{ChanceConstraint, Ramp};
-use crate::paper::REST_ANGLE;
 use crate::propagate::{rk4_step, PiecewiseLinear};
 use rand::SeedableRng;
 use rand_distr::{Distribution as _, StandardNormal};

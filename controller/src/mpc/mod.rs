@@ -2,17 +2,17 @@
 //! warm-started by shifting the previous plan, one (or a few) real-time Gauss-Newton iterations
 //! per cycle.
 
-use crate::config::{AdaptiveSpec, Config, ConfigError, MpcSpec};
+use crate::config::{AdaptiveSpec, Config, ConfigError, QpKind};
 pub use crate::estimate::Estimate;
 use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
-    BoxQp, ChanceConstrained, ClarabelQp, ControlGrid, CostWeights, DecoupledShooting, GaussNewton,
-    QpSolver, Ramp, SqpOptions, SqpStatus,
+    BoxQp, ChanceConstrained, ChanceConstraint, ClarabelQp, ControlGrid, DecoupledShooting,
+    GaussNewton, QpSolver, Ramp, SqpOptions, SqpStatus,
 };
 use crate::pce::{BasisRegenerator, Distribution, GridKind, Method};
-use crate::propagate::{Collocation, Initial, PiecewiseLinear};
-use crate::setup::{self, Uncertainty};
+use crate::propagate::{Initial, PiecewiseLinear};
+use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 
 pub mod campaign;
 mod closed_loop;
@@ -21,30 +21,29 @@ pub use closed_loop::{
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
 };
 
-/// Which uncertainty the controller plans against.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which uncertainty the controller plans against: `--mode` of `controller run` and `soak`,
+/// and the `mode` of their JSON reports (the clap and serde spellings are the same).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Mode {
-    /// The configured uncertainty, through the gPC OCP (eq. 26).
+    /// The robust gPC MPC over the configured uncertainty (eq. 26).
     Robust,
-    /// A deterministic OCP at the nominal parameters (the baseline).
+    /// A deterministic MPC at the nominal parameters (the baseline).
     Nominal,
-    /// The gPC OCP over the *posterior* of the uncertain parameter: a grid posterior updated
-    /// from every measured state, the basis, Gauss rule and map regenerated for it in place
-    /// (`[adaptive]`).
+    /// The gPC MPC over the *posterior* of the uncertain parameter, learnt online from the
+    /// measured states (`[adaptive]`): a grid posterior updated from every measured state, the
+    /// basis, Gauss rule and map regenerated for it in place; the estimate and its 99% interval
+    /// go out in every command.
     Adaptive,
 }
 
 impl Mode {
     /// Parses `robust` | `nominal` | `adaptive`.
     pub fn parse(s: &str) -> Result<Self, String> {
-        match s {
-            "robust" => Ok(Self::Robust),
-            "nominal" => Ok(Self::Nominal),
-            "adaptive" => Ok(Self::Adaptive),
-            other => Err(format!(
-                "unknown mode \"{other}\" (robust | nominal | adaptive)"
-            )),
-        }
+        <Self as clap::ValueEnum>::from_str(s, false)
+            .map_err(|_| format!("unknown mode \"{s}\" (robust | nominal | adaptive)"))
     }
 
     /// The config spelling.
@@ -130,6 +129,7 @@ pub struct Mpc<Q> {
     nominal: Vec<f64>,
     adaptive: Option<Box<Adaptation>>,
     chance: Option<Box<ChanceConstrained>>,
+    qp_kind: Option<QpKind>,
 }
 
 /// The adaptive part of an [`Mpc`]: the posterior of the uncertain parameter and the in-place
@@ -147,10 +147,10 @@ pub struct Adaptation {
 }
 
 impl Adaptation {
-    /// The estimator and regenerator of `[adaptive]` for the configured single uncertain
-    /// parameter, sized for the `[mpc]` OCP.
-    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
-        let unc = Uncertainty::from_config(cfg)?;
+    /// The estimator and regenerator of `[adaptive]` for the single uncertain parameter of
+    /// `settings`, sized for its OCP.
+    pub fn new(settings: &MpcSettings) -> Result<Self, ConfigError> {
+        let unc = &settings.uncertainty;
         if unc.indices.len() != 1 {
             return Err(ConfigError::Invalid {
                 key: "uncertain".into(),
@@ -160,7 +160,8 @@ impl Adaptation {
                 ),
             });
         }
-        if cfg.mpc.grid != GridKind::Tensor {
+        let e = settings.problem.expansion;
+        if e.grid != GridKind::Tensor {
             return Err(ConfigError::Invalid {
                 key: "mpc.grid".into(),
                 message: "the adaptive MPC regenerates a one-dimensional Gauss rule of mpc.nodes \
@@ -169,8 +170,8 @@ impl Adaptation {
                     .into(),
             });
         }
-        let a: &AdaptiveSpec = &cfg.adaptive;
-        let settings = EstimatorSettings {
+        let a: &AdaptiveSpec = &settings.adaptive;
+        let estimator = EstimatorSettings {
             grid_points: a.grid_points,
             noise: NoiseModel {
                 measurement_std: [a.angle_noise, a.speed_noise],
@@ -181,23 +182,22 @@ impl Adaptation {
             max_step: a.max_step,
             max_gap: 1.0,
         };
-        let model = setup::model(cfg);
+        let model = settings.model;
         let (index, dist) = (unc.indices[0], unc.dists[0]);
         let posterior =
-            GridPosterior::new(model, &model.nominal_parameters(), index, dist, settings).map_err(
-                |message| ConfigError::Invalid {
+            GridPosterior::new(model, &model.nominal_parameters(), index, dist, estimator)
+                .map_err(|e| ConfigError::Invalid {
                     key: "adaptive".into(),
-                    message,
-                },
-            )?;
+                    message: e.to_string(),
+                })?;
         Ok(Self {
-            regen: BasisRegenerator::new(a.grid_points, cfg.mpc.degree, cfg.mpc.nodes),
+            regen: BasisRegenerator::new(a.grid_points, e.degree, e.nodes),
             posterior,
             dist,
             index,
             every: a.every,
             since: 0,
-            values: vec![0.0; cfg.mpc.nodes],
+            values: vec![0.0; e.nodes],
             regenerations: 0,
             refused: 0,
         })
@@ -243,28 +243,121 @@ impl Adaptation {
     }
 }
 
-/// The controller with either QP solver, chosen by `[mpc] qp`.
-pub enum AnyMpc {
-    /// Clarabel interior point.
-    Clarabel(Box<Mpc<ClarabelQp>>),
-    /// Warm-started box active set.
-    Box(Box<Mpc<BoxQp>>),
+/// The typed settings of the receding-horizon controller, taken once from a [`Config`]: the
+/// model, the uncertainty, the `[mpc]` problem, the real-time iteration and QP, the chance
+/// constraints and `[adaptive]`.
+#[derive(Clone, Debug)]
+pub struct MpcSettings {
+    /// The drivetrain at the configured nominal parameters.
+    pub model: Drivetrain,
+    /// The initial state the OCP is built from (`[initial]`; each cycle then sets the
+    /// measured one).
+    pub initial: Initial<2>,
+    /// The configured uncertainty (robust and adaptive planning).
+    pub uncertainty: Uncertainty,
+    /// The `[mpc]` shooting problem.
+    pub problem: ProblemSettings,
+    /// Gauss-Newton iterations per cycle.
+    pub iterations: usize,
+    /// The real-time QP solver.
+    pub qp: QpKind,
+    /// `[[constraint]]`.
+    pub constraints: Vec<ChanceConstraint>,
+    /// `[adaptive]`.
+    pub adaptive: AdaptiveSpec,
 }
+
+impl MpcSettings {
+    /// The settings of a validated `cfg`.
+    pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
+        Ok(Self {
+            model: setup::model(cfg),
+            initial: setup::initial(cfg),
+            uncertainty: Uncertainty::from_config(cfg)?,
+            problem: ProblemSettings::real_time(cfg),
+            iterations: cfg.mpc.iterations,
+            qp: cfg.mpc.qp,
+            constraints: cfg.chance_constraints(),
+            adaptive: cfg.adaptive.clone(),
+        })
+    }
+
+    /// The real-time QP can impose the constraints: the box QP (`[mpc] qp = "box"`) has box
+    /// bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`). A file with
+    /// constraints and no `qp` key gets Clarabel ([`Config::from_toml`]); a [`Config`] built
+    /// in code keeps whatever `mpc.qp` it was given.
+    pub fn check_qp(&self) -> Result<(), ConfigError> {
+        if !self.constraints.is_empty() && self.qp == QpKind::Box {
+            return Err(ConfigError::Invalid {
+                key: "mpc.qp".into(),
+                message: "the box QP cannot impose [[constraint]] (it has box bounds only): set \
+                          qp = \"clarabel\" (the default with constraints: remove the key) or \
+                          remove the constraints"
+                    .into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The truncated OCP: the configured uncertainty (robust, adaptive) or none (nominal), the
+    /// measured state as a deterministic initial state, the ramp in plant time.
+    pub fn shooting(&self, mode: Mode) -> Result<MpcShooting, ConfigError> {
+        let colloc = match mode {
+            Mode::Robust | Mode::Adaptive => setup::collocation(
+                &self.model,
+                self.initial,
+                &self.uncertainty,
+                self.problem.expansion,
+            )?,
+            Mode::Nominal => {
+                let deterministic = Expansion {
+                    degree: 0,
+                    nodes: 1,
+                    method: Method::Projection,
+                    grid: GridKind::Tensor,
+                };
+                setup::collocation(
+                    &self.model,
+                    Initial::rest(),
+                    &Uncertainty::none(),
+                    deterministic,
+                )?
+            }
+        };
+        Ok(self.problem.decoupled(self.model, colloc))
+    }
+
+    /// The QP solver of [`MpcSettings::qp`] for `n` knots.
+    fn qp_solver(&self, n: usize) -> Box<dyn QpSolver> {
+        match self.qp {
+            QpKind::Box => Box::new(BoxQp::new(n)),
+            QpKind::Clarabel => Box::new(ClarabelQp::new(n)),
+        }
+    }
+}
+
+/// The controller with the QP solver chosen at run time (`[mpc] qp`), behind one trait object.
+pub type AnyMpc = Mpc<Box<dyn QpSolver>>;
 
 impl AnyMpc {
     /// Builds the configured controller.
     pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
-        let shooting = mpc_shooting(cfg, mode)?;
+        Self::from_settings(&MpcSettings::from_config(cfg)?, mode)
+    }
+
+    /// Builds the controller of `settings` for `mode`.
+    pub fn from_settings(settings: &MpcSettings, mode: Mode) -> Result<Self, ConfigError> {
+        let shooting = settings.shooting(mode)?;
         let n = shooting.grid().knots();
         let adaptive = match mode {
-            Mode::Adaptive => Some(Box::new(Adaptation::from_config(cfg)?)),
+            Mode::Adaptive => Some(Box::new(Adaptation::new(settings)?)),
             _ => None,
         };
-        check_qp(cfg)?;
-        let chance = match cfg.constraint.is_empty() {
+        settings.check_qp()?;
+        let chance = match settings.constraints.is_empty() {
             true => None,
             false => Some(Box::new(
-                ChanceConstrained::new(&cfg.chance_constraints(), &shooting).map_err(|e| {
+                ChanceConstrained::new(&settings.constraints, &shooting).map_err(|e| {
                     ConfigError::Invalid {
                         key: "constraint".into(),
                         message: e.to_string(),
@@ -272,151 +365,54 @@ impl AnyMpc {
                 })?,
             )),
         };
-        Ok(match cfg.mpc.qp.as_str() {
-            "box" => Self::Box(Box::new(
-                Mpc::new(shooting, BoxQp::new(n), &cfg.mpc).with_adaptation(adaptive),
-            )),
-            _ => Self::Clarabel(Box::new(
-                Mpc::new(shooting, ClarabelQp::new(n), &cfg.mpc)
-                    .with_adaptation(adaptive)
-                    .with_constraints(chance),
-            )),
-        })
-    }
-
-    /// The chance constraints' rows and QP; `None` without `[[constraint]]`.
-    pub fn constraints(&self) -> Option<&ChanceConstrained> {
-        match self {
-            Self::Clarabel(m) => m.constraints(),
-            Self::Box(m) => m.constraints(),
-        }
-    }
-
-    /// The adaptive MPC's current estimate of the uncertain parameter (posterior mean, 99%
-    /// credible interval, effective sample size); `None` for the other modes.
-    pub fn estimate(&self) -> Option<Estimate> {
-        self.adaptation().map(|a| a.posterior.estimate())
-    }
-
-    /// The adaptive part (posterior, current nodes); `None` for the other modes.
-    pub fn adaptation(&self) -> Option<&Adaptation> {
-        match self {
-            Self::Clarabel(m) => m.adaptation(),
-            Self::Box(m) => m.adaptation(),
-        }
-    }
-
-    /// One control cycle; see [`Mpc::cycle`].
-    pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
-        match self {
-            Self::Clarabel(m) => m.cycle(t, x),
-            Self::Box(m) => m.cycle(t, x),
-        }
-    }
-
-    /// The current plan's knots.
-    pub fn plan(&self) -> &[f64] {
-        match self {
-            Self::Clarabel(m) => m.plan(),
-            Self::Box(m) => m.plan(),
-        }
-    }
-
-    /// Knot spacing of the plan.
-    pub fn spacing(&self) -> f64 {
-        match self {
-            Self::Clarabel(m) => m.spacing(),
-            Self::Box(m) => m.spacing(),
-        }
-    }
-
-    /// The OCP's number of gPC nodes.
-    pub fn nodes(&self) -> usize {
-        match self {
-            Self::Clarabel(m) => m.sqp.shooting.collocation().nodes(),
-            Self::Box(m) => m.sqp.shooting.collocation().nodes(),
-        }
-    }
-
-    /// Forgets the warm start; see [`Mpc::reset`].
-    pub fn reset(&mut self, t: f64) {
-        match self {
-            Self::Clarabel(m) => m.reset(t),
-            Self::Box(m) => m.reset(t),
-        }
+        let qp = settings.qp_solver(n);
+        let mut mpc = Mpc::new(
+            shooting,
+            qp,
+            settings.problem.torque_bounds,
+            settings.iterations,
+        )
+        .with_adaptation(adaptive)
+        .with_constraints(chance);
+        mpc.qp_kind = Some(settings.qp);
+        Ok(mpc)
     }
 }
 
-/// The real-time QP can impose the configuration's constraints: the box QP (`[mpc] qp = "box"`)
-/// has box bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`). A file with
-/// constraints and no `qp` key gets Clarabel ([`Config::from_toml`]); a [`Config`] built in code
-/// keeps whatever `mpc.qp` it was given.
+/// Checks that the real-time QP of `cfg` can impose its constraints ([`MpcSettings::check_qp`]).
 pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
-    if !cfg.constraint.is_empty() && cfg.mpc.qp == "box" {
-        return Err(ConfigError::Invalid {
-            key: "mpc.qp".into(),
-            message: "the box QP cannot impose [[constraint]] (it has box bounds only): set \
-                      qp = \"clarabel\" (the default with constraints: remove the key) or remove \
-                      the constraints"
-                .into(),
-        });
+    MpcSettings {
+        model: setup::model(cfg),
+        initial: setup::initial(cfg),
+        uncertainty: Uncertainty::none(),
+        problem: ProblemSettings::real_time(cfg),
+        iterations: cfg.mpc.iterations,
+        qp: cfg.mpc.qp,
+        constraints: cfg.chance_constraints(),
+        adaptive: cfg.adaptive.clone(),
     }
-    Ok(())
+    .check_qp()
 }
 
-/// The truncated OCP of `[mpc]`: the configured uncertainty (robust) or none (nominal), the
-/// measured state as a deterministic initial state, the ramp in plant time.
+/// The truncated OCP of `[mpc]` for `mode` ([`MpcSettings::shooting`]).
 pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError> {
-    let m: &MpcSpec = &cfg.mpc;
-    let model = setup::model(cfg);
-    let colloc = match mode {
-        Mode::Robust | Mode::Adaptive => {
-            let unc = Uncertainty::from_config(cfg)?;
-            setup::collocation(cfg, &unc, m.degree, m.nodes, Method::Projection, m.grid)?
-        }
-        Mode::Nominal => {
-            let none = Uncertainty {
-                indices: vec![],
-                dists: vec![],
-                kinds: vec![],
-            };
-            let chaos = setup::chaos(&none, 0, 1, Method::Projection, GridKind::Tensor)?;
-            Collocation::new(
-                &model,
-                &model.nominal_parameters(),
-                &[],
-                &chaos,
-                Initial::rest(),
-            )
-        }
-    };
-    let grid = ControlGrid {
-        horizon: m.horizon,
-        intervals: m.intervals,
-    };
-    let weights = CostWeights {
-        epsilon: m.epsilon,
-        q: [m.q_weights[0], m.q_weights[1]],
-        r: m.r_weight,
-    };
-    Ok(DecoupledShooting::new(
-        model, Ramp, colloc, grid, m.substeps, weights,
-    ))
+    MpcSettings::from_config(cfg)?.shooting(mode)
 }
 
 impl<Q: QpSolver> Mpc<Q> {
-    /// A controller whose first plan is the computed torque of the nominal model.
-    pub fn new(shooting: MpcShooting, qp: Q, spec: &MpcSpec) -> Self {
+    /// A controller whose first plan is the computed torque of the nominal model, within
+    /// `torque_bounds`, doing `iterations` real-time Gauss-Newton iterations per cycle.
+    pub fn new(shooting: MpcShooting, qp: Q, torque_bounds: (f64, f64), iterations: usize) -> Self {
         let grid = shooting.grid();
-        let torque_bounds = (spec.torque_min, spec.torque_max);
         let nominal = shooting.model().nominal_parameters();
         let mut plan = vec![0.0; grid.knots()];
         fill_computed_torque(&mut plan, &grid, &nominal, torque_bounds, 0.0);
         let options = SqpOptions {
-            max_iterations: spec.iterations,
+            max_iterations: iterations,
             ..SqpOptions::default()
         };
-        let mut sqp = GaussNewton::new(shooting, qp, spec.torque_min, spec.torque_max, options);
+        let (lo, hi) = torque_bounds;
+        let mut sqp = GaussNewton::new(shooting, qp, lo, hi, options);
         // The QP solver set up on the first plan's problem (from rest at the nodes).
         sqp.prime(&plan);
         Self {
@@ -424,12 +420,24 @@ impl<Q: QpSolver> Mpc<Q> {
             scratch: vec![0.0; grid.knots()],
             plan,
             plan_start: None,
-            iterations: spec.iterations,
+            iterations,
             torque_bounds,
             nominal,
             adaptive: None,
             chance: None,
+            qp_kind: None,
         }
+    }
+
+    /// The QP solver chosen by `[mpc] qp`, for a controller built from [`MpcSettings`] (`None`
+    /// for one built by [`Mpc::new`] with a solver of its own).
+    pub fn qp(&self) -> Option<QpKind> {
+        self.qp_kind
+    }
+
+    /// The OCP's number of gPC nodes.
+    pub fn nodes(&self) -> usize {
+        self.sqp.shooting.collocation().nodes()
     }
 
     /// Imposes chance constraints (or none, with `None`) in every real-time iteration.
@@ -627,8 +635,9 @@ fn fill_computed_torque(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::REST_ANGLE;
     use crate::ocp::{Ramp, Shooting};
-    use crate::paper::{paper_rest_angle, REST_ANGLE};
+    use crate::paper::paper_rest_angle;
     use nalgebra::DMatrix;
 
     /// The OCP updated in place by `set_nodes` equals one built from scratch on the same nodes,
@@ -638,6 +647,8 @@ mod tests {
         let cfg = Config::paper();
         let m = &cfg.mpc;
         let mut updated = mpc_shooting(&cfg, Mode::Robust).unwrap();
+        use crate::ocp::CostWeights;
+        use crate::propagate::Collocation;
         let g = 300;
         let grid: Vec<f64> = (0..g)
             .map(|i| -1.0 + (i as f64 + 0.5) * 2.0 / g as f64)

@@ -786,9 +786,10 @@ impl ConstraintRows {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::REST_ANGLE;
     use crate::model::{Drivetrain, Model};
     use crate::ocp::{ConeQp, ConeQpError, CostWeights, DecoupledShooting, Ramp, Shooting};
-    use crate::paper::{paper_rest_angle, REST_ANGLE};
+    use crate::paper::paper_rest_angle;
     use crate::pce::{BasisKind, Chaos, Method};
     use crate::propagate::{simulate, Initial, PiecewiseLinear};
 

@@ -58,6 +58,25 @@ pub trait QpSolver {
     fn prime(&mut self, _h: &[f64], _g: &[f64], _lo: &[f64], _hi: &[f64]) {}
 }
 
+/// A boxed solver is a solver: the solver can be chosen at run time (`Box<dyn QpSolver>`), one
+/// virtual call per QP.
+impl<Q: QpSolver + ?Sized> QpSolver for Box<Q> {
+    fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        d: &mut [f64],
+    ) -> Result<QpInfo, QpError> {
+        (**self).solve(h, g, lo, hi, d)
+    }
+
+    fn prime(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) {
+        (**self).prime(h, g, lo, hi)
+    }
+}
+
 /// The full upper triangle of the row-major `n x n` block of `h` in CSC order (column by
 /// column) into the front of `values`: Clarabel's `P` values for the pattern of
 /// [`upper_triangle_csc`]. Allocation-free, for the solvers' data updates.

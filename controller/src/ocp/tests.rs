@@ -3,8 +3,9 @@
 
 use super::*;
 use crate::config::Config;
+use crate::model::REST_ANGLE;
 use crate::model::{Drivetrain, Model};
-use crate::paper::{paper_rest_angle, REST_ANGLE};
+use crate::paper::paper_rest_angle;
 use crate::pce::{BasisKind, Chaos, Method};
 use crate::propagate::{rk4_with_sensitivities, Collocation, Initial, TimeGrid};
 use crate::setup;
@@ -298,7 +299,7 @@ fn coupled_and_decoupled_problems_coincide_when_p_equals_q() {
 #[test]
 fn coupled_section_vb_reaches_the_decoupled_optimum_and_rotates_everywhere() {
     let mut cfg = Config::paper();
-    cfg.gpc.coupling = "coupled".into();
+    cfg.gpc.coupling = crate::propagate::Coupling::Coupled;
     let mut ocp = setup::offline_coupled_ocp(&cfg).unwrap();
     let s = solved_section_vb();
     let mut u = s.u_ct.clone();
@@ -550,8 +551,14 @@ fn mpc_problem(
     let cfg = Config::from_toml(toml).unwrap();
     let m = &cfg.mpc;
     let unc = setup::Uncertainty::from_config(&cfg).unwrap();
+    let expansion = setup::Expansion {
+        degree: m.degree,
+        nodes: m.nodes,
+        method: Method::Projection,
+        grid: m.grid,
+    };
     let colloc =
-        setup::collocation(&cfg, &unc, m.degree, m.nodes, Method::Projection, m.grid).unwrap();
+        setup::collocation(&setup::model(&cfg), setup::initial(&cfg), &unc, expansion).unwrap();
     let grid = ControlGrid {
         horizon: m.horizon,
         intervals: m.intervals,

@@ -9,24 +9,16 @@ use super::moments;
 use super::stieltjes::arbitrary_basis;
 use nalgebra::{DMatrix, DVectorView, DVectorViewMut};
 
-/// How the univariate basis of one uncertain dimension is obtained.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How the univariate basis of one uncertain dimension is obtained (`[[uncertain]] basis`:
+/// `askey` | `arbitrary`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum BasisKind {
     /// Classical Wiener-Askey polynomials of the distribution's family.
+    #[default]
     Askey,
     /// Generated numerically from the density (Stieltjes).
     Arbitrary,
-}
-
-impl BasisKind {
-    /// Parses the config spelling (`askey` | `arbitrary`).
-    pub fn parse(s: &str) -> Result<Self, String> {
-        match s {
-            "askey" => Ok(Self::Askey),
-            "arbitrary" => Ok(Self::Arbitrary),
-            other => Err(format!("unknown basis \"{other}\" (askey | arbitrary)")),
-        }
-    }
 }
 
 /// Distributions, total-degree basis, collocation grid (tensor or Smolyak) and coefficient map
@@ -259,7 +251,8 @@ mod tests {
         assert!(e.contains("std"), "{e}");
         // LS with fewer points than coefficients.
         assert!(Chaos::new(&dists(), &[BasisKind::Askey; 2], 3, 2, Method::LeastSquares).is_err());
-        assert_eq!(BasisKind::parse("arbitrary"), Ok(BasisKind::Arbitrary));
-        assert!(BasisKind::parse("x").is_err());
+        let parse = |s: &str| serde_json::from_value::<BasisKind>(s.into());
+        assert_eq!(parse("arbitrary").unwrap(), BasisKind::Arbitrary);
+        assert!(parse("x").is_err());
     }
 }

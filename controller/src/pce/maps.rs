@@ -6,29 +6,21 @@ use super::basis::PolyBasis;
 use super::grid::Grid;
 use nalgebra::{DMatrix, DVector, SVD};
 
-/// How coefficients are computed from node values (eqs 9, 11, 13).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How coefficients are computed from node values (eqs 9, 11, 13). The config spelling
+/// (`[gpc] method`) is the serde one: `projection` (or `pm`) | `least-squares` (`ls`) |
+/// `weighted-least-squares` (`gls`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// eq. (9)
+    #[serde(alias = "pm")]
     Projection,
     /// eq. (11)
+    #[serde(alias = "ls")]
     LeastSquares,
     /// eq. (13)
+    #[serde(alias = "gls")]
     WeightedLeastSquares,
-}
-
-impl Method {
-    /// Parses the config spelling.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        match s {
-            "projection" | "pm" => Ok(Self::Projection),
-            "least-squares" | "ls" => Ok(Self::LeastSquares),
-            "weighted-least-squares" | "gls" => Ok(Self::WeightedLeastSquares),
-            other => Err(format!(
-                "unknown method \"{other}\" (projection | least-squares | weighted-least-squares)"
-            )),
-        }
-    }
 }
 
 /// Singular values below this fraction of the largest count as zero (rank deficiency).

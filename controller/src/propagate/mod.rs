@@ -20,26 +20,15 @@ pub use rk4::{rk4_step, rk4_step_with, TimeGrid};
 pub use sensitivity::{rk4_tangent_step, rk4_with_sensitivities, StepSensitivity, Tangent};
 pub use trajectory::CoeffTrajectory;
 
-/// Decoupled (eq 17) or coupled (eqs 18-19) propagation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Decoupled (eq 17) or coupled (eqs 18-19) propagation (`[gpc] coupling`: `decoupled` |
+/// `coupled`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Coupling {
     /// eq. (17)
     Decoupled,
     /// eqs. (18)-(19)
     Coupled,
-}
-
-impl Coupling {
-    /// Parses the config spelling.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        match s {
-            "decoupled" => Ok(Self::Decoupled),
-            "coupled" => Ok(Self::Coupled),
-            other => Err(format!(
-                "unknown coupling \"{other}\" (decoupled | coupled)"
-            )),
-        }
-    }
 }
 
 /// Propagates with the chosen coupling.

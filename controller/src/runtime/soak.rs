@@ -24,7 +24,7 @@ use super::signal::shutdown_requested;
 use super::stats::Percentiles;
 use super::tracking::tracking;
 use super::BadInput;
-use crate::config::Config;
+use crate::config::{Config, QpKind};
 use crate::mpc::campaign::{draw_rest_angles, ROTATION_THRESHOLD};
 use crate::mpc::{closed_loop, ClosedLoopSpec, Mode};
 use crate::progress::Progress;
@@ -843,7 +843,7 @@ fn episode(
 /// Allocations one cycle may make upstream (see the README): Clarabel's timer map once per QP
 /// solve (the box QP none).
 fn upstream_allocations_per_cycle(cfg: &Config) -> u64 {
-    u64::from(cfg.mpc.qp != "box") * cfg.mpc.iterations as u64
+    u64::from(cfg.mpc.qp != QpKind::Box) * cfg.mpc.iterations as u64
 }
 
 /// The twelve checks over the complete episodes. The controller's own figures (missed states,

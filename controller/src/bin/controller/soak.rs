@@ -66,7 +66,7 @@ fn plan(a: &SoakArgs) -> Result<SoakPlan> {
     let cfg = a.opts.check()?;
     let mut plan = SoakPlan::new(
         cfg,
-        a.opts.mode.planning(),
+        a.opts.mode,
         SoakLength {
             duration: a.duration,
             episode: a.episode,
