@@ -227,7 +227,7 @@ pub struct UncertainSpec {
     /// Any key of `[plant]`.
     pub parameter: String,
     /// `uniform` | `normal` | `beta` | `gamma`.
-    pub distribution: Family,
+    pub distribution: DistributionKind,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub low: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -255,7 +255,7 @@ pub struct UncertainSpec {
 /// keys are checked by [`UncertainSpec::to_distribution`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Family {
+pub enum DistributionKind {
     /// `low`, `high`.
     Uniform,
     /// `mean`, `std`.
@@ -266,7 +266,7 @@ pub enum Family {
     Gamma,
 }
 
-impl Family {
+impl DistributionKind {
     /// The config spelling.
     pub fn name(self) -> &'static str {
         match self {
@@ -289,7 +289,7 @@ impl UncertainSpec {
     pub fn new(index: usize, dist: Distribution, basis: BasisKind) -> Self {
         let mut spec = Self {
             parameter: PARAMETER_NAMES[index].into(),
-            distribution: Family::Uniform,
+            distribution: DistributionKind::Uniform,
             low: None,
             high: None,
             mean: None,
@@ -306,7 +306,7 @@ impl UncertainSpec {
                 (spec.low, spec.high) = (Some(low), Some(high));
             }
             Distribution::Normal { mean, std } => {
-                spec.distribution = Family::Normal;
+                spec.distribution = DistributionKind::Normal;
                 (spec.mean, spec.std) = (Some(mean), Some(std));
             }
             Distribution::Beta {
@@ -315,12 +315,12 @@ impl UncertainSpec {
                 low,
                 high,
             } => {
-                spec.distribution = Family::Beta;
+                spec.distribution = DistributionKind::Beta;
                 (spec.alpha, spec.beta) = (Some(alpha), Some(beta));
                 (spec.low, spec.high) = (Some(low), Some(high));
             }
             Distribution::Gamma { shape, scale, loc } => {
-                spec.distribution = Family::Gamma;
+                spec.distribution = DistributionKind::Gamma;
                 (spec.shape, spec.scale, spec.loc) = (Some(shape), Some(scale), Some(loc));
             }
         }
@@ -338,27 +338,27 @@ impl UncertainSpec {
             })
         };
         let d = match self.distribution {
-            Family::Uniform => Distribution::Uniform {
+            DistributionKind::Uniform => Distribution::Uniform {
                 low: need(self.low, "low")?,
                 high: need(self.high, "high")?,
             },
-            Family::Normal => Distribution::Normal {
+            DistributionKind::Normal => Distribution::Normal {
                 mean: need(self.mean, "mean")?,
                 std: need(self.std, "std")?,
             },
-            Family::Beta => Distribution::Beta {
+            DistributionKind::Beta => Distribution::Beta {
                 alpha: need(self.alpha, "alpha")?,
                 beta: need(self.beta, "beta")?,
                 low: need(self.low, "low")?,
                 high: need(self.high, "high")?,
             },
-            Family::Gamma => Distribution::Gamma {
+            DistributionKind::Gamma => Distribution::Gamma {
                 shape: need(self.shape, "shape")?,
                 scale: need(self.scale, "scale")?,
                 loc: self.loc.unwrap_or(0.0),
             },
         };
-        d.validate().map_err(|m| invalid(key, m))?;
+        d.validate().map_err(|e| invalid(key, e.to_string()))?;
         Ok(d)
     }
 }

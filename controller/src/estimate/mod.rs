@@ -39,7 +39,7 @@
 
 use crate::model::lanes::{build, Lanes, ParamLanes, LANES};
 use crate::model::Model;
-use crate::pce::Distribution;
+use crate::pce::{Distribution, PceError};
 use crate::propagate::{rk4_tangent_step, Input, Tangent};
 use serde::Serialize;
 
@@ -51,6 +51,38 @@ pub struct NoiseModel<const NX: usize> {
     /// Standard deviation of the process noise of each state per square-root second (its
     /// variance over a step of `h` seconds is `std^2 h`).
     pub process_std: [f64; NX],
+}
+
+/// Why a [`GridPosterior`] cannot be built; the message names the setting.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    /// The prior is not a valid distribution.
+    #[error(transparent)]
+    Prior(#[from] PceError),
+    /// Too few grid points.
+    #[error("grid_points must be at least 8, got {0}")]
+    GridPoints(usize),
+    /// The estimated parameter is not in the parameter vector.
+    #[error("parameter index {0} out of range")]
+    Index(usize),
+    /// A noise standard deviation (measurement ones first, then process ones) is negative or
+    /// not finite.
+    #[error("noise standard deviation {what} must be >= 0, got {value}")]
+    Noise {
+        /// Its position.
+        what: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// The posterior's floor on the standard deviation is negative or not finite.
+    #[error("min_std must be >= 0, got {0}")]
+    MinStd(f64),
+    /// The forgetting factor is outside `[0, 1)`.
+    #[error("forgetting must lie in [0, 1), got {0}")]
+    Forgetting(f64),
+    /// A step bound is not positive.
+    #[error("max_step and max_gap must be > 0")]
+    Steps,
 }
 
 /// Settings of a [`GridPosterior`].
@@ -218,17 +250,14 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
         index: usize,
         dist: Distribution,
         settings: EstimatorSettings<NX>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, EstimateError> {
         dist.validate()?;
         let s = &settings;
         if s.grid_points < 8 {
-            return Err(format!(
-                "grid_points must be at least 8, got {}",
-                s.grid_points
-            ));
+            return Err(EstimateError::GridPoints(s.grid_points));
         }
         if index >= nominal.len() {
-            return Err(format!("parameter index {index} out of range"));
+            return Err(EstimateError::Index(index));
         }
         for (what, v) in s
             .noise
@@ -238,22 +267,17 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
             .enumerate()
         {
             if !(v.is_finite() && *v >= 0.0) {
-                return Err(format!(
-                    "noise standard deviation {what} must be >= 0, got {v}"
-                ));
+                return Err(EstimateError::Noise { what, value: *v });
             }
         }
         if !(s.min_std.is_finite() && s.min_std >= 0.0) {
-            return Err(format!("min_std must be >= 0, got {}", s.min_std));
+            return Err(EstimateError::MinStd(s.min_std));
         }
         if !(0.0..1.0).contains(&s.forgetting) {
-            return Err(format!(
-                "forgetting must lie in [0, 1), got {}",
-                s.forgetting
-            ));
+            return Err(EstimateError::Forgetting(s.forgetting));
         }
         if !(s.max_step > 0.0 && s.max_gap > 0.0) {
-            return Err("max_step and max_gap must be > 0".into());
+            return Err(EstimateError::Steps);
         }
         let (lo, hi) = grid_range(&dist);
         let g = s.grid_points;

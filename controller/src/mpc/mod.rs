@@ -41,9 +41,8 @@ pub enum Mode {
 
 impl Mode {
     /// Parses `robust` | `nominal` | `adaptive`.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        <Self as clap::ValueEnum>::from_str(s, false)
-            .map_err(|_| format!("unknown mode \"{s}\" (robust | nominal | adaptive)"))
+    pub fn parse(s: &str) -> Result<Self, UnknownMode> {
+        <Self as clap::ValueEnum>::from_str(s, false).map_err(|_| UnknownMode(s.to_string()))
     }
 
     /// The config spelling.
@@ -55,6 +54,11 @@ impl Mode {
         }
     }
 }
+
+/// A planning mode not among [`Mode`]'s.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown mode \"{0}\" (robust | nominal | adaptive)")]
+pub struct UnknownMode(pub String);
 
 /// Outcome of one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -2,6 +2,7 @@
 
 use super::basis::PolyBasis;
 use super::distribution::Distribution;
+use super::error::PceError;
 use super::family::{askey_basis, Basis1d};
 use super::grid::{smolyak_grid_of, tensor_grid, Grid, GridKind};
 use super::maps::{coefficient_map, Method};
@@ -48,7 +49,7 @@ impl Chaos {
         degree: usize,
         nodes_per_dim: usize,
         method: Method,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PceError> {
         Self::with_grid(
             dists,
             kinds,
@@ -68,24 +69,27 @@ impl Chaos {
         nodes_per_dim: usize,
         method: Method,
         grid: GridKind,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PceError> {
         if dists.len() != kinds.len() {
-            return Err(format!(
-                "{} distributions but {} basis kinds",
-                dists.len(),
-                kinds.len()
-            ));
+            return Err(PceError::KindCount {
+                distributions: dists.len(),
+                kinds: kinds.len(),
+            });
         }
         if nodes_per_dim == 0 {
-            return Err("nodes_per_dim must be >= 1".into());
+            return Err(PceError::NoNodes);
         }
         let univariate = dists
             .iter()
             .zip(kinds)
             .enumerate()
             .map(|(k, (d, kind))| {
-                univariate(d, *kind, degree, nodes_per_dim.max(degree + 1))
-                    .map_err(|e| format!("uncertain dimension {k}: {e}"))
+                univariate(d, *kind, degree, nodes_per_dim.max(degree + 1)).map_err(|e| {
+                    PceError::Dimension {
+                        dimension: k,
+                        error: Box::new(e),
+                    }
+                })
             })
             .collect::<Result<Vec<_>, _>>()?;
         let grid = match grid {
@@ -162,7 +166,7 @@ fn univariate(
     kind: BasisKind,
     degree: usize,
     nodes: usize,
-) -> Result<Basis1d, String> {
+) -> Result<Basis1d, PceError> {
     d.validate()?;
     match kind {
         BasisKind::Askey => Ok(askey_basis(d, degree)),
@@ -248,7 +252,7 @@ mod tests {
             std: -1.0,
         }];
         let e = Chaos::new(&bad, &[BasisKind::Askey], 2, 3, Method::Projection).unwrap_err();
-        assert!(e.contains("std"), "{e}");
+        assert!(e.to_string().contains("std"), "{e}");
         // LS with fewer points than coefficients.
         assert!(Chaos::new(&dists(), &[BasisKind::Askey; 2], 3, 2, Method::LeastSquares).is_err());
         let parse = |s: &str| serde_json::from_value::<BasisKind>(s.into());

@@ -1,6 +1,7 @@
 //! Probability distributions of the uncertain parameters, in physical units, and their affine
 //! maps to the standard variables of the Wiener-Askey families.
 
+use super::error::PceError;
 use super::family::Family;
 use rand::Rng;
 use rand_distr::{Distribution as _, Gamma, StandardNormal};
@@ -36,23 +37,27 @@ pub enum Distribution {
 
 impl Distribution {
     /// Checks the parameters; the error names the offending one.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), PceError> {
         let all_finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         match *self {
             Self::Uniform { low, high } => {
                 if !all_finite(&[low, high]) {
-                    return Err("low and high must be finite".into());
+                    return Err(PceError::NotFinite {
+                        what: "low and high",
+                    });
                 }
                 if low >= high {
-                    return Err(format!("low ({low}) must be < high ({high})"));
+                    return Err(PceError::EmptyInterval { low, high });
                 }
             }
             Self::Normal { mean, std } => {
                 if !all_finite(&[mean, std]) {
-                    return Err("mean and std must be finite".into());
+                    return Err(PceError::NotFinite {
+                        what: "mean and std",
+                    });
                 }
                 if std <= 0.0 {
-                    return Err(format!("std ({std}) must be > 0"));
+                    return Err(PceError::NonPositiveStd(std));
                 }
             }
             Self::Beta {
@@ -62,21 +67,25 @@ impl Distribution {
                 high,
             } => {
                 if !all_finite(&[alpha, beta, low, high]) {
-                    return Err("alpha, beta, low and high must be finite".into());
+                    return Err(PceError::NotFinite {
+                        what: "alpha, beta, low and high",
+                    });
                 }
                 if alpha <= 0.0 || beta <= 0.0 {
-                    return Err(format!("alpha ({alpha}) and beta ({beta}) must be > 0"));
+                    return Err(PceError::NonPositiveBetaShape { alpha, beta });
                 }
                 if low >= high {
-                    return Err(format!("low ({low}) must be < high ({high})"));
+                    return Err(PceError::EmptyInterval { low, high });
                 }
             }
             Self::Gamma { shape, scale, loc } => {
                 if !all_finite(&[shape, scale, loc]) {
-                    return Err("shape, scale and loc must be finite".into());
+                    return Err(PceError::NotFinite {
+                        what: "shape, scale and loc",
+                    });
                 }
                 if shape <= 0.0 || scale <= 0.0 {
-                    return Err(format!("shape ({shape}) and scale ({scale}) must be > 0"));
+                    return Err(PceError::NonPositiveGamma { shape, scale });
                 }
             }
         }
@@ -255,11 +264,11 @@ mod tests {
             low: 1.0,
             high: 1.0,
         };
-        assert!(bad.validate().unwrap_err().contains("low"));
+        assert!(bad.validate().unwrap_err().to_string().contains("low"));
         let bad = Distribution::Normal {
             mean: 0.0,
             std: 0.0,
         };
-        assert!(bad.validate().unwrap_err().contains("std"));
+        assert!(bad.validate().unwrap_err().to_string().contains("std"));
     }
 }

@@ -3,6 +3,7 @@
 //! Every map is `p x q`: coefficients (`p x n`) = `A` * node values (`q x n`).
 
 use super::basis::PolyBasis;
+use super::error::PceError;
 use super::grid::Grid;
 use nalgebra::{DMatrix, DVector, SVD};
 
@@ -56,7 +57,7 @@ pub fn projection_map(basis: &PolyBasis, grid: &Grid) -> DMatrix<f64> {
 /// pseudo-inverse `R^{-1} Q^T` of `Psi` by QR (never forming the normal equations).
 ///
 /// Err if there are fewer points than basis functions or `Psi` is numerically rank deficient.
-pub fn least_squares_map(basis: &PolyBasis, grid: &Grid) -> Result<DMatrix<f64>, String> {
+pub fn least_squares_map(basis: &PolyBasis, grid: &Grid) -> Result<DMatrix<f64>, PceError> {
     pseudo_inverse(collocation_matrix(basis, &grid.points))
 }
 
@@ -65,7 +66,10 @@ pub fn least_squares_map(basis: &PolyBasis, grid: &Grid) -> Result<DMatrix<f64>,
 /// With non-negative weights this is `pinv(W^(1/2) Psi) W^(1/2)` (QR, well conditioned); a grid
 /// with negative weights (sparse grids) falls back to solving the normal equations of (14) by
 /// LU. Err if the system is rank deficient.
-pub fn weighted_least_squares_map(basis: &PolyBasis, grid: &Grid) -> Result<DMatrix<f64>, String> {
+pub fn weighted_least_squares_map(
+    basis: &PolyBasis,
+    grid: &Grid,
+) -> Result<DMatrix<f64>, PceError> {
     let psi = collocation_matrix(basis, &grid.points);
     if grid.weights.iter().all(|w| *w >= 0.0) {
         let sqrt_w = DVector::from_iterator(grid.len(), grid.weights.iter().map(|w| w.sqrt()));
@@ -82,9 +86,9 @@ pub fn weighted_least_squares_map(basis: &PolyBasis, grid: &Grid) -> Result<DMat
         let gram = gram_matrix(basis, grid);
         check_rank(&gram)?;
         let rhs = psi.transpose() * weight_matrix(grid);
-        gram.full_piv_lu()
-            .solve(&rhs)
-            .ok_or_else(|| "normal equations are singular".to_string())
+        gram.full_piv_lu().solve(&rhs).ok_or(PceError::Singular {
+            what: "normal equations",
+        })
     }
 }
 
@@ -99,7 +103,7 @@ pub fn coefficient_map(
     method: Method,
     basis: &PolyBasis,
     grid: &Grid,
-) -> Result<DMatrix<f64>, String> {
+) -> Result<DMatrix<f64>, PceError> {
     match method {
         Method::Projection => Ok(projection_map(basis, grid)),
         Method::LeastSquares => least_squares_map(basis, grid),
@@ -110,30 +114,31 @@ pub fn coefficient_map(
 /// Moore-Penrose inverse of a full-column-rank `m` (`q x p`, `q >= p`): rank checked with the
 /// singular values, then `R^{-1} Q^T` from a Householder QR (nalgebra's SVD vectors are less
 /// accurate than its QR: `A Psi - I` ~ 1e-11 against 1e-15 on a condition-13 example).
-fn pseudo_inverse(m: DMatrix<f64>) -> Result<DMatrix<f64>, String> {
+fn pseudo_inverse(m: DMatrix<f64>) -> Result<DMatrix<f64>, PceError> {
     let (q, p) = m.shape();
     if q < p {
-        return Err(format!(
-            "{q} collocation points cannot determine {p} coefficients"
-        ));
+        return Err(PceError::TooFewPoints {
+            points: q,
+            coefficients: p,
+        });
     }
     check_rank(&m)?;
     let qr = m.qr();
     qr.r()
         .solve_upper_triangular(&qr.q().transpose())
-        .ok_or_else(|| "collocation matrix is singular".to_string())
+        .ok_or(PceError::Singular {
+            what: "collocation matrix",
+        })
 }
 
 /// Err unless the smallest singular value exceeds [`RANK_TOL`] times the largest.
-fn check_rank(m: &DMatrix<f64>) -> Result<(), String> {
+fn check_rank(m: &DMatrix<f64>) -> Result<(), PceError> {
     let sv = SVD::new(m.clone(), false, false).singular_values;
     let (smin, smax) = (sv.min(), sv.max());
     if smin > RANK_TOL * smax {
         Ok(())
     } else {
-        Err(format!(
-            "collocation matrix is rank deficient (singular values {smin:e} / {smax:e})"
-        ))
+        Err(PceError::RankDeficient { smin, smax })
     }
 }
 
@@ -254,11 +259,13 @@ mod tests {
         let (basis, grid) = setup(3, 2);
         assert!(least_squares_map(&basis, &grid)
             .unwrap_err()
+            .to_string()
             .contains("4 collocation"));
         // 16 >= 15 points, but P_4(xi_0) vanishes on the 4-node Gauss rule: rank deficient.
         let (basis, grid) = setup(4, 4);
         assert!(least_squares_map(&basis, &grid)
             .unwrap_err()
+            .to_string()
             .contains("rank"));
     }
 

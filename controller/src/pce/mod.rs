@@ -9,10 +9,12 @@
 //! - [`maps`]: coefficient maps, eqs (9), (11), (13), (14)
 //! - [`moments`]: eq. (6), bands, sampled quantiles
 //! - [`chaos`]: the bundle used by propagation and the OCP
+//! - [`error`]: why one of them cannot be built
 
 pub mod basis;
 pub mod chaos;
 pub mod distribution;
+pub mod error;
 pub mod family;
 pub mod grid;
 pub mod maps;
@@ -25,6 +27,7 @@ pub mod stieltjes;
 pub use basis::PolyBasis;
 pub use chaos::{BasisKind, Chaos};
 pub use distribution::Distribution;
+pub use error::PceError;
 pub use family::{askey_basis, Basis1d, Family, Recurrence};
 pub use grid::{smolyak_grid, smolyak_grid_of, tensor_grid, Grid, GridKind};
 pub use maps::{

@@ -5,6 +5,7 @@
 //! density's recurrence as the discretisation is refined.
 
 use super::distribution::Distribution;
+use super::error::PceError;
 use super::family::{Basis1d, Family, Recurrence};
 
 /// Discretised Stieltjes procedure: the first `n` monic recurrence coefficients of the discrete
@@ -97,42 +98,42 @@ pub fn recurrence_for_density(
     pdf: &dyn Fn(f64) -> f64,
     support: (f64, f64),
     n: usize,
-) -> Result<Recurrence, String> {
+) -> Result<Recurrence, PceError> {
     let (lo, hi) = support;
     if lo.is_nan() || hi.is_nan() || lo >= hi {
-        return Err(format!("invalid support ({lo}, {hi})"));
+        return Err(PceError::InvalidSupport { lo, hi });
     }
     let (lo, hi) = truncate(pdf, lo, hi, n)?;
     let (nodes, mut weights) = composite_gauss_legendre(lo, hi);
     for (x, w) in nodes.iter().zip(weights.iter_mut()) {
         let p = pdf(*x);
         if !(p.is_finite() && p >= 0.0) {
-            return Err(format!("density is {p} at {x}"));
+            return Err(PceError::BadDensity { value: p, at: *x });
         }
         *w *= p;
     }
     if weights.iter().sum::<f64>() <= 0.0 {
-        return Err("density has no mass on its support".into());
+        return Err(PceError::NoMass);
     }
     Ok(stieltjes(&nodes, &weights, n))
 }
 
 /// Finite bounds: the given ones, or truncation points of infinite tails.
-fn truncate(pdf: &dyn Fn(f64) -> f64, lo: f64, hi: f64, n: usize) -> Result<(f64, f64), String> {
+fn truncate(pdf: &dyn Fn(f64) -> f64, lo: f64, hi: f64, n: usize) -> Result<(f64, f64), PceError> {
     let origin = match (lo.is_finite(), hi.is_finite()) {
         (true, _) => lo,
         (false, true) => hi,
         (false, false) => 0.0,
     };
     let g = |x: f64| pdf(x) * (1.0 + x.abs()).powi(2 * n as i32);
-    let cut = |dir: f64| -> Result<f64, String> {
+    let cut = |dir: f64| -> Result<f64, PceError> {
         // Steps grow by 5% from 0.01: fine enough near the origin, reaching 1e20 in ~1000 steps.
         // The origin itself is skipped: a finite bound may be an integrable singularity.
         let (mut s, mut peak) = (0.01, 0.0f64);
         while s < 1e20 {
             let v = g(origin + dir * s);
             if !v.is_finite() {
-                return Err(format!("density is not finite at {}", origin + dir * s));
+                return Err(PceError::DensityNotFinite(origin + dir * s));
             }
             peak = peak.max(v);
             if peak > 0.0 && v < TAIL_TOL * peak && s > 1.0 {
@@ -140,7 +141,7 @@ fn truncate(pdf: &dyn Fn(f64) -> f64, lo: f64, hi: f64, n: usize) -> Result<(f64
             }
             s *= 1.05;
         }
-        Err("density tail does not decay fast enough to truncate".into())
+        Err(PceError::HeavyTail)
     };
     let lo = if lo.is_finite() { lo } else { cut(-1.0)? };
     let hi = if hi.is_finite() { hi } else { cut(1.0)? };
@@ -207,7 +208,7 @@ pub fn arbitrary_basis(
     dist: &Distribution,
     degree: usize,
     max_nodes: usize,
-) -> Result<Basis1d, String> {
+) -> Result<Basis1d, PceError> {
     dist.validate()?;
     let pdf = |x: f64| dist.standard_pdf(x);
     let rec = recurrence_for_density(&pdf, dist.standard_support(), (degree + 1).max(max_nodes))?;
