@@ -25,11 +25,13 @@ pub const PARAMETER_NAMES: &[&str] = &[
 const J: usize = 0;
 const R: usize = 1;
 const K: usize = 2;
-const B: usize = 3;
+const B: usize = DAMPING;
 const L: usize = 4;
 const THETA0: usize = REST_ANGLE;
 /// Index of the rest angle `theta0` in the parameter vector ([`PARAMETER_NAMES`] order).
 pub const REST_ANGLE: usize = 5;
+/// Index of the damping `b` in the parameter vector.
+pub const DAMPING: usize = 3;
 /// Derived constants that [`Model::prepare`] appends after the six parameters: the spring's rest
 /// length `s(theta0)`, `r^2 + l^2`, `r l` and `1 / J`.
 const REST_LENGTH: usize = 6;

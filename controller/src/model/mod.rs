@@ -10,7 +10,7 @@ pub mod lanes;
 pub mod real;
 
 pub use decay::Decay;
-pub use drivetrain::{Drivetrain, DrivetrainParams, PARAMETER_NAMES, REST_ANGLE};
+pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, PARAMETER_NAMES, REST_ANGLE};
 use real::state_point;
 pub use real::{Pair, PairParams, Params, Real};
 

@@ -3,8 +3,8 @@
 
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
-use crate::model::REST_ANGLE;
 use crate::model::{Drivetrain, Model};
+use crate::model::{DAMPING, REST_ANGLE};
 use crate::ocp::{ChanceConstraint, Ramp};
 use crate::propagate::{rk4_step, PiecewiseLinear};
 use rand::SeedableRng;
@@ -194,7 +194,7 @@ pub(crate) fn closed_loop_measured(
     for &(i, v) in parameters {
         p[i] = v;
     }
-    p[3] *= d.damping_factor;
+    p[DAMPING] *= d.damping_factor;
     let constraints = measure;
     let mut violation = (!constraints.is_empty()).then(Violation::default);
     let (mut softened, mut infeasible) = (0, 0);
