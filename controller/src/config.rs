@@ -1181,6 +1181,31 @@ mod tests {
         k.validate().unwrap();
     }
 
+    /// A bad choice is refused by parsing, the error naming its key (found from the error's
+    /// position), the i-th `[[table]]` by its index; the aliases of `gpc.method` still parse.
+    #[test]
+    fn bad_choices_name_their_key() {
+        assert!(err("[mpc]\nqp = \"osqp\"").contains("mpc.qp"));
+        assert!(err("[ocp]\nreference = \"wavy\"").contains("ocp.reference"));
+        assert!(err("[gpc]\ncoupling = \"loose\"").contains("gpc.coupling"));
+        let two = "[[uncertain]]\nparameter = \"damping\"\ndistribution = \"uniform\"\n\
+                   low = 0.1\nhigh = 1\n[[uncertain]]\nparameter = \"stiffness\"\n\
+                   distribution = \"uniform\"\nlow = 0.5\nhigh = 1\nbasis = \"magic\"\n";
+        assert!(err(two).contains("uncertain[1].basis"), "{}", err(two));
+        assert!(
+            err(&two.replace("\"uniform\"\nlow = 0.1", "\"cauchy\"\nlow = 0.1"))
+                .contains("uncertain[0].distribution")
+        );
+        for (alias, method) in [
+            ("pm", Method::Projection),
+            ("ls", Method::LeastSquares),
+            ("gls", Method::WeightedLeastSquares),
+        ] {
+            let c = Config::from_toml(&format!("[gpc]\nmethod = \"{alias}\"")).unwrap();
+            assert_eq!(c.gpc.method, method);
+        }
+    }
+
     #[test]
     fn least_squares_needs_enough_points() {
         assert!(
