@@ -15,7 +15,8 @@
 //!
 //! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
 //! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
-//! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices.
+//! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices, [`exit`] maps
+//! the binaries' errors to their messages and exit codes.
 
 // Numerical kernels index several arrays in step; ranges read more clearly than zips there.
 #![allow(clippy::needless_range_loop)]
@@ -23,6 +24,7 @@
 pub mod campaign_job;
 pub mod config;
 pub mod estimate;
+pub mod exit;
 pub mod mathx;
 pub mod model;
 pub mod mpc;

@@ -8,7 +8,6 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use controller::config::Config;
 use controller::output::check_outputs;
-use controller::runtime::exit_code;
 use controller::runtime::plant_loop::{
     plant_loop, PlantFlags, PlantNoise, PlantOutcome, PlantSetup,
 };
@@ -148,8 +147,5 @@ fn run(args: Args) -> Result<()> {
 fn main() {
     let args = Args::parse();
     controller::runtime::init_logging();
-    if let Err(e) = run(args) {
-        eprintln!("plant-sim: error: {e:#}");
-        std::process::exit(exit_code(&e));
-    }
+    controller::exit::exit_on_error("plant-sim", run(args));
 }

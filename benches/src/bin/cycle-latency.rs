@@ -186,10 +186,7 @@ fn default_cases(base: &Config, speed_limit: Option<f64>) -> anyhow::Result<Vec<
 
 fn main() {
     let args = Args::parse();
-    if let Err(e) = run(&args) {
-        eprintln!("cycle-latency: error: {e:#}");
-        std::process::exit(controller::runtime::exit_code(&e));
-    }
+    controller::exit::exit_on_error("cycle-latency", run(&args));
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {

@@ -8,6 +8,10 @@ mod ipc_pingpong;
 use ipc_pingpong::{echo, Kind, WakeBy};
 
 fn main() {
+    controller::exit::exit_on_error("ipc-echo", run());
+}
+
+fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let parsed = match args.as_slice() {
         [_, k, w, c] => Kind::parse(k)
@@ -16,12 +20,13 @@ fn main() {
         _ => None,
     };
     let Some((kind, wake, channel)) = parsed else {
-        eprintln!("usage: ipc-echo typed|bare event|poll CHANNEL");
-        std::process::exit(2);
+        return Err(controller::runtime::BadInput(
+            "usage: ipc-echo typed|bare event|poll CHANNEL".into(),
+        )
+        .into());
     };
-    if let Err(e) = controller::runtime::signal::install_shutdown_handler() {
-        eprintln!("ipc-echo: cannot install the signal handler: {e}");
-        std::process::exit(1);
-    }
+    controller::runtime::signal::install_shutdown_handler()
+        .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
     echo(kind, wake, &channel);
+    Ok(())
 }

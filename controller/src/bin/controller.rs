@@ -28,7 +28,7 @@ use controller::runtime::serve::{
 };
 use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::{
-    exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
+    new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
 use serde::Serialize;
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
@@ -401,13 +401,5 @@ fn main() {
         Cmd::Campaign(a) => campaign::campaign(a),
         Cmd::CampaignMerge(a) => campaign::campaign_merge(a),
     };
-    if let Err(e) = result {
-        let code = exit_code(&e);
-        if code == controller::runtime::EXIT_INTERRUPTED {
-            eprintln!("controller: {e:#}");
-        } else {
-            eprintln!("controller: error: {e:#}");
-        }
-        std::process::exit(code);
-    }
+    controller::exit::exit_on_error("controller", result);
 }

@@ -44,7 +44,8 @@ pub use cycle::{ControllerCycle, CycleSettings};
 pub use mpc_planner::MpcPlanner;
 pub use planner::{FeedforwardPlanner, PlanOutcome, PlanStatus, Planner};
 
-/// A bad command-line flag or configuration value: the binaries exit with code 2.
+/// A bad command-line flag or configuration value: the binaries exit with code 2
+/// ([`crate::exit::BAD_INPUT`]).
 #[derive(Debug)]
 pub struct BadInput(pub String);
 
@@ -57,7 +58,7 @@ impl std::fmt::Display for BadInput {
 impl std::error::Error for BadInput {}
 
 /// The run was stopped by SIGINT or SIGTERM after it had written what it had: the binaries exit
-/// with code 130, as a shell does for a process killed by Ctrl-C.
+/// with code 130 ([`crate::exit::INTERRUPTED`]), as a shell does for a process killed by Ctrl-C.
 #[derive(Debug)]
 pub struct Interrupted(pub String);
 
@@ -68,32 +69,6 @@ impl std::fmt::Display for Interrupted {
 }
 
 impl std::error::Error for Interrupted {}
-
-/// Exit code of an interrupted run (128 + SIGINT).
-pub const EXIT_INTERRUPTED: i32 = 130;
-
-/// The exit code for an error: 130 for [`Interrupted`]; 2 for [`BadInput`], a config error, an
-/// output path that cannot be written, or a port error of the input (an incompatible service, a
-/// channel with a live process in the same role); 1 for anything else.
-pub fn exit_code(e: &anyhow::Error) -> i32 {
-    for cause in e.chain() {
-        if cause.is::<Interrupted>() {
-            return EXIT_INTERRUPTED;
-        }
-        if cause.is::<BadInput>()
-            || cause.is::<crate::config::ConfigError>()
-            || cause.is::<crate::output::OutputError>()
-        {
-            return 2;
-        }
-        if let Some(p) = cause.downcast_ref::<ports::PortError>() {
-            if p.bad_input {
-                return 2;
-            }
-        }
-    }
-    1
-}
 
 /// A non-zero identifier for one run of a process (from the pid and the clock).
 pub fn new_run_id() -> u32 {
