@@ -23,7 +23,6 @@ use plotters::style::{RGBColor, BLACK};
 use rand::SeedableRng;
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -105,6 +104,16 @@ enum Failure {
     Other(String),
 }
 
+impl Failure {
+    /// As the error [`controller::exit`] maps to the exit code: 2 for bad input, 1 otherwise.
+    fn into_error(self) -> anyhow::Error {
+        match self {
+            Failure::BadInput(m) => controller::runtime::BadInput(m).into(),
+            Failure::Other(m) => anyhow::Error::msg(m),
+        }
+    }
+}
+
 impl From<ConfigError> for Failure {
     fn from(e: ConfigError) -> Self {
         Failure::BadInput(e.to_string())
@@ -127,15 +136,8 @@ fn other(e: impl std::fmt::Display) -> Failure {
     Failure::Other(e.to_string())
 }
 
-fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
-        Ok(c) => c,
-        Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let _ = e.print();
-            return ExitCode::from(code);
-        }
-    };
+fn main() {
+    let cli = Cli::parse();
     let result = match cli.command {
         Command::Table1 { samples, seed, out } => run_table1(samples, seed, &out),
         Command::Propagate {
@@ -154,17 +156,7 @@ fn main() -> ExitCode {
         } => run_ocp(config.as_deref(), samples, seed, &out, plot.as_deref()),
         Command::Config { config } => run_config(config.as_deref()),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::BadInput(m)) => {
-            eprintln!("error: {m}");
-            ExitCode::from(2)
-        }
-        Err(Failure::Other(m)) => {
-            eprintln!("error: {m}");
-            ExitCode::from(1)
-        }
-    }
+    controller::exit::exit_on_error("gpc", result.map_err(Failure::into_error));
 }
 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
@@ -358,7 +350,7 @@ fn run_ocp(
         return solve_constrained_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot);
     }
     if cfg.ocp.reference == "free" {
-        return solve_free_ocp(
+        return solve_offline(
             &cfg,
             setup::offline_free_ocp(&cfg)?,
             samples,
@@ -368,8 +360,10 @@ fn run_ocp(
         );
     }
     match Coupling::parse(&cfg.gpc.coupling).map_err(Failure::BadInput)? {
-        Coupling::Decoupled => solve_ocp(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot),
-        Coupling::Coupled => solve_ocp(
+        Coupling::Decoupled => {
+            solve_offline(&cfg, setup::offline_ocp(&cfg)?, samples, seed, out, plot)
+        }
+        Coupling::Coupled => solve_offline(
             &cfg,
             setup::offline_coupled_ocp(&cfg)?,
             samples,
@@ -380,17 +374,99 @@ fn run_ocp(
     }
 }
 
-/// Solves from computed torque, checks both policies by Monte Carlo, writes the JSON and plot.
-fn solve_ocp<S: Trajectory, Q: QpSolver>(
+/// What an [`OfflineSolver`] reports: what every solver has, its own keys of the JSON document,
+/// and the parts of the summary line that are its own.
+struct Solved {
+    cost: f64,
+    iterations: usize,
+    status: controller::ocp::SqpStatus,
+    /// The solver's own keys of the JSON document (an object).
+    fields: serde_json::Value,
+    /// The summary line before `K computed torque` (which problem this is).
+    heading: String,
+    /// The summary line after the status.
+    tail: String,
+    /// After the sample count in the Monte Carlo line (which cost it is).
+    mc_label: &'static str,
+}
+
+/// An offline OCP that [`solve_offline`] solves from computed torque: the Gauss-Newton SQP of
+/// section V.B (decoupled or coupled) or the end-constrained SQP of section IV.B
+/// (`[ocp] reference = "free"`).
+trait OfflineSolver {
+    type Shooting: Trajectory;
+    fn shooting(&mut self) -> &mut Self::Shooting;
+    /// Solves in place from `u`.
+    fn solve(&mut self, u: &mut [f64]) -> Solved;
+}
+
+impl<S: Trajectory, Q: QpSolver> OfflineSolver for GaussNewton<S, Q> {
+    type Shooting = S;
+
+    fn shooting(&mut self) -> &mut S {
+        &mut self.shooting
+    }
+
+    fn solve(&mut self, u: &mut [f64]) -> Solved {
+        let report = GaussNewton::solve(self, u);
+        Solved {
+            cost: report.cost,
+            iterations: report.iterations,
+            status: report.status,
+            fields: json!({
+                "qp_iterations": report.qp_iterations,
+                "projected_gradient": report.projected_gradient,
+            }),
+            heading: String::new(),
+            tail: String::new(),
+            mc_label: "",
+        }
+    }
+}
+
+impl OfflineSolver for setup::OfflineFreeOcp {
+    type Shooting = controller::ocp::DecoupledShooting<Drivetrain, Ramp, 2>;
+
+    fn shooting(&mut self) -> &mut Self::Shooting {
+        &mut self.shooting
+    }
+
+    fn solve(&mut self, u: &mut [f64]) -> Solved {
+        let report = setup::OfflineFreeOcp::solve(self, u);
+        Solved {
+            cost: report.cost,
+            iterations: report.iterations,
+            status: report.status,
+            fields: json!({
+                "reference": "free",
+                "end_state": self.target, "end_state_violation": report.violation,
+                "multipliers": report.multipliers, "kkt": report.kkt,
+            }),
+            heading: format!(
+                "section IV.B (free reference, end state {:?}): ",
+                self.target
+            ),
+            tail: format!(", end-state violation {:.1e}", report.violation),
+            mc_label: ", ramp-tracking K",
+        }
+    }
+}
+
+/// Solves `ocp` from computed torque, checks both policies by Monte Carlo, writes the JSON and
+/// plot.
+fn solve_offline<O: OfflineSolver>(
     cfg: &Config,
-    mut ocp: GaussNewton<S, Q>,
+    mut ocp: O,
     samples: usize,
     seed: u64,
     out: &Path,
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
-    let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
-    let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
+    let (model, u_ct, k_ct) = computed_torque_start(cfg, ocp.shooting());
+    let (grid, tg) = (
+        ocp.shooting().control_grid(),
+        ocp.shooting().integrator_grid(),
+    );
     let mut u = u_ct.clone();
     let start = Instant::now();
     let report = ocp.solve(&mut u);
@@ -399,20 +475,23 @@ fn solve_ocp<S: Trajectory, Q: QpSolver>(
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
-    let doc = json!({
+    let mut doc = json!({
         "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
-        "iterations": report.iterations, "qp_iterations": report.qp_iterations,
-        "status": format!("{:?}", report.status), "projected_gradient": report.projected_gradient,
+        "iterations": report.iterations, "status": format!("{:?}", report.status),
         "solve_seconds": seconds,
         "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
     });
+    if let (Some(doc), serde_json::Value::Object(own)) = (doc.as_object_mut(), report.fields) {
+        doc.extend(own);
+    }
     write_json(out, &doc)?;
     println!(
-        "K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?})\nMonte Carlo ({samples}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
-        report.cost, report.iterations, seconds * 1e3, report.status, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
+        "{}K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}){}\nMonte Carlo ({samples}{}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
+        report.heading, report.cost, report.iterations, seconds * 1e3, report.status, report.tail,
+        report.mc_label, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
     );
     if let Some(path) = plot {
-        plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
+        plot_ocp(path, ocp.shooting(), &model, &params, cfg, [&u_ct, &u])?;
     }
     Ok(())
 }
@@ -471,47 +550,6 @@ fn policy_check<'a>(
         tg,
         threshold: 2.0 * std::f64::consts::PI,
     }
-}
-
-/// Section IV.B (`[ocp] reference = "free"`): solves from computed torque under the end-state
-/// equality, checks the policy by Monte Carlo, writes the JSON and plot.
-fn solve_free_ocp(
-    cfg: &Config,
-    mut ocp: setup::OfflineFreeOcp,
-    samples: usize,
-    seed: u64,
-    out: &Path,
-    plot: Option<&Path>,
-) -> Result<(), Failure> {
-    let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
-    let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
-    let mut u = u_ct.clone();
-    let start = Instant::now();
-    let report = ocp.solve(&mut u);
-    let seconds = start.elapsed().as_secs_f64();
-    warn_unless_optimal(&report.status, report.iterations);
-    let params = ocp_samples(cfg, &model, samples, seed)?;
-    let check = policy_check(cfg, &model, &params, grid, tg);
-    let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
-    let doc = json!({
-        "reference": "free",
-        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
-        "end_state": ocp.target, "end_state_violation": report.violation,
-        "multipliers": report.multipliers, "kkt": report.kkt,
-        "iterations": report.iterations, "status": format!("{:?}", report.status),
-        "solve_seconds": seconds,
-        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
-    });
-    write_json(out, &doc)?;
-    println!(
-        "section IV.B (free reference, end state {:?}): K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}), end-state violation {:.1e}\nMonte Carlo ({samples}, ramp-tracking K): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
-        ocp.target, report.cost, report.iterations, seconds * 1e3, report.status, report.violation,
-        mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
-    );
-    if let Some(path) = plot {
-        plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
-    }
-    Ok(())
 }
 
 /// `[[constraint]]` on the section V.B problem: solves from computed torque with the chance
