@@ -42,6 +42,7 @@ fn the_adaptive_cycle_allocates_nothing() {
             mpc.cycle(*t, [*a, *s]);
         }
         // A plant restart: the clock goes back, posterior and basis return to the prior.
+        mpc.reset(0.0);
         mpc.cycle(0.0, [cfg.plant.rest_angle, 0.0]);
         mpc.cycle(0.01, [cfg.plant.rest_angle, 0.0]);
         let e = mpc.estimate();

@@ -464,9 +464,9 @@ impl<Q: QpSolver> Mpc<Q> {
     }
 
     /// Forgets the warm start: the next plan starts again from the computed torque at `t`; an
-    /// adaptive controller's posterior returns to the prior (and its basis with it).
-    /// [`Mpc::cycle`] calls it itself when the plant time goes backwards (a plant restart).
-    /// Allocates nothing.
+    /// adaptive controller's posterior returns to the prior (and its basis with it). For a
+    /// plant restart (a new plant run whose clock starts again), which the controller cycle
+    /// decides and passes down (`runtime::Planner::reset`). Allocates nothing.
     pub fn reset(&mut self, t: f64) {
         let grid = self.sqp.shooting.grid();
         fill_computed_torque(&mut self.plan, &grid, &self.nominal, self.torque_bounds, t);
@@ -508,9 +508,6 @@ impl<Q: QpSolver> Mpc<Q> {
     pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
         let mut phases = PhaseTimes::default();
         let clock = std::time::Instant::now();
-        if self.plan_start.is_some_and(|start| t < start) {
-            self.reset(t);
-        }
         if let Some(a) = self.adaptive.as_deref_mut() {
             // The torque applied since the last cycle is the last plan, from its start.
             let applied = PiecewiseLinear {
@@ -723,6 +720,7 @@ mod tests {
         assert!(nodes.iter().all(|v| (v - 1.1).abs() < 0.2), "{nodes:?}");
         assert!((nodes[2] - 1.1).abs() < 0.05, "{nodes:?}");
         // The plant restarts: the clock goes back, the posterior returns to the prior.
+        mpc.reset(0.0);
         mpc.cycle(0.0, [cfg.plant.rest_angle, 0.0]);
         assert_eq!(mpc.estimate().unwrap(), prior);
         assert_eq!(Mode::parse("adaptive"), Ok(Mode::Adaptive));

@@ -113,6 +113,7 @@ pub struct ControllerCycle<P: Planner> {
     next_seq: u64,
     last_state_seq: u64,
     plant_run: u32,
+    reset_pending: bool,
     counters: CycleCounters,
     solve: LatencyHistogram,
 }
@@ -129,6 +130,7 @@ impl<P: Planner> ControllerCycle<P> {
             next_seq: 1,
             last_state_seq: 0,
             plant_run: 0,
+            reset_pending: false,
             counters: CycleCounters::default(),
             solve: LatencyHistogram::new(),
         }
@@ -162,12 +164,14 @@ impl<P: Planner> ControllerCycle<P> {
             return Err(StateIssue::Invalid(r));
         }
         if s.run_id != self.plant_run {
+            // The one place a plant restart is decided: a new plant run id. Its clock starts
+            // again, so the old plan, and the planner's warm start, are in the old plant's time.
             if self.plant_run != 0 {
                 self.counters.plant_restarts += 1;
+                self.reset_pending = true;
             }
             self.plant_run = s.run_id;
             self.last_state_seq = 0;
-            // The old plan is in the old plant's time.
             self.have_plan = false;
         }
         if s.seq <= self.last_state_seq {
@@ -187,6 +191,11 @@ impl<P: Planner> ControllerCycle<P> {
         self.last_state_seq = s.seq;
 
         let t0 = monotonic_ns();
+        if self.reset_pending {
+            // At the new run's first answered state, in its time.
+            self.reset_pending = false;
+            self.planner.reset(s.plant_time);
+        }
         let out = self
             .planner
             .plan(s.plant_time, s.x(), &mut self.scratch[..]);
@@ -373,6 +382,48 @@ mod tests {
         let mut s = state(1, 0.0, 0);
         s.run_id = 4;
         assert!(c.on_state(&s, 0).is_ok());
+        assert_eq!(c.counters().plant_restarts, 1);
+    }
+
+    /// Records the resets it is given.
+    struct Resets(Vec<f64>);
+
+    impl Planner for Resets {
+        fn plan(&mut self, t: f64, x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+            Scripted {
+                fail: false,
+                sleep_ms: 0,
+            }
+            .plan(t, x, knots)
+        }
+        fn name(&self) -> &'static str {
+            "resets"
+        }
+        fn reset(&mut self, t: f64) {
+            self.0.push(t);
+        }
+    }
+
+    #[test]
+    fn a_new_plant_run_resets_the_planner_once_in_the_new_runs_time() {
+        let mut c = ControllerCycle::new(Resets(Vec::new()), settings());
+        c.on_state(&state(1, 5.0, 0), 0).unwrap();
+        c.on_state(&state(2, 5.01, 0), 0).unwrap();
+        // The first plant run is no restart.
+        assert!(c.planner().0.is_empty());
+        let restarted = |seq: u64, t: f64, ts: u64| PlantState {
+            run_id: 4,
+            ..state(seq, t, ts)
+        };
+        // The new run's first state is stale: the reset waits for the first one answered.
+        assert!(matches!(
+            c.on_state(&restarted(1, 0.0, 0), 60_000_000),
+            Err(StateIssue::Stale { .. })
+        ));
+        assert!(c.planner().0.is_empty());
+        c.on_state(&restarted(2, 0.01, 0), 0).unwrap();
+        c.on_state(&restarted(3, 0.02, 0), 0).unwrap();
+        assert_eq!(c.planner().0, [0.01]);
         assert_eq!(c.counters().plant_restarts, 1);
     }
 

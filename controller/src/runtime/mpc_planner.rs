@@ -10,7 +10,6 @@ use crate::mpc::{AnyMpc, CycleOutcome, Mode};
 pub struct MpcPlanner {
     mpc: AnyMpc,
     mode: Mode,
-    last_time: f64,
     last: Option<CycleOutcome>,
 }
 
@@ -21,7 +20,6 @@ impl MpcPlanner {
         Ok(Self {
             mpc: AnyMpc::from_config(cfg, mode)?,
             mode,
-            last_time: f64::NEG_INFINITY,
             last: None,
         })
     }
@@ -42,11 +40,6 @@ impl Planner for MpcPlanner {
         if !t.is_finite() || !state.iter().all(|v| v.is_finite()) {
             return PlanOutcome::failed(t);
         }
-        if t < self.last_time {
-            // A new plant run restarted its clock: the old warm start is in the old time.
-            self.mpc.reset(t);
-        }
-        self.last_time = t;
         let outcome = self.mpc.cycle(t, state);
         self.last = Some(outcome);
         let plan = self.mpc.plan();
@@ -80,6 +73,12 @@ impl Planner for MpcPlanner {
             high: e.high99,
             ess: e.ess,
         })
+    }
+
+    /// A new plant run restarted its clock: the old warm start is in the old time, and the
+    /// adaptive MPC's posterior returns to the prior.
+    fn reset(&mut self, t: f64) {
+        self.mpc.reset(t);
     }
 
     fn name(&self) -> &'static str {
@@ -175,13 +174,14 @@ mod tests {
         assert!(e.high - e.low < 0.3, "{e:?}");
         assert!(e.ess < prior.ess, "{e:?} vs {prior:?}");
         // A plant restart (the clock goes back): the prior again.
+        p.reset(0.0);
         p.plan(0.0, x0(theta0), &mut knots);
         let again = p.estimate().unwrap();
         assert!(again.high - again.low > 1.0, "{again:?}");
     }
 
     #[test]
-    fn a_clock_that_goes_backwards_restarts_from_computed_torque() {
+    fn a_restart_starts_again_from_computed_torque() {
         let cfg = Config::paper();
         let mut fresh = planner(Mode::Robust);
         let mut used = planner(Mode::Robust);
@@ -194,6 +194,8 @@ mod tests {
         }
         let x0 = [cfg.plant.rest_angle, 0.0];
         fresh.plan(0.0, x0, &mut a);
+        // A new plant run whose clock starts again at 0.
+        used.reset(0.0);
         used.plan(0.0, x0, &mut b);
         for k in 0..21 {
             assert!((a[k] - b[k]).abs() < 1e-9, "knot {k}: {} vs {}", a[k], b[k]);

@@ -77,6 +77,14 @@ pub trait Planner {
     fn estimate(&self) -> Option<Estimate> {
         None
     }
+
+    /// The plant restarted (a new plant run id) and its clock starts again at `t`: forget what
+    /// belongs to the old run (a warm start, a posterior). The controller cycle decides this
+    /// once, where the state arrives, and calls it before the new run's first plan. Must not
+    /// allocate. The default: nothing to forget.
+    fn reset(&mut self, t: f64) {
+        let _ = t;
+    }
 }
 
 impl<P: Planner + ?Sized> Planner for Box<P> {
@@ -88,6 +96,9 @@ impl<P: Planner + ?Sized> Planner for Box<P> {
     }
     fn estimate(&self) -> Option<Estimate> {
         (**self).estimate()
+    }
+    fn reset(&mut self, t: f64) {
+        (**self).reset(t)
     }
 }
 
