@@ -215,7 +215,7 @@ impl CampaignSpec {
 }
 
 /// One controller's draws in a scenario and their summary.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ControllerResult {
     /// `robust`, `nominal`, `nominal, energy-matched`, `adaptive` or `oracle`.
     pub mode: String,
@@ -244,7 +244,7 @@ impl ControllerResult {
 }
 
 /// One scenario's controllers.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ScenarioResult {
     /// Control rate, Hz.
     pub control_hz: f64,
@@ -300,10 +300,29 @@ impl ScenarioResult {
         .into_iter()
         .filter_map(|(k, c)| c.as_ref().map(|c| (k, c)))
     }
+
+    /// Every controller's place, present or not, with its JSON key.
+    fn slots_mut(&mut self) -> [(&'static str, &mut Option<ControllerResult>); 8] {
+        [
+            ("robust", &mut self.robust),
+            ("nominal", &mut self.nominal),
+            ("nominal_energy_matched", &mut self.nominal_energy_matched),
+            ("adaptive", &mut self.adaptive),
+            ("oracle", &mut self.oracle),
+            ("robust_mean", &mut self.robust_mean),
+            ("robust_nodes", &mut self.robust_nodes),
+            ("robust_unconstrained", &mut self.robust_unconstrained),
+        ]
+    }
+
+    /// The controller of JSON key `key`, if it ran.
+    pub fn controller(&self, key: &str) -> Option<&ControllerResult> {
+        self.controllers().find(|(k, _)| *k == key).map(|(_, c)| c)
+    }
 }
 
 /// Which slice a document holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SliceInfo {
     /// K of `--shard K/N`.
     pub index: usize,
@@ -336,20 +355,29 @@ pub struct Settings {
     pub config: Config,
 }
 
-/// The keys of [`Settings`] in a document (slices must agree on all of them).
-pub const SETTINGS_KEYS: [&str; 8] = [
-    "draws",
-    "seed",
-    "duration_s",
-    "disturbances",
-    "controllers",
-    "tune_draws",
-    "tune_steps",
-    "config",
-];
+impl Settings {
+    /// Each setting as `(JSON key, value)`, in the document's order (slices must agree on all
+    /// of them).
+    fn entries(&self) -> [(&'static str, Value); 8] {
+        fn json<T: Serialize>(v: &T) -> Value {
+            serde_json::to_value(v).expect("a setting serialises")
+        }
+        [
+            ("draws", json(&self.draws)),
+            ("seed", json(&self.seed)),
+            ("duration_s", json(&self.duration_s)),
+            ("disturbances", json(&self.disturbances)),
+            ("controllers", json(&self.controllers)),
+            ("tune_draws", json(&self.tune_draws)),
+            ("tune_steps", json(&self.tune_steps)),
+            ("config", json(&self.config)),
+        ]
+    }
+}
 
-/// A campaign's JSON document.
-#[derive(Clone, Debug, Serialize)]
+/// A campaign's JSON document (written by `controller campaign`, read back by
+/// `controller campaign-merge` and the tests as this type).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct CampaignDoc {
     /// The settings.
     #[serde(flatten)]
@@ -364,6 +392,18 @@ pub struct CampaignDoc {
 }
 
 impl CampaignDoc {
+    /// Reads the document of file `name` from its text (a [`MergeError`] naming the file: not
+    /// JSON, or JSON that is not a campaign document).
+    pub fn parse(name: &str, text: &str) -> Result<Self, MergeError> {
+        serde_json::from_str(text).map_err(|e| {
+            merge_error(if e.is_syntax() || e.is_eof() {
+                format!("{name} is not a JSON document: {e}")
+            } else {
+                format!("{name} is not a campaign document: {e}")
+            })
+        })
+    }
+
     /// The JSON text. Written through [`serde_json::Value`], so that a run and a merge of its
     /// slices write byte-identical files.
     pub fn to_json(&self) -> String {
@@ -654,21 +694,22 @@ fn merge_error(msg: impl Into<String>) -> MergeError {
 /// run over all draws writes: the draws in index order, summaries and criteria computed from
 /// them. Refuses documents of different settings, interrupted runs, draws that appear in two
 /// documents (overlapping slices) and draws that appear in none (a slice is missing).
-pub fn merge(files: &[(String, Value)]) -> Result<CampaignDoc, MergeError> {
+pub fn merge(files: &[(String, CampaignDoc)]) -> Result<CampaignDoc, MergeError> {
     let (first_name, first) = files
         .first()
         .ok_or_else(|| merge_error("no campaign documents to merge"))?;
     for (name, doc) in files {
-        check_document(name, doc)?;
+        if doc.interrupted {
+            return Err(merge_error(format!(
+                "{name} is an interrupted run: it lacks draws; run its slice again"
+            )));
+        }
         check_same_settings((first_name, first), (name, doc))?;
     }
-    let settings: Settings = serde_json::from_value(first.clone())
-        .map_err(|e| merge_error(format!("{first_name}: unreadable settings: {e}")))?;
-    let scenario_count = scenarios_of(first).len();
-    let mut scenarios = Vec::with_capacity(scenario_count);
-    for k in 0..scenario_count {
-        scenarios.push(merge_scenario(files, k, &settings)?);
-    }
+    let settings = first.settings.clone();
+    let scenarios = (0..first.scenarios.len())
+        .map(|k| merge_scenario(files, k, &settings))
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(CampaignDoc {
         settings,
         shard: None,
@@ -677,43 +718,29 @@ pub fn merge(files: &[(String, Value)]) -> Result<CampaignDoc, MergeError> {
     })
 }
 
-fn scenarios_of(doc: &Value) -> &[Value] {
-    doc["scenarios"].as_array().map_or(&[], Vec::as_slice)
-}
-
-/// A campaign document that finished.
-fn check_document(name: &str, doc: &Value) -> Result<(), MergeError> {
-    if !doc.is_object() || !doc["scenarios"].is_array() || !doc["draws"].is_u64() {
-        return Err(merge_error(format!(
-            "{name} is not a campaign document (no \"draws\" and \"scenarios\")"
-        )));
-    }
-    if doc["interrupted"] == Value::Bool(true) {
-        return Err(merge_error(format!(
-            "{name} is an interrupted run: it lacks draws; run its slice again"
-        )));
-    }
-    Ok(())
-}
-
 /// Two documents of the same campaign: equal settings and the same scenarios and controllers.
-fn check_same_settings(a: (&str, &Value), b: (&str, &Value)) -> Result<(), MergeError> {
+fn check_same_settings(a: (&str, &CampaignDoc), b: (&str, &CampaignDoc)) -> Result<(), MergeError> {
     let differ = |what: String| {
         merge_error(format!(
             "{} and {} are not slices of one campaign: {what}",
             a.0, b.0
         ))
     };
-    for key in SETTINGS_KEYS {
-        if a.1[key] != b.1[key] {
+    for ((key, x), (_, y)) in
+        a.1.settings
+            .entries()
+            .into_iter()
+            .zip(b.1.settings.entries())
+    {
+        if x != y {
             return Err(differ(if key == "config" {
                 "their configurations differ".into()
             } else {
-                format!("{key} is {} in one and {} in the other", a.1[key], b.1[key])
+                format!("{key} is {x} in one and {y} in the other")
             }));
         }
     }
-    let (sa, sb) = (scenarios_of(a.1), scenarios_of(b.1));
+    let (sa, sb) = (&a.1.scenarios, &b.1.scenarios);
     if sa.len() != sb.len() {
         return Err(differ(format!(
             "{} scenarios against {}",
@@ -722,66 +749,44 @@ fn check_same_settings(a: (&str, &Value), b: (&str, &Value)) -> Result<(), Merge
         )));
     }
     for (x, y) in sa.iter().zip(sb) {
-        let shape = |s: &Value| {
-            let keys: Vec<String> = s
-                .as_object()
-                .map(|o| o.keys().filter(|k| *k != "criteria").cloned().collect())
-                .unwrap_or_default();
-            let weights: Vec<Value> = keys
-                .iter()
-                .map(|k| s[k.as_str()]["r_weight"].clone())
+        let shape = |s: &ScenarioResult| {
+            let controllers: Vec<(&str, u64)> = s
+                .controllers()
+                .map(|(k, c)| (k, c.r_weight.to_bits()))
                 .collect();
             (
-                s["control_hz"].clone(),
-                s["torque_bound"].clone(),
-                s["probability"].clone(),
-                keys,
-                weights,
+                s.control_hz.to_bits(),
+                s.torque_bound.to_bits(),
+                s.probability.map(f64::to_bits),
+                controllers,
             )
         };
         if shape(x) != shape(y) {
             return Err(differ(format!(
                 "the scenario {} Hz, +-{} has other controllers or control weights",
-                x["control_hz"], x["torque_bound"]
+                Value::from(x.control_hz),
+                Value::from(x.torque_bound)
             )));
         }
     }
     Ok(())
 }
 
-/// Scenario `k` of the merged document.
+/// Scenario `k` of the merged document: the first file's, with every controller's draws from
+/// all files and the summaries and criteria computed again.
 fn merge_scenario(
-    files: &[(String, Value)],
+    files: &[(String, CampaignDoc)],
     k: usize,
     settings: &Settings,
 ) -> Result<ScenarioResult, MergeError> {
-    let head = &scenarios_of(&files[0].1)[k];
-    let number = |key: &str| head[key].as_f64().unwrap_or(f64::NAN);
-    let controller = |key: &str| -> Result<Option<ControllerResult>, MergeError> {
-        if head[key].is_null() {
-            return Ok(None);
+    let mut s = files[0].1.scenarios[k].clone();
+    s.criteria = None;
+    for (key, slot) in s.slots_mut() {
+        if let Some(head) = slot.take() {
+            let draws = merged_draws(files, k, key, settings.draws)?;
+            *slot = Some(ControllerResult::new(head.mode, head.r_weight, draws));
         }
-        let draws = merged_draws(files, k, key, settings.draws)?;
-        Ok(Some(ControllerResult::new(
-            head[key]["mode"].as_str().unwrap_or(key).to_string(),
-            head[key]["r_weight"].as_f64().unwrap_or(f64::NAN),
-            draws,
-        )))
-    };
-    let mut s = ScenarioResult {
-        control_hz: number("control_hz"),
-        torque_bound: number("torque_bound"),
-        probability: head["probability"].as_f64(),
-        robust: controller("robust")?,
-        nominal: controller("nominal")?,
-        nominal_energy_matched: controller("nominal_energy_matched")?,
-        adaptive: controller("adaptive")?,
-        oracle: controller("oracle")?,
-        robust_mean: controller("robust_mean")?,
-        robust_nodes: controller("robust_nodes")?,
-        robust_unconstrained: controller("robust_unconstrained")?,
-        criteria: None,
-    };
+    }
     s.criteria = criteria(&s, &settings.config).map_err(|e| merge_error(e.to_string()))?;
     Ok(s)
 }
@@ -789,16 +794,16 @@ fn merge_scenario(
 /// One controller's draws of scenario `k` from every file, in index order; each of the
 /// `total` draws exactly once.
 fn merged_draws(
-    files: &[(String, Value)],
+    files: &[(String, CampaignDoc)],
     k: usize,
     key: &str,
     total: usize,
 ) -> Result<Vec<DrawResult>, MergeError> {
-    let mut slots: Vec<Option<(DrawResult, &str)>> = vec![None; total];
+    let mut slots: Vec<Option<(&DrawResult, &str)>> = vec![None; total];
     for (name, doc) in files {
-        let draws: Vec<DrawResult> =
-            serde_json::from_value(scenarios_of(doc)[k][key]["draws"].clone())
-                .map_err(|e| merge_error(format!("{name}: unreadable draws of {key}: {e}")))?;
+        let draws = doc.scenarios[k]
+            .controller(key)
+            .map_or(&[][..], |c| c.draws.as_slice());
         for d in draws {
             let slot = slots.get_mut(d.draw).ok_or_else(|| {
                 merge_error(format!(
@@ -826,7 +831,11 @@ fn merged_draws(
             list.join(", ")
         )));
     }
-    Ok(slots.into_iter().flatten().map(|(d, _)| d).collect())
+    Ok(slots
+        .into_iter()
+        .flatten()
+        .map(|(d, _)| d.clone())
+        .collect())
 }
 
 #[cfg(test)]
@@ -917,13 +926,17 @@ mod tests {
             let s = spec(3, Some(Shard { index, count: 2 }));
             let (doc, loops) = count_loops(&s);
             assert_eq!(loops, s.loops(), "slice {index}");
-            let value: Value = serde_json::from_str(&doc.to_json()).unwrap();
-            files.push((format!("slice{index}.json"), value));
+            let name = format!("slice{index}.json");
+            let read = CampaignDoc::parse(&name, &doc.to_json()).unwrap();
+            files.push((name, read));
         }
         let merged = merge(&files).unwrap();
         assert_eq!(merged.to_json(), all.to_json());
         // The slice without the tuning draws tuned the same weight.
-        let r = |v: &Value| v["scenarios"][0]["nominal_energy_matched"]["r_weight"].clone();
+        let r = |d: &CampaignDoc| {
+            let matched = d.scenarios[0].nominal_energy_matched.as_ref();
+            matched.expect("the energy-matched MPC").r_weight
+        };
         assert_eq!(r(&files[0].1), r(&files[1].1));
 
         files.pop();
@@ -961,9 +974,9 @@ mod tests {
         );
         assert_eq!(robust.summary.draws, robust.draws.len());
         assert!(doc.scenarios[0].nominal_energy_matched.is_none());
-        let value: Value = serde_json::from_str(&doc.to_json()).unwrap();
-        assert_eq!(value["interrupted"], true);
-        let e = merge(&[("i.json".into(), value)]).unwrap_err().to_string();
+        let read = CampaignDoc::parse("i.json", &doc.to_json()).unwrap();
+        assert!(read.interrupted);
+        let e = merge(&[("i.json".into(), read)]).unwrap_err().to_string();
         assert!(e.contains("interrupted"), "{e}");
     }
 }

@@ -4,7 +4,9 @@
 //! and prints itself again; each is also used the way its comment and the README use it (with
 //! fast flags), so that an example that stops working fails here.
 
+use controller::campaign_job::CampaignDoc;
 use controller::config::Config;
+use controller::mpc::campaign::DrawResult;
 use controller::mpc::{closed_loop_with, AnyMpc, ClosedLoopSpec, Disturbances, Mode};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -58,6 +60,11 @@ fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("gpc-configs-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
+}
+
+/// A campaign's document, as its type.
+fn campaign(path: &Path) -> CampaignDoc {
+    controller::runtime::report::read_report(path).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
 fn json(path: &Path) -> serde_json::Value {
@@ -262,10 +269,10 @@ fn adaptive_widens_the_posterior_as_its_comment_says() {
         ],
     );
     stdout_of(&o, "controller campaign");
-    let v = json(&out);
-    let draws = v["scenarios"][0]["adaptive"]["draws"].as_array().unwrap();
+    let doc = campaign(&out);
+    let draws = &doc.scenarios[0].adaptive.as_ref().expect("adaptive").draws;
     assert_eq!(draws.len(), 1);
-    assert!(draws[0]["estimate"].is_object(), "{}", draws[0]);
+    assert!(draws[0].estimate.is_some(), "{:?}", draws[0]);
 }
 
 #[test]
@@ -299,10 +306,10 @@ fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
         ],
     );
     stdout_of(&o, "controller campaign");
-    let v = json(&out);
-    for d in v["scenarios"][0]["robust"]["draws"].as_array().unwrap() {
-        assert_eq!(d["rotated"], true, "{d}");
-        assert_eq!(d["failed_cycles"], 0, "{d}");
+    let doc = campaign(&out);
+    for d in &doc.scenarios[0].robust.as_ref().expect("robust").draws {
+        assert!(d.rotated, "{d:?}");
+        assert_eq!(d.failed_cycles, 0, "{d:?}");
     }
 }
 
@@ -338,7 +345,7 @@ fn coupled_propagates_with_the_coupled_method() {
 /// The campaign draws both uncertain parameters of `two_parameters.toml` and every draw's
 /// record carries them.
 /// Two draws of a `duration`-second robust campaign at 50 Hz, +-3 on config `name`.
-fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<serde_json::Value> {
+fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<DrawResult> {
     let out = temp(out);
     let duration = duration.to_string();
     let o = run(
@@ -360,10 +367,12 @@ fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<serde_json
         ],
     );
     stdout_of(&o, "controller campaign");
-    let draws = json(&out)["scenarios"][0]["robust"]["draws"]
-        .as_array()
+    let mut doc = campaign(&out);
+    let draws = doc.scenarios[0]
+        .robust
+        .take()
         .expect("the robust draws")
-        .clone();
+        .draws;
     assert_eq!(draws.len(), 2);
     draws
 }
@@ -372,19 +381,16 @@ fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<serde_json
 fn two_parameters_campaign_draws_both() {
     let draws = robust_campaign_draws("two_parameters.toml", 2, "two-campaign.json");
     for d in &draws {
-        let p = d["parameters"].as_object().expect("parameters");
-        assert_eq!(p.len(), 2, "{d}");
-        assert_eq!(p["rest_angle"], d["rest_angle"]);
-        let damping = p["damping"].as_f64().unwrap();
+        let p = &d.parameters;
+        assert_eq!(p.len(), 2, "{d:?}");
+        assert_eq!(p["rest_angle"], d.rest_angle);
+        let damping = p["damping"];
         assert!((0.3..=0.7).contains(&damping), "{damping}");
-        assert!(
-            d.get("violation").is_none(),
-            "no constraints, no violation: {d}"
-        );
+        assert!(d.violation.is_none(), "no constraints, no violation: {d:?}");
     }
     assert_ne!(
-        draws[0]["parameters"]["damping"],
-        draws[1]["parameters"]["damping"]
+        draws[0].parameters["damping"],
+        draws[1].parameters["damping"]
     );
 }
 
@@ -417,9 +423,9 @@ fn three_parameters_propagate_control_and_campaign_over_all_three() {
 
     let draws = robust_campaign_draws("three_parameters.toml", 1, "three-campaign.json");
     for d in &draws {
-        let p = d["parameters"].as_object().expect("parameters");
-        assert_eq!(p.len(), 3, "{d}");
-        let stiffness = p["stiffness"].as_f64().unwrap();
+        let p = &d.parameters;
+        assert_eq!(p.len(), 3, "{d:?}");
+        let stiffness = p["stiffness"];
         assert!((0.8..=1.2).contains(&stiffness), "{stiffness}");
     }
 }
@@ -494,11 +500,11 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
     );
     let table = stdout_of(&o, "controller campaign");
     assert!(table.contains("plant steps violating"), "{table}");
-    let v = json(&out);
-    let scenarios = v["scenarios"].as_array().unwrap();
+    let doc = campaign(&out);
+    let scenarios = &doc.scenarios;
     assert_eq!(scenarios.len(), 2);
     for (sc, p) in scenarios.iter().zip([0.9, 0.95]) {
-        assert_eq!(sc["probability"], p);
+        assert_eq!(sc.probability, Some(p));
         for key in [
             "robust",
             "robust_mean",
@@ -506,29 +512,26 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
             "nominal",
             "robust_unconstrained",
         ] {
-            let c = &sc[key];
-            let draws = c["draws"].as_array().unwrap_or_else(|| panic!("{key}"));
+            let c = sc.controller(key).unwrap_or_else(|| panic!("{key}"));
+            let draws = &c.draws;
             assert_eq!(draws.len(), 3);
             let (mut any, mut steps, mut bad, mut worst) = (0, 0u64, 0u64, 0.0f64);
             for d in draws {
-                let w = &d["violation"];
-                for k in ["any", "time_fraction", "max_excess"] {
-                    assert!(!w[k].is_null(), "{key}: {d}");
+                let w = d.violation.unwrap_or_else(|| panic!("{key}: {d:?}"));
+                for v in [w.time_fraction, w.max_excess] {
+                    assert!(v.is_finite(), "{key}: {d:?}");
                 }
-                any += usize::from(w["any"] == true);
-                steps += w["steps"].as_u64().unwrap();
-                bad += w["violating_steps"].as_u64().unwrap();
-                worst = worst.max(w["max_excess"].as_f64().unwrap());
-                assert_eq!(w["steps"], 1500, "plant steps in [2.5, 4) at 1 kHz");
-                assert!(d["softened_cycles"].is_u64() && d["infeasible_cycles"].is_u64());
+                any += usize::from(w.any);
+                steps += w.steps as u64;
+                bad += w.violating_steps as u64;
+                worst = worst.max(w.max_excess);
+                assert_eq!(w.steps, 1500, "plant steps in [2.5, 4) at 1 kHz");
+                assert!(d.softened_cycles.is_some() && d.infeasible_cycles.is_some());
             }
-            let sum = &c["violation"];
-            assert_eq!(sum["draws_fraction"].as_f64().unwrap(), any as f64 / 3.0);
-            assert_eq!(
-                sum["time_fraction"].as_f64().unwrap(),
-                bad as f64 / steps as f64
-            );
-            assert_eq!(sum["max_excess"].as_f64().unwrap(), worst);
+            let sum = c.violation.expect("the violation summary");
+            assert_eq!(sum.draws_fraction, any as f64 / 3.0);
+            assert_eq!(sum.time_fraction, bad as f64 / steps as f64);
+            assert_eq!(sum.max_excess, worst);
         }
     }
     assert!(std::fs::metadata(&cal).unwrap().len() > 1000);

@@ -1,8 +1,14 @@
 //! The controller command line. (Also makes `cargo test --workspace` build the controller
 //! binary, which the system tests in `tests/` start.)
 
+use controller::campaign_job::CampaignDoc;
 use std::path::Path;
 use std::process::Command;
+
+/// A campaign's document, as its type.
+fn campaign(path: &Path) -> CampaignDoc {
+    controller::runtime::report::read_report(path).unwrap_or_else(|e| panic!("{e:#}"))
+}
 
 /// Targets declared `test = false` (no unit-test harness is built for them, which saves a
 /// link per target in `cargo test`) must have no unit tests, or those would never run.
@@ -89,24 +95,17 @@ fn campaign_rejects_bad_flags_and_writes_its_json() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let s = &v["scenarios"][0];
-    assert_eq!(s["control_hz"], 50.0);
+    let v = campaign(&out);
+    let s = &v.scenarios[0];
+    assert_eq!(s.control_hz, 50.0);
+    let of = |c: &str| s.controller(c).unwrap_or_else(|| panic!("no {c}"));
     for c in ["robust", "nominal", "nominal_energy_matched"] {
-        assert_eq!(s[c]["draws"].as_array().unwrap().len(), 4, "{c}");
-        assert_eq!(s[c]["summary"]["draws"], 4);
-        assert!(s[c]["summary"]["cost_median"].as_f64().unwrap() > 0.0);
+        assert_eq!(of(c).draws.len(), 4, "{c}");
+        assert_eq!(of(c).summary.draws, 4);
+        assert!(of(c).summary.cost_median > 0.0);
     }
     // Every controller saw the same rest angles.
-    let angles = |c: &str| -> Vec<f64> {
-        s[c]["draws"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d["rest_angle"].as_f64().unwrap())
-            .collect()
-    };
+    let angles = |c: &str| -> Vec<f64> { of(c).draws.iter().map(|d| d.rest_angle).collect() };
     assert_eq!(angles("robust"), angles("nominal"));
     assert_eq!(angles("robust"), angles("nominal_energy_matched"));
     let _ = std::fs::remove_file(&out);
@@ -154,19 +153,19 @@ fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    let s = &v["scenarios"][0];
+    let v = campaign(&out);
+    let s = &v.scenarios[0];
     for c in ["robust", "nominal", "adaptive", "oracle"] {
-        assert_eq!(s[c]["draws"].as_array().unwrap().len(), 3, "{c}");
+        let draws = &s.controller(c).unwrap_or_else(|| panic!("no {c}")).draws;
+        assert_eq!(draws.len(), 3, "{c}");
     }
-    assert!(s["nominal_energy_matched"].is_null());
-    let est = &s["adaptive"]["draws"][0]["estimate"];
-    assert_eq!(est["mean"].as_array().unwrap().len(), 11);
-    let c = &s["criteria"];
-    assert!(c["median_ratio_to_oracle"].as_f64().unwrap() > 0.0);
-    assert_eq!(c["coverage"].as_array().unwrap().len(), 11);
-    assert_eq!(v["disturbances"]["speed_noise"], 0.01);
+    assert!(s.nominal_energy_matched.is_none());
+    let est = s.adaptive.as_ref().unwrap().draws[0].estimate;
+    assert_eq!(est.expect("an estimate").mean.len(), 11);
+    let c = s.criteria.as_ref().expect("the criteria");
+    assert!(c.median_ratio_to_oracle > 0.0);
+    assert_eq!(c.coverage.len(), 11);
+    assert_eq!(v.settings.disturbances.speed_noise, 0.01);
     let table = String::from_utf8_lossy(&r.stdout);
     assert!(table.contains("adaptive / oracle"), "{table}");
     let _ = std::fs::remove_file(&out);

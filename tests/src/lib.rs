@@ -8,6 +8,7 @@
 //! `controller` packages have integration tests of their own (Cargo builds a package's binaries
 //! for its integration tests, but not for another package's).
 
+pub use controller::campaign_job::CampaignDoc;
 use controller::runtime::launch::{ChildProcess, Output, Spawn};
 pub use controller::runtime::plant_loop::{PlantRecord, PlantReport};
 pub use controller::runtime::serve::{ControllerRunReport, CycleRecord};
@@ -202,33 +203,19 @@ pub fn read_json(path: &Path) -> Value {
         .unwrap_or_else(|e| panic!("parsing {}: {e}\n{text}", path.display()))
 }
 
-/// An unsigned integer field of a document without a type (the campaign's, the Python
-/// monitor's); panics with the document if absent.
-pub fn u(v: &Value, path: &[&str]) -> u64 {
-    let mut cur = v;
-    for p in path {
-        cur = &cur[*p];
-    }
-    cur.as_u64()
-        .unwrap_or_else(|| panic!("{path:?} is not an unsigned integer in {v:#}"))
-}
-
-/// A number field of a document without a type; panics with the document if absent.
-pub fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut cur = v;
-    for p in path {
-        cur = &cur[*p];
-    }
-    cur.as_f64()
-        .unwrap_or_else(|| panic!("{path:?} is not a number in {v:#}"))
-}
-
-/// Reads a report (`plant.json`, `controller.json`, `run.json`, `soak.json`) as its type.
+/// Reads a report (`plant.json`, `controller.json`, `run.json`, `soak.json`, a campaign's
+/// document) as its type.
 pub fn read<T: serde::de::DeserializeOwned>(path: &Path) -> T {
     controller::runtime::report::read_report(path).unwrap_or_else(|e| {
         let text = std::fs::read_to_string(path).unwrap_or_default();
         panic!("{e:#}\n{text}")
     })
+}
+
+/// Reads a campaign's JSON document (`controller campaign --out`, `controller campaign-merge
+/// --out`).
+pub fn read_campaign(path: &Path) -> CampaignDoc {
+    read(path)
 }
 
 /// Reads a plant's `plant.json`.
@@ -295,6 +282,101 @@ pub fn start_controller(
             std::fs::read_to_string(&stderr_path).unwrap_or_default()
         ),
     }
+}
+
+/// A path as a command-line argument.
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// The flags of the plant in a closed-loop test (`plant-sim`'s, which `clients/python/plant.py`
+/// shares): `channel`, `duration` plant seconds, true rest angle `theta0`, the report to `out`
+/// and the recording to `record`.
+pub fn plant_args(
+    channel: &str,
+    duration: f64,
+    theta0: f64,
+    out: &Path,
+    record: &Path,
+) -> Vec<String> {
+    [
+        "--channel",
+        channel,
+        "--duration",
+        &duration.to_string(),
+        "--rest-angle",
+        &theta0.to_string(),
+        "--out",
+        path_str(out),
+        "--record",
+        path_str(record),
+    ]
+    .map(str::to_string)
+    .to_vec()
+}
+
+/// Checks the report of a plant that ran `duration` plant seconds at rest angle `theta0`: every
+/// 1 kHz RK4 step, a state every 10th step (plus t = 0), no rejected command. Returns the
+/// states it published.
+pub fn check_plant_run(p: &PlantReport, duration: f64, theta0: f64) -> u64 {
+    let steps = (duration * 1000.0).round() as u64;
+    assert_eq!(p.steps, steps, "{p:#?}");
+    let published = p.states_published;
+    assert_eq!(published, steps / 10 + 1);
+    assert!((p.rest_angle - theta0).abs() < 1e-12);
+    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    published
+}
+
+/// How far a two-process loop's recorded angle is from the exact in-process loop of the same
+/// controller (`controller::mpc::closed_loop`, 100 Hz, no delay) at the same instants.
+#[derive(Clone, Copy, Debug)]
+pub struct Agreement {
+    /// The largest `|angle - in-process angle|`, rad.
+    pub worst: f64,
+    /// The plant time of it, s.
+    pub at: f64,
+    /// The recorded states compared (those within the in-process loop's samples).
+    pub compared: usize,
+}
+
+/// Compares the plant's recorded states with the in-process loop of the MPC `mode` of the
+/// default configuration at rest angle `theta0` over `duration`; panics if the sample times
+/// differ.
+pub fn agreement_with_in_process(
+    rows: &[PlantRecord],
+    mode: &str,
+    theta0: f64,
+    duration: f64,
+) -> Agreement {
+    use controller::mpc::{closed_loop, ClosedLoopSpec, Mode};
+    let spec = ClosedLoopSpec {
+        duration,
+        plant_hz: 1000.0,
+        control_hz: 100.0,
+        rest_angle: theta0,
+    };
+    let mode = Mode::parse(mode).expect("mode");
+    let reference =
+        closed_loop(&controller::config::Config::paper(), mode, spec).expect("in-process loop");
+    let mut a = Agreement {
+        worst: 0.0,
+        at: 0.0,
+        compared: 0,
+    };
+    for row in rows {
+        let (t, angle) = (row.t, row.angle);
+        let Some(&[rt, r_angle, _]) = reference.samples.get((t * 100.0).round() as usize) else {
+            continue;
+        };
+        assert!((rt - t).abs() < 1e-9, "sample times differ: {rt} vs {t}");
+        a.compared += 1;
+        let d = (angle - r_angle).abs();
+        if d > a.worst {
+            (a.worst, a.at) = (d, t);
+        }
+    }
+    a
 }
 
 /// The plant's telemetry on a channel: the newest sample, and waits on conditions over it.

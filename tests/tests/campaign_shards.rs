@@ -72,7 +72,8 @@ fn four_shards_merged_give_the_same_json_as_one_run() {
     let text = |p: &Path| std::fs::read_to_string(p).unwrap();
     assert_eq!(text(&whole), text(&merged), "not byte-identical");
     // What the equality covers: all draws of every controller, the criteria, the tuned R.
-    let s = &a["scenarios"][0];
+    let a = read_campaign(&whole);
+    let s = &a.scenarios[0];
     for c in [
         "robust",
         "nominal",
@@ -80,28 +81,24 @@ fn four_shards_merged_give_the_same_json_as_one_run() {
         "adaptive",
         "oracle",
     ] {
-        let draws = s[c]["draws"].as_array().unwrap();
-        let index: Vec<u64> = draws.iter().map(|d| u(d, &["draw"])).collect();
-        assert_eq!(index, (0..9).collect::<Vec<u64>>(), "{c}");
-        assert_eq!(u(&s[c], &["summary", "draws"]), 9, "{c}");
+        let result = s
+            .controller(c)
+            .unwrap_or_else(|| panic!("no {c} in {s:#?}"));
+        let index: Vec<usize> = result.draws.iter().map(|d| d.draw).collect();
+        assert_eq!(index, (0..9).collect::<Vec<usize>>(), "{c}");
+        assert_eq!(result.summary.draws, 9, "{c}");
     }
-    assert!(s["criteria"].is_object(), "{s:#}");
-    assert_ne!(f(&s["nominal_energy_matched"], &["r_weight"]), 1.0);
-    assert!(a.get("shard").is_none());
+    assert!(s.criteria.is_some(), "{s:#?}");
+    let matched = s.nominal_energy_matched.as_ref().expect("energy-matched");
+    assert_ne!(matched.r_weight, 1.0);
+    assert!(a.shard.is_none());
     // Each slice has its part and says which it is.
-    let slice = read_json(&shards[1]);
-    assert_eq!(u(&slice, &["shard", "index"]), 2);
-    assert_eq!(
-        (u(&slice, &["shard", "first"]), u(&slice, &["shard", "end"])),
-        (2, 4)
-    );
-    assert_eq!(
-        slice["scenarios"][0]["robust"]["draws"]
-            .as_array()
-            .unwrap()
-            .len(),
-        2
-    );
+    let slice = read_campaign(&shards[1]);
+    let info = slice.shard.expect("the slice says which it is");
+    assert_eq!(info.index, 2);
+    assert_eq!((info.first, info.end), (2, 4));
+    let robust = slice.scenarios[0].robust.as_ref().expect("robust draws");
+    assert_eq!(robust.draws.len(), 2);
     assert!(text(&svg).starts_with("<svg"));
 
     // Refused: a missing slice, an overlap, a slice of another campaign.

@@ -23,30 +23,6 @@ const TRACKING_BOUND: f64 = 0.3;
 const LONG: Duration = Duration::from_secs(120);
 const STOP: Duration = Duration::from_secs(30);
 
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
-
-/// Reads the plant recording: (t, angle, speed) rows.
-fn plant_samples(csv: &Path) -> Vec<(f64, f64, f64)> {
-    assert_eq!(&csv_header(csv)[..3], &["t", "angle", "speed"]);
-    let rows: Vec<PlantRecord> = read_rows(csv);
-    rows.iter().map(|r| (r.t, r.angle, r.speed)).collect()
-}
-
-/// The MPC of the default config (`mode`) in an exact in-process loop.
-fn in_process_loop(mode: &str, theta0: f64, duration: f64) -> controller::mpc::ClosedLoopResult {
-    use controller::mpc::{closed_loop, ClosedLoopSpec, Mode};
-    let mode = Mode::parse(mode).expect("mode");
-    let spec = ClosedLoopSpec {
-        duration,
-        plant_hz: 1000.0,
-        control_hz: 100.0,
-        rest_angle: theta0,
-    };
-    closed_loop(&controller::config::Config::paper(), mode, spec).expect("in-process loop")
-}
-
 /// One closed loop of `duration` plant seconds at rest angle `theta0` with the MPC `mode`;
 /// checks counts, tracking, clean exits. Returns the controller's report.
 fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> ControllerRunReport {
@@ -56,23 +32,9 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
 
     let extra = ["--mode", mode, "--out", path_str(&cj)];
     let mut ctrl = start_controller("controller", &channel, &extra, &dir, LONG);
-    let mut plant = Proc::spawn(
-        "plant-sim",
-        &bin("plant-sim"),
-        &[
-            "--channel",
-            &channel,
-            "--duration",
-            &duration.to_string(),
-            "--rest-angle",
-            &theta0.to_string(),
-            "--out",
-            path_str(&pj),
-            "--record",
-            path_str(&pcsv),
-        ],
-        &dir,
-    );
+    let args = plant_args(&channel, duration, theta0, &pj, &pcsv);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut plant = Proc::spawn("plant-sim", &bin("plant-sim"), &args, &dir);
     let ps = plant.wait(LONG);
     assert!(ps.success(), "plant-sim: {ps}\n{}", plant.stderr());
     let cs = ctrl.terminate(STOP);
@@ -83,13 +45,8 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
     let p = read_plant(&pj);
     let c = read_controller(&cj);
     // The plant ran its whole duration and published every 10th step (plus t = 0).
-    let steps = (duration * 1000.0).round() as u64;
-    assert_eq!(p.steps, steps);
-    let published = p.states_published;
-    assert_eq!(published, steps / 10 + 1);
-    assert!((p.rest_angle - theta0).abs() < 1e-12);
     // (overruns, watchdog_events and commands_rejected are read: the report has them.)
-    assert_eq!(p.commands_rejected, 0, "{p:#?}");
+    let published = check_plant_run(&p, duration, theta0);
 
     // Message counts are consistent along the chain plant -> controller -> plant.
     let m = c.report.messages;
@@ -124,27 +81,15 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
     }
 
     // The angle follows the in-process loop of the same controller.
-    let samples = plant_samples(&pcsv);
+    assert_eq!(&csv_header(&pcsv)[..3], &["t", "angle", "speed"]);
+    let samples: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(samples.len() as u64, published);
-    let reference = in_process_loop(mode, theta0, duration);
-    let mut worst: (f64, f64) = (0.0, 0.0);
-    let mut compared = 0;
-    for &(t, angle, _) in &samples {
-        let k = (t * 100.0).round() as usize;
-        let Some(r) = reference.samples.get(k) else {
-            continue;
-        };
-        compared += 1;
-        assert!(
-            (r[0] - t).abs() < 1e-9,
-            "sample times differ: {} vs {t}",
-            r[0]
-        );
-        let d = (angle - r[1]).abs();
-        if d > worst.0 {
-            worst = (d, t);
-        }
-    }
+    let Agreement {
+        worst,
+        at,
+        compared,
+    } = agreement_with_in_process(&samples, mode, theta0, duration);
+    let worst = (worst, at);
     assert!(
         compared + 1 >= samples.len(),
         "{compared} of {}",
@@ -162,7 +107,8 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
     );
     // And the drivetrain has caught up with the ramp by the end (from rest at theta0, the ramp
     // starts at pi/2).
-    let &(t_end, a_end, _) = samples.last().unwrap();
+    let last = samples.last().unwrap();
+    let (t_end, a_end) = (last.t, last.angle);
     let lag = (a_end - controller::runtime::reference::ramp(t_end).angle).abs();
     assert!(
         lag < 0.5,

@@ -188,17 +188,15 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let s = campaign.wait(LONG);
     campaign.assert_no_panic();
     assert_eq!(s.code(), Some(130), "{s}\n{}", campaign.stderr());
-    let r = read_json(&out);
-    assert_eq!(r["interrupted"], true);
-    let scenario = &r["scenarios"][0];
-    let robust = &scenario["robust"];
-    let draws = robust["draws"]
-        .as_array()
-        .expect("the robust draws finished");
+    let r = read_campaign(&out);
+    assert!(r.interrupted);
+    let scenario = &r.scenarios[0];
+    let robust = scenario.robust.as_ref().expect("the robust draws finished");
+    let draws = &robust.draws;
     assert!(!draws.is_empty() && draws.len() < DRAWS, "{}", draws.len());
-    assert_eq!(u(robust, &["summary", "draws"]), draws.len() as u64);
-    let index: Vec<u64> = draws.iter().map(|d| u(d, &["draw"])).collect();
+    assert_eq!(robust.summary.draws, draws.len());
+    let index: Vec<usize> = draws.iter().map(|d| d.draw).collect();
     assert!(index.windows(2).all(|w| w[0] < w[1]), "{index:?}");
-    assert!(index.iter().all(|&i| (i as usize) < DRAWS));
+    assert!(index.iter().all(|&i| i < DRAWS));
     let _ = std::fs::remove_dir_all(&dir);
 }

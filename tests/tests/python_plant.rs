@@ -75,10 +75,6 @@ fn python_or_skip(test: &str) -> Option<PathBuf> {
     }
 }
 
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
-
 #[test]
 fn rust_controller_closes_the_loop_over_the_python_plant() {
     let test = "python-plant";
@@ -101,24 +97,10 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
         "5000",
     ];
     let mut ctrl = start_controller("controller", &channel, &extra, &dir, LONG);
-    let mut plant = Proc::spawn(
-        "plant.py",
-        &py,
-        &[
-            path_str(&client.join("plant.py")),
-            "--channel",
-            &channel,
-            "--duration",
-            &duration.to_string(),
-            "--rest-angle",
-            &theta0.to_string(),
-            "--out",
-            path_str(&pj),
-            "--record",
-            path_str(&pcsv),
-        ],
-        &dir,
-    );
+    let mut args = vec![path_str(&client.join("plant.py")).to_string()];
+    args.extend(plant_args(&channel, duration, theta0, &pj, &pcsv));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut plant = Proc::spawn("plant.py", &py, &args, &dir);
     // The monitor watches the pair for a while.
     let mut monitor = Proc::spawn(
         "monitor.py",
@@ -155,12 +137,7 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
     let p = read_plant(&pj);
     let c = read_controller(&cj);
     // The plant ran its whole duration: 1 kHz RK4 steps, a state every 10th (plus t = 0).
-    let steps = (duration * 1000.0).round() as u64;
-    assert_eq!(p.steps, steps, "{p:#?}");
-    let published = p.states_published;
-    assert_eq!(published, steps / 10 + 1);
-    assert_eq!(p.commands_rejected, 0, "{p:#?}");
-    assert!((p.rest_angle - theta0).abs() < 1e-12);
+    let published = check_plant_run(&p, duration, theta0);
 
     // The controller answered the Python plant's states, and the plant applied the answers.
     let m = c.report.messages;
@@ -188,35 +165,12 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
     assert_eq!(&csv_header(&pcsv)[..3], &["t", "angle", "speed"]);
     let prows: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(prows.len() as u64, published);
-    let reference = controller::mpc::closed_loop(
-        &controller::config::Config::paper(),
-        controller::mpc::Mode::Robust,
-        controller::mpc::ClosedLoopSpec {
-            duration,
-            plant_hz: 1000.0,
-            control_hz: 100.0,
-            rest_angle: theta0,
-        },
-    )
-    .expect("in-process loop");
-    let mut worst: (f64, f64) = (0.0, 0.0);
-    let mut compared = 0;
-    for row in &prows {
-        let (t, angle) = (row.t, row.angle);
-        let Some(r) = reference.samples.get((t * 100.0).round() as usize) else {
-            continue;
-        };
-        assert!(
-            (r[0] - t).abs() < 1e-9,
-            "sample times differ: {} vs {t}",
-            r[0]
-        );
-        compared += 1;
-        let d = (angle - r[1]).abs();
-        if d > worst.0 {
-            worst = (d, t);
-        }
-    }
+    let Agreement {
+        worst,
+        at,
+        compared,
+    } = agreement_with_in_process(&prows, "robust", theta0, duration);
+    let worst = (worst, at);
     assert!(compared + 1 >= prows.len(), "{compared} of {}", prows.len());
     eprintln!(
         "Python plant vs in-process over {compared} states: max |d angle| = {:.2e} rad at t = {:.2} s",

@@ -150,6 +150,12 @@ fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
+/// [`nan_if_null`] for a list of numbers.
+fn nan_if_null_vec<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v = Vec::<Option<f64>>::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+}
+
 /// [`nan_if_null`] for the arrays of an [`EstimateTrace`].
 fn nan_if_null_array<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; ESTIMATE_TIMES], D::Error> {
     let v = Vec::<Option<f64>>::deserialize(d)?;
@@ -328,34 +334,43 @@ pub fn never_stop() -> bool {
 }
 
 /// Statistics over the draws of one controller.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CampaignSummary {
     /// Draws.
     pub draws: usize,
     /// Mean tracking cost.
+    #[serde(deserialize_with = "nan_if_null")]
     pub cost_mean: f64,
     /// Median tracking cost.
+    #[serde(deserialize_with = "nan_if_null")]
     pub cost_median: f64,
     /// 90th percentile of the tracking cost.
+    #[serde(deserialize_with = "nan_if_null")]
     pub cost_p90: f64,
     /// Largest tracking cost.
+    #[serde(deserialize_with = "nan_if_null")]
     pub cost_max: f64,
     /// Mean control energy.
+    #[serde(deserialize_with = "nan_if_null")]
     pub energy_mean: f64,
     /// Fraction of draws that fail to rotate.
+    #[serde(deserialize_with = "nan_if_null")]
     pub fail_fraction: f64,
     /// Failed solves over all draws.
     pub failed_cycles: usize,
 }
 
 /// The constraints over the draws of one controller.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViolationSummary {
     /// Fraction of draws with at least one violating plant step.
+    #[serde(deserialize_with = "nan_if_null")]
     pub draws_fraction: f64,
     /// Violating plant steps over all plant steps inside the windows, all draws together.
+    #[serde(deserialize_with = "nan_if_null")]
     pub time_fraction: f64,
     /// The largest excess over a bound in any draw.
+    #[serde(deserialize_with = "nan_if_null")]
     pub max_excess: f64,
     /// Cycles whose plan relaxed a soft constraint, over all draws.
     pub softened_cycles: usize,
@@ -516,31 +531,40 @@ pub fn run_controller_draws(
 }
 
 /// The criteria for the adaptive MPC, from the same draws of each controller.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdaptiveCriteria {
     /// Median cost of the adaptive MPC over the oracle's (target: at most 1.1).
+    #[serde(deserialize_with = "nan_if_null")]
     pub median_ratio_to_oracle: f64,
     /// Median cost of the adaptive over the nominal MPC on the draws in the lowest 10% of the
     /// support (target: at most 0.7), and the draws there.
+    #[serde(deserialize_with = "nan_if_null")]
     pub low_end_ratio_to_nominal: f64,
     /// The same in the highest 10% of the support.
+    #[serde(deserialize_with = "nan_if_null")]
     pub high_end_ratio_to_nominal: f64,
     /// The same over both ends together.
+    #[serde(deserialize_with = "nan_if_null")]
     pub ends_ratio_to_nominal: f64,
     /// Draws in the low and the high end.
     pub end_draws: (usize, usize),
     /// Largest per-draw cost ratio adaptive / robust (target: at most 1.05), and its rest angle.
+    #[serde(deserialize_with = "nan_if_null")]
     pub worst_ratio_to_robust: f64,
     /// The rest angle of that draw.
+    #[serde(deserialize_with = "nan_if_null")]
     pub worst_ratio_rest_angle: f64,
     /// Draws on which the adaptive MPC costs more than 1.05 times the robust one.
     pub draws_worse_than_robust_by_5_percent: usize,
     /// Fraction of draws whose 99% interval contains the true rest angle at `t = 0, 1, .., 10` s
     /// (target: at least 0.97 at 5 s).
+    #[serde(deserialize_with = "nan_if_null_vec")]
     pub coverage: Vec<f64>,
     /// Median effective sample size of the posterior at `t = 0, 1, .., 10` s.
+    #[serde(deserialize_with = "nan_if_null_vec")]
     pub ess_median: Vec<f64>,
     /// Median width of the 99% interval at `t = 0, 1, .., 10` s.
+    #[serde(deserialize_with = "nan_if_null_vec")]
     pub width_median: Vec<f64>,
 }
 

@@ -20,6 +20,9 @@ use controller::plot::{self, draw_histograms, Histogram, PlotError};
 use controller::progress::Progress;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::Interrupted;
+use plotters::coord::ranged1d::AsRangedCoord;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
@@ -283,9 +286,8 @@ pub fn campaign_merge(a: MergeArgs) -> Result<()> {
         let name = path.display().to_string();
         let text =
             std::fs::read_to_string(path).map_err(|e| bad(format!("cannot read {name}: {e}")))?;
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| bad(format!("{name} is not a JSON document: {e}")))?;
-        files.push((name, value));
+        let doc = CampaignDoc::parse(&name, &text).map_err(|e| bad(e.to_string()))?;
+        files.push((name, doc));
     }
     let doc: CampaignDoc = campaign_job::merge(&files).map_err(|e| bad(e.to_string()))?;
     print_table(&doc.scenarios);
@@ -526,6 +528,55 @@ fn coverage(scenario: &ScenarioResult) -> Option<Vec<f64>> {
     Some((0..ESTIMATE_TIMES).map(covered).collect())
 }
 
+/// A panel of the campaign's figures: a 16 pt caption, 10 px margins (the right one
+/// [`plot::MARGIN_RIGHT`]), 35 px of x labels and `y_labels` px of y labels, axes `x` and `y`.
+fn panel<'a, 'b, X: AsRangedCoord, Y: AsRangedCoord>(
+    area: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: impl AsRef<str>,
+    y_labels: u32,
+    x: X,
+    y: Y,
+) -> Result<
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<X::CoordDescType, Y::CoordDescType>>,
+    DrawingAreaErrorKind<std::io::Error>,
+> {
+    ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 16))
+        .margin(10)
+        .margin_right(plot::MARGIN_RIGHT)
+        .x_label_area_size(35)
+        .y_label_area_size(y_labels)
+        .build_cartesian_2d(x, y)
+}
+
+/// The mesh of a linear panel: both axes described and ticked with [`plot::tick`].
+fn mesh(
+    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&plot::tick)
+        .y_label_formatter(&plot::tick)
+        .draw()
+}
+
+/// A panel's series labels at `position`, framed, on translucent white.
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+}
+
 /// Left: coverage of the 99% interval over time; right: the posterior density of one run at
 /// t = 0, 1, ..., with the true rest angle.
 fn posterior_plot(
@@ -539,23 +590,18 @@ fn posterior_plot(
     plot::drawing(path, || {
         root.fill(&WHITE)?;
         let (left, right) = root.split_horizontally(500);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(
-                "coverage of the 99% credible interval over the draws",
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .margin_right(plot::MARGIN_RIGHT)
-            .x_label_area_size(35)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..10.0, 0.8..1.0)?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("fraction containing the true rest angle")
-            .x_label_formatter(&plot::tick)
-            .y_label_formatter(&plot::tick)
-            .draw()?;
+        let mut chart = panel(
+            &left,
+            "coverage of the 99% credible interval over the draws",
+            50,
+            0.0..10.0,
+            0.8..1.0,
+        )?;
+        mesh(
+            &mut chart,
+            "t (s)",
+            "fraction containing the true rest angle",
+        )?;
         if let Some(c) = &coverage {
             chart
                 .draw_series(LineSeries::new(
@@ -581,12 +627,7 @@ fn posterior_plot(
             ))?
             .label("nominal 0.99")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         let grid = &run.posterior_grid;
         let cell = if grid.len() > 1 {
             grid[1] - grid[0]
@@ -603,16 +644,13 @@ fn posterior_plot(
             grid.first().copied().unwrap_or(0.0),
             grid.last().copied().unwrap_or(1.0),
         );
-        let mut chart = ChartBuilder::on(&right)
-            .caption(
-                format!("posterior of the rest angle over time, one run (true {truth:.3} rad)"),
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .margin_right(plot::MARGIN_RIGHT)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(lo..hi, (1e-3f64..peak.max(1.0) * 1.5).log_scale())?;
+        let mut chart = panel(
+            &right,
+            format!("posterior of the rest angle over time, one run (true {truth:.3} rad)"),
+            60,
+            lo..hi,
+            (1e-3f64..peak.max(1.0) * 1.5).log_scale(),
+        )?;
         chart
             .configure_mesh()
             .x_desc("rest angle (rad)")
@@ -635,12 +673,7 @@ fn posterior_plot(
             vec![(truth, 1e-3), (truth, peak.max(1.0) * 1.5)],
             BLACK.stroke_width(2),
         ))?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         root.present()?;
         Ok(())
     })
@@ -683,23 +716,18 @@ fn calibration_plot(
     plot::drawing(path, || {
         root.fill(&WHITE)?;
         let (left, right) = root.split_horizontally(600);
-        let mut chart = ChartBuilder::on(&left)
-            .caption(
-                "plant steps satisfying the constraints against the target",
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .margin_right(plot::MARGIN_RIGHT)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(lo..1.0, lo..1.0)?;
-        chart
-            .configure_mesh()
-            .x_desc("target probability p")
-            .y_desc("achieved fraction of steps satisfied")
-            .x_label_formatter(&plot::tick)
-            .y_label_formatter(&plot::tick)
-            .draw()?;
+        let mut chart = panel(
+            &left,
+            "plant steps satisfying the constraints against the target",
+            55,
+            lo..1.0,
+            lo..1.0,
+        )?;
+        mesh(
+            &mut chart,
+            "target probability p",
+            "achieved fraction of steps satisfied",
+        )?;
         chart
             .draw_series(LineSeries::new(vec![(lo, lo), (1.0, 1.0)], BLACK.mix(0.5)))?
             .label("target (diagonal)")
@@ -715,29 +743,19 @@ fn calibration_plot(
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
             chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()?;
-        let mut chart = ChartBuilder::on(&right)
-            .caption(
-                "the price of safety: tracking cost against p",
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .margin_right(plot::MARGIN_RIGHT)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(lo..1.0, 0.0..cost_hi.max(1e-3))?;
-        chart
-            .configure_mesh()
-            .x_desc("target probability p")
-            .y_desc("median of int |x - r|^2 dt")
-            .x_label_formatter(&plot::tick)
-            .y_label_formatter(&plot::tick)
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        let mut chart = panel(
+            &right,
+            "the price of safety: tracking cost against p",
+            55,
+            lo..1.0,
+            0.0..cost_hi.max(1e-3),
+        )?;
+        mesh(
+            &mut chart,
+            "target probability p",
+            "median of int |x - r|^2 dt",
+        )?;
         for (_, key, pts) in &series {
             let c = colour(key);
             chart.draw_series(LineSeries::new(
