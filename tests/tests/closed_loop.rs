@@ -6,7 +6,6 @@
 
 use controller::runtime::demo::DemoReport;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
-use std::path::Path;
 use std::time::Duration;
 use system_tests::*;
 

@@ -528,6 +528,13 @@ fn coverage(scenario: &ScenarioResult) -> Option<Vec<f64>> {
     Some((0..ESTIMATE_TIMES).map(covered).collect())
 }
 
+/// A chart of a campaign figure with axes `X` and `Y`.
+type PanelChart<'a, 'b, X, Y> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<<X as AsRangedCoord>::CoordDescType, <Y as AsRangedCoord>::CoordDescType>,
+>;
+
 /// A panel of the campaign's figures: a 16 pt caption, 10 px margins (the right one
 /// [`plot::MARGIN_RIGHT`]), 35 px of x labels and `y_labels` px of y labels, axes `x` and `y`.
 fn panel<'a, 'b, X: AsRangedCoord, Y: AsRangedCoord>(
@@ -536,10 +543,7 @@ fn panel<'a, 'b, X: AsRangedCoord, Y: AsRangedCoord>(
     y_labels: u32,
     x: X,
     y: Y,
-) -> Result<
-    ChartContext<'a, SVGBackend<'b>, Cartesian2d<X::CoordDescType, Y::CoordDescType>>,
-    DrawingAreaErrorKind<std::io::Error>,
-> {
+) -> Result<PanelChart<'a, 'b, X, Y>, DrawingAreaErrorKind<std::io::Error>> {
     ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 16))
         .margin(10)
