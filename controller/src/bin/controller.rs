@@ -29,7 +29,7 @@ use controller::runtime::serve::{
 };
 use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::{
-    exit_code, new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
+    new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
 use std::path::{Path, PathBuf};
@@ -370,13 +370,5 @@ fn main() {
         Cmd::Campaign(a) => campaign::campaign(a),
         Cmd::CampaignMerge(a) => campaign::campaign_merge(a),
     };
-    if let Err(e) = result {
-        let code = exit_code(&e);
-        if code == controller::runtime::EXIT_INTERRUPTED {
-            eprintln!("controller: {e:#}");
-        } else {
-            eprintln!("controller: error: {e:#}");
-        }
-        std::process::exit(code);
-    }
+    controller::exit::exit_on_error("controller", result);
 }
