@@ -236,3 +236,78 @@ fn the_mpc_cycle_does_not_allocate() {
         }
     }
 }
+
+/// The MPC cycle with a chance constraint (the speed limit of `cycle-latency --speed-limit`,
+/// moment + Cantelli at every shooting node, soft) keeps the same rule: nothing of its own, at
+/// most Clarabel's one timer map per QP solve (when a cycle's constraint cannot bind, the
+/// unconstrained Clarabel QP gives the step). And the dense interior-point method that solves
+/// the constrained QP allocates nothing at all, solve after solve.
+#[test]
+fn the_constrained_mpc_cycle_does_not_allocate() {
+    use controller::mpc::{mpc_shooting, Mode};
+    use controller::ocp::{ConeQp, ConeSolver, ConstraintRows, Ramp, Shooting};
+    use controller::runtime::MpcPlanner;
+    let limit = "[[constraint]]\nstate = \"speed\"\nupper = 1.5\n";
+    let mut cfg = Config::paper();
+    cfg.constraint = Config::from_toml(limit).unwrap().constraint;
+    cfg.mpc.qp = QpKind::Clarabel;
+    for mode in [Mode::Robust, Mode::Nominal] {
+        let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
+        let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
+        let mut plant = PlantCore::new(
+            Drivetrain::new(cfg.plant),
+            cfg.plant.to_vec(),
+            [cfg.plant.rest_angle, 0.0],
+            PlantSettings {
+                step: 1e-3,
+                command_timeout_ns: u64::MAX / 4,
+                torque_limit: 10.0,
+            },
+        );
+        let mut seq = 0u64;
+        let mut round = |plant: &mut PlantCore<Drivetrain>| {
+            for _ in 0..10 {
+                plant.step(monotonic_ns());
+            }
+            seq += 1;
+            let s = measured(plant, seq, 1);
+            let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
+            plant.accept(&c, monotonic_ns()).expect("accepted");
+        };
+        for _ in 0..5 {
+            round(&mut plant);
+        }
+        let n = allocations(|| {
+            for _ in 0..150 {
+                round(&mut plant);
+            }
+        });
+        let qp_solves = 150 * cfg.mpc.iterations as u64;
+        assert!(n <= qp_solves, "{mode:?}: {n} allocations in 150 cycles");
+        assert_eq!(cycle.counters().plans_failed, 0, "{mode:?}");
+    }
+    // The dense method alone, on the rows of the default robust MPC at a plan that brakes late.
+    let mut s = mpc_shooting(&cfg, Mode::Robust).unwrap();
+    s.set_initial_state([1.6, 0.1]);
+    let n_knots = s.grid().knots();
+    let u: Vec<f64> = (0..n_knots).map(|k| 2.0 - 0.1 * k as f64).collect();
+    let constraints = cfg.chance_constraints();
+    let c = s.collocation();
+    let mut rows = ConstraintRows::new(&constraints, s.grid(), c.nodes(), c.basis_len());
+    s.linearise(&u);
+    rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, 0.0);
+    s.condense();
+    let (h, g) = (s.hessian().to_vec(), s.gradient().to_vec());
+    let lo: Vec<f64> = u.iter().map(|u| -3.0 - u).collect();
+    let hi: Vec<f64> = u.iter().map(|u| 3.0 - u).collect();
+    let mut qp = ConeQp::with_solver(&rows, ConeSolver::Dense).unwrap();
+    let mut d = vec![0.0; n_knots];
+    qp.solve(&h, &g, &lo, &hi, &rows, &mut d).unwrap();
+    let n = allocations(|| {
+        for _ in 0..50 {
+            let info = qp.solve(&h, &g, &lo, &hi, &rows, &mut d).unwrap();
+            assert_eq!(info.solver, ConeSolver::Dense);
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 50 dense solves");
+}

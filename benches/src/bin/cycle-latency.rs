@@ -86,6 +86,9 @@ struct Timed {
     nodes: usize,
     cycle_us: Percentiles,
     phases_p50_us: PhaseMedians,
+    /// QP solver iterations per cycle: median and largest.
+    qp_iterations_p50: u32,
+    qp_iterations_max: u32,
 }
 
 const UNIFORM: &str = "distribution = \"uniform\"";
@@ -192,7 +195,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             args.cycles
         );
         println!(
-            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6}",
+            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5}",
             "case",
             "nodes",
             "qp",
@@ -205,7 +208,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             "linear",
             "condense",
             "qp",
-            "update"
+            "update",
+            "iters"
         );
     }
     let mut results = Vec::new();
@@ -222,9 +226,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
             } else {
                 let (c, p) = (&t.cycle_us, &t.phases_p50_us);
                 println!(
-                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1}",
+                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5}",
                     t.case, t.nodes, t.qp, c.p50, c.p99, c.p999, c.max, p.shift, p.estimate,
-                    p.linearise, p.condense, p.qp, p.update
+                    p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50
                 );
             }
             results.push(t);
@@ -272,6 +276,7 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
     let mut cycle = ControllerCycle::new(planner, settings);
     let mut hist = LatencyHistogram::new();
     let mut phases: [LatencyHistogram; 6] = std::array::from_fn(|_| LatencyHistogram::new());
+    let mut iterations = Vec::with_capacity(cycles as usize);
     for i in 0..cycles + 200 {
         let t0 = monotonic_ns();
         let s = replay.next_state(t0);
@@ -280,17 +285,16 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
         anyhow::ensure!(ok, "cycle {i} of {} produced no command", case.name);
         if i >= 200 {
             hist.record_ns(dt);
-            let p = cycle
-                .planner()
-                .last_outcome()
-                .map(|o| o.phases)
-                .unwrap_or_default();
+            let outcome = cycle.planner().last_outcome();
+            let p = outcome.map(|o| o.phases).unwrap_or_default();
+            iterations.push(outcome.map_or(0, |o| o.qp_iterations));
             for (h, ns) in phases.iter_mut().zip(phase_list(&p)) {
                 h.record_ns(ns);
             }
         }
     }
     let m = |k: usize| phases[k].quantile_us(0.5);
+    iterations.sort_unstable();
     Ok(Timed {
         case: case.name.clone(),
         mode: case.mode.name(),
@@ -305,6 +309,8 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
             qp: m(4),
             update: m(5),
         },
+        qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
+        qp_iterations_max: iterations.last().copied().unwrap_or(0),
     })
 }
 

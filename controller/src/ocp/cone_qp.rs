@@ -5,7 +5,10 @@
 //! `min 1/2 d^T H d + g^T d + sum_g rho_g e_g`  s.t.  `lo <= d <= hi`, `e >= 0`,
 //! `a_r^T d - e_g <= beta_r` (linear rows), `||zc + zs d|| <= beta - s^T d + e_g` (cones),
 //!
-//! solved by one Clarabel solver kept alive between solves. Its sparsity pattern is fixed at
+//! solved by the dense interior-point method of [`super::cone_ipm`] when every group is soft
+//! (the default: 5-10 times faster on the MPC's problem, README "Chance constraints"), and by
+//! one Clarabel solver kept alive between solves when a group is hard (Clarabel certifies
+//! infeasibility) or when the dense method fails. Clarabel's sparsity pattern is fixed at
 //! construction: the full upper triangle of `H` (slack columns empty), and in `A` every entry a
 //! row may ever use (a shooting node's state depends on the knots up to its own), whatever the
 //! window; groups outside the window get trivially satisfied data instead of leaving the
@@ -17,6 +20,7 @@
 //! problem's other scales and costs the interior-point method about half as many iterations
 //! again (measured: 15 against 10 per solve with one speed constraint on 20 nodes).
 
+use super::cone_ipm::DenseConeIpm;
 use super::constraint::{ConstraintRows, GroupKind};
 use super::qp::pack_upper_triangle;
 use clarabel::algebra::CscMatrix;
@@ -60,9 +64,21 @@ pub enum ClarabelStatus {
     Other,
 }
 
+/// Which method solves the constrained QP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConeSolver {
+    /// The dense interior-point method of the soft-constrained QP, with Clarabel as its
+    /// fallback.
+    Dense,
+    /// Clarabel only.
+    Clarabel,
+}
+
 /// What a cone QP solve gave.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConeQpInfo {
+    /// The method that gave the solution.
+    pub solver: ConeSolver,
     /// Interior-point iterations.
     pub iterations: u32,
     /// The largest slack (0 for hard constraints): a soft constraint was relaxed by this much.
@@ -108,6 +124,7 @@ pub struct ConeQp {
     cone_dim: usize,
     /// The linear rows' groups' slack (for the pattern and the penalties), per linear row.
     solver: Option<DefaultSolver<f64>>,
+    dense: Option<DenseConeIpm>,
     p_values: Vec<f64>,
     q_values: Vec<f64>,
     a_values: Vec<f64>,
@@ -126,10 +143,24 @@ pub struct ConeQp {
 }
 
 impl ConeQp {
-    /// The QP for the groups of `rows` on `rows.knots()` step variables. Clarabel is set up
-    /// here and solved once on trivial data, so that later solves only update it (set-up and
-    /// the first solve allocate).
+    /// The QP for the groups of `rows` on `rows.knots()` step variables: the dense method when
+    /// every group is soft, else Clarabel (see [`ConeQp::with_solver`]).
     pub fn new(rows: &ConstraintRows) -> Result<Self, ConeQpError> {
+        let soft = rows.groups().iter().all(|g| g.slack.is_some());
+        Self::with_solver(
+            rows,
+            if soft {
+                ConeSolver::Dense
+            } else {
+                ConeSolver::Clarabel
+            },
+        )
+    }
+
+    /// The QP for the groups of `rows` with the method `choice`. Clarabel is set up here in
+    /// either case (as the dense method's fallback) and solved once on trivial data, so that
+    /// later solves only update it (set-up and the first solve allocate).
+    pub fn with_solver(rows: &ConstraintRows, choice: ConeSolver) -> Result<Self, ConeQpError> {
         let n = rows.knots();
         let groups = rows.groups();
         let slacks = rows.slacks();
@@ -232,6 +263,7 @@ impl ConeQp {
             cones,
             cone_dim,
             solver: None,
+            dense: None,
             p_values: vec![0.0; n * (n + 1) / 2],
             q_values: vec![0.0; vars],
             a_values: vec![0.0; entries.len()],
@@ -287,6 +319,9 @@ impl ConeQp {
         .map_err(|_| ConeQpError::Setup)?;
         solver.solve();
         qp.solver = Some(solver);
+        if choice == ConeSolver::Dense {
+            qp.dense = Some(DenseConeIpm::new(rows, &qp.scales, &qp.penalties));
+        }
         Ok(qp)
     }
 
@@ -328,11 +363,66 @@ impl ConeQp {
         rows: &ConstraintRows,
         d: &mut [f64],
     ) -> Result<ConeQpInfo, ConeQpError> {
-        let n = self.n;
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
             return Err(ConeQpError::NonFinite);
         }
+        if let Some(info) = self.solve_dense(h, g, lo, hi, rows, d) {
+            return Ok(info);
+        }
+        self.solve_clarabel(h, g, lo, hi, rows, d)
+    }
+
+    /// The dense method's solution, if it has one (`None`: not chosen, or it failed).
+    fn solve_dense(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        rows: &ConstraintRows,
+        d: &mut [f64],
+    ) -> Option<ConeQpInfo> {
+        let ipm = self.dense.as_mut()?;
+        let info = ipm.solve(h, g, lo, hi, rows).ok()?;
+        for (((x, v), l), u) in d.iter_mut().zip(ipm.step()).zip(lo).zip(hi) {
+            *x = v.clamp(*l, *u);
+        }
+        let (mut max_slack, mut softened) = (0.0f64, 0u32);
+        for ((v, x), scale) in self
+            .slack_values
+            .iter_mut()
+            .zip(ipm.scaled_slacks())
+            .zip(&self.scales)
+        {
+            *v = (scale * x).max(0.0);
+            max_slack = max_slack.max(*v);
+            softened += u32::from(*v > SOFTENED);
+        }
+        for (g, dual) in self.group_dual.iter_mut().enumerate() {
+            *dual = ipm.dual_of(g);
+        }
+        Some(ConeQpInfo {
+            solver: ConeSolver::Dense,
+            iterations: info.iterations,
+            max_slack,
+            softened,
+            objective: info.objective,
+        })
+    }
+
+    /// Clarabel's solution.
+    fn solve_clarabel(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        rows: &ConstraintRows,
+        d: &mut [f64],
+    ) -> Result<ConeQpInfo, ConeQpError> {
+        let n = self.n;
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         self.pack_upper(h);
         self.q_values[..n].copy_from_slice(g);
         for (q, p) in self.q_values[n..].iter_mut().zip(&self.penalties) {
@@ -419,6 +509,7 @@ impl ConeQp {
             };
         }
         Ok(ConeQpInfo {
+            solver: ConeSolver::Clarabel,
             iterations: s.solution.iterations,
             max_slack,
             softened,

@@ -1108,6 +1108,83 @@ mod tests {
         assert_eq!(solve(&nan, d0), Err(ConeQpError::NonFinite));
     }
 
+    /// The dense interior-point method solves the real-time QP as Clarabel does: on rows
+    /// linearised from the shooting problem (cones with an upper and a lower bound, a window
+    /// with groups outside it, node rows, mean rows; bounds that bind and that do not; soft
+    /// penalties small enough to be used and large), the step, the slacks, the duals and the
+    /// objective agree with Clarabel's (solved to 1e-8).
+    #[test]
+    fn the_dense_method_matches_clarabel() {
+        use crate::ocp::ConeSolver;
+        let speed = |method, upper, weight| ChanceConstraint {
+            slack_weight: Some(weight),
+            ..constraint(method, Some(upper), None)
+        };
+        let windowed = ChanceConstraint {
+            from: 1.5,
+            until: 2.3,
+            lower: Some(0.1),
+            ..speed(ConstraintMethod::Moment, 0.8, 50.0)
+        };
+        let cases: Vec<(&str, Vec<ChanceConstraint>)> = vec![
+            (
+                "moment, binding",
+                vec![speed(ConstraintMethod::Moment, 0.8, 1e4)],
+            ),
+            (
+                "moment, loose",
+                vec![speed(ConstraintMethod::Moment, 5.0, 1e4)],
+            ),
+            (
+                "moment, cheap slack",
+                vec![speed(ConstraintMethod::Moment, 0.5, 2.0)],
+            ),
+            ("window, both sides", vec![windowed]),
+            ("nodes", vec![speed(ConstraintMethod::Nodes, 0.8, 1e4)]),
+            (
+                "mean and moment",
+                vec![
+                    speed(ConstraintMethod::Mean, 0.9, 1e3),
+                    speed(ConstraintMethod::Moment, 1.0, 1e4),
+                ],
+            ),
+        ];
+        let u = knots();
+        let (lo, hi): (Vec<f64>, Vec<f64>) = u.iter().map(|x| (-3.0 - x, 3.0 - x)).unzip();
+        for (name, cs) in cases {
+            let mut s = shooting();
+            let rows = rows_at(&mut s, &cs, &u, 1.3);
+            s.condense();
+            let (h, g) = (s.hessian().to_vec(), s.gradient().to_vec());
+            let mut solved = Vec::new();
+            for choice in [ConeSolver::Dense, ConeSolver::Clarabel] {
+                let mut qp = ConeQp::with_solver(&rows, choice).expect("set up");
+                let mut d = vec![0.0; u.len()];
+                let info = qp.solve(&h, &g, &lo, &hi, &rows, &mut d).expect(name);
+                assert_eq!(info.solver, choice, "{name}: fell back");
+                let duals: Vec<f64> = (0..rows.groups().len()).map(|g| qp.dual_of(g)).collect();
+                solved.push((d, qp.slacks().to_vec(), duals, info.objective));
+            }
+            let ((d, e, y, obj), (dc, ec, yc, objc)) = (&solved[0], &solved[1]);
+            let close = |a: &[f64], b: &[f64], tol: f64, what: &str| {
+                let scale = b.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                    assert!(
+                        (x - y).abs() <= tol * scale,
+                        "{name}: {what}[{i}] {x} vs {y}"
+                    );
+                }
+            };
+            close(d, dc, 1e-6, "step");
+            close(e, ec, 1e-6, "slack");
+            close(y, yc, 1e-5, "dual");
+            assert!(
+                (obj - objc).abs() <= 1e-7 * (1.0 + objc.abs()),
+                "{name}: {obj} vs {objc}"
+            );
+        }
+    }
+
     /// The screening bound: a group far inside its bound cannot bind in the box, one close to it
     /// can, one outside its window never does.
     #[test]

@@ -7,6 +7,7 @@
 mod chance_sqp;
 mod computed_torque;
 mod condense;
+mod cone_ipm;
 mod cone_qp;
 mod constraint;
 mod control;
@@ -24,7 +25,7 @@ mod sqp;
 pub use chance_sqp::{ChanceConstrained, ChanceFailure, ChanceReport, ChanceStep, ChanceTimes};
 pub use computed_torque::computed_torque;
 pub use condense::{Condenser, LocalBlocks};
-pub use cone_qp::{ClarabelStatus, ConeQp, ConeQpError, ConeQpInfo, SOFTENED};
+pub use cone_qp::{ClarabelStatus, ConeQp, ConeQpError, ConeQpInfo, ConeSolver, SOFTENED};
 pub use constraint::{
     cantelli_kappa, moments, normal_cdf, normal_quantile, ChanceConstraint, ConstrainedState,
     ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening,
