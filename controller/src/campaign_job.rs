@@ -44,10 +44,41 @@ pub struct Selection {
     pub robust_unconstrained: bool,
 }
 
+/// A campaign flag that does not parse (the message names what was expected).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CampaignArgError {
+    /// A controller name outside the list.
+    #[error(
+        "unknown controller {0:?} (robust | nominal | energy-matched | adaptive | oracle | \
+         robust-mean | robust-nodes | robust-unconstrained)"
+    )]
+    UnknownController(String),
+    /// An empty controller list.
+    #[error("name at least one controller")]
+    NoController,
+    /// A scenario without its `:`.
+    #[error("{0:?}: expected CONTROL_HZ:TORQUE_BOUND")]
+    ScenarioShape(String),
+    /// A scenario's rate or bound that is not a positive number.
+    #[error("{input:?}: {what} must be a positive number")]
+    NotPositive {
+        /// The scenario as given.
+        input: String,
+        /// Which of its two numbers.
+        what: &'static str,
+    },
+    /// A control rate above the plant's.
+    #[error("{0:?}: the control rate cannot exceed the plant's 1000 Hz")]
+    RateTooHigh(String),
+    /// A shard that is not `K/N` with `1 <= K <= N`.
+    #[error("expected K/N with 1 <= K <= N (e.g. 3/8), got {0:?}")]
+    Shard(String),
+}
+
 impl Selection {
     /// Parses a comma-separated list of `robust`, `nominal`, `energy-matched`, `adaptive`,
     /// `oracle`, `robust-mean`, `robust-nodes`, `robust-unconstrained`.
-    pub fn parse(list: &str) -> Result<Self, String> {
+    pub fn parse(list: &str) -> Result<Self, CampaignArgError> {
         let mut s = Self::default();
         for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
             match name {
@@ -59,16 +90,11 @@ impl Selection {
                 "robust-mean" => s.robust_mean = true,
                 "robust-nodes" => s.robust_nodes = true,
                 "robust-unconstrained" => s.robust_unconstrained = true,
-                other => {
-                    return Err(format!(
-                        "unknown controller {other:?} (robust | nominal | energy-matched | \
-                         adaptive | oracle | robust-mean | robust-nodes | robust-unconstrained)"
-                    ))
-                }
+                other => return Err(CampaignArgError::UnknownController(other.into())),
             }
         }
         if s == Self::default() {
-            return Err("name at least one controller".into());
+            return Err(CampaignArgError::NoController);
         }
         Ok(s)
     }
@@ -93,21 +119,22 @@ impl Selection {
 }
 
 /// Parses a scenario `CONTROL_HZ:TORQUE_BOUND` (the control rate at most the plant's 1000 Hz).
-pub fn parse_scenario(s: &str) -> Result<(f64, f64), String> {
+pub fn parse_scenario(s: &str) -> Result<(f64, f64), CampaignArgError> {
     let (hz, bound) = s
         .split_once(':')
-        .ok_or_else(|| format!("{s:?}: expected CONTROL_HZ:TORQUE_BOUND"))?;
-    let parse = |v: &str, what: &str| -> Result<f64, String> {
+        .ok_or_else(|| CampaignArgError::ScenarioShape(s.into()))?;
+    let parse = |v: &str, what: &'static str| -> Result<f64, CampaignArgError> {
         match v.trim().parse::<f64>() {
             Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-            _ => Err(format!("{s:?}: {what} must be a positive number")),
+            _ => Err(CampaignArgError::NotPositive {
+                input: s.into(),
+                what,
+            }),
         }
     };
     let hz = parse(hz, "the control rate")?;
     if hz > 1000.0 {
-        return Err(format!(
-            "{s:?}: the control rate cannot exceed the plant's 1000 Hz"
-        ));
+        return Err(CampaignArgError::RateTooHigh(s.into()));
     }
     Ok((hz, parse(bound, "the torque bound")?))
 }
@@ -122,11 +149,11 @@ pub struct Shard {
 }
 
 impl std::str::FromStr for Shard {
-    type Err = String;
+    type Err = CampaignArgError;
 
     /// `K/N` with `1 <= K <= N`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("expected K/N with 1 <= K <= N (e.g. 3/8), got {s:?}");
+    fn from_str(s: &str) -> Result<Self, CampaignArgError> {
+        let bad = || CampaignArgError::Shard(s.into());
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
         let (index, count) = (
             k.trim().parse::<usize>().map_err(|_| bad())?,
@@ -868,13 +895,18 @@ mod tests {
         assert!(s.robust && s.oracle && !s.nominal);
         assert!(Selection::parse("robust,magic")
             .unwrap_err()
+            .to_string()
             .contains("magic"));
         assert!(Selection::parse(" , ").is_err());
         assert_eq!(parse_scenario("50:1.5"), Ok((50.0, 1.5)));
-        assert!(parse_scenario("2000:3").unwrap_err().contains("1000 Hz"));
+        assert!(parse_scenario("2000:3")
+            .unwrap_err()
+            .to_string()
+            .contains("1000 Hz"));
         assert!(parse_scenario("100").is_err());
         assert!(parse_scenario("100:-1")
             .unwrap_err()
+            .to_string()
             .contains("torque bound"));
     }
 

@@ -37,10 +37,18 @@ pub enum Controller {
     RobustUnconstrained,
 }
 
+/// A controller name outside [`Controller::parse`]'s list.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown controller \"{0}\" (robust | nominal | adaptive | oracle | robust-mean | \
+     robust-nodes | robust-unconstrained)"
+)]
+pub struct UnknownController(pub String);
+
 impl Controller {
     /// Parses `robust` | `nominal` | `adaptive` | `oracle` | `robust-mean` | `robust-nodes` |
     /// `robust-unconstrained`.
-    pub fn parse(s: &str) -> Result<Self, String> {
+    pub fn parse(s: &str) -> Result<Self, UnknownController> {
         match s {
             "robust" => Ok(Self::Robust),
             "nominal" => Ok(Self::Nominal),
@@ -49,10 +57,7 @@ impl Controller {
             "robust-mean" => Ok(Self::RobustMean),
             "robust-nodes" => Ok(Self::RobustNodes),
             "robust-unconstrained" => Ok(Self::RobustUnconstrained),
-            other => Err(format!(
-                "unknown controller \"{other}\" (robust | nominal | adaptive | oracle | \
-                 robust-mean | robust-nodes | robust-unconstrained)"
-            )),
+            other => Err(UnknownController(other.into())),
         }
     }
 
