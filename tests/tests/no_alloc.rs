@@ -171,6 +171,20 @@ fn the_real_time_paths_do_not_allocate() {
     );
 }
 
+/// The paper's plant at rest, with a 1 ms step and no command timeout.
+fn resting_plant(cfg: &Config) -> PlantCore<Drivetrain> {
+    PlantCore::new(
+        Drivetrain::new(cfg.plant),
+        cfg.plant.to_vec(),
+        [cfg.plant.rest_angle, 0.0],
+        PlantSettings {
+            step: 1e-3,
+            command_timeout_ns: u64::MAX / 4,
+            torque_limit: 10.0,
+        },
+    )
+}
+
 /// The receding-horizon gPC MPC cycle (the real-time default, robust and nominal, with either QP
 /// solver), driven through the controller cycle along a closed loop, allocates nothing of its own
 /// once started, a plant restart (clock reset, warm start rebuilt) included. Run with
@@ -185,18 +199,7 @@ fn the_mpc_cycle_does_not_allocate() {
             cfg.mpc.qp = qp;
             let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
             let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
-            let new_plant = || {
-                PlantCore::new(
-                    Drivetrain::new(cfg.plant),
-                    cfg.plant.to_vec(),
-                    [cfg.plant.rest_angle, 0.0],
-                    PlantSettings {
-                        step: 1e-3,
-                        command_timeout_ns: u64::MAX / 4,
-                        torque_limit: 10.0,
-                    },
-                )
-            };
+            let new_plant = || resting_plant(&cfg);
             let mut plant = new_plant();
             let mut seq = 0u64;
             let mut round = |plant: &mut PlantCore<Drivetrain>, run_id: u32| {
@@ -254,16 +257,7 @@ fn the_constrained_mpc_cycle_does_not_allocate() {
     for mode in [Mode::Robust, Mode::Nominal] {
         let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
         let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
-        let mut plant = PlantCore::new(
-            Drivetrain::new(cfg.plant),
-            cfg.plant.to_vec(),
-            [cfg.plant.rest_angle, 0.0],
-            PlantSettings {
-                step: 1e-3,
-                command_timeout_ns: u64::MAX / 4,
-                torque_limit: 10.0,
-            },
-        );
+        let mut plant = resting_plant(&cfg);
         let mut seq = 0u64;
         let mut round = |plant: &mut PlantCore<Drivetrain>| {
             for _ in 0..10 {

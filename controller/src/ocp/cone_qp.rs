@@ -388,17 +388,8 @@ impl ConeQp {
         for (((x, v), l), u) in d.iter_mut().zip(ipm.step()).zip(lo).zip(hi) {
             *x = v.clamp(*l, *u);
         }
-        let (mut max_slack, mut softened) = (0.0f64, 0u32);
-        for ((v, x), scale) in self
-            .slack_values
-            .iter_mut()
-            .zip(ipm.scaled_slacks())
-            .zip(&self.scales)
-        {
-            *v = (scale * x).max(0.0);
-            max_slack = max_slack.max(*v);
-            softened += u32::from(*v > SOFTENED);
-        }
+        let (max_slack, softened) =
+            unscale_slacks(ipm.scaled_slacks(), &self.scales, &mut self.slack_values);
         for (g, dual) in self.group_dual.iter_mut().enumerate() {
             *dual = ipm.dual_of(g);
         }
@@ -493,12 +484,7 @@ impl ConeQp {
         for ((x, l), u) in d.iter_mut().zip(lo).zip(hi) {
             *x = x.clamp(*l, *u);
         }
-        let (mut max_slack, mut softened) = (0.0f64, 0u32);
-        for ((v, x), scale) in self.slack_values.iter_mut().zip(&x[n..]).zip(&self.scales) {
-            *v = (scale * x).max(0.0);
-            max_slack = max_slack.max(*v);
-            softened += u32::from(*v > SOFTENED);
-        }
+        let (max_slack, softened) = unscale_slacks(&x[n..], &self.scales, &mut self.slack_values);
         let zd = &s.solution.z;
         for (dual, kind) in self.group_dual.iter_mut().zip(&self.group_kind) {
             *dual = match *kind {
@@ -516,6 +502,18 @@ impl ConeQp {
             objective: s.solution.obj_val,
         })
     }
+}
+
+/// The slacks `e = scale * e^` (clipped at 0) into `values`; returns the largest and how many
+/// exceed [`SOFTENED`].
+fn unscale_slacks(scaled: &[f64], scales: &[f64], values: &mut [f64]) -> (f64, u32) {
+    let (mut max_slack, mut softened) = (0.0f64, 0u32);
+    for ((v, x), scale) in values.iter_mut().zip(scaled).zip(scales) {
+        *v = (scale * x).max(0.0);
+        max_slack = max_slack.max(*v);
+        softened += u32::from(*v > SOFTENED);
+    }
+    (max_slack, softened)
 }
 
 /// Clarabel's settings for the persistent cone QP: presolve and zero-dropping off (the data-
