@@ -22,7 +22,7 @@
 
 use super::cone_ipm::DenseConeIpm;
 use super::constraint::{ConstraintRows, GroupKind};
-use super::qp::pack_upper_triangle;
+use super::qp::{finite, pack_upper_triangle};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -363,7 +363,6 @@ impl ConeQp {
         rows: &ConstraintRows,
         d: &mut [f64],
     ) -> Result<ConeQpInfo, ConeQpError> {
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
             return Err(ConeQpError::NonFinite);
         }
@@ -413,7 +412,6 @@ impl ConeQp {
         d: &mut [f64],
     ) -> Result<ConeQpInfo, ConeQpError> {
         let n = self.n;
-        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         self.pack_upper(h);
         self.q_values[..n].copy_from_slice(g);
         for (q, p) in self.q_values[n..].iter_mut().zip(&self.penalties) {

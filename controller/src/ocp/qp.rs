@@ -98,7 +98,7 @@ pub(super) fn upper_triangle_csc(n: usize, values: Vec<f64>) -> CscMatrix<f64> {
     CscMatrix::new(n, n, colptr, rowval, values)
 }
 
-fn finite(v: &[f64]) -> bool {
+pub(super) fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
