@@ -2,7 +2,8 @@
 //! default (one uncertain parameter, 5 nodes) and over rest angle + damping (5 x 5 tensor,
 //! 25 nodes), and the QP with one chance constraint on the speed at every shooting node
 //! (`speed <= 1.5` with probability 0.95, moment + Cantelli, soft: the case of
-//! `cycle-latency --speed-limit 1.5`) by the dense interior-point method and by Clarabel. `cycle-latency` times the same phases inside full cycles; these benches time each
+//! `cycle-latency --speed-limit 1.5`) by the dense interior-point method (from its cold start,
+//! and warm-started as in consecutive MPC cycles) and by Clarabel. `cycle-latency` times the same phases inside full cycles; these benches time each
 //! alone, from one fixed plan (computed torque, clipped), so that variants compare cleanly.
 
 use controller::config::Config;
@@ -61,24 +62,73 @@ fn speed_limit_rows(
     rows
 }
 
+/// One constrained QP and its box.
+struct ConeProblem {
+    h: Vec<f64>,
+    g: Vec<f64>,
+    rows: ConstraintRows,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl ConeProblem {
+    /// The speed-limit QP at `u` from the initial state `x0`.
+    fn at(
+        s: &mut controller::ocp::DecoupledShooting<Drivetrain, Ramp, 2>,
+        x0: [f64; 2],
+        u: &[f64],
+    ) -> Self {
+        s.set_initial_state(x0);
+        s.evaluate(u, true);
+        let (h, g) = (s.hessian().to_vec(), s.gradient().to_vec());
+        let rows = speed_limit_rows(s, u);
+        let lo = u.iter().map(|u| -BOUND - u).collect();
+        let hi = u.iter().map(|u| BOUND - u).collect();
+        Self { h, g, rows, lo, hi }
+    }
+
+    fn solve(&self, qp: &mut ConeQp, d: &mut [f64]) -> ConeSolver {
+        let (h, g) = (black_box(&self.h), black_box(&self.g));
+        qp.solve(h, g, &self.lo, &self.hi, &self.rows, d)
+            .expect("the constrained QP solves")
+            .solver
+    }
+}
+
+/// How the timed constrained solves start.
+#[derive(Clone, Copy)]
+enum Start {
+    /// Every solve from the solver's cold start (Clarabel always).
+    Cold,
+    /// The dense method warm-started from the other problem's solution: the two problems
+    /// alternate, as consecutive MPC cycles (the second one's state moved by the measurement
+    /// noise) do.
+    Alternating,
+}
+
 fn cone_qp_alone(
     b: &mut criterion::Bencher,
-    rows: &ConstraintRows,
+    problems: &[ConeProblem; 2],
     choice: ConeSolver,
-    h: &[f64],
-    g: &[f64],
-    u: &[f64],
+    start: Start,
 ) {
-    let lo: Vec<f64> = u.iter().map(|u| -BOUND - u).collect();
-    let hi: Vec<f64> = u.iter().map(|u| BOUND - u).collect();
-    let mut d = vec![0.0; u.len()];
-    let mut qp = ConeQp::with_solver(rows, choice).expect("set up");
+    let mut d = vec![0.0; problems[0].g.len()];
+    let mut qp = ConeQp::with_solver(&problems[0].rows, choice).expect("set up");
+    let mut which = 0;
     b.iter(|| {
-        let info = qp
-            .solve(black_box(h), black_box(g), &lo, &hi, rows, &mut d)
-            .expect("the constrained QP solves");
-        assert_eq!(info.solver, choice);
+        let p = match start {
+            Start::Cold => {
+                qp.forget_warm_start();
+                &problems[0]
+            }
+            Start::Alternating => {
+                which = 1 - which;
+                &problems[which]
+            }
+        };
+        assert_eq!(p.solve(&mut qp, &mut d), choice);
     });
+    assert_eq!(qp.warm_failures(), 0, "a warm start failed");
 }
 
 fn phases(c: &mut Criterion) {
@@ -99,12 +149,20 @@ fn phases(c: &mut Criterion) {
         g.bench_function("qp_clarabel", |b| {
             qp_alone(b, ClarabelQp::new(n), &h, &grad, &u)
         });
-        let rows = speed_limit_rows(&mut s, &u);
-        for (name, choice) in [
-            ("qp_speed_limit_dense", ConeSolver::Dense),
-            ("qp_speed_limit_clarabel", ConeSolver::Clarabel),
+        let problems = [
+            ConeProblem::at(&mut s, [1.6, 0.1], &u),
+            ConeProblem::at(&mut s, [1.601, 0.11], &u),
+        ];
+        for (name, choice, start) in [
+            ("qp_speed_limit_dense", ConeSolver::Dense, Start::Cold),
+            (
+                "qp_speed_limit_dense_warm",
+                ConeSolver::Dense,
+                Start::Alternating,
+            ),
+            ("qp_speed_limit_clarabel", ConeSolver::Clarabel, Start::Cold),
         ] {
-            g.bench_function(name, |b| cone_qp_alone(b, &rows, choice, &h, &grad, &u));
+            g.bench_function(name, |b| cone_qp_alone(b, &problems, choice, start));
         }
         g.finish();
     }

@@ -89,6 +89,8 @@ struct Timed {
     /// QP solver iterations per cycle: median and largest.
     qp_iterations_p50: u32,
     qp_iterations_max: u32,
+    /// Constrained QPs whose warm start failed and were solved again from the cold start.
+    qp_cold_restarts: u64,
 }
 
 const UNIFORM: &str = "distribution = \"uniform\"";
@@ -195,7 +197,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             args.cycles
         );
         println!(
-            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5}",
+            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5} {:>4}",
             "case",
             "nodes",
             "qp",
@@ -209,7 +211,8 @@ fn run(args: &Args) -> anyhow::Result<()> {
             "condense",
             "qp",
             "update",
-            "iters"
+            "iters",
+            "cold"
         );
     }
     let mut results = Vec::new();
@@ -226,9 +229,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
             } else {
                 let (c, p) = (&t.cycle_us, &t.phases_p50_us);
                 println!(
-                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5}",
+                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5} {:>4}",
                     t.case, t.nodes, t.qp, c.p50, c.p99, c.p999, c.max, p.shift, p.estimate,
-                    p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50
+                    p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50,
+                    t.qp_cold_restarts
                 );
             }
             results.push(t);
@@ -311,6 +315,11 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
         },
         qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
         qp_iterations_max: iterations.last().copied().unwrap_or(0),
+        qp_cold_restarts: cycle
+            .planner()
+            .mpc()
+            .constraints()
+            .map_or(0, |c| c.qp().warm_failures()),
     })
 }
 

@@ -475,7 +475,8 @@ impl<Q: QpSolver> Mpc<Q> {
         self.adaptation().map(|a| a.posterior.estimate())
     }
 
-    /// Forgets the warm start: the next plan starts again from the computed torque at `t`; an
+    /// Forgets the warm start: the next plan starts again from the computed torque at `t` (and
+    /// a constrained QP from its cold start); an
     /// adaptive controller's posterior returns to the prior (and its basis with it). For a
     /// plant restart (a new plant run whose clock starts again), which the controller cycle
     /// decides and passes down (`runtime::Planner::reset`). Allocates nothing.
@@ -483,6 +484,9 @@ impl<Q: QpSolver> Mpc<Q> {
         let grid = self.sqp.shooting.grid();
         fill_computed_torque(&mut self.plan, &grid, &self.nominal, self.torque_bounds, t);
         self.plan_start = None;
+        if let Some(chance) = self.chance.as_deref_mut() {
+            chance.forget_warm_start();
+        }
         if let Some(a) = self.adaptive.as_deref_mut() {
             a.posterior.reset();
             a.since = 0;

@@ -140,6 +140,11 @@ impl ChanceConstrained {
         &self.qp
     }
 
+    /// The next QP starts cold, not from the last solution (a plant restart).
+    pub fn forget_warm_start(&mut self) {
+        self.qp.forget_warm_start();
+    }
+
     /// Where the last real-time iteration's time went.
     pub fn times(&self) -> ChanceTimes {
         self.times

@@ -48,8 +48,22 @@ const STEP_FRACTION: f64 = 0.99;
 /// drift off the path: the duality gap still converges but the step only as its square root
 /// (the closed-form projections of the tests were off by 2e-5 at a gap of 5e-9). With
 /// `sigma >= 0.1 * off-centre` they agree with Clarabel to 1e-6 in 10 iterations on the MPC's
-/// problem (a fixed floor of 0.05 needed 11).
+/// problem (a fixed floor of 0.05 needed 11). Since the convergence test also measures the
+/// cones' complementarity ([`CONE_GAP`]) accuracy no longer depends on it, but warm starts do:
+/// without it, 18 of 2200 warm-started MPC QPs with `speed <= 1.5` stalled and were repeated
+/// cold (none with it), for one iteration less at `speed <= 1.95`.
 const CENTRING: f64 = 0.1;
+
+/// How far inside its cone a warm start's `s` and `z` begin. Measured on the MPC's speed
+/// limit (`cycle-latency --speed-limit 1.95`, median iterations per QP): 9 at 1e-2, 8 at 3e-3,
+/// 7 from 1e-3 to 1e-4, against 10 from the cold start.
+const WARM_MARGIN: f64 = 1e-3;
+/// The cones' complementarity beyond the gap, `sum_k ||s_k0 z_k1 + z_k0 s_k1||`, must be below
+/// this many times the gap's tolerance ([`DenseConeIpm::converged`]). Measured: at 1 the
+/// warm-started MPC's QPs stall on it (22 cold restarts in 2200 cycles); from 100 up (and with
+/// no such test) a warm start misses the 1e-6 agreement with Clarabel in the windowed case of
+/// the tests (step off by 1.2e-6 relative without it); 10 has neither.
+const CONE_GAP: f64 = 10.0;
 
 /// A constraint row of the current solve: its group's rows start at `first` in the row space.
 #[derive(Clone, Copy, Debug)]
@@ -113,6 +127,17 @@ pub struct DenseConeIpm {
     /// Slack scales `sigma_j` and penalties `rho_j` (scaled).
     scales: Vec<f64>,
     penalties: Vec<f64>,
+    /// The last solution's duals in a layout that does not depend on which groups were in the
+    /// problem: the box and slack rows, then each group's rows at [`DenseConeIpm::slot`].
+    warm_z: Vec<f64>,
+    /// Where each group's rows start in `warm_z`.
+    slot: Vec<usize>,
+    /// Per group: whether `warm_z` holds its duals from the last solve.
+    warm_group: Vec<bool>,
+    /// Whether the next solve starts from the last one ([`DenseConeIpm::solve`]).
+    warm: bool,
+    /// Warm starts that failed and were repeated from the cold start.
+    warm_failures: u64,
 }
 
 impl DenseConeIpm {
@@ -124,6 +149,15 @@ impl DenseConeIpm {
         let rows_max = 2 * n + slacks + rows.linear_rows() + rows.cones() * cone_dim;
         let vars = n + slacks;
         let v = |len: usize| vec![0.0; len];
+        let mut slot = Vec::with_capacity(rows.groups().len());
+        let mut at = 2 * n + slacks;
+        for g in rows.groups() {
+            slot.push(at);
+            at += match g.kind {
+                GroupKind::Linear { count, .. } => count,
+                GroupKind::Cone { .. } => cone_dim,
+            };
+        }
         Self {
             n,
             slacks,
@@ -159,7 +193,24 @@ impl DenseConeIpm {
             dee: v(slacks),
             scales: scales.to_vec(),
             penalties: penalties.to_vec(),
+            warm_z: v(at),
+            warm_group: vec![false; slot.len()],
+            slot,
+            warm: false,
+            warm_failures: 0,
         }
+    }
+
+    /// Warm starts that failed (the solve was repeated from the cold start), since
+    /// construction.
+    pub fn warm_failures(&self) -> u64 {
+        self.warm_failures
+    }
+
+    /// The next solve starts cold (from CVXOPT's initial point) instead of from the last
+    /// solution's duals: after a plant restart, or to compare the two. Allocates nothing.
+    pub fn forget(&mut self) {
+        self.warm = false;
     }
 
     /// The step `d` of the last solve.
@@ -186,7 +237,10 @@ impl DenseConeIpm {
 
     /// Solves the QP with Hessian `hess` (row-major `n x n`), gradient `g`, box `[lo, hi]` and
     /// the groups of `rows` that can bind (inside their windows and not provably slack over the
-    /// whole box: [`ConstraintRows::never_active`]); the others leave the problem.
+    /// whole box: [`ConstraintRows::never_active`]); the others leave the problem. After a
+    /// solve that converged, the next starts from its duals (moved inside the cones);
+    /// if that fails, it is repeated from CVXOPT's cold start (counted in
+    /// [`DenseConeIpm::warm_failures`]). Either start meets the same convergence test.
     pub fn solve(
         &mut self,
         hess: &[f64],
@@ -196,7 +250,26 @@ impl DenseConeIpm {
         rows: &ConstraintRows,
     ) -> Result<IpmInfo, IpmError> {
         self.set_up(g, lo, hi, rows);
+        if self.warm {
+            self.warm_point(rows);
+            if let Ok(info) = self.iterate(hess, rows) {
+                self.keep_duals();
+                return Ok(info);
+            }
+            self.warm_failures += 1;
+        }
         self.initial_point(hess, rows)?;
+        let info = self.iterate(hess, rows);
+        if info.is_ok() {
+            self.keep_duals();
+        } else {
+            self.warm = false;
+        }
+        info
+    }
+
+    /// Mehrotra's predictor-corrector iterations from the current point.
+    fn iterate(&mut self, hess: &[f64], rows: &ConstraintRows) -> Result<IpmInfo, IpmError> {
         let mut gap = self.residuals(hess, rows);
         for iteration in 0..MAX_ITER {
             if !gap.is_finite() {
@@ -416,11 +489,33 @@ impl DenseConeIpm {
     }
 
     /// Residuals and gap small relative to the data (the gap relative to `objective`).
+    ///
+    /// On a second-order cone a small `s^T z` does not make `s o z` small: `s o z`'s vector
+    /// part `s0 z1 + z0 s1` can be of the order of `sqrt(s^T z)` when `s` and `z` are near the
+    /// boundary but not opposite, and then the solution is only as accurate. So that part is
+    /// tested too, against [`CONE_GAP`] times the gap's tolerance.
     fn converged(&self, gap: f64, objective: f64) -> bool {
         let m = self.rows;
         let feas = norm_inf(&self.rz[..m]) <= TOL * (1.0 + norm_inf(&self.h[..m]));
         let dual = norm_inf(&self.rx) <= TOL * (1.0 + norm_inf(&self.q));
-        feas && dual && gap <= TOL * (1.0 + objective.abs())
+        let gap_tol = TOL * (1.0 + objective.abs());
+        feas && dual && gap <= gap_tol && self.cone_complementarity() <= CONE_GAP * gap_tol
+    }
+
+    /// `sum_k ||s0 z1 + z0 s1||` over the cones: what `s^T z` leaves out of `s o z`.
+    fn cone_complementarity(&self) -> f64 {
+        let p = self.cone_dim;
+        let (s, z) = (
+            &self.s[self.nonneg..self.rows],
+            &self.z[self.nonneg..self.rows],
+        );
+        s.chunks_exact(p)
+            .zip(z.chunks_exact(p))
+            .map(|(s, z)| {
+                let v: f64 = (1..p).map(|i| (s[0] * z[i] + z[0] * s[i]).powi(2)).sum();
+                v.sqrt()
+            })
+            .sum()
     }
 
     /// The Nesterov-Todd scaling at `(s, z)` and `lambda = W z`.
@@ -684,6 +779,67 @@ impl DenseConeIpm {
             *r *= 1.0 - alpha;
         }
         dot(&self.s[..m], &self.z[..m])
+    }
+
+    /// A warm start: the step `d = 0` (the plan the last step updated), the last scaled
+    /// slacks, `s = h - G x` (no primal residual) and the last duals, both moved at least
+    /// [`WARM_MARGIN`] inside their cones. A group that was not in the last problem starts at
+    /// the cone's centre scaled by the margin. Consecutive MPC cycles differ by one re-timing
+    /// and one measurement, so the last duals are close to the new ones; the margin keeps the
+    /// start away from the boundary, where an interior point stalls.
+    fn warm_point(&mut self, rows: &ConstraintRows) {
+        let (n, m, p) = (self.n, self.rows, self.cone_dim);
+        self.x[..n].fill(0.0);
+        for e in &mut self.x[n..] {
+            *e = e.max(0.0);
+        }
+        let mut gx = std::mem::take(&mut self.t2);
+        self.g_mul(&self.x, &mut gx, rows);
+        for i in 0..m {
+            self.s[i] = self.h[i] - gx[i];
+        }
+        self.t2 = gx;
+        let head = 2 * n + self.slacks;
+        self.z[..head].copy_from_slice(&self.warm_z[..head]);
+        for b in &self.blocks {
+            let count = match b.kind {
+                GroupKind::Linear { count, .. } => count,
+                GroupKind::Cone { .. } => p,
+            };
+            let z = &mut self.z[b.first..b.first + count];
+            if self.warm_group[b.group] {
+                let at = self.slot[b.group];
+                z.copy_from_slice(&self.warm_z[at..at + count]);
+            } else {
+                z.fill(0.0);
+            }
+        }
+        let margin = WARM_MARGIN;
+        for v in [&mut self.s, &mut self.z] {
+            for x in &mut v[..self.nonneg] {
+                *x = x.max(margin);
+            }
+            for c in v[self.nonneg..m].chunks_exact_mut(p) {
+                c[0] = c[0].max(norm2(&c[1..]) + margin);
+            }
+        }
+    }
+
+    /// Keeps the solution's duals for the next solve's warm start.
+    fn keep_duals(&mut self) {
+        let head = 2 * self.n + self.slacks;
+        self.warm_z[..head].copy_from_slice(&self.z[..head]);
+        self.warm_group.fill(false);
+        for b in &self.blocks {
+            let count = match b.kind {
+                GroupKind::Linear { count, .. } => count,
+                GroupKind::Cone { .. } => self.cone_dim,
+            };
+            let at = self.slot[b.group];
+            self.warm_z[at..at + count].copy_from_slice(&self.z[b.first..b.first + count]);
+            self.warm_group[b.group] = true;
+        }
+        self.warm = true;
     }
 
     /// CVXOPT's initial point: the least-squares point of the KKT system with `W = I`, then

@@ -372,6 +372,19 @@ impl ConeQp {
         self.solve_clarabel(h, g, lo, hi, rows, d)
     }
 
+    /// The next solve of the dense method starts cold instead of from the last solution's
+    /// duals (after a plant restart). Allocates nothing.
+    pub fn forget_warm_start(&mut self) {
+        if let Some(ipm) = self.dense.as_mut() {
+            ipm.forget();
+        }
+    }
+
+    /// Warm starts of the dense method that failed and were repeated from its cold start.
+    pub fn warm_failures(&self) -> u64 {
+        self.dense.as_ref().map_or(0, DenseConeIpm::warm_failures)
+    }
+
     /// The dense method's solution, if it has one (`None`: not chosen, or it failed).
     fn solve_dense(
         &mut self,
