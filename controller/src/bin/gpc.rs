@@ -16,7 +16,7 @@ use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, Band, Panel, PlotError};
 use controller::progress::Progress;
 use controller::propagate::{
-    monte_carlo, propagate, Constant, Coupling, McDesign, McSamples, PiecewiseLinear,
+    monte_carlo, propagate, Constant, Coupling, McDesign, McError, McSamples, PiecewiseLinear,
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
@@ -122,6 +122,13 @@ impl From<ConfigError> for Failure {
 
 impl From<OutputError> for Failure {
     fn from(e: OutputError) -> Self {
+        Failure::BadInput(e.to_string())
+    }
+}
+
+/// The design of a Monte Carlo reference is the input's (as before the typed error: bad input).
+impl From<McError> for Failure {
+    fn from(e: McError) -> Self {
         Failure::BadInput(e.to_string())
     }
 }
@@ -254,8 +261,7 @@ fn run_propagate(
                 &input,
                 tg,
                 McDesign::Random { n, seed },
-            )
-            .map_err(Failure::BadInput)?;
+            )?;
             doc["mc_mean"] = json!([s.mean_series(0), s.mean_series(1)]);
             doc["mc_std"] = json!([s.std_series(0), s.std_series(1)]);
             Some(s)

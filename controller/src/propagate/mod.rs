@@ -15,7 +15,7 @@ pub use collocation::{Collocation, Initial};
 pub use coupled::propagate_coupled;
 pub use decoupled::propagate_decoupled;
 pub use input::{Constant, Input, PiecewiseLinear};
-pub use montecarlo::{monte_carlo, simulate, McDesign, McSamples};
+pub use montecarlo::{monte_carlo, simulate, McDesign, McError, McSamples};
 pub use rk4::{rk4_step, rk4_step_with, TimeGrid};
 pub use sensitivity::{rk4_tangent_step, rk4_with_sensitivities, StepSensitivity, Tangent};
 pub use trajectory::CoeffTrajectory;

@@ -17,6 +17,15 @@ pub enum McDesign {
     Equispaced { n: usize },
 }
 
+/// Why a Monte Carlo design cannot be laid out.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum McError {
+    /// [`McDesign::Equispaced`] over a distribution with an unbounded standard support (normal,
+    /// gamma): there are no endpoints to space the values between.
+    #[error("an equispaced design needs bounded supports")]
+    UnboundedSupport,
+}
+
 /// Sampled trajectories: `states[m][k]` is sample `m` at time index `k`.
 #[derive(Clone, Debug)]
 pub struct McSamples<const NX: usize> {
@@ -71,7 +80,7 @@ pub fn simulate<M: Model<NX>, I: Input + ?Sized, const NX: usize>(
     out
 }
 
-fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64>>, String> {
+fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64>>, McError> {
     match design {
         McDesign::Random { n, seed } => {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -84,7 +93,7 @@ fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64
             for d in dists {
                 let (lo, hi) = d.standard_support();
                 if !(lo.is_finite() && hi.is_finite()) {
-                    return Err("an equispaced design needs bounded supports".into());
+                    return Err(McError::UnboundedSupport);
                 }
                 let step = if n > 1 {
                     (hi - lo) / (n - 1) as f64
@@ -112,7 +121,8 @@ fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64
 }
 
 /// Monte Carlo reference, parallel over the available cores. `uncertain` pairs a parameter
-/// index with its distribution.
+/// index with its distribution. Fails only for an [`McDesign::Equispaced`] design over an
+/// unbounded support ([`McError::UnboundedSupport`]).
 pub fn monte_carlo<M: Model<NX>, I: Input, const NX: usize>(
     model: &M,
     nominal: &[f64],
@@ -121,7 +131,7 @@ pub fn monte_carlo<M: Model<NX>, I: Input, const NX: usize>(
     input: &I,
     grid: TimeGrid,
     design: McDesign,
-) -> Result<McSamples<NX>, String> {
+) -> Result<McSamples<NX>, McError> {
     let dists: Vec<Distribution> = uncertain.iter().map(|(_, d)| *d).collect();
     let xi = design_points(&dists, design)?;
     let states = xi

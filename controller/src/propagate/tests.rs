@@ -319,3 +319,46 @@ fn scenario_two_matches_monte_carlo_within_its_standard_error() {
         "the d = 4 speed error is visible to Monte Carlo ({gm:.2})"
     );
 }
+
+/// An equispaced design has no endpoints over a normal or gamma variable: refused (whichever
+/// dimension it is), the message unchanged; random draws over the same distributions run.
+#[test]
+fn an_equispaced_design_over_an_unbounded_support_is_refused() {
+    let m = Drivetrain::default();
+    let grid = TimeGrid::new(0.1, 0.01);
+    let normal = Distribution::Normal {
+        mean: FRAC_PI_2,
+        std: 0.1,
+    };
+    let gamma = Distribution::Gamma {
+        shape: 2.0,
+        scale: 0.1,
+        loc: 0.0,
+    };
+    let damping = Distribution::Normal {
+        mean: m.nominal_parameters()[3],
+        std: 0.01,
+    };
+    let run = |unc: &[(usize, Distribution)], design| {
+        monte_carlo(
+            &m,
+            &m.nominal_parameters(),
+            unc,
+            Initial::rest(),
+            &Constant(1.0),
+            grid,
+            design,
+        )
+    };
+    for unc in [
+        vec![(REST_ANGLE, normal)],
+        vec![(REST_ANGLE, gamma)],
+        vec![(REST_ANGLE, rest_angle()), (3, damping)],
+    ] {
+        let e = run(&unc, McDesign::Equispaced { n: 3 }).unwrap_err();
+        assert_eq!(e, McError::UnboundedSupport);
+        assert_eq!(e.to_string(), "an equispaced design needs bounded supports");
+        let s = run(&unc, McDesign::Random { n: 3, seed: 1 }).unwrap();
+        assert_eq!(s.states.len(), 3);
+    }
+}
