@@ -436,6 +436,13 @@ impl Default for TimeSpec {
 }
 
 /// `[ocp]`: section V.B.
+///
+/// The keys it shares with [`MpcSpec`] (`intervals`, `degree`, `nodes`, `substeps`, `epsilon`,
+/// `q_weights`, `r_weight`, `torque_min`, `torque_max`) reach the lower layers as one typed
+/// value, [`crate::setup::ProblemSettings::offline`] (with `[time] horizon` and `[gpc] method`
+/// and `grid`). They are not a struct of their own flattened into both sections: serde's
+/// `flatten` cannot deny unknown keys, gives the flattened struct one set of defaults (the two
+/// sections' differ), and its errors point at the section header instead of naming the key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OcpSpec {
@@ -517,6 +524,10 @@ impl std::fmt::Display for QpKind {
 }
 
 /// `[mpc]`: the receding-horizon controller's real-time default.
+///
+/// Its keys shared with [`OcpSpec`] reach the lower layers as
+/// [`crate::setup::ProblemSettings::real_time`] (see [`OcpSpec`] for why they are fields of
+/// both sections).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcSpec {
@@ -1203,6 +1214,24 @@ mod tests {
         ] {
             let c = Config::from_toml(&format!("[gpc]\nmethod = \"{alias}\"")).unwrap();
             assert_eq!(c.gpc.method, method);
+        }
+    }
+
+    /// The keys `[ocp]` and `[mpc]` share keep each section's defaults, and an unknown key or a
+    /// value of the wrong type in either is named with its section (what a struct flattened
+    /// into both would lose, see [`OcpSpec`]).
+    #[test]
+    fn the_shared_problem_keys_are_named_in_both_sections() {
+        let c = Config::default();
+        assert_eq!((c.ocp.intervals, c.mpc.intervals), (40, 20));
+        assert_eq!((c.ocp.torque_max, c.mpc.torque_max), (10.0, 3.0));
+        for section in ["ocp", "mpc"] {
+            let e = err(&format!("[{section}]\nhorizn = 2"));
+            assert!(e.contains("unknown field `horizn`"), "{e}");
+            for key in ["intervals", "degree", "substeps", "r_weight", "torque_min"] {
+                let e = err(&format!("[{section}]\n{key} = \"x\""));
+                assert!(e.contains(&format!("{section}.{key}")), "{e}");
+            }
         }
     }
 

@@ -8,8 +8,8 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError, ReferenceKind};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, ChanceConstrained, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo,
-    QpSolver, Ramp, SqpOptions, Trajectory,
+    computed_torque, ChanceConstrained, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
+    SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
@@ -538,12 +538,7 @@ fn policy_check<'a>(
     grid: controller::ocp::ControlGrid,
     tg: controller::propagate::TimeGrid,
 ) -> PolicyCheck<'a, Drivetrain, Ramp, 2> {
-    let o = &cfg.ocp;
-    let weights = CostWeights {
-        epsilon: o.epsilon,
-        q: [o.q_weights[0], o.q_weights[1]],
-        r: o.r_weight,
-    };
+    let weights = setup::ProblemSettings::offline(cfg).weights;
     PolicyCheck {
         model,
         params,

@@ -4,6 +4,7 @@
 use super::reference::ramp;
 use crate::config::Config;
 use crate::model::Drivetrain;
+use crate::setup::ProblemSettings;
 
 /// How a plan came about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -146,21 +147,23 @@ pub struct FeedforwardPlanner {
 }
 
 impl FeedforwardPlanner {
-    /// From the `[plant]` (nominal parameters) and `[mpc]` (horizon, intervals, torque bounds)
-    /// sections, with [`FeedforwardGains::default`].
+    /// From the `[plant]` (nominal parameters) and `[mpc]` (horizon, intervals, torque bounds,
+    /// read as [`ProblemSettings::real_time`]) sections, with [`FeedforwardGains::default`].
     pub fn from_config(cfg: &Config) -> Self {
         Self::new(cfg, FeedforwardGains::default())
     }
 
     /// With explicit gains.
     pub fn new(cfg: &Config, gains: FeedforwardGains) -> Self {
-        let intervals = cfg.mpc.intervals.max(1);
+        let p = ProblemSettings::real_time(cfg);
+        let intervals = p.grid.intervals.max(1);
+        let (torque_min, torque_max) = p.torque_bounds;
         Self {
             params: cfg.plant.to_vec(),
             intervals,
-            spacing: cfg.mpc.horizon / intervals as f64,
-            torque_min: cfg.mpc.torque_min,
-            torque_max: cfg.mpc.torque_max,
+            spacing: p.grid.horizon / intervals as f64,
+            torque_min,
+            torque_max,
             gains,
         }
     }
