@@ -222,19 +222,75 @@ fn json() -> String {
     )
 }
 
-fn main() {
-    if let Some(arg) = std::env::args().nth(1) {
-        if arg == "--help" || arg == "-h" {
-            println!(
-                "wire-layout: prints the layout of the shm-types payloads (type names, sizes, \
-                 alignments, field offsets), constants, flags and service-name suffixes as JSON"
-            );
-            return;
+/// Exit code of a failure that is not the input's fault (`controller::exit::FAILURE`).
+const FAILURE: i32 = 1;
+
+/// Exit code of a bad argument (`controller::exit::BAD_INPUT`).
+const BAD_INPUT: i32 = 2;
+
+/// Why `wire-layout` fails.
+#[derive(Debug, PartialEq)]
+enum Failure {
+    /// A bad argument: [`BAD_INPUT`].
+    BadInput(String),
+    /// Anything else (stdout cannot be written): [`FAILURE`].
+    Other(String),
+}
+
+impl Failure {
+    /// The exit code.
+    fn code(&self) -> i32 {
+        match self {
+            Failure::BadInput(_) => BAD_INPUT,
+            Failure::Other(_) => FAILURE,
         }
-        eprintln!("wire-layout: error: unexpected argument {arg:?} (the only one is --help)");
-        std::process::exit(2);
     }
-    println!("{}", json());
+
+    /// The message, without the program's name.
+    fn message(&self) -> &str {
+        match self {
+            Failure::BadInput(m) | Failure::Other(m) => m,
+        }
+    }
+}
+
+/// Ends the process if `result` is an error, as `controller::exit::exit_on_error` ends every
+/// other binary of the workspace: `wire-layout: error: MESSAGE` on stderr, then exit code 2 for
+/// bad input and 1 otherwise. A copy rather than a call because `shm-types` is the wire, below
+/// the controller: it must not depend on the `controller` crate (which depends on it), and the
+/// few lines here are all of `controller::exit` that a binary without configuration, ports or
+/// signals needs. Keep the two in step.
+fn exit_on_error(program: &str, result: Result<(), Failure>) {
+    if let Err(e) = result {
+        eprintln!("{program}: error: {}", e.message());
+        std::process::exit(e.code());
+    }
+}
+
+/// What the arguments (after the program name) ask for: the help text or the layout.
+fn output(mut args: impl Iterator<Item = String>) -> Result<String, Failure> {
+    match args.next() {
+        None => Ok(json()),
+        Some(arg) if arg == "--help" || arg == "-h" => Ok(
+            "wire-layout: prints the layout of the shm-types payloads (type names, sizes, \
+             alignments, field offsets), constants, flags and service-name suffixes as JSON"
+                .into(),
+        ),
+        Some(arg) => Err(Failure::BadInput(format!(
+            "unexpected argument {arg:?} (the only one is --help)"
+        ))),
+    }
+}
+
+fn run() -> Result<(), Failure> {
+    use std::io::Write;
+    let text = output(std::env::args().skip(1))?;
+    writeln!(std::io::stdout().lock(), "{text}")
+        .map_err(|e| Failure::Other(format!("cannot write to stdout: {e}")))
+}
+
+fn main() {
+    exit_on_error("wire-layout", run());
 }
 
 #[cfg(test)]
@@ -273,5 +329,24 @@ mod tests {
         }
         assert!(text.contains("\"state_event\": \"state/event\""), "{text}");
         assert_eq!(q("a\"b\\c"), "\"a\\\"b\\\\c\"");
+    }
+
+    /// `--help` prints the help, an unknown argument is bad input (exit code 2, as
+    /// `controller::exit` gives a bad flag), anything else is code 1.
+    #[test]
+    fn arguments_and_exit_codes() {
+        let args = |a: &[&str]| output(a.iter().map(|s| s.to_string()));
+        assert!(args(&["--help"])
+            .unwrap()
+            .starts_with("wire-layout: prints the layout"));
+        assert_eq!(args(&["-h"]), args(&["--help"]));
+        assert_eq!(args(&[]).unwrap(), json());
+        let bad = args(&["--json"]).unwrap_err();
+        assert_eq!(bad.code(), 2);
+        assert_eq!(
+            bad.message(),
+            "unexpected argument \"--json\" (the only one is --help)"
+        );
+        assert_eq!(Failure::Other("stdout".into()).code(), 1);
     }
 }
