@@ -8,15 +8,15 @@ use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError, ReferenceKind};
 use controller::model::{Drivetrain, Model};
 use controller::ocp::{
-    computed_torque, ChanceConstrained, CostWeights, GaussNewton, PolicyCheck, PolicyMonteCarlo,
-    QpSolver, Ramp, SqpOptions, Trajectory,
+    computed_torque, ChanceConstrained, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
+    SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, Band, Panel, PlotError};
 use controller::progress::Progress;
 use controller::propagate::{
-    monte_carlo, propagate, Constant, Coupling, McDesign, McSamples, PiecewiseLinear,
+    monte_carlo, propagate, Constant, Coupling, McDesign, McError, McSamples, PiecewiseLinear,
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
@@ -122,6 +122,13 @@ impl From<ConfigError> for Failure {
 
 impl From<OutputError> for Failure {
     fn from(e: OutputError) -> Self {
+        Failure::BadInput(e.to_string())
+    }
+}
+
+/// The design of a Monte Carlo reference is the input's (as before the typed error: bad input).
+impl From<McError> for Failure {
+    fn from(e: McError) -> Self {
         Failure::BadInput(e.to_string())
     }
 }
@@ -254,8 +261,7 @@ fn run_propagate(
                 &input,
                 tg,
                 McDesign::Random { n, seed },
-            )
-            .map_err(Failure::BadInput)?;
+            )?;
             doc["mc_mean"] = json!([s.mean_series(0), s.mean_series(1)]);
             doc["mc_std"] = json!([s.std_series(0), s.std_series(1)]);
             Some(s)
@@ -532,12 +538,7 @@ fn policy_check<'a>(
     grid: controller::ocp::ControlGrid,
     tg: controller::propagate::TimeGrid,
 ) -> PolicyCheck<'a, Drivetrain, Ramp, 2> {
-    let o = &cfg.ocp;
-    let weights = CostWeights {
-        epsilon: o.epsilon,
-        q: [o.q_weights[0], o.q_weights[1]],
-        r: o.r_weight,
-    };
+    let weights = setup::ProblemSettings::offline(cfg).weights;
     PolicyCheck {
         model,
         params,
