@@ -2,7 +2,9 @@
 //! (`valgrind --tool=callgrind`), and prints the cost, gradient and Hessian of the first
 //! evaluation so that two builds can be compared number by number.
 //!
-//! `cargo run --release -p controller --example rti_profile -- [iterations] [clarabel|box|sens|vb]`
+//! `cargo run --release -p controller --example rti_profile -- [iterations] [clarabel|box|sens|vb]
+//! [config.toml]`: the configuration file (default: the paper's) sets the MPC's gPC grid, e.g.
+//! `[mpc] nodes = 25` to profile the scaling cases of `cycle-latency --scaling`.
 
 use controller::config::Config;
 use controller::model::{Drivetrain, Model};
@@ -11,9 +13,8 @@ use controller::ocp::{computed_torque, BoxQp, ClarabelQp, GaussNewton, QpSolver,
 use controller::ocp::{SqpOptions, SqpStatus};
 use controller::setup;
 
-fn run<Q: QpSolver>(qp: Q, n: usize, sens_only: bool) {
-    let cfg = Config::paper();
-    let shooting = mpc_shooting(&cfg, Mode::Robust).unwrap();
+fn run<Q: QpSolver>(cfg: &Config, qp: Q, n: usize, sens_only: bool) {
+    let shooting = mpc_shooting(cfg, Mode::Robust).unwrap();
     let mut sqp = GaussNewton::new(shooting, qp, -3.0, 3.0, SqpOptions::default());
     let u0: Vec<f64> = computed_torque(
         &sqp.shooting.grid(),
@@ -52,11 +53,12 @@ fn run<Q: QpSolver>(qp: Q, n: usize, sens_only: bool) {
 fn main() {
     let mut args = std::env::args().skip(1);
     let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(100);
-    match args.next().as_deref().unwrap_or("clarabel") {
-        "box" => run(BoxQp::new(21), n, false),
-        "sens" => run(ClarabelQp::new(21), n, true),
+    let kind = args.next().unwrap_or_else(|| "clarabel".into());
+    let cfg = Config::load(args.next().as_deref().map(std::path::Path::new)).unwrap();
+    match kind.as_str() {
+        "box" => run(&cfg, BoxQp::new(21), n, false),
+        "sens" => run(&cfg, ClarabelQp::new(21), n, true),
         "vb" => {
-            let cfg = Config::paper();
             let mut ocp = setup::offline_ocp(&cfg).unwrap();
             let u0 = computed_torque(
                 &ocp.shooting.grid(),
@@ -73,6 +75,6 @@ fn main() {
                 println!("vb {:.17e} iterations {}", r.cost, r.iterations);
             }
         }
-        _ => run(ClarabelQp::new(21), n, false),
+        _ => run(&cfg, ClarabelQp::new(21), n, false),
     }
 }
