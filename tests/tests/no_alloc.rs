@@ -187,16 +187,19 @@ fn resting_plant(cfg: &Config) -> PlantCore<Drivetrain> {
 
 /// The receding-horizon gPC MPC cycle (the real-time default, robust and nominal, with either QP
 /// solver), driven through the controller cycle along a closed loop, allocates nothing of its own
-/// once started, a plant restart (clock reset, warm start rebuilt) included. Run with
-/// `TRACE_ALLOC=1` to see a backtrace of each counted allocation.
+/// once started, a plant restart (clock reset, warm start rebuilt) included; at the paper's 5
+/// nodes and at 9, where the running cost's products take the low-rank form
+/// (`controller::ocp::GramForm`). Run with `TRACE_ALLOC=1` to see a backtrace of each counted
+/// allocation.
 #[test]
 fn the_mpc_cycle_does_not_allocate() {
     use controller::mpc::Mode;
     use controller::runtime::MpcPlanner;
-    for qp in [QpKind::Clarabel, QpKind::Box] {
+    for (nodes, qp) in [(5, QpKind::Clarabel), (5, QpKind::Box), (9, QpKind::Box)] {
         for mode in [Mode::Robust, Mode::Nominal] {
             let mut cfg = Config::paper();
             cfg.mpc.qp = qp;
+            cfg.mpc.nodes = nodes;
             let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
             let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
             let new_plant = || resting_plant(&cfg);
@@ -231,10 +234,13 @@ fn the_mpc_cycle_does_not_allocate() {
             let allowed = if qp == QpKind::Clarabel { qp_solves } else { 0 };
             assert!(
                 n <= allowed,
-                "{qp} {mode:?}: {n} allocations in 120 MPC cycles ({qp_solves} QP solves)"
+                "{qp} {mode:?} {nodes} nodes: {n} allocations in 120 MPC cycles ({qp_solves} QP solves)"
             );
             let counters = cycle.counters();
-            assert_eq!(counters.plans_failed, 0, "{qp} {mode:?}: {counters:?}");
+            assert_eq!(
+                counters.plans_failed, 0,
+                "{qp} {mode:?} {nodes}: {counters:?}"
+            );
             assert_eq!(counters.plant_restarts, 1);
         }
     }

@@ -121,6 +121,13 @@ impl Lanes {
         (Self(s), Self(c))
     }
 
+    /// The transpose of four packs seen as a `4 x 4` matrix (pack `i`, lane `l` to pack `l`,
+    /// lane `i`).
+    #[inline(always)]
+    pub fn transpose(rows: [Self; LANES]) -> [Self; LANES] {
+        f64x4::transpose(rows.map(|r| r.0)).map(Self)
+    }
+
     /// The sum of the lanes, pairwise.
     #[inline(always)]
     pub fn sum(self) -> f64 {

@@ -58,6 +58,46 @@ pub(crate) fn trapezoid_weight(k: usize, steps: usize, h: f64) -> f64 {
     }
 }
 
+/// How [`NodeCost::apply_gram`] multiplies by `G_s = A^T diag(W_s) A` (eq. 25's running cost).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GramForm {
+    /// The `q x q` matrices `G_s`: `q` multiply-adds per pack of outputs.
+    Dense,
+    /// The factors, `G_s v = A^T (W_s (A v))`: `G_s` has rank `p <= q` (the chaos's basis size),
+    /// so two thin products replace the square one.
+    LowRank,
+}
+
+impl GramForm {
+    /// The cheaper form for `p` coefficients and `q` nodes, counting the vector multiply-adds
+    /// per component and right-hand side: `q ceil(q / LANES)` dense, `q ceil(p / LANES) +
+    /// p ceil(q / LANES)` factored (`A v` by packs of coefficients, then `A^T` by packs of
+    /// nodes). Dense wins when `p` is close to `q` (one parameter, `q = 5`, `p = 4`).
+    pub fn cheaper(coefficients: usize, nodes: usize) -> Self {
+        let packs = |n: usize| n.div_ceil(LANES);
+        let dense = nodes * packs(nodes);
+        let low_rank = nodes * packs(coefficients) + coefficients * packs(nodes);
+        if low_rank < dense {
+            Self::LowRank
+        } else {
+            Self::Dense
+        }
+    }
+}
+
+/// The factors of `G_s` for [`GramForm::LowRank`], in the layout of [`combine_rows`].
+#[derive(Clone, Debug)]
+struct GramFactors<const NX: usize> {
+    /// Packs of coefficients, `ceil(p / LANES)`.
+    coefficient_packs: usize,
+    /// `A^T`: `A_ij` of every component at `[j * coefficient_packs + i / LANES][s]`, lane
+    /// `i % LANES` (padding lanes zero).
+    map_t: Vec<[Lanes; NX]>,
+    /// `diag(W_s) A`: `W_is A_ij` at `[i * packs + j / LANES][s]`, lane `j % LANES` (padding
+    /// lanes zero, so padding nodes never count).
+    weighted_map: Vec<[Lanes; NX]>,
+}
+
 /// eq. (25)'s running cost as a quadratic form in the node values, per state component `s`.
 ///
 /// With the coefficients `x~_s = A v_s` of the node values `v_s` (eq. 15) and the weights
@@ -72,31 +112,57 @@ pub(crate) fn trapezoid_weight(k: usize, steps: usize, h: f64) -> f64 {
 ///
 /// Node vectors are stored in packs of [`LANES`] (node `j` in pack `j / LANES`, lane
 /// `j % LANES`), all components of a pack together; the padding lanes of `G` and `g1` are
-/// zero, so padding nodes never count.
+/// zero, so padding nodes never count. `G` is kept dense (the state block of the Hessian weights
+/// by its entries); the products at every integrator point ([`NodeCost::apply_gram`]) use
+/// whichever [`GramForm`] is cheaper.
 #[derive(Clone, Debug)]
 pub struct NodeCost<const NX: usize> {
     nodes: usize,
     packs: usize,
+    coefficients: usize,
     /// `G_s[j][pack c]` of every component `s` at `[j * packs + c][s]`.
     gram: Vec<[Lanes; NX]>,
     /// `g1_s` of every component at `[c][s]`.
     g1: Vec<[Lanes; NX]>,
     /// `kappa_s`.
     kappa: [f64; NX],
+    /// The factors of `G_s` when [`GramForm::LowRank`] is the cheaper product.
+    factors: Option<GramFactors<NX>>,
 }
 
 impl<const NX: usize> NodeCost<NX> {
     /// The quadratic form of `map` (`A`, `p x q` row-major) and the coefficient weights
-    /// (`p x NX` row-major).
+    /// (`p x NX` row-major), with the cheaper [`GramForm`] for its sizes.
     pub fn new(map: &[f64], weights: &[f64], nodes: usize) -> Self {
+        Self::with_form(
+            map,
+            weights,
+            nodes,
+            GramForm::cheaper(map.len() / nodes, nodes),
+        )
+    }
+
+    /// [`NodeCost::new`] with the products in the given form (to compare the two).
+    pub fn with_form(map: &[f64], weights: &[f64], nodes: usize, form: GramForm) -> Self {
         let packs = nodes.div_ceil(LANES);
+        let coefficients = map.len() / nodes;
         let zero = [Lanes::default(); NX];
+        let factors = (form == GramForm::LowRank).then(|| {
+            let coefficient_packs = coefficients.div_ceil(LANES);
+            GramFactors {
+                coefficient_packs,
+                map_t: vec![zero; nodes * coefficient_packs],
+                weighted_map: vec![zero; coefficients * packs],
+            }
+        });
         let mut cost = Self {
             nodes,
             packs,
+            coefficients,
             gram: vec![zero; nodes * packs],
             g1: vec![zero; packs],
             kappa: [0.0; NX],
+            factors,
         };
         cost.update(map, weights);
         cost
@@ -106,6 +172,7 @@ impl<const NX: usize> NodeCost<NX> {
     pub fn update(&mut self, map: &[f64], weights: &[f64]) {
         let (q, packs) = (self.nodes, self.packs);
         let p = map.len() / q;
+        debug_assert_eq!(p, self.coefficients);
         debug_assert_eq!(weights.len(), p * NX);
         self.g1.fill([Lanes::default(); NX]);
         for s in 0..NX {
@@ -129,6 +196,78 @@ impl<const NX: usize> NodeCost<NX> {
             }
             self.kappa[s] = ones_g_ones + weights[s];
         }
+        if let Some(f) = &mut self.factors {
+            f.map_t.fill([Lanes::default(); NX]);
+            f.weighted_map.fill([Lanes::default(); NX]);
+            for i in 0..p {
+                for j in 0..q {
+                    let a = map[i * q + j];
+                    for s in 0..NX {
+                        f.map_t[j * f.coefficient_packs + i / LANES][s].set_lane(i % LANES, a);
+                        f.weighted_map[i * packs + j / LANES][s]
+                            .set_lane(j % LANES, weights[i * NX + s] * a);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The form [`NodeCost::apply_gram`] uses.
+    pub fn form(&self) -> GramForm {
+        if self.factors.is_some() {
+            GramForm::LowRank
+        } else {
+            GramForm::Dense
+        }
+    }
+
+    /// Number of coefficients `p` (rows of `A`): the size of [`NodeCost::apply_gram`]'s scratch.
+    pub fn coefficients(&self) -> usize {
+        self.coefficients
+    }
+
+    /// `G_s v_k + [k = 0] r_s g1_s` for `K` right-hand sides `v_k` of the nodes (`values[j][s][k]`,
+    /// scalars to broadcast), handed to `store` one pack of outputs at a time: at an integrator
+    /// point, half the gradient of eq. (25)'s running cost (`v_0` the deviations `d`) and `G_s`
+    /// times the input gains. In the dense form `q^2` multiply-adds per right-hand side; in the
+    /// low-rank form `A v_k` (the coefficients, into `coefficients[i][s][k]`, `p` entries) then
+    /// `A^T diag(W_s)` of those, `2 p q` ([`GramForm::cheaper`] chose).
+    #[inline]
+    pub fn apply_gram<const K: usize>(
+        &self,
+        values: &[[[f64; K]; NX]],
+        r: [f64; NX],
+        coefficients: &mut [[[f64; K]; NX]],
+        store: impl FnMut(usize, &[[Lanes; K]; NX]),
+    ) {
+        debug_assert_eq!(values.len(), self.nodes);
+        let reference_term = |c: usize| {
+            let mut init = [[Lanes::default(); K]; NX];
+            for s in 0..NX {
+                init[s][0] = self.g1[c][s] * r[s];
+            }
+            init
+        };
+        let Some(f) = &self.factors else {
+            combine_rows(&self.gram, self.packs, values, reference_term, store);
+            return;
+        };
+        let coefficients = &mut coefficients[..self.coefficients];
+        let p = self.coefficients;
+        let no_term = |_| [[Lanes::default(); K]; NX];
+        combine_rows(&f.map_t, f.coefficient_packs, values, no_term, |ic, a| {
+            for lane in 0..LANES.min(p - ic * LANES) {
+                coefficients[ic * LANES + lane] =
+                    std::array::from_fn(|s| std::array::from_fn(|k| a[s][k].lane(lane)));
+            }
+        });
+        combine_rows(
+            &f.weighted_map,
+            self.packs,
+            coefficients,
+            reference_term,
+            store,
+        );
     }
 
     /// Number of nodes `q`.
@@ -218,6 +357,54 @@ impl<const NX: usize> NodeCost<NX> {
     }
 }
 
+/// The row combinations `init(c) + sum_j m[j * packs + c][s] values[j][s][k]` for every output
+/// pack `c < packs`, each handed to `store`: the one kernel of [`NodeCost::apply_gram`]'s
+/// products. Two output packs at a time ([`combine_rows_at`]).
+#[inline(always)]
+fn combine_rows<const NX: usize, const K: usize>(
+    m: &[[Lanes; NX]],
+    packs: usize,
+    values: &[[[f64; K]; NX]],
+    init: impl Fn(usize) -> [[Lanes; K]; NX],
+    mut store: impl FnMut(usize, &[[Lanes; K]; NX]),
+) {
+    let mut c = 0;
+    while c + 2 <= packs {
+        combine_rows_at::<NX, K, 2>(m, packs, c, values, &init, &mut store);
+        c += 2;
+    }
+    if c < packs {
+        combine_rows_at::<NX, K, 1>(m, packs, c, values, &init, &mut store);
+    }
+}
+
+/// [`combine_rows`] for the `W` output packs from `c`, with their `W NX K` accumulators in
+/// registers (a fixed `W`, so that they stay there), each value broadcast once for all `W`.
+#[inline(always)]
+fn combine_rows_at<const NX: usize, const K: usize, const W: usize>(
+    m: &[[Lanes; NX]],
+    packs: usize,
+    c: usize,
+    values: &[[[f64; K]; NX]],
+    init: &impl Fn(usize) -> [[Lanes; K]; NX],
+    store: &mut impl FnMut(usize, &[[Lanes; K]; NX]),
+) {
+    let mut acc: [[[Lanes; K]; NX]; W] = std::array::from_fn(|w| init(c + w));
+    for (row, v) in m.chunks_exact(packs).zip(values) {
+        let g: &[[Lanes; NX]; W] = row[c..c + W].try_into().expect("W packs");
+        for (a, g) in acc.iter_mut().zip(g) {
+            for s in 0..NX {
+                for k in 0..K {
+                    a[s][k] = g[s].mul_add_scalar(v[s][k], a[s][k]);
+                }
+            }
+        }
+    }
+    for (w, a) in acc.iter().enumerate() {
+        store(c + w, a);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -271,6 +458,60 @@ mod tests {
                     for s in 0..2 {
                         let g = y[j / LANES][s].lane(j % LANES);
                         assert!((g - grad[j][s]).abs() <= 1e-12 * scale, "{p}x{q} grad");
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`GramForm::LowRank`]'s `A^T (W_s (A v))` equals the dense `G_s v` (to 1e-12 of the
+    /// largest output) at the sizes where [`GramForm::cheaper`] chooses it, and both leave the
+    /// padding lanes zero; at `q = 5`, `p = 4` the dense form is the cheaper.
+    #[test]
+    fn low_rank_form_equals_the_dense_form() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        assert_eq!(GramForm::cheaper(4, 5), GramForm::Dense);
+        for (p, q) in [(4, 9), (4, 15), (4, 25), (10, 21), (10, 25), (20, 69)] {
+            assert_eq!(GramForm::cheaper(p, q), GramForm::LowRank, "{p}x{q}");
+            let map: Vec<f64> = (0..p * q).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let weights: Vec<f64> = (0..p * 2).map(|_| rng.random_range(0.1..2.0)).collect();
+            let dense = NodeCost::<2>::with_form(&map, &weights, q, GramForm::Dense);
+            let low_rank = NodeCost::<2>::new(&map, &weights, q);
+            assert_eq!(low_rank.form(), GramForm::LowRank);
+            let packs = q.div_ceil(LANES);
+            let mut coefficients = vec![[[0.0; 3]; 2]; p];
+            for _ in 0..20 {
+                let values: Vec<[[f64; 3]; 2]> = (0..q)
+                    .map(|_| {
+                        std::array::from_fn(|_| {
+                            std::array::from_fn(|_| rng.random_range(-3.0..3.0))
+                        })
+                    })
+                    .collect();
+                let r = [rng.random_range(5.0..15.0), rng.random_range(-3.0..3.0)];
+                let mut products = [
+                    vec![[[Lanes::default(); 3]; 2]; packs],
+                    vec![[[Lanes::default(); 3]; 2]; packs],
+                ];
+                for (cost, out) in [&dense, &low_rank].into_iter().zip(&mut products) {
+                    cost.apply_gram(&values, r, &mut coefficients, |c, a| out[c] = *a);
+                }
+                let lanes = |v: &[[[Lanes; 3]; 2]]| -> Vec<f64> {
+                    v.iter()
+                        .flatten()
+                        .flatten()
+                        .flat_map(|l| l.to_array())
+                        .collect()
+                };
+                let (want, got) = (lanes(&products[0]), lanes(&products[1]));
+                let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                for (k, (w, g)) in want.iter().zip(&got).enumerate() {
+                    assert!(
+                        (w - g).abs() <= 1e-12 * scale,
+                        "{p}x{q} entry {k}: {g} vs {w}"
+                    );
+                    if (k / 3 / 2 / LANES) * LANES + k % LANES >= q {
+                        assert!(*w == 0.0 && *g == 0.0, "{p}x{q} padding");
                     }
                 }
             }

@@ -7,13 +7,14 @@
 //! the gradient in the local variables is `c_t [P_s; B_s]^T y_s` with `y_s = G_s d_s + r g1_s`,
 //! and the Gauss-Newton blocks are `c_t P_s^T G_s B_s`, `c_t B_s^T G_s B_s` and
 //! `c_t P_s^T G_s P_s`. The first three need `G_s` applied to `d_s` and `B_s` (three products a
-//! point, [`PointScratch`]); the last is `G_s o (sum_t c_t p p^T)` in node coordinates, so the
-//! outer products are summed over the interval in registers and weighted by `G_s` once, at its
-//! end ([`interval_state_block`]).
+//! point, [`PointScratch`], with `G_s` dense or through its rank-`p` factors, whichever is
+//! cheaper: [`NodeCost::apply_gram`]); the last is `G_s o (sum_t c_t p p^T)` in node
+//! coordinates, so the outer products are summed over the interval in registers and weighted by
+//! `G_s` once, at its end ([`interval_state_block`]).
 
 use super::condense::IntervalBlock;
 use super::cost::NodeCost;
-use crate::model::lanes::{flat_blocks_mut, Lanes, LANES};
+use crate::model::lanes::{Lanes, LANES};
 use crate::propagate::Tangent;
 
 /// The tangents of every pack after one integrator step.
@@ -23,7 +24,6 @@ pub type PointTangents<const NX: usize> = [Tangent<Lanes, NX, 2>];
 #[derive(Clone, Debug)]
 pub struct PointScratch<const NX: usize> {
     nodes: usize,
-    packs: usize,
     /// Deviation of the node values from the reference, per pack.
     deviation: Vec<[Lanes; NX]>,
     /// `y_s = G_s d_s + r_s g1_s` per pack.
@@ -33,6 +33,9 @@ pub struct PointScratch<const NX: usize> {
     /// Per node, the right-hand sides of the point's products with `G`: `d_s`, then `B_s`
     /// (`[s][m]`), as scalars for broadcasting.
     node_values: Vec<[[f64; 3]; NX]>,
+    /// Their gPC coefficients `A v`, per coefficient: the low-rank product's intermediate
+    /// ([`NodeCost::apply_gram`]).
+    coefficients: Vec<[[f64; 3]; NX]>,
     /// `gx` per pack: `[l]`.
     gx: Vec<[Lanes; NX]>,
     /// `Qxw` per pack: `[l][m]`.
@@ -42,17 +45,17 @@ pub struct PointScratch<const NX: usize> {
 }
 
 impl<const NX: usize> PointScratch<NX> {
-    /// Scratch for `nodes` nodes.
-    pub fn new(nodes: usize) -> Self {
+    /// Scratch for `nodes` nodes and `coefficients` gPC coefficients.
+    pub fn new(nodes: usize, coefficients: usize) -> Self {
         let packs = nodes.div_ceil(LANES);
         let zero = Lanes::default();
         Self {
             nodes,
-            packs,
             deviation: vec![[zero; NX]; packs],
             cost_gradient: vec![[zero; NX]; packs],
             weighted_input_gain: vec![[[zero; 2]; NX]; packs],
             node_values: vec![[[0.0; 3]; NX]; nodes],
+            coefficients: vec![[[0.0; 3]; NX]; coefficients],
             gx: vec![[zero; NX]; packs],
             qxw: vec![[[zero; 2]; NX]; packs],
             gw: [zero; 2],
@@ -135,38 +138,15 @@ impl<const NX: usize> PointScratch<NX> {
         value
     }
 
-    /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: one pass over `G` with three right-hand sides,
-    /// two packs of outputs at a time with their accumulators in registers.
+    /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: the three right-hand sides in one
+    /// [`NodeCost::apply_gram`].
     #[inline]
     fn apply_gram(&mut self, cost: &NodeCost<NX>, r: [f64; NX]) {
-        let zero = Lanes::default();
-        let packs = self.packs;
-        let mut c = 0;
-        while c < packs {
-            let width = (packs - c).min(2);
-            let mut acc = [[[zero; 3]; NX]; 2];
-            for (w, a) in acc.iter_mut().enumerate().take(width) {
-                let g1 = cost.g1(c + w);
-                for s in 0..NX {
-                    a[s][0] = g1[s] * r[s];
-                }
-            }
-            for (j, v) in self.node_values.iter().enumerate() {
-                for (w, a) in acc.iter_mut().enumerate().take(width) {
-                    let g = cost.gram(j, c + w);
-                    for s in 0..NX {
-                        for i in 0..3 {
-                            a[s][i] = g[s].mul_add_scalar(v[s][i], a[s][i]);
-                        }
-                    }
-                }
-            }
-            for (w, a) in acc.iter().enumerate().take(width) {
-                self.cost_gradient[c + w] = std::array::from_fn(|s| a[s][0]);
-                self.weighted_input_gain[c + w] = std::array::from_fn(|s| [a[s][1], a[s][2]]);
-            }
-            c += width;
-        }
+        let (y, gb) = (&mut self.cost_gradient, &mut self.weighted_input_gain);
+        cost.apply_gram(&self.node_values, r, &mut self.coefficients, |c, a| {
+            y[c] = std::array::from_fn(|s| a[s][0]);
+            gb[c] = std::array::from_fn(|s| [a[s][1], a[s][2]]);
+        });
     }
 
     /// The interval's sums into `block` (all but `Qxx`).
@@ -178,32 +158,62 @@ impl<const NX: usize> PointScratch<NX> {
     }
 }
 
+/// The scratch of [`interval_state_block`], sized at construction: the interval's state gains
+/// laid out so that its sums over the points run through contiguous memory.
+#[derive(Clone, Debug)]
+pub struct StateBlockScratch<const NX: usize> {
+    /// Integrator points per interval, `T`.
+    points: usize,
+    /// `c_t` times the state gains of node `j` at point `t`, at `[j * T + t]`, as scalars to
+    /// broadcast.
+    scaled: Vec<[[f64; NX]; NX]>,
+    /// The state gains of pack `c` at point `t`, at `[c * T + t]`.
+    gains: Vec<[[Lanes; NX]; NX]>,
+}
+
+impl<const NX: usize> StateBlockScratch<NX> {
+    /// Scratch for `nodes` nodes and `points` integrator points per interval.
+    pub fn new(nodes: usize, points: usize) -> Self {
+        let zero = Lanes::default();
+        Self {
+            points,
+            scaled: vec![[[0.0; NX]; NX]; nodes * points],
+            gains: vec![[[zero; NX]; NX]; nodes.div_ceil(LANES) * points],
+        }
+    }
+}
+
 /// `Qxx = sum_s G_s o (sum_t c_t p_s p_s^T)` of one interval, from its points' tangents
 /// (`points[t * packs + c]`) and trapezoid weights, into `qxx` (`nodes` rows of packs,
 /// `[l][l']` blocks). The blocks right of (and on) the diagonal pack are summed over the points
-/// with the accumulators in registers; the rest follows by symmetry,
-/// `Qxx[(j,l),(j',l')] = Qxx[(j',l'),(j,l)]`. `scaled` is scratch for `c_t` times the state
-/// gains of every node (`points x nodes`), as scalars to broadcast.
+/// with the accumulators in registers; the rest follows by symmetry ([`mirror_lower`]).
+///
+/// It stays in the dense form of `G_s` also where [`NodeCost::apply_gram`] uses the low-rank
+/// one: the factored sum, `sum_t c_t sum_i W_is (a_i o p_s)(a_i o p_s)^T`, is `p NX T` outer
+/// products of length `q NX`, `p` times the `T q^2 NX^3 / 2` multiply-adds of the sums here.
 pub fn interval_state_block<const NX: usize>(
     cost: &NodeCost<NX>,
     points: &PointTangents<NX>,
     weights: &[f64],
-    scaled: &mut [[[f64; NX]; NX]],
+    scratch: &mut StateBlockScratch<NX>,
     qxx: &mut [[[Lanes; NX]; NX]],
 ) {
-    let (q, packs) = (cost.nodes(), cost.packs());
+    let (q, packs, n) = (cost.nodes(), cost.packs(), scratch.points);
+    debug_assert_eq!(points.len(), n * packs);
     for (t, (tangents, &c)) in points.chunks_exact(packs).zip(weights).enumerate() {
-        for j in 0..q {
-            let dx = &tangents[j / LANES].dx;
-            scaled[t * q + j] = dx.map(|row| row.map(|v| c * v.lane(j % LANES)));
+        for (k, tangent) in tangents.iter().enumerate() {
+            scratch.gains[k * n + t] = tangent.dx;
+            for lane in 0..LANES.min(q - k * LANES) {
+                scratch.scaled[(k * LANES + lane) * n + t] =
+                    tangent.dx.map(|row| row.map(|v| c * v.lane(lane)));
+            }
         }
     }
     let zero = Lanes::default();
-    for j in 0..q {
+    for (j, left) in scratch.scaled.chunks_exact(n).enumerate() {
         for cc in j / LANES..packs {
             let mut acc = [[[zero; NX]; NX]; NX];
-            for (t, tangents) in points.chunks_exact(packs).enumerate() {
-                let (left, right) = (&scaled[t * q + j], &tangents[cc].dx);
+            for (left, right) in left.iter().zip(&scratch.gains[cc * n..(cc + 1) * n]) {
                 for s in 0..NX {
                     for l in 0..NX {
                         for lp in 0..NX {
@@ -227,19 +237,22 @@ pub fn interval_state_block<const NX: usize>(
     mirror_lower(qxx, q, packs);
 }
 
-/// Fills the blocks left of the diagonal pack from their mirror images.
+/// Fills the blocks left of the diagonal pack from their mirror images,
+/// `Qxx[(j,l),(j',l')] = Qxx[(j',l'),(j,l)]`, a pack of rows at a time: the block of the rows of
+/// pack `C` in pack `J < C` is, for each `(l, l')`, the transpose of the block of the rows of
+/// pack `J` in pack `C`.
 fn mirror_lower<const NX: usize>(qxx: &mut [[[Lanes; NX]; NX]], q: usize, packs: usize) {
-    // Flat: block (j, c) starts at (j * packs + c) * NX * NX * LANES, entry [l][l'] lane i after
-    // (l * NX + l') * LANES + i.
-    let flat = flat_blocks_mut(qxx);
-    let at = |j: usize, jp: usize, l: usize, lp: usize| {
-        ((j * packs + jp / LANES) * NX * NX + l * NX + lp) * LANES + jp % LANES
-    };
-    for j in LANES..q {
-        for jp in 0..j / LANES * LANES {
+    for big in 1..packs {
+        let rows = big * LANES..q.min((big + 1) * LANES);
+        for small in 0..big {
             for l in 0..NX {
                 for lp in 0..NX {
-                    flat[at(j, jp, l, lp)] = flat[at(jp, j, lp, l)];
+                    let mirror: [Lanes; LANES] =
+                        std::array::from_fn(|i| qxx[(small * LANES + i) * packs + big][lp][l]);
+                    let block = Lanes::transpose(mirror);
+                    for (j, row) in rows.clone().zip(block) {
+                        qxx[j * packs + small][l][lp] = row;
+                    }
                 }
             }
         }

@@ -31,7 +31,7 @@ pub use constraint::{
     ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening,
 };
 pub use control::{mass_matrix, ControlGrid};
-pub use cost::{CostWeights, NodeCost};
+pub use cost::{CostWeights, GramForm, NodeCost};
 pub use coupled::CoupledShooting;
 pub use end_constrained::{EndConstrainedReport, EndConstrainedSqp};
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};

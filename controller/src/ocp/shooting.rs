@@ -6,7 +6,7 @@
 use super::condense::{Condenser, LocalBlocks};
 use super::control::{ControlCost, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights, NodeCost};
-use super::local::{interval_state_block, PointScratch};
+use super::local::{interval_state_block, PointScratch, StateBlockScratch};
 use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
@@ -95,7 +95,7 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     point_weights: Vec<f64>,
     point: PointScratch<NX>,
     /// Scratch of [`interval_state_block`].
-    scaled_gains: Vec<[[f64; NX]; NX]>,
+    state_block: StateBlockScratch<NX>,
     blocks: LocalBlocks<NX>,
     condenser: Condenser<NX>,
     hess: Vec<f64>,
@@ -181,8 +181,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             tangents: vec![Tangent::start(zero); packs],
             record: vec![Tangent::start(zero); 2 * substeps * packs],
             point_weights: vec![0.0; substeps],
-            point: PointScratch::new(q),
-            scaled_gains: vec![[[0.0; NX]; NX]; substeps * q],
+            point: PointScratch::new(q, p),
+            state_block: StateBlockScratch::new(q, substeps),
             blocks: LocalBlocks::new(grid.intervals, q),
             condenser: Condenser::new(q),
             hess: vec![0.0; n * n],
@@ -367,7 +367,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             &self.node_cost,
             points,
             &self.point_weights,
-            &mut self.scaled_gains,
+            &mut self.state_block,
             block.qxx,
         );
         self.point.finish(&mut block);
