@@ -85,16 +85,14 @@ impl GramForm {
     }
 }
 
-/// The factors of `G_s` for [`GramForm::LowRank`], in the layout of [`combine_rows`].
+/// The factors of `G_s` for [`GramForm::LowRank`].
 #[derive(Clone, Debug)]
 struct GramFactors<const NX: usize> {
-    /// Packs of coefficients, `ceil(p / LANES)`.
-    coefficient_packs: usize,
-    /// `A^T`: `A_ij` of every component at `[j * coefficient_packs + i / LANES][s]`, lane
-    /// `i % LANES` (padding lanes zero).
-    map_t: Vec<[Lanes; NX]>,
+    /// `A` by rows: `A_ij` at `[i * packs + j / LANES]`, lane `j % LANES` (padding lanes zero,
+    /// so padding nodes never count), for [`coefficients_into`].
+    map: Vec<Lanes>,
     /// `diag(W_s) A`: `W_is A_ij` at `[i * packs + j / LANES][s]`, lane `j % LANES` (padding
-    /// lanes zero, so padding nodes never count).
+    /// lanes zero), for [`combine_rows`].
     weighted_map: Vec<[Lanes; NX]>,
 }
 
@@ -147,13 +145,9 @@ impl<const NX: usize> NodeCost<NX> {
         let packs = nodes.div_ceil(LANES);
         let coefficients = map.len() / nodes;
         let zero = [Lanes::default(); NX];
-        let factors = (form == GramForm::LowRank).then(|| {
-            let coefficient_packs = coefficients.div_ceil(LANES);
-            GramFactors {
-                coefficient_packs,
-                map_t: vec![zero; nodes * coefficient_packs],
-                weighted_map: vec![zero; coefficients * packs],
-            }
+        let factors = (form == GramForm::LowRank).then(|| GramFactors {
+            map: vec![Lanes::default(); coefficients * packs],
+            weighted_map: vec![zero; coefficients * packs],
         });
         let mut cost = Self {
             nodes,
@@ -197,13 +191,13 @@ impl<const NX: usize> NodeCost<NX> {
             self.kappa[s] = ones_g_ones + weights[s];
         }
         if let Some(f) = &mut self.factors {
-            f.map_t.fill([Lanes::default(); NX]);
+            f.map.fill(Lanes::default());
             f.weighted_map.fill([Lanes::default(); NX]);
             for i in 0..p {
                 for j in 0..q {
                     let a = map[i * q + j];
+                    f.map[i * packs + j / LANES].set_lane(j % LANES, a);
                     for s in 0..NX {
-                        f.map_t[j * f.coefficient_packs + i / LANES][s].set_lane(i % LANES, a);
                         f.weighted_map[i * packs + j / LANES][s]
                             .set_lane(j % LANES, weights[i * NX + s] * a);
                     }
@@ -221,26 +215,26 @@ impl<const NX: usize> NodeCost<NX> {
         }
     }
 
-    /// Number of coefficients `p` (rows of `A`): the size of [`NodeCost::apply_gram`]'s scratch.
+    /// Number of coefficients `p` (rows of `A`).
     pub fn coefficients(&self) -> usize {
         self.coefficients
     }
 
-    /// `G_s v_k + [k = 0] r_s g1_s` for `K` right-hand sides `v_k` of the nodes (`values[j][s][k]`,
-    /// scalars to broadcast), handed to `store` one pack of outputs at a time: at an integrator
+    /// `G_s v_k + [k = 0] r_s g1_s` for `K` right-hand sides `v_k` given per pack of nodes
+    /// (`values(c)[s][k]`), handed to `store` one pack of outputs at a time: at an integrator
     /// point, half the gradient of eq. (25)'s running cost (`v_0` the deviations `d`) and `G_s`
-    /// times the input gains. In the dense form `q^2` multiply-adds per right-hand side; in the
-    /// low-rank form `A v_k` (the coefficients, into `coefficients[i][s][k]`, `p` entries) then
-    /// `A^T diag(W_s)` of those, `2 p q` ([`GramForm::cheaper`] chose).
+    /// times the input gains. Dense: the node values as scalars into `scratch`, then `q^2`
+    /// multiply-adds per right-hand side. Low rank: the coefficients `A v_k` into `scratch`, then
+    /// `A^T diag(W_s)` of those, `2 p q` ([`GramForm::cheaper`] chose). `scratch` holds
+    /// `max(p, q)` entries ([`NodeCost::scratch_len`]).
     #[inline]
     pub fn apply_gram<const K: usize>(
         &self,
-        values: &[[[f64; K]; NX]],
+        values: impl Fn(usize) -> [[Lanes; K]; NX],
         r: [f64; NX],
-        coefficients: &mut [[[f64; K]; NX]],
+        scratch: &mut [[[f64; K]; NX]],
         store: impl FnMut(usize, &[[Lanes; K]; NX]),
     ) {
-        debug_assert_eq!(values.len(), self.nodes);
         let reference_term = |c: usize| {
             let mut init = [[Lanes::default(); K]; NX];
             for s in 0..NX {
@@ -248,26 +242,35 @@ impl<const NX: usize> NodeCost<NX> {
             }
             init
         };
-        let Some(f) = &self.factors else {
-            combine_rows(&self.gram, self.packs, values, reference_term, store);
-            return;
-        };
-        let coefficients = &mut coefficients[..self.coefficients];
-        let p = self.coefficients;
-        let no_term = |_| [[Lanes::default(); K]; NX];
-        combine_rows(&f.map_t, f.coefficient_packs, values, no_term, |ic, a| {
-            for lane in 0..LANES.min(p - ic * LANES) {
-                coefficients[ic * LANES + lane] =
-                    std::array::from_fn(|s| std::array::from_fn(|k| a[s][k].lane(lane)));
+        match &self.factors {
+            None => {
+                let nodes = &mut scratch[..self.nodes];
+                for (c, four) in nodes.chunks_mut(LANES).enumerate() {
+                    let pack = values(c);
+                    for (lane, v) in four.iter_mut().enumerate() {
+                        *v =
+                            std::array::from_fn(|s| std::array::from_fn(|k| pack[s][k].lane(lane)));
+                    }
+                }
+                combine_rows(&self.gram, self.packs, nodes, reference_term, store);
             }
-        });
-        combine_rows(
-            &f.weighted_map,
-            self.packs,
-            coefficients,
-            reference_term,
-            store,
-        );
+            Some(f) => {
+                let coefficients = &mut scratch[..self.coefficients];
+                coefficients_into(&f.map, self.packs, &values, coefficients);
+                combine_rows(
+                    &f.weighted_map,
+                    self.packs,
+                    coefficients,
+                    reference_term,
+                    store,
+                );
+            }
+        }
+    }
+
+    /// The entries of [`NodeCost::apply_gram`]'s scratch, `max(p, q)`.
+    pub fn scratch_len(&self) -> usize {
+        self.coefficients.max(self.nodes)
     }
 
     /// Number of nodes `q`.
@@ -300,7 +303,7 @@ impl<const NX: usize> NodeCost<NX> {
 
     /// eq. (25)'s running cost, summed over the components, at the node deviations `dev`
     /// (`d_s = v_s - r_s`, per pack) from the reference `r`, given `y_s = G_s d_s + r_s g1_s`
-    /// (per pack, [`NodeCost::gradient_into`]): `d^T G d + 2 r g1^T d + r^2 kappa` as
+    /// (per pack, [`NodeCost::apply_gram`]): `d^T G d + 2 r g1^T d + r^2 kappa` as
     /// `d . (y + r g1) + r^2 kappa`.
     #[inline]
     pub fn value_at(&self, dev: &[[Lanes; NX]], y: &[[Lanes; NX]], r: [f64; NX]) -> f64 {
@@ -315,45 +318,52 @@ impl<const NX: usize> NodeCost<NX> {
         acc.sum() + kappa
     }
 
-    /// Half the gradient of eq. (25)'s running cost in the node values, `y_s = G_s d_s + r_s
-    /// g1_s`, into `y` (per pack), two output packs at a time in registers.
-    #[inline]
-    pub fn gradient_into(&self, dev: &[[Lanes; NX]], r: [f64; NX], y: &mut [[Lanes; NX]]) {
-        let mut c = 0;
-        while c < self.packs {
-            let width = (self.packs - c).min(2);
-            let mut acc = [[Lanes::default(); NX]; 2];
-            for (w, a) in acc.iter_mut().enumerate().take(width) {
-                *a = std::array::from_fn(|s| self.g1[c + w][s] * r[s]);
-            }
-            for (jc, dc) in dev.iter().enumerate() {
-                for lane in 0..LANES.min(self.nodes - jc * LANES) {
-                    let j = jc * LANES + lane;
-                    let d: [f64; NX] = std::array::from_fn(|s| dc[s].lane(lane));
-                    for (w, a) in acc.iter_mut().enumerate().take(width) {
-                        let g = self.gram(j, c + w);
-                        for s in 0..NX {
-                            a[s] = g[s].mul_add_scalar(d[s], a[s]);
-                        }
-                    }
-                }
-            }
-            y[c..c + width].copy_from_slice(&acc[..width]);
-            c += width;
-        }
-    }
-
     /// eq. (25)'s running cost at the node deviations `dev` from the reference `r`, summed over
-    /// the components, and half its gradient into `y` (per pack).
+    /// the components, and half its gradient, `y_s = G_s d_s + r_s g1_s`, into `y` (per pack):
+    /// [`NodeCost::apply_gram`] with the one right-hand side `d` (so the same arithmetic as at the
+    /// points with derivatives), then [`NodeCost::value_at`]. `scratch`: as
+    /// [`NodeCost::apply_gram`]'s.
     #[inline]
     pub fn value_and_gradient(
         &self,
         dev: &[[Lanes; NX]],
         r: [f64; NX],
+        scratch: &mut [[[f64; 1]; NX]],
         y: &mut [[Lanes; NX]],
     ) -> f64 {
-        self.gradient_into(dev, r, y);
+        self.apply_gram(
+            |c| dev[c].map(|d| [d]),
+            r,
+            scratch,
+            |c, a| {
+                y[c] = a.map(|[v]| v);
+            },
+        );
         self.value_at(dev, y, r)
+    }
+}
+
+/// The coefficients `out[i][s][k] = sum_j A_ij v_j[s][k]` of right-hand sides given per pack of
+/// nodes (`values(c)`), from `A` by rows (`map[i * packs + c]`): multiply-adds along the row's
+/// packs, then one sum across the lanes per coefficient, no broadcasts.
+#[inline(always)]
+fn coefficients_into<const NX: usize, const K: usize>(
+    map: &[Lanes],
+    packs: usize,
+    values: &impl Fn(usize) -> [[Lanes; K]; NX],
+    out: &mut [[[f64; K]; NX]],
+) {
+    for (row, o) in map.chunks_exact(packs).zip(out) {
+        let mut acc = [[Lanes::default(); K]; NX];
+        for (c, a) in row.iter().enumerate() {
+            let v = values(c);
+            for s in 0..NX {
+                for k in 0..K {
+                    acc[s][k] = v[s][k].mul_add(*a, acc[s][k]);
+                }
+            }
+        }
+        *o = acc.map(|a| a.map(Lanes::sum));
     }
 }
 
@@ -448,7 +458,8 @@ mod tests {
                     })
                     .collect();
                 let mut y = vec![[Lanes::default(); 2]; packs];
-                let got = cost.value_and_gradient(&dev, r, &mut y);
+                let mut scratch = vec![[[0.0; 1]; 2]; cost.scratch_len()];
+                let got = cost.value_and_gradient(&dev, r, &mut scratch, &mut y);
                 assert!(
                     (got - want).abs() <= 1e-12 * want,
                     "{p}x{q}: {got} vs {want}"
@@ -479,12 +490,14 @@ mod tests {
             let low_rank = NodeCost::<2>::new(&map, &weights, q);
             assert_eq!(low_rank.form(), GramForm::LowRank);
             let packs = q.div_ceil(LANES);
-            let mut coefficients = vec![[[0.0; 3]; 2]; p];
+            let mut scratch = vec![[[0.0; 3]; 2]; q];
             for _ in 0..20 {
-                let values: Vec<[[f64; 3]; 2]> = (0..q)
+                let values: Vec<[[Lanes; 3]; 2]> = (0..packs)
                     .map(|_| {
                         std::array::from_fn(|_| {
-                            std::array::from_fn(|_| rng.random_range(-3.0..3.0))
+                            std::array::from_fn(|_| {
+                                Lanes::new(std::array::from_fn(|_| rng.random_range(-3.0..3.0)))
+                            })
                         })
                     })
                     .collect();
@@ -494,7 +507,7 @@ mod tests {
                     vec![[[Lanes::default(); 3]; 2]; packs],
                 ];
                 for (cost, out) in [&dense, &low_rank].into_iter().zip(&mut products) {
-                    cost.apply_gram(&values, r, &mut coefficients, |c, a| out[c] = *a);
+                    cost.apply_gram(|c| values[c], r, &mut scratch, |c, a| out[c] = *a);
                 }
                 let lanes = |v: &[[[Lanes; 3]; 2]]| -> Vec<f64> {
                     v.iter()

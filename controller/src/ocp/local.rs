@@ -23,19 +23,16 @@ pub type PointTangents<const NX: usize> = [Tangent<Lanes, NX, 2>];
 /// The per-point work space and the interval's running sums (all but `Qxx`).
 #[derive(Clone, Debug)]
 pub struct PointScratch<const NX: usize> {
-    nodes: usize,
     /// Deviation of the node values from the reference, per pack.
     deviation: Vec<[Lanes; NX]>,
     /// `y_s = G_s d_s + r_s g1_s` per pack.
     cost_gradient: Vec<[Lanes; NX]>,
     /// `G_s B_s` per pack: `[s][m]`.
     weighted_input_gain: Vec<[[Lanes; 2]; NX]>,
-    /// Per node, the right-hand sides of the point's products with `G`: `d_s`, then `B_s`
-    /// (`[s][m]`), as scalars for broadcasting.
-    node_values: Vec<[[f64; 3]; NX]>,
-    /// Their gPC coefficients `A v`, per coefficient: the low-rank product's intermediate
-    /// ([`NodeCost::apply_gram`]).
-    coefficients: Vec<[[f64; 3]; NX]>,
+    /// The scratch of [`NodeCost::apply_gram`] at a point with derivatives.
+    gram_scratch: Vec<[[f64; 3]; NX]>,
+    /// The scratch of [`NodeCost::value_and_gradient`] at a point without.
+    cost_scratch: Vec<[[f64; 1]; NX]>,
     /// `gx` per pack: `[l]`.
     gx: Vec<[Lanes; NX]>,
     /// `Qxw` per pack: `[l][m]`.
@@ -45,17 +42,16 @@ pub struct PointScratch<const NX: usize> {
 }
 
 impl<const NX: usize> PointScratch<NX> {
-    /// Scratch for `nodes` nodes and `coefficients` gPC coefficients.
-    pub fn new(nodes: usize, coefficients: usize) -> Self {
-        let packs = nodes.div_ceil(LANES);
+    /// Scratch for the nodes of `cost`.
+    pub fn new(cost: &NodeCost<NX>) -> Self {
+        let packs = cost.packs();
         let zero = Lanes::default();
         Self {
-            nodes,
             deviation: vec![[zero; NX]; packs],
             cost_gradient: vec![[zero; NX]; packs],
             weighted_input_gain: vec![[[zero; 2]; NX]; packs],
-            node_values: vec![[[0.0; 3]; NX]; nodes],
-            coefficients: vec![[[0.0; 3]; NX]; coefficients],
+            gram_scratch: vec![[[0.0; 3]; NX]; cost.scratch_len()],
+            cost_scratch: vec![[[0.0; 1]; NX]; cost.scratch_len()],
             gx: vec![[zero; NX]; packs],
             qxw: vec![[[zero; 2]; NX]; packs],
             gw: [zero; 2],
@@ -86,7 +82,12 @@ impl<const NX: usize> PointScratch<NX> {
             let xk = x(k);
             *d = std::array::from_fn(|s| xk[s] - r[s]);
         }
-        c * cost.value_and_gradient(&self.deviation, r, &mut self.cost_gradient)
+        c * cost.value_and_gradient(
+            &self.deviation,
+            r,
+            &mut self.cost_scratch,
+            &mut self.cost_gradient,
+        )
     }
 
     /// The running cost at a point with derivatives: `y_s = G_s d_s + r_s g1_s`, `G_s B_s`,
@@ -99,19 +100,10 @@ impl<const NX: usize> PointScratch<NX> {
         r: [f64; NX],
         c: f64,
     ) -> f64 {
-        for (k, (d, t)) in self.deviation.iter_mut().zip(tangents).enumerate() {
+        for (d, t) in self.deviation.iter_mut().zip(tangents) {
             *d = std::array::from_fn(|s| t.x[s] - r[s]);
-            for lane in 0..LANES.min(self.nodes - k * LANES) {
-                self.node_values[k * LANES + lane] = std::array::from_fn(|s| {
-                    [
-                        d[s].lane(lane),
-                        t.dw[s][0].lane(lane),
-                        t.dw[s][1].lane(lane),
-                    ]
-                });
-            }
         }
-        self.apply_gram(cost, r);
+        self.apply_gram(cost, tangents, r);
         let value = c * cost.value_at(&self.deviation, &self.cost_gradient, r);
         let cl = Lanes::splat(c);
         for (k, t) in tangents.iter().enumerate() {
@@ -138,12 +130,17 @@ impl<const NX: usize> PointScratch<NX> {
         value
     }
 
-    /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: the three right-hand sides in one
-    /// [`NodeCost::apply_gram`].
+    /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: the three right-hand sides `d_s` and `B_s`
+    /// (`[s][m]`) in one [`NodeCost::apply_gram`].
     #[inline]
-    fn apply_gram(&mut self, cost: &NodeCost<NX>, r: [f64; NX]) {
+    fn apply_gram(&mut self, cost: &NodeCost<NX>, tangents: &PointTangents<NX>, r: [f64; NX]) {
+        let dev = &self.deviation;
         let (y, gb) = (&mut self.cost_gradient, &mut self.weighted_input_gain);
-        cost.apply_gram(&self.node_values, r, &mut self.coefficients, |c, a| {
+        let inputs = |c: usize| {
+            let (d, dw) = (&dev[c], &tangents[c].dw);
+            std::array::from_fn(|s| [d[s], dw[s][0], dw[s][1]])
+        };
+        cost.apply_gram(inputs, r, &mut self.gram_scratch, |c, a| {
             y[c] = std::array::from_fn(|s| a[s][0]);
             gb[c] = std::array::from_fn(|s| [a[s][1], a[s][2]]);
         });

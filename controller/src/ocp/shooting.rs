@@ -169,8 +169,10 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         let map: Vec<f64> = (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect();
         let packs = q.div_ceil(LANES);
         let zero = [Lanes::default(); NX];
+        let node_cost = NodeCost::new(&map, &coeff_weights, q);
         Self {
-            node_cost: NodeCost::new(&map, &coeff_weights, q),
+            point: PointScratch::new(&node_cost),
+            node_cost,
             coeff_weights,
             control: ControlCost::new(&grid, weights.control_weight()),
             model,
@@ -181,7 +183,6 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             tangents: vec![Tangent::start(zero); packs],
             record: vec![Tangent::start(zero); 2 * substeps * packs],
             point_weights: vec![0.0; substeps],
-            point: PointScratch::new(q, p),
             state_block: StateBlockScratch::new(q, substeps),
             blocks: LocalBlocks::new(grid.intervals, q),
             condenser: Condenser::new(q),
