@@ -65,6 +65,14 @@ const WARM_MARGIN: f64 = 1e-3;
 /// the tests (step off by 1.2e-6 relative without it); 10 has neither.
 const CONE_GAP: f64 = 10.0;
 
+/// The rows of a group: its linear rows, or one cone of dimension `cone_dim`.
+fn group_rows(kind: GroupKind, cone_dim: usize) -> usize {
+    match kind {
+        GroupKind::Linear { count, .. } => count,
+        GroupKind::Cone { .. } => cone_dim,
+    }
+}
+
 /// A constraint row of the current solve: its group's rows start at `first` in the row space.
 #[derive(Clone, Copy, Debug)]
 struct Block {
@@ -153,10 +161,7 @@ impl DenseConeIpm {
         let mut at = 2 * n + slacks;
         for g in rows.groups() {
             slot.push(at);
-            at += match g.kind {
-                GroupKind::Linear { count, .. } => count,
-                GroupKind::Cone { .. } => cone_dim,
-            };
+            at += group_rows(g.kind, cone_dim);
         }
         Self {
             n,
@@ -326,10 +331,7 @@ impl DenseConeIpm {
                 if is_cone != cones || rows.never_active(group, lo, hi) {
                     continue;
                 }
-                let count = match gr.kind {
-                    GroupKind::Linear { count, .. } => count,
-                    GroupKind::Cone { .. } => self.cone_dim,
-                };
+                let count = group_rows(gr.kind, self.cone_dim);
                 self.blocks.push(Block {
                     kind: gr.kind,
                     len: (gr.node + 1).min(n),
@@ -802,10 +804,7 @@ impl DenseConeIpm {
         let head = 2 * n + self.slacks;
         self.z[..head].copy_from_slice(&self.warm_z[..head]);
         for b in &self.blocks {
-            let count = match b.kind {
-                GroupKind::Linear { count, .. } => count,
-                GroupKind::Cone { .. } => p,
-            };
+            let count = group_rows(b.kind, p);
             let z = &mut self.z[b.first..b.first + count];
             if self.warm_group[b.group] {
                 let at = self.slot[b.group];
@@ -831,10 +830,7 @@ impl DenseConeIpm {
         self.warm_z[..head].copy_from_slice(&self.z[..head]);
         self.warm_group.fill(false);
         for b in &self.blocks {
-            let count = match b.kind {
-                GroupKind::Linear { count, .. } => count,
-                GroupKind::Cone { .. } => self.cone_dim,
-            };
+            let count = group_rows(b.kind, self.cone_dim);
             let at = self.slot[b.group];
             self.warm_z[at..at + count].copy_from_slice(&self.z[b.first..b.first + count]);
             self.warm_group[b.group] = true;
