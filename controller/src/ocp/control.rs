@@ -79,6 +79,20 @@ impl ControlCost {
         cost
     }
 
+    /// Adds the half gradient of [`ControlCost::value`] to `gradient` and its half curvature
+    /// to `hessian`: the Gauss-Newton model's share of the control cost.
+    pub fn add_derivatives(
+        &self,
+        half_gradient: &[f64],
+        gradient: &mut [f64],
+        hessian: &mut [f64],
+    ) {
+        for (g, c) in gradient.iter_mut().zip(half_gradient) {
+            *g += c;
+        }
+        self.add_hessian(hessian);
+    }
+
     /// Adds its half curvature `eps R M` to the row-major `n x n` `hessian`.
     pub fn add_hessian(&self, hessian: &mut [f64]) {
         let n = self.diag.len();

@@ -270,10 +270,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
     fn control_cost(&mut self, u: &[f64], derivatives: bool) -> f64 {
         let cost = self.control.value(u, &mut self.control_grad);
         if derivatives {
-            for (g, c) in self.grad.iter_mut().zip(&self.control_grad) {
-                *g += c;
-            }
-            self.control.add_hessian(&mut self.hess);
+            self.control
+                .add_derivatives(&self.control_grad, &mut self.grad, &mut self.hess);
         }
         cost
     }

@@ -381,10 +381,8 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 
     fn add_control_derivatives(&mut self) {
-        for (g, c) in self.grad.iter_mut().zip(&self.control_grad) {
-            *g += c;
-        }
-        self.control.add_hessian(&mut self.hess);
+        self.control
+            .add_derivatives(&self.control_grad, &mut self.grad, &mut self.hess);
     }
 }
 
