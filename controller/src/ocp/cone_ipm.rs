@@ -51,7 +51,7 @@ const STEP_FRACTION: f64 = 0.99;
 /// problem (a fixed floor of 0.05 needed 11). Since the convergence test also measures the
 /// cones' complementarity ([`CONE_GAP`]) accuracy no longer depends on it, but warm starts do:
 /// without it, 18 of 2200 warm-started MPC QPs with `speed <= 1.5` stalled and were repeated
-/// cold (none with it), for one iteration less at `speed <= 1.95`.
+/// cold (none with it), although `speed <= 1.95` took one iteration less.
 const CENTRING: f64 = 0.1;
 
 /// How far inside its cone a warm start's `s` and `z` begin. Measured on the MPC's speed
@@ -813,13 +813,12 @@ impl DenseConeIpm {
                 z.fill(0.0);
             }
         }
-        let margin = WARM_MARGIN;
         for v in [&mut self.s, &mut self.z] {
             for x in &mut v[..self.nonneg] {
-                *x = x.max(margin);
+                *x = x.max(WARM_MARGIN);
             }
             for c in v[self.nonneg..m].chunks_exact_mut(p) {
-                c[0] = c[0].max(norm2(&c[1..]) + margin);
+                c[0] = c[0].max(norm2(&c[1..]) + WARM_MARGIN);
             }
         }
     }
