@@ -315,11 +315,7 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
         },
         qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
         qp_iterations_max: iterations.last().copied().unwrap_or(0),
-        qp_cold_restarts: cycle
-            .planner()
-            .mpc()
-            .constraints()
-            .map_or(0, |c| c.qp().warm_failures()),
+        qp_cold_restarts: cycle.counters().qp_cold_restarts,
     })
 }
 

@@ -94,6 +94,10 @@ pub struct CycleCounters {
     pub plans_softened: u64,
     /// Plant restarts seen (a new plant run id).
     pub plant_restarts: u64,
+    /// Constrained QPs whose warm start failed and were solved again from the cold start
+    /// (`Planner::qp_cold_restarts`); the plan is unaffected, only its time.
+    #[serde(default)]
+    pub qp_cold_restarts: u64,
 }
 
 impl CycleCounters {
@@ -201,6 +205,7 @@ impl<P: Planner> ControllerCycle<P> {
             .plan(s.plant_time, s.x(), &mut self.scratch[..]);
         let solve_ns = monotonic_ns().saturating_sub(t0);
         self.solve.record_ns(solve_ns);
+        self.counters.qp_cold_restarts = self.planner.qp_cold_restarts();
 
         let n = out.n_knots;
         let failed = matches!(out.status, PlanStatus::Failed | PlanStatus::Infeasible);
@@ -425,6 +430,34 @@ mod tests {
         c.on_state(&restarted(3, 0.02, 0), 0).unwrap();
         assert_eq!(c.planner().0, [0.01]);
         assert_eq!(c.counters().plant_restarts, 1);
+    }
+
+    /// Counts a cold restart of its QP every other plan.
+    struct ColdEveryOther(u64);
+
+    impl Planner for ColdEveryOther {
+        fn plan(&mut self, t: f64, x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+            self.0 += 1;
+            Resets(Vec::new()).plan(t, x, knots)
+        }
+        fn name(&self) -> &'static str {
+            "cold"
+        }
+        fn qp_cold_restarts(&self) -> u64 {
+            self.0 / 2
+        }
+    }
+
+    /// The counters carry the planner's own count of cold QP restarts, also through a boxed
+    /// planner (as `controller run` holds it).
+    #[test]
+    fn the_counters_report_the_planners_cold_restarts() {
+        let boxed: Box<dyn Planner> = Box::new(ColdEveryOther(0));
+        let mut c = ControllerCycle::new(boxed, settings());
+        for seq in 1..=5 {
+            c.on_state(&state(seq, 0.01 * seq as f64, 0), 0).unwrap();
+        }
+        assert_eq!(c.counters().qp_cold_restarts, 2);
     }
 
     #[test]

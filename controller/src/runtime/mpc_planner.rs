@@ -65,6 +65,10 @@ impl Planner for MpcPlanner {
         }
     }
 
+    fn qp_cold_restarts(&self) -> u64 {
+        self.mpc.constraints().map_or(0, |c| c.qp().warm_failures())
+    }
+
     /// The adaptive MPC's posterior: mean, 99% credible interval, effective sample size.
     fn estimate(&self) -> Option<Estimate> {
         self.mpc.estimate().map(|e| Estimate {

@@ -86,6 +86,12 @@ pub trait Planner {
     fn reset(&mut self, t: f64) {
         let _ = t;
     }
+
+    /// Constrained QPs whose warm start failed and were solved again from the cold start,
+    /// since construction (the chance-constrained MPC's dense method). The default: none.
+    fn qp_cold_restarts(&self) -> u64 {
+        0
+    }
 }
 
 impl<P: Planner + ?Sized> Planner for Box<P> {
@@ -100,6 +106,9 @@ impl<P: Planner + ?Sized> Planner for Box<P> {
     }
     fn reset(&mut self, t: f64) {
         (**self).reset(t)
+    }
+    fn qp_cold_restarts(&self) -> u64 {
+        (**self).qp_cold_restarts()
     }
 }
 
