@@ -33,12 +33,15 @@ pub const REST_ANGLE: usize = 5;
 /// Index of the damping `b` in the parameter vector.
 pub const DAMPING: usize = 3;
 /// Derived constants that [`Model::prepare`] appends after the six parameters: the spring's rest
-/// length `s(theta0)`, `r^2 + l^2`, `r l` and `1 / J`.
+/// length `s(theta0)`, `r^2 + l^2`, `r l`, `1 / J`, `k / J`, `b / J` and `k s(theta0) / J`.
 const REST_LENGTH: usize = 6;
 const R2_PLUS_L2: usize = 7;
 const RL: usize = 8;
 const INV_J: usize = 9;
-const PREPARED_LEN: usize = 10;
+const K_OVER_J: usize = 10;
+const B_OVER_J: usize = 11;
+const K_S0_OVER_J: usize = 12;
+const PREPARED_LEN: usize = 13;
 
 /// Physical parameters of the drivetrain; defaults are the paper's (section V).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,13 +101,25 @@ pub struct Drivetrain {
 struct Constants<T> {
     stiffness: T,
     damping: T,
-    inv_inertia: T,
     /// `r l`
     rl: T,
     /// `r^2 + l^2`
     r2_plus_l2: T,
     /// The spring's rest length `s(theta0)`.
     rest_length: T,
+    /// `1 / J`
+    inv_inertia: T,
+    /// `k / J`, `b / J` and `k s(theta0) / J` ([`scaled_by_inertia`]).
+    k_over_j: T,
+    b_over_j: T,
+    k_s0_over_j: T,
+}
+
+/// `k / J`, `b / J` and `k s(theta0) / J`: the gains of eq. (28)'s acceleration.
+#[inline(always)]
+fn scaled_by_inertia<T: Real>(stiffness: T, damping: T, rest_length: T, inv_j: T) -> [T; 3] {
+    let k_over_j = stiffness * inv_j;
+    [k_over_j, damping * inv_j, k_over_j * rest_length]
 }
 
 #[inline(always)]
@@ -114,21 +129,31 @@ fn constants<T: Real, P: Params<T> + ?Sized>(p: &P) -> Constants<T> {
         return Constants {
             stiffness,
             damping,
-            inv_inertia: p.get(INV_J),
             rl: p.get(RL),
             r2_plus_l2: p.get(R2_PLUS_L2),
             rest_length: p.get(REST_LENGTH),
+            inv_inertia: p.get(INV_J),
+            k_over_j: p.get(K_OVER_J),
+            b_over_j: p.get(B_OVER_J),
+            k_s0_over_j: p.get(K_S0_OVER_J),
         };
     }
     let (r, l) = (p.get(R), p.get(L));
     let (rl, r2_plus_l2) = (r * l, r * r + l * l);
+    let rest_length = spring_length_squared(r2_plus_l2, rl, p.get(THETA0).sin_cos().1).sqrt();
+    let inv_inertia = T::splat(1.0) / p.get(J);
+    let [k_over_j, b_over_j, k_s0_over_j] =
+        scaled_by_inertia(stiffness, damping, rest_length, inv_inertia);
     Constants {
         stiffness,
         damping,
-        inv_inertia: T::splat(1.0) / p.get(J),
         rl,
         r2_plus_l2,
-        rest_length: spring_length_squared(r2_plus_l2, rl, p.get(THETA0).sin_cos().1).sqrt(),
+        rest_length,
+        inv_inertia,
+        k_over_j,
+        b_over_j,
+        k_s0_over_j,
     }
 }
 
@@ -138,44 +163,65 @@ fn spring_length_squared<T: Real>(r2_plus_l2: T, rl: T, cos: T) -> T {
     (rl * -2.0).mul_add(cos, r2_plus_l2)
 }
 
-/// The spring geometry at one angle and the two torques of eq. (27).
-struct Torques<T> {
+/// The spring geometry at one angle, which both torques of eq. (27) and their derivatives use.
+struct Geometry<T> {
     cos: T,
     /// `r l sin(theta)`
     rl_sin: T,
+    /// `s(theta) = sqrt(s^2)`
+    s: T,
     /// `1 / s^2`
     inv_s2: T,
     /// `s(theta0) / s(theta)`
     ratio: T,
     /// `s'^2 = (r l sin(theta) / s)^2`
     lever2: T,
-    /// eq. (27a), `T_k = k (1 - s(theta0)/s(theta)) r l sin(theta)`
-    spring: T,
-    /// eq. (27b), `T_b = b s'^2 theta'`
-    damper: T,
 }
 
-/// eq. (27): the spring torque in its potential-derived form (27a as printed inverts the ratio)
-/// and the damper torque, with the geometry they share. `1/s` is `sqrt(s^2) / s^2`: the square
-/// root and the division run side by side, which shortens the integrator's dependency chain.
+/// eq. (27)'s geometry. `1/s` is `sqrt(s^2) / s^2`: the square root and the division run side
+/// by side, which shortens the integrator's dependency chain.
 #[inline(always)]
-fn torques<T: Real>(trig: (T, T), speed: T, c: &Constants<T>) -> Torques<T> {
+fn geometry<T: Real>(trig: (T, T), c: &Constants<T>) -> Geometry<T> {
     let (sin, cos) = trig;
     let s2 = spring_length_squared(c.r2_plus_l2, c.rl, cos);
     let inv_s2 = T::splat(1.0) / s2;
-    let ratio = c.rest_length * (s2.sqrt() * inv_s2);
+    let s = s2.sqrt();
     let rl_sin = c.rl * sin;
-    let lever2 = rl_sin * rl_sin * inv_s2;
-    let k_rl_sin = c.stiffness * rl_sin;
-    Torques {
+    Geometry {
         cos,
         rl_sin,
+        s,
         inv_s2,
-        ratio,
-        lever2,
-        spring: (-k_rl_sin).mul_add(ratio, k_rl_sin),
-        damper: c.damping * lever2 * speed,
+        ratio: c.rest_length * (s * inv_s2),
+        lever2: rl_sin * rl_sin * inv_s2,
     }
+}
+
+/// eq. (27a), the spring torque in its potential-derived form (27a as printed inverts the
+/// ratio), `T_k = k (1 - s(theta0)/s(theta)) r l sin(theta)`, and eq. (27b), the damper torque
+/// `T_b = b s'^2 theta'`.
+#[inline(always)]
+fn torques<T: Real>(g: &Geometry<T>, speed: T, c: &Constants<T>) -> (T, T) {
+    let k_rl_sin = c.stiffness * g.rl_sin;
+    (
+        (-k_rl_sin).mul_add(g.ratio, k_rl_sin),
+        c.damping * g.lever2 * speed,
+    )
+}
+
+/// eq. (28), `theta'' = (u - T_k - T_b) / J`, grouped for a short dependency chain: with
+/// `T_k = k r l sin (1 - s0 s / s^2)` and `T_b = b (r l sin)^2 theta' / s^2`,
+/// `theta'' = (u - k r l sin) / J + (k s0 r l sin s - b (r l sin)^2 theta') / (J s^2)`. The
+/// square root and the reciprocal of `s^2` run side by side and two multiply-adds follow,
+/// where the plain form waits for both before four more operations: the integrator's stages
+/// are a chain of these.
+#[inline(always)]
+fn acceleration<T: Real>(g: &Geometry<T>, speed: T, u: f64, c: &Constants<T>) -> T {
+    let direct = (-c.k_over_j).mul_add(g.rl_sin, c.inv_inertia * u);
+    let spring_gain = c.k_s0_over_j * g.rl_sin;
+    let damper_gain = c.b_over_j * (g.rl_sin * g.rl_sin);
+    let over_s2 = spring_gain.mul_add(g.s, -(damper_gain * speed));
+    g.inv_s2.mul_add(over_s2, direct)
 }
 
 /// eq. (28): `theta'' = (u - T_k - T_b) / J`, and its Jacobians; the one kernel of the
@@ -189,24 +235,21 @@ fn linearisation<T: Real, P: Params<T> + ?Sized>(
 ) -> Linearisation<2, T> {
     let c = constants(p);
     let speed = x[1];
-    let tq = torques(trig, speed, &c);
+    let g = geometry(trig, &c);
     // d/dtheta of (1 - s0/s) r l sin is s0 s'/s^2 r l sin = ratio s'^2, of r l sin it is r l cos;
     // d/dtheta of s'^2 is 2 (r l sin / s^2) (r l cos - s'^2).
-    let rl_cos = c.rl * tq.cos;
-    let dspring = c.stiffness
-        * tq.ratio
-            .mul_add(tq.lever2, (T::splat(1.0) - tq.ratio) * rl_cos);
-    let dlever2 = tq.rl_sin * tq.inv_s2 * (rl_cos - tq.lever2) * 2.0;
-    let ddamper = c.damping * dlever2 * speed;
+    let rl_cos = c.rl * g.cos;
+    let dspring = c.k_over_j
+        * g.ratio
+            .mul_add(g.lever2, (T::splat(1.0) - g.ratio) * rl_cos);
+    let dlever2 = g.rl_sin * g.inv_s2 * (rl_cos - g.lever2) * 2.0;
+    let ddamper = c.b_over_j * dlever2 * speed;
     let (zero, one) = (T::splat(0.0), T::splat(1.0));
     Linearisation {
-        f: [speed, (T::splat(u) - tq.spring - tq.damper) * c.inv_inertia],
+        f: [speed, acceleration(&g, speed, u, &c)],
         dfdx: [
             [zero, one],
-            [
-                -(dspring + ddamper) * c.inv_inertia,
-                -(c.damping * tq.lever2 * c.inv_inertia),
-            ],
+            [-(dspring + ddamper), -(c.b_over_j * g.lever2)],
         ],
         dfdu: [zero, c.inv_inertia],
     }
@@ -216,8 +259,7 @@ fn linearisation<T: Real, P: Params<T> + ?Sized>(
 #[inline(always)]
 fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], trig: (T, T), u: f64, p: &P) -> [T; 2] {
     let c = constants(p);
-    let tq = torques(trig, x[1], &c);
-    [x[1], (T::splat(u) - tq.spring - tq.damper) * c.inv_inertia]
+    [x[1], acceleration(&geometry(trig, &c), x[1], u, &c)]
 }
 
 impl Drivetrain {
@@ -229,19 +271,22 @@ impl Drivetrain {
     /// Spring torque `T_k(theta)`, eq. (27a) in its potential-derived form
     /// `k (1 - s(theta0)/s(theta)) r l sin(theta)`.
     pub fn spring_torque(theta: f64, p: &[f64]) -> f64 {
-        torques(theta.sin_cos(), 0.0, &constants(p)).spring
+        let c = constants(p);
+        torques(&geometry(theta.sin_cos(), &c), 0.0, &c).0
     }
 
     /// Damper torque `T_b(theta, theta')`, eq. (27b): `b (r l sin theta)^2 / s^2 theta'`.
     pub fn damper_torque(theta: f64, speed: f64, p: &[f64]) -> f64 {
-        torques(theta.sin_cos(), speed, &constants(p)).damper
+        let c = constants(p);
+        torques(&geometry(theta.sin_cos(), &c), speed, &c).1
     }
 
     /// The torque that holds the motion `(theta, theta', theta'')` exactly: eq. (28) solved for `u`
     /// (the computed-torque law).
     pub fn inverse_dynamics(theta: f64, speed: f64, accel: f64, p: &[f64]) -> f64 {
-        let tq = torques(theta.sin_cos(), speed, &constants(p));
-        p[J] * accel + tq.spring + tq.damper
+        let c = constants(p);
+        let (spring, damper) = torques(&geometry(theta.sin_cos(), &c), speed, &c);
+        p[J] * accel + spring + damper
     }
 }
 
@@ -330,7 +375,10 @@ impl Model<2> for Drivetrain {
         let (r, l) = (p[R], p[L]);
         let (rl, r2_plus_l2) = (r * l, r * r + l * l);
         let rest_length = spring_length_squared(r2_plus_l2, rl, p[THETA0].cos()).sqrt();
-        p.extend([rest_length, r2_plus_l2, rl, 1.0 / p[J]]);
+        let inv_j = 1.0 / p[J];
+        let scaled = scaled_by_inertia(p[K], p[B], rest_length, inv_j);
+        p.extend([rest_length, r2_plus_l2, rl, inv_j]);
+        p.extend(scaled);
         debug_assert_eq!(p.len(), PREPARED_LEN);
     }
 
@@ -418,6 +466,36 @@ mod tests {
         // Preparing twice is idempotent.
         m.prepare(&mut prepared);
         assert_eq!(prepared.len(), PREPARED_LEN);
+    }
+
+    /// The acceleration, grouped for a short dependency chain, is eq. (28) written with the two
+    /// torques of eq. (27), to rounding, over angles around the circle, both signs of the speed
+    /// and torque, and plain and prepared parameter vectors.
+    #[test]
+    fn the_grouped_acceleration_is_eq_28() {
+        let m = Drivetrain::default();
+        for theta0 in [0.6, PI / 2.0, 2.4] {
+            let raw = params(theta0);
+            let mut prepared = raw.clone();
+            m.prepare(&mut prepared);
+            for k in 0..200 {
+                let (theta, speed, u) = (
+                    -6.0 + 0.07 * k as f64,
+                    3.0 * (0.3 * k as f64).sin(),
+                    2.5 * (0.11 * k as f64).cos(),
+                );
+                let torques = Drivetrain::spring_torque(theta, &raw)
+                    + Drivetrain::damper_torque(theta, speed, &raw);
+                let plain = (u - torques) / raw[J];
+                for p in [&raw, &prepared] {
+                    let accel = m.f(&[theta, speed], u, p)[1];
+                    assert!(
+                        (accel - plain).abs() <= 1e-14 * (1.0 + plain.abs()),
+                        "theta {theta}, speed {speed}, u {u}: {accel} vs {plain}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -187,12 +187,19 @@ pub fn state_lane<const NX: usize>(x: &[Lanes; NX], l: usize) -> [f64; NX] {
     build(|i| x[i].lane(l))
 }
 
+/// The longest parameter vector a [`ParamLanes`] holds (the drivetrain's prepared vector has
+/// ten entries).
+pub const MAX_PARAMETERS: usize = 16;
+
 /// The parameter vectors of a pack's points, both as given (for per-point fallbacks) and
-/// transposed (`get(k)` is parameter `k` of every lane). Built once, outside any loop.
+/// transposed (`get(k)` is parameter `k` of every lane). Built once, outside any loop. The
+/// transposed vectors live in a fixed-size array, so that a model kernel's reads of its
+/// constants (fixed indices, in every RK4 stage) need no bounds check and no pointer chase.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamLanes {
     by_lane: [Vec<f64>; LANES],
-    by_index: Vec<Lanes>,
+    by_index: [Lanes; MAX_PARAMETERS],
+    len: usize,
     /// Lanes that hold real points; the rest repeat the last one.
     used: usize,
 }
@@ -210,14 +217,20 @@ impl ParamLanes {
             vectors.iter().all(|v| v.len() == len),
             "parameter vectors of a pack must have equal lengths"
         );
+        assert!(
+            len <= MAX_PARAMETERS,
+            "a pack holds parameter vectors of at most {MAX_PARAMETERS} entries"
+        );
         let by_lane: [Vec<f64>; LANES] =
             std::array::from_fn(|l| vectors[l.min(vectors.len() - 1)].clone());
-        let by_index = (0..len)
-            .map(|k| Lanes::new(std::array::from_fn(|l| by_lane[l][k])))
-            .collect();
+        let mut by_index = [Lanes::default(); MAX_PARAMETERS];
+        for (k, v) in by_index.iter_mut().take(len).enumerate() {
+            *v = Lanes::new(std::array::from_fn(|l| by_lane[l][k]));
+        }
         Self {
             by_lane,
             by_index,
+            len,
             used: vectors.len(),
         }
     }
@@ -230,7 +243,7 @@ impl ParamLanes {
     /// Overwrites the parameter vector of lane `l` (same length as before; allocates nothing).
     /// Returns `false`, changing nothing, if the length differs or `l` is out of range.
     pub fn set_lane(&mut self, l: usize, values: &[f64]) -> bool {
-        if l >= LANES || values.len() != self.by_index.len() {
+        if l >= LANES || values.len() != self.len {
             return false;
         }
         self.by_lane[l].copy_from_slice(values);
@@ -246,26 +259,51 @@ impl ParamLanes {
         &self.by_lane[l]
     }
 
-    /// Parameter `k` in every lane.
+    /// Parameter `k` in every lane (`k <` [`ParamLanes::len`]).
     #[inline(always)]
     pub fn get(&self, k: usize) -> Lanes {
+        debug_assert!(k < self.len, "parameter {k} of {}", self.len);
         self.by_index[k]
     }
 
     /// Length of each parameter vector.
     #[inline]
     pub fn len(&self) -> usize {
-        self.by_index.len()
+        self.len
     }
 
     /// Whether the parameter vectors are empty.
     pub fn is_empty(&self) -> bool {
-        self.by_index.is_empty()
+        self.len == 0
     }
 
     /// Number of lanes that hold real points.
     #[inline]
     pub fn used(&self) -> usize {
         self.used
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pack reads each lane's parameters back, and refuses vectors longer than its array.
+    #[test]
+    fn packs_hold_up_to_max_parameters() {
+        let vectors: Vec<Vec<f64>> = (0..3)
+            .map(|l| (0..MAX_PARAMETERS).map(|k| (10 * l + k) as f64).collect())
+            .collect();
+        let pack = ParamLanes::new(&vectors);
+        assert_eq!(pack.len(), MAX_PARAMETERS);
+        for k in 0..MAX_PARAMETERS {
+            // The unused fourth lane repeats the last vector.
+            assert_eq!(
+                pack.get(k).to_array(),
+                [k, 10 + k, 20 + k, 20 + k].map(|v| v as f64)
+            );
+        }
+        let too_long = vec![vec![0.0; MAX_PARAMETERS + 1]];
+        assert!(std::panic::catch_unwind(|| ParamLanes::new(&too_long)).is_err());
     }
 }

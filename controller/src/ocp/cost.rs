@@ -268,6 +268,41 @@ impl<const NX: usize> NodeCost<NX> {
         }
     }
 
+    /// [`NodeCost::apply_gram`] in the dense form for exactly `P` packs of nodes (`P` =
+    /// [`NodeCost::packs`]), the right-hand sides given and returned per pack
+    /// (`values[c][s][k]`): the same multiply-adds in the same order, with every loop but the
+    /// one over the nodes unrolled and the accumulators in registers. Few nodes (the nominal
+    /// and the default robust MPC) leave little work per integrator point, and the generic
+    /// loops' bookkeeping cost several times the arithmetic.
+    #[inline(always)]
+    pub fn apply_dense_gram<const P: usize, const K: usize>(
+        &self,
+        values: &[[[Lanes; K]; NX]; P],
+        r: [f64; NX],
+    ) -> [[[Lanes; K]; NX]; P] {
+        debug_assert!(self.factors.is_none() && self.packs == P);
+        let mut acc: [[[Lanes; K]; NX]; P] = std::array::from_fn(|c| {
+            let mut init = [[Lanes::default(); K]; NX];
+            for s in 0..NX {
+                init[s][0] = self.g1[c][s] * r[s];
+            }
+            init
+        });
+        for (j, row) in self.gram.chunks_exact(P).enumerate() {
+            let row: &[[Lanes; NX]; P] = row.try_into().expect("P packs");
+            let node = &values[j / LANES];
+            for s in 0..NX {
+                for k in 0..K {
+                    let v = node[s][k].lane(j % LANES);
+                    for (a, g) in acc.iter_mut().zip(row) {
+                        a[s][k] = g[s].mul_add_scalar(v, a[s][k]);
+                    }
+                }
+            }
+        }
+        acc
+    }
+
     /// The entries of [`NodeCost::apply_gram`]'s scratch, `max(p, q)`.
     pub fn scratch_len(&self) -> usize {
         self.coefficients.max(self.nodes)

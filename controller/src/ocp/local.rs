@@ -13,7 +13,7 @@
 //! `G_s` once, at its end ([`interval_state_block`]).
 
 use super::condense::IntervalBlock;
-use super::cost::NodeCost;
+use super::cost::{GramForm, NodeCost};
 use crate::model::lanes::{Lanes, LANES};
 use crate::propagate::Tangent;
 
@@ -92,8 +92,27 @@ impl<const NX: usize> PointScratch<NX> {
 
     /// The running cost at a point with derivatives: `y_s = G_s d_s + r_s g1_s`, `G_s B_s`,
     /// and the point's share of `gx`, `Qxw`, `gw`, `Qww`.
-    #[inline]
+    #[inline(always)]
     pub fn add_point(
+        &mut self,
+        cost: &NodeCost<NX>,
+        tangents: &PointTangents<NX>,
+        r: [f64; NX],
+        c: f64,
+    ) -> f64 {
+        if cost.form() == GramForm::Dense {
+            match tangents.len() {
+                1 => return self.add_point_packs::<1>(cost, tangents, r, c),
+                2 => return self.add_point_packs::<2>(cost, tangents, r, c),
+                _ => {}
+            }
+        }
+        self.add_point_any(cost, tangents, r, c)
+    }
+
+    /// [`PointScratch::add_point`] for any number of packs and either form of `G_s`.
+    #[inline(always)]
+    fn add_point_any(
         &mut self,
         cost: &NodeCost<NX>,
         tangents: &PointTangents<NX>,
@@ -111,21 +130,41 @@ impl<const NX: usize> PointScratch<NX> {
             let gb: [[Lanes; 2]; NX] = std::array::from_fn(|s| {
                 std::array::from_fn(|m| self.weighted_input_gain[k][s][m] * cl)
             });
-            let (gx, qxw) = (&mut self.gx[k], &mut self.qxw[k]);
-            for s in 0..NX {
-                for l in 0..NX {
-                    gx[l] = t.dx[s][l].mul_add(y[s], gx[l]);
-                    for m in 0..2 {
-                        qxw[l][m] = t.dx[s][l].mul_add(gb[s][m], qxw[l][m]);
-                    }
-                }
-                for m in 0..2 {
-                    self.gw[m] = t.dw[s][m].mul_add(y[s], self.gw[m]);
-                    for mp in 0..2 {
-                        self.qww[m][mp] = t.dw[s][m].mul_add(gb[s][mp], self.qww[m][mp]);
-                    }
-                }
-            }
+            let pack = (&mut self.gx[k], &mut self.qxw[k]);
+            accumulate(t, y, gb, pack, &mut self.gw, &mut self.qww);
+        }
+        value
+    }
+
+    /// [`PointScratch::add_point`] for exactly `P` packs and the dense `G_s`: the same
+    /// arithmetic in the same order, on fixed-size arrays ([`NodeCost::apply_dense_gram`]).
+    #[inline(always)]
+    fn add_point_packs<const P: usize>(
+        &mut self,
+        cost: &NodeCost<NX>,
+        tangents: &PointTangents<NX>,
+        r: [f64; NX],
+        c: f64,
+    ) -> f64 {
+        let tangents: &[Tangent<Lanes, NX, 2>; P] = tangents.try_into().expect("P packs");
+        let dev: [[Lanes; NX]; P] =
+            std::array::from_fn(|k| std::array::from_fn(|s| tangents[k].x[s] - r[s]));
+        let inputs: [[[Lanes; 3]; NX]; P] = std::array::from_fn(|k| {
+            std::array::from_fn(|s| [dev[k][s], tangents[k].dw[s][0], tangents[k].dw[s][1]])
+        });
+        let products = cost.apply_dense_gram(&inputs, r);
+        let y: [[Lanes; NX]; P] =
+            std::array::from_fn(|k| std::array::from_fn(|s| products[k][s][0]));
+        let value = c * cost.value_at(&dev, &y, r);
+        let cl = Lanes::splat(c);
+        let gx: &mut [[Lanes; NX]; P] = (&mut self.gx[..P]).try_into().expect("P packs");
+        let qxw: &mut [[[Lanes; 2]; NX]; P] = (&mut self.qxw[..P]).try_into().expect("P packs");
+        for k in 0..P {
+            let y: [Lanes; NX] = std::array::from_fn(|s| y[k][s] * cl);
+            let gb: [[Lanes; 2]; NX] =
+                std::array::from_fn(|s| std::array::from_fn(|m| products[k][s][m + 1] * cl));
+            let pack = (&mut gx[k], &mut qxw[k]);
+            accumulate(&tangents[k], y, gb, pack, &mut self.gw, &mut self.qww);
         }
         value
     }
@@ -152,6 +191,34 @@ impl<const NX: usize> PointScratch<NX> {
         block.qxw.copy_from_slice(&self.qxw);
         *block.gw = self.gw.map(Lanes::sum);
         *block.qww = self.qww.map(|row| row.map(Lanes::sum));
+    }
+}
+
+/// One pack's share of a point in the interval's sums: `gx += P^T y`, `Qxw += P^T (G B)`,
+/// `gw += B^T y` and `Qww += B^T (G B)`, with `y` and `G B` already weighted by the point's
+/// trapezoid weight.
+#[inline(always)]
+fn accumulate<const NX: usize>(
+    t: &Tangent<Lanes, NX, 2>,
+    y: [Lanes; NX],
+    gb: [[Lanes; 2]; NX],
+    (gx, qxw): (&mut [Lanes; NX], &mut [[Lanes; 2]; NX]),
+    gw: &mut [Lanes; 2],
+    qww: &mut [[Lanes; 2]; 2],
+) {
+    for s in 0..NX {
+        for l in 0..NX {
+            gx[l] = t.dx[s][l].mul_add(y[s], gx[l]);
+            for m in 0..2 {
+                qxw[l][m] = t.dx[s][l].mul_add(gb[s][m], qxw[l][m]);
+            }
+        }
+        for m in 0..2 {
+            gw[m] = t.dw[s][m].mul_add(y[s], gw[m]);
+            for mp in 0..2 {
+                qww[m][mp] = t.dw[s][m].mul_add(gb[s][mp], qww[m][mp]);
+            }
+        }
     }
 }
 
@@ -195,6 +262,21 @@ pub fn interval_state_block<const NX: usize>(
     scratch: &mut StateBlockScratch<NX>,
     qxx: &mut [[[Lanes; NX]; NX]],
 ) {
+    match cost.packs() {
+        1 => state_block_packs::<NX, 1>(cost, points, weights, scratch, qxx),
+        2 => state_block_packs::<NX, 2>(cost, points, weights, scratch, qxx),
+        _ => state_block_any(cost, points, weights, scratch, qxx),
+    }
+}
+
+/// [`interval_state_block`] for any number of packs.
+fn state_block_any<const NX: usize>(
+    cost: &NodeCost<NX>,
+    points: &PointTangents<NX>,
+    weights: &[f64],
+    scratch: &mut StateBlockScratch<NX>,
+    qxx: &mut [[[Lanes; NX]; NX]],
+) {
     let (q, packs, n) = (cost.nodes(), cost.packs(), scratch.points);
     debug_assert_eq!(points.len(), n * packs);
     for (t, (tangents, &c)) in points.chunks_exact(packs).zip(weights).enumerate() {
@@ -206,32 +288,73 @@ pub fn interval_state_block<const NX: usize>(
             }
         }
     }
-    let zero = Lanes::default();
     for (j, left) in scratch.scaled.chunks_exact(n).enumerate() {
         for cc in j / LANES..packs {
-            let mut acc = [[[zero; NX]; NX]; NX];
-            for (left, right) in left.iter().zip(&scratch.gains[cc * n..(cc + 1) * n]) {
-                for s in 0..NX {
-                    for l in 0..NX {
-                        for lp in 0..NX {
-                            acc[s][l][lp] = right[s][lp].mul_add_scalar(left[s][l], acc[s][l][lp]);
-                        }
-                    }
-                }
-            }
-            let g = cost.gram(j, cc);
-            qxx[j * packs + cc] = std::array::from_fn(|l| {
-                std::array::from_fn(|lp| {
-                    let mut v = g[0] * acc[0][l][lp];
-                    for s in 1..NX {
-                        v = g[s].mul_add(acc[s][l][lp], v);
-                    }
-                    v
-                })
-            });
+            let rights = &scratch.gains[cc * n..(cc + 1) * n];
+            qxx[j * packs + cc] = gram_weighted_sum(left, rights.iter(), cost.gram(j, cc));
         }
     }
     mirror_lower(qxx, q, packs);
+}
+
+/// [`interval_state_block`] for exactly `P` packs: the same multiply-adds in the same order,
+/// the right-hand gains read in place from the points and every loop but those over the nodes
+/// and the points unrolled.
+#[inline(always)]
+fn state_block_packs<const NX: usize, const P: usize>(
+    cost: &NodeCost<NX>,
+    points: &PointTangents<NX>,
+    weights: &[f64],
+    scratch: &mut StateBlockScratch<NX>,
+    qxx: &mut [[[Lanes; NX]; NX]],
+) {
+    let (q, n) = (cost.nodes(), scratch.points);
+    debug_assert_eq!(points.len(), n * P);
+    let points: &[[Tangent<Lanes, NX, 2>; P]] = points.as_chunks::<P>().0;
+    for (t, (tangents, &c)) in points.iter().zip(weights).enumerate() {
+        for j in 0..q {
+            scratch.scaled[j * n + t] = tangents[j / LANES]
+                .dx
+                .map(|row| row.map(|v| c * v.lane(j % LANES)));
+        }
+    }
+    for (j, left) in scratch.scaled.chunks_exact(n).enumerate() {
+        for cc in j / LANES..P {
+            let rights = points.iter().map(|p| &p[cc].dx);
+            qxx[j * P + cc] = gram_weighted_sum(left, rights, cost.gram(j, cc));
+        }
+    }
+    mirror_lower(qxx, q, P);
+}
+
+/// One block of `Qxx`, `sum_s G_s[j][c] o (sum_t (c_t p_j) p_c^T)`: the outer products of node
+/// `j`'s weighted state gains (`left`, scalars) with pack `c`'s (`rights`) summed over the
+/// interval's points in registers, then weighted by the entries of `G_s`.
+#[inline(always)]
+fn gram_weighted_sum<'a, const NX: usize>(
+    left: &[[[f64; NX]; NX]],
+    rights: impl Iterator<Item = &'a [[Lanes; NX]; NX]>,
+    g: &[Lanes; NX],
+) -> [[Lanes; NX]; NX] {
+    let mut acc = [[[Lanes::default(); NX]; NX]; NX];
+    for (left, right) in left.iter().zip(rights) {
+        for s in 0..NX {
+            for l in 0..NX {
+                for lp in 0..NX {
+                    acc[s][l][lp] = right[s][lp].mul_add_scalar(left[s][l], acc[s][l][lp]);
+                }
+            }
+        }
+    }
+    std::array::from_fn(|l| {
+        std::array::from_fn(|lp| {
+            let mut v = g[0] * acc[0][l][lp];
+            for s in 1..NX {
+                v = g[s].mul_add(acc[s][l][lp], v);
+            }
+            v
+        })
+    })
 }
 
 /// Fills the blocks left of the diagonal pack from their mirror images,
@@ -252,6 +375,63 @@ fn mirror_lower<const NX: usize>(qxx: &mut [[[Lanes; NX]; NX]], q: usize, packs:
                     }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn lanes(rng: &mut impl Rng) -> Lanes {
+        Lanes::new(std::array::from_fn(|_| rng.random_range(-1.5..1.5)))
+    }
+
+    /// A cost of `q` nodes with a random map (`p = q - 1` coefficients) and `T` points of random
+    /// tangents.
+    fn case(q: usize, points: usize, seed: u64) -> (NodeCost<2>, Vec<Tangent<Lanes, 2, 2>>) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let p = (q - 1).max(1);
+        let map: Vec<f64> = (0..p * q).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let weights: Vec<f64> = (0..p * 2).map(|_| rng.random_range(0.1..2.0)).collect();
+        let cost = NodeCost::with_form(&map, &weights, q, GramForm::Dense);
+        let tangents = (0..points * cost.packs())
+            .map(|_| Tangent {
+                x: std::array::from_fn(|_| lanes(&mut rng)),
+                dx: std::array::from_fn(|_| std::array::from_fn(|_| lanes(&mut rng))),
+                dw: std::array::from_fn(|_| std::array::from_fn(|_| lanes(&mut rng))),
+            })
+            .collect();
+        (cost, tangents)
+    }
+
+    /// The fixed-size kernels for one and two packs do the general loops' arithmetic in the
+    /// same order: the point sums and the state block are equal bit for bit, at node counts
+    /// that fill a pack, leave it part-empty and need two.
+    #[test]
+    fn the_fixed_size_kernels_equal_the_general_ones() {
+        for (q, seed) in [(1, 1), (3, 2), (4, 3), (5, 4), (8, 5)] {
+            let (n, r) = (4, [0.7, -0.2]);
+            let (cost, points) = case(q, n, seed);
+            let packs = cost.packs();
+            let (mut fast, mut any) = (PointScratch::new(&cost), PointScratch::new(&cost));
+            for (t, tangents) in points.chunks_exact(packs).enumerate() {
+                let c = 0.01 * (t + 1) as f64;
+                let a = fast.add_point(&cost, tangents, r, c);
+                let b = any.add_point_any(&cost, tangents, r, c);
+                assert_eq!(a.to_bits(), b.to_bits(), "q = {q}: value");
+            }
+            assert_eq!(fast.gx, any.gx, "q = {q}: gx");
+            assert_eq!(fast.qxw, any.qxw, "q = {q}: Qxw");
+            assert_eq!((fast.gw, fast.qww), (any.gw, any.qww), "q = {q}: gw, Qww");
+            let weights: Vec<f64> = (0..n).map(|t| 0.5 + 0.1 * t as f64).collect();
+            let zero = [[Lanes::default(); 2]; 2];
+            let (mut a, mut b) = (vec![zero; q * packs], vec![zero; q * packs]);
+            let mut scratch = StateBlockScratch::new(q, n);
+            interval_state_block(&cost, &points, &weights, &mut scratch, &mut a);
+            state_block_any(&cost, &points, &weights, &mut scratch, &mut b);
+            assert_eq!(a, b, "q = {q}: Qxx");
         }
     }
 }

@@ -11,8 +11,8 @@ use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
 use crate::propagate::{
-    propagate_decoupled, rk4_step_with, rk4_tangent_step, CoeffTrajectory, Collocation,
-    PiecewiseLinear, Tangent, TimeGrid,
+    propagate_decoupled, rk4_step_with, rk4_tangent_step, rk4_tangent_step_pair, CoeffTrajectory,
+    Collocation, PiecewiseLinear, Tangent, TimeGrid,
 };
 
 /// A discretised OCP seen as a function of the control knots `U`.
@@ -93,6 +93,9 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     record: Vec<Tangent<Lanes, NX, 2>>,
     /// Trapezoid weight of each step of the interval.
     point_weights: Vec<f64>,
+    /// The hat functions' weights of the right knot at each substep's three RK4 stage times
+    /// (no division in the loop: the divider also serves the model's square roots).
+    stage_weights: Vec<[f64; 3]>,
     point: PointScratch<NX>,
     /// Scratch of [`interval_state_block`].
     state_block: StateBlockScratch<NX>,
@@ -129,7 +132,7 @@ fn step_states<M: Model<NX>, const NX: usize>(
 
 /// One RK4 step of every pack's state and local sensitivities from `from` into `to`, two packs
 /// at a time.
-#[inline]
+#[inline(always)]
 fn step_tangents<M: Model<NX>, const NX: usize>(
     model: &M,
     from: &[Tangent<Lanes, NX, 2>],
@@ -143,9 +146,7 @@ fn step_tangents<M: Model<NX>, const NX: usize>(
     let mut fs = from.chunks_exact(2);
     let mut ps = params.chunks_exact(2);
     for ((t, f), p) in (&mut ts).zip(&mut fs).zip(&mut ps) {
-        let pair = Tangent::pair(&f[0], &f[1]);
-        let next = rk4_tangent_step(model, &pair, &PairParams(&p[0], &p[1]), h, u, du);
-        (t[0], t[1]) = next.split();
+        [t[0], t[1]] = rk4_tangent_step_pair(model, [&f[0], &f[1]], [&p[0], &p[1]], h, u, du);
     }
     let rest = ts.into_remainder().iter_mut().zip(fs.remainder());
     for ((t, f), p) in rest.zip(ps.remainder()) {
@@ -183,6 +184,16 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             tangents: vec![Tangent::start(zero); packs],
             record: vec![Tangent::start(zero); 2 * substeps * packs],
             point_weights: vec![0.0; substeps],
+            stage_weights: (0..substeps)
+                .map(|sub| {
+                    let ss = substeps as f64;
+                    [
+                        sub as f64 / ss,
+                        (sub as f64 + 0.5) / ss,
+                        (sub as f64 + 1.0) / ss,
+                    ]
+                })
+                .collect(),
             state_block: StateBlockScratch::new(q, substeps),
             blocks: LocalBlocks::new(grid.intervals, q),
             condenser: Condenser::new(q),
@@ -303,13 +314,9 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
 
     /// The stage controls of substep `sub` of interval `a` (hat functions, eq. 20) and their
     /// derivatives in the interval's two knots.
+    #[inline(always)]
     fn stage_controls(&self, u: &[f64], a: usize, sub: usize) -> ([f64; 3], [[f64; 2]; 3]) {
-        let ss = self.substeps as f64;
-        let w = [
-            sub as f64 / ss,
-            (sub as f64 + 0.5) / ss,
-            (sub as f64 + 1.0) / ss,
-        ];
+        let w = self.stage_weights[sub];
         (
             w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]),
             w.map(|w| [1.0 - w, w]),
@@ -334,12 +341,12 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
 
     /// The work of integrator point `k + 1` (after step `k`): its running cost and share of the
     /// interval's model; after an interval's last point, the interval's blocks.
-    fn point_work(&mut self, k: usize) -> f64 {
+    #[inline(always)]
+    fn point_work(&mut self, k: usize, tg: TimeGrid) -> f64 {
         let (a, t) = (k / self.substeps, k % self.substeps);
         if t == 0 {
             self.point.start_interval();
         }
-        let tg = self.time_grid();
         let r = self.reference.value(self.t0 + tg.time(k + 1));
         let c = trapezoid_weight(k + 1, tg.steps, tg.h);
         self.point_weights[t] = c;
@@ -386,6 +393,67 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 }
 
+impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
+    /// [`Shooting::linearise`] compiled with AVX-512VL: the same four-lane arithmetic, with the
+    /// 32 vector registers that EVEX encoding reaches instead of 16, so that the pair of packs'
+    /// RK4 stages and tangents do not spill to the stack.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl")]
+    fn linearise_wide_registers(&mut self, u: &[f64]) -> f64 {
+        self.forward_pass(u)
+    }
+
+    /// The forward pass with local sensitivities and the points' share of the interval models:
+    /// [`Shooting::linearise`] as the portable build compiles it.
+    #[inline(always)]
+    pub(crate) fn forward_pass(&mut self, u: &[f64]) -> f64 {
+        debug_assert_eq!(u.len(), self.grid.knots());
+        self.load_initial_states();
+        // At t = 0 the states do not depend on the controls: cost only.
+        let mut cost = self.cost_at_states(0);
+        let (intervals, substeps) = (self.grid.intervals, self.substeps);
+        let tg = self.time_grid();
+        for k in 0..intervals * substeps {
+            let (a, t) = (k / substeps, k % substeps);
+            if t == 0 {
+                // The interval starts where the last one ended (its last record), or at x0.
+                let previous = (a > 0).then(|| self.record_slot(a - 1, substeps - 1));
+                for (k, tan) in self.tangents.iter_mut().enumerate() {
+                    let x = match &previous {
+                        Some(r) => self.record[r.start + k].x,
+                        None => self.states[k],
+                    };
+                    *tan = Tangent::start(x);
+                }
+            }
+            let (uv, du) = self.stage_controls(u, a, t);
+            // Step from the interval's start (t = 0) or the previous record into this one.
+            let at = self.record_slot(a, t);
+            let (before, rest) = self.record.split_at_mut(at.start);
+            let from = if t == 0 {
+                &self.tangents[..]
+            } else {
+                &before[at.start - at.len()..]
+            };
+            step_tangents(
+                &self.model,
+                from,
+                &mut rest[..at.len()],
+                &self.params,
+                tg.h,
+                uv,
+                du,
+            );
+            // The previous point's work, independent of the step just issued.
+            if k > 0 {
+                cost += self.point_work(k - 1, tg);
+            }
+        }
+        cost += self.point_work(intervals * substeps - 1, tg);
+        cost + self.control_cost(u)
+    }
+}
+
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShooting<M, R, NX> {
     fn controls(&self) -> usize {
         self.grid.knots()
@@ -412,50 +480,14 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
     }
 
     fn linearise(&mut self, u: &[f64]) -> f64 {
-        debug_assert_eq!(u.len(), self.grid.knots());
-        self.load_initial_states();
-        // At t = 0 the states do not depend on the controls: cost only.
-        let mut cost = self.cost_at_states(0);
-        let (intervals, substeps) = (self.grid.intervals, self.substeps);
-        for k in 0..intervals * substeps {
-            let (a, t) = (k / substeps, k % substeps);
-            if t == 0 {
-                // The interval starts where the last one ended (its last record), or at x0.
-                let previous = (a > 0).then(|| self.record_slot(a - 1, substeps - 1));
-                for (k, tan) in self.tangents.iter_mut().enumerate() {
-                    let x = match &previous {
-                        Some(r) => self.record[r.start + k].x,
-                        None => self.states[k],
-                    };
-                    *tan = Tangent::start(x);
-                }
-            }
-            let (uv, du) = self.stage_controls(u, a, t);
-            let h = self.time_grid().h;
-            // Step from the interval's start (t = 0) or the previous record into this one.
-            let at = self.record_slot(a, t);
-            let (before, rest) = self.record.split_at_mut(at.start);
-            let from = if t == 0 {
-                &self.tangents[..]
-            } else {
-                &before[at.start - at.len()..]
-            };
-            step_tangents(
-                &self.model,
-                from,
-                &mut rest[..at.len()],
-                &self.params,
-                h,
-                uv,
-                du,
-            );
-            // The previous point's work, independent of the step just issued.
-            if k > 0 {
-                cost += self.point_work(k - 1);
-            }
+        // Several packs run as pairs, whose working set outgrows 16 registers; one pack's fits
+        // (measured: one pack is faster without).
+        #[cfg(target_arch = "x86_64")]
+        if self.states.len() > 1 && std::arch::is_x86_feature_detected!("avx512vl") {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { self.linearise_wide_registers(u) };
         }
-        cost += self.point_work(intervals * substeps - 1);
-        cost + self.control_cost(u)
+        self.forward_pass(u)
     }
 
     fn condense(&mut self) {

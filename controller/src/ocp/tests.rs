@@ -613,6 +613,37 @@ fn condensing_matches_the_dense_construction_at_the_mpc_configurations() {
     }
 }
 
+/// Where the CPU has AVX-512VL, several packs are linearised by a build of the forward pass
+/// with 32 vector registers: the same operations in the same order, so the cost, gradient and
+/// Hessian equal the portable build's bit for bit (5 nodes: one pair; 9: a pair and a single
+/// pack; 25: three pairs and a single pack).
+#[test]
+fn the_wide_register_build_gives_the_portable_result() {
+    #[cfg(target_arch = "x86_64")]
+    if !std::arch::is_x86_feature_detected!("avx512vl") {
+        eprintln!("no AVX-512VL here: both builds are the portable one");
+    }
+    let cases = [
+        String::new(),
+        "[mpc]\ndegree = 3\nnodes = 9".to_string(),
+        TWO_PARAMETERS.to_string(),
+    ];
+    for toml in &cases {
+        let (mut s, _, _) = mpc_problem(toml);
+        s.set_initial_state([1.3, 0.4]);
+        let u: Vec<f64> = (0..s.controls()).map(|k| 0.2 + 0.1 * k as f64).collect();
+        let wide = s.linearise(&u);
+        s.condense();
+        let (g, h) = (s.gradient().to_vec(), s.hessian().to_vec());
+        let portable = s.forward_pass(&u);
+        s.condense();
+        let nodes = s.collocation().nodes();
+        assert_eq!(wide.to_bits(), portable.to_bits(), "{nodes} nodes: cost");
+        assert_eq!(g, s.gradient(), "{nodes} nodes: gradient");
+        assert_eq!(h, s.hessian(), "{nodes} nodes: Hessian");
+    }
+}
+
 /// The gradient of the two-parameter problem (25 nodes, seven packs) against central finite
 /// differences of the cost.
 #[test]

@@ -9,7 +9,7 @@
 
 use super::rk4::{rk4_combine, shifted, stage_point};
 use crate::model::lanes::build;
-use crate::model::{Linearisation, Model, Pair, Params, Real};
+use crate::model::{Linearisation, Model, Pair, PairParams, Params, Real};
 
 /// A state and its local sensitivities: `dx` to the state at a reference time (`NX x NX`) and
 /// `dw` to `NU` control parameters (`NX x NU`), row-major.
@@ -122,7 +122,7 @@ fn column<T: Real, const NX: usize>(
 /// control `i` moves by `du[i][m]` per unit of control parameter `m`. The state's four stages
 /// come first (each a model linearisation); then each tangent column runs through the same
 /// four stage Jacobians on its own, which keeps few values live at a time.
-#[inline]
+#[inline(always)]
 pub fn rk4_tangent_step<M, T, P, const NX: usize, const NU: usize>(
     model: &M,
     z: &Tangent<T, NX, NU>,
@@ -136,7 +136,31 @@ where
     T: Real,
     P: Params<T> + ?Sized,
 {
-    let x = &z.x;
+    let (x, lin) = stages(model, &z.x, p, h, u);
+    tangent_columns(
+        z,
+        x,
+        [&lin[0], &lin[1], &lin[2], &lin[3]],
+        h,
+        du,
+        M::KINEMATIC,
+    )
+}
+
+/// The four stage linearisations of an RK4 step from `x` and the step's end state.
+#[inline(always)]
+fn stages<M, T, P, const NX: usize>(
+    model: &M,
+    x: &[T; NX],
+    p: &P,
+    h: f64,
+    u: [f64; 3],
+) -> ([T; NX], [Linearisation<NX, T>; 4])
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
     let m1 = model.memo(x);
     let l1 = model.linearisation_memo(x, &m1, u[0], p);
     let (x2, d2) = stage_point(x, 0.5 * h, &l1.f);
@@ -145,14 +169,78 @@ where
     let l3 = model.linearisation_memo(&x3, &model.memo_at(&x3, &m1, &d3), u[1], p);
     let (x4, d4) = stage_point(x, h, &l3.f);
     let l4 = model.linearisation_memo(&x4, &model.memo_at(&x4, &m1, &d4), u[2], p);
-    let lin = [&l1, &l2, &l3, &l4];
+    let end = rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]);
+    (end, [l1, l2, l3, l4])
+}
+
+/// [`rk4_tangent_step`] of two packs at once: the state's stages run as a [`Pair`], so that the
+/// two packs' dependency chains interleave, and then each pack's tangent columns on its own,
+/// whose working set (the stage Jacobians and one column) fits the registers where a pair's
+/// would spill.
+#[inline(always)]
+pub fn rk4_tangent_step_pair<M, T, P, const NX: usize, const NU: usize>(
+    model: &M,
+    z: [&Tangent<T, NX, NU>; 2],
+    p: [&P; 2],
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; NU]; 3],
+) -> [Tangent<T, NX, NU>; 2]
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
+    let x: [Pair<T>; NX] = build(|i| Pair(z[0].x[i], z[1].x[i]));
+    let (end, lin) = stages(model, &x, &PairParams(p[0], p[1]), h, u);
+    let half = |first: bool| {
+        let pick = |v: Pair<T>| if first { v.0 } else { v.1 };
+        let lin: [Linearisation<NX, T>; 4] = build(|k| Linearisation {
+            f: lin[k].f.map(pick),
+            dfdx: lin[k].dfdx.map(|row| row.map(pick)),
+            dfdu: lin[k].dfdu.map(pick),
+        });
+        (end.map(pick), lin)
+    };
+    let (x0, lin0) = half(true);
+    let first = tangent_columns(
+        z[0],
+        x0,
+        [&lin0[0], &lin0[1], &lin0[2], &lin0[3]],
+        h,
+        du,
+        M::KINEMATIC,
+    );
+    let (x1, lin1) = half(false);
+    let second = tangent_columns(
+        z[1],
+        x1,
+        [&lin1[0], &lin1[1], &lin1[2], &lin1[3]],
+        h,
+        du,
+        M::KINEMATIC,
+    );
+    [first, second]
+}
+
+/// The tangent of `z` carried through an RK4 step with the stage Jacobians `lin`, at the
+/// step's end state `x`.
+#[inline(always)]
+fn tangent_columns<T: Real, const NX: usize, const NU: usize>(
+    z: &Tangent<T, NX, NU>,
+    x: [T; NX],
+    lin: [&Linearisation<NX, T>; 4],
+    h: f64,
+    du: [[f64; NU]; 3],
+    kinematic: usize,
+) -> Tangent<T, NX, NU> {
     let mut out = Tangent {
-        x: rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]),
+        x,
         dx: z.dx,
         dw: z.dw,
     };
     for j in 0..NX {
-        let c = column(&build(|i| z.dx[i][j]), lin, h, None, M::KINEMATIC);
+        let c = column(&build(|i| z.dx[i][j]), lin, h, None, kinematic);
         for i in 0..NX {
             out.dx[i][j] = c[i];
         }
@@ -163,7 +251,7 @@ where
             lin,
             h,
             Some([du[0][m], du[1][m], du[2][m]]),
-            M::KINEMATIC,
+            kinematic,
         );
         for i in 0..NX {
             out.dw[i][m] = c[i];
