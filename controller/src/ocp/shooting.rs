@@ -11,8 +11,8 @@ use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
 use crate::propagate::{
-    propagate_decoupled, rk4_step_with, rk4_tangent_step, rk4_tangent_step_pair, CoeffTrajectory,
-    Collocation, PiecewiseLinear, Tangent, TimeGrid,
+    propagate_decoupled, rk4_step_with, rk4_tangent_step, rk4_tangent_step_one_point,
+    rk4_tangent_step_pair, CoeffTrajectory, Collocation, PiecewiseLinear, Tangent, TimeGrid,
 };
 
 /// A discretised OCP seen as a function of the control knots `U`.
@@ -145,12 +145,21 @@ fn step_tangents<M: Model<NX>, const NX: usize>(
     let mut ts = to.chunks_exact_mut(2);
     let mut fs = from.chunks_exact(2);
     let mut ps = params.chunks_exact(2);
+    // A pack that holds one node (its padding lanes repeat it) carries its tangent's columns
+    // in its lanes.
+    let one_point = |p: &ParamLanes| p.used() == 1;
     for ((t, f), p) in (&mut ts).zip(&mut fs).zip(&mut ps) {
-        [t[0], t[1]] = rk4_tangent_step_pair(model, [&f[0], &f[1]], [&p[0], &p[1]], h, u, du);
+        let single = [one_point(&p[0]), one_point(&p[1])];
+        [t[0], t[1]] =
+            rk4_tangent_step_pair(model, [&f[0], &f[1]], [&p[0], &p[1]], h, u, du, single);
     }
     let rest = ts.into_remainder().iter_mut().zip(fs.remainder());
     for ((t, f), p) in rest.zip(ps.remainder()) {
-        *t = rk4_tangent_step(model, f, p, h, u, du);
+        *t = if one_point(p) {
+            rk4_tangent_step_one_point(model, f, p, h, u, du)
+        } else {
+            rk4_tangent_step(model, f, p, h, u, du)
+        };
     }
 }
 

@@ -185,6 +185,7 @@ pub fn rk4_tangent_step_pair<M, T, P, const NX: usize, const NU: usize>(
     h: f64,
     u: [f64; 3],
     du: [[f64; NU]; 3],
+    one_point: [bool; 2],
 ) -> [Tangent<T, NX, NU>; 2]
 where
     M: Model<NX>,
@@ -203,24 +204,121 @@ where
         (end.map(pick), lin)
     };
     let (x0, lin0) = half(true);
-    let first = tangent_columns(
-        z[0],
-        x0,
-        [&lin0[0], &lin0[1], &lin0[2], &lin0[3]],
-        h,
-        du,
-        M::KINEMATIC,
-    );
+    let lin0 = [&lin0[0], &lin0[1], &lin0[2], &lin0[3]];
+    let first = pack_columns(z[0], x0, lin0, h, du, M::KINEMATIC, one_point[0]);
     let (x1, lin1) = half(false);
-    let second = tangent_columns(
-        z[1],
-        x1,
-        [&lin1[0], &lin1[1], &lin1[2], &lin1[3]],
-        h,
-        du,
-        M::KINEMATIC,
-    );
+    let lin1 = [&lin1[0], &lin1[1], &lin1[2], &lin1[3]];
+    let second = pack_columns(z[1], x1, lin1, h, du, M::KINEMATIC, one_point[1]);
     [first, second]
+}
+
+/// [`rk4_tangent_step`] of a pack whose lanes all hold the same point (the nominal MPC's one
+/// node, or the last node of a pack that it fills alone): the tangent's columns then run side
+/// by side in the lanes ([`one_point_columns`]), a quarter of the arithmetic.
+#[inline(always)]
+pub fn rk4_tangent_step_one_point<M, T, P, const NX: usize, const NU: usize>(
+    model: &M,
+    z: &Tangent<T, NX, NU>,
+    p: &P,
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; NU]; 3],
+) -> Tangent<T, NX, NU>
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
+    let (x, lin) = stages(model, &z.x, p, h, u);
+    let lin = [&lin[0], &lin[1], &lin[2], &lin[3]];
+    one_point_columns(z, x, lin, h, du, M::KINEMATIC)
+}
+
+/// [`tangent_columns`], or [`one_point_columns`] for a pack of one point.
+#[inline(always)]
+fn pack_columns<T: Real, const NX: usize, const NU: usize>(
+    z: &Tangent<T, NX, NU>,
+    x: [T; NX],
+    lin: [&Linearisation<NX, T>; 4],
+    h: f64,
+    du: [[f64; NU]; 3],
+    kinematic: usize,
+    one_point: bool,
+) -> Tangent<T, NX, NU> {
+    if one_point && NX + NU <= T::WIDTH {
+        one_point_columns(z, x, lin, h, du, kinematic)
+    } else {
+        tangent_columns(z, x, lin, h, du, kinematic)
+    }
+}
+
+/// [`tangent_columns`] when every lane holds the same point, so that the stage Jacobians are
+/// the same in every lane: the `NX + NU` columns of the tangent (state columns first) become
+/// the lanes of one column, carried through the four stages once, each lane with the
+/// operations in the order [`column`] gives its column (so the result is the same), and the
+/// result is spread back to every lane.
+#[inline(always)]
+fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
+    z: &Tangent<T, NX, NU>,
+    x: [T; NX],
+    lin: [&Linearisation<NX, T>; 4],
+    h: f64,
+    du: [[f64; NU]; 3],
+    kinematic: usize,
+) -> Tangent<T, NX, NU> {
+    let entry = |i: usize, l: usize| {
+        if l < NX {
+            z.dx[i][l].lane(0)
+        } else if l < NX + NU {
+            z.dw[i][l - NX].lane(0)
+        } else {
+            0.0
+        }
+    };
+    let c: [T; NX] = build(|i| T::from_fn(|l| entry(i, l)));
+    let effect = |stage: usize| {
+        T::from_fn(|l| {
+            if (NX..NX + NU).contains(&l) {
+                du[stage][l - NX]
+            } else {
+                0.0
+            }
+        })
+    };
+    let (d1, d2, d3) = (effect(0), effect(1), effect(2));
+    let k1 = lane_stage_column(lin[0], &c, d1, kinematic);
+    let k2 = lane_stage_column(lin[1], &shifted(&c, 0.5 * h, &k1), d2, kinematic);
+    let k3 = lane_stage_column(lin[2], &shifted(&c, 0.5 * h, &k2), d2, kinematic);
+    let k4 = lane_stage_column(lin[3], &shifted(&c, h, &k3), d3, kinematic);
+    let out = rk4_combine(&c, h, [&k1, &k2, &k3, &k4]);
+    Tangent {
+        x,
+        dx: build(|i| build(|j| T::splat(out[i].lane(j)))),
+        dw: std::array::from_fn(|i| std::array::from_fn(|m| T::splat(out[i].lane(NX + m)))),
+    }
+}
+
+/// [`stage_column`] of columns side by side in the lanes, `d` their effect on the stage
+/// control (zero in the state columns' lanes): `J c + f_u d`, the product first, as
+/// [`stage_column`] does for a control column; for a state column `f_u 0 = 0`, and the
+/// first multiply-add onto zero rounds as the product alone.
+#[inline(always)]
+fn lane_stage_column<T: Real, const NX: usize>(
+    lin: &Linearisation<NX, T>,
+    c: &[T; NX],
+    d: T,
+    kinematic: usize,
+) -> [T; NX] {
+    build(|i| {
+        if i < kinematic {
+            return c[i + kinematic];
+        }
+        let mut v = lin.dfdu[i] * d;
+        for l in 0..NX {
+            v = lin.dfdx[i][l].mul_add(c[l], v);
+        }
+        v
+    })
 }
 
 /// The tangent of `z` carried through an RK4 step with the stage Jacobians `lin`, at the
@@ -332,6 +430,36 @@ mod tests {
         for i in 0..2 {
             assert!((s.gamma[0][i] - (fd_a[i] - fd_am[i])).abs() < 1e-8);
             assert!((s.gamma[1][i] - (fd_b[i] - fd_bm[i])).abs() < 1e-8);
+        }
+    }
+
+    /// A pack of one point carries its tangent's columns in its lanes: the same result as the
+    /// column-by-column step, bit for bit, through steps from a general tangent and from the
+    /// identity, and so in a pair.
+    #[test]
+    fn one_point_packs_step_their_columns_in_lanes() {
+        let m = Drivetrain::default();
+        let mut p = m.nominal_parameters();
+        p[5] = 1.2;
+        m.prepare(&mut p);
+        let pack = ParamLanes::new(&[p]);
+        let du = [[0.9, 0.1], [0.85, 0.15], [0.8, 0.2]];
+        let general: Tangent<Lanes, 2, 2> = Tangent {
+            x: [Lanes::splat(0.7), Lanes::splat(-0.4)],
+            dx: [[0.9, -0.2], [0.3, 1.1]].map(|r| r.map(Lanes::splat)),
+            dw: [[0.05, -0.01], [0.4, 0.3]].map(|r| r.map(Lanes::splat)),
+        };
+        for start in [general, Tangent::start(general.x)] {
+            let (mut a, mut b) = (start, start);
+            for k in 0..12 {
+                let u = [0.5, 0.6, 0.7].map(|v| v + 0.1 * k as f64);
+                a = rk4_tangent_step(&m, &a, &pack, 0.01, u, du);
+                b = rk4_tangent_step_one_point(&m, &b, &pack, 0.01, u, du);
+                let [c, d] =
+                    rk4_tangent_step_pair(&m, [&a, &b], [&pack, &pack], 0.01, u, du, [false, true]);
+                assert_eq!(c, d, "pair, step {k}");
+                assert_eq!(a, b, "step {k}");
+            }
         }
     }
 
