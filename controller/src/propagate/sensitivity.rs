@@ -213,8 +213,9 @@ where
 }
 
 /// [`rk4_tangent_step`] of a pack whose lanes all hold the same point (the nominal MPC's one
-/// node, or the last node of a pack that it fills alone): the tangent's columns then run side
-/// by side in the lanes ([`one_point_columns`]), a quarter of the arithmetic.
+/// node, or a node that fills its pack alone): the tangent's columns then run side
+/// by side in the lanes of one column, each lane in the order the column-by-column step gives
+/// its column: the same result with a quarter of the arithmetic.
 #[inline(always)]
 pub fn rk4_tangent_step_one_point<M, T, P, const NX: usize, const NU: usize>(
     model: &M,
