@@ -188,7 +188,7 @@ pub fn state_lane<const NX: usize>(x: &[Lanes; NX], l: usize) -> [f64; NX] {
 }
 
 /// The longest parameter vector a [`ParamLanes`] holds (the drivetrain's prepared vector has
-/// ten entries).
+/// thirteen entries).
 pub const MAX_PARAMETERS: usize = 16;
 
 /// The parameter vectors of a pack's points, both as given (for per-point fallbacks) and

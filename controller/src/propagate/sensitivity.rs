@@ -35,45 +35,6 @@ impl<T: Real, const NX: usize, const NU: usize> Tangent<T, NX, NU> {
     }
 }
 
-impl<T: Real, const NX: usize, const NU: usize> Tangent<Pair<T>, NX, NU> {
-    /// Two tangents side by side (see [`Pair`]).
-    #[inline(always)]
-    pub fn pair(a: &Tangent<T, NX, NU>, b: &Tangent<T, NX, NU>) -> Self {
-        Self {
-            x: build(|i| Pair(a.x[i], b.x[i])),
-            dx: build(|i| build(|j| Pair(a.dx[i][j], b.dx[i][j]))),
-            dw: std::array::from_fn(|i| std::array::from_fn(|m| Pair(a.dw[i][m], b.dw[i][m]))),
-        }
-    }
-
-    /// The two tangents of a pair.
-    #[inline(always)]
-    pub fn split(&self) -> (Tangent<T, NX, NU>, Tangent<T, NX, NU>) {
-        let half = |first: bool| Tangent {
-            x: build(|i| if first { self.x[i].0 } else { self.x[i].1 }),
-            dx: build(|i| {
-                build(|j| {
-                    if first {
-                        self.dx[i][j].0
-                    } else {
-                        self.dx[i][j].1
-                    }
-                })
-            }),
-            dw: std::array::from_fn(|i| {
-                std::array::from_fn(|m| {
-                    if first {
-                        self.dw[i][m].0
-                    } else {
-                        self.dw[i][m].1
-                    }
-                })
-            }),
-        };
-        (half(true), half(false))
-    }
-}
-
 /// One tangent column's stage derivative: `J c + f_u du`; the first `kinematic` rows are unit
 /// rows ([`Model::KINEMATIC`]).
 #[inline(always)]
