@@ -11,8 +11,8 @@ use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
 use crate::propagate::{
-    propagate_decoupled, rk4_step_with, rk4_tangent_step, rk4_tangent_step_one_point,
-    rk4_tangent_step_pair, CoeffTrajectory, Collocation, PiecewiseLinear, Tangent, TimeGrid,
+    propagate_decoupled, rk4_step_with, rk4_tangent_step_of_pack, rk4_tangent_step_pair,
+    CoeffTrajectory, Collocation, PiecewiseLinear, Tangent, TimeGrid,
 };
 
 /// A discretised OCP seen as a function of the control knots `U`.
@@ -155,11 +155,7 @@ fn step_tangents<M: Model<NX>, const NX: usize>(
     }
     let rest = ts.into_remainder().iter_mut().zip(fs.remainder());
     for ((t, f), p) in rest.zip(ps.remainder()) {
-        *t = if one_point(p) {
-            rk4_tangent_step_one_point(model, f, p, h, u, du)
-        } else {
-            rk4_tangent_step(model, f, p, h, u, du)
-        };
+        *t = rk4_tangent_step_of_pack(model, f, p, h, u, du, one_point(p));
     }
 }
 

@@ -97,15 +97,7 @@ where
     T: Real,
     P: Params<T> + ?Sized,
 {
-    let (x, lin) = stages(model, &z.x, p, h, u);
-    tangent_columns(
-        z,
-        x,
-        [&lin[0], &lin[1], &lin[2], &lin[3]],
-        h,
-        du,
-        M::KINEMATIC,
-    )
+    rk4_tangent_step_of_pack(model, z, p, h, u, du, false)
 }
 
 /// The four stage linearisations of an RK4 step from `x` and the step's end state.
@@ -173,18 +165,19 @@ where
     [first, second]
 }
 
-/// [`rk4_tangent_step`] of a pack whose lanes all hold the same point (the nominal MPC's one
-/// node, or a node that fills its pack alone): the tangent's columns then run side
-/// by side in the lanes of one column, each lane in the order the column-by-column step gives
-/// its column: the same result with a quarter of the arithmetic.
+/// [`rk4_tangent_step`] of one pack; `one_point` says that its lanes all hold the same point
+/// (the nominal MPC's one node, or a node that fills its pack alone). Such a pack's tangent
+/// columns run side by side in the lanes of one column, each lane in the order the
+/// column-by-column step gives its column: the same result with a quarter of the arithmetic.
 #[inline(always)]
-pub fn rk4_tangent_step_one_point<M, T, P, const NX: usize, const NU: usize>(
+pub fn rk4_tangent_step_of_pack<M, T, P, const NX: usize, const NU: usize>(
     model: &M,
     z: &Tangent<T, NX, NU>,
     p: &P,
     h: f64,
     u: [f64; 3],
     du: [[f64; NU]; 3],
+    one_point: bool,
 ) -> Tangent<T, NX, NU>
 where
     M: Model<NX>,
@@ -193,7 +186,7 @@ where
 {
     let (x, lin) = stages(model, &z.x, p, h, u);
     let lin = [&lin[0], &lin[1], &lin[2], &lin[3]];
-    one_point_columns(z, x, lin, h, du, M::KINEMATIC)
+    pack_columns(z, x, lin, h, du, M::KINEMATIC, one_point)
 }
 
 /// [`tangent_columns`], or [`one_point_columns`] for a pack of one point.
@@ -416,7 +409,7 @@ mod tests {
             for k in 0..12 {
                 let u = [0.5, 0.6, 0.7].map(|v| v + 0.1 * k as f64);
                 a = rk4_tangent_step(&m, &a, &pack, 0.01, u, du);
-                b = rk4_tangent_step_one_point(&m, &b, &pack, 0.01, u, du);
+                b = rk4_tangent_step_of_pack(&m, &b, &pack, 0.01, u, du, true);
                 let [c, d] =
                     rk4_tangent_step_pair(&m, [&a, &b], [&pack, &pack], 0.01, u, du, [false, true]);
                 assert_eq!(c, d, "pair, step {k}");
