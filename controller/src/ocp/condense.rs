@@ -142,6 +142,16 @@ impl<const NX: usize> LocalBlocks<NX> {
         &self.gx[self.packs_of(a)]
     }
 
+    /// `Qww_a`.
+    pub fn qww(&self, a: usize) -> &[[f64; 2]; 2] {
+        &self.qww[a]
+    }
+
+    /// `gw_a`.
+    pub fn gw(&self, a: usize) -> &[f64; 2] {
+        &self.gw[a]
+    }
+
     /// Interval `a`'s model, to fill.
     pub fn interval_mut(&mut self, a: usize) -> IntervalBlock<'_, NX> {
         let packs = self.packs_of(a);

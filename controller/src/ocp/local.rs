@@ -15,7 +15,7 @@
 use super::condense::IntervalBlock;
 use super::cost::{GramForm, NodeCost};
 use crate::model::lanes::{Lanes, LANES};
-use crate::propagate::Tangent;
+use crate::propagate::{LaneTangent, Tangent};
 
 /// The tangents of every pack after one integrator step.
 pub type PointTangents<const NX: usize> = [Tangent<Lanes, NX, 2>];
@@ -191,6 +191,62 @@ impl<const NX: usize> PointScratch<NX> {
         block.qxw.copy_from_slice(&self.qxw);
         *block.gw = self.gw.map(Lanes::sum);
         *block.qww = self.qww.map(|row| row.map(Lanes::sum));
+    }
+}
+
+/// The interval's sums for one node whose tangent carries its columns in the lanes
+/// ([`LaneTangent`]; the nominal MPC): the gradient and the Gauss-Newton Hessian in the local
+/// variables `z = (x(start), u_a, u_{a+1})`, lane `l` for `z_l`, summed over the interval's
+/// points. With one node `G_s` is a number `g_s`, and each point adds `c_t y_s row_s` to the
+/// gradient and `row_s (c_t g_s row_s)^T` to the Hessian, `row_s` the lanes of `d x_s / dz`:
+/// all four blocks of the interval's model at once, where [`PointScratch`] and
+/// [`interval_state_block`] each fill a quarter of every register. The gradient, `Qxw` and
+/// `Qww` round as [`PointScratch::add_point`]'s; `Qxx` sums `g_s` inside the points instead
+/// of once at the interval's end.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LanePointSums<const NX: usize> {
+    gradient: Lanes,
+    /// Column `k` of the Hessian: lane `l` is the `(l, k)` entry.
+    hessian: [Lanes; LANES],
+}
+
+impl<const NX: usize> LanePointSums<NX> {
+    /// eq. (25)'s running cost at a point (trapezoid weight `c`, reference `r`) of the one node
+    /// of `cost` (dense form), as [`PointScratch::add_point`] computes it, and the point's share
+    /// of the sums.
+    #[inline(always)]
+    pub fn add_point(
+        &mut self,
+        cost: &NodeCost<NX>,
+        tangent: &LaneTangent<Lanes, NX>,
+        r: [f64; NX],
+        c: f64,
+    ) -> f64 {
+        debug_assert!(cost.nodes() == 1 && cost.form() == GramForm::Dense);
+        let dev: [Lanes; NX] = std::array::from_fn(|s| tangent.x[s] - r[s]);
+        let [products] = cost.apply_dense_gram::<1, 1>(&[dev.map(|d| [d])], r);
+        let y = products.map(|[v]| v);
+        let value = c * cost.value_at(&[dev], &[y], r);
+        let g = cost.gram(0, 0);
+        for (s, row) in tangent.rows.iter().enumerate() {
+            self.gradient = row.mul_add(Lanes::splat(y[s].lane(0) * c), self.gradient);
+            let weighted = (*row * g[s].lane(0)) * c;
+            for (k, column) in self.hessian.iter_mut().enumerate() {
+                *column = row.mul_add(Lanes::splat(weighted.lane(k)), *column);
+            }
+        }
+        value
+    }
+
+    /// The interval's sums into `block`, in its layout of one pack (padding lanes zero).
+    pub fn finish(&self, block: &mut IntervalBlock<'_, NX>) {
+        let first = |v: f64| Lanes::new(std::array::from_fn(|l| if l == 0 { v } else { 0.0 }));
+        let (g, h) = (&self.gradient, &self.hessian);
+        block.gx[0] = std::array::from_fn(|l| first(g.lane(l)));
+        *block.gw = std::array::from_fn(|m| g.lane(NX + m));
+        block.qxw[0] = std::array::from_fn(|l| std::array::from_fn(|m| first(h[NX + m].lane(l))));
+        *block.qww = std::array::from_fn(|m| std::array::from_fn(|n| h[NX + n].lane(NX + m)));
+        block.qxx[0] = std::array::from_fn(|l| std::array::from_fn(|k| first(h[k].lane(l))));
     }
 }
 

@@ -3,6 +3,8 @@
 //! shooting interval; [`super::condense`] turns those into the knots' cost, gradient and
 //! Gauss-Newton Hessian. Every buffer is sized at construction.
 
+mod single_node;
+
 use super::condense::{Condenser, LocalBlocks};
 use super::control::{ControlCost, ControlGrid};
 use super::cost::{trapezoid_weight, CostWeights, NodeCost};
@@ -485,6 +487,9 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
     }
 
     fn linearise(&mut self, u: &[f64]) -> f64 {
+        if self.has_single_node() {
+            return self.single_node_pass(u);
+        }
         // Several packs run as pairs, whose working set outgrows 16 registers; one pack's fits
         // (measured: one pack is faster without).
         #[cfg(target_arch = "x86_64")]

@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::config::Config;
+use crate::model::lanes::Lanes;
 use crate::model::REST_ANGLE;
 use crate::model::{Drivetrain, Model};
 use crate::paper::paper_rest_angle;
@@ -642,6 +643,63 @@ fn the_wide_register_build_gives_the_portable_result() {
         assert_eq!(g, s.gradient(), "{nodes} nodes: gradient");
         assert_eq!(h, s.hessian(), "{nodes} nodes: Hessian");
     }
+}
+
+/// One node (the nominal MPC) is linearised with its tangent's columns in the lanes: the same
+/// cost bit for bit, the same transitions, input gains, gradient blocks, `Qxw` and `Qww` bit for
+/// bit, and `Qxx` (whose node weight is applied at each point instead of at the interval's end)
+/// to rounding, against the general pass that spreads every entry over the lanes.
+#[test]
+fn the_single_node_pass_gives_the_general_result() {
+    let (mut s, _, _) = mpc_problem("uncertain = []");
+    assert!(s.has_single_node());
+    for (x0, shift) in [([1.3, 0.4], 0.2), ([0.9, -0.3], -0.5)] {
+        s.set_initial_state(x0);
+        let u: Vec<f64> = (0..s.controls())
+            .map(|k| shift + 0.7 * (0.4 * k as f64).sin())
+            .collect();
+        let single = s.linearise(&u);
+        let blocks = s.local_blocks().clone();
+        s.condense();
+        let (g, h) = (s.gradient().to_vec(), s.hessian().to_vec());
+        let general = s.forward_pass(&u);
+        s.condense();
+        assert_eq!(single.to_bits(), general.to_bits(), "cost");
+        let b = s.local_blocks();
+        for a in 0..blocks.intervals() {
+            assert_eq!(
+                blocks.end_states(a),
+                b.end_states(a),
+                "interval {a}: states"
+            );
+            assert_eq!(blocks.phi(a), b.phi(a), "interval {a}: Phi");
+            assert_eq!(blocks.gamma(a), b.gamma(a), "interval {a}: Gamma");
+            assert_eq!(blocks.gx(a), b.gx(a), "interval {a}: gx");
+            assert_eq!(blocks.gw(a), b.gw(a), "interval {a}: gw");
+            assert_eq!(blocks.qxw(a), b.qxw(a), "interval {a}: Qxw");
+            assert_eq!(blocks.qww(a), b.qww(a), "interval {a}: Qww");
+            let entries = |q: &[[[Lanes; 2]; 2]]| -> Vec<f64> {
+                q[0].iter().flatten().flat_map(|v| v.to_array()).collect()
+            };
+            let (p, q) = (entries(blocks.qxx(a)), entries(b.qxx(a)));
+            let scale = q.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (x, y) in p.iter().zip(&q) {
+                assert!(
+                    (x - y).abs() <= 1e-14 * scale,
+                    "interval {a}: Qxx {x} vs {y}"
+                );
+            }
+        }
+        let scale = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (x, y) in g.iter().zip(s.gradient()) {
+            assert!((x - y).abs() <= 1e-13 * scale, "gradient {x} vs {y}");
+        }
+        for (x, y) in h.iter().zip(s.hessian()) {
+            assert!((x - y).abs() <= 1e-13 * scale, "Hessian {x} vs {y}");
+        }
+    }
+    // More than one node takes the general pass.
+    assert!(!mpc_problem("").0.has_single_node());
 }
 
 /// The gradient of the two-parameter problem (25 nodes, seven packs) against central finite

@@ -208,10 +208,9 @@ fn pack_columns<T: Real, const NX: usize, const NU: usize>(
 }
 
 /// [`tangent_columns`] when every lane holds the same point, so that the stage Jacobians are
-/// the same in every lane: the `NX + NU` columns of the tangent (state columns first) become
-/// the lanes of one column, carried through the four stages once, each lane with the
-/// operations in the order [`column`] gives its column (so the result is the same), and the
-/// result is spread back to every lane.
+/// the same in every lane: the tangent's columns gathered into the lanes of one column
+/// ([`LaneTangent`]), carried through the four stages once ([`lane_columns`]) and spread back
+/// to every lane.
 #[inline(always)]
 fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
     z: &Tangent<T, NX, NU>,
@@ -230,7 +229,88 @@ fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
             0.0
         }
     };
-    let c: [T; NX] = build(|i| T::from_fn(|l| entry(i, l)));
+    let rows: [T; NX] = build(|i| T::from_fn(|l| entry(i, l)));
+    LaneTangent {
+        x,
+        rows: lane_columns(&rows, lin, h, du, kinematic),
+    }
+    .spread()
+}
+
+/// One point's state and its local sensitivities with the tangent's `NX + NU` columns side by
+/// side in the lanes (state columns first): lane `l` of `rows[i]` is `d x_i / d z_l`, `z` the
+/// state at the reference time followed by the `NU` control parameters. Every lane of `x` holds
+/// the state. A quarter of [`Tangent`]'s storage and arithmetic for one point in four lanes
+/// (the nominal MPC's one gPC node).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LaneTangent<T, const NX: usize> {
+    /// The state, in every lane.
+    pub x: [T; NX],
+    /// The tangent's rows, its columns in the lanes.
+    pub rows: [T; NX],
+}
+
+impl<T: Real, const NX: usize> LaneTangent<T, NX> {
+    /// The start of a reference interval: `d x / d x_ref = I`, `d x / d w = 0`.
+    #[inline(always)]
+    pub fn start(x: [T; NX]) -> Self {
+        Self {
+            x,
+            rows: build(|i| T::from_fn(|l| if l == i { 1.0 } else { 0.0 })),
+        }
+    }
+
+    /// The same tangent as a [`Tangent`], every entry in every lane.
+    #[inline(always)]
+    pub fn spread<const NU: usize>(&self) -> Tangent<T, NX, NU> {
+        Tangent {
+            x: self.x,
+            dx: build(|i| build(|j| T::splat(self.rows[i].lane(j)))),
+            dw: std::array::from_fn(|i| {
+                std::array::from_fn(|m| T::splat(self.rows[i].lane(NX + m)))
+            }),
+        }
+    }
+}
+
+/// [`rk4_tangent_step`] of a [`LaneTangent`]: the state's four stages, then the tangent's
+/// columns through them side by side in the lanes, with the stage controls moving by
+/// `du[stage][m]` per unit of control parameter `m`. The same result, lane for lane, as the
+/// column-by-column step. Needs `NX + NU` lanes.
+#[inline(always)]
+pub fn rk4_lane_tangent_step<M, T, P, const NX: usize, const NU: usize>(
+    model: &M,
+    z: &LaneTangent<T, NX>,
+    p: &P,
+    h: f64,
+    u: [f64; 3],
+    du: [[f64; NU]; 3],
+) -> LaneTangent<T, NX>
+where
+    M: Model<NX>,
+    T: Real,
+    P: Params<T> + ?Sized,
+{
+    debug_assert!(NX + NU <= T::WIDTH);
+    let (x, lin) = stages(model, &z.x, p, h, u);
+    let lin = [&lin[0], &lin[1], &lin[2], &lin[3]];
+    LaneTangent {
+        x,
+        rows: lane_columns(&z.rows, lin, h, du, M::KINEMATIC),
+    }
+}
+
+/// Tangent columns side by side in the lanes (`rows`, see [`LaneTangent`]) through the four
+/// stage Jacobians `lin` of an RK4 step, each lane with the operations in the order [`column`]
+/// gives its column.
+#[inline(always)]
+fn lane_columns<T: Real, const NX: usize, const NU: usize>(
+    rows: &[T; NX],
+    lin: [&Linearisation<NX, T>; 4],
+    h: f64,
+    du: [[f64; NU]; 3],
+    kinematic: usize,
+) -> [T; NX] {
     let effect = |stage: usize| {
         T::from_fn(|l| {
             if (NX..NX + NU).contains(&l) {
@@ -241,16 +321,12 @@ fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
         })
     };
     let (d1, d2, d3) = (effect(0), effect(1), effect(2));
-    let k1 = lane_stage_column(lin[0], &c, d1, kinematic);
-    let k2 = lane_stage_column(lin[1], &shifted(&c, 0.5 * h, &k1), d2, kinematic);
-    let k3 = lane_stage_column(lin[2], &shifted(&c, 0.5 * h, &k2), d2, kinematic);
-    let k4 = lane_stage_column(lin[3], &shifted(&c, h, &k3), d3, kinematic);
-    let out = rk4_combine(&c, h, [&k1, &k2, &k3, &k4]);
-    Tangent {
-        x,
-        dx: build(|i| build(|j| T::splat(out[i].lane(j)))),
-        dw: std::array::from_fn(|i| std::array::from_fn(|m| T::splat(out[i].lane(NX + m)))),
-    }
+    let c = rows;
+    let k1 = lane_stage_column(lin[0], c, d1, kinematic);
+    let k2 = lane_stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d2, kinematic);
+    let k3 = lane_stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d2, kinematic);
+    let k4 = lane_stage_column(lin[3], &shifted(c, h, &k3), d3, kinematic);
+    rk4_combine(c, h, [&k1, &k2, &k3, &k4])
 }
 
 /// [`stage_column`] of columns side by side in the lanes, `d` their effect on the stage
