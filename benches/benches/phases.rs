@@ -1,6 +1,6 @@
 //! The real-time iteration phase by phase (linearisation, condensing, QP) at the controller's
-//! default (one uncertain parameter, 5 nodes) and over rest angle + damping (5 x 5 tensor,
-//! 25 nodes), and the QP with one chance constraint on the speed at every shooting node
+//! default (one uncertain parameter, 5 nodes), for the nominal MPC (one node) and over rest
+//! angle + damping (5 x 5 tensor, 25 nodes), and the QP with one chance constraint on the speed at every shooting node
 //! (`speed <= 1.5` with probability 0.95, moment + Cantelli, soft: the case of
 //! `cycle-latency --speed-limit 1.5`) by the dense interior-point method (from its cold start,
 //! and warm-started as in consecutive MPC cycles) and by Clarabel. `cycle-latency` times the same phases inside full cycles; these benches time each
@@ -19,7 +19,7 @@ const BOUND: f64 = 3.0;
 
 fn config(name: &str) -> Config {
     match name {
-        "default" => Config::paper(),
+        "default" | "nominal" => Config::paper(),
         _ => {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/two_parameters.toml");
             Config::load(Some(&path)).expect("configs/two_parameters.toml")
@@ -132,9 +132,14 @@ fn cone_qp_alone(
 }
 
 fn phases(c: &mut Criterion) {
-    for case in ["default", "two_parameters"] {
+    let cases = [
+        ("default", Mode::Robust),
+        ("nominal", Mode::Nominal),
+        ("two_parameters", Mode::Robust),
+    ];
+    for (case, mode) in cases {
         let cfg = config(case);
-        let mut s = mpc_shooting(&cfg, Mode::Robust).expect("the MPC's shooting");
+        let mut s = mpc_shooting(&cfg, mode).expect("the MPC's shooting");
         s.set_initial_state([1.6, 0.1]);
         let u = start_plan(&s.grid());
         let nodes = s.collocation().nodes();

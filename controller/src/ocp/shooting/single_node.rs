@@ -21,6 +21,10 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     /// The forward pass of [`super::Shooting::linearise`] for one node: the same cost, bit for
     /// bit, and the same local blocks up to rounding (`Phi`, `Gamma`, `gx`, `gw`, `Qxw` and
     /// `Qww` exactly).
+    // Not inlined into `linearise`: there it changed the general pass's code generation in some
+    // binaries (the robust default's linearisation measured 56 instead of 33 us in the phases
+    // bench).
+    #[inline(never)]
     pub(crate) fn single_node_pass(&mut self, u: &[f64]) -> f64 {
         debug_assert!(self.has_single_node() && u.len() == self.grid.knots());
         self.load_initial_states();
