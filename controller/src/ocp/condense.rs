@@ -201,6 +201,23 @@ fn transposed_times<const NX: usize, const W: usize>(
     })
 }
 
+/// The sums of the lanes of a 2 x 2 block of packs, each in [`Lanes::sum`]'s order, by one
+/// transpose and two rounds of adds instead of four reductions.
+#[inline(always)]
+fn lane_sums(h: [[Lanes; 2]; 2]) -> [[f64; 2]; 2] {
+    let t = Lanes::transpose([h[0][0], h[0][1], h[1][0], h[1][1]]);
+    let s = ((t[0] + t[1]) + (t[2] + t[3])).to_array();
+    [[s[0], s[1]], [s[2], s[3]]]
+}
+
+/// `hess[at..at + 2] += v`.
+#[inline(always)]
+fn add_to_pair(hess: &mut [f64], at: usize, v: [f64; 2]) {
+    let pair = &mut hess[at..at + 2];
+    pair[0] += v[0];
+    pair[1] += v[1];
+}
+
 impl<const NX: usize> Condenser<NX> {
     /// Scratch for `nodes` nodes.
     pub fn new(nodes: usize) -> Self {
@@ -314,13 +331,15 @@ impl<const NX: usize> Condenser<NX> {
                     }
                 }
             }
-            for mp in 0..2 {
-                for m in 0..2 {
-                    let v = h[mp][m].sum();
-                    hess[(b + mp) * n + a + m] += v;
-                    hess[(a + m) * n + b + mp] += v;
-                }
-            }
+            // The block and its mirror image, a row pair at a time: `v[mp][m]` onto
+            // `(b + mp, a + m)` and `(a + m, b + mp)`, each entry receiving what the scalar
+            // loop adds, in the same order (where the two meet, on the diagonal, the same
+            // value twice).
+            let v = lane_sums(h);
+            add_to_pair(hess, b * n + a, [v[0][0], v[0][1]]);
+            add_to_pair(hess, (b + 1) * n + a, [v[1][0], v[1][1]]);
+            add_to_pair(hess, a * n + b, [v[0][0], v[1][0]]);
+            add_to_pair(hess, (a + 1) * n + b, [v[0][1], v[1][1]]);
             if b == 0 {
                 break;
             }

@@ -240,7 +240,10 @@ impl<const NX: usize> LanePointSums<NX> {
 
     /// The interval's sums into `block`, in its layout of one pack (padding lanes zero).
     pub fn finish(&self, block: &mut IntervalBlock<'_, NX>) {
-        let first = |v: f64| Lanes::new(std::array::from_fn(|l| if l == 0 { v } else { 0.0 }));
+        // `v` in lane 0, zero in the rest, by a product: built lane by lane, it compiles to a
+        // register form of `vmovq` that valgrind 3.19 cannot decode.
+        let unit = Lanes::new(std::array::from_fn(|l| if l == 0 { 1.0 } else { 0.0 }));
+        let first = |v: f64| unit * v;
         let (g, h) = (&self.gradient, &self.hessian);
         block.gx[0] = std::array::from_fn(|l| first(g.lane(l)));
         *block.gw = std::array::from_fn(|m| g.lane(NX + m));
