@@ -1,10 +1,11 @@
 //! The real-time iteration phase by phase (linearisation, condensing, QP) at the controller's
 //! default (one uncertain parameter, 5 nodes), for the nominal MPC (one node) and over rest
-//! angle + damping (5 x 5 tensor, 25 nodes), and the QP with one chance constraint on the speed at every shooting node
-//! (`speed <= 1.5` with probability 0.95, moment + Cantelli, soft: the case of
-//! `cycle-latency --speed-limit 1.5`) by the dense interior-point method (from its cold start,
-//! and warm-started as in consecutive MPC cycles) and by Clarabel. `cycle-latency` times the same phases inside full cycles; these benches time each
-//! alone, from one fixed plan (computed torque, clipped), so that variants compare cleanly.
+//! angle + damping (5 x 5 tensor, 25 nodes), and the QP with one chance constraint on the speed
+//! at every shooting node (`speed <= 1.5` with probability 0.95, moment + Cantelli, soft: the
+//! case of `cycle-latency --speed-limit 1.5`) by the dense interior-point method (from its cold
+//! start, and warm-started as in consecutive MPC cycles) and by Clarabel. `cycle-latency` times
+//! the same phases inside full cycles; these benches time each alone, from one fixed plan
+//! (computed torque, clipped), so that variants compare cleanly.
 
 use controller::config::Config;
 use controller::model::{Drivetrain, Model};
