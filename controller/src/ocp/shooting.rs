@@ -330,11 +330,18 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         )
     }
 
+    /// The reference and the trapezoid weight of integrator point `k` on the grid `tg`.
+    #[inline(always)]
+    fn point_reference_and_weight(&self, k: usize, tg: TimeGrid) -> ([f64; NX], f64) {
+        (
+            self.reference.value(self.t0 + tg.time(k)),
+            trapezoid_weight(k, tg.steps, tg.h),
+        )
+    }
+
     /// The running cost at integrator point `k` of the states in `states`.
     fn cost_at_states(&mut self, k: usize) -> f64 {
-        let tg = self.time_grid();
-        let r = self.reference.value(self.t0 + tg.time(k));
-        let c = trapezoid_weight(k, tg.steps, tg.h);
+        let (r, c) = self.point_reference_and_weight(k, self.time_grid());
         let states = &self.states;
         self.point.point_cost(&self.node_cost, |p| states[p], r, c)
     }
@@ -354,8 +361,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         if t == 0 {
             self.point.start_interval();
         }
-        let r = self.reference.value(self.t0 + tg.time(k + 1));
-        let c = trapezoid_weight(k + 1, tg.steps, tg.h);
+        let (r, c) = self.point_reference_and_weight(k + 1, tg);
         self.point_weights[t] = c;
         let at = self.record_slot(a, t);
         let value = self

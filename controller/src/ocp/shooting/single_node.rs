@@ -6,7 +6,7 @@
 use super::DecoupledShooting;
 use crate::model::lanes::{Lanes, LANES};
 use crate::model::Model;
-use crate::ocp::cost::{trapezoid_weight, GramForm};
+use crate::ocp::cost::GramForm;
 use crate::ocp::local::LanePointSums;
 use crate::ocp::reference::Reference;
 use crate::propagate::{rk4_lane_tangent_step, LaneTangent, Tangent};
@@ -38,9 +38,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             for t in 0..self.substeps {
                 let (uv, du) = self.stage_controls(u, a, t);
                 z = rk4_lane_tangent_step(&self.model, &z, &self.params[0], tg.h, uv, du);
-                let k = a * self.substeps + t + 1;
-                let r = self.reference.value(self.t0 + tg.time(k));
-                let c = trapezoid_weight(k, tg.steps, tg.h);
+                let (r, c) = self.point_reference_and_weight(a * self.substeps + t + 1, tg);
                 cost += sums.add_point(&self.node_cost, &z, r, c);
             }
             let mut block = self.blocks.interval_mut(a);
