@@ -300,10 +300,11 @@ impl<const NX: usize> Condenser<NX> {
             }
         }
         let (qww, gw) = (blocks.qww[a], blocks.gw[a]);
+        let h = lane_sums(h);
         for m in 0..2 {
             grad[a + m] += gw[m] + g[m].sum();
             for mp in 0..2 {
-                hess[(a + m) * n + a + mp] += qww[m][mp] + h[m][mp].sum();
+                hess[(a + m) * n + a + mp] += qww[m][mp] + h[m][mp];
             }
         }
     }

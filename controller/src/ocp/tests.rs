@@ -647,8 +647,9 @@ fn the_wide_register_build_gives_the_portable_result() {
 
 /// One node (the nominal MPC) is linearised with its tangent's columns in the lanes: the same
 /// cost bit for bit, the same transitions, input gains, gradient blocks, `Qxw` and `Qww` bit for
-/// bit, and `Qxx` (whose node weight is applied at each point instead of at the interval's end)
-/// to rounding, against the general pass that spreads every entry over the lanes.
+/// bit (so the condensed gradient too), and `Qxx` (whose node weight is applied at each point
+/// instead of at the interval's end) to rounding, against the general pass that spreads every
+/// entry over the lanes.
 #[test]
 fn the_single_node_pass_gives_the_general_result() {
     let (mut s, _, _) = mpc_problem("uncertain = []");
@@ -690,10 +691,9 @@ fn the_single_node_pass_gives_the_general_result() {
                 );
             }
         }
+        // The gradient needs no `Qxx`: equal bit for bit.
+        assert_eq!(g, s.gradient(), "gradient");
         let scale = h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for (x, y) in g.iter().zip(s.gradient()) {
-            assert!((x - y).abs() <= 1e-13 * scale, "gradient {x} vs {y}");
-        }
         for (x, y) in h.iter().zip(s.hessian()) {
             assert!((x - y).abs() <= 1e-13 * scale, "Hessian {x} vs {y}");
         }
