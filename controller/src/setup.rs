@@ -191,11 +191,7 @@ impl ProblemSettings {
 
 /// The weights of a validated config: `q_weights` has two entries.
 fn weights(epsilon: f64, q: &[f64], r: f64) -> CostWeights<2> {
-    CostWeights {
-        epsilon,
-        q: [q[0], q[1]],
-        r,
-    }
+    CostWeights::single_input(epsilon, [q[0], q[1]], r)
 }
 
 /// The offline OCP of section V.B (`[ocp]`), decoupled, with the box active-set QP: the problem

@@ -747,7 +747,6 @@ fn plot_ocp<S: Trajectory>(
                 &input,
                 tg,
             );
-            use controller::propagate::Input;
             Column {
                 mean: [traj.mean_series(0), traj.mean_series(1)],
                 std: [traj.std_series(0), traj.std_series(1)],
@@ -757,7 +756,7 @@ fn plot_ocp<S: Trajectory>(
                     nom.iter().map(|x| x[0]).collect(),
                     nom.iter().map(|x| x[1]).collect(),
                 ],
-                torque: t.iter().map(|&t| input.value(t)).collect(),
+                torque: t.iter().map(|&t| input.scalar(t)).collect(),
             }
         })
         .collect();

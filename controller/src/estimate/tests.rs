@@ -19,14 +19,14 @@ impl Model<1> for Drift {
     fn nominal_parameters(&self) -> Vec<f64> {
         vec![1.0, 0.0]
     }
-    fn f(&self, x: &[f64; 1], u: f64, p: &[f64]) -> [f64; 1] {
-        [-p[0] * x[0] + p[1] + u]
+    fn f(&self, x: &[f64; 1], u: [f64; 1], p: &[f64]) -> [f64; 1] {
+        [-p[0] * x[0] + p[1] + u[0]]
     }
-    fn df_dx(&self, _x: &[f64; 1], _u: f64, p: &[f64]) -> [[f64; 1]; 1] {
+    fn df_dx(&self, _x: &[f64; 1], _u: [f64; 1], p: &[f64]) -> [[f64; 1]; 1] {
         [[-p[0]]]
     }
-    fn df_du(&self, _x: &[f64; 1], _u: f64, _p: &[f64]) -> [f64; 1] {
-        [1.0]
+    fn df_du(&self, _x: &[f64; 1], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 1] {
+        [[1.0]]
     }
     fn rest_state(&self, _p: &[f64]) -> [f64; 1] {
         [0.0]
@@ -82,9 +82,9 @@ fn linear_gaussian_posterior_matches_the_augmented_kalman_filter() {
     for k in 1..300 {
         let t0 = (k - 1) as f64 * h;
         let u = [
-            input.value(t0),
-            input.value(t0 + 0.5 * h),
-            input.value(t0 + h),
+            input.scalar(t0),
+            input.scalar(t0 + 0.5 * h),
+            input.scalar(t0 + h),
         ];
         x_true = rk4_drift(a, x_true, c_true, h, u) + q_std * h.sqrt() * noise.sample(&mut rng);
         let y = x_true + r_std * noise.sample(&mut rng);

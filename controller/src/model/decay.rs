@@ -17,14 +17,14 @@ impl Model<1> for Decay {
     fn nominal_parameters(&self) -> Vec<f64> {
         vec![1.0, 1.0]
     }
-    fn f(&self, x: &[f64; 1], u: f64, p: &[f64]) -> [f64; 1] {
-        [-p[0] * x[0] + u]
+    fn f(&self, x: &[f64; 1], u: [f64; 1], p: &[f64]) -> [f64; 1] {
+        [-p[0] * x[0] + u[0]]
     }
-    fn df_dx(&self, _x: &[f64; 1], _u: f64, p: &[f64]) -> [[f64; 1]; 1] {
+    fn df_dx(&self, _x: &[f64; 1], _u: [f64; 1], p: &[f64]) -> [[f64; 1]; 1] {
         [[-p[0]]]
     }
-    fn df_du(&self, _x: &[f64; 1], _u: f64, _p: &[f64]) -> [f64; 1] {
-        [1.0]
+    fn df_du(&self, _x: &[f64; 1], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 1] {
+        [[1.0]]
     }
     fn rest_state(&self, p: &[f64]) -> [f64; 1] {
         [p[1]]

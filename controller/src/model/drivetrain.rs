@@ -9,7 +9,7 @@
 //! spring length `s(theta) = sqrt(r^2 + l^2 - 2 r l cos theta)`, so `T_k = dV/dtheta`.
 
 use super::real::{Params, Real};
-use super::{Linearisation, Model};
+use super::{Describe, Linearisation, Model, Parameter, Quantity};
 use serde::{Deserialize, Serialize};
 
 /// Names of the drivetrain parameters, in parameter-vector order (also the `[plant]` config keys).
@@ -216,8 +216,8 @@ fn torques<T: Real>(g: &Geometry<T>, speed: T, c: &Constants<T>) -> (T, T) {
 /// where the plain form waits for both before four more operations: the integrator's stages
 /// are a chain of these.
 #[inline(always)]
-fn acceleration<T: Real>(g: &Geometry<T>, speed: T, u: f64, c: &Constants<T>) -> T {
-    let direct = (-c.k_over_j).mul_add(g.rl_sin, c.inv_inertia * u);
+fn acceleration<T: Real>(g: &Geometry<T>, speed: T, u: [f64; 1], c: &Constants<T>) -> T {
+    let direct = (-c.k_over_j).mul_add(g.rl_sin, c.inv_inertia * u[0]);
     let spring_gain = c.k_s0_over_j * g.rl_sin;
     let damper_gain = c.b_over_j * (g.rl_sin * g.rl_sin);
     let over_s2 = spring_gain.mul_add(g.s, -(damper_gain * speed));
@@ -230,7 +230,7 @@ fn acceleration<T: Real>(g: &Geometry<T>, speed: T, u: f64, c: &Constants<T>) ->
 fn linearisation<T: Real, P: Params<T> + ?Sized>(
     x: &[T; 2],
     trig: (T, T),
-    u: f64,
+    u: [f64; 1],
     p: &P,
 ) -> Linearisation<2, T> {
     let c = constants(p);
@@ -251,13 +251,13 @@ fn linearisation<T: Real, P: Params<T> + ?Sized>(
             [zero, one],
             [-(dspring + ddamper), -(c.b_over_j * g.lever2)],
         ],
-        dfdu: [zero, c.inv_inertia],
+        dfdu: [[zero], [c.inv_inertia]],
     }
 }
 
 /// eq. (28) without the Jacobians.
 #[inline(always)]
-fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], trig: (T, T), u: f64, p: &P) -> [T; 2] {
+fn rhs<T: Real, P: Params<T> + ?Sized>(x: &[T; 2], trig: (T, T), u: [f64; 1], p: &P) -> [T; 2] {
     let c = constants(p);
     [x[1], acceleration(&geometry(trig, &c), x[1], u, &c)]
 }
@@ -300,24 +300,24 @@ impl Model<2> for Drivetrain {
     }
 
     /// eq. (28): `J theta'' + T_k(theta) + T_b(theta, theta') = u`.
-    fn f(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
+    fn f(&self, x: &[f64; 2], u: [f64; 1], p: &[f64]) -> [f64; 2] {
         rhs(x, x[0].sin_cos(), u, p)
     }
 
-    fn df_dx(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [[f64; 2]; 2] {
+    fn df_dx(&self, x: &[f64; 2], u: [f64; 1], p: &[f64]) -> [[f64; 2]; 2] {
         self.linearise(x, u, p).dfdx
     }
 
-    fn df_du(&self, x: &[f64; 2], u: f64, p: &[f64]) -> [f64; 2] {
+    fn df_du(&self, x: &[f64; 2], u: [f64; 1], p: &[f64]) -> [[f64; 1]; 2] {
         self.linearise(x, u, p).dfdu
     }
 
-    fn linearise(&self, x: &[f64; 2], u: f64, p: &[f64]) -> Linearisation<2> {
+    fn linearise(&self, x: &[f64; 2], u: [f64; 1], p: &[f64]) -> Linearisation<2> {
         linearisation(x, x[0].sin_cos(), u, p)
     }
 
     #[inline(always)]
-    fn rhs<T: Real, P: Params<T> + ?Sized>(&self, x: &[T; 2], u: f64, p: &P) -> [T; 2] {
+    fn rhs<T: Real, P: Params<T> + ?Sized>(&self, x: &[T; 2], u: [f64; 1], p: &P) -> [T; 2] {
         rhs(x, x[0].sin_cos(), u, p)
     }
 
@@ -325,7 +325,7 @@ impl Model<2> for Drivetrain {
     fn linearisation<T: Real, P: Params<T> + ?Sized>(
         &self,
         x: &[T; 2],
-        u: f64,
+        u: [f64; 1],
         p: &P,
     ) -> Linearisation<2, T> {
         linearisation(x, x[0].sin_cos(), u, p)
@@ -353,7 +353,7 @@ impl Model<2> for Drivetrain {
         &self,
         x: &[T; 2],
         memo: &(T, T),
-        u: f64,
+        u: [f64; 1],
         p: &P,
     ) -> [T; 2] {
         rhs(x, *memo, u, p)
@@ -364,7 +364,7 @@ impl Model<2> for Drivetrain {
         &self,
         x: &[T; 2],
         memo: &(T, T),
-        u: f64,
+        u: [f64; 1],
         p: &P,
     ) -> Linearisation<2, T> {
         linearisation(x, *memo, u, p)
@@ -388,6 +388,72 @@ impl Model<2> for Drivetrain {
     }
 }
 
+/// The smallest positive value, for parameters that must be strictly positive.
+const POSITIVE: f64 = f64::MIN_POSITIVE;
+
+impl Describe<2> for Drivetrain {
+    const NAME: &'static str = "drivetrain";
+    const STATES: [Quantity; 2] = [
+        Quantity {
+            name: "angle",
+            unit: "rad",
+        },
+        Quantity {
+            name: "speed",
+            unit: "rad/s",
+        },
+    ];
+    const INPUTS: [Quantity; 1] = [Quantity {
+        name: "torque",
+        unit: "N m",
+    }];
+    /// Units as the paper's (normalised) example; ranges where eqs (27)-(28) are defined.
+    const PARAMETERS: &'static [Parameter] = &[
+        Parameter {
+            name: "inertia",
+            unit: "kg m^2",
+            nominal: 1.0,
+            min: POSITIVE,
+            max: f64::MAX,
+        },
+        Parameter {
+            name: "radius",
+            unit: "m",
+            nominal: 1.0,
+            min: POSITIVE,
+            max: f64::MAX,
+        },
+        Parameter {
+            name: "stiffness",
+            unit: "N/m",
+            nominal: 1.0,
+            min: 0.0,
+            max: f64::MAX,
+        },
+        Parameter {
+            name: "damping",
+            unit: "N s/m",
+            nominal: 0.5,
+            min: 0.0,
+            max: f64::MAX,
+        },
+        Parameter {
+            name: "distance",
+            unit: "m",
+            nominal: 1.5,
+            min: POSITIVE,
+            max: f64::MAX,
+        },
+        Parameter {
+            name: "rest_angle",
+            unit: "rad",
+            nominal: std::f64::consts::FRAC_PI_2,
+            min: f64::MIN,
+            max: f64::MAX,
+        },
+    ];
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -400,6 +466,19 @@ mod tests {
             ..Default::default()
         }
         .to_vec()
+    }
+
+    /// The description lists the parameters in [`PARAMETER_NAMES`] order with the defaults of
+    /// [`DrivetrainParams`].
+    #[test]
+    fn the_description_matches_the_parameter_vector() {
+        let names: Vec<&str> = Drivetrain::PARAMETERS.iter().map(|p| p.name).collect();
+        assert_eq!(names, PARAMETER_NAMES);
+        let nominal: Vec<f64> = Drivetrain::PARAMETERS.iter().map(|p| p.nominal).collect();
+        assert_eq!(nominal, DrivetrainParams::default().to_vec());
+        assert_eq!(Drivetrain::state_index("speed"), Some(1));
+        assert_eq!(Drivetrain::input_index("torque"), Some(0));
+        assert!(!Drivetrain::PARAMETERS[3].accepts(-0.5));
     }
 
     #[test]
@@ -423,7 +502,7 @@ mod tests {
         for theta0 in [PI / 4.0, PI / 2.0, 3.0 * PI / 4.0] {
             let p = params(theta0);
             let x = m.rest_state(&p);
-            let lin = m.linearise(&x, 0.0, &p);
+            let lin = m.linearise(&x, [0.0], &p);
             assert!(lin.f[0].abs() < 1e-14 && lin.f[1].abs() < 1e-14);
             // Restoring stiffness: d(theta'')/d(theta) < 0.
             assert!(lin.dfdx[1][0] < 0.0, "theta0 = {theta0}");
@@ -436,11 +515,11 @@ mod tests {
         let p = params(2.0);
         for (theta, speed, u) in [(0.4, 0.7, 0.3), (1.9, -1.2, 1.0), (5.0, 3.0, -2.0)] {
             let x = [theta, speed];
-            let (jx, ju) = fd_jacobians(&m, &x, u, &p);
-            let lin = m.linearise(&x, u, &p);
-            assert_eq!(lin.f, m.f(&x, u, &p));
+            let (jx, ju) = fd_jacobians(&m, &x, [u], &p);
+            let lin = m.linearise(&x, [u], &p);
+            assert_eq!(lin.f, m.f(&x, [u], &p));
             for i in 0..2 {
-                assert!((lin.dfdu[i] - ju[i]).abs() < 1e-7);
+                assert!((lin.dfdu[i][0] - ju[i][0]).abs() < 1e-7);
                 for j in 0..2 {
                     assert!(
                         (lin.dfdx[i][j] - jx[i][j]).abs() < 1e-6,
@@ -461,8 +540,11 @@ mod tests {
         m.prepare(&mut prepared);
         assert_eq!(prepared.len(), PREPARED_LEN);
         let x = [0.3, -0.8];
-        assert_eq!(m.f(&x, 0.4, &raw), m.f(&x, 0.4, &prepared));
-        assert_eq!(m.linearise(&x, 0.4, &raw), m.linearise(&x, 0.4, &prepared));
+        assert_eq!(m.f(&x, [0.4], &raw), m.f(&x, [0.4], &prepared));
+        assert_eq!(
+            m.linearise(&x, [0.4], &raw),
+            m.linearise(&x, [0.4], &prepared)
+        );
         // Preparing twice is idempotent.
         m.prepare(&mut prepared);
         assert_eq!(prepared.len(), PREPARED_LEN);
@@ -488,7 +570,7 @@ mod tests {
                     + Drivetrain::damper_torque(theta, speed, &raw);
                 let plain = (u - torques) / raw[J];
                 for p in [&raw, &prepared] {
-                    let accel = m.f(&[theta, speed], u, p)[1];
+                    let accel = m.f(&[theta, speed], [u], p)[1];
                     assert!(
                         (accel - plain).abs() <= 1e-14 * (1.0 + plain.abs()),
                         "theta {theta}, speed {speed}, u {u}: {accel} vs {plain}"
@@ -504,7 +586,7 @@ mod tests {
         let p = params(1.3);
         let x = [0.8, 0.4];
         let u = Drivetrain::inverse_dynamics(x[0], x[1], 0.25, &p);
-        assert!((m.f(&x, u, &p)[1] - 0.25).abs() < 1e-14);
+        assert!((m.f(&x, [u], &p)[1] - 0.25).abs() < 1e-14);
     }
 
     /// The lane kernels are the scalar equations four nodes at a time: each lane agrees with the
@@ -522,7 +604,7 @@ mod tests {
                 })),
                 Lanes::new(std::array::from_fn(|l| 2.0 * ((k + l) as f64).sin())),
             ];
-            let u = 0.1 * k as f64 - 2.0;
+            let u = [0.1 * k as f64 - 2.0];
             let (f, lin) = (m.rhs(&x, u, &pl), m.linearisation(&x, u, &pl));
             for l in 0..LANES {
                 let xl = [x[0].lane(l), x[1].lane(l)];
@@ -534,7 +616,7 @@ mod tests {
                         close(f[i].lane(l), fs[i]) && close(lane.f[i], ls.f[i]),
                         "f {k} {l} {i}"
                     );
-                    assert!(close(lane.dfdu[i], ls.dfdu[i]));
+                    assert!(close(lane.dfdu[i][0], ls.dfdu[i][0]));
                     for j in 0..2 {
                         assert!(
                             close(lane.dfdx[i][j], ls.dfdx[i][j]),

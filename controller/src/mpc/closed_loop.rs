@@ -263,8 +263,7 @@ pub(crate) fn closed_loop_measured(
             spacing,
             knots: &plan,
         };
-        use crate::propagate::Input;
-        let u = input.value(t);
+        let u = input.scalar(t);
         let (da, ds) = (x[0] - Ramp::angle(t), x[1] - Ramp::speed(t));
         cost += (da * da + ds * ds) * h;
         energy += u * u * h;

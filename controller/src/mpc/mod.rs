@@ -689,11 +689,8 @@ mod tests {
             horizon: m.horizon,
             intervals: m.intervals,
         };
-        let weights = CostWeights {
-            epsilon: m.epsilon,
-            q: [m.q_weights[0], m.q_weights[1]],
-            r: m.r_weight,
-        };
+        let weights =
+            CostWeights::single_input(m.epsilon, [m.q_weights[0], m.q_weights[1]], m.r_weight);
         let mut fresh = DecoupledShooting::new(model, Ramp, colloc, grid_c, m.substeps, weights);
         let x0 = [0.9, 0.3];
         updated.set_initial_state(x0);

@@ -27,7 +27,7 @@ use crate::model::lanes::{Lanes, LANES};
 /// packs of [`LANES`] (node `j` in pack `j / LANES`), all state components of a pack together;
 /// padding lanes of the cost blocks are zero.
 #[derive(Clone, Debug)]
-pub struct LocalBlocks<const NX: usize> {
+pub struct LocalBlocks<const NX: usize, const NW: usize = 2> {
     intervals: usize,
     nodes: usize,
     packs: usize,
@@ -37,41 +37,41 @@ pub struct LocalBlocks<const NX: usize> {
     /// `Phi_a` per pack at `[a * packs + c]`: `[k][l] = d x_k(end) / d x_l(start)`.
     phi: Vec<[[Lanes; NX]; NX]>,
     /// `Gamma_a` per pack at `[a * packs + c]`: `[k][m] = d x_k(end) / d u_{a+m}`.
-    gamma: Vec<[[Lanes; 2]; NX]>,
+    gamma: Vec<[[Lanes; NW]; NX]>,
     /// `Qxx_a` at `[(a * nodes + j) * packs + c]`: `[l][l'] = d^2 / dx_jl dx_j'l'` for the nodes
     /// `j'` of pack `c`.
     qxx: Vec<[[Lanes; NX]; NX]>,
     /// `Qxw_a` per pack: `[l][m]`.
-    qxw: Vec<[[Lanes; 2]; NX]>,
+    qxw: Vec<[[Lanes; NW]; NX]>,
     /// `gx_a` per pack: `[l]`.
     gx: Vec<[Lanes; NX]>,
     /// `Qww_a`.
-    qww: Vec<[[f64; 2]; 2]>,
+    qww: Vec<[[f64; NW]; NW]>,
     /// `gw_a`.
-    gw: Vec<[f64; 2]>,
+    gw: Vec<[f64; NW]>,
 }
 
 /// The mutable parts of one interval's model, for the forward pass to fill.
-pub struct IntervalBlock<'a, const NX: usize> {
+pub struct IntervalBlock<'a, const NX: usize, const NW: usize = 2> {
     /// The node states at the interval's end per pack.
     pub states: &'a mut [[Lanes; NX]],
     /// `Phi_a` per pack.
     pub phi: &'a mut [[[Lanes; NX]; NX]],
     /// `Gamma_a` per pack.
-    pub gamma: &'a mut [[[Lanes; 2]; NX]],
+    pub gamma: &'a mut [[[Lanes; NW]; NX]],
     /// `Qxx_a`, `nodes` rows of `packs`.
     pub qxx: &'a mut [[[Lanes; NX]; NX]],
     /// `Qxw_a` per pack.
-    pub qxw: &'a mut [[[Lanes; 2]; NX]],
+    pub qxw: &'a mut [[[Lanes; NW]; NX]],
     /// `gx_a` per pack.
     pub gx: &'a mut [[Lanes; NX]],
     /// `Qww_a`.
-    pub qww: &'a mut [[f64; 2]; 2],
+    pub qww: &'a mut [[f64; NW]; NW],
     /// `gw_a`.
-    pub gw: &'a mut [f64; 2],
+    pub gw: &'a mut [f64; NW],
 }
 
-impl<const NX: usize> LocalBlocks<NX> {
+impl<const NX: usize, const NW: usize> LocalBlocks<NX, NW> {
     /// Storage for `intervals` intervals of `nodes` nodes.
     pub fn new(intervals: usize, nodes: usize) -> Self {
         let packs = nodes.div_ceil(LANES);
@@ -82,12 +82,12 @@ impl<const NX: usize> LocalBlocks<NX> {
             packs,
             states: vec![[zero; NX]; intervals * packs],
             phi: vec![[[zero; NX]; NX]; intervals * packs],
-            gamma: vec![[[zero; 2]; NX]; intervals * packs],
+            gamma: vec![[[zero; NW]; NX]; intervals * packs],
             qxx: vec![[[zero; NX]; NX]; intervals * nodes * packs],
-            qxw: vec![[[zero; 2]; NX]; intervals * packs],
+            qxw: vec![[[zero; NW]; NX]; intervals * packs],
             gx: vec![[zero; NX]; intervals * packs],
-            qww: vec![[[0.0; 2]; 2]; intervals],
-            gw: vec![[0.0; 2]; intervals],
+            qww: vec![[[0.0; NW]; NW]; intervals],
+            gw: vec![[0.0; NW]; intervals],
         }
     }
 
@@ -122,7 +122,7 @@ impl<const NX: usize> LocalBlocks<NX> {
     }
 
     /// `Gamma_a` of every pack.
-    pub fn gamma(&self, a: usize) -> &[[[Lanes; 2]; NX]] {
+    pub fn gamma(&self, a: usize) -> &[[[Lanes; NW]; NX]] {
         &self.gamma[self.packs_of(a)]
     }
 
@@ -133,7 +133,7 @@ impl<const NX: usize> LocalBlocks<NX> {
     }
 
     /// `Qxw_a` of every pack.
-    pub fn qxw(&self, a: usize) -> &[[[Lanes; 2]; NX]] {
+    pub fn qxw(&self, a: usize) -> &[[[Lanes; NW]; NX]] {
         &self.qxw[self.packs_of(a)]
     }
 
@@ -143,17 +143,17 @@ impl<const NX: usize> LocalBlocks<NX> {
     }
 
     /// `Qww_a`.
-    pub fn qww(&self, a: usize) -> &[[f64; 2]; 2] {
+    pub fn qww(&self, a: usize) -> &[[f64; NW]; NW] {
         &self.qww[a]
     }
 
     /// `gw_a`.
-    pub fn gw(&self, a: usize) -> &[f64; 2] {
+    pub fn gw(&self, a: usize) -> &[f64; NW] {
         &self.gw[a]
     }
 
     /// Interval `a`'s model, to fill.
-    pub fn interval_mut(&mut self, a: usize) -> IntervalBlock<'_, NX> {
+    pub fn interval_mut(&mut self, a: usize) -> IntervalBlock<'_, NX, NW> {
         let packs = self.packs_of(a);
         let size = self.nodes * self.packs;
         IntervalBlock {
@@ -171,15 +171,15 @@ impl<const NX: usize> LocalBlocks<NX> {
 
 /// The scratch of the backward sweep, sized at construction.
 #[derive(Clone, Debug)]
-pub struct Condenser<const NX: usize> {
+pub struct Condenser<const NX: usize, const NW: usize = 2> {
     nodes: usize,
     packs: usize,
     /// `V_{a+1}` as [`LocalBlocks`]' `Qxx`: `[j * packs + c][k][k']`.
     v: Vec<[[Lanes; NX]; NX]>,
     /// `V_{a+1} Gamma_a` per pack: `[k][m]`.
-    v_gamma: Vec<[[Lanes; 2]; NX]>,
+    v_gamma: Vec<[[Lanes; NW]; NX]>,
     /// `C_a` pushed back towards earlier intervals, per pack: `[l][m]`.
-    reach: Vec<[[Lanes; 2]; NX]>,
+    reach: Vec<[[Lanes; NW]; NX]>,
     /// `lambda_{a+1}` per pack.
     lambda: Vec<[Lanes; NX]>,
 }
@@ -201,13 +201,16 @@ fn transposed_times<const NX: usize, const W: usize>(
     })
 }
 
-/// The sums of the lanes of a 2 x 2 block of packs, each in [`Lanes::sum`]'s order, by one
-/// transpose and two rounds of adds instead of four reductions.
+/// The sums of the lanes of an `NW x NW` block of packs, each in [`Lanes::sum`]'s order; a
+/// 2 x 2 block (one input) by one transpose and two rounds of adds instead of four reductions.
 #[inline(always)]
-fn lane_sums(h: [[Lanes; 2]; 2]) -> [[f64; 2]; 2] {
+fn lane_sums<const NW: usize>(h: [[Lanes; NW]; NW]) -> [[f64; NW]; NW] {
+    if NW != 2 {
+        return h.map(|row| row.map(Lanes::sum));
+    }
     let t = Lanes::transpose([h[0][0], h[0][1], h[1][0], h[1][1]]);
     let s = ((t[0] + t[1]) + (t[2] + t[3])).to_array();
-    [[s[0], s[1]], [s[2], s[3]]]
+    std::array::from_fn(|m| std::array::from_fn(|mp| s[m * 2 + mp]))
 }
 
 /// `hess[at..at + 2] += v`.
@@ -218,7 +221,35 @@ fn add_to_pair(hess: &mut [f64], at: usize, v: [f64; 2]) {
     pair[1] += v[1];
 }
 
-impl<const NX: usize> Condenser<NX> {
+/// The block between `w_b` and `w_a` and its mirror image onto the `n x n` Hessian: `v[mp][m]`
+/// onto `(b NU + mp, a NU + m)` and `(a NU + m, b NU + mp)` (where the two meet, on the
+/// diagonal, the same value twice). One input: a row pair at a time, each entry receiving what
+/// the scalar loop adds, in the same order.
+#[inline(always)]
+fn add_mirrored_block<const NW: usize>(
+    hess: &mut [f64],
+    n: usize,
+    b: usize,
+    a: usize,
+    v: [[f64; NW]; NW],
+) {
+    if NW == 2 {
+        add_to_pair(hess, b * n + a, [v[0][0], v[0][1]]);
+        add_to_pair(hess, (b + 1) * n + a, [v[1][0], v[1][1]]);
+        add_to_pair(hess, a * n + b, [v[0][0], v[1][0]]);
+        add_to_pair(hess, (a + 1) * n + b, [v[0][1], v[1][1]]);
+        return;
+    }
+    let (row, col) = (b * (NW / 2), a * (NW / 2));
+    for (mp, v) in v.iter().enumerate() {
+        for (m, &v) in v.iter().enumerate() {
+            hess[(row + mp) * n + col + m] += v;
+            hess[(col + m) * n + row + mp] += v;
+        }
+    }
+}
+
+impl<const NX: usize, const NW: usize> Condenser<NX, NW> {
     /// Scratch for `nodes` nodes.
     pub fn new(nodes: usize) -> Self {
         let packs = nodes.div_ceil(LANES);
@@ -227,16 +258,17 @@ impl<const NX: usize> Condenser<NX> {
             nodes,
             packs,
             v: vec![[[zero; NX]; NX]; nodes * packs],
-            v_gamma: vec![[[zero; 2]; NX]; packs],
-            reach: vec![[[zero; 2]; NX]; packs],
+            v_gamma: vec![[[zero; NW]; NX]; packs],
+            reach: vec![[[zero; NW]; NX]; packs],
             lambda: vec![[zero; NX]; packs],
         }
     }
 
-    /// The knots' Gauss-Newton Hessian (`hess`, `(N + 1)^2` row-major, overwritten) and half
-    /// gradient (`grad`, overwritten) of the cost collected in `blocks`.
-    pub fn condense(&mut self, blocks: &LocalBlocks<NX>, hess: &mut [f64], grad: &mut [f64]) {
-        let n = blocks.intervals() + 1;
+    /// The knots' Gauss-Newton Hessian (`hess`, `(NU (N + 1))^2` row-major, overwritten) and
+    /// half gradient (`grad`, overwritten) of the cost collected in `blocks`, `NU = NW / 2`
+    /// inputs stored knot by knot (interval `a`'s `w_a` are the variables `a NU .. (a + 2) NU`).
+    pub fn condense(&mut self, blocks: &LocalBlocks<NX, NW>, hess: &mut [f64], grad: &mut [f64]) {
+        let n = (blocks.intervals() + 1) * (NW / 2);
         hess.fill(0.0);
         grad.fill(0.0);
         let zero = Lanes::default();
@@ -256,15 +288,15 @@ impl<const NX: usize> Condenser<NX> {
     /// `v_gamma = V_{a+1} Gamma_a`, through the symmetry of `V`
     /// (`V[(j,k),(j',k')] = V[(j',k'),(j,k)]`): rows of `V` scaled and summed, one output pack at
     /// a time with its accumulators in registers, no horizontal sums.
-    fn times_gamma(&mut self, gamma: &[[[Lanes; 2]; NX]]) {
+    fn times_gamma(&mut self, gamma: &[[[Lanes; NW]; NX]]) {
         let (packs, q) = (self.packs, self.nodes);
         for (c, out) in self.v_gamma.iter_mut().enumerate() {
-            let mut acc = [[Lanes::default(); 2]; NX];
+            let mut acc = [[Lanes::default(); NW]; NX];
             for jp in 0..q {
                 let (g, lane) = (&gamma[jp / LANES], jp % LANES);
                 let v = &self.v[jp * packs + c];
                 for kp in 0..NX {
-                    for m in 0..2 {
+                    for m in 0..NW {
                         let gs = g[kp][m].lane(lane);
                         for k in 0..NX {
                             acc[k][m] = v[kp][k].mul_add_scalar(gs, acc[k][m]);
@@ -280,20 +312,20 @@ impl<const NX: usize> Condenser<NX> {
     /// `a + 1`.
     fn diagonal_block(
         &self,
-        blocks: &LocalBlocks<NX>,
+        blocks: &LocalBlocks<NX, NW>,
         a: usize,
         hess: &mut [f64],
         grad: &mut [f64],
         n: usize,
     ) {
         let gamma = blocks.gamma(a);
-        let mut g = [Lanes::default(); 2];
-        let mut h = [[Lanes::default(); 2]; 2];
+        let mut g = [Lanes::default(); NW];
+        let mut h = [[Lanes::default(); NW]; NW];
         for ((gc, vg), lam) in gamma.iter().zip(&self.v_gamma).zip(&self.lambda) {
             for k in 0..NX {
-                for m in 0..2 {
+                for m in 0..NW {
                     g[m] = gc[k][m].mul_add(lam[k], g[m]);
-                    for mp in 0..2 {
+                    for mp in 0..NW {
                         h[m][mp] = gc[k][m].mul_add(vg[k][mp], h[m][mp]);
                     }
                 }
@@ -301,17 +333,18 @@ impl<const NX: usize> Condenser<NX> {
         }
         let (qww, gw) = (blocks.qww[a], blocks.gw[a]);
         let h = lane_sums(h);
-        for m in 0..2 {
-            grad[a + m] += gw[m] + g[m].sum();
-            for mp in 0..2 {
-                hess[(a + m) * n + a + mp] += qww[m][mp] + h[m][mp];
+        let at = a * (NW / 2);
+        for m in 0..NW {
+            grad[at + m] += gw[m] + g[m].sum();
+            for mp in 0..NW {
+                hess[(at + m) * n + at + mp] += qww[m][mp] + h[m][mp];
             }
         }
     }
 
     /// The blocks between `w_a` and every earlier `w_b`: `C_a = Phi_a^T V Gamma_a + Qxw_a` pushed
     /// back one `Phi_b^T` at a time, each meeting `Gamma_b`.
-    fn reach_back(&mut self, blocks: &LocalBlocks<NX>, a: usize, hess: &mut [f64], n: usize) {
+    fn reach_back(&mut self, blocks: &LocalBlocks<NX, NW>, a: usize, hess: &mut [f64], n: usize) {
         for ((r, (phi, qxw)), vg) in self
             .reach
             .iter_mut()
@@ -322,25 +355,17 @@ impl<const NX: usize> Condenser<NX> {
             *r = std::array::from_fn(|l| std::array::from_fn(|m| pushed[l][m] + qxw[l][m]));
         }
         for b in (0..a).rev() {
-            let mut h = [[Lanes::default(); 2]; 2];
+            let mut h = [[Lanes::default(); NW]; NW];
             for (gc, r) in blocks.gamma(b).iter().zip(&self.reach) {
                 for l in 0..NX {
-                    for mp in 0..2 {
-                        for m in 0..2 {
+                    for mp in 0..NW {
+                        for m in 0..NW {
                             h[mp][m] = gc[l][mp].mul_add(r[l][m], h[mp][m]);
                         }
                     }
                 }
             }
-            // The block and its mirror image, a row pair at a time: `v[mp][m]` onto
-            // `(b + mp, a + m)` and `(a + m, b + mp)`, each entry receiving what the scalar
-            // loop adds, in the same order (where the two meet, on the diagonal, the same
-            // value twice).
-            let v = lane_sums(h);
-            add_to_pair(hess, b * n + a, [v[0][0], v[0][1]]);
-            add_to_pair(hess, (b + 1) * n + a, [v[1][0], v[1][1]]);
-            add_to_pair(hess, a * n + b, [v[0][0], v[1][0]]);
-            add_to_pair(hess, (a + 1) * n + b, [v[0][1], v[1][1]]);
+            add_mirrored_block(hess, n, b, a, lane_sums(h));
             if b == 0 {
                 break;
             }
@@ -351,7 +376,7 @@ impl<const NX: usize> Condenser<NX> {
     }
 
     /// `lambda_a = gx_a + Phi_a^T lambda_{a+1}`.
-    fn update_lambda(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
+    fn update_lambda(&mut self, blocks: &LocalBlocks<NX, NW>, a: usize) {
         for ((lam, phi), gx) in self.lambda.iter_mut().zip(blocks.phi(a)).zip(blocks.gx(a)) {
             let pushed = transposed_times(phi, &lam.map(|v| [v]));
             *lam = std::array::from_fn(|l| pushed[l][0] + gx[l]);
@@ -361,7 +386,7 @@ impl<const NX: usize> Condenser<NX> {
     /// `V_a = Qxx_a + Phi_a^T V_{a+1} Phi_a`, block by block in place: each `(node j, pack c)`
     /// block of `V` is multiplied by `Phi` of the pack's nodes on the right and of node `j` on the
     /// left, and `Qxx` added.
-    fn update_v(&mut self, blocks: &LocalBlocks<NX>, a: usize) {
+    fn update_v(&mut self, blocks: &LocalBlocks<NX, NW>, a: usize) {
         let (packs, q) = (self.packs, self.nodes);
         let (phi, qxx) = (blocks.phi(a), blocks.qxx(a));
         for j in 0..q {

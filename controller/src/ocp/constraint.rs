@@ -814,11 +814,7 @@ mod tests {
             horizon: 2.0,
             intervals: 10,
         };
-        let weights = CostWeights {
-            epsilon: 0.4,
-            q: [1.0, 1.0],
-            r: 1.0,
-        };
+        let weights = CostWeights::single_input(0.4, [1.0, 1.0], 1.0);
         DecoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
     }
 

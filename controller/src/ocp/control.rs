@@ -44,37 +44,71 @@ pub fn mass_matrix(grid: &ControlGrid) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// eq. (25), last term: the control cost `eps R U^T M U` of the hat-function plan, with the
-/// mass matrix of eq. (23) held as its bands. One home for what both shootings add to their
-/// state cost.
+/// mass matrix of eq. (23) held as its bands, input by input (`U` knot by knot: input `j` of
+/// knot `k` at `k * NU + j`), plus an optional penalty `rho_j sum_k (U_(k+1) j - U_kj)^2` on
+/// each input's change from knot to knot (the input-rate term of do-mpc and acados). One home
+/// for what both shootings add to their state cost.
 #[derive(Clone, Debug)]
 pub struct ControlCost {
     diag: Vec<f64>,
     off: Vec<f64>,
-    /// `eps R`.
-    weight: f64,
+    /// `eps R_j` per input.
+    weights: Vec<f64>,
+    /// `rho_j` per input.
+    rates: Vec<f64>,
 }
 
 impl ControlCost {
-    /// The control cost on `grid` with weight `eps R`.
+    /// The control cost on `grid` with weight `eps R` of one input, no rate penalty.
     pub fn new(grid: &ControlGrid, weight: f64) -> Self {
-        let (diag, off) = mass_matrix(grid);
-        Self { diag, off, weight }
+        Self::with_inputs(grid, &[weight], &[0.0])
     }
 
-    /// `eps R U^T M U`; writes its half gradient `eps R M U` into `half_gradient`.
+    /// The control cost of `weights.len()` inputs with weights `eps R_j` and rate weights
+    /// `rho_j` (`rates`, as many).
+    pub fn with_inputs(grid: &ControlGrid, weights: &[f64], rates: &[f64]) -> Self {
+        assert_eq!(weights.len(), rates.len(), "one rate weight per input");
+        let (diag, off) = mass_matrix(grid);
+        Self {
+            diag,
+            off,
+            weights: weights.to_vec(),
+            rates: rates.to_vec(),
+        }
+    }
+
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// `eps R U^T M U` plus the rate penalty; writes its half gradient into `half_gradient`.
     pub fn value(&self, u: &[f64], half_gradient: &mut [f64]) -> f64 {
-        let n = u.len();
+        let nu = self.inputs();
+        let n = u.len() / nu;
         let mut cost = 0.0;
         for k in 0..n {
-            let mut mu = self.diag[k] * u[k];
-            if k > 0 {
-                mu += self.off[k - 1] * u[k - 1];
+            for (j, &weight) in self.weights.iter().enumerate() {
+                let at = k * nu + j;
+                let mut mu = self.diag[k] * u[at];
+                if k > 0 {
+                    mu += self.off[k - 1] * u[at - nu];
+                }
+                if k + 1 < n {
+                    mu += self.off[k] * u[at + nu];
+                }
+                cost += weight * u[at] * mu;
+                half_gradient[at] = weight * mu;
             }
-            if k + 1 < n {
-                mu += self.off[k] * u[k + 1];
+        }
+        for (j, &rate) in self.rates.iter().enumerate().filter(|(_, r)| **r != 0.0) {
+            for k in 0..n.saturating_sub(1) {
+                let (at, next) = (k * nu + j, (k + 1) * nu + j);
+                let change = u[next] - u[at];
+                cost += rate * change * change;
+                half_gradient[at] -= rate * change;
+                half_gradient[next] += rate * change;
             }
-            cost += self.weight * u[k] * mu;
-            half_gradient[k] = self.weight * mu;
         }
         cost
     }
@@ -93,14 +127,30 @@ impl ControlCost {
         self.add_hessian(hessian);
     }
 
-    /// Adds its half curvature `eps R M` to the row-major `n x n` `hessian`.
+    /// Adds its half curvature `eps R M` (and the rate penalty's) to the row-major `n x n`
+    /// `hessian`, `n` the number of decision variables.
     pub fn add_hessian(&self, hessian: &mut [f64]) {
-        let n = self.diag.len();
-        for k in 0..n {
-            hessian[k * n + k] += self.weight * self.diag[k];
-            if k + 1 < n {
-                hessian[k * n + k + 1] += self.weight * self.off[k];
-                hessian[(k + 1) * n + k] += self.weight * self.off[k];
+        let nu = self.inputs();
+        let knots = self.diag.len();
+        let n = knots * nu;
+        for k in 0..knots {
+            for (j, &weight) in self.weights.iter().enumerate() {
+                let at = k * nu + j;
+                hessian[at * n + at] += weight * self.diag[k];
+                if k + 1 < knots {
+                    let next = at + nu;
+                    hessian[at * n + next] += weight * self.off[k];
+                    hessian[next * n + at] += weight * self.off[k];
+                }
+            }
+        }
+        for (j, &rate) in self.rates.iter().enumerate().filter(|(_, r)| **r != 0.0) {
+            for k in 0..knots.saturating_sub(1) {
+                let (at, next) = (k * nu + j, (k + 1) * nu + j);
+                hessian[at * n + at] += rate;
+                hessian[next * n + next] += rate;
+                hessian[at * n + next] -= rate;
+                hessian[next * n + at] -= rate;
             }
         }
     }
@@ -144,6 +194,64 @@ mod tests {
         c.add_hessian(&mut h);
         for (hv, mv) in h.iter().zip(&m) {
             assert!((hv - (1.0 + w * mv)).abs() < 1e-14);
+        }
+    }
+
+    /// Two inputs with rate penalties: the value, half gradient and half curvature against
+    /// the dense quadratic form `U^T (M (x) diag(eps R) + D^T diag(rho) D) U` written out, and
+    /// the gradient against central differences of the value.
+    #[test]
+    fn two_inputs_with_rates_are_the_dense_quadratic_form() {
+        let grid = ControlGrid {
+            horizon: 1.5,
+            intervals: 3,
+        };
+        let (w, rho) = ([0.3, 2.0], [0.7, 1e-3]);
+        let c = ControlCost::with_inputs(&grid, &w, &rho);
+        let (knots, nu) = (grid.knots(), 2);
+        let n = knots * nu;
+        let (diag, off) = mass_matrix(&grid);
+        let mut h = vec![0.0; n * n];
+        for k in 0..knots {
+            for j in 0..nu {
+                let at = k * nu + j;
+                h[at * n + at] += w[j] * diag[k];
+                if k + 1 < knots {
+                    h[at * n + at + nu] += w[j] * off[k];
+                    h[(at + nu) * n + at] += w[j] * off[k];
+                    // (u_next - u_at)^2 = u_at^2 - 2 u_at u_next + u_next^2
+                    h[at * n + at] += rho[j];
+                    h[(at + nu) * n + at + nu] += rho[j];
+                    h[at * n + at + nu] -= rho[j];
+                    h[(at + nu) * n + at] -= rho[j];
+                }
+            }
+        }
+        let u: Vec<f64> = (0..n).map(|k| (1.3 * k as f64).cos() * 3.0).collect();
+        let hu: Vec<f64> = (0..n)
+            .map(|i| (0..n).map(|j| h[i * n + j] * u[j]).sum())
+            .collect();
+        let dense: f64 = u.iter().zip(&hu).map(|(a, b)| a * b).sum();
+        let mut half = vec![0.0; n];
+        let value = c.value(&u, &mut half);
+        assert!(
+            (value - dense).abs() < 1e-12 * dense.abs(),
+            "{value} {dense}"
+        );
+        for k in 0..n {
+            assert!((half[k] - hu[k]).abs() < 1e-12, "half gradient {k}");
+            let step = 1e-6;
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[k] += step;
+            um[k] -= step;
+            let mut scratch = vec![0.0; n];
+            let fd = (c.value(&up, &mut scratch) - c.value(&um, &mut scratch)) / (2.0 * step);
+            assert!((fd - 2.0 * half[k]).abs() < 1e-6, "gradient {k}: {fd}");
+        }
+        let mut got = vec![0.0; n * n];
+        c.add_hessian(&mut got);
+        for (a, b) in got.iter().zip(&h) {
+            assert!((a - b).abs() < 1e-14);
         }
     }
 

@@ -9,18 +9,38 @@
 
 use crate::model::lanes::{Lanes, LANES};
 
-/// `epsilon`, `Q` (diagonal) and `R` of eq. (25).
+/// `epsilon`, `Q` (diagonal) and `R` of eq. (25), with a weight per state on its variance
+/// (the paper's `(1 - eps)` trace weighs every state alike: 1) and an input-rate weight per
+/// input ([`super::control::ControlCost`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CostWeights<const NX: usize> {
+pub struct CostWeights<const NX: usize, const NU: usize = 1> {
     /// Performance weight `epsilon` in (0, 1).
     pub epsilon: f64,
     /// Diagonal of `Q`.
     pub q: [f64; NX],
-    /// Control weight `R`.
-    pub r: f64,
+    /// Weight of each state's variance in the `(1 - eps)` term (1 in the paper).
+    pub variance: [f64; NX],
+    /// Control weight `R`, per input.
+    pub r: [f64; NU],
+    /// Input-rate weight `rho` per input (0 in the paper).
+    pub rate: [f64; NU],
 }
 
 impl<const NX: usize> CostWeights<NX> {
+    /// The paper's weights of eq. (25): one input, every state's variance weighted 1, no rate
+    /// penalty.
+    pub fn single_input(epsilon: f64, q: [f64; NX], r: f64) -> Self {
+        Self {
+            epsilon,
+            q,
+            variance: [1.0; NX],
+            r: [r],
+            rate: [0.0],
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> CostWeights<NX, NU> {
     /// The weight of `(x~_is - delta_i1 r_s)^2` for each coefficient `i` and state `s`,
     /// including `<Psi_i^2>`; row-major `p x NX`: the allocating form of
     /// [`CostWeights::coefficient_weights_into`] (eq. 25).
@@ -31,20 +51,26 @@ impl<const NX: usize> CostWeights<NX> {
     }
 
     /// eq. (25) as eq. (33) rearranges it, into `out` (`norms.len() * NX`, row-major `p x NX`):
-    /// `<Psi_i^2> (eps Q_s + (1 - eps) [i > 0])`; allocation-free (the adaptive MPC calls it
-    /// whenever the basis is regenerated).
+    /// `<Psi_i^2> (eps Q_s + (1 - eps) S_s [i > 0])`, `S_s` the state's variance weight;
+    /// allocation-free (the adaptive MPC calls it whenever the basis is regenerated).
     pub fn coefficient_weights_into(&self, norms: &[f64], out: &mut [f64]) {
         for (i, &d) in norms.iter().enumerate() {
             let variance = if i == 0 { 0.0 } else { 1.0 - self.epsilon };
             for (s, &q) in self.q.iter().enumerate() {
-                out[i * NX + s] = d * (self.epsilon * q + variance);
+                // `* 1.0` is exact: the paper's weights round as before.
+                out[i * NX + s] = d * (self.epsilon * q + variance * self.variance[s]);
             }
         }
     }
 
-    /// eq. (25), last term: the weight `eps R` of `U^T M U`.
-    pub fn control_weight(&self) -> f64 {
-        self.epsilon * self.r
+    /// eq. (25), last term: the weight `eps R_j` of `U_j^T M U_j`, per input.
+    pub fn control_weights(&self) -> [f64; NU] {
+        self.r.map(|r| self.epsilon * r)
+    }
+
+    /// The control cost of these weights on `grid`.
+    pub fn control_cost(&self, grid: &super::ControlGrid) -> super::control::ControlCost {
+        super::control::ControlCost::with_inputs(grid, &self.control_weights(), &self.rate)
     }
 }
 

@@ -61,11 +61,11 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
         let zero_lin = Linearisation {
             f: [0.0; NX],
             dfdx: [[0.0; NX]; NX],
-            dfdu: [0.0; NX],
+            dfdu: [[0.0]; NX],
         };
         Self {
             coeff_weights: weights.coefficient_weights(&colloc.norms),
-            control: ControlCost::new(&grid, weights.control_weight()),
+            control: weights.control_cost(&grid),
             control_grad: vec![0.0; n],
             map: (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect(),
             psi: (0..q * p).map(|k| colloc.psi[(k / p, k % p)]).collect(),
@@ -126,7 +126,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
                 }
             }
             self.nodes[j] = xj;
-            self.lin[j] = self.model.linearise(&xj, u, &self.colloc.params[j]);
+            self.lin[j] = self.model.linearise(&xj, [u], &self.colloc.params[j]);
         }
         let k = &mut self.k[out];
         k.fill(0.0);
@@ -148,7 +148,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> CoupledShooting<M, R, NX> 
                 let a = self.map[i * q + j];
                 let l = &self.lin[j];
                 for s in 0..NX {
-                    self.jac_u[i * NX + s] += a * l.dfdu[s];
+                    self.jac_u[i * NX + s] += a * l.dfdu[s][0];
                     for i2 in 0..p {
                         let ap = a * self.psi[j * p + i2];
                         for s2 in 0..NX {

@@ -18,44 +18,50 @@ use crate::model::lanes::{Lanes, LANES};
 use crate::propagate::{LaneTangent, Tangent};
 
 /// The tangents of every pack after one integrator step.
-pub type PointTangents<const NX: usize> = [Tangent<Lanes, NX, 2>];
+pub type PointTangents<const NX: usize, const NW: usize = 2> = [Tangent<Lanes, NX, NW>];
 
 /// The per-point work space and the interval's running sums (all but `Qxx`).
 #[derive(Clone, Debug)]
-pub struct PointScratch<const NX: usize> {
+pub struct PointScratch<const NX: usize, const NW: usize = 2, const NG: usize = 3> {
     /// Deviation of the node values from the reference, per pack.
     deviation: Vec<[Lanes; NX]>,
     /// `y_s = G_s d_s + r_s g1_s` per pack.
     cost_gradient: Vec<[Lanes; NX]>,
     /// `G_s B_s` per pack: `[s][m]`.
-    weighted_input_gain: Vec<[[Lanes; 2]; NX]>,
+    weighted_input_gain: Vec<[[Lanes; NW]; NX]>,
     /// The scratch of [`NodeCost::apply_gram`] at a point with derivatives.
-    gram_scratch: Vec<[[f64; 3]; NX]>,
+    gram_scratch: Vec<[[f64; NG]; NX]>,
     /// The scratch of [`NodeCost::value_and_gradient`] at a point without.
     cost_scratch: Vec<[[f64; 1]; NX]>,
     /// `gx` per pack: `[l]`.
     gx: Vec<[Lanes; NX]>,
     /// `Qxw` per pack: `[l][m]`.
-    qxw: Vec<[[Lanes; 2]; NX]>,
-    gw: [Lanes; 2],
-    qww: [[Lanes; 2]; 2],
+    qxw: Vec<[[Lanes; NW]; NX]>,
+    gw: [Lanes; NW],
+    qww: [[Lanes; NW]; NW],
 }
 
-impl<const NX: usize> PointScratch<NX> {
+impl<const NX: usize, const NW: usize, const NG: usize> PointScratch<NX, NW, NG> {
     /// Scratch for the nodes of `cost`.
     pub fn new(cost: &NodeCost<NX>) -> Self {
+        const {
+            assert!(
+                NG == NW + 1,
+                "NG = NW + 1: the deviation and the input gains"
+            )
+        };
         let packs = cost.packs();
         let zero = Lanes::default();
         Self {
             deviation: vec![[zero; NX]; packs],
             cost_gradient: vec![[zero; NX]; packs],
-            weighted_input_gain: vec![[[zero; 2]; NX]; packs],
-            gram_scratch: vec![[[0.0; 3]; NX]; cost.scratch_len()],
+            weighted_input_gain: vec![[[zero; NW]; NX]; packs],
+            gram_scratch: vec![[[0.0; NG]; NX]; cost.scratch_len()],
             cost_scratch: vec![[[0.0; 1]; NX]; cost.scratch_len()],
             gx: vec![[zero; NX]; packs],
-            qxw: vec![[[zero; 2]; NX]; packs],
-            gw: [zero; 2],
-            qww: [[zero; 2]; 2],
+            qxw: vec![[[zero; NW]; NX]; packs],
+            gw: [zero; NW],
+            qww: [[zero; NW]; NW],
         }
     }
 
@@ -63,9 +69,9 @@ impl<const NX: usize> PointScratch<NX> {
     pub fn start_interval(&mut self) {
         let zero = Lanes::default();
         self.gx.fill([zero; NX]);
-        self.qxw.fill([[zero; 2]; NX]);
-        self.gw = [zero; 2];
-        self.qww = [[zero; 2]; 2];
+        self.qxw.fill([[zero; NW]; NX]);
+        self.gw = [zero; NW];
+        self.qww = [[zero; NW]; NW];
     }
 
     /// eq. (25)'s running cost at one point (trapezoid weight `c`, reference `r`) of the node
@@ -96,7 +102,7 @@ impl<const NX: usize> PointScratch<NX> {
     pub fn add_point(
         &mut self,
         cost: &NodeCost<NX>,
-        tangents: &PointTangents<NX>,
+        tangents: &PointTangents<NX, NW>,
         r: [f64; NX],
         c: f64,
     ) -> f64 {
@@ -115,7 +121,7 @@ impl<const NX: usize> PointScratch<NX> {
     fn add_point_any(
         &mut self,
         cost: &NodeCost<NX>,
-        tangents: &PointTangents<NX>,
+        tangents: &PointTangents<NX, NW>,
         r: [f64; NX],
         c: f64,
     ) -> f64 {
@@ -127,7 +133,7 @@ impl<const NX: usize> PointScratch<NX> {
         let cl = Lanes::splat(c);
         for (k, t) in tangents.iter().enumerate() {
             let y: [Lanes; NX] = std::array::from_fn(|s| self.cost_gradient[k][s] * cl);
-            let gb: [[Lanes; 2]; NX] = std::array::from_fn(|s| {
+            let gb: [[Lanes; NW]; NX] = std::array::from_fn(|s| {
                 std::array::from_fn(|m| self.weighted_input_gain[k][s][m] * cl)
             });
             let pack = (&mut self.gx[k], &mut self.qxw[k]);
@@ -142,15 +148,15 @@ impl<const NX: usize> PointScratch<NX> {
     fn add_point_packs<const P: usize>(
         &mut self,
         cost: &NodeCost<NX>,
-        tangents: &PointTangents<NX>,
+        tangents: &PointTangents<NX, NW>,
         r: [f64; NX],
         c: f64,
     ) -> f64 {
-        let tangents: &[Tangent<Lanes, NX, 2>; P] = tangents.try_into().expect("P packs");
+        let tangents: &[Tangent<Lanes, NX, NW>; P] = tangents.try_into().expect("P packs");
         let dev: [[Lanes; NX]; P] =
             std::array::from_fn(|k| std::array::from_fn(|s| tangents[k].x[s] - r[s]));
-        let inputs: [[[Lanes; 3]; NX]; P] = std::array::from_fn(|k| {
-            std::array::from_fn(|s| [dev[k][s], tangents[k].dw[s][0], tangents[k].dw[s][1]])
+        let inputs: [[[Lanes; NG]; NX]; P] = std::array::from_fn(|k| {
+            std::array::from_fn(|s| gram_inputs(dev[k][s], &tangents[k].dw[s]))
         });
         let products = cost.apply_dense_gram(&inputs, r);
         let y: [[Lanes; NX]; P] =
@@ -158,10 +164,10 @@ impl<const NX: usize> PointScratch<NX> {
         let value = c * cost.value_at(&dev, &y, r);
         let cl = Lanes::splat(c);
         let gx: &mut [[Lanes; NX]; P] = (&mut self.gx[..P]).try_into().expect("P packs");
-        let qxw: &mut [[[Lanes; 2]; NX]; P] = (&mut self.qxw[..P]).try_into().expect("P packs");
+        let qxw: &mut [[[Lanes; NW]; NX]; P] = (&mut self.qxw[..P]).try_into().expect("P packs");
         for k in 0..P {
             let y: [Lanes; NX] = std::array::from_fn(|s| y[k][s] * cl);
-            let gb: [[Lanes; 2]; NX] =
+            let gb: [[Lanes; NW]; NX] =
                 std::array::from_fn(|s| std::array::from_fn(|m| products[k][s][m + 1] * cl));
             let pack = (&mut gx[k], &mut qxw[k]);
             accumulate(&tangents[k], y, gb, pack, &mut self.gw, &mut self.qww);
@@ -172,21 +178,21 @@ impl<const NX: usize> PointScratch<NX> {
     /// `y_s = G_s d_s + r_s g1_s` and `G_s B_s`: the three right-hand sides `d_s` and `B_s`
     /// (`[s][m]`) in one [`NodeCost::apply_gram`].
     #[inline]
-    fn apply_gram(&mut self, cost: &NodeCost<NX>, tangents: &PointTangents<NX>, r: [f64; NX]) {
+    fn apply_gram(&mut self, cost: &NodeCost<NX>, tangents: &PointTangents<NX, NW>, r: [f64; NX]) {
         let dev = &self.deviation;
         let (y, gb) = (&mut self.cost_gradient, &mut self.weighted_input_gain);
         let inputs = |c: usize| {
             let (d, dw) = (&dev[c], &tangents[c].dw);
-            std::array::from_fn(|s| [d[s], dw[s][0], dw[s][1]])
+            std::array::from_fn(|s| gram_inputs(d[s], &dw[s]))
         };
         cost.apply_gram(inputs, r, &mut self.gram_scratch, |c, a| {
             y[c] = std::array::from_fn(|s| a[s][0]);
-            gb[c] = std::array::from_fn(|s| [a[s][1], a[s][2]]);
+            gb[c] = std::array::from_fn(|s| std::array::from_fn(|m| a[s][m + 1]));
         });
     }
 
     /// The interval's sums into `block` (all but `Qxx`).
-    pub fn finish(&self, block: &mut IntervalBlock<'_, NX>) {
+    pub fn finish(&self, block: &mut IntervalBlock<'_, NX, NW>) {
         block.gx.copy_from_slice(&self.gx);
         block.qxw.copy_from_slice(&self.qxw);
         *block.gw = self.gw.map(Lanes::sum);
@@ -239,7 +245,7 @@ impl<const NX: usize> LanePointSums<NX> {
     }
 
     /// The interval's sums into `block`, in its layout of one pack (padding lanes zero).
-    pub fn finish(&self, block: &mut IntervalBlock<'_, NX>) {
+    pub fn finish<const NW: usize>(&self, block: &mut IntervalBlock<'_, NX, NW>) {
         // `v` in lane 0, zero in the rest, by a product: built lane by lane, it compiles to a
         // register form of `vmovq` that valgrind 3.19 cannot decode.
         let unit = Lanes::new(std::array::from_fn(|l| if l == 0 { 1.0 } else { 0.0 }));
@@ -253,28 +259,34 @@ impl<const NX: usize> LanePointSums<NX> {
     }
 }
 
+/// The right-hand sides of one state's row for `G_s`: the deviation, then the input gains.
+#[inline(always)]
+fn gram_inputs<const NW: usize, const NG: usize>(dev: Lanes, dw: &[Lanes; NW]) -> [Lanes; NG] {
+    std::array::from_fn(|c| if c == 0 { dev } else { dw[c - 1] })
+}
+
 /// One pack's share of a point in the interval's sums: `gx += P^T y`, `Qxw += P^T (G B)`,
 /// `gw += B^T y` and `Qww += B^T (G B)`, with `y` and `G B` already weighted by the point's
 /// trapezoid weight.
 #[inline(always)]
-fn accumulate<const NX: usize>(
-    t: &Tangent<Lanes, NX, 2>,
+fn accumulate<const NX: usize, const NW: usize>(
+    t: &Tangent<Lanes, NX, NW>,
     y: [Lanes; NX],
-    gb: [[Lanes; 2]; NX],
-    (gx, qxw): (&mut [Lanes; NX], &mut [[Lanes; 2]; NX]),
-    gw: &mut [Lanes; 2],
-    qww: &mut [[Lanes; 2]; 2],
+    gb: [[Lanes; NW]; NX],
+    (gx, qxw): (&mut [Lanes; NX], &mut [[Lanes; NW]; NX]),
+    gw: &mut [Lanes; NW],
+    qww: &mut [[Lanes; NW]; NW],
 ) {
     for s in 0..NX {
         for l in 0..NX {
             gx[l] = t.dx[s][l].mul_add(y[s], gx[l]);
-            for m in 0..2 {
+            for m in 0..NW {
                 qxw[l][m] = t.dx[s][l].mul_add(gb[s][m], qxw[l][m]);
             }
         }
-        for m in 0..2 {
+        for m in 0..NW {
             gw[m] = t.dw[s][m].mul_add(y[s], gw[m]);
-            for mp in 0..2 {
+            for mp in 0..NW {
                 qww[m][mp] = t.dw[s][m].mul_add(gb[s][mp], qww[m][mp]);
             }
         }
@@ -314,24 +326,24 @@ impl<const NX: usize> StateBlockScratch<NX> {
 /// It stays in the dense form of `G_s` also where [`NodeCost::apply_gram`] uses the low-rank
 /// one: the factored sum, `sum_t c_t sum_i W_is (a_i o p_s)(a_i o p_s)^T`, is `p NX T` outer
 /// products of length `q NX`, `p` times the `T q^2 NX^3 / 2` multiply-adds of the sums here.
-pub fn interval_state_block<const NX: usize>(
+pub fn interval_state_block<const NX: usize, const NW: usize>(
     cost: &NodeCost<NX>,
-    points: &PointTangents<NX>,
+    points: &PointTangents<NX, NW>,
     weights: &[f64],
     scratch: &mut StateBlockScratch<NX>,
     qxx: &mut [[[Lanes; NX]; NX]],
 ) {
     match cost.packs() {
-        1 => state_block_packs::<NX, 1>(cost, points, weights, scratch, qxx),
-        2 => state_block_packs::<NX, 2>(cost, points, weights, scratch, qxx),
+        1 => state_block_packs::<NX, NW, 1>(cost, points, weights, scratch, qxx),
+        2 => state_block_packs::<NX, NW, 2>(cost, points, weights, scratch, qxx),
         _ => state_block_any(cost, points, weights, scratch, qxx),
     }
 }
 
 /// [`interval_state_block`] for any number of packs.
-fn state_block_any<const NX: usize>(
+fn state_block_any<const NX: usize, const NW: usize>(
     cost: &NodeCost<NX>,
-    points: &PointTangents<NX>,
+    points: &PointTangents<NX, NW>,
     weights: &[f64],
     scratch: &mut StateBlockScratch<NX>,
     qxx: &mut [[[Lanes; NX]; NX]],
@@ -360,16 +372,16 @@ fn state_block_any<const NX: usize>(
 /// the right-hand gains read in place from the points and every loop but those over the nodes
 /// and the points unrolled.
 #[inline(always)]
-fn state_block_packs<const NX: usize, const P: usize>(
+fn state_block_packs<const NX: usize, const NW: usize, const P: usize>(
     cost: &NodeCost<NX>,
-    points: &PointTangents<NX>,
+    points: &PointTangents<NX, NW>,
     weights: &[f64],
     scratch: &mut StateBlockScratch<NX>,
     qxx: &mut [[[Lanes; NX]; NX]],
 ) {
     let (q, n) = (cost.nodes(), scratch.points);
     debug_assert_eq!(points.len(), n * P);
-    let points: &[[Tangent<Lanes, NX, 2>; P]] = points.as_chunks::<P>().0;
+    let points: &[[Tangent<Lanes, NX, NW>; P]] = points.as_chunks::<P>().0;
     for (t, (tangents, &c)) in points.iter().zip(weights).enumerate() {
         for j in 0..q {
             scratch.scaled[j * n + t] = tangents[j / LANES]
@@ -474,7 +486,8 @@ mod tests {
             let (n, r) = (4, [0.7, -0.2]);
             let (cost, points) = case(q, n, seed);
             let packs = cost.packs();
-            let (mut fast, mut any) = (PointScratch::new(&cost), PointScratch::new(&cost));
+            let (mut fast, mut any): (PointScratch<2>, PointScratch<2>) =
+                (PointScratch::new(&cost), PointScratch::new(&cost));
             for (t, tangents) in points.chunks_exact(packs).enumerate() {
                 let c = 0.01 * (t + 1) as f64;
                 let a = fast.add_point(&cost, tangents, r, c);

@@ -84,7 +84,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> PolicyCheck<'_, M, R, NX> 
                 * (0..u.len() - 1)
                     .map(|i| off[i] * u[i] * u[i + 1])
                     .sum::<f64>();
-        let e_j = tracking + weights.r * umu;
+        let e_j = tracking + weights.r[0] * umu;
         let rotating = runs
             .iter()
             .filter(|x| x[tg.steps][0] > self.threshold)

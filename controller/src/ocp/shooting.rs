@@ -69,13 +69,20 @@ pub trait Trajectory: Shooting {
 /// products of the state sensitivities summed over the interval and weighted by `G_s` at its
 /// end. [`LocalBlocks`] keeps the interval's transition, input gain and quadratic model;
 /// [`Condenser`] sweeps them backwards into the knots.
-pub struct DecoupledShooting<M, R, const NX: usize> {
+pub struct DecoupledShooting<
+    M,
+    R,
+    const NX: usize,
+    const NU: usize = 1,
+    const NW: usize = 2,
+    const NG: usize = 3,
+> {
     model: M,
     reference: R,
     colloc: Collocation<NX>,
     grid: ControlGrid,
     substeps: usize,
-    weights: CostWeights<NX>,
+    weights: CostWeights<NX, NU>,
     coeff_weights: Vec<f64>,
     control: ControlCost,
     /// The time of the reference at the start of the horizon.
@@ -88,21 +95,21 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
     /// Node states at the current point, per pack (padding lanes repeat the last node).
     states: Vec<[Lanes; NX]>,
     /// Node states and local sensitivities inside the current interval, per pack.
-    tangents: Vec<Tangent<Lanes, NX, 2>>,
+    tangents: Vec<Tangent<Lanes, NX, NW>>,
     /// The tangents after each integrator step of the last two intervals (`2 x substeps x
     /// packs`): a point's work runs after the next step is issued, so that it overlaps the
     /// integrator's dependency chain, and `Qxx` is summed over an interval at its end.
-    record: Vec<Tangent<Lanes, NX, 2>>,
+    record: Vec<Tangent<Lanes, NX, NW>>,
     /// Trapezoid weight of each step of the interval.
     point_weights: Vec<f64>,
-    /// The hat functions' weights of the right knot at each substep's three RK4 stage times
+    /// The hat functions' weights of the right knots at each substep's three RK4 stage times
     /// (no division in the loop: the divider also serves the model's square roots).
     stage_weights: Vec<[f64; 3]>,
-    point: PointScratch<NX>,
+    point: PointScratch<NX, NW, NG>,
     /// Scratch of [`interval_state_block`].
     state_block: StateBlockScratch<NX>,
-    blocks: LocalBlocks<NX>,
-    condenser: Condenser<NX>,
+    blocks: LocalBlocks<NX, NW>,
+    condenser: Condenser<NX, NW>,
     hess: Vec<f64>,
     grad: Vec<f64>,
     /// `eps R M U` of the last evaluation.
@@ -111,12 +118,12 @@ pub struct DecoupledShooting<M, R, const NX: usize> {
 
 /// One RK4 step of every pack of states, two packs at a time (see [`Pair`]).
 #[inline]
-fn step_states<M: Model<NX>, const NX: usize>(
+fn step_states<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     states: &mut [[Lanes; NX]],
     params: &[ParamLanes],
     h: f64,
-    u: [f64; 3],
+    u: [[f64; NU]; 3],
 ) {
     let mut xs = states.chunks_exact_mut(2);
     let mut ps = params.chunks_exact(2);
@@ -135,14 +142,14 @@ fn step_states<M: Model<NX>, const NX: usize>(
 /// One RK4 step of every pack's state and local sensitivities from `from` into `to`, two packs
 /// at a time.
 #[inline(always)]
-fn step_tangents<M: Model<NX>, const NX: usize>(
+fn step_tangents<M: Model<NX, NU>, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
-    from: &[Tangent<Lanes, NX, 2>],
-    to: &mut [Tangent<Lanes, NX, 2>],
+    from: &[Tangent<Lanes, NX, NW>],
+    to: &mut [Tangent<Lanes, NX, NW>],
     params: &[ParamLanes],
     h: f64,
-    u: [f64; 3],
-    du: [[f64; 2]; 3],
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
 ) {
     let mut ts = to.chunks_exact_mut(2);
     let mut fs = from.chunks_exact(2);
@@ -162,7 +169,7 @@ fn step_tangents<M: Model<NX>, const NX: usize>(
 }
 
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
-    /// Sizes every buffer for the problem.
+    /// Sizes every buffer for a problem of one input ([`DecoupledShooting::with_inputs`]).
     pub fn new(
         model: M,
         reference: R,
@@ -171,7 +178,33 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
         substeps: usize,
         weights: CostWeights<NX>,
     ) -> Self {
-        let n = grid.knots();
+        Self::with_inputs(model, reference, colloc, grid, substeps, weights)
+    }
+}
+
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > DecoupledShooting<M, R, NX, NU, NW, NG>
+{
+    /// Sizes every buffer for a problem of `NU` inputs. `NW = 2 NU` (an interval's two knots
+    /// of every input) and `NG = NW + 1` follow from `NU` (Rust's const generics cannot
+    /// compute them, so the type names them; a model's alias does once, e.g.
+    /// `DecoupledShooting<Cstr, Setpoint<4>, 4, 2, 4, 5>`). One input: [`DecoupledShooting::new`].
+    pub fn with_inputs(
+        model: M,
+        reference: R,
+        colloc: Collocation<NX>,
+        grid: ControlGrid,
+        substeps: usize,
+        weights: CostWeights<NX, NU>,
+    ) -> Self {
+        const { assert!(NW == 2 * NU && NG == NW + 1, "NW = 2 NU, NG = NW + 1") };
+        let n = grid.knots() * NU;
         let (q, p) = (colloc.nodes(), colloc.basis_len());
         let coeff_weights = weights.coefficient_weights(&colloc.norms);
         let map: Vec<f64> = (0..p * q).map(|k| colloc.map[(k / q, k % q)]).collect();
@@ -182,7 +215,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
             point: PointScratch::new(&node_cost),
             node_cost,
             coeff_weights,
-            control: ControlCost::new(&grid, weights.control_weight()),
+            control: weights.control_cost(&grid),
             model,
             reference,
             params: ParamLanes::pack_all(&colloc.params),
@@ -260,7 +293,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     /// shooting node, the transitions `Phi_a` and input gains `Gamma_a` (with which any function
     /// of the node states at the shooting nodes can be linearised in the knots), and the cost's
     /// quadratic blocks.
-    pub fn local_blocks(&self) -> &LocalBlocks<NX> {
+    pub fn local_blocks(&self) -> &LocalBlocks<NX, NW> {
         &self.blocks
     }
 
@@ -320,13 +353,15 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 
     /// The stage controls of substep `sub` of interval `a` (hat functions, eq. 20) and their
-    /// derivatives in the interval's two knots.
+    /// derivatives in the interval's two knots of every input (`w_a`, knot by knot: control
+    /// parameter `m` is input `m % NU` at knot `a + m / NU`).
     #[inline(always)]
-    fn stage_controls(&self, u: &[f64], a: usize, sub: usize) -> ([f64; 3], [[f64; 2]; 3]) {
+    fn stage_controls(&self, u: &[f64], a: usize, sub: usize) -> ([[f64; NU]; 3], [[f64; NW]; 3]) {
         let w = self.stage_weights[sub];
+        let (left, right) = (&u[a * NU..(a + 1) * NU], &u[(a + 1) * NU..(a + 2) * NU]);
         (
-            w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]),
-            w.map(|w| [1.0 - w, w]),
+            w.map(|w| std::array::from_fn(|j| (1.0 - w) * left[j] + w * right[j])),
+            w.map(|w| std::array::from_fn(|m| if m < NU { 1.0 - w } else { w })),
         )
     }
 
@@ -406,7 +441,15 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 }
 
-impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > DecoupledShooting<M, R, NX, NU, NW, NG>
+{
     /// [`Shooting::linearise`] compiled with AVX-512VL: the same four-lane arithmetic, with the
     /// 32 vector registers that EVEX encoding reaches instead of 16, so that the pair of packs'
     /// RK4 stages and tangents do not spill to the stack.
@@ -420,7 +463,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     /// [`Shooting::linearise`] as the portable build compiles it.
     #[inline(always)]
     pub(crate) fn forward_pass(&mut self, u: &[f64]) -> f64 {
-        debug_assert_eq!(u.len(), self.grid.knots());
+        debug_assert_eq!(u.len(), self.grid.knots() * NU);
         self.load_initial_states();
         // At t = 0 the states do not depend on the controls: cost only.
         let mut cost = self.cost_at_states(0);
@@ -467,9 +510,17 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     }
 }
 
-impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShooting<M, R, NX> {
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > Shooting for DecoupledShooting<M, R, NX, NU, NW, NG>
+{
     fn controls(&self) -> usize {
-        self.grid.knots()
+        self.grid.knots() * NU
     }
 
     fn evaluate(&mut self, u: &[f64], derivatives: bool) -> f64 {
@@ -478,7 +529,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
             self.condense();
             return cost;
         }
-        debug_assert_eq!(u.len(), self.grid.knots());
+        debug_assert_eq!(u.len(), self.grid.knots() * NU);
         self.load_initial_states();
         let h = self.time_grid().h;
         let mut cost = self.cost_at_states(0);
@@ -521,7 +572,15 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Shooting for DecoupledShoo
     }
 }
 
-impl<M: Model<NX>, R: Reference<NX>, const NX: usize> Trajectory for DecoupledShooting<M, R, NX> {
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > Trajectory for DecoupledShooting<M, R, NX, NU, NW, NG>
+{
     fn control_grid(&self) -> ControlGrid {
         self.grid
     }
@@ -545,12 +604,20 @@ pub trait EndMean<const NX: usize>: Shooting {
     /// `x~_1(T)` from the last [`Shooting::evaluate`].
     fn end_mean(&self) -> [f64; NX];
 
-    /// `d x~_1s(T) / dU` into `row` (one entry per knot) from the last evaluation with
+    /// `d x~_1s(T) / dU` into `row` (one entry per decision variable) from the last evaluation with
     /// derivatives.
     fn end_mean_jacobian(&self, s: usize, row: &mut [f64]);
 }
 
-impl<M: Model<NX>, R: Reference<NX>, const NX: usize> EndMean<NX> for DecoupledShooting<M, R, NX> {
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > EndMean<NX> for DecoupledShooting<M, R, NX, NU, NW, NG>
+{
     fn free_reference(&mut self) {
         self.coeff_weights[..NX].fill(0.0);
         self.node_cost.update(&self.map, &self.coeff_weights);
@@ -582,14 +649,14 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> EndMean<NX> for DecoupledS
         }
         for a in (0..self.grid.intervals).rev() {
             let (phi, gamma) = (self.blocks.phi(a), self.blocks.gamma(a));
-            for m in 0..2 {
+            for m in 0..NW {
                 let mut acc = Lanes::default();
                 for c in 0..packs {
                     for k in 0..NX {
                         acc = acc + gamma[c][k][m] * adjoint[c][k];
                     }
                 }
-                row[a + m] += acc.sum();
+                row[a * NU + m] += acc.sum();
             }
             for c in 0..packs {
                 let old = adjoint[c];

@@ -34,11 +34,7 @@ fn small_problem() -> DecoupledShooting<Drivetrain, Ramp, 2> {
         horizon: 2.0,
         intervals: 10,
     };
-    let weights = CostWeights {
-        epsilon: 0.4,
-        q: [1.0, 1.0],
-        r: 1.0,
-    };
+    let weights = CostWeights::single_input(0.4, [1.0, 1.0], 1.0);
     DecoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
 }
 
@@ -166,11 +162,7 @@ fn robust_policy_rotates_everywhere_and_its_gpc_cost_matches_monte_carlo() {
             p
         })
         .collect();
-    let w = CostWeights {
-        epsilon: 0.4,
-        q: [1.0, 1.0],
-        r: 1.0,
-    };
+    let w = CostWeights::single_input(0.4, [1.0, 1.0], 1.0);
     let check = PolicyCheck {
         model: &m,
         params: &params,
@@ -217,11 +209,7 @@ fn small_coupled(degree: usize, nodes: usize) -> CoupledShooting<Drivetrain, Ram
         horizon: 2.0,
         intervals: 10,
     };
-    let weights = CostWeights {
-        epsilon: 0.4,
-        q: [1.0, 1.0],
-        r: 1.0,
-    };
+    let weights = CostWeights::single_input(0.4, [1.0, 1.0], 1.0);
     CoupledShooting::new(m, Ramp, colloc, grid, 5, weights)
 }
 
@@ -276,11 +264,7 @@ fn coupled_and_decoupled_problems_coincide_when_p_equals_q() {
             colloc,
             grid,
             5,
-            CostWeights {
-                epsilon: 0.4,
-                q: [1.0, 1.0],
-                r: 1.0,
-            },
+            CostWeights::single_input(0.4, [1.0, 1.0], 1.0),
         )
     };
     let u: Vec<f64> = (0..11).map(|k| 0.5 + 0.1 * k as f64).collect();
@@ -463,7 +447,7 @@ fn dense_reference(
                 (sub as f64 + 0.5) / ss,
                 (sub as f64 + 1.0) / ss,
             ];
-            let uv = w.map(|w| (1.0 - w) * u[a] + w * u[a + 1]);
+            let uv = w.map(|w| [(1.0 - w) * u[a] + w * u[a + 1]]);
             let du = w.map(|w| [1.0 - w, w]);
             for j in 0..q {
                 let st = rk4_with_sensitivities(m, &x[j], &colloc.params[j], tg.h, uv, du);
@@ -482,7 +466,7 @@ fn dense_reference(
         }
     }
     let (diag, off) = mass_matrix(&grid);
-    let wr = weights.control_weight();
+    let [wr] = weights.control_weights();
     for k in 0..n {
         let mut mu = diag[k] * u[k];
         if k > 0 {
@@ -502,11 +486,7 @@ fn dense_reference(
 
 #[test]
 fn structured_sensitivities_match_the_dense_construction() {
-    let weights = CostWeights {
-        epsilon: 0.4,
-        q: [1.0, 1.0],
-        r: 1.0,
-    };
+    let weights = CostWeights::single_input(0.4, [1.0, 1.0], 1.0);
     let mut s = small_problem();
     for shift in [0.0, 0.7] {
         let u: Vec<f64> = (0..11)
@@ -564,11 +544,8 @@ fn mpc_problem(
         horizon: m.horizon,
         intervals: m.intervals,
     };
-    let weights = CostWeights {
-        epsilon: m.epsilon,
-        q: [m.q_weights[0], m.q_weights[1]],
-        r: m.r_weight,
-    };
+    let weights =
+        CostWeights::single_input(m.epsilon, [m.q_weights[0], m.q_weights[1]], m.r_weight);
     let s = DecoupledShooting::new(setup::model(&cfg), Ramp, colloc, grid, m.substeps, weights);
     (s, weights, m.substeps)
 }

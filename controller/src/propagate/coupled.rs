@@ -5,11 +5,11 @@ use crate::model::Model;
 
 /// eq. (18): `F~(t, X~) = A [f(t, Psi(omega_j) X~, omega_j)]_j`, into `out` (p x NX, row-major).
 /// `nodes` is scratch of length q.
-fn coupled_rhs<M: Model<NX>, const NX: usize>(
+fn coupled_rhs<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     model: &M,
     colloc: &Collocation<NX>,
     coeffs: &[f64],
-    u: f64,
+    u: [f64; NU],
     nodes: &mut [[f64; NX]],
     out: &mut [f64],
 ) {
@@ -28,7 +28,7 @@ fn coupled_rhs<M: Model<NX>, const NX: usize>(
 }
 
 /// eq. (19): integrates the coefficient ODE from `X~(0) = A H^` with RK4.
-pub fn propagate_coupled<M: Model<NX>, I: Input, const NX: usize>(
+pub fn propagate_coupled<M: Model<NX, NU>, I: Input<NU>, const NX: usize, const NU: usize>(
     model: &M,
     colloc: &Collocation<NX>,
     input: &I,

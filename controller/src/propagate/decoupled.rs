@@ -5,7 +5,7 @@ use crate::model::Model;
 
 /// eq. (17): integrates each node's ODE, then maps node values to coefficients (eq. 15) on
 /// every grid point.
-pub fn propagate_decoupled<M: Model<NX>, I: Input, const NX: usize>(
+pub fn propagate_decoupled<M: Model<NX, NU>, I: Input<NU>, const NX: usize, const NU: usize>(
     model: &M,
     colloc: &Collocation<NX>,
     input: &I,

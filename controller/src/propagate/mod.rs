@@ -35,7 +35,7 @@ pub enum Coupling {
 }
 
 /// Propagates with the chosen coupling.
-pub fn propagate<M: crate::model::Model<NX>, I: Input, const NX: usize>(
+pub fn propagate<M: crate::model::Model<NX, NU>, I: Input<NU>, const NX: usize, const NU: usize>(
     coupling: Coupling,
     model: &M,
     colloc: &Collocation<NX>,

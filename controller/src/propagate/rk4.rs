@@ -69,15 +69,15 @@ pub(crate) fn rk4_combine<T: Real, const NX: usize>(
 /// `u = [u(t), u(t + h/2), u(t + h)]`, for one point (`T = f64`) or a pack of points that share
 /// the controls (`T =` [`crate::model::lanes::Lanes`]).
 #[inline]
-pub fn rk4_step_with<M, T, P, const NX: usize>(
+pub fn rk4_step_with<M, T, P, const NX: usize, const NU: usize>(
     model: &M,
     x: &[T; NX],
     p: &P,
     h: f64,
-    u: [f64; 3],
+    u: [[f64; NU]; 3],
 ) -> [T; NX]
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
@@ -93,7 +93,7 @@ where
 }
 
 /// One RK4 step of `x' = f(x, u(t), p)` from `t` to `t + h`.
-pub fn rk4_step<M: Model<NX>, I: Input + ?Sized, const NX: usize>(
+pub fn rk4_step<M: Model<NX, NU>, I: Input<NU> + ?Sized, const NX: usize, const NU: usize>(
     model: &M,
     x: &[f64; NX],
     t: f64,

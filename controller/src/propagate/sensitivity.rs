@@ -12,36 +12,37 @@ use crate::model::lanes::build;
 use crate::model::{Linearisation, Model, Pair, PairParams, Params, Real};
 
 /// A state and its local sensitivities: `dx` to the state at a reference time (`NX x NX`) and
-/// `dw` to `NU` control parameters (`NX x NU`), row-major.
+/// `dw` to `NW` control parameters (`NX x NW`), row-major. With `NU` model inputs, control
+/// parameter `m` moves input `m % NU` only (the knots of an interval, knot by knot).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Tangent<T, const NX: usize, const NU: usize> {
+pub struct Tangent<T, const NX: usize, const NW: usize> {
     /// The state.
     pub x: [T; NX],
     /// `dx / dx_ref`.
     pub dx: [[T; NX]; NX],
     /// `dx / dw`.
-    pub dw: [[T; NU]; NX],
+    pub dw: [[T; NW]; NX],
 }
 
-impl<T: Real, const NX: usize, const NU: usize> Tangent<T, NX, NU> {
+impl<T: Real, const NX: usize, const NW: usize> Tangent<T, NX, NW> {
     /// The start of a reference interval: `dx = I`, `dw = 0`.
     #[inline(always)]
     pub fn start(x: [T; NX]) -> Self {
         Self {
             x,
             dx: build(|i| build(|j| T::splat(if i == j { 1.0 } else { 0.0 }))),
-            dw: [[T::splat(0.0); NU]; NX],
+            dw: [[T::splat(0.0); NW]; NX],
         }
     }
 }
 
-/// One tangent column's stage derivative: `J c + f_u du`; the first `kinematic` rows are unit
-/// rows ([`Model::KINEMATIC`]).
+/// One tangent column's stage derivative: `J c + f_u du`, `du` the column's input and its
+/// effect on it; the first `kinematic` rows are unit rows ([`Model::KINEMATIC`]).
 #[inline(always)]
-fn stage_column<T: Real, const NX: usize>(
-    lin: &Linearisation<NX, T>,
+fn stage_column<T: Real, const NX: usize, const NU: usize>(
+    lin: &Linearisation<NX, T, NU>,
     c: &[T; NX],
-    du: Option<f64>,
+    du: Option<(usize, f64)>,
     kinematic: usize,
 ) -> [T; NX] {
     build(|i| {
@@ -49,7 +50,7 @@ fn stage_column<T: Real, const NX: usize>(
             return c[i + kinematic];
         }
         let mut v = match du {
-            Some(d) => lin.dfdu[i] * d,
+            Some((input, d)) => lin.dfdu[i][input] * d,
             None => lin.dfdx[i][0] * c[0],
         };
         let first = usize::from(du.is_none());
@@ -61,16 +62,17 @@ fn stage_column<T: Real, const NX: usize>(
 }
 
 /// One tangent column through the four stages of an RK4 step (the stage Jacobians `lin`),
-/// `du` the column's effect on the stage controls (`None`: a state column, no effect).
+/// `du` the column's input and its effect on the stage controls (`None`: a state column, no
+/// effect).
 #[inline(always)]
-fn column<T: Real, const NX: usize>(
+fn column<T: Real, const NX: usize, const NU: usize>(
     c: &[T; NX],
-    lin: [&Linearisation<NX, T>; 4],
+    lin: [&Linearisation<NX, T, NU>; 4],
     h: f64,
-    du: Option<[f64; 3]>,
+    du: Option<(usize, [f64; 3])>,
     kinematic: usize,
 ) -> [T; NX] {
-    let d = |i: usize| du.map(|d| d[i]);
+    let d = |i: usize| du.map(|(input, d)| (input, d[i]));
     let k1 = stage_column(lin[0], c, d(0), kinematic);
     let k2 = stage_column(lin[1], &shifted(c, 0.5 * h, &k1), d(1), kinematic);
     let k3 = stage_column(lin[2], &shifted(c, 0.5 * h, &k2), d(1), kinematic);
@@ -84,16 +86,16 @@ fn column<T: Real, const NX: usize>(
 /// come first (each a model linearisation); then each tangent column runs through the same
 /// four stage Jacobians on its own, which keeps few values live at a time.
 #[inline(always)]
-pub fn rk4_tangent_step<M, T, P, const NX: usize, const NU: usize>(
+pub fn rk4_tangent_step<M, T, P, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
-    z: &Tangent<T, NX, NU>,
+    z: &Tangent<T, NX, NW>,
     p: &P,
     h: f64,
-    u: [f64; 3],
-    du: [[f64; NU]; 3],
-) -> Tangent<T, NX, NU>
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
+) -> Tangent<T, NX, NW>
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
@@ -102,15 +104,15 @@ where
 
 /// The four stage linearisations of an RK4 step from `x` and the step's end state.
 #[inline(always)]
-fn stages<M, T, P, const NX: usize>(
+fn stages<M, T, P, const NX: usize, const NU: usize>(
     model: &M,
     x: &[T; NX],
     p: &P,
     h: f64,
-    u: [f64; 3],
-) -> ([T; NX], [Linearisation<NX, T>; 4])
+    u: [[f64; NU]; 3],
+) -> ([T; NX], [Linearisation<NX, T, NU>; 4])
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
@@ -131,17 +133,17 @@ where
 /// whose working set (the stage Jacobians and one column) fits the registers where a pair's
 /// would spill.
 #[inline(always)]
-pub fn rk4_tangent_step_pair<M, T, P, const NX: usize, const NU: usize>(
+pub fn rk4_tangent_step_pair<M, T, P, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
-    z: [&Tangent<T, NX, NU>; 2],
+    z: [&Tangent<T, NX, NW>; 2],
     p: [&P; 2],
     h: f64,
-    u: [f64; 3],
-    du: [[f64; NU]; 3],
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     one_point: [bool; 2],
-) -> [Tangent<T, NX, NU>; 2]
+) -> [Tangent<T, NX, NW>; 2]
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
@@ -149,10 +151,10 @@ where
     let (end, lin) = stages(model, &x, &PairParams(p[0], p[1]), h, u);
     let half = |first: bool| {
         let pick = |v: Pair<T>| if first { v.0 } else { v.1 };
-        let lin: [Linearisation<NX, T>; 4] = build(|k| Linearisation {
+        let lin: [Linearisation<NX, T, NU>; 4] = build(|k| Linearisation {
             f: lin[k].f.map(pick),
             dfdx: lin[k].dfdx.map(|row| row.map(pick)),
-            dfdu: lin[k].dfdu.map(pick),
+            dfdu: lin[k].dfdu.map(|row| row.map(pick)),
         });
         (end.map(pick), lin)
     };
@@ -170,17 +172,17 @@ where
 /// columns run side by side in the lanes of one column, each lane in the order the
 /// column-by-column step gives its column: the same result with a quarter of the arithmetic.
 #[inline(always)]
-pub fn rk4_tangent_step_of_pack<M, T, P, const NX: usize, const NU: usize>(
+pub fn rk4_tangent_step_of_pack<M, T, P, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
-    z: &Tangent<T, NX, NU>,
+    z: &Tangent<T, NX, NW>,
     p: &P,
     h: f64,
-    u: [f64; 3],
-    du: [[f64; NU]; 3],
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     one_point: bool,
-) -> Tangent<T, NX, NU>
+) -> Tangent<T, NX, NW>
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
@@ -191,16 +193,16 @@ where
 
 /// [`tangent_columns`], or [`one_point_columns`] for a pack of one point.
 #[inline(always)]
-fn pack_columns<T: Real, const NX: usize, const NU: usize>(
-    z: &Tangent<T, NX, NU>,
+fn pack_columns<T: Real, const NX: usize, const NU: usize, const NW: usize>(
+    z: &Tangent<T, NX, NW>,
     x: [T; NX],
-    lin: [&Linearisation<NX, T>; 4],
+    lin: [&Linearisation<NX, T, NU>; 4],
     h: f64,
-    du: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     kinematic: usize,
     one_point: bool,
-) -> Tangent<T, NX, NU> {
-    if one_point && NX + NU <= T::WIDTH {
+) -> Tangent<T, NX, NW> {
+    if one_point && NX + NW <= T::WIDTH {
         one_point_columns(z, x, lin, h, du, kinematic)
     } else {
         tangent_columns(z, x, lin, h, du, kinematic)
@@ -212,18 +214,18 @@ fn pack_columns<T: Real, const NX: usize, const NU: usize>(
 /// ([`LaneTangent`]), carried through the four stages once ([`lane_columns`]) and spread back
 /// to every lane.
 #[inline(always)]
-fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
-    z: &Tangent<T, NX, NU>,
+fn one_point_columns<T: Real, const NX: usize, const NU: usize, const NW: usize>(
+    z: &Tangent<T, NX, NW>,
     x: [T; NX],
-    lin: [&Linearisation<NX, T>; 4],
+    lin: [&Linearisation<NX, T, NU>; 4],
     h: f64,
-    du: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     kinematic: usize,
-) -> Tangent<T, NX, NU> {
+) -> Tangent<T, NX, NW> {
     let entry = |i: usize, l: usize| {
         if l < NX {
             z.dx[i][l].lane(0)
-        } else if l < NX + NU {
+        } else if l < NX + NW {
             z.dw[i][l - NX].lane(0)
         } else {
             0.0
@@ -237,9 +239,9 @@ fn one_point_columns<T: Real, const NX: usize, const NU: usize>(
     .spread()
 }
 
-/// One point's state and its local sensitivities with the tangent's `NX + NU` columns side by
+/// One point's state and its local sensitivities with the tangent's `NX + NW` columns side by
 /// side in the lanes (state columns first): lane `l` of `rows[i]` is `d x_i / d z_l`, `z` the
-/// state at the reference time followed by the `NU` control parameters. Every lane of `x` holds
+/// state at the reference time followed by the `NW` control parameters. Every lane of `x` holds
 /// the state. A quarter of [`Tangent`]'s storage and arithmetic for one point in four lanes
 /// (the nominal MPC's one gPC node).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -262,7 +264,7 @@ impl<T: Real, const NX: usize> LaneTangent<T, NX> {
 
     /// The same tangent as a [`Tangent`], every entry in every lane.
     #[inline(always)]
-    pub fn spread<const NU: usize>(&self) -> Tangent<T, NX, NU> {
+    pub fn spread<const NW: usize>(&self) -> Tangent<T, NX, NW> {
         Tangent {
             x: self.x,
             dx: build(|i| build(|j| T::splat(self.rows[i].lane(j)))),
@@ -276,22 +278,22 @@ impl<T: Real, const NX: usize> LaneTangent<T, NX> {
 /// [`rk4_tangent_step`] of a [`LaneTangent`]: the state's four stages, then the tangent's
 /// columns through them side by side in the lanes, with the stage controls moving by
 /// `du[stage][m]` per unit of control parameter `m`. The same result, lane for lane, as the
-/// column-by-column step. Needs `NX + NU` lanes.
+/// column-by-column step. Needs `NX + NW` lanes.
 #[inline(always)]
-pub fn rk4_lane_tangent_step<M, T, P, const NX: usize, const NU: usize>(
+pub fn rk4_lane_tangent_step<M, T, P, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
     z: &LaneTangent<T, NX>,
     p: &P,
     h: f64,
-    u: [f64; 3],
-    du: [[f64; NU]; 3],
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
 ) -> LaneTangent<T, NX>
 where
-    M: Model<NX>,
+    M: Model<NX, NU>,
     T: Real,
     P: Params<T> + ?Sized,
 {
-    debug_assert!(NX + NU <= T::WIDTH);
+    debug_assert!(NX + NW <= T::WIDTH);
     let (x, lin) = stages(model, &z.x, p, h, u);
     let lin = [&lin[0], &lin[1], &lin[2], &lin[3]];
     LaneTangent {
@@ -304,20 +306,24 @@ where
 /// stage Jacobians `lin` of an RK4 step, each lane with the operations in the order [`column`]
 /// gives its column.
 #[inline(always)]
-fn lane_columns<T: Real, const NX: usize, const NU: usize>(
+fn lane_columns<T: Real, const NX: usize, const NU: usize, const NW: usize>(
     rows: &[T; NX],
-    lin: [&Linearisation<NX, T>; 4],
+    lin: [&Linearisation<NX, T, NU>; 4],
     h: f64,
-    du: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     kinematic: usize,
 ) -> [T; NX] {
-    let effect = |stage: usize| {
-        T::from_fn(|l| {
-            if (NX..NX + NU).contains(&l) {
-                du[stage][l - NX]
-            } else {
-                0.0
-            }
+    // Per input `j`: the effect of each lane's column on it (zero in the state columns' lanes
+    // and in those of the other inputs' knots).
+    let effect = |stage: usize| -> [T; NU] {
+        build(|j| {
+            T::from_fn(|l| {
+                if (NX..NX + NW).contains(&l) && (l - NX) % NU == j {
+                    du[stage][l - NX]
+                } else {
+                    0.0
+                }
+            })
         })
     };
     let (d1, d2, d3) = (effect(0), effect(1), effect(2));
@@ -330,21 +336,24 @@ fn lane_columns<T: Real, const NX: usize, const NU: usize>(
 }
 
 /// [`stage_column`] of columns side by side in the lanes, `d` their effect on the stage
-/// control (zero in the state columns' lanes): `J c + f_u d`, the product first, as
+/// controls (zero in the state columns' lanes), one per input: `J c + f_u d`, the product first, as
 /// [`stage_column`] does for a control column; for a state column `f_u 0 = 0`, and the
 /// first multiply-add onto zero rounds as the product alone.
 #[inline(always)]
-fn lane_stage_column<T: Real, const NX: usize>(
-    lin: &Linearisation<NX, T>,
+fn lane_stage_column<T: Real, const NX: usize, const NU: usize>(
+    lin: &Linearisation<NX, T, NU>,
     c: &[T; NX],
-    d: T,
+    d: [T; NU],
     kinematic: usize,
 ) -> [T; NX] {
     build(|i| {
         if i < kinematic {
             return c[i + kinematic];
         }
-        let mut v = lin.dfdu[i] * d;
+        let mut v = lin.dfdu[i][0] * d[0];
+        for j in 1..NU {
+            v = lin.dfdu[i][j].mul_add(d[j], v);
+        }
         for l in 0..NX {
             v = lin.dfdx[i][l].mul_add(c[l], v);
         }
@@ -355,14 +364,14 @@ fn lane_stage_column<T: Real, const NX: usize>(
 /// The tangent of `z` carried through an RK4 step with the stage Jacobians `lin`, at the
 /// step's end state `x`.
 #[inline(always)]
-fn tangent_columns<T: Real, const NX: usize, const NU: usize>(
-    z: &Tangent<T, NX, NU>,
+fn tangent_columns<T: Real, const NX: usize, const NU: usize, const NW: usize>(
+    z: &Tangent<T, NX, NW>,
     x: [T; NX],
-    lin: [&Linearisation<NX, T>; 4],
+    lin: [&Linearisation<NX, T, NU>; 4],
     h: f64,
-    du: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
     kinematic: usize,
-) -> Tangent<T, NX, NU> {
+) -> Tangent<T, NX, NW> {
     let mut out = Tangent {
         x,
         dx: z.dx,
@@ -374,12 +383,12 @@ fn tangent_columns<T: Real, const NX: usize, const NU: usize>(
             out.dx[i][j] = c[i];
         }
     }
-    for m in 0..NU {
+    for m in 0..NW {
         let c = column(
             &build(|i| z.dw[i][m]),
             lin,
             h,
-            Some([du[0][m], du[1][m], du[2][m]]),
+            Some((m % NU, [du[0][m], du[1][m], du[2][m]])),
             kinematic,
         );
         for i in 0..NX {
@@ -408,7 +417,7 @@ pub fn rk4_with_sensitivities<M: Model<NX>, const NX: usize>(
     x: &[f64; NX],
     p: &[f64],
     h: f64,
-    u: [f64; 3],
+    u: [[f64; 1]; 3],
     du: [[f64; 2]; 3],
 ) -> StepSensitivity<NX> {
     let t = rk4_tangent_step(model, &Tangent::start(*x), p, h, u, du);
@@ -429,7 +438,7 @@ mod tests {
         let m = Drivetrain::default();
         let p = m.nominal_parameters();
         let w = [0.25, 0.375, 0.5];
-        let u = w.map(|w| (1.0 - w) * ua + w * ub);
+        let u = w.map(|w| [(1.0 - w) * ua + w * ub]);
         let du = w.map(|w| [1.0 - w, w]);
         rk4_with_sensitivities(&m, &x, &p, 0.05, u, du).x
     }
@@ -440,7 +449,7 @@ mod tests {
         let p = m.nominal_parameters();
         let (x, ua, ub) = ([0.9, 0.4], 0.7, -0.3);
         let w = [0.25, 0.375, 0.5];
-        let u = w.map(|w| (1.0 - w) * ua + w * ub);
+        let u = w.map(|w| [(1.0 - w) * ua + w * ub]);
         let du = w.map(|w| [1.0 - w, w]);
         let s = rk4_with_sensitivities(&m, &x, &p, 0.05, u, du);
         let h = 1e-6;
@@ -483,7 +492,7 @@ mod tests {
         for start in [general, Tangent::start(general.x)] {
             let (mut a, mut b) = (start, start);
             for k in 0..12 {
-                let u = [0.5, 0.6, 0.7].map(|v| v + 0.1 * k as f64);
+                let u = [0.5, 0.6, 0.7].map(|v| [v + 0.1 * k as f64]);
                 a = rk4_tangent_step(&m, &a, &pack, 0.01, u, du);
                 b = rk4_tangent_step_of_pack(&m, &b, &pack, 0.01, u, du, true);
                 let [c, d] =
@@ -516,9 +525,9 @@ mod tests {
         let mut z: Tangent<Lanes, 2, 2> = Tangent::start(x0);
         for k in 0..5 {
             let u = [
-                0.5 + 0.1 * k as f64,
-                0.55 + 0.1 * k as f64,
-                0.6 + 0.1 * k as f64,
+                [0.5 + 0.1 * k as f64],
+                [0.55 + 0.1 * k as f64],
+                [0.6 + 0.1 * k as f64],
             ];
             z = rk4_tangent_step(&m, &z, &pack, 0.01, u, du);
         }
@@ -528,9 +537,9 @@ mod tests {
             let mut gamma = [[0.0; 2]; 2]; // [i][m]
             for k in 0..5 {
                 let u = [
-                    0.5 + 0.1 * k as f64,
-                    0.55 + 0.1 * k as f64,
-                    0.6 + 0.1 * k as f64,
+                    [0.5 + 0.1 * k as f64],
+                    [0.55 + 0.1 * k as f64],
+                    [0.6 + 0.1 * k as f64],
                 ];
                 let s = rk4_with_sensitivities(&m, &x, &ps[l], 0.01, u, du);
                 x = s.x;

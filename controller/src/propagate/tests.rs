@@ -125,14 +125,14 @@ impl Model<1> for Cubic {
     fn nominal_parameters(&self) -> Vec<f64> {
         vec![1.0]
     }
-    fn f(&self, _x: &[f64; 1], _u: f64, p: &[f64]) -> [f64; 1] {
+    fn f(&self, _x: &[f64; 1], _u: [f64; 1], p: &[f64]) -> [f64; 1] {
         [p[0].powi(3)]
     }
-    fn df_dx(&self, _x: &[f64; 1], _u: f64, _p: &[f64]) -> [[f64; 1]; 1] {
+    fn df_dx(&self, _x: &[f64; 1], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 1] {
         [[0.0]]
     }
-    fn df_du(&self, _x: &[f64; 1], _u: f64, _p: &[f64]) -> [f64; 1] {
-        [0.0]
+    fn df_du(&self, _x: &[f64; 1], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 1] {
+        [[0.0]]
     }
     fn rest_state(&self, _p: &[f64]) -> [f64; 1] {
         [0.0]

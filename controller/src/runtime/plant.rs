@@ -68,7 +68,7 @@ pub fn rk4_step<M: Model<2>>(
     u: impl Fn(f64) -> f64,
 ) -> [f64; 2] {
     let add = |a: [f64; 2], b: [f64; 2], s: f64| [a[0] + s * b[0], a[1] + s * b[1]];
-    let (u0, um, u1) = (u(t), u(t + 0.5 * h), u(t + h));
+    let (u0, um, u1) = ([u(t)], [u(t + 0.5 * h)], [u(t + h)]);
     let k1 = model.f(&x, u0, p);
     let k2 = model.f(&add(x, k1, 0.5 * h), um, p);
     let k3 = model.f(&add(x, k2, 0.5 * h), um, p);
@@ -347,14 +347,14 @@ mod tests {
             fn nominal_parameters(&self) -> Vec<f64> {
                 vec![]
             }
-            fn f(&self, x: &[f64; 2], u: f64, _p: &[f64]) -> [f64; 2] {
-                [x[1], -x[0] + u]
+            fn f(&self, x: &[f64; 2], u: [f64; 1], _p: &[f64]) -> [f64; 2] {
+                [x[1], -x[0] + u[0]]
             }
-            fn df_dx(&self, _x: &[f64; 2], _u: f64, _p: &[f64]) -> [[f64; 2]; 2] {
+            fn df_dx(&self, _x: &[f64; 2], _u: [f64; 1], _p: &[f64]) -> [[f64; 2]; 2] {
                 [[0.0, 1.0], [-1.0, 0.0]]
             }
-            fn df_du(&self, _x: &[f64; 2], _u: f64, _p: &[f64]) -> [f64; 2] {
-                [0.0, 1.0]
+            fn df_du(&self, _x: &[f64; 2], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 2] {
+                [[0.0], [1.0]]
             }
             fn rest_state(&self, _p: &[f64]) -> [f64; 2] {
                 [0.0, 0.0]

@@ -11,11 +11,19 @@ use crate::ocp::local::LanePointSums;
 use crate::ocp::reference::Reference;
 use crate::propagate::{rk4_lane_tangent_step, LaneTangent, Tangent};
 
-impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
+impl<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    > DecoupledShooting<M, R, NX, NU, NW, NG>
+{
     /// Whether [`DecoupledShooting::single_node_pass`] applies: one node, `G_s` dense, and
-    /// lanes for the tangent's `NX + 2` columns.
+    /// lanes for the tangent's `NX + NW` columns.
     pub(crate) fn has_single_node(&self) -> bool {
-        self.colloc.nodes() == 1 && NX + 2 <= LANES && self.node_cost.form() == GramForm::Dense
+        self.colloc.nodes() == 1 && NX + NW <= LANES && self.node_cost.form() == GramForm::Dense
     }
 
     /// The forward pass of [`super::Shooting::linearise`] for one node: the same cost, bit for
@@ -26,7 +34,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
     // bench).
     #[inline(never)]
     pub(crate) fn single_node_pass(&mut self, u: &[f64]) -> f64 {
-        debug_assert!(self.has_single_node() && u.len() == self.grid.knots());
+        debug_assert!(self.has_single_node() && u.len() == self.grid.knots() * NU);
         self.load_initial_states();
         // At t = 0 the state does not depend on the controls: cost only.
         let mut cost = self.cost_at_states(0);
@@ -42,7 +50,7 @@ impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX
                 cost += sums.add_point(&self.node_cost, &z, r, c);
             }
             let mut block = self.blocks.interval_mut(a);
-            let end: Tangent<Lanes, NX, 2> = z.spread();
+            let end: Tangent<Lanes, NX, NW> = z.spread();
             (block.states[0], block.phi[0], block.gamma[0]) = (end.x, end.dx, end.dw);
             sums.finish(&mut block);
             x = z.x;
