@@ -1,5 +1,5 @@
-//! `sin` and `cos` for a fixed-width pack of lanes, branch-free so that the compiler vectorises
-//! them.
+//! `sin`, `cos` and `exp` for a fixed-width pack of lanes, branch-free so that the compiler
+//! vectorises them.
 //!
 //! Why this exists: the drivetrain's RK4 with sensitivities spends about half its time in libm's
 //! `sincos`, one call per node and stage. libm is scalar and branches on the argument, so it
@@ -11,6 +11,12 @@
 //! Accuracy: within 2 ulp of libm for `|x| <= SIN_COS_LIMIT` (measured in the tests, also at
 //! the doubles nearest to multiples of `pi/2`, where the reduction cancels most). Outside that
 //! range (and for NaN and infinities) the pack falls back to libm, lane by lane.
+//!
+//! [`exp_f64x4`] (the CSTR's Arrhenius rates) is fdlibm's `exp` the same way: Cody-Waite
+//! reduction by `ln 2`, fdlibm's rational kernel on `[-ln2/2, ln2/2]`, and the scaling by `2^k`
+//! built from exponent bits, in two factors so that subnormal results round once. It has no
+//! fallback: a clamp of the argument makes overflow and underflow come out as `inf` and `0`,
+//! and NaN passes through. Within 1 ulp of libm over the whole range (measured in the tests).
 
 // The constants are fdlibm's, digit for digit as published; they round to the intended doubles.
 #![allow(clippy::excessive_precision)]
@@ -185,6 +191,80 @@ fn kernel_cos(r: f64x4) -> f64x4 {
     one_minus_hz + z.mul_add(p, (one - one_minus_hz) - hz)
 }
 
+/// `1 / ln 2`.
+const INV_LN2: f64 = std::f64::consts::LOG2_E;
+/// `ln 2` in two parts (fdlibm's `ln2HI`, `ln2LO`): the first has 32 significant bits, so
+/// `k * LN2_HI` is exact for the `|k| <= 1076` of the clamped range.
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// fdlibm `exp` coefficients: `r (e^r + 1) / (e^r - 1) ~ 2 + P1 r^2 + ... + P5 r^10` on
+/// `[-ln2/2, ln2/2]` (Remez, error below `2^-59`).
+const P1: f64 = 1.666_666_666_666_660_190_37e-01;
+const P2: f64 = -2.777_777_777_701_559_338_42e-03;
+const P3: f64 = 6.613_756_321_437_934_361_17e-05;
+const P4: f64 = -1.653_390_220_546_525_153_90e-06;
+const P5: f64 = 4.138_136_797_057_238_460_39e-08;
+/// The arguments [`exp_f64x4`] clamps to: `e^710` overflows and `e^-746` rounds to zero, so
+/// every argument beyond them has the same result as the bound, and `k` stays within the
+/// exponent range of the two scale factors.
+const EXP_MAX_ARG: f64 = 710.0;
+const EXP_MIN_ARG: f64 = -746.0;
+/// `ROUND + 1023`: adding it to an integer puts the integer plus the exponent bias in the low
+/// mantissa bits.
+const ROUND_BIASED: f64 = ROUND + 1023.0;
+
+/// `e^x` of four lanes at once, within 1 ulp of libm (see the module docs): straight-line code
+/// without a fallback. Arguments above about 709.78 give `inf`, below about -745.13 give `0`
+/// (in between towards the bottom, subnormals rounded once); NaN lanes give NaN.
+#[inline(always)]
+pub fn exp_f64x4(x: f64x4) -> f64x4 {
+    // NaN stays NaN through the clamp ([`f64x4::fast_clamp`]) and every step after it.
+    let x = x.fast_clamp(f64x4::splat(EXP_MIN_ARG), f64x4::splat(EXP_MAX_ARG));
+    // x = k ln2 + r with k the nearest integer to x / ln2 and |r| <= ln2/2 (a hair more when
+    // the product rounds across a half-integer, which the kernel tolerates).
+    let k = x.mul_add(f64x4::splat(INV_LN2), f64x4::splat(ROUND)) - f64x4::splat(ROUND);
+    // `k * LN2_HI` is exact and `x` cancels against it exactly (Sterbenz), so `hi - lo` is `r`
+    // to the rounding of `k * LN2_LO`.
+    let hi = (-k).mul_add(f64x4::splat(LN2_HI), x);
+    let lo = k * f64x4::splat(LN2_LO);
+    let y = kernel_exp(hi, lo);
+    // 2^k = 2^k1 2^k2 with k1, k2 about k/2: both factors are normal doubles for every k of the
+    // clamped range (-1076..=1024), `y 2^k1` is exact, and the one rounding is the last
+    // product's (where the result is subnormal; it overflows to inf where it should).
+    let k1_shifted = k.mul_add(f64x4::splat(0.5), f64x4::splat(ROUND));
+    let k1 = k1_shifted - f64x4::splat(ROUND);
+    let scale1 = exponent_to_power((k1_shifted + f64x4::splat(1023.0)).to_bits());
+    let scale2 = exponent_to_power(((k - k1) + f64x4::splat(ROUND_BIASED)).to_bits());
+    y * scale1 * scale2
+}
+
+/// [`exp_f64x4`] on arrays.
+#[inline]
+pub fn exp_lanes(x: [f64; 4]) -> [f64; 4] {
+    exp_f64x4(f64x4::from_array(x)).to_array()
+}
+
+/// `2^(e - 1023)` from the bits of `ROUND + e` with `0 < e < 2047` (`e` in the low mantissa
+/// bits): shifting them into the exponent field drops everything above.
+#[inline(always)]
+fn exponent_to_power(biased: u64x4) -> f64x4 {
+    f64x4::from_bits(biased << 52u32)
+}
+
+/// fdlibm's `exp` kernel: `e^r` for `r = hi - lo`, as `1 - ((lo - r c / (2 - c)) - hi)` with
+/// `c = r - r^2 P(r^2)`, which keeps `lo` out of the rounding of the leading terms.
+#[inline(always)]
+fn kernel_exp(hi: f64x4, lo: f64x4) -> f64x4 {
+    let r = hi - lo;
+    let t = r * r;
+    let p = t.mul_add(poly(t, P5, P4), f64x4::splat(P3));
+    let p = t.mul_add(p, f64x4::splat(P2));
+    let p = t.mul_add(p, f64x4::splat(P1));
+    let c = (-t).mul_add(p, r);
+    let one = f64x4::splat(1.0);
+    one - ((lo - (r * c) / (f64x4::splat(2.0) - c)) - hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,5 +399,132 @@ mod tests {
         assert!(ulps(s[3], 1f64.sin()) <= 1.0 && ulps(c[3], 1f64.cos()) <= 1.0);
         let big = [1.5e6, -3e7, 1e300, -1e18];
         assert_eq!(sin_cos_lanes(big).0, big.map(f64::sin));
+    }
+
+    /// Largest error in ulps of [`exp_lanes`] over `xs`, against libm (finite results only).
+    fn max_exp_ulps(xs: &[f64]) -> f64 {
+        let mut worst: f64 = 0.0;
+        for chunk in xs.chunks(4) {
+            let mut x = [0.0; 4];
+            x[..chunk.len()].copy_from_slice(chunk);
+            let e = exp_lanes(x);
+            for l in 0..chunk.len() {
+                let reference = x[l].exp();
+                assert!(reference.is_finite(), "exp({}) overflows", x[l]);
+                worst = worst.max(ulps(e[l], reference));
+            }
+        }
+        worst
+    }
+
+    /// Within 1 ulp of libm over [-700, 700], densely: an even grid (step 1e-3) and random
+    /// arguments at three scales.
+    #[test]
+    fn exp_matches_libm_over_the_normal_range() {
+        let grid: Vec<f64> = (-700_000..=700_000).map(|i| i as f64 * 1e-3).collect();
+        let worst = max_exp_ulps(&grid);
+        assert!(worst <= 1.0, "grid: {worst} ulp");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for range in [1.0, 50.0, 700.0] {
+            let xs: Vec<f64> = (0..500_000)
+                .map(|_| rng.random_range(-range..range))
+                .collect();
+            let worst = max_exp_ulps(&xs);
+            assert!(worst <= 1.0, "|x| < {range}: {worst} ulp");
+        }
+    }
+
+    /// The reduction's edges: the doubles next to `(k + 1/2) ln2`, where `k` rounds either way
+    /// and `|r|` is largest, and next to `k ln2`, where `r` cancels to almost nothing.
+    #[test]
+    fn exp_matches_libm_at_the_reduction_edges() {
+        let mut xs = Vec::new();
+        for k in -1074..=1023 {
+            for centre in [k as f64, k as f64 + 0.5] {
+                let x = centre * std::f64::consts::LN_2;
+                if !(-745.0..=709.0).contains(&x) || x == 0.0 {
+                    continue;
+                }
+                let b = x.to_bits();
+                xs.extend((0..9).map(|d| f64::from_bits(b - 4 + d)));
+            }
+        }
+        let worst = max_exp_ulps(&xs);
+        assert!(worst <= 1.0, "{worst} ulp");
+    }
+
+    /// Subnormal results (arguments below about -708.4) round once: still within 1 ulp of
+    /// libm, whose ulp there is the smallest subnormal.
+    #[test]
+    fn exp_rounds_subnormal_results_once() {
+        let xs: Vec<f64> = (0..=370_000).map(|i| -708.0 - i as f64 * 1e-4).collect();
+        assert!(max_exp_ulps(&xs) <= 1.0);
+        // Arguments whose results round to the smallest subnormal.
+        assert_eq!(exp_lanes([-745.13, -745.1332, -700.0, -708.4])[0], 5e-324);
+        assert_eq!(
+            exp_lanes([-745.1332, 0.0, 0.0, 0.0])[0],
+            (-745.1332f64).exp()
+        );
+    }
+
+    #[test]
+    fn exp_small_special_and_non_finite_arguments() {
+        let half_ln2 = 0.5 * std::f64::consts::LN_2;
+        let special = [
+            0.0,
+            -0.0,
+            1e-300,
+            -1e-300,
+            5e-324,
+            -5e-324,
+            1e-17,
+            -1e-17,
+            1e-8,
+            -1e-8,
+            half_ln2,
+            -half_ln2,
+            1.0,
+            -1.0,
+            std::f64::consts::LN_2,
+            709.0,
+            709.78,
+            // ln(f64::MAX): the largest argument with a finite result.
+            709.782_712_893_383_9,
+            -708.39,
+            -745.0,
+        ];
+        assert!(max_exp_ulps(&special) <= 1.0);
+        let e = exp_lanes([0.0, -0.0, 1e-300, -1e-300]);
+        assert_eq!(e, [1.0; 4]);
+        assert!(ulps(exp_lanes([1.0; 4])[0], std::f64::consts::E) <= 1.0);
+        // Overflow to inf, underflow to +0, NaN through, each lane on its own.
+        let e = exp_lanes([709.79, 710.0, 1e300, f64::INFINITY]);
+        assert!(e.iter().all(|v| *v == f64::INFINITY), "{e:?}");
+        let e = exp_lanes([-745.2, -746.0, -1e300, f64::NEG_INFINITY]);
+        assert!(e.iter().all(|v| v.to_bits() == 0), "{e:?}");
+        let e = exp_lanes([f64::NAN, 1.0, -f64::NAN, 2.0]);
+        assert!(e[0].is_nan() && e[2].is_nan());
+        assert!(ulps(e[1], 1f64.exp()) <= 1.0 && ulps(e[3], 2f64.exp()) <= 1.0);
+    }
+
+    /// How close to libm the vector exp is, printed for the record (`--nocapture`): the
+    /// largest error in ulps and the share of results that are not libm's bit for bit.
+    #[test]
+    fn exp_agreement_report() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let xs: Vec<f64> = (0..1_000_000)
+            .map(|_| rng.random_range(-745.0..709.7))
+            .collect();
+        let mut differ = 0usize;
+        for chunk in xs.chunks(4) {
+            let e = exp_lanes(std::array::from_fn(|l| chunk[l]));
+            differ += (0..4).filter(|&l| e[l] != chunk[l].exp()).count();
+        }
+        let worst = max_exp_ulps(&xs);
+        println!(
+            "exp vs libm on [-745, 709.7]: max {worst} ulp, {:.4}% not bit-identical",
+            100.0 * differ as f64 / xs.len() as f64
+        );
+        assert!(worst <= 1.0);
     }
 }

@@ -6,7 +6,7 @@
 //! `wide::f64x4`: one AVX register on an AVX target, so the vector code does not depend on the
 //! optimiser's choices (left to itself, it split four-lane arrays into halves).
 
-use crate::mathx::sin_cos_f64x4;
+use crate::mathx::{exp_f64x4, sin_cos_f64x4};
 use std::ops::{Add, Div, Mul, Neg, Sub};
 use wide::f64x4;
 
@@ -141,6 +141,12 @@ impl Lanes {
         let (s, c) = sin_cos_f64x4(self.0);
         (Self(s), Self(c))
     }
+
+    /// `e^x` per lane, within 1 ulp of libm (see [`crate::mathx::exp_f64x4`]).
+    #[inline(always)]
+    pub fn exp(self) -> Self {
+        Self(exp_f64x4(self.0))
+    }
 }
 
 macro_rules! lane_op {
@@ -188,8 +194,8 @@ pub fn state_lane<const NX: usize>(x: &[Lanes; NX], l: usize) -> [f64; NX] {
 }
 
 /// The longest parameter vector a [`ParamLanes`] holds (the drivetrain's prepared vector has
-/// thirteen entries).
-pub const MAX_PARAMETERS: usize = 16;
+/// thirteen entries, the CSTR's twenty-eight).
+pub const MAX_PARAMETERS: usize = 32;
 
 /// The parameter vectors of a pack's points, both as given (for per-point fallbacks) and
 /// transposed (`get(k)` is parameter `k` of every lane). Built once, outside any loop. The

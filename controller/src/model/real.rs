@@ -1,9 +1,10 @@
 //! One set of model equations for scalars and for packs of lanes.
 //!
 //! [`Real`] is the handful of operations the model kernels use, implemented for `f64` (one
-//! point, libm's `sin_cos`) and for [`Lanes`] (four points in lockstep, the branch-free vector
-//! `sin_cos` of [`crate::mathx`]): the pattern of simba's `SimdRealField`, which lets nalgebra
-//! write a Cholesky once for scalars and SIMD lanes, cut down to what a right-hand side needs.
+//! point, libm's `sin_cos` and `exp`) and for [`Lanes`] (four points in lockstep, the
+//! branch-free vector `sin_cos` and `exp` of [`crate::mathx`]): the pattern of simba's
+//! `SimdRealField`, which lets nalgebra write a Cholesky once for scalars and SIMD lanes, cut
+//! down to what a right-hand side needs.
 //! [`Params`] reads a parameter vector as the same number type. A model written against both
 //! (see [`super::Drivetrain`]) has one kernel that the plant, the Monte Carlo reference and the
 //! vectorised OCP all evaluate.
@@ -45,6 +46,10 @@ pub trait Real:
 
     /// `(sin, cos)`.
     fn sin_cos(self) -> (Self, Self);
+
+    /// `e^self`: libm's for a point (`f64`), [`crate::mathx::exp_f64x4`] for packs (within
+    /// 1 ulp of libm; `inf` on overflow, `0` on underflow, NaN through).
+    fn exp(self) -> Self;
 
     /// `self a + b`, fused where the target has FMA ([`crate::mathx::fma`]).
     fn mul_add(self, a: Self, b: Self) -> Self;
@@ -88,6 +93,11 @@ impl Real for f64 {
     }
 
     #[inline(always)]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+
+    #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
         crate::mathx::fma(self, a, b)
     }
@@ -119,6 +129,11 @@ impl Real for Lanes {
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         Lanes::sin_cos(self)
+    }
+
+    #[inline(always)]
+    fn exp(self) -> Self {
+        Lanes::exp(self)
     }
 
     #[inline(always)]
@@ -202,6 +217,11 @@ impl<T: Real> Real for Pair<T> {
         let (s0, c0) = self.0.sin_cos();
         let (s1, c1) = self.1.sin_cos();
         (Pair(s0, s1), Pair(c0, c1))
+    }
+
+    #[inline(always)]
+    fn exp(self) -> Self {
+        Pair(self.0.exp(), self.1.exp())
     }
 
     #[inline(always)]
