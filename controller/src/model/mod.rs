@@ -4,12 +4,14 @@
 //! needs to implement this trait. The state and input dimensions are const generics so that the
 //! integrator's inner loop works on fixed-size arrays; `NU` defaults to one input.
 
+mod cstr;
 mod decay;
 mod describe;
 mod drivetrain;
 pub mod lanes;
 pub mod real;
 
+pub use cstr::{Cstr, CstrParams, PARAMETER_NAMES as CSTR_PARAMETER_NAMES};
 pub use decay::Decay;
 pub use describe::{model_id, Describe, Parameter, Quantity};
 pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, PARAMETER_NAMES, REST_ANGLE};
