@@ -2,8 +2,8 @@
 //! `A -> B -> C` and `2 A -> D` in a jacketed tank, with two uncertain rate factors.
 //!
 //! State `x = [C_a, C_b, T_R, T_K]` (concentrations of A and B in mol/l, reactor and jacket
-//! temperatures in degC), input `u = [F, Q_dot]` (feed rate in 1/h, heat removed by the jacket
-//! in kJ/h); time in hours. All values are do-mpc's.
+//! temperatures in degC), input `u = [F, Q_dot]` (feed rate in 1/h, heat supplied to the
+//! jacket in kJ/h, negative when cooling); time in hours. All values are do-mpc's.
 //!
 //! Parameter vector, in the order of [`PARAMETER_NAMES`] (the `[plant]` keys): `alpha`, `beta`
 //! (do-mpc's uncertain parameters, nominal 1), then every physical constant, so that any of
@@ -19,7 +19,9 @@
 //! The equations, with `T = T_R + 273.15` ([`rates`], [`right_hand_side`]):
 //!
 //! ```text
-//! K1 = beta k0_ab exp(-E_A_ab / T)    K2 = k0_bc exp(-E_A_bc / T)    K3 = k0_ad exp(-alpha E_A_ad / T)
+//! K1 = beta k0_ab exp(-E_A_ab / T)
+//! K2 = k0_bc exp(-E_A_bc / T)
+//! K3 = k0_ad exp(-alpha E_A_ad / T)
 //! C_a' = F (C_A0 - C_a) - K1 C_a - K3 C_a^2
 //! C_b' = -F C_b + K1 C_a - K2 C_b
 //! T_R' = (K1 C_a dH_ab + K2 C_b dH_bc + K3 C_a^2 dH_ad) / (-rho Cp) + F (T_in - T_R)
@@ -448,7 +450,7 @@ const fn positive(name: &'static str, unit: &'static str, nominal: f64) -> Param
         unit,
         nominal,
         min: POSITIVE,
-        max: f64::MAX,
+        max: f64::INFINITY,
     }
 }
 
@@ -458,8 +460,8 @@ const fn any_sign(name: &'static str, unit: &'static str, nominal: f64) -> Param
         name,
         unit,
         nominal,
-        min: f64::MIN,
-        max: f64::MAX,
+        min: f64::NEG_INFINITY,
+        max: f64::INFINITY,
     }
 }
 
@@ -531,7 +533,7 @@ impl Describe<4, 2> for Cstr {
             unit: "degC",
             nominal: 130.0,
             min: -ZERO_CELSIUS,
-            max: f64::MAX,
+            max: f64::INFINITY,
         },
         positive("k_w", "kJ/(h m^2 K)", 4032.0),
         positive("c_a0", "mol/l", 5.1),
