@@ -57,7 +57,7 @@ fn speed_limit_rows(
         .constraint;
     let constraints = cfg.chance_constraints();
     let c = s.collocation();
-    let mut rows = ConstraintRows::new(&constraints, s.grid(), c.nodes(), c.basis_len());
+    let mut rows = ConstraintRows::new(&constraints, s.grid(), (2, 1), c.nodes(), c.basis_len());
     s.linearise(u);
     rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, 0.0);
     rows

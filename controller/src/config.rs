@@ -3,12 +3,13 @@
 //! Every key defaults to the paper's value, so an empty file reproduces the paper. Unknown keys,
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
-use crate::model::{DrivetrainParams, PARAMETER_NAMES, REST_ANGLE};
+use crate::model::{DrivetrainParams, ModelKind, PARAMETER_NAMES, REST_ANGLE};
 use crate::ocp::{ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening};
 use crate::paper::paper_rest_angle;
 use crate::pce::{BasisKind, Distribution, GridKind, Method};
 use crate::propagate::Coupling;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// A configuration error; the message names the offending key.
@@ -41,8 +42,16 @@ fn invalid(key: impl Into<String>, message: impl Into<String>) -> ConfigError {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// Drivetrain parameters, eqs (27)-(28).
+    /// `[plant] model`: the plant model (default `drivetrain`). Read and written with `[plant]`
+    /// by [`Config::from_toml`] and [`Config::to_toml`].
+    #[serde(skip)]
+    pub model: ModelKind,
+    /// Drivetrain parameters, eqs (27)-(28) (`[plant]` of the drivetrain).
     pub plant: DrivetrainParams,
+    /// Any other model's `[plant]` keys: parameter name to value, each checked against the
+    /// model's parameters and their ranges; absent ones take the model's nominal values.
+    #[serde(skip)]
+    pub parameters: BTreeMap<String, f64>,
     /// Plant parameters made random variables.
     pub uncertain: Vec<UncertainSpec>,
     /// Initial state; default at rest at the (uncertain) rest angle.
@@ -72,8 +81,9 @@ pub const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintSpec {
-    /// `angle` | `speed` | `angle_error` | `speed_error` (error = state - reference).
-    pub state: ConstrainedState,
+    /// A state of the model (`angle`, `speed`; `C_a`, `C_b`, `T_R`, `T_K`), or a state's name
+    /// followed by `_error` for the state minus its reference (`angle_error`).
+    pub state: String,
     /// Upper bound, physical units.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub upper: Option<f64>,
@@ -108,10 +118,12 @@ fn default_probability() -> f64 {
 
 impl ConstraintSpec {
     /// The constraint as the OCP takes it (after [`Config::validate`]).
-    pub fn to_constraint(&self) -> ChanceConstraint {
+    /// The constraint as the OCP takes it, for a model with the state names `states` (the
+    /// state was checked by [`Config::validate`]).
+    pub fn to_constraint(&self, states: &[&'static str]) -> ChanceConstraint {
         let weight = self.slack_weight.unwrap_or(DEFAULT_SLACK_WEIGHT);
         ChanceConstraint {
-            state: self.state,
+            state: ConstrainedState::parse(&self.state, states).unwrap_or(ConstrainedState::ANGLE),
             upper: self.upper,
             lower: self.lower,
             probability: self.probability,
@@ -123,7 +135,17 @@ impl ConstraintSpec {
         }
     }
 
-    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+    fn validate(&self, key: &str, states: &[&'static str]) -> Result<(), ConfigError> {
+        if ConstrainedState::parse(&self.state, states).is_none() {
+            return Err(invalid(
+                format!("{key}.state"),
+                format!(
+                    "unknown state \"{}\" (one of {}, or a name followed by _error)",
+                    self.state,
+                    states.join(", ")
+                ),
+            ));
+        }
         if self.upper.is_none() && self.lower.is_none() {
             return Err(invalid(key, "needs an upper and/or a lower bound"));
         }
@@ -284,11 +306,31 @@ impl UncertainSpec {
         Self::new(REST_ANGLE, paper_rest_angle(), BasisKind::Askey)
     }
 
-    /// The entry making parameter `index` (in [`PARAMETER_NAMES`] order) a random variable of
-    /// distribution `dist`, with the basis `basis`.
+    /// A model's uncertainty when the file has no `[[uncertain]]`: the drivetrain's uncertain
+    /// rest angle (the paper); the CSTR's `alpha ~ U(0.95, 1.05)` and `beta ~ U(0.9, 1.1)`
+    /// (the box of do-mpc's robust scenarios).
+    pub fn defaults(model: ModelKind) -> Vec<Self> {
+        let uniform = |low, high| Distribution::Uniform { low, high };
+        match model {
+            ModelKind::Drivetrain => vec![Self::paper_rest_angle()],
+            ModelKind::Cstr => vec![
+                Self::named("alpha", uniform(0.95, 1.05), BasisKind::Askey),
+                Self::named("beta", uniform(0.9, 1.1), BasisKind::Askey),
+            ],
+        }
+    }
+
+    /// The entry making drivetrain parameter `index` (in [`PARAMETER_NAMES`] order) a random
+    /// variable of distribution `dist`, with the basis `basis`.
     pub fn new(index: usize, dist: Distribution, basis: BasisKind) -> Self {
+        Self::named(PARAMETER_NAMES[index], dist, basis)
+    }
+
+    /// The entry making the parameter `name` a random variable of distribution `dist`, with
+    /// the basis `basis`.
+    pub fn named(name: &str, dist: Distribution, basis: BasisKind) -> Self {
         let mut spec = Self {
-            parameter: PARAMETER_NAMES[index].into(),
+            parameter: name.into(),
             distribution: DistributionKind::Uniform,
             low: None,
             high: None,
@@ -371,6 +413,9 @@ pub struct InitialSpec {
     pub angle: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub speed: Option<f64>,
+    /// The whole initial state of any model, in its state order (default: its rest state).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<Vec<f64>>,
 }
 
 /// `[input]`
@@ -546,8 +591,35 @@ pub struct MpcSpec {
     pub r_weight: f64,
     pub torque_min: f64,
     pub torque_max: f64,
+    /// Per-input weights `R` of a model with several inputs (instead of `r_weight`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub r_weights: Option<Vec<f64>>,
+    /// Per-input weights of the change from knot to knot, `rho (U_(k+1) - U_k)^2` (default 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_weights: Option<Vec<f64>>,
+    /// Per-state weights of each state's variance in eq. (25), in place of the paper's
+    /// `epsilon q_s + (1 - epsilon)`; 0 tracks the mean alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub variance_weights: Option<Vec<f64>>,
+    /// Per-input lower bounds of a model with several inputs (instead of `torque_min`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_min: Option<Vec<f64>>,
+    /// Per-input upper bounds (instead of `torque_max`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_max: Option<Vec<f64>>,
+    /// The first plan's inputs, held over the horizon (default: the bounds' midpoints; the
+    /// drivetrain: the computed torque of the ramp).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_input: Option<Vec<f64>>,
+    /// Constant setpoints per state name (`C_b = 0.6`), the reference of a model that has no
+    /// ramp (states not named track 0: give them no weight).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub setpoint: Option<BTreeMap<String, f64>>,
     /// Gauss-Newton iterations per cycle (at least one).
     pub iterations: usize,
+    /// Halvings of a real-time iteration's step allowed when the cost rises along it (each a
+    /// cost-only pass; 0, the default: always the full step).
+    pub backtracking: usize,
     /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
     /// `clarabel` (interior point). Absent from a file with `[[constraint]]`: `clarabel`
     /// ([`Config::from_toml`]); `box` with constraints is refused ([`crate::mpc::check_qp`]).
@@ -569,7 +641,15 @@ impl Default for MpcSpec {
             r_weight: 1.0,
             torque_min: -3.0,
             torque_max: 3.0,
+            r_weights: None,
+            rate_weights: None,
+            variance_weights: None,
+            input_min: None,
+            input_max: None,
+            initial_input: None,
+            setpoint: None,
             iterations: 1,
+            backtracking: 0,
             qp: QpKind::Box,
             grid: GridKind::Tensor,
         }
@@ -589,9 +669,21 @@ impl Config {
     /// rest angle; `uncertain = []` makes the problem deterministic. An absent `[mpc] qp` means
     /// `box`, or `clarabel` when the file has `[[constraint]]` (the box QP cannot impose them).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let table: toml::Table = text
+        let mut table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string().trim().to_string()))?;
+        let (model, parameters) = take_plant(&mut table)?;
+        // The rest is read from the text with `[plant]`'s lines that `take_plant` took blanked
+        // out, so that errors point at the user's lines; a `[plant]` written otherwise (inline
+        // or dotted) is read from the table written out again.
+        let rewritten = match model {
+            Some(m) => Some(match blank_plant_lines(text, m != ModelKind::Drivetrain) {
+                Some(blanked) => blanked,
+                None => toml::to_string(&table).map_err(|e| ConfigError::Parse(e.to_string()))?,
+            }),
+            None => None,
+        };
+        let text = rewritten.as_deref().unwrap_or(text);
         let has_uncertain = table.contains_key("uncertain");
         let has_qp = table
             .get("mpc")
@@ -607,8 +699,16 @@ impl Config {
                 _ => message,
             })
         })?;
+        cfg.model = model.unwrap_or_default();
+        cfg.parameters = parameters;
+        if cfg.model != ModelKind::Drivetrain {
+            // Every parameter present, so that a file and its printed form are equal.
+            for p in cfg.model.parameters() {
+                cfg.parameters.entry(p.name.into()).or_insert(p.nominal);
+            }
+        }
         if !has_uncertain {
-            cfg.uncertain = vec![UncertainSpec::paper_rest_angle()];
+            cfg.uncertain = UncertainSpec::defaults(cfg.model);
         }
         if !has_qp && !cfg.constraint.is_empty() {
             // The box QP has box bounds only: with constraints the default is the one that can
@@ -623,7 +723,55 @@ impl Config {
     /// in, absent optional keys left out. [`Config::from_toml`] of the text gives `self` back
     /// (every `f64` exactly), and serialising that again gives the same text.
     pub fn to_toml(&self) -> Result<String, ConfigError> {
-        toml::to_string(self).map_err(|e| invalid("config", format!("cannot write as TOML: {e}")))
+        let error =
+            |e: &dyn std::fmt::Display| invalid("config", format!("cannot write as TOML: {e}"));
+        let mut table = toml::Table::try_from(self).map_err(|e| error(&e))?;
+        let mut plant = toml::Table::new();
+        plant.insert("model".into(), self.model.name().into());
+        match self.model {
+            ModelKind::Drivetrain => {
+                let params = toml::Table::try_from(self.plant).map_err(|e| error(&e))?;
+                plant.extend(params);
+            }
+            other => {
+                for (p, v) in other.parameters().iter().zip(self.parameter_vector()) {
+                    plant.insert(p.name.into(), v.into());
+                }
+            }
+        }
+        // `[plant]` first, as a reader expects it.
+        let mut out = toml::Table::new();
+        out.insert("plant".into(), plant.into());
+        table.remove("plant");
+        out.extend(table);
+        toml::to_string(&out).map_err(|e| error(&e))
+    }
+
+    /// The model's parameter vector at the configured values (in its parameter order).
+    pub fn parameter_vector(&self) -> Vec<f64> {
+        match self.model {
+            ModelKind::Drivetrain => self.plant.to_vec(),
+            other => other
+                .parameters()
+                .iter()
+                .map(|p| self.parameters.get(p.name).copied().unwrap_or(p.nominal))
+                .collect(),
+        }
+    }
+
+    /// Refuses a model other than the drivetrain for `what` (a command or mode that runs the
+    /// drivetrain only), naming both.
+    pub fn require_drivetrain(&self, what: &str) -> Result<(), ConfigError> {
+        match self.model {
+            ModelKind::Drivetrain => Ok(()),
+            other => Err(invalid(
+                "plant.model",
+                format!(
+                    "{what} runs the drivetrain only, not model \"{}\"",
+                    other.name()
+                ),
+            )),
+        }
     }
 
     /// Reads and validates a file; `None` gives the paper's defaults.
@@ -643,9 +791,10 @@ impl Config {
     /// The distributions of the uncertain parameters, with their parameter indices.
     pub fn uncertain_parameters(&self) -> Result<Vec<(usize, Distribution)>, ConfigError> {
         let mut out = Vec::with_capacity(self.uncertain.len());
+        let names = self.model.parameter_names();
         for (i, u) in self.uncertain.iter().enumerate() {
             let key = format!("uncertain[{i}]");
-            let index = PARAMETER_NAMES
+            let index = names
                 .iter()
                 .position(|n| *n == u.parameter)
                 .ok_or_else(|| {
@@ -654,7 +803,7 @@ impl Config {
                         format!(
                             "unknown parameter \"{}\" (one of {})",
                             u.parameter,
-                            PARAMETER_NAMES.join(", ")
+                            names.join(", ")
                         ),
                     )
                 })?;
@@ -664,7 +813,9 @@ impl Config {
                     format!("\"{}\" is uncertain twice", u.parameter),
                 ));
             }
-            out.push((index, u.to_distribution(&key)?));
+            let dist = u.to_distribution(&key)?;
+            check_support(&key, &self.model.parameters()[index], &dist)?;
+            out.push((index, dist));
         }
         Ok(out)
     }
@@ -691,17 +842,19 @@ impl Config {
         self.validate_ocp()?;
         self.validate_mpc()?;
         self.validate_adaptive()?;
+        let states = self.model.state_names();
         for (i, c) in self.constraint.iter().enumerate() {
-            c.validate(&format!("constraint[{i}]"))?;
+            c.validate(&format!("constraint[{i}]"), &states)?;
         }
         Ok(())
     }
 
     /// The chance constraints of `[[constraint]]`, as the OCP takes them.
     pub fn chance_constraints(&self) -> Vec<ChanceConstraint> {
+        let states = self.model.state_names();
         self.constraint
             .iter()
-            .map(ConstraintSpec::to_constraint)
+            .map(|c| c.to_constraint(&states))
             .collect()
     }
 
@@ -760,6 +913,9 @@ impl Config {
     }
 
     fn validate_plant(&self) -> Result<(), ConfigError> {
+        if self.model != ModelKind::Drivetrain {
+            return self.validate_model_parameters();
+        }
         let p = &self.plant;
         for (name, v) in PARAMETER_NAMES.iter().zip(p.to_vec()) {
             finite(&format!("plant.{name}"), v)?;
@@ -839,8 +995,17 @@ impl Config {
         if m.iterations == 0 {
             return Err(invalid("mpc.iterations", "must be at least 1"));
         }
-        check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
-        check_bounds("mpc", m.torque_min, m.torque_max)?;
+        if self.model == ModelKind::Drivetrain {
+            check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
+            check_bounds("mpc", m.torque_min, m.torque_max)?;
+            if m.setpoint.is_some() {
+                return Err(invalid(
+                    "mpc.setpoint",
+                    "the drivetrain tracks the ramp of eq. (29): remove the setpoints",
+                ));
+            }
+        }
+        self.validate_model_mpc()?;
         check_nodes(
             "mpc",
             m.degree,
@@ -850,6 +1015,232 @@ impl Config {
             m.grid,
         )
     }
+}
+
+impl Config {
+    /// `[mpc]` of a model other than the drivetrain: every per-state and per-input array sized
+    /// to the model, weights non-negative, bounds ordered, setpoints on its states.
+    fn validate_model_mpc(&self) -> Result<(), ConfigError> {
+        let m = &self.mpc;
+        let (states, inputs) = (self.model.state_names(), self.model.inputs());
+        let (nx, nu) = (states.len(), inputs.len());
+        let names = |q: &[crate::model::Quantity]| -> String {
+            q.iter().map(|q| q.name).collect::<Vec<_>>().join(", ")
+        };
+        let sized = |key: &str, v: &[f64], n: usize, what: &str| -> Result<(), ConfigError> {
+            if v.len() != n {
+                return Err(invalid(
+                    format!("mpc.{key}"),
+                    format!("needs {n} entries ({what}), got {}", v.len()),
+                ));
+            }
+            for (i, &w) in v.iter().enumerate() {
+                finite(&format!("mpc.{key}[{i}]"), w)?;
+            }
+            Ok(())
+        };
+        let state_list = states.join(", ");
+        let input_list = names(inputs);
+        let eps = m.epsilon;
+        if !(eps > 0.0 && eps < 1.0) {
+            return Err(invalid(
+                "mpc.epsilon",
+                format!("must lie in (0, 1), got {eps}"),
+            ));
+        }
+        sized("q_weights", &m.q_weights, nx, &state_list)?;
+        let non_negative_all = |key: &str, v: &[f64]| {
+            v.iter()
+                .enumerate()
+                .try_for_each(|(i, &w)| non_negative(&format!("mpc.{key}[{i}]"), w))
+        };
+        non_negative_all("q_weights", &m.q_weights)?;
+        for (key, v, n, what) in [
+            ("r_weights", &m.r_weights, nu, &input_list),
+            ("rate_weights", &m.rate_weights, nu, &input_list),
+            ("variance_weights", &m.variance_weights, nx, &state_list),
+        ] {
+            if let Some(v) = v {
+                sized(key, v, n, what)?;
+                non_negative_all(key, v)?;
+            }
+        }
+        let drivetrain = self.model == ModelKind::Drivetrain;
+        let torque = (vec![m.torque_min], vec![m.torque_max]);
+        let (lo, hi) = match (&m.input_min, &m.input_max) {
+            (Some(lo), Some(hi)) => (lo, hi),
+            (None, None) if drivetrain => (&torque.0, &torque.1),
+            _ => {
+                return Err(invalid(
+                    "mpc.input_min",
+                    format!(
+                        "model \"{}\" needs input_min and input_max ({input_list})",
+                        self.model.name()
+                    ),
+                ))
+            }
+        };
+        sized("input_min", lo, nu, &input_list)?;
+        sized("input_max", hi, nu, &input_list)?;
+        for (i, (l, h)) in lo.iter().zip(hi).enumerate() {
+            if l >= h {
+                return Err(invalid(
+                    format!("mpc.input_min[{i}]"),
+                    format!("must be < mpc.input_max[{i}] ({l} >= {h})"),
+                ));
+            }
+        }
+        if let Some(u) = &m.initial_input {
+            sized("initial_input", u, nu, &input_list)?;
+        }
+        for (name, &v) in m.setpoint.iter().flatten() {
+            if !states.contains(&name.as_str()) {
+                return Err(invalid(
+                    format!("mpc.setpoint.{name}"),
+                    format!("unknown state (one of {state_list})"),
+                ));
+            }
+            finite(&format!("mpc.setpoint.{name}"), v)?;
+        }
+        if let Some(x) = &self.initial.state {
+            if x.len() != nx {
+                return Err(invalid(
+                    "initial.state",
+                    format!("needs {nx} entries ({state_list}), got {}", x.len()),
+                ));
+            }
+            for (i, &v) in x.iter().enumerate() {
+                finite(&format!("initial.state[{i}]"), v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A model's `[plant]` keys: each one of its parameters, within its range.
+    fn validate_model_parameters(&self) -> Result<(), ConfigError> {
+        let params = self.model.parameters();
+        for (name, &v) in &self.parameters {
+            let key = format!("plant.{name}");
+            let Some(p) = params.iter().find(|p| p.name == name) else {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "unknown parameter of model \"{}\" (one of {})",
+                        self.model.name(),
+                        self.model.parameter_names().join(", ")
+                    ),
+                ));
+            };
+            if !p.accepts(v) {
+                return Err(invalid(key, range_message(p, v)));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why `v` is not a valid value of `p`.
+fn range_message(p: &crate::model::Parameter, v: f64) -> String {
+    format!("must be finite and {}, got {v}", range_text(p))
+}
+
+/// A parameter's valid range in words (`> 0` for a strictly positive one).
+fn range_text(p: &crate::model::Parameter) -> String {
+    let low = match p.min {
+        m if m == f64::MIN_POSITIVE => "> 0".to_string(),
+        m if m == f64::NEG_INFINITY => String::new(),
+        m => format!(">= {m}"),
+    };
+    let high = match p.max {
+        m if m == f64::INFINITY => String::new(),
+        m => format!("<= {m}"),
+    };
+    match (low.is_empty(), high.is_empty()) {
+        (true, true) => "any value".into(),
+        (false, true) => low,
+        (true, false) => high,
+        (false, false) => format!("{low} and {high}"),
+    }
+}
+
+/// An uncertain parameter's distribution must stay where the model is valid: a support that
+/// reaches past the parameter's range would draw invalid plants.
+fn check_support(
+    key: &str,
+    p: &crate::model::Parameter,
+    dist: &Distribution,
+) -> Result<(), ConfigError> {
+    let (lo, hi) = dist.standard_support();
+    let (a, b) = (dist.to_physical(lo), dist.to_physical(hi));
+    let (low, high) = (a.min(b), a.max(b));
+    if low < p.min || high > p.max {
+        return Err(invalid(
+            format!("{key}.distribution"),
+            format!(
+                "its support [{low}, {high}] reaches outside where \"{}\" is valid ({}): \
+                 choose a bounded distribution (uniform or beta) inside it",
+                p.name,
+                range_text(p)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `text` with the lines of its `[plant]` section blanked (`whole`) or only its `model = ` line;
+/// `None` if the section is not a plain `[plant]` table with one `model = ` line.
+fn blank_plant_lines(text: &str, whole: bool) -> Option<String> {
+    let mut in_plant = false;
+    let mut found = false;
+    let mut out = String::with_capacity(text.len());
+    for line in text.split_inclusive('\n') {
+        let trimmed = line.trim_start();
+        if trimmed.starts_with('[') {
+            in_plant = trimmed.starts_with("[plant]");
+        }
+        let is_model = in_plant && trimmed.split('=').next().map(str::trim) == Some("model");
+        found |= is_model;
+        if in_plant && (whole || is_model) {
+            out.push_str(if line.ends_with('\n') { "\n" } else { "" });
+        } else {
+            out.push_str(line);
+        }
+    }
+    found.then_some(out)
+}
+
+/// `[plant]` of a TOML table: removes `model` (if given) and, for a model other than the
+/// drivetrain, the whole section, returned as its parameter map (the drivetrain's keys stay for
+/// [`DrivetrainParams`]). `None`: no `model` key.
+fn take_plant(
+    table: &mut toml::Table,
+) -> Result<(Option<ModelKind>, BTreeMap<String, f64>), ConfigError> {
+    let Some(plant) = table.get_mut("plant").and_then(|p| p.as_table_mut()) else {
+        return Ok((None, BTreeMap::new()));
+    };
+    let Some(name) = plant.remove("model") else {
+        return Ok((None, BTreeMap::new()));
+    };
+    let model = name.as_str().and_then(ModelKind::parse).ok_or_else(|| {
+        let all: Vec<&str> = ModelKind::ALL.iter().map(|k| k.name()).collect();
+        invalid(
+            "plant.model",
+            format!("unknown model {name} (one of {})", all.join(", ")),
+        )
+    })?;
+    if model == ModelKind::Drivetrain {
+        return Ok((Some(model), BTreeMap::new()));
+    }
+    let mut parameters = BTreeMap::new();
+    for (key, v) in std::mem::take(plant) {
+        let value = v
+            .as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .ok_or_else(|| invalid(format!("plant.{key}"), format!("must be a number, got {v}")))?;
+        parameters.insert(key, value);
+    }
+    table.remove("plant");
+    Ok((Some(model), parameters))
 }
 
 /// The dotted key whose value is at byte `offset` of the TOML `text`: the key before the `=` on

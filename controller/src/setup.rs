@@ -5,7 +5,7 @@ use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting,
-    EndConstrainedSqp, GaussNewton, Ramp, SqpOptions,
+    EndConstrainedSqp, GaussNewton, Ramp, Reference, SqpOptions,
 };
 use crate::pce::{BasisKind, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Collocation, Initial, TimeGrid};
@@ -106,12 +106,12 @@ pub fn chaos(unc: &Uncertainty, e: Expansion) -> Result<Chaos, ConfigError> {
 
 /// The collocation set of `model` (at its nominal parameters, `unc` made random) from the
 /// initial state `initial`, expanded by `e`.
-pub fn collocation(
-    model: &Drivetrain,
-    initial: Initial<2>,
+pub fn collocation<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    initial: Initial<NX>,
     unc: &Uncertainty,
     e: Expansion,
-) -> Result<Collocation<2>, ConfigError> {
+) -> Result<Collocation<NX>, ConfigError> {
     let c = chaos(unc, e)?;
     Ok(Collocation::new(
         model,
@@ -125,7 +125,7 @@ pub fn collocation(
 /// The typed settings of one shooting problem, `[ocp]` (section V.B) or `[mpc]` (the real-time
 /// one): the two sections spell the same problem with different defaults.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ProblemSettings {
+pub struct ProblemSettings<const NX: usize = 2, const NU: usize = 1> {
     /// The expansion of the uncertainty.
     pub expansion: Expansion,
     /// Horizon and control intervals.
@@ -133,9 +133,9 @@ pub struct ProblemSettings {
     /// RK4 substeps per control interval.
     pub substeps: usize,
     /// `epsilon`, `Q`, `R` of eq. (3).
-    pub weights: CostWeights<2>,
-    /// `(torque_min, torque_max)`.
-    pub torque_bounds: (f64, f64),
+    pub weights: CostWeights<NX, NU>,
+    /// `(min, max)` of each input (the drivetrain: `(torque_min, torque_max)`).
+    pub bounds: [(f64, f64); NU],
 }
 
 impl ProblemSettings {
@@ -155,7 +155,7 @@ impl ProblemSettings {
             },
             substeps: o.substeps,
             weights: weights(o.epsilon, &o.q_weights, o.r_weight),
-            torque_bounds: (o.torque_min, o.torque_max),
+            bounds: [(o.torque_min, o.torque_max)],
         }
     }
 
@@ -175,7 +175,7 @@ impl ProblemSettings {
             },
             substeps: m.substeps,
             weights: weights(m.epsilon, &m.q_weights, m.r_weight),
-            torque_bounds: (m.torque_min, m.torque_max),
+            bounds: [(m.torque_min, m.torque_max)],
         }
     }
 
@@ -185,7 +185,65 @@ impl ProblemSettings {
         model: Drivetrain,
         colloc: Collocation<2>,
     ) -> DecoupledShooting<Drivetrain, Ramp, 2> {
-        DecoupledShooting::new(model, Ramp, colloc, self.grid, self.substeps, self.weights)
+        self.shooting(model, Ramp, colloc)
+    }
+}
+
+impl<const NX: usize, const NU: usize> ProblemSettings<NX, NU> {
+    /// `[mpc]` of a validated `cfg` for a model of `NX` states and `NU` inputs, by projection:
+    /// the per-state and per-input arrays (`q_weights`, `variance_weights`, `r_weights`,
+    /// `rate_weights`, `input_min`, `input_max`), where absent the drivetrain's scalars
+    /// (`r_weight`, `torque_min`, `torque_max`) for every input, the paper's variance weights
+    /// and 0 for every rate.
+    pub fn for_model(cfg: &Config) -> Self {
+        let m = &cfg.mpc;
+        let array = |v: &Option<Vec<f64>>, default: f64| -> [f64; NU] {
+            std::array::from_fn(|j| v.as_ref().map_or(default, |v| v[j]))
+        };
+        let (lo, hi) = (
+            array(&m.input_min, m.torque_min),
+            array(&m.input_max, m.torque_max),
+        );
+        Self {
+            expansion: Expansion {
+                degree: m.degree,
+                nodes: m.nodes,
+                method: Method::Projection,
+                grid: m.grid,
+            },
+            grid: ControlGrid {
+                horizon: m.horizon,
+                intervals: m.intervals,
+            },
+            substeps: m.substeps,
+            weights: CostWeights {
+                epsilon: m.epsilon,
+                q: std::array::from_fn(|s| m.q_weights[s]),
+                variance: m
+                    .variance_weights
+                    .as_ref()
+                    .map(|v| std::array::from_fn(|s| v[s])),
+                r: array(&m.r_weights, m.r_weight),
+                rate: array(&m.rate_weights, 0.0),
+            },
+            bounds: std::array::from_fn(|j| (lo[j], hi[j])),
+        }
+    }
+
+    /// The decoupled shooting problem of these settings for `model` over `colloc`, tracking
+    /// `reference`.
+    pub fn shooting<M, R, const NW: usize, const NG: usize>(
+        &self,
+        model: M,
+        reference: R,
+        colloc: Collocation<NX>,
+    ) -> DecoupledShooting<M, R, NX, NU, NW, NG>
+    where
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+    {
+        let (grid, substeps) = (self.grid, self.substeps);
+        DecoupledShooting::with_inputs(model, reference, colloc, grid, substeps, self.weights)
     }
 }
 
@@ -217,8 +275,8 @@ pub fn offline_coupled_ocp(cfg: &Config) -> Result<OfflineCoupledOcp, ConfigErro
     Ok(GaussNewton::new(
         shooting,
         ClarabelQp::new(p.grid.knots()),
-        p.torque_bounds.0,
-        p.torque_bounds.1,
+        p.bounds[0].0,
+        p.bounds[0].1,
         SqpOptions::default(),
     ))
 }
@@ -230,8 +288,8 @@ pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
     Ok(GaussNewton::new(
         shooting,
         BoxQp::new(p.grid.knots()),
-        p.torque_bounds.0,
-        p.torque_bounds.1,
+        p.bounds[0].0,
+        p.bounds[0].1,
         SqpOptions::default(),
     ))
 }
@@ -247,8 +305,8 @@ pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
     Ok(EndConstrainedSqp::new(
         p.decoupled(model, colloc),
         [Ramp::angle(t), Ramp::speed(t)],
-        p.torque_bounds.0,
-        p.torque_bounds.1,
+        p.bounds[0].0,
+        p.bounds[0].1,
         // Without the mean-tracking residuals, the variance residuals dominate and do not vanish
         // at the optimum: Gauss-Newton converges linearly here (about 0.93 per iteration on
         // section V.B), hence more iterations than the default.

@@ -95,7 +95,7 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
             simulate(&model, &p, x0, &input, tg)
         })
         .collect();
-    for (node, state) in [(10, ConstrainedState::Speed), (20, ConstrainedState::Speed)] {
+    for (node, state) in [(10, ConstrainedState::SPEED), (20, ConstrainedState::SPEED)] {
         let probe = ChanceConstraint {
             state,
             upper: Some(0.0),
@@ -108,7 +108,7 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
             slack_weight: None,
         };
         let c = s.collocation();
-        let mut rows = ConstraintRows::new(&[probe], grid, c.nodes(), c.basis_len());
+        let mut rows = ConstraintRows::new(&[probe], grid, (2, 1), c.nodes(), c.basis_len());
         s.linearise(&u);
         rows.build(s.local_blocks(), s.collocation(), grid, &Ramp, 0.0);
         let g = rows.groups().iter().position(|g| g.node == node).unwrap();

@@ -12,10 +12,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The files this test knows; a new file in `configs/` must be added here (and used below).
-const FILES: [&str; 8] = [
+const FILES: [&str; 9] = [
     "adaptive.toml",
     "clarabel_qp.toml",
     "coupled.toml",
+    "cstr.toml",
     "free_reference.toml",
     "paper.toml",
     "speed_limit.toml",
@@ -537,4 +538,37 @@ fn speed_limit_holds_offline_and_its_campaign_records_violations() {
         }
     }
     assert!(std::fs::metadata(&cal).unwrap().len() > 1000);
+}
+
+/// `cstr.toml` as its comment uses it: `controller closed-loop` runs do-mpc's example. The
+/// nominal MPC on the nominal plant brings C_b to its setpoint 0.6 and holds T_R below do-mpc's
+/// 140 degC limit (do-mpc's own nominal MPC: C_b 0.6000, T_R at most 139.99); the robust gPC
+/// MPC on a corner plant completes every cycle.
+#[test]
+fn cstr_runs_do_mpcs_example_in_closed_loop() {
+    let run_of = |mode: &str, set: &[&str]| -> serde_json::Value {
+        let out = temp(&format!("cstr-{mode}.json"));
+        let config = config_path("cstr.toml");
+        let mut args = vec!["closed-loop", "--config", s(&config)];
+        args.extend(["--mode", mode, "--out", s(&out)]);
+        for v in set {
+            args.extend(["--set", v]);
+        }
+        stdout_of(
+            &run(env!("CARGO_BIN_EXE_controller"), &args),
+            "controller closed-loop",
+        );
+        json(&out)["run"].clone()
+    };
+    let nominal = run_of("nominal", &[]);
+    let states: Vec<Vec<f64>> = serde_json::from_value(nominal["x"].clone()).unwrap();
+    assert_eq!(states.len(), 50);
+    let last = states.last().unwrap();
+    assert!((last[1] - 0.6).abs() < 0.01, "C_b at the end: {last:?}");
+    let hottest = states.iter().map(|x| x[2]).fold(f64::MIN, f64::max);
+    assert!(hottest < 140.0, "T_R reached {hottest}");
+    assert_eq!(nominal["failed_cycles"], 0);
+    let corner = run_of("robust", &["alpha=0.95", "beta=0.9"]);
+    assert_eq!(corner["failed_cycles"], 0);
+    assert_eq!(corner["x"].as_array().unwrap().len(), 50);
 }

@@ -57,12 +57,12 @@ fn propagate_accepts_several_uncertain_parameters_of_any_family() {
         &cfg,
         r#"
 [[uncertain]]
-parameter = "rest_angle"
+parameter = "inertia"
 distribution = "beta"
 alpha = 2.0
 beta = 3.0
 low = 0.8
-high = 2.3
+high = 1.2
 [[uncertain]]
 parameter = "damping"
 distribution = "gamma"
@@ -71,10 +71,10 @@ scale = 0.1
 loc = 0.2
 basis = "arbitrary"
 [[uncertain]]
-parameter = "inertia"
+parameter = "rest_angle"
 distribution = "normal"
-mean = 1.0
-std = 0.05
+mean = 1.6
+std = 0.1
 [gpc]
 degree = 3
 nodes = 4

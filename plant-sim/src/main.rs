@@ -97,6 +97,7 @@ struct Args {
 
 fn run(args: Args) -> Result<()> {
     let cfg = Config::load(args.config.as_deref())?;
+    cfg.require_drivetrain("plant-sim")?;
     let setup = PlantSetup::new(
         &cfg,
         &PlantFlags {

@@ -293,7 +293,7 @@ fn the_constrained_mpc_cycle_does_not_allocate() {
     let u: Vec<f64> = (0..n_knots).map(|k| 2.0 - 0.1 * k as f64).collect();
     let constraints = cfg.chance_constraints();
     let c = s.collocation();
-    let mut rows = ConstraintRows::new(&constraints, s.grid(), c.nodes(), c.basis_len());
+    let mut rows = ConstraintRows::new(&constraints, s.grid(), (2, 1), c.nodes(), c.basis_len());
     s.linearise(&u);
     rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, 0.0);
     s.condense();

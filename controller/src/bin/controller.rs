@@ -10,6 +10,8 @@
 
 #[path = "controller/campaign.rs"]
 mod campaign;
+#[path = "controller/closed_loop.rs"]
+mod closed_loop;
 #[path = "controller/demo.rs"]
 mod demo;
 #[path = "controller/soak.rs"]
@@ -80,6 +82,11 @@ enum Cmd {
     /// tracking, memory); exit 1 if a check fails.
     #[command(allow_negative_numbers = true)]
     Soak(soak::SoakArgs),
+    /// In-process closed loop of any model (`[plant] model`, e.g. configs/cstr.toml): the
+    /// configured MPC against a plant whose true parameters `--set NAME=VALUE` gives, one
+    /// control period per MPC interval; writes the trajectories and solve times as JSON.
+    #[command(allow_negative_numbers = true)]
+    ClosedLoop(closed_loop::ClosedLoopArgs),
 }
 
 /// Settings shared by `run` and `demo` (the demo passes them on to `run`).
@@ -266,6 +273,8 @@ impl ControllerOpts {
 
     fn check(&self) -> Result<Config> {
         let cfg = Config::load(self.config.as_deref())?;
+        // The wire and the plant process carry the drivetrain's state for now.
+        cfg.require_drivetrain("controller run, demo and soak")?;
         controller::mpc::check_qp(&cfg)?;
         ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
         positive("--budget-us", self.budget_us)?;
@@ -369,6 +378,7 @@ fn main() {
         Cmd::Soak(a) => soak::soak(a),
         Cmd::Campaign(a) => campaign::campaign(a),
         Cmd::CampaignMerge(a) => campaign::campaign_merge(a),
+        Cmd::ClosedLoop(a) => closed_loop::closed_loop(a),
     };
     controller::exit::exit_on_error("controller", result);
 }

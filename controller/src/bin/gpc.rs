@@ -229,6 +229,7 @@ fn run_propagate(
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
     let cfg = Config::load(config)?;
+    cfg.require_drivetrain("gpc propagate")?;
     let unc = Uncertainty::from_config(&cfg)?;
     let coupling = cfg.gpc.coupling;
     if mc == Some(0) {
@@ -332,6 +333,7 @@ fn run_ocp(
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
     let cfg = Config::load(config)?;
+    cfg.require_drivetrain("gpc ocp")?;
     if samples == 0 {
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }

@@ -124,8 +124,10 @@ const LOG_FLOOR: f64 = -700.0;
 
 /// A grid posterior over one uncertain parameter with a Kalman filter of the state per grid
 /// point (see the module docs).
-pub struct GridPosterior<M, const NX: usize> {
+pub struct GridPosterior<M, const NX: usize, const NU: usize = 1> {
     model: M,
+    /// The model's inputs (`NU`), which only the methods use.
+    inputs: std::marker::PhantomData<[(); NU]>,
     dist: Distribution,
     index: usize,
     settings: EstimatorSettings<NX>,
@@ -241,7 +243,7 @@ pub fn innovation_log_likelihood<const NX: usize>(
     Some(-0.5 * (maha + log_det))
 }
 
-impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
+impl<M: Model<NX, NU>, const NX: usize, const NU: usize> GridPosterior<M, NX, NU> {
     /// A posterior at the prior `dist` over parameter `index` of the model's parameter vector,
     /// the other parameters at `nominal`. Every buffer is sized here.
     pub fn new(
@@ -306,6 +308,7 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
         let scale = dist.to_physical(1.0) - dist.to_physical(0.0);
         let mut out = Self {
             model,
+            inputs: std::marker::PhantomData,
             dist,
             index,
             settings,
@@ -344,7 +347,7 @@ impl<M: Model<NX>, const NX: usize> GridPosterior<M, NX> {
     /// measurement. The first measurement (or one after a reset, a gap longer than `max_gap`, or
     /// a clock that went backwards) only starts the state filters. Returns whether the posterior
     /// was updated. Allocates nothing.
-    pub fn observe<I: Input>(&mut self, t: f64, y: [f64; NX], input: &I) -> bool {
+    pub fn observe<I: Input<NU>>(&mut self, t: f64, y: [f64; NX], input: &I) -> bool {
         if !(t.is_finite() && y.iter().all(|v| v.is_finite())) {
             return false;
         }

@@ -60,6 +60,13 @@ pub trait Describe<const NX: usize, const NU: usize = 1>: Model<NX, NU> {
     }
 }
 
+/// A model built from its parameter vector (in [`Describe::PARAMETERS`] order): how the
+/// configuration makes the controller's model and the plant's.
+pub trait FromParameters {
+    /// The model at nominal parameters `p`.
+    fn from_parameters(p: &[f64]) -> Self;
+}
+
 /// A stable 64-bit identity of a model name (FNV-1a), for the wire: a controller for one model
 /// refuses a plant of another at start-up.
 pub const fn model_id(name: &str) -> u64 {

@@ -10,13 +10,15 @@ mod describe;
 mod drivetrain;
 pub mod lanes;
 pub mod real;
+mod registry;
 
 pub use cstr::{Cstr, CstrParams, PARAMETER_NAMES as CSTR_PARAMETER_NAMES};
 pub use decay::Decay;
-pub use describe::{model_id, Describe, Parameter, Quantity};
+pub use describe::{model_id, Describe, FromParameters, Parameter, Quantity};
 pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, PARAMETER_NAMES, REST_ANGLE};
 use real::state_point;
 pub use real::{Pair, PairParams, Params, Real};
+pub use registry::ModelKind;
 
 /// Value and first derivatives of the right-hand side at one point (`T = f64`) or at a pack of
 /// points (`T =` [`lanes::Lanes`]).

@@ -384,8 +384,8 @@ mod tests {
             slack_weight: None,
         };
         let cs = [
-            c(ConstrainedState::Speed, Some(2.0), None, 1.0, 2.0),
-            c(ConstrainedState::AngleError, None, Some(-0.5), 1.5, 3.0),
+            c(ConstrainedState::SPEED, Some(2.0), None, 1.0, 2.0),
+            c(ConstrainedState::ANGLE_ERROR, None, Some(-0.5), 1.5, 3.0),
         ];
         let mut v = Violation::default();
         v.count(&cs, [0.0, 5.0], 0.5); // outside both windows

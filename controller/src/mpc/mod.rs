@@ -5,10 +5,10 @@
 use crate::config::{AdaptiveSpec, Config, ConfigError, QpKind};
 pub use crate::estimate::Estimate;
 use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
-use crate::model::{Drivetrain, Model};
+use crate::model::{Describe, Drivetrain, FromParameters, Model};
 use crate::ocp::{
     BoxQp, ChanceConstrained, ChanceConstraint, ClarabelQp, ControlGrid, DecoupledShooting,
-    GaussNewton, QpSolver, Ramp, SqpOptions, SqpStatus,
+    GaussNewton, QpSolver, Ramp, Reference, Setpoint, Shooting, SqpOptions, SqpStatus,
 };
 use crate::pce::{BasisRegenerator, Distribution, GridKind, Method};
 use crate::propagate::{Initial, PiecewiseLinear};
@@ -16,10 +16,12 @@ use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 
 pub mod campaign;
 mod closed_loop;
+mod model_loop;
 pub use closed_loop::{
     closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
 };
+pub use model_loop::{model_closed_loop, run_model_loop, ModelLoopResult, ModelLoopSpec};
 
 /// Which uncertainty the controller plans against: `--mode` of `controller run` and `soak`,
 /// and the `mode` of their JSON reports (the clap and serde spellings are the same).
@@ -119,27 +121,58 @@ impl PhaseTimes {
     }
 }
 
-/// The shooting problem of the controller.
-pub type MpcShooting = DecoupledShooting<Drivetrain, Ramp, 2>;
+/// The shooting problem of the controller: the drivetrain's by default; any model `M` with
+/// `NX` states and `NU` inputs tracking `R` (`NW = 2 NU`, `NG = NW + 1`, see
+/// [`DecoupledShooting::with_inputs`]).
+pub type MpcShooting<
+    M = Drivetrain,
+    R = Ramp,
+    const NX: usize = 2,
+    const NU: usize = 1,
+    const NW: usize = 2,
+    const NG: usize = 3,
+> = DecoupledShooting<M, R, NX, NU, NW, NG>;
 
-/// A receding-horizon gPC controller generic over its QP solver.
-pub struct Mpc<Q> {
-    sqp: GaussNewton<MpcShooting, Q>,
+/// How the controller's first plan (and the plan after a reset) is made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FirstPlan<const NU: usize> {
+    /// The drivetrain's computed torque of the ramp at the nominal parameters (eq. 28 solved
+    /// for the torque), clipped to the bounds.
+    ComputedTorque,
+    /// Every knot at these inputs, clipped to the bounds.
+    Hold([f64; NU]),
+}
+
+/// A receding-horizon gPC controller generic over its QP solver `Q`; the drivetrain's by
+/// default, any model `M` of `NX` states and `NU` inputs tracking `R` otherwise (the const
+/// parameters as in [`MpcShooting`]). The plan holds the knots input by input
+/// (`plan[k * NU + j]`, input `j` at knot `k`).
+pub struct Mpc<
+    Q,
+    M = Drivetrain,
+    R = Ramp,
+    const NX: usize = 2,
+    const NU: usize = 1,
+    const NW: usize = 2,
+    const NG: usize = 3,
+> {
+    sqp: GaussNewton<MpcShooting<M, R, NX, NU, NW, NG>, Q>,
     plan: Vec<f64>,
     scratch: Vec<f64>,
     plan_start: Option<f64>,
     iterations: usize,
-    torque_bounds: (f64, f64),
+    bounds: [(f64, f64); NU],
+    first: FirstPlan<NU>,
     nominal: Vec<f64>,
-    adaptive: Option<Box<Adaptation>>,
+    adaptive: Option<Box<Adaptation<M, NX, NU>>>,
     chance: Option<Box<ChanceConstrained>>,
     qp_kind: Option<QpKind>,
 }
 
 /// The adaptive part of an [`Mpc`]: the posterior of the uncertain parameter and the in-place
 /// regeneration of the OCP's basis for it.
-pub struct Adaptation {
-    posterior: GridPosterior<Drivetrain, 2>,
+pub struct Adaptation<M = Drivetrain, const NX: usize = 2, const NU: usize = 1> {
+    posterior: GridPosterior<M, NX, NU>,
     regen: BasisRegenerator,
     dist: Distribution,
     index: usize,
@@ -150,10 +183,10 @@ pub struct Adaptation {
     refused: u64,
 }
 
-impl Adaptation {
+impl<M: Model<NX, NU> + Copy, const NX: usize, const NU: usize> Adaptation<M, NX, NU> {
     /// The estimator and regenerator of `[adaptive]` for the single uncertain parameter of
     /// `settings`, sized for its OCP.
-    pub fn new(settings: &MpcSettings) -> Result<Self, ConfigError> {
+    pub fn new<R>(settings: &MpcSettings<M, R, NX, NU>) -> Result<Self, ConfigError> {
         let unc = &settings.uncertainty;
         if unc.indices.len() != 1 {
             return Err(ConfigError::Invalid {
@@ -175,11 +208,21 @@ impl Adaptation {
             });
         }
         let a: &AdaptiveSpec = &settings.adaptive;
+        if NX != 2 {
+            return Err(ConfigError::Invalid {
+                key: "adaptive".into(),
+                message: format!(
+                    "the adaptive MPC's noise model has two states (angle, speed); this model \
+                     has {NX}: use mode robust or nominal"
+                ),
+            });
+        }
+        let per_state = |pair: [f64; 2]| std::array::from_fn(|s| pair[s.min(1)]);
         let estimator = EstimatorSettings {
             grid_points: a.grid_points,
             noise: NoiseModel {
-                measurement_std: [a.angle_noise, a.speed_noise],
-                process_std: [a.angle_process, a.speed_process],
+                measurement_std: per_state([a.angle_noise, a.speed_noise]),
+                process_std: per_state([a.angle_process, a.speed_process]),
             },
             min_std: a.min_std,
             forgetting: a.forgetting,
@@ -210,7 +253,10 @@ impl Adaptation {
     /// Regenerates the basis, Gauss rule and map for the current posterior and installs them in
     /// the OCP. A refused regeneration (a measure with too few support points) keeps the previous
     /// ones. Allocates nothing.
-    fn regenerate(&mut self, shooting: &mut MpcShooting) -> bool {
+    fn regenerate<R: Reference<NX>, const NW: usize, const NG: usize>(
+        &mut self,
+        shooting: &mut MpcShooting<M, R, NX, NU, NW, NG>,
+    ) -> bool {
         if self
             .regen
             .regenerate(self.posterior.grid(), self.posterior.weights())
@@ -232,7 +278,7 @@ impl Adaptation {
     }
 
     /// The posterior.
-    pub fn posterior(&self) -> &GridPosterior<Drivetrain, 2> {
+    pub fn posterior(&self) -> &GridPosterior<M, NX, NU> {
         &self.posterior
     }
 
@@ -251,18 +297,27 @@ impl Adaptation {
 /// model, the uncertainty, the `[mpc]` problem, the real-time iteration and QP, the chance
 /// constraints and `[adaptive]`.
 #[derive(Clone, Debug)]
-pub struct MpcSettings {
-    /// The drivetrain at the configured nominal parameters.
-    pub model: Drivetrain,
+pub struct MpcSettings<M = Drivetrain, R = Ramp, const NX: usize = 2, const NU: usize = 1> {
+    /// The model at the configured nominal parameters.
+    pub model: M,
+    /// What the cost tracks (eq. 25's `r`).
+    pub reference: R,
     /// The initial state the OCP is built from (`[initial]`; each cycle then sets the
     /// measured one).
-    pub initial: Initial<2>,
+    pub initial: Initial<NX>,
+    /// How the first plan is made.
+    pub first_plan: FirstPlan<NU>,
     /// The configured uncertainty (robust and adaptive planning).
     pub uncertainty: Uncertainty,
     /// The `[mpc]` shooting problem.
-    pub problem: ProblemSettings,
+    pub problem: ProblemSettings<NX, NU>,
     /// Gauss-Newton iterations per cycle.
     pub iterations: usize,
+    /// Halvings of a real-time iteration's step allowed when its cost rises
+    /// ([`crate::ocp::SqpOptions::rti_backtracking`]).
+    pub backtracking: usize,
+    /// Each input's scale for the QP ([`GaussNewton::set_scale`]; `None`: unscaled).
+    pub input_scale: Option<[f64; NU]>,
     /// The real-time QP solver.
     pub qp: QpKind,
     /// `[[constraint]]`.
@@ -276,16 +331,83 @@ impl MpcSettings {
     pub fn from_config(cfg: &Config) -> Result<Self, ConfigError> {
         Ok(Self {
             model: setup::model(cfg),
+            reference: Ramp,
             initial: setup::initial(cfg),
+            first_plan: FirstPlan::ComputedTorque,
             uncertainty: Uncertainty::from_config(cfg)?,
             problem: ProblemSettings::real_time(cfg),
             iterations: cfg.mpc.iterations,
+            backtracking: cfg.mpc.backtracking,
+            input_scale: None,
             qp: cfg.mpc.qp,
             constraints: cfg.chance_constraints(),
             adaptive: cfg.adaptive.clone(),
         })
     }
+}
 
+impl<M, const NX: usize, const NU: usize> MpcSettings<M, Setpoint<NX>, NX, NU>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    /// The settings of a validated `cfg` for its model `M` (`[plant] model`), tracking the
+    /// `[mpc] setpoint`s: the model at the configured parameters, `[initial] state` (else the
+    /// model's rest state), the first plan held at `[mpc] initial_input` (else the bounds'
+    /// midpoints).
+    pub fn for_model(cfg: &Config) -> Result<Self, ConfigError> {
+        if cfg.model.name() != M::NAME {
+            return Err(ConfigError::Invalid {
+                key: "plant.model".into(),
+                message: format!(
+                    "the configuration is for model \"{}\", not \"{}\"",
+                    cfg.model.name(),
+                    M::NAME
+                ),
+            });
+        }
+        let m = &cfg.mpc;
+        let setpoint = std::array::from_fn(|s| {
+            let name = M::STATES[s].name;
+            m.setpoint
+                .as_ref()
+                .and_then(|sp| sp.get(name))
+                .copied()
+                .unwrap_or(0.0)
+        });
+        let problem = ProblemSettings::for_model(cfg);
+        let hold = std::array::from_fn(|j| match &m.initial_input {
+            Some(u) => u[j],
+            None => 0.5 * (problem.bounds[j].0 + problem.bounds[j].1),
+        });
+        let initial = match &cfg.initial.state {
+            Some(x) => Initial(std::array::from_fn(|s| Some(x[s]))),
+            None => Initial::rest(),
+        };
+        Ok(Self {
+            model: M::from_parameters(&cfg.parameter_vector()),
+            reference: Setpoint(setpoint),
+            initial,
+            first_plan: FirstPlan::Hold(hold),
+            uncertainty: Uncertainty::from_config(cfg)?,
+            problem,
+            iterations: m.iterations,
+            backtracking: m.backtracking,
+            // Half the range of each input's bounds, as do-mpc's example scales its inputs.
+            input_scale: Some(std::array::from_fn(|j| {
+                0.5 * (problem.bounds[j].1 - problem.bounds[j].0)
+            })),
+            qp: m.qp,
+            constraints: cfg.chance_constraints(),
+            adaptive: cfg.adaptive.clone(),
+        })
+    }
+}
+
+impl<M, R, const NX: usize, const NU: usize> MpcSettings<M, R, NX, NU>
+where
+    M: Model<NX, NU> + Copy,
+    R: Reference<NX> + Copy,
+{
     /// The real-time QP can impose the constraints: the box QP (`[mpc] qp = "box"`) has box
     /// bounds only and refuses `[[constraint]]` (an error naming `mpc.qp`). A file with
     /// constraints and no `qp` key gets Clarabel ([`Config::from_toml`]); a [`Config`] built
@@ -305,7 +427,10 @@ impl MpcSettings {
 
     /// The truncated OCP: the configured uncertainty (robust, adaptive) or none (nominal), the
     /// measured state as a deterministic initial state, the ramp in plant time.
-    pub fn shooting(&self, mode: Mode) -> Result<MpcShooting, ConfigError> {
+    pub fn shooting<const NW: usize, const NG: usize>(
+        &self,
+        mode: Mode,
+    ) -> Result<MpcShooting<M, R, NX, NU, NW, NG>, ConfigError> {
         let colloc = match mode {
             Mode::Robust | Mode::Adaptive => setup::collocation(
                 &self.model,
@@ -328,7 +453,7 @@ impl MpcSettings {
                 )?
             }
         };
-        Ok(self.problem.decoupled(self.model, colloc))
+        Ok(self.problem.shooting(self.model, self.reference, colloc))
     }
 
     /// The QP solver of [`MpcSettings::qp`] for `n` knots.
@@ -340,19 +465,37 @@ impl MpcSettings {
     }
 }
 
-/// The controller with the QP solver chosen at run time (`[mpc] qp`), behind one trait object.
-pub type AnyMpc = Mpc<Box<dyn QpSolver>>;
+/// The controller with the QP solver chosen at run time (`[mpc] qp`), behind one trait object:
+/// the drivetrain's by default, any model's with the const parameters of [`Mpc`].
+pub type AnyMpc<
+    M = Drivetrain,
+    R = Ramp,
+    const NX: usize = 2,
+    const NU: usize = 1,
+    const NW: usize = 2,
+    const NG: usize = 3,
+> = Mpc<Box<dyn QpSolver>, M, R, NX, NU, NW, NG>;
 
 impl AnyMpc {
     /// Builds the configured controller.
     pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
         Self::from_settings(&MpcSettings::from_config(cfg)?, mode)
     }
+}
 
+impl<M, R, const NX: usize, const NU: usize, const NW: usize, const NG: usize>
+    AnyMpc<M, R, NX, NU, NW, NG>
+where
+    M: Model<NX, NU> + Copy,
+    R: Reference<NX> + Copy,
+{
     /// Builds the controller of `settings` for `mode`.
-    pub fn from_settings(settings: &MpcSettings, mode: Mode) -> Result<Self, ConfigError> {
+    pub fn from_settings(
+        settings: &MpcSettings<M, R, NX, NU>,
+        mode: Mode,
+    ) -> Result<Self, ConfigError> {
         let shooting = settings.shooting(mode)?;
-        let n = shooting.grid().knots();
+        let n = shooting.controls();
         let adaptive = match mode {
             Mode::Adaptive => Some(Box::new(Adaptation::new(settings)?)),
             _ => None,
@@ -370,15 +513,22 @@ impl AnyMpc {
             )),
         };
         let qp = settings.qp_solver(n);
-        let mut mpc = Mpc::new(
+        let mut mpc = Mpc::with_plan(
             shooting,
             qp,
-            settings.problem.torque_bounds,
+            settings.problem.bounds,
+            settings.first_plan,
             settings.iterations,
         )
         .with_adaptation(adaptive)
         .with_constraints(chance);
         mpc.qp_kind = Some(settings.qp);
+        mpc.sqp.options.rti_backtracking = settings.backtracking;
+        if let Some(scale) = settings.input_scale {
+            let n = mpc.plan.len();
+            mpc.sqp.set_scale((0..n).map(|k| scale[k % NU]).collect());
+            mpc.sqp.prime(&mpc.plan);
+        }
         Ok(mpc)
     }
 }
@@ -387,10 +537,14 @@ impl AnyMpc {
 pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
     MpcSettings {
         model: setup::model(cfg),
+        reference: Ramp,
         initial: setup::initial(cfg),
+        first_plan: FirstPlan::ComputedTorque,
         uncertainty: Uncertainty::none(),
         problem: ProblemSettings::real_time(cfg),
         iterations: cfg.mpc.iterations,
+        backtracking: cfg.mpc.backtracking,
+        input_scale: None,
         qp: cfg.mpc.qp,
         constraints: cfg.chance_constraints(),
         adaptive: cfg.adaptive.clone(),
@@ -404,28 +558,58 @@ pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError
 }
 
 impl<Q: QpSolver> Mpc<Q> {
-    /// A controller whose first plan is the computed torque of the nominal model, within
-    /// `torque_bounds`, doing `iterations` real-time Gauss-Newton iterations per cycle.
+    /// A drivetrain controller whose first plan is the computed torque of the nominal model,
+    /// within `torque_bounds`, doing `iterations` real-time Gauss-Newton iterations per cycle.
     pub fn new(shooting: MpcShooting, qp: Q, torque_bounds: (f64, f64), iterations: usize) -> Self {
+        Self::with_plan(
+            shooting,
+            qp,
+            [torque_bounds],
+            FirstPlan::ComputedTorque,
+            iterations,
+        )
+    }
+}
+
+impl<Q, M, R, const NX: usize, const NU: usize, const NW: usize, const NG: usize>
+    Mpc<Q, M, R, NX, NU, NW, NG>
+where
+    Q: QpSolver,
+    M: Model<NX, NU> + Copy,
+    R: Reference<NX> + Copy,
+{
+    /// A controller of any model whose first plan is `first` within `bounds` (per input),
+    /// doing `iterations` real-time Gauss-Newton iterations per cycle.
+    pub fn with_plan(
+        shooting: MpcShooting<M, R, NX, NU, NW, NG>,
+        qp: Q,
+        bounds: [(f64, f64); NU],
+        first: FirstPlan<NU>,
+        iterations: usize,
+    ) -> Self {
         let grid = shooting.grid();
         let nominal = shooting.model().nominal_parameters();
-        let mut plan = vec![0.0; grid.knots()];
-        fill_computed_torque(&mut plan, &grid, &nominal, torque_bounds, 0.0);
+        let n = shooting.controls();
+        let mut plan = vec![0.0; n];
+        fill_first_plan(&mut plan, first, &grid, &nominal, &bounds, 0.0);
         let options = SqpOptions {
             max_iterations: iterations,
             ..SqpOptions::default()
         };
-        let (lo, hi) = torque_bounds;
-        let mut sqp = GaussNewton::new(shooting, qp, lo, hi, options);
+        let mut sqp = GaussNewton::new(shooting, qp, 0.0, 0.0, options);
+        for (k, (lo, hi)) in sqp.lower.iter_mut().zip(sqp.upper.iter_mut()).enumerate() {
+            (*lo, *hi) = bounds[k % NU];
+        }
         // The QP solver set up on the first plan's problem (from rest at the nodes).
         sqp.prime(&plan);
         Self {
             sqp,
-            scratch: vec![0.0; grid.knots()],
+            scratch: vec![0.0; n],
             plan,
             plan_start: None,
             iterations,
-            torque_bounds,
+            bounds,
+            first,
             nominal,
             adaptive: None,
             chance: None,
@@ -457,7 +641,7 @@ impl<Q: QpSolver> Mpc<Q> {
 
     /// Makes the controller adaptive (or not, with `None`): the OCP's basis is regenerated at
     /// once for the posterior (the prior at start-up).
-    pub fn with_adaptation(mut self, adaptation: Option<Box<Adaptation>>) -> Self {
+    pub fn with_adaptation(mut self, adaptation: Option<Box<Adaptation<M, NX, NU>>>) -> Self {
         self.adaptive = adaptation;
         if let Some(a) = self.adaptive.as_deref_mut() {
             a.regenerate(&mut self.sqp.shooting);
@@ -466,7 +650,7 @@ impl<Q: QpSolver> Mpc<Q> {
     }
 
     /// The adaptive part, if any.
-    pub fn adaptation(&self) -> Option<&Adaptation> {
+    pub fn adaptation(&self) -> Option<&Adaptation<M, NX, NU>> {
         self.adaptive.as_deref()
     }
 
@@ -482,7 +666,14 @@ impl<Q: QpSolver> Mpc<Q> {
     /// decides and passes down (`runtime::Planner::reset`). Allocates nothing.
     pub fn reset(&mut self, t: f64) {
         let grid = self.sqp.shooting.grid();
-        fill_computed_torque(&mut self.plan, &grid, &self.nominal, self.torque_bounds, t);
+        fill_first_plan(
+            &mut self.plan,
+            self.first,
+            &grid,
+            &self.nominal,
+            &self.bounds,
+            t,
+        );
         self.plan_start = None;
         if let Some(chance) = self.chance.as_deref_mut() {
             chance.forget_warm_start();
@@ -494,7 +685,8 @@ impl<Q: QpSolver> Mpc<Q> {
         }
     }
 
-    /// The current plan's knots, starting at the time of the last cycle.
+    /// The current plan's knots (input by input: `plan()[k * NU + j]`), starting at the time
+    /// of the last cycle.
     pub fn plan(&self) -> &[f64] {
         &self.plan
     }
@@ -504,16 +696,20 @@ impl<Q: QpSolver> Mpc<Q> {
         self.sqp.shooting.grid().spacing()
     }
 
-    /// Re-times the previous plan to start at `t`: linear interpolation, the last knot held.
+    /// Re-times the previous plan to start at `t`: linear interpolation, the last knot held,
+    /// input by input.
     fn shift_plan(&mut self, t: f64) {
         let Some(start) = self.plan_start else { return };
-        let n = self.plan.len();
+        let n = self.plan.len() / NU;
         let spacing = self.spacing();
         for k in 0..n {
             let s = ((t - start) / spacing + k as f64).clamp(0.0, (n - 1) as f64);
             let a = (s.floor() as usize).min(n - 2);
             let w = s - a as f64;
-            self.scratch[k] = (1.0 - w) * self.plan[a] + w * self.plan[a + 1];
+            for j in 0..NU {
+                let (left, right) = (self.plan[a * NU + j], self.plan[(a + 1) * NU + j]);
+                self.scratch[k * NU + j] = (1.0 - w) * left + w * right;
+            }
         }
         self.plan.copy_from_slice(&self.scratch);
     }
@@ -521,7 +717,7 @@ impl<Q: QpSolver> Mpc<Q> {
     /// One cycle at plant time `t` from the measured state `x`: shift the warm start, then
     /// real-time Gauss-Newton iterations. A failed iteration keeps the shifted plan. Allocates
     /// nothing (Clarabel's own solve aside, see the README).
-    pub fn cycle(&mut self, t: f64, x: [f64; 2]) -> CycleOutcome {
+    pub fn cycle(&mut self, t: f64, x: [f64; NX]) -> CycleOutcome {
         let mut phases = PhaseTimes::default();
         let clock = std::time::Instant::now();
         if let Some(a) = self.adaptive.as_deref_mut() {
@@ -559,7 +755,9 @@ impl<Q: QpSolver> Mpc<Q> {
         outcome.phases.shift_ns = clock.elapsed().as_nanos() as u64;
         for _ in 0..self.iterations {
             if let Some(chance) = self.chance.as_deref_mut() {
-                let result = chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &Ramp, t);
+                let reference = *self.sqp.shooting.reference();
+                let result =
+                    chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &reference, t);
                 let times = chance.times();
                 let p = &mut outcome.phases;
                 p.linearise_ns += times.linearise_ns;
@@ -616,24 +814,32 @@ impl<Q: QpSolver> Mpc<Q> {
     }
 }
 
-/// The nominal computed torque on the shooting grid from plant time `t`, clipped to the bounds,
-/// written in place (no allocation: a plant restart resets the warm start inside the cycle).
-fn fill_computed_torque(
+/// The first plan on the shooting grid from plant time `t` (see [`FirstPlan`]), clipped to
+/// the bounds, written in place (no allocation: a plant restart resets the warm start inside
+/// the cycle).
+fn fill_first_plan<const NU: usize>(
     plan: &mut [f64],
+    first: FirstPlan<NU>,
     grid: &ControlGrid,
     nominal: &[f64],
-    bounds: (f64, f64),
+    bounds: &[(f64, f64); NU],
     t: f64,
 ) {
-    for (k, u) in plan.iter_mut().enumerate() {
-        let tk = t + grid.knot_time(k);
-        let ff = Drivetrain::inverse_dynamics(
-            Ramp::angle(tk),
-            Ramp::speed(tk),
-            Ramp::acceleration(tk),
-            nominal,
-        );
-        *u = ff.clamp(bounds.0, bounds.1);
+    for (i, u) in plan.iter_mut().enumerate() {
+        let (k, j) = (i / NU, i % NU);
+        let value = match first {
+            FirstPlan::Hold(hold) => hold[j],
+            FirstPlan::ComputedTorque => {
+                let tk = t + grid.knot_time(k);
+                Drivetrain::inverse_dynamics(
+                    Ramp::angle(tk),
+                    Ramp::speed(tk),
+                    Ramp::acceleration(tk),
+                    nominal,
+                )
+            }
+        };
+        *u = value.clamp(bounds[j].0, bounds[j].1);
     }
 }
 

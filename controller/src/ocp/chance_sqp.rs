@@ -105,19 +105,27 @@ impl ChanceConstrained {
     /// Rows and QP for `constraints` on `shooting`'s grid and expansion (the node count and basis
     /// size are fixed from here on; an adaptive MPC's regenerated map and norms are read at
     /// every linearisation).
-    pub fn new<M: Model<2>, R: Reference<2>>(
+    pub fn new<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+    >(
         constraints: &[ChanceConstraint],
-        shooting: &DecoupledShooting<M, R, 2>,
+        shooting: &DecoupledShooting<M, R, NX, NU, NW, NG>,
     ) -> Result<Self, ConeQpError> {
         let colloc = shooting.collocation();
         let rows = ConstraintRows::new(
             constraints,
             shooting.grid(),
+            (NX, NU),
             colloc.nodes(),
             colloc.basis_len(),
         );
         let qp = ConeQp::new(&rows)?;
-        let n = shooting.grid().knots();
+        let n = shooting.controls();
         Ok(Self {
             rows,
             qp,
@@ -152,9 +160,18 @@ impl ChanceConstrained {
 
     /// The constraint rows at the last linearisation of `sqp`'s shooting problem (plant time
     /// `t0` at the horizon's start).
-    pub fn build_rows<M: Model<2>, R: Reference<2>, Q: QpSolver, Ref: Reference<2>>(
+    pub fn build_rows<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
         &mut self,
-        sqp: &GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         reference: &Ref,
         t0: f64,
     ) {
@@ -164,9 +181,17 @@ impl ChanceConstrained {
     }
 
     /// The box of the step at `u`.
-    fn step_box<M: Model<2>, R: Reference<2>, Q: QpSolver>(
+    fn step_box<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+    >(
         &mut self,
-        sqp: &GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         u: &[f64],
     ) {
         for i in 0..u.len() {
@@ -183,9 +208,17 @@ impl ChanceConstrained {
     /// The step from the current linearisation and rows into `self.step`: the unconstrained QP
     /// (exactly as [`GaussNewton::real_time_iteration`] solves it) when no group can bind, else
     /// the constrained one.
-    fn qp_step<M: Model<2>, R: Reference<2>, Q: QpSolver>(
+    fn qp_step<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+    >(
         &mut self,
-        sqp: &mut GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
     ) -> Result<(u32, Option<ConeQpInfo>), ChanceFailure> {
         if self.never_active() {
             self.step.fill(0.0);
@@ -218,9 +251,18 @@ impl ChanceConstrained {
     /// A real-time iteration with the constraints: linearise `sqp`'s problem at `u`, condense,
     /// build the rows (plant time `t0` at the horizon's start, `reference` for error states),
     /// solve one QP, take the full step. Allocates nothing (Clarabel's own solve aside).
-    pub fn real_time_iteration<M: Model<2>, R: Reference<2>, Q: QpSolver, Ref: Reference<2>>(
+    pub fn real_time_iteration<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
         &mut self,
-        sqp: &mut GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         u: &mut [f64],
         reference: &Ref,
         t0: f64,
@@ -259,9 +301,18 @@ impl ChanceConstrained {
     }
 
     /// Linearises at `u` with derivatives and builds the rows; returns `K`.
-    fn linearise<M: Model<2>, R: Reference<2>, Q: QpSolver, Ref: Reference<2>>(
+    fn linearise<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
         &mut self,
-        sqp: &mut GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         u: &[f64],
         reference: &Ref,
     ) -> f64 {
@@ -284,9 +335,18 @@ impl ChanceConstrained {
     /// and a backtracking line search on the L1 merit function. Stops when the QP predicts no
     /// decrease of the merit (below `options.gradient_tolerance * max(1, K)`) with every hard
     /// constraint holding, or on a step below `options.step_tolerance`.
-    pub fn solve<M: Model<2>, R: Reference<2>, Q: QpSolver, Ref: Reference<2>>(
+    pub fn solve<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
         &mut self,
-        sqp: &mut GaussNewton<DecoupledShooting<M, R, 2>, Q>,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         u: &mut [f64],
         reference: &Ref,
         options: SqpOptions,

@@ -30,48 +30,75 @@ use crate::model::lanes::{Lanes, LANES};
 use crate::propagate::Collocation;
 use serde::{Deserialize, Serialize};
 
-/// The state a constraint bounds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ConstrainedState {
-    /// The angle, rad.
-    Angle,
-    /// The speed, rad/s.
-    Speed,
-    /// The angle minus the reference angle of eq. (29), rad.
-    AngleError,
-    /// The speed minus the reference speed, rad/s.
-    SpeedError,
+/// The state a constraint bounds: a component of the model's state, or its deviation from the
+/// reference (`<name>_error` in the configuration).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConstrainedState {
+    /// The state component.
+    pub component: usize,
+    /// Whether the reference is subtracted.
+    pub error: bool,
+    /// The state's name (the model's, e.g. `angle`, `T_R`).
+    pub state: &'static str,
 }
 
 impl ConstrainedState {
-    /// The state component: 0 (angle) or 1 (speed).
-    pub fn component(self) -> usize {
-        match self {
-            Self::Angle | Self::AngleError => 0,
-            Self::Speed | Self::SpeedError => 1,
+    /// The drivetrain's angle, rad.
+    pub const ANGLE: Self = Self::of(0, "angle", false);
+    /// The drivetrain's speed, rad/s.
+    pub const SPEED: Self = Self::of(1, "speed", false);
+    /// The angle minus the reference angle of eq. (29), rad.
+    pub const ANGLE_ERROR: Self = Self::of(0, "angle", true);
+    /// The speed minus the reference speed, rad/s.
+    pub const SPEED_ERROR: Self = Self::of(1, "speed", true);
+
+    /// State `component`, named `state`, or its error.
+    pub const fn of(component: usize, state: &'static str, error: bool) -> Self {
+        Self {
+            component,
+            error,
+            state,
         }
+    }
+
+    /// Parses a configuration name among `states` (a model's state names): a state's name, or
+    /// the name followed by `_error` for its deviation from the reference.
+    pub fn parse(name: &str, states: &[&'static str]) -> Option<Self> {
+        let find = |n: &str| states.iter().position(|s| *s == n);
+        if let Some(k) = find(name) {
+            return Some(Self::of(k, states[k], false));
+        }
+        let k = find(name.strip_suffix("_error")?)?;
+        Some(Self::of(k, states[k], true))
+    }
+
+    /// The state component.
+    pub fn component(self) -> usize {
+        self.component
     }
 
     /// Whether the reference is subtracted.
     pub fn is_error(self) -> bool {
-        matches!(self, Self::AngleError | Self::SpeedError)
+        self.error
     }
 
-    /// The config spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Angle => "angle",
-            Self::Speed => "speed",
-            Self::AngleError => "angle_error",
-            Self::SpeedError => "speed_error",
+    /// The config spelling (`speed`, `angle_error`, `T_R`, ...).
+    pub fn name(self) -> String {
+        match self.error {
+            true => format!("{}_error", self.state),
+            false => self.state.to_string(),
         }
     }
 
     /// The constrained value of a state `x` at plant time `t` against `reference`.
-    pub fn value<R: Reference<2>>(self, x: [f64; 2], t: f64, reference: &R) -> f64 {
-        let s = self.component();
-        if self.is_error() {
+    pub fn value<R: Reference<NX>, const NX: usize>(
+        self,
+        x: [f64; NX],
+        t: f64,
+        reference: &R,
+    ) -> f64 {
+        let s = self.component;
+        if self.error {
             x[s] - reference.value(t)[s]
         } else {
             x[s]
@@ -373,8 +400,12 @@ pub struct Group {
 pub struct ConstraintRows {
     constraints: Vec<ChanceConstraint>,
     groups: Vec<Group>,
-    /// Knots `n = N + 1`.
+    /// Decision variables `n = NU (N + 1)` (every input's knots, knot by knot).
     knots: usize,
+    /// Inputs `NU`.
+    inputs: usize,
+    /// States `NX`.
+    states: usize,
     intervals: usize,
     nodes: usize,
     basis: usize,
@@ -392,9 +423,9 @@ pub struct ConstraintRows {
     /// linearisation point.
     active: Vec<bool>,
     value: Vec<f64>,
-    /// Sensitivities of the node states at the shooting nodes to the knots, per pack:
-    /// `[(a * packs + c) * knots + col]`.
-    sens: Vec<[Lanes; 2]>,
+    /// Sensitivities of the node states at the shooting nodes to the knots, per pack and state:
+    /// `[((a * packs + c) * knots + col) * NX + k]`.
+    sens: Vec<Lanes>,
     /// Scratch: node values and their sensitivities, coefficients and theirs.
     y: Vec<f64>,
     dy: Vec<f64>,
@@ -407,15 +438,17 @@ pub struct ConstraintRows {
 }
 
 impl ConstraintRows {
-    /// The rows of `constraints` on a control grid of `grid.intervals` intervals with `nodes`
-    /// quadrature nodes and `basis` basis functions. Allocates here only.
+    /// The rows of `constraints` on a control grid of `grid.intervals` intervals of `inputs`
+    /// inputs, for a model of `states` states, with `nodes` quadrature nodes and `basis` basis
+    /// functions. Allocates here only.
     pub fn new(
         constraints: &[ChanceConstraint],
         grid: ControlGrid,
+        (states, inputs): (usize, usize),
         nodes: usize,
         basis: usize,
     ) -> Self {
-        let (intervals, knots) = (grid.intervals, grid.knots());
+        let (intervals, knots) = (grid.intervals, grid.knots() * inputs);
         let point = nodes == 1 || basis == 1;
         let mut groups = Vec::new();
         let (mut lin, mut cones, mut slacks) = (0, 0, 0);
@@ -463,6 +496,8 @@ impl ConstraintRows {
         Self {
             constraints: constraints.to_vec(),
             knots,
+            inputs,
+            states,
             intervals,
             nodes,
             basis,
@@ -475,7 +510,7 @@ impl ConstraintRows {
             cone_zs: vec![0.0; cones * z * knots],
             active: vec![false; g],
             value: vec![f64::NEG_INFINITY; g],
-            sens: vec![[Lanes::default(); 2]; intervals * packs * knots],
+            sens: vec![Lanes::default(); intervals * packs * knots * states],
             y: vec![0.0; nodes],
             dy: vec![0.0; nodes * knots],
             coef: vec![0.0; basis],
@@ -576,16 +611,17 @@ impl ConstraintRows {
     /// (node states, transitions and input gains), the collocation set (map `A`, norms), the
     /// reference (for error states) and the plant time `t0` of the horizon's start. Allocates
     /// nothing.
-    pub fn build<R: Reference<2>>(
+    pub fn build<R: Reference<NX>, const NX: usize, const NW: usize>(
         &mut self,
-        blocks: &LocalBlocks<2>,
-        colloc: &Collocation<2>,
+        blocks: &LocalBlocks<NX, NW>,
+        colloc: &Collocation<NX>,
         grid: ControlGrid,
         reference: &R,
         t0: f64,
     ) {
         debug_assert_eq!(blocks.intervals(), self.intervals);
         debug_assert_eq!(colloc.nodes(), self.nodes);
+        debug_assert_eq!((NX, NW), (self.states, 2 * self.inputs));
         self.sensitivities(blocks);
         for gi in 0..self.groups.len() {
             let g = self.groups[gi];
@@ -680,30 +716,37 @@ impl ConstraintRows {
     }
 
     /// The forward recursion of the node states' sensitivities to the knots, every shooting
-    /// node: `S_{a+1} = Phi_a S_a + Gamma_a [e_a; e_{a+1}]` with `S_0 = 0`.
-    fn sensitivities(&mut self, blocks: &LocalBlocks<2>) {
-        let (n, packs) = (self.knots, blocks.packs());
-        let zero = [Lanes::default(); 2];
+    /// node: `S_{a+1} = Phi_a S_a + Gamma_a [e_a; e_{a+1}]` with `S_0 = 0` (`e_a` the interval's
+    /// knots of every input).
+    fn sensitivities<const NX: usize, const NW: usize>(&mut self, blocks: &LocalBlocks<NX, NW>) {
+        let (n, packs, nu) = (self.knots, blocks.packs(), self.inputs);
+        let zero = [Lanes::default(); NX];
         for a in 0..self.intervals {
             let (phi, gamma) = (blocks.phi(a), blocks.gamma(a));
             for c in 0..packs {
                 let at = (a * packs + c) * n;
                 for col in 0..n {
-                    let prev = if a == 0 || col > a {
+                    let prev: [Lanes; NX] = if a == 0 || col / nu > a {
                         zero
                     } else {
-                        self.sens[((a - 1) * packs + c) * n + col]
+                        let from = (((a - 1) * packs + c) * n + col) * NX;
+                        std::array::from_fn(|k| self.sens[from + k])
                     };
                     let (f, g) = (&phi[c], &gamma[c]);
-                    let mut next: [Lanes; 2] =
-                        std::array::from_fn(|k| f[k][1].mul_add(prev[1], f[k][0] * prev[0]));
-                    if col == a || col == a + 1 {
-                        let m = col - a;
-                        for k in 0..2 {
+                    let mut next: [Lanes; NX] = std::array::from_fn(|k| {
+                        let mut v = f[k][0] * prev[0];
+                        for l in 1..NX {
+                            v = f[k][l].mul_add(prev[l], v);
+                        }
+                        v
+                    });
+                    if (a * nu..(a + 2) * nu).contains(&col) {
+                        let m = col - a * nu;
+                        for k in 0..NX {
                             next[k] = next[k] + g[k][m];
                         }
                     }
-                    self.sens[at + col] = next;
+                    self.sens[(at + col) * NX..(at + col + 1) * NX].copy_from_slice(&next);
                 }
             }
         }
@@ -711,7 +754,13 @@ impl ConstraintRows {
 
     /// Node values (minus `offset`) of component `s` at shooting node `node` into `y`, and
     /// their sensitivities to the knots into `dy` (`nodes x knots`).
-    fn node_values(&mut self, blocks: &LocalBlocks<2>, node: usize, s: usize, offset: f64) {
+    fn node_values<const NX: usize, const NW: usize>(
+        &mut self,
+        blocks: &LocalBlocks<NX, NW>,
+        node: usize,
+        s: usize,
+        offset: f64,
+    ) {
         let (n, packs, a) = (self.knots, blocks.packs(), node - 1);
         let states = blocks.end_states(a);
         for j in 0..self.nodes {
@@ -719,14 +768,14 @@ impl ConstraintRows {
             self.y[j] = states[c][s].lane(l) - offset;
             let base = (a * packs + c) * n;
             for col in 0..n {
-                self.dy[j * n + col] = self.sens[base + col][s].lane(l);
+                self.dy[j * n + col] = self.sens[(base + col) * NX + s].lane(l);
             }
         }
     }
 
     /// eq. (15) on the node values: coefficients `coef = A y` and their sensitivities
     /// `dcoef = A dy`; returns the mean and standard deviation of eq. (6).
-    fn coefficients(&mut self, colloc: &Collocation<2>) -> (f64, f64) {
+    fn coefficients<const NX: usize>(&mut self, colloc: &Collocation<NX>) -> (f64, f64) {
         let n = self.knots;
         self.coef.fill(0.0);
         self.dcoef.fill(0.0);
@@ -824,7 +873,7 @@ mod tests {
         lower: Option<f64>,
     ) -> ChanceConstraint {
         ChanceConstraint {
-            state: ConstrainedState::Speed,
+            state: ConstrainedState::SPEED,
             upper,
             lower,
             probability: 0.9,
@@ -850,7 +899,7 @@ mod tests {
         t0: f64,
     ) -> ConstraintRows {
         let c = s.collocation();
-        let mut rows = ConstraintRows::new(constraints, s.grid(), c.nodes(), c.basis_len());
+        let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len());
         s.set_time_offset(t0);
         s.linearise(u);
         rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
@@ -943,7 +992,7 @@ mod tests {
             ..constraint(ConstraintMethod::Moment, Some(2.5), None)
         };
         let error = ChanceConstraint {
-            state: ConstrainedState::AngleError,
+            state: ConstrainedState::ANGLE_ERROR,
             tightening: Tightening::Gaussian,
             ..constraint(ConstraintMethod::Moment, None, Some(-0.8))
         };
@@ -1038,7 +1087,7 @@ mod tests {
             horizon: 1.0,
             intervals: 1,
         };
-        let mut rows = ConstraintRows::new(&[c], grid, 3, 3);
+        let mut rows = ConstraintRows::new(&[c], grid, (2, 1), 3, 3);
         rows.active[0] = true;
         rows
     }
@@ -1275,7 +1324,7 @@ mod tests {
     #[test]
     fn both_sides_split_the_probability_and_the_window_is_half_open() {
         let c = ChanceConstraint {
-            state: ConstrainedState::Speed,
+            state: ConstrainedState::SPEED,
             upper: Some(2.0),
             lower: Some(-1.0),
             probability: 0.9,

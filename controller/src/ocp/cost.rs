@@ -9,17 +9,20 @@
 
 use crate::model::lanes::{Lanes, LANES};
 
-/// `epsilon`, `Q` (diagonal) and `R` of eq. (25), with a weight per state on its variance
-/// (the paper's `(1 - eps)` trace weighs every state alike: 1) and an input-rate weight per
-/// input ([`super::control::ControlCost`]).
+/// `epsilon`, `Q` (diagonal) and `R` of eq. (25), optionally with each state's variance
+/// weighted on its own (in the paper the variance of state `s` weighs `eps Q_s + (1 - eps)`:
+/// the tracking error's second moment plus the trace term), and an input-rate weight per input
+/// ([`super::ControlCost`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CostWeights<const NX: usize, const NU: usize = 1> {
     /// Performance weight `epsilon` in (0, 1).
     pub epsilon: f64,
     /// Diagonal of `Q`.
     pub q: [f64; NX],
-    /// Weight of each state's variance in the `(1 - eps)` term (1 in the paper).
-    pub variance: [f64; NX],
+    /// The whole weight of each state's variance, in place of the paper's `eps Q_s + (1 - eps)`
+    /// (`None`: the paper's). Zero tracks the mean alone, leaving the spread to chance
+    /// constraints.
+    pub variance: Option<[f64; NX]>,
     /// Control weight `R`, per input.
     pub r: [f64; NU],
     /// Input-rate weight `rho` per input (0 in the paper).
@@ -33,7 +36,7 @@ impl<const NX: usize> CostWeights<NX> {
         Self {
             epsilon,
             q,
-            variance: [1.0; NX],
+            variance: None,
             r: [r],
             rate: [0.0],
         }
@@ -51,14 +54,17 @@ impl<const NX: usize, const NU: usize> CostWeights<NX, NU> {
     }
 
     /// eq. (25) as eq. (33) rearranges it, into `out` (`norms.len() * NX`, row-major `p x NX`):
-    /// `<Psi_i^2> (eps Q_s + (1 - eps) S_s [i > 0])`, `S_s` the state's variance weight;
-    /// allocation-free (the adaptive MPC calls it whenever the basis is regenerated).
+    /// `<Psi_i^2> (eps Q_s + (1 - eps) [i > 0])`, or `<Psi_i^2> V_s` for `i > 0` with the
+    /// variance weights `V`; allocation-free (the adaptive MPC calls it whenever the basis is
+    /// regenerated).
     pub fn coefficient_weights_into(&self, norms: &[f64], out: &mut [f64]) {
         for (i, &d) in norms.iter().enumerate() {
             let variance = if i == 0 { 0.0 } else { 1.0 - self.epsilon };
             for (s, &q) in self.q.iter().enumerate() {
-                // `* 1.0` is exact: the paper's weights round as before.
-                out[i * NX + s] = d * (self.epsilon * q + variance * self.variance[s]);
+                out[i * NX + s] = match self.variance {
+                    Some(v) if i > 0 => d * v[s],
+                    _ => d * (self.epsilon * q + variance),
+                };
             }
         }
     }

@@ -30,13 +30,13 @@ pub use constraint::{
     cantelli_kappa, moments, normal_cdf, normal_quantile, ChanceConstraint, ConstrainedState,
     ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening,
 };
-pub use control::{mass_matrix, ControlGrid};
+pub use control::{mass_matrix, ControlCost, ControlGrid};
 pub use cost::{CostWeights, GramForm, NodeCost};
 pub use coupled::CoupledShooting;
 pub use end_constrained::{EndConstrainedReport, EndConstrainedSqp};
 pub use montecarlo::{PolicyCheck, PolicyMonteCarlo};
 pub use qp::{BoxQp, ClarabelQp, QpError, QpInfo, QpSolver};
-pub use reference::{Ramp, Reference};
+pub use reference::{Ramp, Reference, Setpoint};
 pub use shooting::{DecoupledShooting, EndMean, Shooting, Trajectory};
 pub use sqp::{GaussNewton, IterationTimes, SqpOptions, SqpReport, SqpStatus};
 

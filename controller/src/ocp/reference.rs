@@ -47,6 +47,17 @@ impl Reference<2> for Ramp {
     }
 }
 
+/// Constant setpoints for all `NX` states: eq. (25)'s `r` of a model without a ramp (do-mpc's
+/// CSTR: `C_b = 0.6`; a state with no weight in `Q` may hold any value).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Setpoint<const NX: usize>(pub [f64; NX]);
+
+impl<const NX: usize> Reference<NX> for Setpoint<NX> {
+    fn value(&self, _t: f64) -> [f64; NX] {
+        self.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

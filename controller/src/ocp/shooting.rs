@@ -312,6 +312,11 @@ impl<
         &self.model
     }
 
+    /// What the cost tracks.
+    pub fn reference(&self) -> &R {
+        &self.reference
+    }
+
     /// The integrator grid: `substeps` RK4 steps per control interval.
     pub fn time_grid(&self) -> TimeGrid {
         TimeGrid {

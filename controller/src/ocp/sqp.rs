@@ -37,6 +37,9 @@ pub struct SqpOptions {
     pub armijo: f64,
     /// Smallest line-search step before giving up.
     pub min_step: f64,
+    /// Halvings of the real-time iteration's step allowed when its cost rises (0: the full
+    /// step always, the classic real-time iteration); see [`GaussNewton::real_time_iteration`].
+    pub rti_backtracking: usize,
 }
 
 impl Default for SqpOptions {
@@ -47,6 +50,7 @@ impl Default for SqpOptions {
             step_tolerance: 1e-9,
             armijo: 1e-4,
             min_step: 1e-10,
+            rti_backtracking: 0,
         }
     }
 }
@@ -107,9 +111,61 @@ pub struct GaussNewton<S, Q> {
     lo: Vec<f64>,
     hi: Vec<f64>,
     times: IterationTimes,
+    scaling: Option<Box<Scaling>>,
+}
+
+/// The QP in scaled variables `d = S d_s` (`S` diagonal): `S H S`, `S g` and the box over `S`,
+/// so that inputs of very different magnitudes (the CSTR's feed, ~10 1/h, and heat, ~1000
+/// kJ/h) give a QP whose entries are of one scale.
+#[derive(Clone, Debug)]
+struct Scaling {
+    s: Vec<f64>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+}
+
+impl Scaling {
+    /// Scales `h`, `g` and the box `lo`, `hi` (in place) into the buffers.
+    fn apply(&mut self, h: &[f64], g: &[f64], lo: &mut [f64], hi: &mut [f64]) {
+        let n = self.s.len();
+        for i in 0..n {
+            let si = self.s[i];
+            self.g[i] = si * g[i];
+            for j in 0..n {
+                self.h[i * n + j] = si * h[i * n + j] * self.s[j];
+            }
+            lo[i] /= si;
+            hi[i] /= si;
+        }
+    }
 }
 
 impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
+    /// Solves every QP in the variables scaled by `scale` (one per decision variable, > 0):
+    /// the same step in exact arithmetic, better conditioned where the variables' magnitudes
+    /// differ. Call at start-up, before [`GaussNewton::prime`].
+    pub fn set_scale(&mut self, scale: Vec<f64>) {
+        let n = self.lower.len();
+        assert_eq!(scale.len(), n, "one scale per decision variable");
+        self.scaling = Some(Box::new(Scaling {
+            s: scale,
+            h: vec![0.0; n * n],
+            g: vec![0.0; n],
+        }));
+    }
+
+    /// The QP's Hessian and gradient, scaled if [`GaussNewton::set_scale`] was called (the box
+    /// in `lo`, `hi` then scaled in place).
+    fn qp_data(&mut self) -> (&[f64], &[f64]) {
+        let (h, g) = (self.shooting.hessian(), self.shooting.gradient());
+        match self.scaling.as_deref_mut() {
+            Some(sc) => {
+                sc.apply(h, g, &mut self.lo, &mut self.hi);
+                (&sc.h, &sc.g)
+            }
+            None => (h, g),
+        }
+    }
     /// A solver with the same bounds on every knot.
     pub fn new(shooting: S, qp: Q, lower: f64, upper: f64, options: SqpOptions) -> Self {
         let n = shooting.controls();
@@ -124,6 +180,7 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             lo: vec![0.0; n],
             hi: vec![0.0; n],
             times: IterationTimes::default(),
+            scaling: None,
         }
     }
 
@@ -137,8 +194,9 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             self.lo[i] = self.lower[i] - u[i];
             self.hi[i] = self.upper[i] - u[i];
         }
-        let (h, g) = (self.shooting.hessian(), self.shooting.gradient());
-        self.qp.prime(h, g, &self.lo, &self.hi);
+        let (h, g) = self.qp_data();
+        let (h, g) = (h.to_vec(), g.to_vec());
+        self.qp.prime(&h, &g, &self.lo, &self.hi);
     }
 
     /// Where the last [`GaussNewton::real_time_iteration`]'s time went.
@@ -163,13 +221,26 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             self.hi[i] = self.upper[i] - u[i];
         }
         self.step.fill(0.0);
-        let info = self.qp.solve(
-            self.shooting.hessian(),
-            self.shooting.gradient(),
-            &self.lo,
-            &self.hi,
-            &mut self.step,
-        )?;
+        let info = match self.scaling.as_deref_mut() {
+            None => self.qp.solve(
+                self.shooting.hessian(),
+                self.shooting.gradient(),
+                &self.lo,
+                &self.hi,
+                &mut self.step,
+            )?,
+            Some(sc) => {
+                let (h, g) = (self.shooting.hessian(), self.shooting.gradient());
+                sc.apply(h, g, &mut self.lo, &mut self.hi);
+                let info = self
+                    .qp
+                    .solve(&sc.h, &sc.g, &self.lo, &self.hi, &mut self.step)?;
+                for (d, si) in self.step.iter_mut().zip(&sc.s) {
+                    *d *= si;
+                }
+                info
+            }
+        };
         Ok(info.iterations)
     }
 
@@ -191,11 +262,32 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
         self.times.qp_ns = ns_since(t);
         let it = it?;
         let t = Instant::now();
+        let alpha = self.step_length(u, cost);
         for (x, d) in u.iter_mut().zip(&self.step) {
-            *x += d;
+            *x += alpha * d;
         }
         self.times.update_ns = ns_since(t);
         Ok((cost, it))
+    }
+
+    /// The real-time iteration's step length: 1, or with `options.rti_backtracking = k > 0`
+    /// the first of `1, 1/2, ..., 2^-k` whose cost-only pass (no derivatives) does not exceed
+    /// the cost at `u` (the smallest when none does). For a model whose Gauss-Newton model is
+    /// poor far from the linearisation point (the CSTR's Arrhenius rates), where the full step
+    /// can jump to a worse plan; each halving costs one cost-only pass.
+    fn step_length(&mut self, u: &[f64], cost: f64) -> f64 {
+        let mut alpha = 1.0;
+        for _ in 0..self.options.rti_backtracking {
+            for i in 0..u.len() {
+                self.trial[i] = u[i] + alpha * self.step[i];
+            }
+            let trial = self.shooting.evaluate(&self.trial, false);
+            if trial.is_finite() && trial <= cost {
+                return alpha;
+            }
+            alpha *= 0.5;
+        }
+        alpha
     }
 
     /// Solves to convergence from `u`, which holds the solution on return (projected onto the

@@ -738,3 +738,98 @@ fn local_blocks_keep_the_node_states_at_every_shooting_node() {
         assert!((end[st] - want).abs() <= 1e-12 * (1.0 + want.abs()));
     }
 }
+
+/// The CSTR's robust problem of `configs/cstr.toml` (4 states, 2 inputs, 9 nodes), at a
+/// plan inside the bounds.
+fn cstr_problem() -> (MpcShooting4, Vec<f64>) {
+    use crate::model::Cstr;
+    use crate::mpc::MpcSettings;
+    let cfg = Config::from_toml(include_str!("../../../configs/cstr.toml")).unwrap();
+    let settings = MpcSettings::<Cstr, Setpoint<4>, 4, 2>::for_model(&cfg).unwrap();
+    let s = settings.shooting(crate::mpc::Mode::Robust).unwrap();
+    let n = s.controls();
+    let u: Vec<f64> = (0..n)
+        .map(|i| match i % 2 {
+            0 => 20.0 + 5.0 * (0.7 * i as f64).sin(),
+            _ => -4000.0 + 800.0 * (0.3 * i as f64).cos(),
+        })
+        .collect();
+    (s, u)
+}
+
+type MpcShooting4 = DecoupledShooting<crate::model::Cstr, Setpoint<4>, 4, 2, 4, 5>;
+
+/// Two inputs: the condensed gradient (every knot of both inputs) against central finite
+/// differences of the cost.
+#[test]
+fn two_input_gradient_matches_central_finite_differences() {
+    let (mut s, u) = cstr_problem();
+    assert_eq!(u.len(), 2 * 21);
+    s.evaluate(&u, true);
+    let grad: Vec<f64> = s.gradient().iter().map(|g| 2.0 * g).collect();
+    for k in 0..u.len() {
+        // Steps of the inputs' scales (F ~ 20 1/h, Q_dot ~ 4000 kJ/h).
+        let h = if k % 2 == 0 { 1e-4 } else { 1e-2 };
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[k] += h;
+        um[k] -= h;
+        let fd = (s.evaluate(&up, false) - s.evaluate(&um, false)) / (2.0 * h);
+        let scale = grad.iter().map(|g| g.abs()).fold(0.0, f64::max);
+        assert!(
+            (grad[k] - fd).abs() <= 1e-6 * fd.abs() + 1e-9 * scale,
+            "variable {k}: {} vs fd {fd}",
+            grad[k]
+        );
+    }
+}
+
+/// Two inputs: the condensed Gauss-Newton curvature along directions equals the one built
+/// from the coefficient trajectory's directional derivative (central differences of the
+/// propagated coefficients, weighted as eq. 25 weighs them) plus the control term.
+#[test]
+fn two_input_gauss_newton_curvature_matches_the_propagated_trajectories() {
+    let (mut s, u) = cstr_problem();
+    s.evaluate(&u, true);
+    let n = u.len();
+    let h = s.hessian().to_vec();
+    let colloc = s.collocation().clone();
+    let weights = {
+        let cfg = Config::from_toml(include_str!("../../../configs/cstr.toml")).unwrap();
+        setup::ProblemSettings::<4, 2>::for_model(&cfg).weights
+    };
+    let w = weights.coefficient_weights(&colloc.norms);
+    let tg = s.time_grid();
+    let control = weights.control_cost(&s.grid());
+    for (seed, scale) in [(1.0, [1.0, 100.0]), (2.0, [0.5, 400.0]), (3.0, [2.0, 0.0])] {
+        let d: Vec<f64> = (0..n)
+            .map(|i| scale[i % 2] * (seed * 1.3 + 0.7 * i as f64).sin())
+            .collect();
+        let step = 1e-4;
+        let at = |sign: f64| -> Vec<f64> {
+            u.iter().zip(&d).map(|(a, b)| a + sign * step * b).collect()
+        };
+        let (plus, minus) = (s.trajectory(&at(1.0)), s.trajectory(&at(-1.0)));
+        let mut curvature = 0.0;
+        for k in 0..=tg.steps {
+            let c = super::cost::trapezoid_weight(k, tg.steps, tg.h);
+            for i in 0..colloc.basis_len() {
+                for st in 0..4 {
+                    let dc = (plus.coeff(k, i, st) - minus.coeff(k, i, st)) / (2.0 * step);
+                    curvature += c * w[i * 4 + st] * dc * dc;
+                }
+            }
+        }
+        let mut hc = vec![0.0; n * n];
+        control.add_hessian(&mut hc);
+        curvature += (0..n)
+            .map(|i| d[i] * (0..n).map(|j| hc[i * n + j] * d[j]).sum::<f64>())
+            .sum::<f64>();
+        let condensed: f64 = (0..n)
+            .map(|i| d[i] * (0..n).map(|j| h[i * n + j] * d[j]).sum::<f64>())
+            .sum();
+        assert!(
+            (condensed - curvature).abs() <= 1e-6 * curvature,
+            "direction {seed}: {condensed} vs {curvature}"
+        );
+    }
+}

@@ -17,7 +17,7 @@ impl<const NX: usize> Initial<NX> {
     }
 
     /// The initial state for parameters `p`.
-    pub fn state<M: Model<NX>>(&self, model: &M, p: &[f64]) -> [f64; NX] {
+    pub fn state<M: Model<NX, NU>, const NU: usize>(&self, model: &M, p: &[f64]) -> [f64; NX] {
         let rest = model.rest_state(p);
         std::array::from_fn(|i| self.0[i].unwrap_or(rest[i]))
     }
@@ -41,7 +41,7 @@ pub struct Collocation<const NX: usize> {
 impl<const NX: usize> Collocation<NX> {
     /// Builds the collocation set: `uncertain[k]` is the index in the parameter vector of the
     /// model that the `k`-th dimension of `chaos` describes.
-    pub fn new<M: Model<NX>>(
+    pub fn new<M: Model<NX, NU>, const NU: usize>(
         model: &M,
         nominal: &[f64],
         uncertain: &[usize],

@@ -166,7 +166,7 @@ impl FeedforwardPlanner {
     pub fn new(cfg: &Config, gains: FeedforwardGains) -> Self {
         let p = ProblemSettings::real_time(cfg);
         let intervals = p.grid.intervals.max(1);
-        let (torque_min, torque_max) = p.torque_bounds;
+        let [(torque_min, torque_max)] = p.bounds;
         Self {
             params: cfg.plant.to_vec(),
             intervals,

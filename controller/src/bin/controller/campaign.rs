@@ -147,6 +147,7 @@ impl CampaignArgs {
     /// The checked settings.
     fn spec(&self) -> Result<CampaignSpec> {
         let cfg = Config::load(self.config.as_deref())?;
+        cfg.require_drivetrain("controller campaign")?;
         if self.draws == 0 || self.tune_draws == 0 {
             return Err(bad("--draws and --tune-draws must be at least 1"));
         }
