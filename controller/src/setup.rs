@@ -159,24 +159,11 @@ impl ProblemSettings {
         }
     }
 
-    /// `[mpc]`, by projection (eq. 9).
+    /// `[mpc]` of the drivetrain, by projection (eq. 9): [`ProblemSettings::for_model`], whose
+    /// per-input and per-state keys, where absent, give the paper's weights of `r_weight` and
+    /// the bounds `torque_min`, `torque_max`.
     pub fn real_time(cfg: &Config) -> Self {
-        let m = &cfg.mpc;
-        Self {
-            expansion: Expansion {
-                degree: m.degree,
-                nodes: m.nodes,
-                method: Method::Projection,
-                grid: m.grid,
-            },
-            grid: ControlGrid {
-                horizon: m.horizon,
-                intervals: m.intervals,
-            },
-            substeps: m.substeps,
-            weights: weights(m.epsilon, &m.q_weights, m.r_weight),
-            bounds: [(m.torque_min, m.torque_max)],
-        }
+        Self::for_model(cfg)
     }
 
     /// The decoupled shooting problem of these settings over `colloc`, tracking the ramp.
