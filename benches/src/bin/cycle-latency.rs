@@ -6,7 +6,9 @@ use anyhow::Context;
 use benches::{closed_loop_states, Replay};
 use clap::Parser;
 use controller::config::{Config, QpKind};
-use controller::mpc::{Mode, PhaseTimes};
+use controller::model::{Cstr, Describe, FromParameters, ModelKind};
+use controller::mpc::{model_closed_loop, AnyMpc, Mode, MpcSettings, PhaseTimes};
+use controller::ocp::Setpoint;
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::stats::{LatencyHistogram, Percentiles};
 use controller::runtime::{ControllerCycle, CycleSettings, MpcPlanner};
@@ -186,6 +188,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
         controller::output::check_output("--plot", path)?;
     }
     let base = Config::load(args.config.as_deref())?;
+    if base.model != ModelKind::Drivetrain && (args.scaling || args.speed_limit.is_some()) {
+        return Err(controller::runtime::BadInput(
+            "--scaling and --speed-limit are the drivetrain's cases: not with [plant] model".into(),
+        )
+        .into());
+    }
     let cases = if args.scaling {
         scaling_cases(&base)?
     } else {
@@ -223,7 +231,12 @@ fn run(args: &Args) -> anyhow::Result<()> {
             }
             let mut cfg = case.cfg.clone();
             cfg.mpc.qp = qp;
-            let t = time_cycles(&cfg, case, qp, args.cycles)?;
+            let t = match cfg.model {
+                ModelKind::Drivetrain => time_cycles(&cfg, case, qp, args.cycles)?,
+                ModelKind::Cstr => {
+                    time_model_cycles::<Cstr, 4, 2, 4, 5>(&cfg, case, qp, args.cycles)?
+                }
+            };
             if args.json {
                 println!("{}", serde_json::to_string(&t)?);
             } else {
@@ -316,6 +329,62 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
         qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
         qp_iterations_max: iterations.last().copied().unwrap_or(0),
         qp_cold_restarts: cycle.counters().qp_cold_restarts,
+    })
+}
+
+/// [`time_cycles`] for a model other than the drivetrain, whose wire the controller cycle does
+/// not carry yet: the MPC's own cycle (shift, real-time iteration, QP, plan update) along the
+/// states of the model's closed loop from `[initial]` (50 control periods, replayed in turn,
+/// the clock running on), timed alone.
+fn time_model_cycles<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    cfg: &Config,
+    case: &Case,
+    qp: QpKind,
+    cycles: u64,
+) -> anyhow::Result<Timed>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let states = model_closed_loop::<M, NX, NU, NW, NG>(cfg, case.mode, &[], 50, 20)?.x;
+    let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
+    let mut mpc = AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(&settings, case.mode)?;
+    let period = settings.problem.grid.spacing();
+    let mut hist = LatencyHistogram::new();
+    let mut phases: [LatencyHistogram; 6] = std::array::from_fn(|_| LatencyHistogram::new());
+    let mut iterations = Vec::with_capacity(cycles as usize);
+    for i in 0..cycles + 200 {
+        let x: [f64; NX] = std::array::from_fn(|s| states[i as usize % states.len()][s]);
+        let t0 = monotonic_ns();
+        let outcome = mpc.cycle(i as f64 * period, x);
+        let dt = monotonic_ns() - t0;
+        anyhow::ensure!(outcome.solved, "cycle {i} of {} failed", case.name);
+        if i >= 200 {
+            hist.record_ns(dt);
+            iterations.push(outcome.qp_iterations);
+            for (h, ns) in phases.iter_mut().zip(phase_list(&outcome.phases)) {
+                h.record_ns(ns);
+            }
+        }
+    }
+    let m = |k: usize| phases[k].quantile_us(0.5);
+    iterations.sort_unstable();
+    Ok(Timed {
+        case: format!("{} {}", M::NAME, case.name),
+        mode: case.mode.name(),
+        qp: qp.name(),
+        nodes: mpc.nodes(),
+        cycle_us: hist.percentiles(),
+        phases_p50_us: PhaseMedians {
+            shift: m(0),
+            estimate: m(1),
+            linearise: m(2),
+            condense: m(3),
+            qp: m(4),
+            update: m(5),
+        },
+        qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
+        qp_iterations_max: iterations.last().copied().unwrap_or(0),
+        qp_cold_restarts: mpc.constraints().map_or(0, |c| c.qp().warm_failures()),
     })
 }
 
