@@ -291,9 +291,7 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
     let planner = MpcPlanner::from_config(cfg, case.mode)?;
     let nodes = planner.mpc().nodes();
     let mut cycle = ControllerCycle::new(planner, settings);
-    let mut hist = LatencyHistogram::new();
-    let mut phases: [LatencyHistogram; 6] = std::array::from_fn(|_| LatencyHistogram::new());
-    let mut iterations = Vec::with_capacity(cycles as usize);
+    let mut samples = Samples::new(cycles);
     for i in 0..cycles + 200 {
         let t0 = monotonic_ns();
         let s = replay.next_state(t0);
@@ -301,35 +299,68 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
         let dt = monotonic_ns() - t0;
         anyhow::ensure!(ok, "cycle {i} of {} produced no command", case.name);
         if i >= 200 {
-            hist.record_ns(dt);
             let outcome = cycle.planner().last_outcome();
             let p = outcome.map(|o| o.phases).unwrap_or_default();
-            iterations.push(outcome.map_or(0, |o| o.qp_iterations));
-            for (h, ns) in phases.iter_mut().zip(phase_list(&p)) {
-                h.record_ns(ns);
-            }
+            samples.record(dt, &p, outcome.map_or(0, |o| o.qp_iterations));
         }
     }
-    let m = |k: usize| phases[k].quantile_us(0.5);
-    iterations.sort_unstable();
-    Ok(Timed {
-        case: case.name.clone(),
-        mode: case.mode.name(),
-        qp: qp.name(),
-        nodes,
-        cycle_us: hist.percentiles(),
-        phases_p50_us: PhaseMedians {
+    let cold = cycle.counters().qp_cold_restarts;
+    Ok(samples.timed(case.name.clone(), case, qp, nodes, cold))
+}
+
+/// The timed cycles' latencies, phases and QP iterations, sized for the run.
+struct Samples {
+    hist: LatencyHistogram,
+    phases: [LatencyHistogram; 6],
+    iterations: Vec<u32>,
+}
+
+impl Samples {
+    fn new(cycles: u64) -> Self {
+        Self {
+            hist: LatencyHistogram::new(),
+            phases: std::array::from_fn(|_| LatencyHistogram::new()),
+            iterations: Vec::with_capacity(cycles as usize),
+        }
+    }
+
+    /// One cycle of `dt` ns with its phases and QP iterations.
+    fn record(&mut self, dt: u64, phases: &PhaseTimes, qp_iterations: u32) {
+        self.hist.record_ns(dt);
+        self.iterations.push(qp_iterations);
+        for (h, ns) in self.phases.iter_mut().zip(phase_list(phases)) {
+            h.record_ns(ns);
+        }
+    }
+
+    /// The report of the case named `name`.
+    fn timed(mut self, name: String, case: &Case, qp: QpKind, nodes: usize, cold: u64) -> Timed {
+        let m = |k: usize| self.phases[k].quantile_us(0.5);
+        let phases_p50_us = PhaseMedians {
             shift: m(0),
             estimate: m(1),
             linearise: m(2),
             condense: m(3),
             qp: m(4),
             update: m(5),
-        },
-        qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
-        qp_iterations_max: iterations.last().copied().unwrap_or(0),
-        qp_cold_restarts: cycle.counters().qp_cold_restarts,
-    })
+        };
+        self.iterations.sort_unstable();
+        Timed {
+            case: name,
+            mode: case.mode.name(),
+            qp: qp.name(),
+            nodes,
+            cycle_us: self.hist.percentiles(),
+            phases_p50_us,
+            qp_iterations_p50: self
+                .iterations
+                .get(self.iterations.len() / 2)
+                .copied()
+                .unwrap_or(0),
+            qp_iterations_max: self.iterations.last().copied().unwrap_or(0),
+            qp_cold_restarts: cold,
+        }
+    }
 }
 
 /// [`time_cycles`] for a model other than the drivetrain, whose wire the controller cycle does
@@ -349,9 +380,7 @@ where
     let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
     let mut mpc = AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(&settings, case.mode)?;
     let period = settings.problem.grid.spacing();
-    let mut hist = LatencyHistogram::new();
-    let mut phases: [LatencyHistogram; 6] = std::array::from_fn(|_| LatencyHistogram::new());
-    let mut iterations = Vec::with_capacity(cycles as usize);
+    let mut samples = Samples::new(cycles);
     for i in 0..cycles + 200 {
         let x: [f64; NX] = std::array::from_fn(|s| states[i as usize % states.len()][s]);
         let t0 = monotonic_ns();
@@ -359,33 +388,12 @@ where
         let dt = monotonic_ns() - t0;
         anyhow::ensure!(outcome.solved, "cycle {i} of {} failed", case.name);
         if i >= 200 {
-            hist.record_ns(dt);
-            iterations.push(outcome.qp_iterations);
-            for (h, ns) in phases.iter_mut().zip(phase_list(&outcome.phases)) {
-                h.record_ns(ns);
-            }
+            samples.record(dt, &outcome.phases, outcome.qp_iterations);
         }
     }
-    let m = |k: usize| phases[k].quantile_us(0.5);
-    iterations.sort_unstable();
-    Ok(Timed {
-        case: format!("{} {}", M::NAME, case.name),
-        mode: case.mode.name(),
-        qp: qp.name(),
-        nodes: mpc.nodes(),
-        cycle_us: hist.percentiles(),
-        phases_p50_us: PhaseMedians {
-            shift: m(0),
-            estimate: m(1),
-            linearise: m(2),
-            condense: m(3),
-            qp: m(4),
-            update: m(5),
-        },
-        qp_iterations_p50: iterations.get(iterations.len() / 2).copied().unwrap_or(0),
-        qp_iterations_max: iterations.last().copied().unwrap_or(0),
-        qp_cold_restarts: mpc.constraints().map_or(0, |c| c.qp().warm_failures()),
-    })
+    let cold = mpc.constraints().map_or(0, |c| c.qp().warm_failures());
+    let name = format!("{} {}", M::NAME, case.name);
+    Ok(samples.timed(name, case, qp, mpc.nodes(), cold))
 }
 
 fn phase_list(p: &PhaseTimes) -> [u64; 6] {
