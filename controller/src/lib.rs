@@ -13,6 +13,8 @@
 //! - [`mpc`]: receding horizon with warm start (robust, nominal, adaptive)
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
+//! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
+//!
 //! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
 //! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
 //! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices, [`exit`] maps
@@ -28,6 +30,7 @@ pub mod exit;
 pub mod mathx;
 pub mod model;
 pub mod mpc;
+pub mod noise;
 pub mod ocp;
 pub mod output;
 pub mod paper;
