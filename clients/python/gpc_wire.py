@@ -1,14 +1,22 @@
-"""The wire between the gPC controller and the drivetrain plant, for the iceoryx2 Python binding.
+"""The wire between the gPC controller and a plant of any model, for the iceoryx2 Python binding.
 
-The payloads of the Rust crate `shm-types`, declared as ctypes structures with the same field
-order, sizes and iceoryx2 type names (`gpc_mpc::PlantState.v1`, ...), and the services of one
-channel opened with the same settings as the Rust processes, so that a Python process and
+The payloads of the Rust crate `shm-types` (wire v2), declared as ctypes structures with the same
+field order, sizes and iceoryx2 type names (`gpc_mpc::Measurement.v2`, ...), and the services of
+one channel opened with the same settings as the Rust processes, so that a Python process and
 `plant-sim` / `controller run` meet on the same services:
 
-- ``C/state`` (:class:`PlantState`) and its event ``C/state/event``: plant -> controller
-- ``C/command`` (:class:`Command`) and its event ``C/command/event``: controller -> plant
+- ``C/state`` (:class:`Measurement`) and its event ``C/state/event``: plant -> controller
+- ``C/command`` (:class:`InputPlan`) and its event ``C/command/event``: controller -> plant
 - ``C/telemetry/plant`` (:class:`PlantTelemetry`) and ``C/telemetry/controller``
   (:class:`ControllerTelemetry`): four times a second, for monitors
+
+Any model travels: a :class:`Measurement` carries the plant's state vector (up to
+``MAX_STATES``) and the applied inputs (up to ``MAX_INPUTS``), an :class:`InputPlan` one
+piecewise-linear plan per input, knot-major (input ``j`` at knot ``k`` is
+``knots[k * n_inputs + j]``), and each the :class:`ModelTag` of its sender (name, FNV-1a 64 of
+the name, dimensions), so that a controller and a plant of different models refuse each other.
+``MODELS`` names the states and inputs of the models this repository knows (``drivetrain``,
+``cstr``).
 
 Every publish-subscribe service is latest-value (history 0, subscriber buffer 1, one borrowed
 sample, safe overflow): a publisher never blocks and a subscriber sees the newest sample. After
@@ -29,6 +37,10 @@ import iceoryx2 as iox2
 # Constants of shm-types.
 MAX_KNOTS = 64
 MIN_KNOTS = 2
+MAX_STATES = 8
+MAX_INPUTS = 4
+MAX_PLAN_VALUES = MAX_KNOTS * MAX_INPUTS
+MAX_MODEL_NAME = 24
 MAX_CHANNEL_LEN = 200
 DEFAULT_CHANNEL = "drivetrain"
 MAX_PUBLISHERS = 1
@@ -37,14 +49,14 @@ MAX_NODES = 8
 MAX_NOTIFIERS = 4
 MAX_LISTENERS = 4
 
-# Status flags of a PlantState (a u32 bit set).
-WATCHDOG = 1 << 0  # the safe torque is applied: PLAN_EXHAUSTED or COMMAND_TIMEOUT
+# Status flags of a Measurement (a u32 bit set).
+WATCHDOG = 1 << 0  # the plant's safe input is applied: PLAN_EXHAUSTED or COMMAND_TIMEOUT
 PLAN_EXHAUSTED = 1 << 1  # the held plan ended before the plant time
 COMMAND_TIMEOUT = 1 << 2  # no valid command within the watchdog timeout
-NO_COMMAND_YET = 1 << 3  # no command received yet (safe torque, not a watchdog event)
+NO_COMMAND_YET = 1 << 3  # no command received yet (safe input, not a watchdog event)
 OVERRUN = 1 << 4  # a period was missed since the previous state
 COMMAND_REJECTED = 1 << 5  # the last received command was rejected
-TORQUE_CLIPPED = 1 << 6  # the plan's torque was clipped to the plant's limit
+INPUT_CLIPPED = 1 << 6  # an input of the plan was clipped to the plant's limits
 CONSTRAINT_SOFTENED = 1 << 7  # the held command's plan relaxes a soft chance constraint
 STATUS_FLAGS = {
     "watchdog": WATCHDOG,
@@ -53,11 +65,11 @@ STATUS_FLAGS = {
     "no_command_yet": NO_COMMAND_YET,
     "overrun": OVERRUN,
     "command_rejected": COMMAND_REJECTED,
-    "torque_clipped": TORQUE_CLIPPED,
+    "input_clipped": INPUT_CLIPPED,
     "constraint_softened": CONSTRAINT_SOFTENED,
 }
 
-# How the plan of a Command came about (Command.solver_status).
+# How the plan of an InputPlan came about (InputPlan.solver_status).
 SOLVER_STATUS = {
     "ok": 0,
     "max_iterations": 1,
@@ -75,100 +87,324 @@ def flag_names(flags):
     return "|".join(names) if names else "-"
 
 
-class PlantState(ctypes.Structure):
-    """One measurement of the plant, published at the plant's publish rate (100 Hz)."""
+FNV_OFFSET_BASIS = 0xCBF29CE484222325
+FNV_PRIME = 0x00000100000001B3
+
+
+def fnv1a(data):
+    """FNV-1a 64 of ``data`` (bytes, or a str taken as UTF-8): the identity of a model name, as
+    ``shm_types::fnv1a``."""
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    h = FNV_OFFSET_BASIS
+    for b in data:
+        h ^= b
+        h = (h * FNV_PRIME) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+class ModelTag(ctypes.Structure):
+    """Which model a message belongs to: the FNV-1a 64 of its name, its dimensions and its
+    name (UTF-8, zero-padded). Build one with :func:`model_tag`."""
 
     _fields_ = [
-        ("seq", ctypes.c_uint64),  # strictly increasing from 1 within one plant run
-        ("plant_time", ctypes.c_double),  # s since the plant started
-        ("timestamp_ns", ctypes.c_uint64),  # CLOCK_MONOTONIC at publication
-        ("angle", ctypes.c_double),  # rad
-        ("speed", ctypes.c_double),  # rad/s
-        ("torque", ctypes.c_double),  # N m, applied at plant_time
-        ("command_seq", ctypes.c_uint64),  # seq of the command whose plan is applied (0: none)
-        ("flags", ctypes.c_uint32),  # status flags
-        ("run_id", ctypes.c_uint32),  # identifies one plant run (non-zero)
+        ("id", ctypes.c_uint64),  # fnv1a(name)
+        ("n_states", ctypes.c_uint32),  # 1..=MAX_STATES
+        ("n_inputs", ctypes.c_uint32),  # 1..=MAX_INPUTS
+        ("name", ctypes.c_uint8 * MAX_MODEL_NAME),  # UTF-8, zero-padded
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name, the same as the Rust type's."""
-        return "gpc_mpc::PlantState.v1"
+        return "gpc_mpc::ModelTag.v2"
+
+    def name_bytes(self):
+        """The name's bytes up to the first zero byte."""
+        raw = bytes(self.name)
+        end = raw.find(0)
+        return raw if end < 0 else raw[:end]
+
+    def model_name(self):
+        """The name (``"?"`` if it is not UTF-8), as ``ModelTag::name``."""
+        try:
+            return self.name_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            return "?"
+
+    def is_valid(self):
+        """Dimensions within the wire's limits and the identity the name's
+        (``ModelTag::is_valid``)."""
+        return (
+            1 <= self.n_states <= MAX_STATES
+            and 1 <= self.n_inputs <= MAX_INPUTS
+            and self.id == fnv1a(self.model_name())
+        )
+
+    def matches(self, other):
+        """Whether ``other`` is the same model: identity and dimensions (``ModelTag::matches``)."""
+        return (
+            self.id == other.id
+            and self.n_states == other.n_states
+            and self.n_inputs == other.n_inputs
+        )
+
+    def __str__(self):
+        """``"cstr" (4 states, 2 inputs)``, as the Rust ``Display``."""
+        return f'"{self.model_name()}" ({self.n_states} states, {self.n_inputs} inputs)'
 
 
-class Command(ctypes.Structure):
-    """A torque plan: piecewise linear through ``knots[:n_knots]``, the first at ``plan_start``
-    (plant time), ``knot_spacing`` seconds apart; the plan ends at its last knot."""
+def model_tag(name, n_states, n_inputs):
+    """The tag of model ``name`` with ``n_states`` states and ``n_inputs`` inputs (as
+    ``ModelTag::new``); ValueError if the name is empty or longer than ``MAX_MODEL_NAME``
+    bytes, or a dimension is 0 or above its maximum."""
+    raw = name.encode("utf-8")
+    if not raw or len(raw) > MAX_MODEL_NAME:
+        raise ValueError(
+            f"model name {name!r} must be 1 to {MAX_MODEL_NAME} bytes of UTF-8, is {len(raw)}"
+        )
+    if not (1 <= n_states <= MAX_STATES and 1 <= n_inputs <= MAX_INPUTS):
+        raise ValueError(
+            f"model {name!r}: {n_states} states and {n_inputs} inputs; the wire carries "
+            f"1..={MAX_STATES} states and 1..={MAX_INPUTS} inputs"
+        )
+    tag = ModelTag(id=fnv1a(raw), n_states=n_states, n_inputs=n_inputs)
+    ctypes.memmove(tag.name, raw, len(raw))
+    return tag
+
+
+class ModelInfo:
+    """What a client needs to print a known model: its tag, the names and units of its states
+    and inputs, its time unit."""
+
+    def __init__(self, name, states, inputs, time_unit):
+        self.name = name
+        self.states = [s for s, _ in states]
+        self.state_units = [u for _, u in states]
+        self.inputs = [i for i, _ in inputs]
+        self.input_units = [u for _, u in inputs]
+        self.time_unit = time_unit
+        self.tag = model_tag(name, len(states), len(inputs))
+
+
+# The models of controller::model (their Describe), by name.
+MODELS = {
+    m.name: m
+    for m in [
+        ModelInfo("drivetrain", [("angle", "rad"), ("speed", "rad/s")], [("torque", "N m")], "s"),
+        ModelInfo(
+            "cstr",
+            [("C_a", "mol/l"), ("C_b", "mol/l"), ("T_R", "degC"), ("T_K", "degC")],
+            [("F", "1/h"), ("Q_dot", "kJ/h")],
+            "h",
+        ),
+    ]
+}
+DRIVETRAIN_TAG = MODELS["drivetrain"].tag
+CSTR_TAG = MODELS["cstr"].tag
+
+
+def known_model(tag):
+    """The :class:`ModelInfo` of a valid tag of a known model (same name and dimensions), or
+    None."""
+    if not tag.is_valid():
+        return None
+    info = MODELS.get(tag.model_name())
+    return info if info is not None and info.tag.matches(tag) else None
+
+
+def state_names(tag):
+    """Names of the tag's states: the model's own when it is known, else ``x0``, ``x1``, ..."""
+    info = known_model(tag)
+    if info is not None:
+        return list(info.states)
+    return [f"x{i}" for i in range(min(tag.n_states, MAX_STATES))]
+
+
+def input_names(tag):
+    """Names of the tag's inputs: the model's own when it is known, else ``u0``, ``u1``, ..."""
+    info = known_model(tag)
+    if info is not None:
+        return list(info.inputs)
+    return [f"u{i}" for i in range(min(tag.n_inputs, MAX_INPUTS))]
+
+
+def _first_non_finite(values):
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            return i
+    return None
+
+
+class Measurement(ctypes.Structure):
+    """One measurement of the plant, published at the plant's publish rate: the state vector of
+    its model and the inputs applied."""
+
+    _fields_ = [
+        ("seq", ctypes.c_uint64),  # strictly increasing from 1 within one plant run
+        ("plant_time", ctypes.c_double),  # in the model's time unit since the plant started
+        ("timestamp_ns", ctypes.c_uint64),  # CLOCK_MONOTONIC at publication
+        ("command_seq", ctypes.c_uint64),  # seq of the command whose plan is applied (0: none)
+        ("flags", ctypes.c_uint32),  # status flags
+        ("run_id", ctypes.c_uint32),  # identifies one plant run (non-zero)
+        ("model", ModelTag),  # the plant's model; x and u hold n_states and n_inputs values
+        ("x", ctypes.c_double * MAX_STATES),  # the state; entries from n_states on are zero
+        ("u", ctypes.c_double * MAX_INPUTS),  # inputs applied; entries from n_inputs on zero
+    ]
+
+    @staticmethod
+    def type_name():
+        """The iceoryx2 type name, the same as the Rust type's."""
+        return "gpc_mpc::Measurement.v2"
+
+    def state(self):
+        """The states in use (empty if the tag's count is out of range)."""
+        n = self.model.n_states
+        return list(self.x[:n]) if n <= MAX_STATES else []
+
+    def inputs(self):
+        """The applied inputs in use (empty if the tag's count is out of range)."""
+        n = self.model.n_inputs
+        return list(self.u[:n]) if n <= MAX_INPUTS else []
+
+    def rejection(self):
+        """Why the measurement is invalid (as the Rust ``Measurement::validate``, with its
+        messages), or None."""
+        if self.seq == 0:
+            return "state sequence number 0"
+        if not self.model.is_valid():
+            return "state's model tag is invalid"
+        if not math.isfinite(self.plant_time):
+            return "state field plant_time is not finite"
+        i = _first_non_finite(self.state())
+        if i is not None:
+            return f"state x[{i}] is not finite"
+        i = _first_non_finite(self.inputs())
+        if i is not None:
+            return f"state's applied input u[{i}] is not finite"
+        return None
+
+
+class InputPlan(ctypes.Structure):
+    """A plan from the controller, one piecewise-linear curve per input of its model: knot ``k``
+    of input ``j`` is ``knots[k * n_inputs + j]`` (knot-major), at plant time
+    ``plan_start + k * knot_spacing``, ``k < n_knots``. The plan ends at its last knot."""
 
     _fields_ = [
         ("seq", ctypes.c_uint64),  # strictly increasing from 1 within one controller run
-        ("answers_state_seq", ctypes.c_uint64),  # the PlantState.seq this command answers
-        ("plan_start", ctypes.c_double),  # plant time of the first knot, s
-        ("knot_spacing", ctypes.c_double),  # s, > 0
-        ("n_knots", ctypes.c_uint32),  # MIN_KNOTS..=MAX_KNOTS
+        ("answers_state_seq", ctypes.c_uint64),  # the Measurement.seq this command answers
+        ("plan_start", ctypes.c_double),  # plant time of the first knot, model time unit
+        ("knot_spacing", ctypes.c_double),  # model time unit, > 0
+        ("n_knots", ctypes.c_uint32),  # knots per input, MIN_KNOTS..=MAX_KNOTS
         ("solver_status", ctypes.c_uint32),  # SOLVER_STATUS
         ("run_id", ctypes.c_uint32),  # identifies one controller run (non-zero)
         ("reserved", ctypes.c_uint32),  # padding, zero
         ("solve_time_us", ctypes.c_double),
         ("estimate", ctypes.c_double),  # adaptive mode's estimate; NaN when unused
-        ("estimate_low", ctypes.c_double),  # its 99% interval; NaN when unused
+        ("estimate_low", ctypes.c_double),  # its credible interval; NaN when unused
         ("estimate_high", ctypes.c_double),
         ("ess", ctypes.c_double),  # effective sample size; NaN when unused
-        ("knots", ctypes.c_double * MAX_KNOTS),  # N m; entries from n_knots on are ignored
+        ("model", ModelTag),  # the controller's model; the plan has model.n_inputs inputs
+        # Knot-major; entries from n_knots * n_inputs on are ignored.
+        ("knots", ctypes.c_double * MAX_PLAN_VALUES),
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name, the same as the Rust type's."""
-        return "gpc_mpc::Command.v1"
+        return "gpc_mpc::InputPlan.v2"
+
+    def n_inputs(self):
+        """Inputs per knot (the model tag's count)."""
+        return self.model.n_inputs
 
     def plan(self):
-        """The knots in use (empty if ``n_knots`` is out of range)."""
-        n = self.n_knots
-        return list(self.knots[:n]) if n <= MAX_KNOTS else []
+        """The knot values in use, knot-major (empty if a count is out of range)."""
+        n, nu = self.n_knots, self.n_inputs()
+        if n <= MAX_KNOTS and 1 <= nu <= MAX_INPUTS:
+            return list(self.knots[: n * nu])
+        return []
+
+    def knot(self, k):
+        """Knot ``k``'s values, one per input (empty if out of range)."""
+        nu = self.n_inputs()
+        values = self.plan()
+        if k < 0 or (k + 1) * nu > len(values):
+            return []
+        return values[k * nu:(k + 1) * nu]
+
+    def input_knots(self, j):
+        """The knots of input ``j``: ``knots[k * n_inputs + j]`` for ``k < n_knots`` (empty if
+        out of range)."""
+        nu = self.n_inputs()
+        if not 0 <= j < nu:
+            return []
+        return self.plan()[j::nu]
+
+    def plan_end(self):
+        """The plant time of the last knot."""
+        return self.plan_start + self.knot_spacing * (max(self.n_knots, 1) - 1)
+
+    def set_plan(self, knots):
+        """Writes ``knots``, a list of per-knot sequences (one value per input of the model tag),
+        knot-major, and sets ``n_knots``."""
+        nu = self.n_inputs()
+        if not 1 <= nu <= MAX_INPUTS:
+            raise ValueError(f"set_plan: the model tag has {nu} inputs")
+        if len(knots) > MAX_KNOTS:
+            raise ValueError(f"set_plan: {len(knots)} knots, at most {MAX_KNOTS}")
+        for k, values in enumerate(knots):
+            if len(values) != nu:
+                raise ValueError(f"set_plan: knot {k} has {len(values)} values, not {nu}")
+            for j, v in enumerate(values):
+                self.knots[k * nu + j] = v
+        self.n_knots = len(knots)
 
     def rejection(self):
-        """Why the command is invalid (as the Rust ``Command::validate``), or None."""
+        """Why the command is invalid (as the Rust ``InputPlan::validate``, in its order and with
+        its messages), or None."""
         if self.seq == 0:
             return "command sequence number 0"
+        if not self.model.is_valid():
+            return "command's model tag is invalid"
         if not MIN_KNOTS <= self.n_knots <= MAX_KNOTS:
             return f"n_knots = {self.n_knots} outside {MIN_KNOTS}..={MAX_KNOTS}"
         if not (math.isfinite(self.knot_spacing) and self.knot_spacing > 0.0):
             return "knot_spacing is not a finite positive number"
         if not math.isfinite(self.plan_start):
             return "plan_start is not finite"
-        for i, k in enumerate(self.knots[: self.n_knots]):
-            if not math.isfinite(k):
-                return f"knot {i} is not finite"
+        i = _first_non_finite(self.plan())
+        if i is not None:
+            return f"knot value {i} is not finite"
         if self.solver_status not in SOLVER_STATUS.values():
             return f"unknown solver_status {self.solver_status}"
         return None
 
 
 class PlantTelemetry(ctypes.Structure):
-    """The plant's counters, four times a second."""
+    """The plant's counters, its model, true state and applied inputs, four times a second."""
 
     _fields_ = [
-        ("plant_time", ctypes.c_double),
-        ("angle", ctypes.c_double),
-        ("speed", ctypes.c_double),
-        ("torque", ctypes.c_double),
+        ("plant_time", ctypes.c_double),  # model time unit
         ("steps", ctypes.c_uint64),
         ("states_published", ctypes.c_uint64),
         ("commands_received", ctypes.c_uint64),
-        ("commands_rejected", ctypes.c_uint64),
+        ("commands_rejected", ctypes.c_uint64),  # invalid, not newer, or of another model
         ("overruns", ctypes.c_uint64),
         ("watchdog_events", ctypes.c_uint64),
         ("round_trip_p50_us", ctypes.c_double),
         ("round_trip_p99_us", ctypes.c_double),
         ("flags", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
+        ("model", ModelTag),
+        ("x", ctypes.c_double * MAX_STATES),  # the true state (no measurement noise)
+        ("u", ctypes.c_double * MAX_INPUTS),  # the inputs applied
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name, the same as the Rust type's."""
-        return "gpc_mpc::PlantTelemetry.v1"
+        return "gpc_mpc::PlantTelemetry.v2"
 
 
 class ControllerTelemetry(ctypes.Structure):
@@ -189,10 +425,13 @@ class ControllerTelemetry(ctypes.Structure):
     @staticmethod
     def type_name():
         """The iceoryx2 type name, the same as the Rust type's."""
-        return "gpc_mpc::ControllerTelemetry.v1"
+        return "gpc_mpc::ControllerTelemetry.v2"
 
 
-PAYLOADS = [PlantState, Command, PlantTelemetry, ControllerTelemetry]
+# The payloads of the services, and every wire structure (the payloads and the ModelTag inside
+# them) that wire-layout describes.
+PAYLOADS = [Measurement, InputPlan, PlantTelemetry, ControllerTelemetry]
+STRUCTURES = [ModelTag, *PAYLOADS]
 
 _CHANNEL_CHARS = re.compile(r"^[A-Za-z0-9_.\-/]+$")
 

@@ -3,9 +3,11 @@
 
 Subscribes to ``C/telemetry/plant`` and ``C/telemetry/controller`` (published four times a
 second by ``plant-sim`` or ``plant.py`` and by ``controller run``) and prints a status line
-every ``--interval`` seconds: plant time, angle against the reference r1 of eq (29), speed,
-torque, the plant's counters and round trip, the controller's counters and cycle times.
-Watching takes nothing from the loop: telemetry services are separate from the control path.
+every ``--interval`` seconds: plant time, the plant's state vector by the names of its model's
+states (drivetrain: angle against the reference r1 of eq (29), speed; cstr: C_a, C_b, T_R, T_K;
+a model this monitor does not know: x0, x1, ...) and its applied inputs, the plant's counters
+and round trip, the controller's counters and cycle times. Watching takes nothing from the loop:
+telemetry services are separate from the control path.
 
     python monitor.py --channel lab                              # until Ctrl-C
     python monitor.py --channel lab --duration 20 --out tel.json --plot tel.png
@@ -40,13 +42,63 @@ def reference_speed(t):
     return math.pi / 4.0 * t if t < 2.0 else math.pi / 2.0
 
 
+def tag_dict(tag):
+    """A ModelTag as ``{name, id, n_states, n_inputs, valid}``."""
+    return {
+        "name": tag.model_name(),
+        "id": tag.id,
+        "n_states": tag.n_states,
+        "n_inputs": tag.n_inputs,
+        "valid": tag.is_valid(),
+    }
+
+
 def as_dict(struct):
-    """A ctypes structure's fields as a dict (arrays as lists)."""
+    """A ctypes structure's fields as a dict (arrays as lists, a ModelTag as :func:`tag_dict`).
+    The state ``x`` and inputs ``u`` of a structure with a valid model tag are cut to the
+    model's dimensions."""
     out = {}
     for name, _ in struct._fields_:
         v = getattr(struct, name)
-        out[name] = list(v) if hasattr(v, "__len__") else v
+        if isinstance(v, wire.ModelTag):
+            out[name] = tag_dict(v)
+        else:
+            out[name] = list(v) if hasattr(v, "__len__") else v
+    model = out.get("model")
+    if isinstance(model, dict) and model["valid"]:
+        if "x" in out:
+            out["x"] = out["x"][: model["n_states"]]
+        if "u" in out:
+            out["u"] = out["u"][: model["n_inputs"]]
     return out
+
+
+def model_info(model):
+    """The ``wire.ModelInfo`` of a telemetry sample's model (a :func:`tag_dict`) when this
+    monitor knows it (valid, same name, identity and dimensions), else None."""
+    if not model or not model.get("valid"):
+        return None
+    info = wire.MODELS.get(model["name"])
+    if info is None:
+        return None
+    t = info.tag
+    if (t.id, t.n_states, t.n_inputs) != (model["id"], model["n_states"], model["n_inputs"]):
+        return None
+    return info
+
+
+def names_of(plant):
+    """``(state names, input names, time unit)`` of a plant telemetry sample: its model's when
+    known, else ``x0, x1, ...``, ``u0, ...`` and no unit."""
+    info = model_info(plant.get("model"))
+    if info is not None:
+        return info.states, info.inputs, info.time_unit
+    return ([f"x{i}" for i in range(len(plant["x"]))],
+            [f"u{i}" for i in range(len(plant["u"]))], "")
+
+
+def _value(v):
+    return f"{v:.4g}" if abs(v) >= 1e4 or (v != 0.0 and abs(v) < 1e-3) else f"{v:.3f}"
 
 
 def status_line(plant, ctrl):
@@ -54,9 +106,20 @@ def status_line(plant, ctrl):
     parts = []
     if plant is not None:
         t = plant["plant_time"]
+        states, inputs, unit = names_of(plant)
+        x, u = plant["x"], plant["u"]
+        info = model_info(plant.get("model"))
+        if info is not None and info.name == "drivetrain":
+            values = (f"angle {x[0]:8.3f} (r1 {reference_angle(t):8.3f})  speed {x[1]:6.3f}  "
+                      f"torque {u[0]:6.3f}")
+        else:
+            named = [f"{n} {_value(v)}" for n, v in zip(states, x)]
+            named += [f"{n} {_value(v)}" for n, v in zip(inputs, u)]
+            model = plant.get("model") or {}
+            label = model.get("name") if info is not None else f"model {model.get('name')!r}"
+            values = f"{label}: " + "  ".join(named)
         parts.append(
-            f"t {t:7.2f} s  angle {plant['angle']:8.3f} (r1 {reference_angle(t):8.3f})  "
-            f"speed {plant['speed']:6.3f}  torque {plant['torque']:6.3f}  "
+            f"t {t:7.2f}{' ' + unit if unit else ''}  {values}  "
             f"states {plant['states_published']}  commands {plant['commands_received']}  "
             f"rejected {plant['commands_rejected']}  overruns {plant['overruns']}  "
             f"watchdog {plant['watchdog_events']}  round trip p50/p99 "
@@ -78,8 +141,9 @@ def status_line(plant, ctrl):
 
 
 def plot(samples, path):
-    """Angle and speed against the reference, torque, and the controller's cycle times over
-    plant time, from the recorded telemetry; written to ``path``."""
+    """Each state and each applied input of the plant (named by its model; the drivetrain's
+    angle and speed against the reference) and the controller's cycle times over plant time,
+    from the recorded telemetry; written to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,25 +151,41 @@ def plot(samples, path):
 
     plant = samples["plant"]
     ctrl = samples["controller"]
-    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    if plant:
+        states, inputs, unit = names_of(plant[-1])
+        info = model_info(plant[-1].get("model"))
+    else:
+        states, inputs, unit, info = [], [], "", None
+    units = (info.state_units + info.input_units) if info is not None else [""] * (
+        len(states) + len(inputs))
+    drivetrain = info is not None and info.name == "drivetrain"
+    rows = len(states) + len(inputs) + 1
+    fig, ax = plt.subplots(rows, 1, figsize=(8, 2.25 * rows), sharex=True, squeeze=False)
+    ax = ax[:, 0]
     t = [s["plant_time"] for s in plant]
-    ax[0].plot(t, [s["angle"] for s in plant], ".-", label="angle")
-    ax[0].plot(t, [reference_angle(x) for x in t], "r-", lw=0.8, label="r1, eq (29)")
-    ax[0].set_ylabel("rad")
-    ax[1].plot(t, [s["speed"] for s in plant], ".-", label="speed")
-    ax[1].plot(t, [reference_speed(x) for x in t], "r-", lw=0.8, label="r2")
-    ax[1].set_ylabel("rad/s")
-    ax[2].plot(t, [s["torque"] for s in plant], ".-", label="torque")
-    ax[2].set_ylabel("N m")
+    for i, name in enumerate(states):
+        ax[i].plot(t, [s["x"][i] if i < len(s["x"]) else math.nan for s in plant], ".-",
+                   label=name)
+        ax[i].set_ylabel(units[i])
+    if drivetrain:
+        ax[0].plot(t, [reference_angle(x) for x in t], "r-", lw=0.8, label="r1, eq (29)")
+        ax[1].plot(t, [reference_speed(x) for x in t], "r-", lw=0.8, label="r2")
+    for j, name in enumerate(inputs):
+        k = len(states) + j
+        ax[k].plot(t, [s["u"][j] if j < len(s["u"]) else math.nan for s in plant], ".-",
+                   label=name)
+        ax[k].set_ylabel(units[k])
     tc = [s["plant_time"] for s in ctrl]
-    ax[3].plot(tc, [s["cycle_p50_us"] for s in ctrl], ".-", label="cycle p50")
-    ax[3].plot(tc, [s["cycle_p99_us"] for s in ctrl], ".-", label="cycle p99")
-    ax[3].set_ylabel("us")
-    ax[3].set_xlabel("plant time [s]")
+    ax[-1].plot(tc, [s["cycle_p50_us"] for s in ctrl], ".-", label="cycle p50")
+    ax[-1].plot(tc, [s["cycle_p99_us"] for s in ctrl], ".-", label="cycle p99")
+    ax[-1].set_ylabel("us")
+    ax[-1].set_xlabel(f"plant time [{unit}]" if unit else "plant time")
     for a in ax:
         a.grid(alpha=0.3)
-        a.legend(loc="best", fontsize="small")
-    fig.suptitle(f"channel {samples['channel']}: telemetry")
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="best", fontsize="small")
+    model = f" ({info.name})" if info is not None else ""
+    fig.suptitle(f"channel {samples['channel']}{model}: telemetry")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
