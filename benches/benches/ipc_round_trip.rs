@@ -1,6 +1,6 @@
 //! IPC round trip between two processes: this bench pings, a child `ipc-echo` process answers.
 //!
-//! - `typed/*`: a `PlantState` out and a `Command` back through the production ports
+//! - `typed/*`: a `Measurement` out and an `InputPlan` back through the production ports
 //!   (`controller::runtime::ports`, latest-value services, event notifications);
 //! - `bare/*`: a `[f64; 4]` out and back with plain iceoryx2 calls, for comparison;
 //!

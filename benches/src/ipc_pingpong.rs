@@ -1,7 +1,7 @@
 //! Two-process ping-pong over iceoryx2, shared by the `ipc-echo` binary and the
 //! `ipc_round_trip` bench (included with `#[path]` by both).
 //!
-//! - `typed`: a [`PlantState`] out, a [`Command`] back, through `controller::runtime::ports`
+//! - `typed`: a [`Measurement`] out, an [`InputPlan`] back, through `controller::runtime::ports`
 //!   (exactly the production ports and service settings).
 //! - `bare`: a `[f64; 4]` out and back with plain iceoryx2 calls and the same service settings.
 //!
@@ -17,7 +17,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shm_types::{Command, PlantState, ServiceNames};
+use shm_types::{InputPlan, Measurement, ServiceNames};
 use std::time::Duration;
 
 /// Give up waiting for one answer after this long.
@@ -149,14 +149,14 @@ impl Bare {
 
 /// The typed ports of one side.
 struct TypedPing {
-    tx: LatestPublisher<PlantState>,
-    rx: LatestSubscriber<Command>,
+    tx: LatestPublisher<Measurement>,
+    rx: LatestSubscriber<InputPlan>,
     wait: EventWaiter,
 }
 
 struct TypedEcho {
-    tx: LatestPublisher<Command>,
-    rx: LatestSubscriber<PlantState>,
+    tx: LatestPublisher<InputPlan>,
+    rx: LatestSubscriber<Measurement>,
     wait: EventWaiter,
 }
 
@@ -176,11 +176,10 @@ impl Pinger {
         let (typed, bare) = match kind {
             Kind::Typed => (
                 Some(TypedPing {
-                    tx: LatestPublisher::create(&node, &names.state, Some(&names.state_event))
-                        .expect("state publisher"),
+                    tx: LatestPublisher::create(&node, &names.state).expect("state publisher"),
                     rx: LatestSubscriber::create(&node, &names.command)
                         .expect("command subscriber"),
-                    wait: EventWaiter::create(&node, &names.command_event).expect("listener"),
+                    wait: EventWaiter::create(&node, names.command.event_name()).expect("listener"),
                 }),
                 None,
             ),
@@ -201,13 +200,13 @@ impl Pinger {
         let seq = self.seq;
         let t0 = now_ns();
         if let Some(t) = &mut self.typed {
-            let s = PlantState {
+            let mut s = Measurement {
                 seq,
                 timestamp_ns: t0,
-                angle: 1.0,
                 run_id: 1,
                 ..Default::default()
             };
+            s.x[0] = 1.0;
             t.tx.send(&s);
             loop {
                 if let Some(c) = t.rx.take_latest() {
@@ -253,7 +252,7 @@ impl Pinger {
         let seq = self.seq;
         let t0 = now_ns();
         if let Some(t) = &mut self.typed {
-            t.tx.send(&PlantState {
+            t.tx.send(&Measurement {
                 seq,
                 timestamp_ns: t0,
                 run_id: 1,
@@ -291,12 +290,11 @@ pub fn echo(kind: Kind, wake: WakeBy, channel: &str) {
     match kind {
         Kind::Typed => {
             let mut e = TypedEcho {
-                tx: LatestPublisher::create(&node, &names.command, Some(&names.command_event))
-                    .expect("command publisher"),
+                tx: LatestPublisher::create(&node, &names.command).expect("command publisher"),
                 rx: LatestSubscriber::create(&node, &names.state).expect("state subscriber"),
-                wait: EventWaiter::create(&node, &names.state_event).expect("listener"),
+                wait: EventWaiter::create(&node, names.state.event_name()).expect("listener"),
             };
-            let mut cmd = Command {
+            let mut cmd = InputPlan {
                 n_knots: 21,
                 knot_spacing: 0.1,
                 run_id: 2,

@@ -1,13 +1,15 @@
 //! Shared pieces of the benchmarks: recorded closed-loop states to feed the controller cycle.
 
 use controller::config::Config;
+use controller::model::Drivetrain;
 use controller::mpc::{closed_loop, ClosedLoopSpec, Mode};
-use shm_types::PlantState;
+use controller::runtime::planner::model_tag;
+use shm_types::Measurement;
 
 /// The states a 100 Hz controller measures along an in-process closed loop of the robust MPC
 /// (`duration` seconds from rest at `rest_angle`), as wire messages with increasing sequence
 /// numbers: realistic inputs for one controller cycle, warm start included.
-pub fn closed_loop_states(cfg: &Config, rest_angle: f64, duration: f64) -> Vec<PlantState> {
+pub fn closed_loop_states(cfg: &Config, rest_angle: f64, duration: f64) -> Vec<Measurement> {
     let spec = ClosedLoopSpec {
         duration,
         plant_hz: 1000.0,
@@ -18,13 +20,16 @@ pub fn closed_loop_states(cfg: &Config, rest_angle: f64, duration: f64) -> Vec<P
     run.samples
         .iter()
         .enumerate()
-        .map(|(i, &[t, angle, speed])| PlantState {
-            seq: i as u64 + 1,
-            plant_time: t,
-            angle,
-            speed,
-            run_id: 1,
-            ..Default::default()
+        .map(|(i, &[t, angle, speed])| {
+            let mut s = Measurement {
+                seq: i as u64 + 1,
+                plant_time: t,
+                run_id: 1,
+                model: model_tag::<Drivetrain, 2, 1>(),
+                ..Default::default()
+            };
+            s.x[..2].copy_from_slice(&[angle, speed]);
+            s
         })
         .collect()
 }
@@ -32,14 +37,14 @@ pub fn closed_loop_states(cfg: &Config, rest_angle: f64, duration: f64) -> Vec<P
 /// Replays `states` into a cycle forever: after the last one, the sequence numbers go on and a
 /// new plant run id starts the clock again (the controller resets its warm start, as it would).
 pub struct Replay {
-    states: Vec<PlantState>,
+    states: Vec<Measurement>,
     next: usize,
     lap: u64,
 }
 
 impl Replay {
     /// Replays `states` (non-empty).
-    pub fn new(states: Vec<PlantState>) -> Self {
+    pub fn new(states: Vec<Measurement>) -> Self {
         assert!(!states.is_empty());
         Self {
             states,
@@ -49,7 +54,7 @@ impl Replay {
     }
 
     /// The next state, stamped `now_ns`.
-    pub fn next_state(&mut self, now_ns: u64) -> PlantState {
+    pub fn next_state(&mut self, now_ns: u64) -> Measurement {
         let mut s = self.states[self.next];
         s.run_id = 1 + self.lap as u32;
         s.timestamp_ns = now_ns;

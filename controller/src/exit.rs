@@ -23,6 +23,11 @@ pub const BAD_INPUT: i32 = 2;
 /// Exit code of an interrupted run (128 + SIGINT, as a shell gives a job stopped by Ctrl-C).
 pub const INTERRUPTED: i32 = 130;
 
+/// A [`BadInput`] error with `message`, for the binaries' own flag checks.
+pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(message.into()))
+}
+
 /// The exit code for an error: [`INTERRUPTED`] for an [`Interrupted`] anywhere in its chain;
 /// [`BAD_INPUT`] for a [`BadInput`], a [`ConfigError`], an [`OutputError`] or a [`PortError`] of
 /// the input; [`FAILURE`] for anything else.

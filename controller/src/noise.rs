@@ -28,7 +28,10 @@ pub struct NoiseSpec {
 impl NoiseSpec {
     /// Whether every standard deviation is 0.
     pub fn is_off(&self) -> bool {
-        self.measurement.iter().chain(&self.input).all(|s| *s == 0.0)
+        self.measurement
+            .iter()
+            .chain(&self.input)
+            .all(|s| *s == 0.0)
     }
 
     /// Checks the lengths against a model with `states` and `inputs` names and every value
@@ -152,9 +155,13 @@ mod tests {
     fn checks_name_the_offending_entry() {
         let names = (["angle", "speed"], ["torque"]);
         assert!(spec(&[0.1], &[0.3]).check(&names.0, &names.1).is_ok());
-        let e = spec(&[0.1, -1.0], &[]).check(&names.0, &names.1).unwrap_err();
+        let e = spec(&[0.1, -1.0], &[])
+            .check(&names.0, &names.1)
+            .unwrap_err();
         assert!(e.contains("speed"), "{e}");
-        let e = spec(&[], &[f64::NAN]).check(&names.0, &names.1).unwrap_err();
+        let e = spec(&[], &[f64::NAN])
+            .check(&names.0, &names.1)
+            .unwrap_err();
         assert!(e.contains("torque"), "{e}");
         let e = spec(&[0.0; 3], &[]).check(&names.0, &names.1).unwrap_err();
         assert!(e.contains("3 values for 2"), "{e}");

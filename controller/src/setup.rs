@@ -62,6 +62,19 @@ pub fn initial(cfg: &Config) -> Initial<2> {
     Initial([cfg.initial.angle, cfg.initial.speed])
 }
 
+/// The configured initial state of a model with `NX` states: `[initial] state`, else (the
+/// drivetrain) `angle` and `speed`; at rest where not given.
+pub fn initial_state<const NX: usize>(cfg: &Config) -> Initial<NX> {
+    if let Some(x) = &cfg.initial.state {
+        return Initial(std::array::from_fn(|i| x.get(i).copied()));
+    }
+    let named = match cfg.model {
+        crate::model::ModelKind::Drivetrain => [cfg.initial.angle, cfg.initial.speed],
+        _ => [None, None],
+    };
+    Initial(std::array::from_fn(|i| named.get(i).copied().flatten()))
+}
+
 /// The integrator grid of `[time]`.
 pub fn time_grid(cfg: &Config) -> TimeGrid {
     TimeGrid::new(cfg.time.horizon, cfg.time.step)

@@ -262,7 +262,7 @@ fn the_speed_limit_holds_where_the_unconstrained_mpc_breaks_it() {
 fn infeasible_hard_constraints_fall_back_and_soft_ones_soften() {
     use controller::runtime::plant::{PlantCore, PlantSettings};
     use controller::runtime::{ControllerCycle, CycleSettings, MpcPlanner};
-    use shm_types::{PlantState, SolverStatus, StatusFlags};
+    use shm_types::{SolverStatus, StatusFlags};
     for (weight, want) in [
         ("0", SolverStatus::InfeasibleShifted),
         ("1e4", SolverStatus::Softened),
@@ -285,21 +285,14 @@ fn infeasible_hard_constraints_fall_back_and_soft_ones_soften() {
             PlantSettings {
                 step: 1e-3,
                 command_timeout_ns: u64::MAX / 4,
-                torque_limit: 10.0,
+                limits: [(-10.0, 10.0)],
+                safe_input: [0.0],
             },
         );
         let mut statuses = Vec::new();
-        for seq in 1..=60u64 {
-            let x = plant.state();
-            let s = PlantState {
-                seq,
-                plant_time: plant.time(),
-                timestamp_ns: controller::runtime::clock::monotonic_ns(),
-                angle: x[0],
-                speed: x[1],
-                run_id: 1,
-                ..Default::default()
-            };
+        for _ in 1..=60u64 {
+            let now = controller::runtime::clock::monotonic_ns();
+            let s = plant.measure(now, [0.0; 2], StatusFlags::NONE, 1);
             let cmd = *cycle
                 .on_state(&s, s.timestamp_ns)
                 .expect("a command, shifted or not");

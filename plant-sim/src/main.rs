@@ -1,4 +1,5 @@
-//! `plant-sim`: the drivetrain, hardware-in-the-loop style, at a fixed rate.
+//! `plant-sim`: any model of the configuration (`[plant] model`), hardware-in-the-loop style,
+//! at a fixed rate.
 //!
 //! Parses the flags; the plant and its loop are `controller::runtime::plant_loop` (RK4 at
 //! `--rate-hz` paced by absolute deadlines, a state every `--publish-hz`, the newest valid
@@ -7,9 +8,12 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use controller::config::Config;
+use controller::model::{Describe, FromParameters};
+use controller::noise::NoiseSpec;
 use controller::output::check_outputs;
 use controller::runtime::plant_loop::{
-    plant_loop, PlantFlags, PlantNoise, PlantOutcome, PlantSetup,
+    drivetrain_noise, outside_prior_warnings, parse_assignment, plant_loop, PlantFlags,
+    PlantOutcome, PlantSetup,
 };
 use controller::runtime::report::write_report;
 use controller::runtime::rt::RtOptions;
@@ -22,32 +26,48 @@ use std::path::PathBuf;
     name = "plant-sim",
     version,
     allow_negative_numbers = true,
-    about = "Hardware-in-the-loop drivetrain simulator: RK4 at a fixed rate, state out and \
-             torque plans in over iceoryx2 shared memory",
-    after_help = "Runs until --duration (plant time) ends or SIGTERM/SIGINT, then writes the run \
-                  summary JSON to --out (stdout without it). Refuses (exit 2) a channel on which \
-                  another plant-sim is alive. Exit codes: 0 success, 2 bad input (a flag, a \
-                  config key, an output path that cannot be written, a live plant on the \
-                  channel), 1 other failure."
+    about = "Hardware-in-the-loop plant simulator of any configured model (the paper's \
+             drivetrain by default, do-mpc's CSTR with configs/cstr.toml): RK4 at a fixed rate, \
+             states out and input plans in over iceoryx2 shared memory",
+    after_help = "Runs until --duration (plant time, in the model's unit) ends or \
+                  SIGTERM/SIGINT, then writes the run summary JSON to --out (stdout without \
+                  it). Refuses (exit 2) a channel on which another plant-sim is alive, and a \
+                  controller of another model (its first plan), naming both models. A true \
+                  uncertain parameter outside its prior's support gets a warning. Exit codes: \
+                  0 success, 2 bad input (a flag, a config key, an output path that cannot be \
+                  written, a live plant on the channel, a controller of another model), 1 \
+                  other failure."
 )]
 struct Args {
-    /// TOML configuration (plant parameters, the rest-angle distribution); default: the paper's.
+    /// TOML configuration (`[plant] model`, its parameters, the `[[uncertain]]`
+    /// distributions); default: the paper's drivetrain.
     #[arg(long, value_name = "F")]
     config: Option<PathBuf>,
-    /// The true rest angle, rad (unknown to the controller).
+    /// The drivetrain's true rest angle, rad (unknown to the controller).
     #[arg(long, value_name = "A", conflicts_with = "seed")]
     rest_angle: Option<f64>,
-    /// Draw the true rest angle from the configured distribution with this seed.
-    /// Without --rest-angle and --seed the nominal `[plant] rest_angle` is used.
+    /// Draw the true parameters with this seed: the drivetrain's rest angle from its
+    /// distribution; any other model's every `[[uncertain]]` parameter. Without it (and
+    /// --rest-angle, --set) the configured values are used.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
+    /// A true plant parameter, NAME=VALUE (repeatable; applied after --seed), e.g.
+    /// `--set alpha=0.95 --set beta=0.9`; each must lie in the model's valid range.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+    /// Plant time per wall second. Default: 1 for the drivetrain (seconds); any other model
+    /// passes one [mpc] control interval per published state (the CSTR: 0.005 h per 10 ms,
+    /// 0.5 h per second).
+    #[arg(long, value_name = "X")]
+    time_scale: Option<f64>,
     /// Integration rate, Hz.
     #[arg(long, default_value_t = 1000.0, value_name = "HZ")]
     rate_hz: f64,
     /// State publication rate, Hz; must divide --rate-hz.
     #[arg(long, default_value_t = 100.0, value_name = "HZ")]
     publish_hz: f64,
-    /// Stop after this much plant time, seconds (default: run until SIGTERM/SIGINT).
+    /// Stop after this much plant time, in the model's unit (default: run until
+    /// SIGTERM/SIGINT).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
     /// Where to write the run summary JSON.
@@ -56,12 +76,14 @@ struct Args {
     /// Prefix of the iceoryx2 service names.
     #[arg(long, default_value = DEFAULT_CHANNEL, value_name = "NAME")]
     channel: String,
-    /// Safe torque and watchdog flag after this long without a valid command, ms.
+    /// Safe input (the middle of each input's limits: the drivetrain's torque 0) and watchdog
+    /// flag after this long without a valid command, ms (wall clock).
     #[arg(long, default_value_t = 100.0, value_name = "MS")]
     watchdog_ms: f64,
-    /// Motor torque limit: applied torques are clipped to [-L, L].
-    #[arg(long, default_value_t = 10.0, value_name = "L")]
-    torque_limit: f64,
+    /// The drivetrain's motor torque limit: applied torques are clipped to [-L, L] (default
+    /// 10). Any other model's inputs are clipped to its [mpc] input_min / input_max.
+    #[arg(long, value_name = "L")]
+    torque_limit: Option<f64>,
     /// Record the run (every published state) as CSV to this file.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
@@ -74,51 +96,124 @@ struct Args {
     /// Lock memory with mlockall (a warning if refused).
     #[arg(long)]
     mlockall: bool,
-    /// Measurement noise: standard deviation of the Gaussian noise added to the published angle,
-    /// rad (the recording keeps the true state). Off by default.
+    /// Measurement noise of any model: STATE=STD adds Gaussian noise of that standard
+    /// deviation to the published state (repeatable, e.g. `--noise T_R=0.1`; the recording
+    /// keeps the true state). Off by default.
+    #[arg(long = "noise", value_name = "STATE=STD")]
+    noise: Vec<String>,
+    /// Process noise of any model: INPUT=STD adds a Gaussian disturbance of that standard
+    /// deviation, drawn every plant step, to the applied input (repeatable, e.g.
+    /// `--input-noise F=0.5`; the limits do not clip it).
+    #[arg(long = "input-noise", value_name = "INPUT=STD")]
+    input_noise: Vec<String>,
+    /// The drivetrain's measurement noise on the published angle, rad (`--noise angle=STD`).
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     angle_noise: f64,
-    /// Measurement noise on the published speed, rad/s.
+    /// The drivetrain's measurement noise on the published speed, rad/s (`--noise speed=STD`).
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     speed_noise: f64,
-    /// Process noise: standard deviation of a Gaussian torque disturbance drawn every plant
-    /// step and added to the applied torque, N m.
+    /// The drivetrain's torque disturbance, N m (`--input-noise torque=STD`).
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     torque_noise: f64,
     /// Seed of the measurement and process noise.
     #[arg(long, default_value_t = 0, value_name = "S")]
     noise_seed: u64,
     /// Model mismatch the controller does not know of: multiply the plant parameter KEY by
-    /// FACTOR (repeatable), e.g. `--scale damping=1.2`. Keys: inertia, radius, stiffness,
-    /// damping, distance.
+    /// FACTOR (repeatable), e.g. `--scale damping=1.2` (any parameter of the model but the
+    /// drivetrain's rest angle, which has --rest-angle).
     #[arg(long = "scale", value_name = "KEY=FACTOR")]
     scale: Vec<String>,
+    /// Start the plant's clock with the first accepted command (at most 10 s after the state
+    /// at t = 0), so that a plant whose initial state is not at rest under the safe input (the
+    /// CSTR at do-mpc's x0) does not drift while the controller starts up.
+    #[arg(long)]
+    hold_until_command: bool,
 }
 
-fn run(args: Args) -> Result<()> {
-    let cfg = Config::load(args.config.as_deref())?;
-    cfg.require_drivetrain("plant-sim")?;
-    let setup = PlantSetup::new(
-        &cfg,
+/// The noise flags by name: `--noise STATE=STD`, `--input-noise INPUT=STD`, and for the
+/// drivetrain its three named flags (which a `--noise` of the same state overrides).
+fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    args: &Args,
+) -> Result<NoiseSpec> {
+    let mut spec = drivetrain_noise(
+        args.angle_noise,
+        args.speed_noise,
+        args.torque_noise,
+        args.noise_seed,
+    );
+    let named = [args.angle_noise, args.speed_noise, args.torque_noise];
+    if M::NAME != "drivetrain" {
+        if named.iter().any(|v| *v != 0.0) {
+            return Err(controller::exit::bad_input(format!(
+                "--angle-noise, --speed-noise and --torque-noise are the drivetrain's; model \
+                 \"{}\" takes --noise STATE=STD and --input-noise INPUT=STD",
+                M::NAME
+            )));
+        }
+        spec.measurement = vec![0.0; NX];
+        spec.input = vec![0.0; NU];
+    }
+    let lists = [
+        (
+            "--noise",
+            &args.noise,
+            &mut spec.measurement,
+            M::STATES.map(|q| q.name).to_vec(),
+        ),
+        (
+            "--input-noise",
+            &args.input_noise,
+            &mut spec.input,
+            M::INPUTS.map(|q| q.name).to_vec(),
+        ),
+    ];
+    for (flag, specs, values, names) in lists {
+        values.resize(names.len(), 0.0);
+        for s in specs {
+            let (name, std) = parse_assignment(flag, s)?;
+            let i = names.iter().position(|n| *n == name).ok_or_else(|| {
+                controller::exit::bad_input(format!(
+                    "{flag} {s:?}: \"{name}\" is not one of model \"{}\"'s ({})",
+                    M::NAME,
+                    names.join(", ")
+                ))
+            })?;
+            values[i] = std;
+        }
+    }
+    Ok(spec)
+}
+
+/// The plant of model `M` (the configuration's), run until its duration or a signal.
+fn run_model<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    cfg: &Config,
+    args: &Args,
+) -> Result<()>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let setup = PlantSetup::<M, NX, NU>::new(
+        cfg,
         &PlantFlags {
             channel: &args.channel,
             rest_angle: args.rest_angle,
             seed: args.seed,
+            set: &args.set,
             rate_hz: args.rate_hz,
             publish_hz: args.publish_hz,
+            time_scale: args.time_scale,
             duration: args.duration,
             watchdog_ms: args.watchdog_ms,
             torque_limit: args.torque_limit,
-            noise: PlantNoise {
-                angle: args.angle_noise,
-                speed: args.speed_noise,
-                torque: args.torque_noise,
-                seed: args.noise_seed,
-            },
+            noise: noise_spec::<M, NX, NU>(args)?,
             scale: &args.scale,
             record: args.record.is_some(),
+            hold_until_command: args.hold_until_command,
         },
     )?;
+    for warning in outside_prior_warnings(cfg, &setup.settings.parameters)? {
+        eprintln!("plant-sim: warning: {warning}");
+    }
     check_outputs([
         ("--out", args.out.as_deref()),
         ("--record", args.record.as_deref()),
@@ -143,6 +238,11 @@ fn run(args: Args) -> Result<()> {
         None => println!("{}", serde_json::to_string_pretty(&report)?),
     }
     Ok(())
+}
+
+fn run(args: Args) -> Result<()> {
+    let cfg = Config::load(args.config.as_deref())?;
+    controller::with_model!(cfg.model, run_model, (&cfg, &args))
 }
 
 fn main() {

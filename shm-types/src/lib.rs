@@ -6,9 +6,14 @@
 //! (iceoryx2 reports `IncompatibleTypes`) instead of misreading each other's bytes. Change the
 //! version suffix whenever a layout changes.
 //!
-//! Services, for a channel prefix `C` (see [`ServiceNames`]):
-//! - `C/state` ([`PlantState`]) and its event `C/state/event`: plant -> controller
-//! - `C/command` ([`Command`]) and its event `C/command/event`: controller -> plant
+//! Any model travels: a [`Measurement`] carries the plant's state vector (up to [`MAX_STATES`])
+//! and an [`InputPlan`] one piecewise-linear plan per input (up to [`MAX_INPUTS`]), each with
+//! the [`ModelTag`] of its sender, so that a controller and a plant of different models refuse
+//! each other.
+//!
+//! Services, for a channel prefix `C` (see [`ServiceNames`], which pairs each with its type):
+//! - `C/state` ([`Measurement`]) and its event `C/state/event`: plant -> controller
+//! - `C/command` ([`InputPlan`]) and its event `C/command/event`: controller -> plant
 //! - `C/telemetry/plant` ([`PlantTelemetry`]) and `C/telemetry/controller`
 //!   ([`ControllerTelemetry`]): four times a second, for monitors such as `controller demo`
 
@@ -16,10 +21,10 @@
 
 pub use iceoryx2::prelude::ZeroCopySend;
 
-/// Most knots a [`Command`] can carry.
+/// Most knots per input an [`InputPlan`] can carry.
 pub const MAX_KNOTS: usize = 64;
 
-/// Fewest knots a valid [`Command`] carries (a piecewise-linear plan needs two).
+/// Fewest knots a valid [`InputPlan`] carries (a piecewise-linear plan needs two).
 pub const MIN_KNOTS: usize = 2;
 
 /// Longest channel prefix accepted by [`ServiceNames::new`] (iceoryx2 service names are limited
@@ -43,28 +48,28 @@ pub const MAX_NOTIFIERS: usize = 4;
 /// Listeners allowed per event service.
 pub const MAX_LISTENERS: usize = 4;
 
-/// Status flags of a [`PlantState`], a `u32` bit set.
+/// Status flags of a [`Measurement`], a `u32` bit set.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub struct StatusFlags(pub u32);
 
 impl StatusFlags {
     /// No flag set.
     pub const NONE: Self = Self(0);
-    /// The safe torque (0) is applied because of a watchdog condition
+    /// The safe input (the plant's) is applied because of a watchdog condition
     /// ([`Self::PLAN_EXHAUSTED`] or [`Self::COMMAND_TIMEOUT`]).
     pub const WATCHDOG: Self = Self(1 << 0);
     /// The current plan ended before the plant time.
     pub const PLAN_EXHAUSTED: Self = Self(1 << 1);
     /// No valid command arrived within the watchdog timeout.
     pub const COMMAND_TIMEOUT: Self = Self(1 << 2);
-    /// No command has been received yet (safe torque, not a watchdog event).
+    /// No command has been received yet (safe input, not a watchdog event).
     pub const NO_COMMAND_YET: Self = Self(1 << 3);
     /// At least one period was missed since the previous published state.
     pub const OVERRUN: Self = Self(1 << 4);
     /// The last received command was rejected.
     pub const COMMAND_REJECTED: Self = Self(1 << 5);
-    /// The torque of the plan was clipped to the plant's limits.
-    pub const TORQUE_CLIPPED: Self = Self(1 << 6);
+    /// An input of the plan was clipped to the plant's limits.
+    pub const INPUT_CLIPPED: Self = Self(1 << 6);
     /// The held command's plan relaxes a soft chance constraint (its status is
     /// [`SolverStatus::Softened`]).
     pub const CONSTRAINT_SOFTENED: Self = Self(1 << 7);
@@ -77,7 +82,7 @@ impl StatusFlags {
         (Self::NO_COMMAND_YET, "no_command_yet"),
         (Self::OVERRUN, "overrun"),
         (Self::COMMAND_REJECTED, "command_rejected"),
-        (Self::TORQUE_CLIPPED, "torque_clipped"),
+        (Self::INPUT_CLIPPED, "input_clipped"),
         (Self::CONSTRAINT_SOFTENED, "constraint_softened"),
     ];
 
@@ -133,23 +138,130 @@ impl std::fmt::Display for StatusFlags {
     }
 }
 
-/// One measurement of the plant, published at the plant's publish rate.
+/// Most states a model on the wire can have.
+pub const MAX_STATES: usize = 8;
+
+/// Most inputs a model on the wire can have.
+pub const MAX_INPUTS: usize = 4;
+
+/// Longest model name a [`ModelTag`] carries, bytes.
+pub const MAX_MODEL_NAME: usize = 24;
+
+/// FNV-1a of `bytes`: the stable 64-bit identity of a model name.
+pub const fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    let mut i = 0;
+    while i < bytes.len() {
+        hash ^= bytes[i] as u64;
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    hash
+}
+
+/// Which model a message belongs to: its name, identity and dimensions. A controller for one
+/// model refuses a plant of another at start-up (and the plant the controller's plans), naming
+/// both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("gpc_mpc::ModelTag.v2")]
+pub struct ModelTag {
+    /// [`fnv1a`] of the name.
+    pub id: u64,
+    /// States of the model, `1..=MAX_STATES`.
+    pub n_states: u32,
+    /// Inputs of the model, `1..=MAX_INPUTS`.
+    pub n_inputs: u32,
+    /// The model's name, UTF-8, zero-padded.
+    pub name: [u8; MAX_MODEL_NAME],
+}
+
+impl Default for ModelTag {
+    fn default() -> Self {
+        Self {
+            id: 0,
+            n_states: 0,
+            n_inputs: 0,
+            name: [0; MAX_MODEL_NAME],
+        }
+    }
+}
+
+impl ModelTag {
+    /// The tag of model `name` with `n_states` states and `n_inputs` inputs; `None` if the
+    /// name is empty or too long, or a dimension is 0 or above its maximum.
+    pub const fn new(name: &str, n_states: usize, n_inputs: usize) -> Option<Self> {
+        let bytes = name.as_bytes();
+        if bytes.is_empty() || bytes.len() > MAX_MODEL_NAME {
+            return None;
+        }
+        if n_states == 0 || n_states > MAX_STATES || n_inputs == 0 || n_inputs > MAX_INPUTS {
+            return None;
+        }
+        let mut padded = [0u8; MAX_MODEL_NAME];
+        let mut i = 0;
+        while i < bytes.len() {
+            padded[i] = bytes[i];
+            i += 1;
+        }
+        Some(Self {
+            id: fnv1a(bytes),
+            n_states: n_states as u32,
+            n_inputs: n_inputs as u32,
+            name: padded,
+        })
+    }
+
+    /// The name (up to the first zero byte; `"?"` if it is not UTF-8).
+    pub fn name(&self) -> &str {
+        let len = self
+            .name
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(MAX_MODEL_NAME);
+        std::str::from_utf8(&self.name[..len]).unwrap_or("?")
+    }
+
+    /// Whether `other` is the same model (identity and dimensions).
+    pub fn matches(&self, other: &Self) -> bool {
+        self.id == other.id && self.n_states == other.n_states && self.n_inputs == other.n_inputs
+    }
+
+    /// Whether the dimensions are within the wire's limits and the identity is the name's.
+    pub fn is_valid(&self) -> bool {
+        let states = self.n_states as usize;
+        let inputs = self.n_inputs as usize;
+        (1..=MAX_STATES).contains(&states)
+            && (1..=MAX_INPUTS).contains(&inputs)
+            && self.id == fnv1a(self.name().as_bytes())
+    }
+}
+
+impl std::fmt::Display for ModelTag {
+    /// `cstr (4 states, 2 inputs)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "\"{}\" ({} states, {} inputs)",
+            self.name(),
+            self.n_states,
+            self.n_inputs
+        )
+    }
+}
+
+/// One measurement of the plant, published at the plant's publish rate: the state vector of its
+/// model and the inputs applied.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gpc_mpc::PlantState.v1")]
-pub struct PlantState {
+#[type_name("gpc_mpc::Measurement.v2")]
+pub struct Measurement {
     /// Sequence number, strictly increasing from 1 within one plant run.
     pub seq: u64,
-    /// Plant (simulation) time, seconds since the plant started.
+    /// Plant time in the model's time unit since the plant started.
     pub plant_time: f64,
     /// `CLOCK_MONOTONIC` at publication, nanoseconds (same clock in every process of a host).
     pub timestamp_ns: u64,
-    /// Angle `theta`, rad.
-    pub angle: f64,
-    /// Speed `theta'`, rad/s.
-    pub speed: f64,
-    /// Torque applied at `plant_time`.
-    pub torque: f64,
     /// Sequence number of the command whose plan is applied (0: none).
     pub command_seq: u64,
     /// [`StatusFlags`] bits.
@@ -157,73 +269,96 @@ pub struct PlantState {
     /// Identifies one run of the plant process (non-zero); a change tells the controller that
     /// the plant restarted and its sequence numbers start again.
     pub run_id: u32,
+    /// The plant's model; `x` and `u` hold `model.n_states` and `model.n_inputs` values.
+    pub model: ModelTag,
+    /// The measured state, in the model's state order; entries from `n_states` on are zero.
+    pub x: [f64; MAX_STATES],
+    /// The inputs applied at `plant_time`; entries from `n_inputs` on are zero.
+    pub u: [f64; MAX_INPUTS],
 }
 
-impl Default for PlantState {
+impl Default for Measurement {
     fn default() -> Self {
         Self {
             seq: 0,
             plant_time: 0.0,
             timestamp_ns: 0,
-            angle: 0.0,
-            speed: 0.0,
-            torque: 0.0,
             command_seq: 0,
             flags: 0,
             run_id: 0,
+            model: ModelTag::default(),
+            x: [0.0; MAX_STATES],
+            u: [0.0; MAX_INPUTS],
         }
     }
 }
 
-/// Why a [`PlantState`] was refused.
+/// Why a [`Measurement`] was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StateRejection {
     /// `seq` is 0.
     ZeroSequence,
-    /// A field is NaN or infinite; the name says which.
-    NonFinite(&'static str),
+    /// The model tag's dimensions are out of range or its identity is not its name's.
+    BadModel,
+    /// `plant_time` is NaN or infinite.
+    NonFiniteTime,
+    /// State `i` is NaN or infinite.
+    NonFiniteState(u32),
+    /// Input `i` is NaN or infinite.
+    NonFiniteInput(u32),
 }
 
 impl std::fmt::Display for StateRejection {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::ZeroSequence => f.write_str("state sequence number 0"),
-            Self::NonFinite(field) => write!(f, "state field {field} is not finite"),
+            Self::BadModel => f.write_str("state's model tag is invalid"),
+            Self::NonFiniteTime => f.write_str("state field plant_time is not finite"),
+            Self::NonFiniteState(i) => write!(f, "state x[{i}] is not finite"),
+            Self::NonFiniteInput(i) => write!(f, "state's applied input u[{i}] is not finite"),
         }
     }
 }
 
-impl PlantState {
+impl Measurement {
     /// The flags as a [`StatusFlags`].
     pub fn status(&self) -> StatusFlags {
         StatusFlags(self.flags)
     }
 
-    /// `[angle, speed]`.
-    pub fn x(&self) -> [f64; 2] {
-        [self.angle, self.speed]
+    /// The states in use (empty if the tag's count is out of range).
+    pub fn state(&self) -> &[f64] {
+        self.x.get(..self.model.n_states as usize).unwrap_or(&[])
     }
 
-    /// Checks what can be checked without history: finite values and a non-zero sequence number.
+    /// The applied inputs in use (empty if the tag's count is out of range).
+    pub fn inputs(&self) -> &[f64] {
+        self.u.get(..self.model.n_inputs as usize).unwrap_or(&[])
+    }
+
+    /// Checks what can be checked without history: a non-zero sequence number, a valid model
+    /// tag and finite values.
     pub fn validate(&self) -> Result<(), StateRejection> {
         if self.seq == 0 {
             return Err(StateRejection::ZeroSequence);
         }
-        for (name, v) in [
-            ("plant_time", self.plant_time),
-            ("angle", self.angle),
-            ("speed", self.speed),
-            ("torque", self.torque),
-        ] {
-            if !v.is_finite() {
-                return Err(StateRejection::NonFinite(name));
-            }
+        if !self.model.is_valid() {
+            return Err(StateRejection::BadModel);
+        }
+        if !self.plant_time.is_finite() {
+            return Err(StateRejection::NonFiniteTime);
+        }
+        if let Some(i) = self.state().iter().position(|v| !v.is_finite()) {
+            return Err(StateRejection::NonFiniteState(i as u32));
+        }
+        if let Some(i) = self.inputs().iter().position(|v| !v.is_finite()) {
+            return Err(StateRejection::NonFiniteInput(i as u32));
         }
         Ok(())
     }
 }
 
-/// How the plan of a [`Command`] came about; travels as `u32`.
+/// How the plan of an [`InputPlan`] came about; travels as `u32`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum SolverStatus {
@@ -240,7 +375,7 @@ pub enum SolverStatus {
     /// Solved within the budget, but a soft chance constraint could not hold: its slack is
     /// active, the plan relaxes the constraint.
     Softened = 5,
-    /// The hard chance constraints could not hold within the torque bounds (the QP was
+    /// The hard chance constraints could not hold within the input bounds (the QP was
     /// infeasible); the plan is the previous one, shifted.
     InfeasibleShifted = 6,
 }
@@ -290,21 +425,25 @@ impl SolverStatus {
     }
 }
 
-/// A torque plan from the controller: piecewise linear through `knots[..n_knots]`, the first at
-/// `plan_start` (plant time), spaced `knot_spacing` seconds apart. The plan ends at its last knot.
+/// Most knot values an [`InputPlan`] carries: [`MAX_KNOTS`] per input for [`MAX_INPUTS`] inputs.
+pub const MAX_PLAN_VALUES: usize = MAX_KNOTS * MAX_INPUTS;
+
+/// A plan from the controller, one piecewise-linear curve per input of the model: knot `k`
+/// of input `j` is `knots[k * n_inputs + j]` (knot-major), at plant time
+/// `plan_start + k * knot_spacing`, `k < n_knots`. The plan ends at its last knot.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gpc_mpc::Command.v1")]
-pub struct Command {
+#[type_name("gpc_mpc::InputPlan.v2")]
+pub struct InputPlan {
     /// Sequence number, strictly increasing from 1 within one controller run.
     pub seq: u64,
-    /// The [`PlantState::seq`] this command answers.
+    /// The [`Measurement::seq`] this command answers.
     pub answers_state_seq: u64,
-    /// Plant time of the first knot, seconds.
+    /// Plant time of the first knot, in the model's time unit.
     pub plan_start: f64,
-    /// Seconds between knots, > 0.
+    /// Plant time between knots, > 0.
     pub knot_spacing: f64,
-    /// Knots in use, `MIN_KNOTS..=MAX_KNOTS`.
+    /// Knots per input in use, `MIN_KNOTS..=MAX_KNOTS`.
     pub n_knots: u32,
     /// [`SolverStatus`] as `u32`.
     pub solver_status: u32,
@@ -323,11 +462,13 @@ pub struct Command {
     pub estimate_high: f64,
     /// Effective sample size behind the estimate; NaN when unused.
     pub ess: f64,
-    /// Torque knot values, N m; entries from `n_knots` on are ignored.
-    pub knots: [f64; MAX_KNOTS],
+    /// The controller's model; the plan has `model.n_inputs` inputs.
+    pub model: ModelTag,
+    /// Knot values, knot-major; entries from `n_knots * n_inputs` on are ignored.
+    pub knots: [f64; MAX_PLAN_VALUES],
 }
 
-impl Default for Command {
+impl Default for InputPlan {
     fn default() -> Self {
         Self {
             seq: 0,
@@ -343,23 +484,26 @@ impl Default for Command {
             estimate_low: f64::NAN,
             estimate_high: f64::NAN,
             ess: f64::NAN,
-            knots: [0.0; MAX_KNOTS],
+            model: ModelTag::default(),
+            knots: [0.0; MAX_PLAN_VALUES],
         }
     }
 }
 
-/// Why a [`Command`] was refused.
+/// Why an [`InputPlan`] was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CommandRejection {
     /// `seq` is 0.
     ZeroSequence,
+    /// The model tag's dimensions are out of range or its identity is not its name's.
+    BadModel,
     /// `n_knots` is below [`MIN_KNOTS`] or above [`MAX_KNOTS`].
     KnotCount(u32),
     /// `knot_spacing` is not a finite positive number.
     KnotSpacing,
     /// `plan_start` is not finite.
     PlanStart,
-    /// The knot at this index is not finite.
+    /// The knot value at this index of `knots` is not finite.
     NonFiniteKnot(u32),
     /// `solver_status` is not a known [`SolverStatus`].
     UnknownStatus(u32),
@@ -369,24 +513,37 @@ impl std::fmt::Display for CommandRejection {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::ZeroSequence => f.write_str("command sequence number 0"),
+            Self::BadModel => f.write_str("command's model tag is invalid"),
             Self::KnotCount(n) => write!(f, "n_knots = {n} outside {MIN_KNOTS}..={MAX_KNOTS}"),
             Self::KnotSpacing => f.write_str("knot_spacing is not a finite positive number"),
             Self::PlanStart => f.write_str("plan_start is not finite"),
-            Self::NonFiniteKnot(i) => write!(f, "knot {i} is not finite"),
+            Self::NonFiniteKnot(i) => write!(f, "knot value {i} is not finite"),
             Self::UnknownStatus(s) => write!(f, "unknown solver_status {s}"),
         }
     }
 }
 
-impl Command {
-    /// The knots in use (empty if `n_knots` is out of range).
+impl InputPlan {
+    /// Inputs per knot (the model tag's count).
+    pub fn n_inputs(&self) -> usize {
+        self.model.n_inputs as usize
+    }
+
+    /// The knot values in use, knot-major (empty if a count is out of range).
     pub fn plan(&self) -> &[f64] {
         let n = self.n_knots as usize;
-        if n <= MAX_KNOTS {
-            &self.knots[..n]
+        let nu = self.n_inputs();
+        if n <= MAX_KNOTS && (1..=MAX_INPUTS).contains(&nu) {
+            &self.knots[..n * nu]
         } else {
             &[]
         }
+    }
+
+    /// Knot `k`'s values, one per input (empty if out of range).
+    pub fn knot(&self, k: usize) -> &[f64] {
+        let nu = self.n_inputs();
+        self.plan().get(k * nu..(k + 1) * nu).unwrap_or(&[])
     }
 
     /// The plant time of the last knot.
@@ -399,11 +556,14 @@ impl Command {
         SolverStatus::from_u32(self.solver_status)
     }
 
-    /// Checks the sequence number, the knot count, the spacing, the start time, the knots in use
-    /// and the status. The estimate fields are free (NaN when unused).
+    /// Checks the sequence number, the model tag, the knot count, the spacing, the start time,
+    /// the knots in use and the status. The estimate fields are free (NaN when unused).
     pub fn validate(&self) -> Result<(), CommandRejection> {
         if self.seq == 0 {
             return Err(CommandRejection::ZeroSequence);
+        }
+        if !self.model.is_valid() {
+            return Err(CommandRejection::BadModel);
         }
         if (self.n_knots as usize) < MIN_KNOTS || self.n_knots as usize > MAX_KNOTS {
             return Err(CommandRejection::KnotCount(self.n_knots));
@@ -427,23 +587,17 @@ impl Command {
 /// The plant's counters, published four times a second for monitors.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gpc_mpc::PlantTelemetry.v1")]
+#[type_name("gpc_mpc::PlantTelemetry.v2")]
 pub struct PlantTelemetry {
-    /// Plant time, seconds.
+    /// Plant time, in the model's time unit.
     pub plant_time: f64,
-    /// Angle, rad.
-    pub angle: f64,
-    /// Speed, rad/s.
-    pub speed: f64,
-    /// Torque applied.
-    pub torque: f64,
     /// Integration steps taken.
     pub steps: u64,
     /// States published.
     pub states_published: u64,
     /// Valid commands received and applied.
     pub commands_received: u64,
-    /// Commands rejected (invalid or not newer).
+    /// Commands rejected (invalid, not newer, or of another model).
     pub commands_rejected: u64,
     /// Missed periods.
     pub overruns: u64,
@@ -457,12 +611,18 @@ pub struct PlantTelemetry {
     pub flags: u32,
     /// Explicit padding, zero.
     pub reserved: u32,
+    /// The plant's model.
+    pub model: ModelTag,
+    /// The true state (no measurement noise).
+    pub x: [f64; MAX_STATES],
+    /// The inputs applied.
+    pub u: [f64; MAX_INPUTS],
 }
 
 /// The controller's counters, published four times a second for monitors.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gpc_mpc::ControllerTelemetry.v1")]
+#[type_name("gpc_mpc::ControllerTelemetry.v2")]
 pub struct ControllerTelemetry {
     /// Plant time of the last state answered.
     pub plant_time: f64,
@@ -484,23 +644,64 @@ pub struct ControllerTelemetry {
     pub cycle_max_us: f64,
 }
 
-/// The iceoryx2 service names of one channel.
+/// One iceoryx2 service of a channel, paired with its payload type `T` once, here: a port
+/// opened on a `Topic<T>` can only carry `T`.
+#[derive(Debug)]
+pub struct Topic<T> {
+    /// The publish-subscribe service's name.
+    pub name: String,
+    /// The event service notified after each sample, if the receiver sleeps on one.
+    pub event: Option<String>,
+    payload: std::marker::PhantomData<fn() -> T>,
+}
+
+impl<T> Clone for Topic<T> {
+    fn clone(&self) -> Self {
+        Self {
+            name: self.name.clone(),
+            event: self.event.clone(),
+            payload: std::marker::PhantomData,
+        }
+    }
+}
+
+impl<T> PartialEq for Topic<T> {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && self.event == other.event
+    }
+}
+
+impl<T> Eq for Topic<T> {}
+
+impl<T> Topic<T> {
+    fn new(channel: &str, suffix: &str, event: bool) -> Self {
+        Self {
+            name: format!("{channel}/{suffix}"),
+            event: event.then(|| format!("{channel}/{suffix}/event")),
+            payload: std::marker::PhantomData,
+        }
+    }
+
+    /// The event service's name, or the service's own name for a topic without one (never
+    /// the case for [`ServiceNames::state`] and [`ServiceNames::command`]).
+    pub fn event_name(&self) -> &str {
+        self.event.as_deref().unwrap_or(&self.name)
+    }
+}
+
+/// The services of one channel, each with its payload type.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ServiceNames {
     /// The channel prefix.
     pub channel: String,
-    /// [`PlantState`] publish-subscribe service.
-    pub state: String,
-    /// Event service notified after each state.
-    pub state_event: String,
-    /// [`Command`] publish-subscribe service.
-    pub command: String,
-    /// Event service notified after each command.
-    pub command_event: String,
-    /// [`PlantTelemetry`] service.
-    pub plant_telemetry: String,
-    /// [`ControllerTelemetry`] service.
-    pub controller_telemetry: String,
+    /// `C/state` with the event `C/state/event`: plant -> controller.
+    pub state: Topic<Measurement>,
+    /// `C/command` with the event `C/command/event`: controller -> plant.
+    pub command: Topic<InputPlan>,
+    /// `C/telemetry/plant`, for monitors.
+    pub plant_telemetry: Topic<PlantTelemetry>,
+    /// `C/telemetry/controller`, for monitors.
+    pub controller_telemetry: Topic<ControllerTelemetry>,
 }
 
 /// Why a channel name was refused.
@@ -520,15 +721,12 @@ impl ServiceNames {
     /// starting or ending with `/`.
     pub fn new(channel: &str) -> Result<Self, ChannelError> {
         validate_channel(channel)?;
-        let n = |suffix: &str| format!("{channel}/{suffix}");
         Ok(Self {
             channel: channel.to_string(),
-            state: n("state"),
-            state_event: n("state/event"),
-            command: n("command"),
-            command_event: n("command/event"),
-            plant_telemetry: n("telemetry/plant"),
-            controller_telemetry: n("telemetry/controller"),
+            state: Topic::new(channel, "state", true),
+            command: Topic::new(channel, "command", true),
+            plant_telemetry: Topic::new(channel, "telemetry/plant", false),
+            controller_telemetry: Topic::new(channel, "telemetry/controller", false),
         })
     }
 }
@@ -564,76 +762,128 @@ pub fn validate_channel(channel: &str) -> Result<(), ChannelError> {
 mod tests {
     use super::*;
 
-    fn good_command() -> Command {
-        let mut c = Command {
+    const CSTR: ModelTag = match ModelTag::new("cstr", 4, 2) {
+        Some(t) => t,
+        None => panic!(),
+    };
+
+    fn good_command() -> InputPlan {
+        let mut c = InputPlan {
             seq: 1,
             answers_state_seq: 1,
             plan_start: 0.5,
             knot_spacing: 0.1,
             n_knots: 21,
+            model: CSTR,
             ..Default::default()
         };
-        c.knots[..21].fill(1.0);
+        c.knots[..42].fill(1.0);
         c
     }
 
     #[test]
     fn type_names_are_versioned() {
         unsafe {
-            assert_eq!(PlantState::type_name(), "gpc_mpc::PlantState.v1");
-            assert_eq!(Command::type_name(), "gpc_mpc::Command.v1");
-            assert!(PlantTelemetry::type_name().ends_with(".v1"));
-            assert!(ControllerTelemetry::type_name().ends_with(".v1"));
+            assert_eq!(Measurement::type_name(), "gpc_mpc::Measurement.v2");
+            assert_eq!(InputPlan::type_name(), "gpc_mpc::InputPlan.v2");
+            assert!(PlantTelemetry::type_name().ends_with(".v2"));
+            assert!(ControllerTelemetry::type_name().ends_with(".v2"));
         }
     }
 
     #[test]
     fn layouts_have_no_hidden_padding() {
-        assert_eq!(std::mem::size_of::<PlantState>(), 8 * 8);
+        assert_eq!(std::mem::size_of::<ModelTag>(), 8 + 4 + 4 + MAX_MODEL_NAME);
         assert_eq!(
-            std::mem::size_of::<Command>(),
-            8 * 4 + 4 * 4 + 8 * 5 + 8 * MAX_KNOTS
+            std::mem::size_of::<Measurement>(),
+            8 * 4 + 4 * 2 + 40 + 8 * (MAX_STATES + MAX_INPUTS)
         );
-        assert_eq!(std::mem::align_of::<Command>(), 8);
+        assert_eq!(
+            std::mem::size_of::<InputPlan>(),
+            8 * 4 + 4 * 4 + 8 * 5 + 40 + 8 * MAX_PLAN_VALUES
+        );
+        assert_eq!(std::mem::align_of::<InputPlan>(), 8);
+        assert_eq!(
+            std::mem::size_of::<PlantTelemetry>(),
+            8 * 9 + 4 * 2 + 40 + 8 * (MAX_STATES + MAX_INPUTS)
+        );
+    }
+
+    #[test]
+    fn model_tags_name_their_model_and_refuse_what_the_wire_cannot_carry() {
+        assert_eq!(CSTR.name(), "cstr");
+        assert_eq!(CSTR.to_string(), "\"cstr\" (4 states, 2 inputs)");
+        assert!(CSTR.is_valid());
+        // FNV-1a of the empty string is its offset basis; of "a" the published value.
+        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        let drivetrain = ModelTag::new("drivetrain", 2, 1).unwrap();
+        assert!(!CSTR.matches(&drivetrain) && CSTR.matches(&CSTR));
+        assert!(ModelTag::new("", 2, 1).is_none());
+        assert!(ModelTag::new(&"x".repeat(MAX_MODEL_NAME + 1), 2, 1).is_none());
+        assert!(ModelTag::new(&"x".repeat(MAX_MODEL_NAME), 2, 1).is_some());
+        assert!(ModelTag::new("m", MAX_STATES + 1, 1).is_none());
+        assert!(ModelTag::new("m", 2, 0).is_none());
+        assert!(ModelTag::new("m", 2, MAX_INPUTS + 1).is_none());
+        // A tag whose identity is not its name's (a corrupted or hand-made one) is invalid.
+        let mut forged = CSTR;
+        forged.name[0] = b'x';
+        assert!(!forged.is_valid());
+        assert!(!ModelTag::default().is_valid());
     }
 
     #[test]
     fn default_command_marks_the_estimate_unused() {
-        let c = Command::default();
+        let c = InputPlan::default();
         assert!(c.estimate.is_nan() && c.estimate_low.is_nan());
         assert!(c.estimate_high.is_nan() && c.ess.is_nan());
     }
 
     #[test]
     fn state_validation() {
-        let mut s = PlantState {
+        let mut s = Measurement {
             seq: 3,
-            angle: 1.0,
+            model: CSTR,
             ..Default::default()
         };
+        s.x[..4].copy_from_slice(&[0.8, 0.5, 134.14, 130.0]);
         assert_eq!(s.validate(), Ok(()));
-        s.speed = f64::NAN;
-        assert_eq!(s.validate(), Err(StateRejection::NonFinite("speed")));
-        s.speed = 0.0;
-        s.angle = f64::INFINITY;
-        assert_eq!(s.validate(), Err(StateRejection::NonFinite("angle")));
-        s.angle = 0.0;
+        assert_eq!(s.state(), &[0.8, 0.5, 134.14, 130.0]);
+        assert_eq!(s.inputs().len(), 2);
+        // Entries past the model's count are not looked at.
+        s.x[6] = f64::NAN;
+        assert_eq!(s.validate(), Ok(()));
+        s.x[2] = f64::NAN;
+        assert_eq!(s.validate(), Err(StateRejection::NonFiniteState(2)));
+        s.x[2] = 0.0;
+        s.u[1] = f64::INFINITY;
+        assert_eq!(s.validate(), Err(StateRejection::NonFiniteInput(1)));
+        s.u[1] = 0.0;
+        s.plant_time = f64::NAN;
+        assert_eq!(s.validate(), Err(StateRejection::NonFiniteTime));
+        s.plant_time = 0.0;
+        s.model.n_states = 9;
+        assert_eq!(s.validate(), Err(StateRejection::BadModel));
+        assert!(s.state().is_empty());
+        s.model = CSTR;
         s.seq = 0;
         assert_eq!(s.validate(), Err(StateRejection::ZeroSequence));
-        assert!(StateRejection::NonFinite("angle")
+        assert!(StateRejection::NonFiniteState(3)
             .to_string()
-            .contains("angle"));
+            .contains("x[3]"));
     }
 
     #[test]
     fn command_validation() {
         assert_eq!(good_command().validate(), Ok(()));
-        let check = |f: &dyn Fn(&mut Command), want: CommandRejection| {
+        let check = |f: &dyn Fn(&mut InputPlan), want: CommandRejection| {
             let mut c = good_command();
             f(&mut c);
             assert_eq!(c.validate(), Err(want));
         };
         check(&|c| c.seq = 0, CommandRejection::ZeroSequence);
+        check(&|c| c.model.n_inputs = 0, CommandRejection::BadModel);
+        check(&|c| c.model.id ^= 1, CommandRejection::BadModel);
         check(&|c| c.n_knots = 0, CommandRejection::KnotCount(0));
         check(&|c| c.n_knots = 1, CommandRejection::KnotCount(1));
         check(&|c| c.n_knots = 65, CommandRejection::KnotCount(65));
@@ -647,16 +897,16 @@ mod tests {
             CommandRejection::PlanStart,
         );
         check(
-            &|c| c.knots[7] = f64::NAN,
-            CommandRejection::NonFiniteKnot(7),
+            &|c| c.knots[41] = f64::NAN,
+            CommandRejection::NonFiniteKnot(41),
         );
         check(
             &|c| c.solver_status = 99,
             CommandRejection::UnknownStatus(99),
         );
-        // Knots beyond n_knots are ignored.
+        // Values beyond n_knots * n_inputs are ignored.
         let mut c = good_command();
-        c.knots[40] = f64::NAN;
+        c.knots[42] = f64::NAN;
         assert_eq!(c.validate(), Ok(()));
         c.n_knots = MAX_KNOTS as u32;
         c.knots.fill(0.0);
@@ -665,8 +915,11 @@ mod tests {
 
     #[test]
     fn plan_accessors() {
-        let c = good_command();
-        assert_eq!(c.plan().len(), 21);
+        let mut c = good_command();
+        c.knots[2 * 3 + 1] = 7.0;
+        assert_eq!(c.plan().len(), 42);
+        assert_eq!(c.knot(3), &[1.0, 7.0]);
+        assert!(c.knot(21).is_empty());
         assert!((c.plan_end() - 2.5).abs() < 1e-12);
         let mut bad = c;
         bad.n_knots = 1000;
@@ -703,11 +956,12 @@ mod tests {
     #[test]
     fn service_names() {
         let n = ServiceNames::new("test/loop-1").unwrap();
-        assert_eq!(n.state, "test/loop-1/state");
-        assert_eq!(n.command, "test/loop-1/command");
-        assert_eq!(n.state_event, "test/loop-1/state/event");
-        assert_eq!(n.command_event, "test/loop-1/command/event");
-        assert_ne!(n.plant_telemetry, n.controller_telemetry);
+        assert_eq!(n.state.name, "test/loop-1/state");
+        assert_eq!(n.command.name, "test/loop-1/command");
+        assert_eq!(n.state.event_name(), "test/loop-1/state/event");
+        assert_eq!(n.command.event_name(), "test/loop-1/command/event");
+        assert_ne!(n.plant_telemetry.name, n.controller_telemetry.name);
+        assert_eq!(n.plant_telemetry.event, None);
         assert!(ServiceNames::new(DEFAULT_CHANNEL).is_ok());
         for bad in ["", "a b", "/x", "x/", "a//b", "ü"] {
             assert!(ServiceNames::new(bad).is_err(), "{bad:?}");

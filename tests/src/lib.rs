@@ -365,7 +365,7 @@ pub fn agreement_with_in_process(
         compared: 0,
     };
     for row in rows {
-        let (t, angle) = (row.t, row.angle);
+        let (t, angle) = (row.t, row.x0);
         let Some(&[rt, r_angle, _]) = reference.samples.get((t * 100.0).round() as usize) else {
             continue;
         };

@@ -80,7 +80,7 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
     }
 
     // The angle follows the in-process loop of the same controller.
-    assert_eq!(&csv_header(&pcsv)[..3], &["t", "angle", "speed"]);
+    assert_eq!(&csv_header(&pcsv)[..3], &["t", "x0", "x1"]);
     let samples: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(samples.len() as u64, published);
     let Agreement {
@@ -107,7 +107,7 @@ fn closed_loop(test: &str, mode: &str, theta0: f64, duration: f64) -> Controller
     // And the drivetrain has caught up with the ramp by the end (from rest at theta0, the ramp
     // starts at pi/2).
     let last = samples.last().unwrap();
-    let (t_end, a_end) = (last.t, last.angle);
+    let (t_end, a_end) = (last.t, last.x0);
     let lag = (a_end - controller::runtime::reference::ramp(t_end).angle).abs();
     assert!(
         lag < 0.5,
@@ -233,8 +233,11 @@ fn demo_writes_the_summary_and_the_plot() {
         .map(|k| k.as_str())
         .collect();
     let mut want = vec![
+        "model",
         "duration_s",
+        "time_unit",
         "rest_angle",
+        "parameters",
         "mode",
         "tracking",
         "cycle_us",
@@ -250,7 +253,11 @@ fn demo_writes_the_summary_and_the_plot() {
     let r: DemoReport = read(&out);
     assert_eq!(r.mode, "robust");
     assert_eq!(r.duration_s, 3.0);
-    let t = r.tracking;
+    assert_eq!(
+        (r.model.as_str(), r.time_unit.as_str()),
+        ("drivetrain", "s")
+    );
+    let t = r.tracking.expect("the drivetrain's tracking");
     for v in [t.rms_angle, t.rms_speed, t.cost, t.final_angle] {
         assert!(v.is_finite());
     }
@@ -269,7 +276,7 @@ fn demo_writes_the_summary_and_the_plot() {
     assert!(m.commands_applied <= m.commands_sent);
     assert_eq!(m.lost, m.states_published - m.commands_applied);
     // Starting at the nominal rest angle, the loop tracks well.
-    assert!(r.tracking.rms_angle < TRACKING_BOUND);
+    assert!(t.rms_angle < TRACKING_BOUND);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");
     assert!(svg_text.starts_with("<svg") && svg_text.contains("angle"));
     let _ = std::fs::remove_dir_all(&dir);

@@ -10,12 +10,13 @@
 //! loop still fails it.
 
 use controller::config::{Config, QpKind};
+use controller::model::Describe;
 use controller::model::Drivetrain;
 use controller::runtime::clock::monotonic_ns;
 use controller::runtime::plant::{PlantCore, PlantSettings};
 use controller::runtime::ports::{create_node, EventWaiter, LatestPublisher, LatestSubscriber};
 use controller::runtime::{ControllerCycle, CycleSettings, FeedforwardPlanner};
-use shm_types::{Command, PlantState, ServiceNames};
+use shm_types::{InputPlan, Measurement, ServiceNames};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -70,18 +71,22 @@ fn allocations(f: impl FnOnce()) -> u64 {
 }
 
 /// The plant's current state as the message it would publish.
-fn measured(plant: &PlantCore<Drivetrain>, seq: u64, run_id: u32) -> PlantState {
-    let x = plant.state();
-    PlantState {
+fn measured<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    plant: &PlantCore<M, NX, NU>,
+    seq: u64,
+    run_id: u32,
+) -> Measurement {
+    let mut s = Measurement {
         seq,
         plant_time: plant.time(),
         timestamp_ns: monotonic_ns(),
-        angle: x[0],
-        speed: x[1],
-        torque: plant.torque(),
         run_id,
+        model: plant.model_tag(),
         ..Default::default()
-    }
+    };
+    s.x[..NX].copy_from_slice(&plant.state());
+    s.u[..NU].copy_from_slice(&plant.input());
+    s
 }
 
 #[test]
@@ -98,20 +103,17 @@ fn the_real_time_paths_do_not_allocate() {
         PlantSettings {
             step: 1e-3,
             command_timeout_ns: 100_000_000,
-            torque_limit: 10.0,
+            limits: [(-10.0, 10.0)],
+            safe_input: [0.0],
         },
     );
     let names = ServiceNames::new(&format!("systest/noalloc-{}", std::process::id())).unwrap();
     let node = create_node("systest-noalloc").unwrap();
-    let mut state_pub =
-        LatestPublisher::<PlantState>::create(&node, &names.state, Some(&names.state_event))
-            .unwrap();
-    let mut state_sub = LatestSubscriber::<PlantState>::create(&node, &names.state).unwrap();
-    let state_wait = EventWaiter::create(&node, &names.state_event).unwrap();
-    let mut cmd_pub =
-        LatestPublisher::<Command>::create(&node, &names.command, Some(&names.command_event))
-            .unwrap();
-    let mut cmd_sub = LatestSubscriber::<Command>::create(&node, &names.command).unwrap();
+    let mut state_pub = LatestPublisher::<Measurement>::create(&node, &names.state).unwrap();
+    let mut state_sub = LatestSubscriber::<Measurement>::create(&node, &names.state).unwrap();
+    let state_wait = EventWaiter::create(&node, names.state.event_name()).unwrap();
+    let mut cmd_pub = LatestPublisher::<InputPlan>::create(&node, &names.command).unwrap();
+    let mut cmd_sub = LatestSubscriber::<InputPlan>::create(&node, &names.command).unwrap();
 
     let mut seq = 0u64;
     let mut one_round = || {
@@ -143,12 +145,9 @@ fn the_real_time_paths_do_not_allocate() {
     assert_eq!(cycle.counters().commands_sent, 510);
 
     // Without the publishers: nothing at all.
-    let s = PlantState {
+    let s = Measurement {
         seq: 10_000,
-        run_id: 1,
-        angle: 1.0,
-        timestamp_ns: monotonic_ns(),
-        ..Default::default()
+        ..measured(&plant, 0, 1)
     };
     let cmd = *cycle.on_state(&s, monotonic_ns()).expect("command");
     let n = allocations(|| {
@@ -180,7 +179,8 @@ fn resting_plant(cfg: &Config) -> PlantCore<Drivetrain> {
         PlantSettings {
             step: 1e-3,
             command_timeout_ns: u64::MAX / 4,
-            torque_limit: 10.0,
+            limits: [(-10.0, 10.0)],
+            safe_input: [0.0],
         },
     )
 }
@@ -310,4 +310,58 @@ fn the_constrained_mpc_cycle_does_not_allocate() {
         }
     });
     assert_eq!(n, 0, "{n} allocations in 50 dense solves");
+}
+
+/// do-mpc's CSTR (four states, two inputs) through the same path: its gPC MPC with the chance
+/// constraint of `configs/cstr.toml` in the controller cycle, against the plant core of the same
+/// model, allocates nothing of its own (Clarabel's one timer map per QP solve aside, as above).
+#[test]
+fn the_cstr_mpc_cycle_does_not_allocate() {
+    use controller::model::{Cstr, FromParameters};
+    use controller::mpc::Mode;
+    use controller::ocp::Setpoint;
+    use controller::runtime::MpcPlanner;
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
+    let cfg = Config::load(Some(std::path::Path::new(path))).unwrap();
+    for mode in [Mode::Robust, Mode::Nominal] {
+        let planner = MpcPlanner::<Cstr, Setpoint<4>, 4, 2, 4, 5>::for_model(&cfg, mode).unwrap();
+        let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
+        let p = cfg.parameter_vector();
+        let limits = [(5.0, 100.0), (-8500.0, 0.0)];
+        let mut plant = PlantCore::new(
+            Cstr::from_parameters(&p),
+            p,
+            [0.8, 0.5, 134.14, 130.0],
+            PlantSettings {
+                step: 0.005 / 10.0,
+                command_timeout_ns: u64::MAX / 4,
+                limits,
+                safe_input: PlantSettings::midpoint(&limits),
+            },
+        );
+        let mut seq = 0u64;
+        let mut round = |plant: &mut PlantCore<Cstr, 4, 2>| {
+            seq += 1;
+            let s = measured(plant, seq, 1);
+            let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
+            plant.accept(&c, monotonic_ns()).expect("accepted");
+            for _ in 0..10 {
+                plant.step(monotonic_ns());
+            }
+        };
+        for _ in 0..5 {
+            round(&mut plant);
+        }
+        let n = allocations(|| {
+            for _ in 0..45 {
+                round(&mut plant);
+            }
+        });
+        let qp_solves = 45 * cfg.mpc.iterations as u64;
+        assert!(n <= qp_solves, "{mode:?}: {n} allocations in 45 cycles");
+        assert_eq!(cycle.counters().plans_failed, 0, "{mode:?}");
+        // The loop did what the in-process one does: C_b near its setpoint at the end.
+        let c_b = plant.state()[1];
+        assert!((c_b - 0.6).abs() < 0.05, "{mode:?}: C_b = {c_b}");
+    }
 }

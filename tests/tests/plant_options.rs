@@ -3,7 +3,7 @@
 //! state, `--scale` changes the true parameters.
 
 use controller::runtime::ports::{create_node, LatestSubscriber};
-use shm_types::{PlantState, ServiceNames};
+use shm_types::{Measurement, ServiceNames};
 use std::collections::HashMap;
 use std::time::Duration;
 use system_tests::*;
@@ -18,7 +18,7 @@ fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, PlantReport)
     let channel = unique_channel(test);
     let names = ServiceNames::new(&channel).unwrap();
     let node = create_node(&format!("systest-{test}")).unwrap();
-    let mut states = LatestSubscriber::<PlantState>::create(&node, &names.state).unwrap();
+    let mut states = LatestSubscriber::<Measurement>::create(&node, &names.state).unwrap();
     let (pj, csv) = (dir.join("p.json"), dir.join("p.csv"));
     let rest = REST.to_string();
     let mut args = vec![
@@ -38,7 +38,7 @@ fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, PlantReport)
     let mut seen = HashMap::new();
     let done = wait_for(LONG, || {
         while let Some(s) = states.take_latest() {
-            seen.insert(s.seq, s.angle);
+            seen.insert(s.seq, s.x[0]);
         }
         plant.exited().is_some()
     });
@@ -46,7 +46,7 @@ fn run(test: &str, extra: &[&str]) -> (HashMap<u64, f64>, Vec<f64>, PlantReport)
     plant.assert_no_panic();
     let p = read_plant(&pj);
     let rows: Vec<PlantRecord> = read_rows(&csv);
-    let truth = rows.iter().map(|r| r.angle).collect();
+    let truth = rows.iter().map(|r| r.x0).collect();
     let _ = std::fs::remove_dir_all(&dir);
     (seen, truth, p)
 }
@@ -64,7 +64,7 @@ fn measurement_noise_is_seeded_and_reaches_the_published_states_only() {
     let std = (dev.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
     assert!(mean.abs() < 0.004, "mean {mean}");
     assert!((0.007..0.013).contains(&std), "std {std}");
-    assert_eq!(p.noise.angle, 0.01);
+    assert_eq!(p.noise.measurement, [0.01, 0.0]);
     // The same seed gives the same noise on every state both runs saw.
     let (b, _, _) = run("noise-b", &noise);
     let common: Vec<u64> = a.keys().filter(|k| b.contains_key(k)).copied().collect();
@@ -82,6 +82,7 @@ fn process_noise_moves_the_true_state_and_scale_changes_the_plant() {
     );
     let moved = truth.iter().map(|x| (x - REST).abs()).fold(0.0, f64::max);
     assert!(moved > 1e-4, "the true state did not move: {moved}");
-    assert!((p.parameters.damping - 0.6).abs() < 1e-12, "{p:#?}");
-    assert_eq!(p.parameters.inertia, 1.0);
+    assert!((p.parameters["damping"] - 0.6).abs() < 1e-12, "{p:#?}");
+    assert_eq!(p.parameters["inertia"], 1.0);
+    assert_eq!(p.noise.input, [0.5]);
 }

@@ -8,28 +8,31 @@
 //!   the valid commands.
 //! - A service held with an incompatible payload type version: both binaries exit 2 and name
 //!   the problem.
+//! - A peer of another model (a CSTR's state to the drivetrain's controller, a CSTR
+//!   controller's plan to the drivetrain's plant): refused at start-up, exit 2, both named.
 
+use controller::model::{Cstr, Drivetrain};
 use controller::runtime::clock::monotonic_ns;
-use controller::runtime::ports::{
-    create_node, latest_value_service, LatestPublisher, LatestSubscriber,
-};
+use controller::runtime::planner::model_tag;
+use controller::runtime::ports::{create_node, LatestPublisher, LatestSubscriber};
 use iceoryx2::prelude::*;
-use shm_types::{Command, ControllerTelemetry, PlantState, ServiceNames};
+use shm_types::{ControllerTelemetry, InputPlan, Measurement, ServiceNames};
 use std::time::Duration;
 use system_tests::*;
 
 const LONG: Duration = Duration::from_secs(60);
 
-fn state(seq: u64, t: f64, angle: f64, speed: f64) -> PlantState {
-    PlantState {
+fn state(seq: u64, t: f64, angle: f64, speed: f64) -> Measurement {
+    let mut s = Measurement {
         seq,
         plant_time: t,
         timestamp_ns: monotonic_ns(),
-        angle,
-        speed,
         run_id: 4242,
-        ..PlantState::default()
-    }
+        model: model_tag::<Drivetrain, 2, 1>(),
+        ..Measurement::default()
+    };
+    s.x[..2].copy_from_slice(&[angle, speed]);
+    s
 }
 
 #[test]
@@ -42,16 +45,14 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     let mut ctrl = start_controller("controller", &channel, &out, &dir, LONG);
     let names = ServiceNames::new(&channel).unwrap();
     let node = create_node("systest-bad-states").unwrap();
-    let mut states =
-        LatestPublisher::<PlantState>::create(&node, &names.state, Some(&names.state_event))
-            .unwrap();
-    let mut commands = LatestSubscriber::<Command>::create(&node, &names.command).unwrap();
+    let mut states = LatestPublisher::<Measurement>::create(&node, &names.state).unwrap();
+    let mut commands = LatestSubscriber::<InputPlan>::create(&node, &names.command).unwrap();
     let mut telemetry =
         LatestSubscriber::<ControllerTelemetry>::create(&node, &names.controller_telemetry)
             .unwrap();
     let mut answered = 0u64;
     let mut rejected = 0u64;
-    let mut expect_answer = |states: &mut LatestPublisher<PlantState>, s: PlantState| {
+    let mut expect_answer = |states: &mut LatestPublisher<Measurement>, s: Measurement| {
         states.send(&s);
         assert!(
             wait_for(LONG, || {
@@ -67,7 +68,7 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     };
     let half_pi = std::f64::consts::FRAC_PI_2;
     expect_answer(&mut states, state(1, 0.0, half_pi, 0.0));
-    let mut expect_rejection = |states: &mut LatestPublisher<PlantState>, s: PlantState| {
+    let mut expect_rejection = |states: &mut LatestPublisher<Measurement>, s: Measurement| {
         let before = rejected;
         states.send(&s);
         assert!(
@@ -98,8 +99,8 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     assert_eq!(k.commands_sent, 3, "{c:#?}");
     let err = ctrl.stderr();
     for reason in [
-        "state field angle is not finite",
-        "state field speed is not finite",
+        "state x[0] is not finite",
+        "state x[1] is not finite",
         "state seq 2 is not newer than the last answered 4",
     ] {
         assert!(err.contains(reason), "no log line {reason:?} in\n{err}");
@@ -107,15 +108,16 @@ fn the_controller_rejects_bad_states_and_keeps_answering_good_ones() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-fn command(seq: u64, plan_start: f64, knots: &[f64]) -> Command {
-    let mut c = Command {
+fn command(seq: u64, plan_start: f64, knots: &[f64]) -> InputPlan {
+    let mut c = InputPlan {
         seq,
         answers_state_seq: 1,
         plan_start,
         knot_spacing: 0.1,
         n_knots: knots.len() as u32,
         run_id: 99,
-        ..Command::default()
+        model: model_tag::<Drivetrain, 2, 1>(),
+        ..InputPlan::default()
     };
     c.knots[..knots.len()].copy_from_slice(knots);
     c
@@ -130,9 +132,7 @@ fn the_plant_rejects_bad_commands_keeps_its_rate_and_applies_good_ones() {
     let mut watch = PlantWatch::new(&channel, "systest-bad-commands-watch");
     let names = ServiceNames::new(&channel).unwrap();
     let node = create_node("systest-bad-commands").unwrap();
-    let mut commands =
-        LatestPublisher::<Command>::create(&node, &names.command, Some(&names.command_event))
-            .unwrap();
+    let mut commands = LatestPublisher::<InputPlan>::create(&node, &names.command).unwrap();
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),
@@ -153,7 +153,7 @@ fn the_plant_rejects_bad_commands_keeps_its_rate_and_applies_good_ones() {
     );
     let good = [0.5; 10];
     let t = watch.last.plant_time;
-    let mut send_and_wait = |c: Command, accepted: u64, rejected: u64| {
+    let mut send_and_wait = |c: InputPlan, accepted: u64, rejected: u64| {
         commands.send(&c);
         assert!(
             watch.until(LONG, |t| t.commands_received >= accepted
@@ -203,7 +203,11 @@ fn a_service_held_by_an_incompatible_type_version_is_a_start_up_error() {
     let channel = unique_channel(test);
     let names = ServiceNames::new(&channel).unwrap();
     let node = create_node("systest-incompatible").unwrap();
-    let service = latest_value_service::<OldPlantState>(&node, &names.state).unwrap();
+    let service = node
+        .service_builder(&ServiceName::new(&names.state.name).unwrap())
+        .publish_subscribe::<OldPlantState>()
+        .create()
+        .unwrap();
     let _old_publisher = service.publisher_builder().create().unwrap();
     for (program, args) in [
         (
@@ -220,4 +224,79 @@ fn a_service_held_by_an_incompatible_type_version_is_a_start_up_error() {
         );
         assert!(!err.contains("panicked"), "{program}:\n{err}");
     }
+}
+
+/// A CSTR plant's state reaches the drivetrain's controller: it exits 2 at once, naming both
+/// models, and sends nothing.
+#[test]
+fn the_controller_refuses_a_plant_of_another_model() {
+    let test = "other-model-plant";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let mut ctrl = start_controller("controller", &channel, &[], &dir, LONG);
+    let names = ServiceNames::new(&channel).unwrap();
+    let node = create_node("systest-other-model-plant").unwrap();
+    let mut states = LatestPublisher::<Measurement>::create(&node, &names.state).unwrap();
+    let mut commands = LatestSubscriber::<InputPlan>::create(&node, &names.command).unwrap();
+    let mut s = Measurement {
+        seq: 1,
+        timestamp_ns: monotonic_ns(),
+        run_id: 7,
+        model: model_tag::<Cstr, 4, 2>(),
+        ..Measurement::default()
+    };
+    s.x[..4].copy_from_slice(&[0.8, 0.5, 134.14, 130.0]);
+    states.send(&s);
+    assert!(
+        wait_for(LONG, || ctrl.exited().is_some()),
+        "the controller kept running"
+    );
+    let status = ctrl.wait(LONG);
+    assert_eq!(status.code(), Some(2), "{status}\n{}", ctrl.stderr());
+    let err = ctrl.stderr();
+    assert!(
+        err.contains("\"cstr\" (4 states, 2 inputs)")
+            && err.contains("\"drivetrain\" (2 states, 1 inputs)"),
+        "{err}"
+    );
+    assert!(commands.take_latest().is_none(), "a command went out");
+    ctrl.assert_no_panic();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A CSTR controller's plan reaches the drivetrain's plant-sim before any plan of its own
+/// model: it exits 2, naming both models.
+#[test]
+fn the_plant_refuses_a_controller_of_another_model() {
+    let test = "other-model-controller";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let mut watch = PlantWatch::new(&channel, "systest-other-model-watch");
+    let names = ServiceNames::new(&channel).unwrap();
+    let node = create_node("systest-other-model-controller").unwrap();
+    let mut commands = LatestPublisher::<InputPlan>::create(&node, &names.command).unwrap();
+    let mut plant = Proc::spawn(
+        "plant-sim",
+        &bin("plant-sim"),
+        &["--channel", &channel, "--duration", "30"],
+        &dir,
+    );
+    assert!(
+        watch.until(LONG, |t| t.steps > 0),
+        "no plant telemetry: {}",
+        plant.stderr()
+    );
+    let mut c = command(1, watch.last.plant_time, &[5.0, -100.0, 5.0, -100.0]);
+    c.model = model_tag::<Cstr, 4, 2>();
+    c.n_knots = 2;
+    commands.send(&c);
+    let status = plant.wait(LONG);
+    assert_eq!(status.code(), Some(2), "{status}\n{}", plant.stderr());
+    let err = plant.stderr();
+    assert!(
+        err.contains("\"cstr\"") && err.contains("\"drivetrain\""),
+        "{err}"
+    );
+    plant.assert_no_panic();
+    let _ = std::fs::remove_dir_all(&dir);
 }

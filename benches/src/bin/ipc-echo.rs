@@ -1,5 +1,5 @@
 //! `ipc-echo KIND WAKE CHANNEL`: the echoing process of the `ipc_round_trip` bench.
-//! KIND is `typed` (PlantState in, Command out) or `bare` ([f64; 4] in and out); WAKE is
+//! KIND is `typed` (Measurement in, InputPlan out) or `bare` ([f64; 4] in and out); WAKE is
 //! `event` or `poll`. Runs until SIGTERM/SIGINT.
 
 #[path = "../ipc_pingpong.rs"]

@@ -14,13 +14,17 @@ mod campaign;
 mod closed_loop;
 #[path = "controller/demo.rs"]
 mod demo;
+#[path = "controller/demo_plot.rs"]
+mod demo_plot;
 #[path = "controller/soak.rs"]
 mod soak;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use controller::config::Config;
+use controller::model::{Describe, Drivetrain, FromParameters, ModelKind};
 use controller::mpc::Mode;
+use controller::ocp::Setpoint;
 use controller::output::check_outputs;
 use controller::runtime::launch::PlantDisturbance;
 use controller::runtime::record::Recorder;
@@ -62,8 +66,10 @@ enum Cmd {
     /// Serve the plant on a channel until SIGTERM/SIGINT; write the cycle statistics JSON.
     #[command(allow_negative_numbers = true)]
     Run(RunArgs),
-    /// Start plant-sim and `controller run` as two processes, run the start-up scenario, print a
-    /// status line a second, write the summary JSON and an SVG plot.
+    /// Start plant-sim and `controller run` as two processes for the configured model (the
+    /// drivetrain's start-up scenario by default, e.g. do-mpc's CSTR with
+    /// `--config configs/cstr.toml`), print a status line a second, write the summary JSON and
+    /// an SVG plot.
     #[command(allow_negative_numbers = true)]
     Demo(DemoArgs),
     /// Closed-loop Monte Carlo campaign in process (no IPC, faster than real time): robust MPC
@@ -189,15 +195,20 @@ struct DemoArgs {
     opts: ControllerOpts,
     #[command(flatten)]
     plant: PlantDisturbanceArgs,
-    /// Plant time to run, seconds.
-    #[arg(long, default_value_t = 20.0, value_name = "S")]
-    duration: f64,
-    /// The plant's true rest angle, rad.
+    /// Plant time to run, in the model's unit. Default: 20 s for the drivetrain; 50 control
+    /// periods for any other model (the CSTR: 0.25 h, do-mpc's closed loop, in 0.5 s).
+    #[arg(long, value_name = "T")]
+    duration: Option<f64>,
+    /// The drivetrain plant's true rest angle, rad.
     #[arg(long, value_name = "A", conflicts_with = "seed")]
     rest_angle: Option<f64>,
-    /// Draw the plant's rest angle from the configured distribution with this seed.
+    /// Draw the plant's true parameters with this seed (plant-sim's --seed).
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
+    /// A true plant parameter, NAME=VALUE (repeatable; plant-sim's --set), e.g.
+    /// `--set alpha=0.95 --set beta=0.9`.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
     /// Summary JSON; the processes' own outputs go next to it (`<stem>.plant.json`,
     /// `<stem>.controller.json`, `<stem>.plant.csv`, `<stem>.controller.csv`).
     #[arg(long, value_name = "FILE")]
@@ -273,8 +284,9 @@ impl ControllerOpts {
 
     fn check(&self) -> Result<Config> {
         let cfg = Config::load(self.config.as_deref())?;
-        // The wire and the plant process carry the drivetrain's state for now.
-        cfg.require_drivetrain("controller run, demo and soak")?;
+        if self.mode == Mode::Adaptive {
+            cfg.require_drivetrain("--mode adaptive")?;
+        }
         controller::mpc::check_qp(&cfg)?;
         ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
         positive("--budget-us", self.budget_us)?;
@@ -284,27 +296,65 @@ impl ControllerOpts {
     }
 }
 
-/// The planner of each mode: the receding-horizon gPC MPC of `[mpc]`, against the configured
-/// uncertainty (robust) or the nominal parameters (nominal). The cycle is generic over the
-/// planner, so the hot path has no dynamic dispatch.
+/// The planner of each mode for the configured model: the receding-horizon gPC MPC of
+/// `[mpc]`, against the configured uncertainty (robust) or the nominal parameters (nominal);
+/// the drivetrain's tracks the ramp of eq. (29), any other model its `[mpc] setpoint`s. The
+/// cycle is generic over the planner, so the hot path has no dynamic dispatch.
 fn serve_mode(
     cfg: &Config,
     mode: Mode,
     cycle: CycleSettings,
     settings: &ServeSettings,
 ) -> Result<Served> {
-    let planner = MpcPlanner::from_config(cfg, mode)?;
-    serve_with(planner, cycle, settings)
+    match cfg.model {
+        ModelKind::Drivetrain => {
+            let x0 = initial_state_of::<Drivetrain, 2, 1>(cfg);
+            serve_with(MpcPlanner::from_config(cfg, mode)?, cycle, settings, &x0)
+        }
+        other => controller::with_model!(other, serve_setpoints, (cfg, mode, cycle, settings)),
+    }
+}
+
+/// The configured initial state of model `M` (`[initial]`, else its rest state).
+fn initial_state_of<M, const NX: usize, const NU: usize>(cfg: &Config) -> [f64; NX]
+where
+    M: Describe<NX, NU> + FromParameters,
+{
+    let p = cfg.parameter_vector();
+    controller::setup::initial_state::<NX>(cfg).state(&M::from_parameters(&p), &p)
+}
+
+/// [`serve_mode`] for a model `M` that tracks setpoints.
+fn serve_setpoints<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    cfg: &Config,
+    mode: Mode,
+    cycle: CycleSettings,
+    settings: &ServeSettings,
+) -> Result<Served>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let planner = MpcPlanner::<M, Setpoint<NX>, NX, NU, NW, NG>::for_model(cfg, mode)?;
+    serve_with(
+        planner,
+        cycle,
+        settings,
+        &initial_state_of::<M, NX, NU>(cfg),
+    )
 }
 
 type Served = (ControllerReport, Recorder<CycleRecord>);
 
+/// Serves with `planner`, warmed up on the configured initial state `x0` first.
 fn serve_with<P: Planner>(
     planner: P,
     cycle: CycleSettings,
     settings: &ServeSettings,
+    x0: &[f64],
 ) -> Result<Served> {
-    Ok(serve(ControllerCycle::new(planner, cycle), settings)?)
+    let mut cycle = ControllerCycle::new(planner, cycle);
+    cycle.warm_up(x0);
+    Ok(serve(cycle, settings)?)
 }
 
 fn run(a: RunArgs) -> Result<()> {

@@ -467,6 +467,7 @@ const fn any_sign(name: &'static str, unit: &'static str, nominal: f64) -> Param
 
 impl Describe<4, 2> for Cstr {
     const NAME: &'static str = "cstr";
+    const TIME_UNIT: &'static str = "h";
     const STATES: [Quantity; 4] = [
         Quantity {
             name: "C_a",

@@ -42,6 +42,9 @@ impl Parameter {
 pub trait Describe<const NX: usize, const NU: usize = 1>: Model<NX, NU> {
     /// The model's identity (`[plant] model`, the wire's model check).
     const NAME: &'static str;
+    /// The unit of the model's time (`s`; the CSTR's `h`): plant time, horizons and control
+    /// periods are in it.
+    const TIME_UNIT: &'static str = "s";
     /// The states, in state-vector order.
     const STATES: [Quantity; NX];
     /// The inputs, in input-vector order.
@@ -67,31 +70,9 @@ pub trait FromParameters {
     fn from_parameters(p: &[f64]) -> Self;
 }
 
-/// A stable 64-bit identity of a model name (FNV-1a), for the wire: a controller for one model
-/// refuses a plant of another at start-up.
-pub const fn model_id(name: &str) -> u64 {
-    let bytes = name.as_bytes();
-    let mut hash = 0xcbf2_9ce4_8422_2325u64;
-    let mut i = 0;
-    while i < bytes.len() {
-        hash ^= bytes[i] as u64;
-        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
-        i += 1;
-    }
-    hash
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn model_ids_differ_and_are_stable() {
-        assert_ne!(model_id("drivetrain"), model_id("cstr"));
-        // FNV-1a of the empty string is its offset basis.
-        assert_eq!(model_id(""), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(model_id("a"), 0xaf63_dc4c_8601_ec8c);
-    }
 
     #[test]
     fn parameter_ranges_are_closed_and_refuse_non_finite_values() {

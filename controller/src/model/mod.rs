@@ -14,7 +14,7 @@ mod registry;
 
 pub use cstr::{Cstr, CstrParams, PARAMETER_NAMES as CSTR_PARAMETER_NAMES};
 pub use decay::Decay;
-pub use describe::{model_id, Describe, FromParameters, Parameter, Quantity};
+pub use describe::{Describe, FromParameters, Parameter, Quantity};
 pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, PARAMETER_NAMES, REST_ANGLE};
 use real::state_point;
 pub use real::{Pair, PairParams, Params, Real};

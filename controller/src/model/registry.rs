@@ -41,6 +41,14 @@ impl ModelKind {
         }
     }
 
+    /// The unit of the model's time.
+    pub fn time_unit(self) -> &'static str {
+        match self {
+            Self::Drivetrain => Drivetrain::TIME_UNIT,
+            Self::Cstr => Cstr::TIME_UNIT,
+        }
+    }
+
     /// The model's states.
     pub fn states(self) -> &'static [Quantity] {
         match self {
@@ -67,10 +75,37 @@ impl ModelKind {
         self.parameters().iter().map(|p| p.name).collect()
     }
 
-    /// The wire identity of the model ([`super::model_id`]).
-    pub fn id(self) -> u64 {
-        super::model_id(self.name())
+    /// The number of states and of inputs.
+    pub fn dimensions(self) -> (usize, usize) {
+        (self.states().len(), self.inputs().len())
     }
+}
+
+/// Calls the generic function `f::<M, NX, NU, NW, NG>(args...)` with the types of model
+/// `kind` (a [`ModelKind`]): its model type, states, inputs and the local-control sizes
+/// `NW = 2 NU`, `NG = NW + 1` that stable Rust cannot compute from `NU`. The one place where a
+/// model's name becomes its types; adding a model adds one line here.
+///
+/// ```
+/// use controller::model::{Describe, ModelKind};
+/// fn states<M: Describe<NX, NU>, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+/// ) -> usize {
+///     NX
+/// }
+/// assert_eq!(controller::with_model!(ModelKind::Cstr, states, ()), 4);
+/// ```
+#[macro_export]
+macro_rules! with_model {
+    ($kind:expr, $($f:ident)::+, ($($arg:expr),* $(,)?)) => {
+        match $kind {
+            $crate::model::ModelKind::Drivetrain => {
+                $($f)::+::<$crate::model::Drivetrain, 2, 1, 2, 3>($($arg),*)
+            }
+            $crate::model::ModelKind::Cstr => {
+                $($f)::+::<$crate::model::Cstr, 4, 2, 4, 5>($($arg),*)
+            }
+        }
+    };
 }
 
 impl FromParameters for Drivetrain {
@@ -118,13 +153,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn names_parse_back_and_identities_differ() {
+    fn names_parse_back_and_dimensions_are_the_models() {
         for k in ModelKind::ALL {
             assert_eq!(ModelKind::parse(k.name()), Some(k));
             assert!(!k.states().is_empty() && !k.inputs().is_empty());
         }
         assert_eq!(ModelKind::parse("pendulum"), None);
-        assert_ne!(ModelKind::Drivetrain.id(), ModelKind::Cstr.id());
+        assert_eq!(ModelKind::Drivetrain.dimensions(), (2, 1));
+        assert_eq!(ModelKind::Cstr.dimensions(), (4, 2));
         assert_eq!(ModelKind::Cstr.inputs().len(), 2);
         assert_eq!(ModelKind::Cstr.state_names(), ["C_a", "C_b", "T_R", "T_K"]);
     }

@@ -6,7 +6,10 @@ use super::plan::shift_plan;
 use super::planner::{PlanStatus, Planner};
 use super::stats::LatencyHistogram;
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, PlantState, SolverStatus, StateRejection, MAX_KNOTS, MIN_KNOTS};
+use shm_types::{
+    InputPlan, Measurement, ModelTag, SolverStatus, StateRejection, MAX_KNOTS, MAX_PLAN_VALUES,
+    MIN_KNOTS,
+};
 
 /// Settings of a [`ControllerCycle`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -33,8 +36,15 @@ impl Default for CycleSettings {
 /// Why a state was not answered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StateIssue {
-    /// Failed [`PlantState::validate`].
+    /// Failed [`Measurement::validate`].
     Invalid(StateRejection),
+    /// The plant runs another model than the planner predicts with.
+    WrongModel {
+        /// The plant's model.
+        plant: ModelTag,
+        /// The planner's.
+        controller: ModelTag,
+    },
     /// Not newer than the last answered state of the same plant run.
     OutOfOrder {
         /// The state's sequence number.
@@ -55,6 +65,10 @@ impl std::fmt::Display for StateIssue {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Invalid(r) => write!(f, "{r}"),
+            Self::WrongModel { plant, controller } => write!(
+                f,
+                "the plant runs model {plant}, this controller model {controller}"
+            ),
             Self::OutOfOrder { seq, last } => {
                 write!(
                     f,
@@ -74,7 +88,7 @@ pub struct CycleCounters {
     pub states_received: u64,
     /// States skipped by the plant's sequence numbers (overwritten before they were taken).
     pub states_missed: u64,
-    /// Rejected: non-finite values or sequence 0.
+    /// Rejected: non-finite values, sequence 0, or a plant of another model.
     pub states_rejected_invalid: u64,
     /// Rejected: not newer than the last answered state.
     pub states_rejected_order: u64,
@@ -111,8 +125,9 @@ impl CycleCounters {
 pub struct ControllerCycle<P: Planner> {
     planner: P,
     settings: CycleSettings,
-    cmd: Command,
-    scratch: [f64; MAX_KNOTS],
+    model: ModelTag,
+    cmd: InputPlan,
+    scratch: [f64; MAX_PLAN_VALUES],
     have_plan: bool,
     next_seq: u64,
     last_state_seq: u64,
@@ -125,11 +140,16 @@ pub struct ControllerCycle<P: Planner> {
 impl<P: Planner> ControllerCycle<P> {
     /// Pre-allocates everything the cycle needs.
     pub fn new(planner: P, settings: CycleSettings) -> Self {
+        let model = planner.model();
         Self {
             planner,
             settings,
-            cmd: Command::default(),
-            scratch: [0.0; MAX_KNOTS],
+            model,
+            cmd: InputPlan {
+                model,
+                ..InputPlan::default()
+            },
+            scratch: [0.0; MAX_PLAN_VALUES],
             have_plan: false,
             next_seq: 1,
             last_state_seq: 0,
@@ -155,17 +175,37 @@ impl<P: Planner> ControllerCycle<P> {
         &self.solve
     }
 
+    /// Plans once from state `x` at plant time 0 and forgets it again (the planner's reset):
+    /// at start-up, so that the first answered state does not pay for the solver's first-use
+    /// costs (its workspaces, cold caches). Counts nothing, publishes nothing.
+    pub fn warm_up(&mut self, x: &[f64]) {
+        let _ = self.planner.plan(0.0, x, &mut self.scratch[..]);
+        self.planner.reset(0.0);
+    }
+
+    /// The model of the planner (and of the commands).
+    pub fn model(&self) -> ModelTag {
+        self.model
+    }
+
     /// The last command produced.
-    pub fn last_command(&self) -> Option<&Command> {
+    pub fn last_command(&self) -> Option<&InputPlan> {
         self.have_plan.then_some(&self.cmd)
     }
 
     /// Answers one state received at `recv_ns`: returns the command to publish, or why none.
-    pub fn on_state(&mut self, s: &PlantState, recv_ns: u64) -> Result<&Command, StateIssue> {
+    pub fn on_state(&mut self, s: &Measurement, recv_ns: u64) -> Result<&InputPlan, StateIssue> {
         self.counters.states_received += 1;
         if let Err(r) = s.validate() {
             self.counters.states_rejected_invalid += 1;
             return Err(StateIssue::Invalid(r));
+        }
+        if !s.model.matches(&self.model) {
+            self.counters.states_rejected_invalid += 1;
+            return Err(StateIssue::WrongModel {
+                plant: s.model,
+                controller: self.model,
+            });
         }
         if s.run_id != self.plant_run {
             // The one place a plant restart is decided: a new plant run id. Its clock starts
@@ -202,19 +242,20 @@ impl<P: Planner> ControllerCycle<P> {
         }
         let out = self
             .planner
-            .plan(s.plant_time, s.x(), &mut self.scratch[..]);
+            .plan(s.plant_time, s.state(), &mut self.scratch[..]);
         let solve_ns = monotonic_ns().saturating_sub(t0);
         self.solve.record_ns(solve_ns);
         self.counters.qp_cold_restarts = self.planner.qp_cold_restarts();
 
         let n = out.n_knots;
+        let values = n * self.model.n_inputs as usize;
         let failed = matches!(out.status, PlanStatus::Failed | PlanStatus::Infeasible);
         let valid = !failed
             && (MIN_KNOTS..=MAX_KNOTS).contains(&n)
             && out.knot_spacing.is_finite()
             && out.knot_spacing > 0.0
             && out.plan_start.is_finite()
-            && self.scratch[..n].iter().all(|k| k.is_finite());
+            && self.scratch[..values].iter().all(|k| k.is_finite());
         let late = solve_ns > self.settings.budget_ns;
 
         let status = if valid && (!late || !self.have_plan) {
@@ -222,7 +263,7 @@ impl<P: Planner> ControllerCycle<P> {
                 // Nothing to bridge with: the late plan is better than none.
                 self.counters.plans_late += 1;
             }
-            self.cmd.knots[..n].copy_from_slice(&self.scratch[..n]);
+            self.cmd.knots[..values].copy_from_slice(&self.scratch[..values]);
             self.cmd.n_knots = n as u32;
             self.cmd.knot_spacing = out.knot_spacing;
             self.cmd.plan_start = out.plan_start;
@@ -295,7 +336,10 @@ mod tests {
     }
 
     impl Planner for Scripted {
-        fn plan(&mut self, t: f64, _x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+        fn model(&self) -> ModelTag {
+            drivetrain()
+        }
+        fn plan(&mut self, t: f64, _x: &[f64], knots: &mut [f64]) -> PlanOutcome {
             if self.sleep_ms > 0 {
                 std::thread::sleep(std::time::Duration::from_millis(self.sleep_ms));
             }
@@ -317,15 +361,21 @@ mod tests {
         }
     }
 
-    fn state(seq: u64, t: f64, ts: u64) -> PlantState {
-        PlantState {
+    fn drivetrain() -> ModelTag {
+        ModelTag::new("drivetrain", 2, 1).unwrap()
+    }
+
+    fn state(seq: u64, t: f64, ts: u64) -> Measurement {
+        let mut s = Measurement {
             seq,
             plant_time: t,
             timestamp_ns: ts,
-            angle: 1.0,
             run_id: 3,
+            model: drivetrain(),
             ..Default::default()
-        }
+        };
+        s.x[0] = 1.0;
+        s
     }
 
     fn settings() -> CycleSettings {
@@ -370,8 +420,18 @@ mod tests {
             Err(StateIssue::Stale { .. })
         ));
         let mut nan = state(6, 0.05, 0);
-        nan.speed = f64::NAN;
+        nan.x[1] = f64::NAN;
         assert!(matches!(c.on_state(&nan, 0), Err(StateIssue::Invalid(_))));
+        // A plant of another model: refused, naming both.
+        let mut cstr = state(6, 0.05, 0);
+        cstr.model = ModelTag::new("cstr", 4, 2).unwrap();
+        let err = c.on_state(&cstr, 0).unwrap_err();
+        assert!(matches!(err, StateIssue::WrongModel { .. }));
+        let text = err.to_string();
+        assert!(
+            text.contains("\"cstr\"") && text.contains("\"drivetrain\""),
+            "{text}"
+        );
         let k = c.counters();
         assert_eq!(
             (
@@ -379,9 +439,9 @@ mod tests {
                 k.states_rejected_stale,
                 k.states_rejected_invalid
             ),
-            (1, 1, 1)
+            (1, 1, 2)
         );
-        assert_eq!(k.states_received, 5);
+        assert_eq!(k.states_received, 6);
         assert_eq!(k.commands_sent, 2);
         // A restarted plant (new run id) starts again at seq 1.
         let mut s = state(1, 0.0, 0);
@@ -394,7 +454,10 @@ mod tests {
     struct Resets(Vec<f64>);
 
     impl Planner for Resets {
-        fn plan(&mut self, t: f64, x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+        fn model(&self) -> ModelTag {
+            drivetrain()
+        }
+        fn plan(&mut self, t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
             Scripted {
                 fail: false,
                 sleep_ms: 0,
@@ -416,7 +479,7 @@ mod tests {
         c.on_state(&state(2, 5.01, 0), 0).unwrap();
         // The first plant run is no restart.
         assert!(c.planner().0.is_empty());
-        let restarted = |seq: u64, t: f64, ts: u64| PlantState {
+        let restarted = |seq: u64, t: f64, ts: u64| Measurement {
             run_id: 4,
             ..state(seq, t, ts)
         };
@@ -436,7 +499,10 @@ mod tests {
     struct ColdEveryOther(u64);
 
     impl Planner for ColdEveryOther {
-        fn plan(&mut self, t: f64, x: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+        fn model(&self) -> ModelTag {
+            drivetrain()
+        }
+        fn plan(&mut self, t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
             self.0 += 1;
             Resets(Vec::new()).plan(t, x, knots)
         }

@@ -1,5 +1,6 @@
-//! `controller demo`: both processes on one channel for the start-up scenario, a status line a
-//! second, and the summary ([`DemoReport`], `run.json`) from the processes' own outputs.
+//! `controller demo`: both processes on one channel (the drivetrain's start-up scenario, or any
+//! model's closed loop), a status line a second in the model's names and units, and the summary
+//! ([`DemoReport`], `run.json`) from the processes' own outputs.
 
 use super::launch::{
     child_failed, ensure_channel_free, side_path, start_controller, ChildProcess, PlantArgs, Spawn,
@@ -15,9 +16,12 @@ use super::stats::Percentiles;
 use super::status::{status_line, ShownEstimate, StatusSnapshots};
 use super::tracking::{tracking, Tracking};
 use super::BadInput;
+use crate::config::Config;
+use crate::model::ModelKind;
+use crate::ocp::ConstrainedState;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, ControllerTelemetry, PlantTelemetry, ServiceNames};
+use shm_types::{ControllerTelemetry, InputPlan, PlantTelemetry, ServiceNames};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -52,20 +56,79 @@ impl LoopMessages {
     }
 }
 
+/// How closely one state held its `[mpc] setpoint` over the published states after the first
+/// (each at the end of a control period when one state is published per period, as do-mpc's
+/// closed-loop results list them).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SetpointTracking {
+    /// The state's name.
+    pub state: String,
+    /// Its setpoint.
+    pub setpoint: f64,
+    /// `sum (x - setpoint)^2` over the states.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub sum_squared: f64,
+    /// Root mean square of `x - setpoint`.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub rms: f64,
+    /// The last state's value.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub last: f64,
+}
+
+/// A `[[constraint]]` bound on a state, checked on the true states the plant recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BoundCheck {
+    /// The state's name.
+    pub state: String,
+    /// The upper bound, if any.
+    pub upper: Option<f64>,
+    /// The lower bound, if any.
+    pub lower: Option<f64>,
+    /// Largest value recorded.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub max: f64,
+    /// Smallest value recorded.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub min: f64,
+    /// Recorded states outside the bounds.
+    pub violating: usize,
+    /// Recorded states.
+    pub states: usize,
+}
+
 /// What `controller demo` writes (`run.json`): the documented keys, then `interrupted` and
-/// (adaptive mode) the last published estimate.
+/// (adaptive mode) the last published estimate. The drivetrain's `rest_angle` and `tracking`
+/// (against the ramp of eq. 29) only for the drivetrain; any model's setpoint tracking and
+/// constraint checks beside them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DemoReport {
-    /// Plant time run, s.
+    /// The plant's model.
+    #[serde(default)]
+    pub model: String,
+    /// Plant time run, in the model's unit (seconds for the drivetrain).
     #[serde(deserialize_with = "f64_or_nan")]
     pub duration_s: f64,
-    /// The plant's true rest angle.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub rest_angle: f64,
+    /// The unit of `duration_s`.
+    #[serde(default)]
+    pub time_unit: String,
+    /// The plant's true rest angle (the drivetrain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest_angle: Option<f64>,
+    /// The true parameters of the plant by name.
+    #[serde(default)]
+    pub parameters: std::collections::BTreeMap<String, f64>,
     /// The planning mode.
     pub mode: String,
-    /// Tracking of the reference over the plant's recorded states.
-    pub tracking: Tracking,
+    /// Tracking of the drivetrain's reference over the plant's recorded states.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<Tracking>,
+    /// Any model's states with a setpoint.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub setpoints: Vec<SetpointTracking>,
+    /// The `[[constraint]]` bounds on plain states, on the recorded true states.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub constraints: Vec<BoundCheck>,
     /// The controller's cycle: state taken -> command published, microseconds.
     pub cycle_us: Percentiles,
     /// The plant's round trip: state published -> answering command held, microseconds.
@@ -114,6 +177,8 @@ impl DemoFiles {
 /// The two processes of a demo.
 #[derive(Clone, Debug)]
 pub struct DemoProcesses<'a> {
+    /// The plant's model (the status line's names and units).
+    pub model: ModelKind,
     /// The channel.
     pub channel: &'a str,
     /// The planning mode, for the first line.
@@ -137,21 +202,24 @@ pub fn run_pair(p: &DemoProcesses, say: &mut dyn FnMut(String)) -> Result<bool> 
     let mut ctrl_tel =
         LatestSubscriber::<ControllerTelemetry>::create(&node, &names.controller_telemetry)?;
     // The commands carry the adaptive MPC's estimate.
-    let mut commands = LatestSubscriber::<Command>::create(&node, &names.command)?;
+    let mut commands = LatestSubscriber::<InputPlan>::create(&node, &names.command)?;
 
     let (program, args) = p.controller;
     let spawn = Spawn::new("controller run", program, args);
     let mut ctrl = start_controller(&spawn, p.channel, Duration::from_secs(30))?;
     let mut plant = p.plant.start(p.plant_program)?;
     say(format!(
-        "demo: {} mode, {} s on channel {:?} (plant-sim pid {}, controller pid {})",
+        "demo: {} {} mode, {} {} on channel {:?} (plant-sim pid {}, controller pid {})",
+        p.model.name(),
         p.mode,
         p.plant.duration,
+        p.model.time_unit(),
         p.channel,
         plant.pid(),
         ctrl.pid(),
     ));
     let mut status = Status {
+        model: p.model,
         snapshots: StatusSnapshots::new(),
         estimate: None,
         next_ns: super::clock::monotonic_ns() + 1_000_000_000,
@@ -211,6 +279,7 @@ fn finish(plant_status: std::process::ExitStatus, ctrl: &mut ChildProcess) -> Re
 
 /// The status line's state.
 struct Status {
+    model: ModelKind,
     snapshots: StatusSnapshots,
     estimate: Option<ShownEstimate>,
     next_ns: u64,
@@ -225,28 +294,92 @@ impl Status {
         }
         self.next_ns += 1_000_000_000;
         Some(match self.snapshots.pair() {
-            Some((p, c)) => status_line(p, c, ramp(p.plant_time).angle, self.estimate),
+            Some((p, c)) => {
+                let r1 = (self.model == ModelKind::Drivetrain).then(|| ramp(p.plant_time).angle);
+                status_line(p, c, self.model, r1, self.estimate)
+            }
             None => "demo: waiting for the first answered state".into(),
         })
     }
 }
 
-/// The plant's recorded states as `(t, angle, speed)`.
+/// The drivetrain's recorded states as `(t, angle, speed)`.
 pub fn plant_samples(rows: &[PlantRecord]) -> Vec<(f64, f64, f64)> {
-    rows.iter().map(|r| (r.t, r.angle, r.speed)).collect()
+    rows.iter().map(|r| (r.t, r.x0, r.x1)).collect()
 }
 
-/// The summary from the processes' outputs.
-pub fn summarise(mode: &str, files: &DemoFiles, interrupted: bool) -> Result<DemoReport> {
+/// Every `[mpc] setpoint` of `cfg` over the recorded states after the first.
+pub fn setpoint_tracking(cfg: &Config, rows: &[PlantRecord]) -> Vec<SetpointTracking> {
+    let Some(setpoints) = &cfg.mpc.setpoint else {
+        return Vec::new();
+    };
+    let names = cfg.model.state_names();
+    let after_first = rows.get(1..).unwrap_or(&[]);
+    setpoints
+        .iter()
+        .filter_map(|(name, &setpoint)| {
+            let k = names.iter().position(|n| n == name)?;
+            let errors: Vec<f64> = after_first
+                .iter()
+                .map(|r| r.state()[k] - setpoint)
+                .collect();
+            let sum_squared: f64 = errors.iter().map(|e| e * e).sum();
+            Some(SetpointTracking {
+                state: name.clone(),
+                setpoint,
+                sum_squared,
+                rms: (sum_squared / errors.len().max(1) as f64).sqrt(),
+                last: rows.last().map_or(f64::NAN, |r| r.state()[k]),
+            })
+        })
+        .collect()
+}
+
+/// The `[[constraint]]` bounds of `cfg` on plain states (not `_error` ones) against every
+/// recorded true state.
+pub fn bound_checks(cfg: &Config, rows: &[PlantRecord]) -> Vec<BoundCheck> {
+    let names = cfg.model.state_names();
+    cfg.constraint
+        .iter()
+        .filter_map(|c| {
+            let state = ConstrainedState::parse(&c.state, &names).filter(|s| !s.is_error())?;
+            let values: Vec<f64> = rows.iter().map(|r| r.state()[state.component()]).collect();
+            let outside = |v: f64| c.upper.is_some_and(|u| v > u) || c.lower.is_some_and(|l| v < l);
+            Some(BoundCheck {
+                state: c.state.clone(),
+                upper: c.upper,
+                lower: c.lower,
+                max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                min: values.iter().copied().fold(f64::INFINITY, f64::min),
+                violating: values.iter().filter(|v| outside(**v)).count(),
+                states: values.len(),
+            })
+        })
+        .collect()
+}
+
+/// The summary from the processes' outputs, for the configuration `cfg` both ran.
+pub fn summarise(
+    cfg: &Config,
+    mode: &str,
+    files: &DemoFiles,
+    interrupted: bool,
+) -> Result<DemoReport> {
     let plant: PlantReport = read_report(&files.plant_json)?;
     let ctrl: ControllerRunReport = read_report(&files.ctrl_json)?;
     let rows: Vec<PlantRecord> = read_records(&files.plant_csv)
         .with_context(|| format!("reading {}", files.plant_csv.display()))?;
+    let drivetrain = cfg.model == ModelKind::Drivetrain;
     Ok(DemoReport {
+        model: cfg.model.name().to_string(),
         duration_s: plant.plant_time,
-        rest_angle: plant.rest_angle,
+        time_unit: cfg.model.time_unit().to_string(),
+        rest_angle: drivetrain.then_some(plant.rest_angle),
+        parameters: plant.parameters.clone(),
         mode: mode.to_string(),
-        tracking: tracking(&plant_samples(&rows)),
+        tracking: drivetrain.then(|| tracking(&plant_samples(&rows))),
+        setpoints: setpoint_tracking(cfg, &rows),
+        constraints: bound_checks(cfg, &rows),
         cycle_us: ctrl.report.cycle_us,
         round_trip_us: plant.round_trip_us,
         messages: LoopMessages::of(&plant, &ctrl),

@@ -11,7 +11,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
-use shm_types::{Command, PlantState, ServiceNames};
+use shm_types::{Measurement, ServiceNames};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Proc, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -255,11 +255,11 @@ pub fn side_path(out: &Path, suffix: &str) -> PathBuf {
 /// Refuses (exit 2) a channel on which a plant-sim or a controller already runs, before a
 /// launcher starts its own pair into it.
 pub fn ensure_channel_free(node: &Node<Ipc>, names: &ServiceNames) -> Result<(), PortError> {
-    if let Some(owner) = live_writer::<PlantState>(node, &names.state)? {
-        return Err(channel_taken("plant-sim", &names.state, &owner));
+    if let Some(owner) = live_writer(node, &names.state)? {
+        return Err(channel_taken("plant-sim", &names.state.name, &owner));
     }
-    if let Some(owner) = live_writer::<Command>(node, &names.command)? {
-        return Err(channel_taken("controller", &names.command, &owner));
+    if let Some(owner) = live_writer(node, &names.command)? {
+        return Err(channel_taken("controller", &names.command.name, &owner));
     }
     Ok(())
 }
@@ -268,7 +268,7 @@ pub fn ensure_channel_free(node: &Node<Ipc>, names: &ServiceNames) -> Result<(),
 /// subscribers would not do: a SIGKILLed controller's subscriber stays listed until a cleanup
 /// removes it, which the new one's start-up does.)
 pub fn subscribed_by(
-    service: &publish_subscribe::PortFactory<Ipc, PlantState, ()>,
+    service: &publish_subscribe::PortFactory<Ipc, Measurement, ()>,
     pid: u32,
 ) -> bool {
     let mut nodes = Vec::new();
@@ -303,7 +303,7 @@ pub fn subscribed_by(
 pub fn start_controller(spawn: &Spawn, channel: &str, timeout: Duration) -> Result<ChildProcess> {
     let names = ServiceNames::new(channel).map_err(|e| BadInput(e.to_string()))?;
     let node = super::ports::create_node("launcher")?;
-    let service = latest_value_service::<PlantState>(&node, &names.state)?;
+    let service = latest_value_service(&node, &names.state)?;
     let mut ctrl = ChildProcess::spawn(spawn)?;
     let t0 = Instant::now();
     while !subscribed_by(&service, ctrl.pid()) {
@@ -380,10 +380,12 @@ pub struct PlantArgs<'a> {
     pub channel: &'a str,
     /// `--config`.
     pub config: Option<&'a Path>,
-    /// Plant time, s.
+    /// Plant time, in the model's unit.
     pub duration: f64,
-    /// `--rest-angle`.
+    /// `--rest-angle` (the drivetrain).
     pub rest_angle: Option<f64>,
+    /// `--set NAME=VALUE`, repeated: true parameters of any model.
+    pub set: &'a [String],
     /// `--seed`.
     pub seed: Option<u64>,
     /// `--out`.
@@ -396,6 +398,8 @@ pub struct PlantArgs<'a> {
     pub mlockall: bool,
     /// Noise and mismatch.
     pub disturbance: &'a PlantDisturbance,
+    /// `--hold-until-command`.
+    pub hold_until_command: bool,
 }
 
 impl PlantArgs<'_> {
@@ -420,11 +424,17 @@ impl PlantArgs<'_> {
         if let Some(s) = self.seed {
             a.extend(["--seed".into(), s.to_string()]);
         }
+        for s in self.set {
+            a.extend(["--set".into(), s.clone()]);
+        }
         if let Some(p) = self.rt_priority {
             a.extend(["--rt-priority".into(), p.to_string()]);
         }
         if self.mlockall {
             a.push("--mlockall".into());
+        }
+        if self.hold_until_command {
+            a.push("--hold-until-command".into());
         }
         a.extend(self.disturbance.args());
         a

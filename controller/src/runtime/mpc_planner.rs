@@ -1,27 +1,65 @@
-//! The receding-horizon gPC controller ([`AnyMpc`]) as a [`Planner`] of the controller cycle.
+//! The receding-horizon gPC controller ([`AnyMpc`]) of any model as a [`Planner`] of the
+//! controller cycle.
 
-use super::planner::{Estimate, PlanOutcome, PlanStatus, Planner};
+use super::planner::{model_tag, Estimate, PlanOutcome, PlanStatus, Planner};
 use crate::config::{Config, ConfigError};
-use crate::mpc::{AnyMpc, CycleOutcome, Mode};
+use crate::model::{Describe, Drivetrain};
+use crate::mpc::{AnyMpc, CycleOutcome, Mode, MpcSettings};
+use crate::ocp::{Ramp, Reference, Setpoint};
+use shm_types::ModelTag;
 
 /// [`AnyMpc`] behind the [`Planner`] interface: one cycle per state, the whole plan copied into
 /// the command. A failed cycle reports [`PlanStatus::Failed`], so that the controller cycle
-/// publishes (and counts) the shifted previous plan.
-pub struct MpcPlanner {
-    mpc: AnyMpc,
+/// publishes (and counts) the shifted previous plan. The drivetrain's by default, any model's
+/// with the const parameters of [`crate::mpc::Mpc`].
+pub struct MpcPlanner<
+    M = Drivetrain,
+    R = Ramp,
+    const NX: usize = 2,
+    const NU: usize = 1,
+    const NW: usize = 2,
+    const NG: usize = 3,
+> {
+    mpc: AnyMpc<M, R, NX, NU, NW, NG>,
     mode: Mode,
+    tag: ModelTag,
     last: Option<CycleOutcome>,
 }
 
 impl MpcPlanner {
-    /// Builds the `[mpc]` controller for `mode` (robust: the configured uncertainty; nominal:
-    /// the nominal parameters only). All buffers are sized here.
+    /// Builds the drivetrain's `[mpc]` controller for `mode` (robust: the configured
+    /// uncertainty; nominal: the nominal parameters only). All buffers are sized here.
     pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
-        Ok(Self {
-            mpc: AnyMpc::from_config(cfg, mode)?,
+        Ok(Self::wrap(AnyMpc::from_config(cfg, mode)?, mode))
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>
+    MpcPlanner<M, Setpoint<NX>, NX, NU, NW, NG>
+where
+    M: Describe<NX, NU> + crate::model::FromParameters + Copy,
+{
+    /// Builds the `[mpc]` controller of a model that tracks setpoints (`[mpc] setpoint`), from
+    /// [`MpcSettings::for_model`].
+    pub fn for_model(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
+        let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
+        Ok(Self::wrap(AnyMpc::from_settings(&settings, mode)?, mode))
+    }
+}
+
+impl<M, R, const NX: usize, const NU: usize, const NW: usize, const NG: usize>
+    MpcPlanner<M, R, NX, NU, NW, NG>
+where
+    M: Describe<NX, NU> + Copy,
+    R: Reference<NX> + Copy,
+{
+    fn wrap(mpc: AnyMpc<M, R, NX, NU, NW, NG>, mode: Mode) -> Self {
+        Self {
+            mpc,
             mode,
+            tag: model_tag::<M, NX, NU>(),
             last: None,
-        })
+        }
     }
 
     /// The last cycle's outcome (iterations, cost, where its time went).
@@ -30,13 +68,21 @@ impl MpcPlanner {
     }
 
     /// The controller inside.
-    pub fn mpc(&self) -> &AnyMpc {
+    pub fn mpc(&self) -> &AnyMpc<M, R, NX, NU, NW, NG> {
         &self.mpc
     }
 }
 
-impl Planner for MpcPlanner {
-    fn plan(&mut self, t: f64, state: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+impl<M, R, const NX: usize, const NU: usize, const NW: usize, const NG: usize> Planner
+    for MpcPlanner<M, R, NX, NU, NW, NG>
+where
+    M: Describe<NX, NU> + Copy,
+    R: Reference<NX> + Copy,
+{
+    fn plan(&mut self, t: f64, state: &[f64], knots: &mut [f64]) -> PlanOutcome {
+        let Ok(state) = <[f64; NX]>::try_from(state) else {
+            return PlanOutcome::failed(t);
+        };
         if !t.is_finite() || !state.iter().all(|v| v.is_finite()) {
             return PlanOutcome::failed(t);
         }
@@ -54,7 +100,7 @@ impl Planner for MpcPlanner {
         }
         knots[..plan.len()].copy_from_slice(plan);
         PlanOutcome {
-            n_knots: plan.len(),
+            n_knots: plan.len() / NU,
             knot_spacing: self.mpc.spacing(),
             plan_start: t,
             status: if outcome.softened > 0 {
@@ -85,6 +131,10 @@ impl Planner for MpcPlanner {
         self.mpc.reset(t);
     }
 
+    fn model(&self) -> ModelTag {
+        self.tag
+    }
+
     fn name(&self) -> &'static str {
         match self.mode {
             Mode::Robust => "robust-mpc",
@@ -109,7 +159,7 @@ mod tests {
         for mode in [Mode::Robust, Mode::Nominal, Mode::Adaptive] {
             let mut p = planner(mode);
             let mut knots = [f64::NAN; 64];
-            let out = p.plan(0.0, [std::f64::consts::FRAC_PI_2, 0.0], &mut knots);
+            let out = p.plan(0.0, &[std::f64::consts::FRAC_PI_2, 0.0], &mut knots);
             assert_eq!(out.status, PlanStatus::Ok, "{mode:?}");
             assert_eq!(out.n_knots, 21);
             assert!((out.knot_spacing - 0.1).abs() < 1e-15);
@@ -124,14 +174,14 @@ mod tests {
         let mut p = planner(Mode::Robust);
         let mut knots = [0.0; 64];
         let r = ramp(1.0);
-        p.plan(1.0, [r.angle, r.speed], &mut knots);
+        p.plan(1.0, &[r.angle, r.speed], &mut knots);
         let before = p.mpc().plan().to_vec();
-        let out = p.plan(1.01, [f64::NAN, 0.0], &mut knots);
+        let out = p.plan(1.01, &[f64::NAN, 0.0], &mut knots);
         assert_eq!(out.status, PlanStatus::Failed);
         assert_eq!(p.mpc().plan(), &before[..]);
         // Too small a buffer for the whole plan: failed, not truncated.
         assert_eq!(
-            p.plan(1.02, [r.angle, r.speed], &mut knots[..10]).status,
+            p.plan(1.02, &[r.angle, r.speed], &mut knots[..10]).status,
             PlanStatus::Failed
         );
     }
@@ -142,7 +192,7 @@ mod tests {
         let x0 = |theta0: f64| [theta0, 0.0];
         for mode in [Mode::Robust, Mode::Nominal] {
             let mut p = planner(mode);
-            p.plan(0.0, x0(FRAC_PI_2), &mut knots);
+            p.plan(0.0, &x0(FRAC_PI_2), &mut knots);
             assert!(p.estimate().is_none(), "{mode:?}");
         }
         // The drivetrain at rest at theta0 = 1.0 (not the nominal pi/2): the measured states of
@@ -151,7 +201,7 @@ mod tests {
         let cfg = Config::paper();
         let mut p = planner(Mode::Adaptive);
         let prior = {
-            p.plan(0.0, x0(theta0), &mut knots);
+            p.plan(0.0, &x0(theta0), &mut knots);
             p.estimate().unwrap()
         };
         assert!(prior.low < 0.8 && prior.high > 2.3, "{prior:?}");
@@ -162,7 +212,7 @@ mod tests {
         let mut x = x0(theta0);
         for i in 0..100 {
             let t = 0.01 * f64::from(i);
-            let out = p.plan(t, x, &mut knots);
+            let out = p.plan(t, &x, &mut knots);
             let plan = crate::propagate::PiecewiseLinear {
                 start: t,
                 spacing: out.knot_spacing,
@@ -179,7 +229,7 @@ mod tests {
         assert!(e.ess < prior.ess, "{e:?} vs {prior:?}");
         // A plant restart (the clock goes back): the prior again.
         p.reset(0.0);
-        p.plan(0.0, x0(theta0), &mut knots);
+        p.plan(0.0, &x0(theta0), &mut knots);
         let again = p.estimate().unwrap();
         assert!(again.high - again.low > 1.0, "{again:?}");
     }
@@ -194,13 +244,13 @@ mod tests {
         for i in 0..50 {
             let t = 3.0 + 0.01 * f64::from(i);
             let r = ramp(t);
-            used.plan(t, [r.angle + 0.3, r.speed], &mut b);
+            used.plan(t, &[r.angle + 0.3, r.speed], &mut b);
         }
         let x0 = [cfg.plant.rest_angle, 0.0];
-        fresh.plan(0.0, x0, &mut a);
+        fresh.plan(0.0, &x0, &mut a);
         // A new plant run whose clock starts again at 0.
         used.reset(0.0);
-        used.plan(0.0, x0, &mut b);
+        used.plan(0.0, &x0, &mut b);
         for k in 0..21 {
             assert!((a[k] - b[k]).abs() < 1e-9, "knot {k}: {} vs {}", a[k], b[k]);
         }

@@ -3,8 +3,25 @@
 
 use super::reference::ramp;
 use crate::config::Config;
-use crate::model::Drivetrain;
+use crate::model::{Describe, Drivetrain};
 use crate::setup::ProblemSettings;
+use shm_types::ModelTag;
+
+/// The wire's [`ModelTag`] of model `M` (its name and dimensions).
+///
+/// # Panics
+/// If the model has more states or inputs than the wire carries, or a name longer than
+/// [`shm_types::MAX_MODEL_NAME`]: a property of the model's code, checked by its tests.
+pub fn model_tag<M: Describe<NX, NU>, const NX: usize, const NU: usize>() -> ModelTag {
+    ModelTag::new(M::NAME, NX, NU).unwrap_or_else(|| {
+        panic!(
+            "model {:?} does not fit the wire ({NX} states, {NU} inputs, at most {} and {})",
+            M::NAME,
+            shm_types::MAX_STATES,
+            shm_types::MAX_INPUTS
+        )
+    })
+}
 
 /// How a plan came about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -27,7 +44,7 @@ pub enum PlanStatus {
 /// What [`Planner::plan`] produced. The knot values themselves are in the caller's buffer.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanOutcome {
-    /// Knots written, `2..=knots.len()`.
+    /// Knots written per input, `2..=knots.len() / inputs`.
     pub n_knots: usize,
     /// Seconds between knots, > 0.
     pub knot_spacing: f64,
@@ -62,13 +79,18 @@ pub struct Estimate {
     pub ess: f64,
 }
 
-/// A receding-horizon planner. The controller cycle is generic over it, so a planner is called
-/// without dynamic dispatch.
+/// A receding-horizon planner of one model. The controller cycle is generic over it, so a
+/// planner is called without dynamic dispatch.
 pub trait Planner {
-    /// Plan from the measured state at plant time `t`; writes knot values into `knots`
-    /// (len = capacity), returns how many knots, the knot spacing, the plan start time and a
-    /// status. Must not allocate.
-    fn plan(&mut self, t: f64, state: [f64; 2], knots: &mut [f64]) -> PlanOutcome;
+    /// Plan from the measured state (the model's state vector) at plant time `t`; writes knot
+    /// values into `knots` knot-major (input `j` of knot `k` at `k * inputs + j`; len =
+    /// capacity), returns how many knots per input, the knot spacing, the plan start time and
+    /// a status. A state of the wrong length fails. Must not allocate.
+    fn plan(&mut self, t: f64, state: &[f64], knots: &mut [f64]) -> PlanOutcome;
+
+    /// The model the planner predicts with: its plans have `n_inputs` inputs and it takes
+    /// states of `n_states` values; the controller refuses a plant of another model.
+    fn model(&self) -> ModelTag;
 
     /// Short name for logs and reports.
     fn name(&self) -> &'static str;
@@ -95,8 +117,11 @@ pub trait Planner {
 }
 
 impl<P: Planner + ?Sized> Planner for Box<P> {
-    fn plan(&mut self, t: f64, state: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+    fn plan(&mut self, t: f64, state: &[f64], knots: &mut [f64]) -> PlanOutcome {
         (**self).plan(t, state, knots)
+    }
+    fn model(&self) -> ModelTag {
+        (**self).model()
     }
     fn name(&self) -> &'static str {
         (**self).name()
@@ -184,11 +209,15 @@ impl FeedforwardPlanner {
 }
 
 impl Planner for FeedforwardPlanner {
-    fn plan(&mut self, t: f64, state: [f64; 2], knots: &mut [f64]) -> PlanOutcome {
+    fn plan(&mut self, t: f64, state: &[f64], knots: &mut [f64]) -> PlanOutcome {
         let n = self.knots_per_plan().min(knots.len());
-        if n < 2 || !t.is_finite() || !state[0].is_finite() || !state[1].is_finite() {
+        let &[angle, speed] = state else {
+            return PlanOutcome::failed(t);
+        };
+        if n < 2 || !t.is_finite() || !angle.is_finite() || !speed.is_finite() {
             return PlanOutcome::failed(t);
         }
+        let state = [angle, speed];
         let r = ramp(t);
         let correction =
             self.gains.kp * (r.angle - state[0]) + self.gains.kd * (r.speed - state[1]);
@@ -214,6 +243,10 @@ impl Planner for FeedforwardPlanner {
     fn name(&self) -> &'static str {
         "feedforward"
     }
+
+    fn model(&self) -> ModelTag {
+        model_tag::<Drivetrain, 2, 1>()
+    }
 }
 
 #[cfg(test)]
@@ -226,7 +259,7 @@ mod tests {
         let mut p = FeedforwardPlanner::from_config(&cfg);
         let mut knots = [0.0; 64];
         let r = ramp(0.7);
-        let out = p.plan(0.7, [r.angle, r.speed], &mut knots);
+        let out = p.plan(0.7, &[r.angle, r.speed], &mut knots);
         assert_eq!(out.status, PlanStatus::Ok);
         assert_eq!(out.n_knots, 21);
         assert!((out.knot_spacing - 0.1).abs() < 1e-15);
@@ -245,10 +278,10 @@ mod tests {
         let mut p = FeedforwardPlanner::from_config(&cfg);
         let mut knots = [0.0; 64];
         // Far behind the reference: full positive torque at first.
-        p.plan(0.0, [0.0, 0.0], &mut knots);
+        p.plan(0.0, &[0.0, 0.0], &mut knots);
         assert_eq!(knots[0], 3.0);
         // Far ahead: full negative torque.
-        p.plan(0.0, [3.0, 0.0], &mut knots);
+        p.plan(0.0, &[3.0, 0.0], &mut knots);
         assert_eq!(knots[0], -3.0);
         assert!(knots[..21].iter().all(|u| (-3.0..=3.0).contains(u)));
     }
@@ -258,18 +291,23 @@ mod tests {
         let mut p = FeedforwardPlanner::from_config(&Config::paper());
         let mut knots = [0.0; 64];
         assert_eq!(
-            p.plan(0.0, [f64::NAN, 0.0], &mut knots).status,
+            p.plan(0.0, &[f64::NAN, 0.0], &mut knots).status,
             PlanStatus::Failed
         );
         assert_eq!(
-            p.plan(f64::INFINITY, [0.0, 0.0], &mut knots).status,
+            p.plan(f64::INFINITY, &[0.0, 0.0], &mut knots).status,
             PlanStatus::Failed
         );
         assert_eq!(
-            p.plan(0.0, [0.0, 0.0], &mut knots[..1]).status,
+            p.plan(0.0, &[0.0, 0.0], &mut knots[..1]).status,
             PlanStatus::Failed
+        );
+        assert_eq!(
+            p.plan(0.0, &[0.0, 0.0, 0.0], &mut knots).status,
+            PlanStatus::Failed,
+            "a state of another model"
         );
         // A short buffer truncates the plan.
-        assert_eq!(p.plan(0.0, [0.0, 0.0], &mut knots[..5]).n_knots, 5);
+        assert_eq!(p.plan(0.0, &[0.0, 0.0], &mut knots[..5]).n_knots, 5);
     }
 }

@@ -1,17 +1,30 @@
-//! The plant's logic without the process around it: fixed-step RK4 of a model, the held plan,
-//! the watchdog, the state messages and the plant's counters. [`super::plant_loop`] wraps it in
-//! a paced loop with iceoryx2 ports; tests drive it directly, faster than real time.
+//! The plant's logic without the process around it: fixed-step RK4 of any model (the one
+//! integrator of [`crate::propagate::rk4_step`], as the in-process closed loops use), the held
+//! plan, the watchdog, the state messages and the plant's counters. [`super::plant_loop`] wraps
+//! it in a paced loop with iceoryx2 ports; tests drive it directly, faster than real time.
 
 use super::plan::Plan;
-use crate::model::Model;
+use super::planner::model_tag;
+use crate::model::Describe;
+use crate::propagate::{rk4_step, Input};
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, CommandRejection, PlantState, SolverStatus, StatusFlags};
+use shm_types::{
+    CommandRejection, InputPlan, Measurement, ModelTag, SolverStatus, StatusFlags, MAX_INPUTS,
+    MAX_STATES,
+};
 
 /// Why the plant refused a command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlantRejection {
-    /// The command failed [`Command::validate`].
+    /// The command failed [`InputPlan::validate`].
     Invalid(CommandRejection),
+    /// The command's plan is for another model than the plant's.
+    WrongModel {
+        /// The controller's model.
+        controller: ModelTag,
+        /// The plant's.
+        plant: ModelTag,
+    },
     /// The sequence number is not newer than the held command's (same controller run).
     NotNewer {
         /// The refused command's sequence number.
@@ -25,6 +38,10 @@ impl std::fmt::Display for PlantRejection {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Invalid(r) => write!(f, "invalid command: {r}"),
+            Self::WrongModel { controller, plant } => write!(
+                f,
+                "the controller plans for model {controller}, this plant runs model {plant}"
+            ),
             Self::NotNewer { seq, held } => {
                 write!(f, "command seq {seq} is not newer than the held seq {held}")
             }
@@ -39,7 +56,7 @@ pub struct PlantCounters {
     pub states_published: u64,
     /// Commands accepted.
     pub commands_received: u64,
-    /// Commands refused by [`Command::validate`].
+    /// Commands refused by [`InputPlan::validate`] or for another model.
     pub rejected_invalid: u64,
     /// Commands refused as not newer than the held one.
     pub rejected_not_newer: u64,
@@ -56,85 +73,119 @@ impl PlantCounters {
     }
 }
 
-/// Fixed-step RK4 of `x' = f(x, u(t), p)` over one step `h`, with `u` evaluated at the stage
-/// times.
-#[inline]
-pub fn rk4_step<M: Model<2>>(
-    model: &M,
-    p: &[f64],
-    x: [f64; 2],
-    t: f64,
-    h: f64,
-    u: impl Fn(f64) -> f64,
-) -> [f64; 2] {
-    let add = |a: [f64; 2], b: [f64; 2], s: f64| [a[0] + s * b[0], a[1] + s * b[1]];
-    let (u0, um, u1) = ([u(t)], [u(t + 0.5 * h)], [u(t + h)]);
-    let k1 = model.f(&x, u0, p);
-    let k2 = model.f(&add(x, k1, 0.5 * h), um, p);
-    let k3 = model.f(&add(x, k2, 0.5 * h), um, p);
-    let k4 = model.f(&add(x, k3, h), u1, p);
-    [
-        x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-        x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-    ]
-}
-
-/// Settings of a [`PlantCore`].
+/// Settings of a [`PlantCore`] of a model with `NU` inputs.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PlantSettings {
-    /// Integration step, seconds.
+pub struct PlantSettings<const NU: usize = 1> {
+    /// Integration step, in the model's time unit.
     pub step: f64,
-    /// No valid command for this long (wall clock, ns) -> safe torque and the watchdog flag.
+    /// No valid command for this long (wall clock, ns) -> the safe input and the watchdog flag.
     pub command_timeout_ns: u64,
-    /// The motor's torque limit: applied torques are clipped to `[-limit, limit]`.
-    pub torque_limit: f64,
+    /// The actuators' limits `(low, high)` per input: applied inputs are clipped to them.
+    pub limits: [(f64, f64); NU],
+    /// What the watchdog applies (and the plant before its first command).
+    pub safe_input: [f64; NU],
 }
 
-/// The simulated plant: state, time, held plan, watchdog.
+impl<const NU: usize> PlantSettings<NU> {
+    /// The safe input of `limits`: the middle of each input's range, which the controller's
+    /// first plan also holds when `[mpc] initial_input` is not given (the drivetrain's torque
+    /// 0 between its symmetric limits; the CSTR's middle feed and cooling).
+    pub fn midpoint(limits: &[(f64, f64); NU]) -> [f64; NU] {
+        limits.map(|(lo, hi)| 0.5 * (lo + hi))
+    }
+}
+
+/// The input the plant applies over one step: the held plan clipped to the limits (or the safe
+/// input), plus the disturbance, which the limits do not clip.
+struct Applied<'a, const NU: usize> {
+    plan: Option<&'a Plan>,
+    limits: &'a [(f64, f64); NU],
+    safe: [f64; NU],
+    disturbance: [f64; NU],
+}
+
+impl<const NU: usize> Applied<'_, NU> {
+    /// The clipped input at `t`, and whether the plan asked for more than the limits.
+    fn clipped(&self, t: f64) -> ([f64; NU], bool) {
+        let Some(plan) = self.plan else {
+            return (self.safe, false);
+        };
+        let mut u = [0.0; NU];
+        plan.eval_into(t, &mut u);
+        let mut clipped = false;
+        for (v, &(lo, hi)) in u.iter_mut().zip(self.limits) {
+            clipped |= *v < lo || *v > hi;
+            *v = v.clamp(lo, hi);
+        }
+        (u, clipped)
+    }
+}
+
+impl<const NU: usize> Input<NU> for Applied<'_, NU> {
+    fn value(&self, t: f64) -> [f64; NU] {
+        let (mut u, _) = self.clipped(t);
+        for (v, w) in u.iter_mut().zip(self.disturbance) {
+            *v += w;
+        }
+        u
+    }
+}
+
+/// The simulated plant of model `M`: state, time, held plan, watchdog.
 #[derive(Clone, Debug)]
-pub struct PlantCore<M: Model<2>> {
+pub struct PlantCore<M, const NX: usize = 2, const NU: usize = 1> {
     model: M,
+    tag: ModelTag,
     params: Vec<f64>,
-    settings: PlantSettings,
-    x: [f64; 2],
+    settings: PlantSettings<NU>,
+    x: [f64; NX],
     steps: u64,
-    torque: f64,
+    input: [f64; NU],
     plan: Option<Plan>,
     held_seq: u64,
     held_run: u32,
     last_command_ns: u64,
     flags: StatusFlags,
     counters: PlantCounters,
-    disturbance: f64,
+    disturbance: [f64; NU],
 }
 
-impl<M: Model<2>> PlantCore<M> {
-    /// A plant at state `x0` with true parameters `params`.
-    pub fn new(model: M, params: Vec<f64>, x0: [f64; 2], settings: PlantSettings) -> Self {
+impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantCore<M, NX, NU> {
+    /// A plant at state `x0` with true parameters `params` (prepared here for the model).
+    pub fn new(model: M, params: Vec<f64>, x0: [f64; NX], settings: PlantSettings<NU>) -> Self {
+        let mut prepared = params;
+        model.prepare(&mut prepared);
         Self {
             model,
-            params,
+            tag: model_tag::<M, NX, NU>(),
+            params: prepared,
             settings,
             x: x0,
             steps: 0,
-            torque: 0.0,
+            input: settings.safe_input,
             plan: None,
             held_seq: 0,
             held_run: 0,
             last_command_ns: 0,
             flags: StatusFlags::NO_COMMAND_YET,
             counters: PlantCounters::default(),
-            disturbance: 0.0,
+            disturbance: [0.0; NU],
         }
     }
 
-    /// An external torque added to the applied one over the next steps (process noise): the
-    /// motor's limit does not clip it.
-    pub fn set_disturbance(&mut self, torque: f64) {
-        self.disturbance = torque;
+    /// An external input added to the applied one over the next steps (process noise; a
+    /// drivetrain's torque disturbance): the limits do not clip it.
+    pub fn set_disturbance(&mut self, disturbance: [f64; NU]) {
+        self.disturbance = disturbance;
     }
 
-    /// Plant time, seconds (steps times the step; missed wall-clock periods do not advance it).
+    /// The plant's model on the wire.
+    pub fn model_tag(&self) -> ModelTag {
+        self.tag
+    }
+
+    /// Plant time in the model's unit (steps times the step; missed wall-clock periods do not
+    /// advance it).
     pub fn time(&self) -> f64 {
         self.steps as f64 * self.settings.step
     }
@@ -144,14 +195,14 @@ impl<M: Model<2>> PlantCore<M> {
         self.steps
     }
 
-    /// `[angle, speed]`.
-    pub fn state(&self) -> [f64; 2] {
+    /// The true state.
+    pub fn state(&self) -> [f64; NX] {
         self.x
     }
 
-    /// The torque applied in the last step (at its start).
-    pub fn torque(&self) -> f64 {
-        self.torque
+    /// The inputs applied in the last step (at its start, clipped, without the disturbance).
+    pub fn input(&self) -> [f64; NU] {
+        self.input
     }
 
     /// Current status flags.
@@ -175,41 +226,55 @@ impl<M: Model<2>> PlantCore<M> {
     }
 
     /// The state message of the current state, with the next sequence number (counted as
-    /// published): `noise` is added to the measured `[angle, speed]` (the true state stays),
-    /// `extra` to the status flags.
+    /// published): `noise` is added to the measured state (the true state stays), `extra` to
+    /// the status flags.
     pub fn measure(
         &mut self,
         timestamp_ns: u64,
-        noise: [f64; 2],
+        noise: [f64; NX],
         extra: StatusFlags,
         run_id: u32,
-    ) -> PlantState {
+    ) -> Measurement {
         self.counters.states_published += 1;
-        PlantState {
+        let mut x = [0.0; MAX_STATES];
+        for ((m, v), n) in x.iter_mut().zip(self.x).zip(noise) {
+            *m = v + n;
+        }
+        let mut u = [0.0; MAX_INPUTS];
+        u[..NU].copy_from_slice(&self.input);
+        Measurement {
             seq: self.counters.states_published,
             plant_time: self.time(),
             timestamp_ns,
-            angle: self.x[0] + noise[0],
-            speed: self.x[1] + noise[1],
-            torque: self.torque,
             command_seq: self.held_seq,
             flags: (self.flags | extra).0,
             run_id,
+            model: self.tag,
+            x,
+            u,
         }
     }
 
-    /// The true parameters.
+    /// The true parameters (prepared for the model).
     pub fn params(&self) -> &[f64] {
         &self.params
     }
 
-    /// Takes a command received at `now_ns` if it is valid and newer than the held one. A new
-    /// `run_id` (a restarted controller) resets the sequence check.
-    pub fn accept(&mut self, cmd: &Command, now_ns: u64) -> Result<(), PlantRejection> {
-        if let Err(r) = cmd.validate() {
+    /// Takes a command received at `now_ns` if it is valid, for this plant's model and newer
+    /// than the held one. A new `run_id` (a restarted controller) resets the sequence check.
+    pub fn accept(&mut self, cmd: &InputPlan, now_ns: u64) -> Result<(), PlantRejection> {
+        let refused = match cmd.validate() {
+            Err(r) => Some(PlantRejection::Invalid(r)),
+            Ok(()) if !cmd.model.matches(&self.tag) => Some(PlantRejection::WrongModel {
+                controller: cmd.model,
+                plant: self.tag,
+            }),
+            Ok(()) => None,
+        };
+        if let Some(r) = refused {
             self.flags.set(StatusFlags::COMMAND_REJECTED, true);
             self.counters.rejected_invalid += 1;
-            return Err(PlantRejection::Invalid(r));
+            return Err(r);
         }
         if cmd.run_id == self.held_run && cmd.seq <= self.held_seq {
             self.flags.set(StatusFlags::COMMAND_REJECTED, true);
@@ -233,19 +298,16 @@ impl<M: Model<2>> PlantCore<M> {
         Ok(())
     }
 
-    /// Advances one step, with the wall clock at `now_ns` for the command timeout. Returns the
-    /// torque applied at the step's start.
-    pub fn step(&mut self, now_ns: u64) -> f64 {
-        let t = self.time();
-        let h = self.settings.step;
-        let lim = self.settings.torque_limit;
+    /// The flags of a step at plant time `t` and wall clock `now_ns` (the watchdog's), and the
+    /// plan to apply, if one is usable.
+    fn watch(&self, t: f64, now_ns: u64) -> (StatusFlags, Option<&Plan>) {
         let mut flags = self.flags;
         for f in [
             StatusFlags::WATCHDOG,
             StatusFlags::PLAN_EXHAUSTED,
             StatusFlags::COMMAND_TIMEOUT,
             StatusFlags::NO_COMMAND_YET,
-            StatusFlags::TORQUE_CLIPPED,
+            StatusFlags::INPUT_CLIPPED,
         ] {
             flags.set(f, false);
         }
@@ -261,37 +323,44 @@ impl<M: Model<2>> PlantCore<M> {
                 flags = flags | StatusFlags::WATCHDOG | StatusFlags::COMMAND_TIMEOUT;
                 None
             }
-            Some(plan) if plan.eval(t).is_none() => {
+            Some(plan) if !plan.covers(t) => {
                 flags = flags | StatusFlags::WATCHDOG | StatusFlags::PLAN_EXHAUSTED;
                 None
             }
-            Some(plan) => Some(*plan),
+            Some(plan) => Some(plan),
         };
-        if flags.contains(StatusFlags::WATCHDOG) && !self.flags.contains(StatusFlags::WATCHDOG) {
-            self.counters.watchdog_events += 1;
-        }
-        let x = match usable {
-            Some(plan) => {
-                let u0 = plan.eval_clamped(t);
-                if u0.abs() > lim {
-                    flags.set(StatusFlags::TORQUE_CLIPPED, true);
-                }
-                self.torque = u0.clamp(-lim, lim);
-                let w = self.disturbance;
-                rk4_step(&self.model, &self.params, self.x, t, h, |s| {
-                    plan.eval_clamped(s).clamp(-lim, lim) + w
-                })
-            }
-            None => {
-                self.torque = 0.0;
-                let w = self.disturbance;
-                rk4_step(&self.model, &self.params, self.x, t, h, |_| w)
-            }
+        (flags, usable)
+    }
+
+    /// Advances one step, with the wall clock at `now_ns` for the command timeout. Returns the
+    /// inputs applied at the step's start.
+    pub fn step(&mut self, now_ns: u64) -> [f64; NU] {
+        let t = self.time();
+        let (mut flags, plan) = self.watch(t, now_ns);
+        let entered =
+            flags.contains(StatusFlags::WATCHDOG) && !self.flags.contains(StatusFlags::WATCHDOG);
+        let applied = Applied {
+            plan,
+            limits: &self.settings.limits,
+            safe: self.settings.safe_input,
+            disturbance: self.disturbance,
         };
+        let (u0, clipped) = applied.clipped(t);
+        let x = rk4_step(
+            &self.model,
+            &self.x,
+            t,
+            self.settings.step,
+            &applied,
+            &self.params,
+        );
+        flags.set(StatusFlags::INPUT_CLIPPED, clipped);
+        self.counters.watchdog_events += u64::from(entered);
+        self.input = u0;
         self.x = x;
         self.steps += 1;
         self.flags = flags;
-        self.torque
+        self.input
     }
 }
 
@@ -302,6 +371,7 @@ mod tests {
     use crate::model::Drivetrain;
     use crate::runtime::planner::{FeedforwardPlanner, Planner};
     use crate::runtime::reference::ramp;
+    use shm_types::ModelTag;
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
     const MS: u64 = 1_000_000;
@@ -317,15 +387,17 @@ mod tests {
             PlantSettings {
                 step: 1e-3,
                 command_timeout_ns: 100 * MS,
-                torque_limit: 10.0,
+                limits: [(-10.0, 10.0)],
+                safe_input: [0.0],
             },
         )
     }
 
-    fn command(seq: u64, start: f64, knots: &[f64]) -> Command {
-        let mut c = Command {
+    fn command(seq: u64, start: f64, knots: &[f64]) -> InputPlan {
+        let mut c = InputPlan {
             seq,
             run_id: 7,
+            model: model_tag::<Drivetrain, 2, 1>(),
             plan_start: start,
             knot_spacing: 0.1,
             n_knots: knots.len() as u32,
@@ -336,47 +408,10 @@ mod tests {
     }
 
     #[test]
-    fn rk4_is_fourth_order() {
-        // x' = [x1, -x0] (u = 0 with a linear spring), exact solution cos / -sin.
-        struct Osc;
-        impl Model<2> for Osc {
-            type Memo<T: crate::model::Real> = ();
-            fn parameter_names(&self) -> &'static [&'static str] {
-                &[]
-            }
-            fn nominal_parameters(&self) -> Vec<f64> {
-                vec![]
-            }
-            fn f(&self, x: &[f64; 2], u: [f64; 1], _p: &[f64]) -> [f64; 2] {
-                [x[1], -x[0] + u[0]]
-            }
-            fn df_dx(&self, _x: &[f64; 2], _u: [f64; 1], _p: &[f64]) -> [[f64; 2]; 2] {
-                [[0.0, 1.0], [-1.0, 0.0]]
-            }
-            fn df_du(&self, _x: &[f64; 2], _u: [f64; 1], _p: &[f64]) -> [[f64; 1]; 2] {
-                [[0.0], [1.0]]
-            }
-            fn rest_state(&self, _p: &[f64]) -> [f64; 2] {
-                [0.0, 0.0]
-            }
-        }
-        let err = |h: f64| {
-            let mut x = [1.0, 0.0];
-            let n = (1.0 / h).round() as usize;
-            for i in 0..n {
-                x = rk4_step(&Osc, &[], x, i as f64 * h, h, |_| 0.0);
-            }
-            (x[0] - 1f64.cos()).abs()
-        };
-        let ratio = err(0.02) / err(0.01);
-        assert!((ratio - 16.0).abs() < 1.0, "ratio {ratio}");
-    }
-
-    #[test]
     fn at_rest_without_commands() {
         let mut p = plant(1.2);
         for _ in 0..100 {
-            assert_eq!(p.step(0), 0.0);
+            assert_eq!(p.step(0), [0.0]);
         }
         assert!(p.flags().contains(StatusFlags::NO_COMMAND_YET));
         assert!(!p.flags().contains(StatusFlags::WATCHDOG));
@@ -388,16 +423,16 @@ mod tests {
     #[test]
     fn a_disturbance_acts_as_an_added_torque() {
         let mut p = plant(1.2);
-        p.set_disturbance(0.3);
+        p.set_disturbance([0.3]);
         let (model, params) = (p.model, p.params.clone());
         let mut x = p.state();
         for i in 0..200 {
             assert_eq!(
                 p.step(0),
-                0.0,
+                [0.0],
                 "the applied torque excludes the disturbance"
             );
-            x = rk4_step(&model, &params, x, i as f64 * 1e-3, 1e-3, |_| 0.3);
+            x = rk4_step(&model, &x, i as f64 * 1e-3, 1e-3, &[0.3], &params);
         }
         assert!(p.state()[1] > 0.01, "{:?}", p.state());
         assert!((p.state()[0] - x[0]).abs() < 1e-14 && (p.state()[1] - x[1]).abs() < 1e-14);
@@ -407,7 +442,7 @@ mod tests {
     fn commands_are_applied_and_ordered() {
         let mut p = plant(FRAC_PI_2);
         assert_eq!(p.accept(&command(2, 0.0, &[1.0, 1.0, 1.0]), 0), Ok(()));
-        assert_eq!(p.step(0), 1.0);
+        assert_eq!(p.step(0), [1.0]);
         assert!(p.flags().is_empty(), "{}", p.flags());
         // Older or duplicate sequence numbers of the same run are refused and flagged.
         assert_eq!(
@@ -424,13 +459,21 @@ mod tests {
         let mut restarted = command(1, 0.0, &[-1.0, -1.0, -1.0]);
         restarted.run_id = 8;
         assert_eq!(p.accept(&restarted, 0), Ok(()));
-        assert_eq!(p.step(0), -1.0);
+        assert_eq!(p.step(0), [-1.0]);
         // Torques beyond the motor limit are clipped and flagged.
         let mut strong = command(9, 0.0, &[50.0, 50.0, 50.0]);
         strong.run_id = 8;
         assert_eq!(p.accept(&strong, 0), Ok(()));
-        assert_eq!(p.step(0), 10.0);
-        assert!(p.flags().contains(StatusFlags::TORQUE_CLIPPED));
+        assert_eq!(p.step(0), [10.0]);
+        assert!(p.flags().contains(StatusFlags::INPUT_CLIPPED));
+        // A plan for another model is refused, naming both.
+        let mut other = command(10, 0.0, &[1.0, 1.0, 1.0, 1.0]);
+        other.run_id = 8;
+        other.model = ModelTag::new("cstr", 4, 2).unwrap();
+        let e = p.accept(&other, 0).unwrap_err();
+        assert!(matches!(e, PlantRejection::WrongModel { .. }));
+        assert!(e.to_string().contains("\"cstr\"") && e.to_string().contains("\"drivetrain\""));
+        assert_eq!(p.held_seq(), 9);
     }
 
     #[test]
@@ -438,7 +481,8 @@ mod tests {
         let mut p = plant(FRAC_PI_2);
         let s = p.measure(5, [0.25, -0.5], StatusFlags::OVERRUN, 3);
         assert_eq!((s.seq, s.timestamp_ns, s.run_id), (1, 5, 3));
-        assert_eq!((s.angle, s.speed), (FRAC_PI_2 + 0.25, -0.5));
+        assert_eq!(s.state(), &[FRAC_PI_2 + 0.25, -0.5]);
+        assert_eq!(s.validate(), Ok(()));
         assert!(StatusFlags(s.flags).contains(StatusFlags::OVERRUN | StatusFlags::NO_COMMAND_YET));
         p.measure(6, [0.0; 2], StatusFlags::NONE, 3);
         let mut c = command(1, 0.0, &[1.0, 1.0]);
@@ -471,9 +515,9 @@ mod tests {
         p.accept(&command(1, 0.0, &[1.0, 1.0]), 0).unwrap();
         // The plan covers [0, 0.1]: 101 steps start inside it.
         for _ in 0..101 {
-            assert_eq!(p.step(0), 1.0);
+            assert_eq!(p.step(0), [1.0]);
         }
-        assert_eq!(p.step(0), 0.0);
+        assert_eq!(p.step(0), [0.0]);
         assert!(p
             .flags()
             .contains(StatusFlags::WATCHDOG | StatusFlags::PLAN_EXHAUSTED));
@@ -481,9 +525,9 @@ mod tests {
         assert_eq!(p.watchdog_events(), 1, "one event per entry");
         // A fresh plan clears it; a command timeout sets it again.
         p.accept(&command(2, p.time(), &[1.0; 30]), 0).unwrap();
-        assert_eq!(p.step(50 * MS), 1.0);
+        assert_eq!(p.step(50 * MS), [1.0]);
         assert!(p.flags().is_empty());
-        assert_eq!(p.step(101 * MS), 0.0);
+        assert_eq!(p.step(101 * MS), [0.0]);
         assert!(p
             .flags()
             .contains(StatusFlags::WATCHDOG | StatusFlags::COMMAND_TIMEOUT));
@@ -503,7 +547,7 @@ mod tests {
             for k in 0..10_000u64 {
                 if k % 10 == 0 {
                     let mut c = command(k + 1, 0.0, &[0.0, 0.0]);
-                    let out = planner.plan(p.time(), p.state(), &mut c.knots);
+                    let out = planner.plan(p.time(), &p.state(), &mut c.knots);
                     c.n_knots = out.n_knots as u32;
                     c.knot_spacing = out.knot_spacing;
                     c.plan_start = out.plan_start;

@@ -1,19 +1,23 @@
-//! The plant process's loop (`plant-sim`): the drivetrain of [`PlantCore`] at a fixed rate over
+//! The plant process's loop (`plant-sim`): any model's [`PlantCore`] at a fixed rate over
 //! iceoryx2, as [`super::serve`] is the controller's.
 //!
 //! Each period (absolute deadlines; a missed period is skipped and counted, never caught up) it
 //! takes one RK4 step under the held plan, and every `publish_every` steps it publishes a
-//! [`PlantState`]. Between periods it sleeps on the command event (`ppoll` with the time left to
-//! the deadline), so that a command is held as soon as it arrives and the round trip can be
+//! [`Measurement`]. Between periods it sleeps on the command event (`ppoll` with the time left
+//! to the deadline), so that a command is held as soon as it arrives and the round trip can be
 //! measured. It never blocks on the controller: without a plan, with an exhausted plan or after
-//! the command timeout it applies the safe torque 0 and raises the watchdog flag.
+//! the command timeout it applies the safe input and raises the watchdog flag.
+//!
+//! Plant time is in the model's unit and runs `time_scale` units per wall second: 1 for the
+//! drivetrain (seconds), so that a model in hours (the CSTR) can pass one control period of
+//! its MPC in one published state.
 //!
 //! [`PlantSetup::new`] turns plant-sim's flags and the configuration into the core and the
 //! loop's settings (every check, the true parameters, the `--seed` draw); [`plant_loop`] runs it
 //! and returns the [`PlantReport`] (`plant.json`) and the recording ([`PlantRecord`] rows).
 
 use super::clock::{monotonic_ns, sleep_until_ns, Pacer};
-use super::plant::{PlantCore, PlantSettings};
+use super::plant::{PlantCore, PlantRejection, PlantSettings};
 use super::ports::{create_node, EventWaiter, LatestPublisher, LatestSubscriber, PortError, Wake};
 use super::record::Recorder;
 use super::report::f64_or_nan;
@@ -22,28 +26,52 @@ use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
 use super::{new_run_id, BadInput};
 use crate::config::Config;
-use crate::model::REST_ANGLE;
-use crate::model::{Drivetrain, DrivetrainParams};
+use crate::model::{Describe, FromParameters, ModelKind, REST_ANGLE};
+use crate::noise::{NoiseSource, NoiseSpec};
+use crate::setup::{initial_state, ProblemSettings};
 use anyhow::Result;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, PlantState, PlantTelemetry, ServiceNames, StatusFlags};
+use shm_types::{
+    InputPlan, Measurement, PlantTelemetry, ServiceNames, StatusFlags, MAX_INPUTS, MAX_STATES,
+};
+use std::collections::BTreeMap;
 
 /// States remembered for the round-trip measurement.
 const RING: usize = 256;
 
 crate::record! {
     /// One row of the plant's recording (`plant-sim --record`): every published state, with
-    /// the true state (without measurement noise).
+    /// the true state (without measurement noise) and the applied inputs, in the model's
+    /// order (`x0` = the drivetrain's angle, `x1` its speed, `u0` its torque); columns past the
+    /// model's sizes are 0.
     pub struct PlantRecord {
-        /// Plant time, s.
+        /// Plant time, in the model's unit.
         t: f64,
-        /// True angle, rad.
-        angle: f64,
-        /// True speed, rad/s.
-        speed: f64,
-        /// Torque applied in the last step, N m.
-        torque: f64,
+        /// True state 0.
+        x0: f64,
+        /// True state 1.
+        x1: f64,
+        /// True state 2.
+        x2: f64,
+        /// True state 3.
+        x3: f64,
+        /// True state 4.
+        x4: f64,
+        /// True state 5.
+        x5: f64,
+        /// True state 6.
+        x6: f64,
+        /// True state 7.
+        x7: f64,
+        /// Input 0 applied in the last step.
+        u0: f64,
+        /// Input 1.
+        u1: f64,
+        /// Input 2.
+        u2: f64,
+        /// Input 3.
+        u3: f64,
         /// Status flags of the published state ([`StatusFlags`] bits).
         flags: u32,
         /// Sequence number of the held command (0: none).
@@ -51,25 +79,71 @@ crate::record! {
     }
 }
 
-/// Measurement and process noise of the plant (all off at 0), echoed in `plant.json`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct PlantNoise {
-    /// Standard deviation of the noise on the published angle, rad.
-    pub angle: f64,
-    /// On the published speed, rad/s.
-    pub speed: f64,
-    /// Of the torque disturbance drawn every step, N m.
-    pub torque: f64,
-    /// Seed of the noise.
-    pub seed: u64,
+const _: () = assert!(
+    MAX_STATES == 8 && MAX_INPUTS == 4,
+    "PlantRecord has 8 + 4 columns"
+);
+
+impl PlantRecord {
+    /// The row of a published state: true state `x`, applied inputs `u`.
+    pub fn of(t: f64, x: &[f64], u: &[f64], flags: u32, command_seq: u64) -> Self {
+        let xs: [f64; MAX_STATES] = std::array::from_fn(|i| x.get(i).copied().unwrap_or(0.0));
+        let us: [f64; MAX_INPUTS] = std::array::from_fn(|i| u.get(i).copied().unwrap_or(0.0));
+        Self {
+            t,
+            x0: xs[0],
+            x1: xs[1],
+            x2: xs[2],
+            x3: xs[3],
+            x4: xs[4],
+            x5: xs[5],
+            x6: xs[6],
+            x7: xs[7],
+            u0: us[0],
+            u1: us[1],
+            u2: us[2],
+            u3: us[3],
+            flags,
+            command_seq,
+        }
+    }
+
+    /// The true state, all [`MAX_STATES`] columns.
+    pub fn state(&self) -> [f64; MAX_STATES] {
+        [
+            self.x0, self.x1, self.x2, self.x3, self.x4, self.x5, self.x6, self.x7,
+        ]
+    }
+
+    /// The applied inputs, all [`MAX_INPUTS`] columns.
+    pub fn inputs(&self) -> [f64; MAX_INPUTS] {
+        [self.u0, self.u1, self.u2, self.u3]
+    }
 }
 
-/// What a plant writes when it ends (`plant.json`): the keys `plant-sim` has always written,
-/// in that order. `plant.py` writes the same keys (without `record_dropped` and `noise`).
+fn nan() -> f64 {
+    f64::NAN
+}
+
+fn is_nan(v: &f64) -> bool {
+    v.is_nan()
+}
+
+/// What a plant writes when it ends (`plant.json`): the drivetrain's keys as `plant-sim` has
+/// always written them (`rest_angle`, `final_angle`, `final_speed` only for the drivetrain),
+/// and beside them the model, its final state and inputs, and the true parameters by name.
+/// `plant.py` writes the same keys (without `record_dropped` and `noise`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlantReport {
-    /// The true rest angle, rad.
-    #[serde(deserialize_with = "f64_or_nan")]
+    /// The plant's model (`[plant] model`).
+    #[serde(default)]
+    pub model: String,
+    /// The true rest angle, rad (the drivetrain).
+    #[serde(
+        default = "nan",
+        deserialize_with = "f64_or_nan",
+        skip_serializing_if = "is_nan"
+    )]
     pub rest_angle: f64,
     /// This run's id, as in its states (the controller records it per cycle).
     pub run_id: u32,
@@ -79,37 +153,55 @@ pub struct PlantReport {
     pub states_published: u64,
     /// Commands accepted.
     pub commands_received: u64,
-    /// Commands refused (invalid or not newer).
+    /// Commands refused (invalid, not newer, or of another model).
     pub commands_rejected: u64,
     /// Plant periods missed (skipped).
     pub overruns: u64,
     /// Entries into the watchdog state.
     pub watchdog_events: u64,
-    /// Angle at the end, rad.
-    #[serde(deserialize_with = "f64_or_nan")]
+    /// Angle at the end, rad (the drivetrain).
+    #[serde(
+        default = "nan",
+        deserialize_with = "f64_or_nan",
+        skip_serializing_if = "is_nan"
+    )]
     pub final_angle: f64,
-    /// Speed at the end, rad/s.
-    #[serde(deserialize_with = "f64_or_nan")]
+    /// Speed at the end, rad/s (the drivetrain).
+    #[serde(
+        default = "nan",
+        deserialize_with = "f64_or_nan",
+        skip_serializing_if = "is_nan"
+    )]
     pub final_speed: f64,
-    /// Plant time at the end, s.
+    /// The true state at the end, in the model's state order.
+    #[serde(default)]
+    pub final_state: Vec<f64>,
+    /// The inputs applied in the last step, in the model's input order.
+    #[serde(default)]
+    pub final_input: Vec<f64>,
+    /// Plant time at the end, in the model's unit.
     #[serde(deserialize_with = "f64_or_nan")]
     pub plant_time: f64,
+    /// Plant time per wall second.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub time_scale: f64,
     /// State published -> answering command held, microseconds.
     pub round_trip_us: Percentiles,
     /// Accepted commands that answered an older state than the newest one published.
     pub late_commands: u64,
-    /// Commands refused by their validation.
+    /// Commands refused by their validation or for another model.
     pub rejected_invalid: u64,
     /// Commands refused as not newer than the held one.
     pub rejected_not_newer: u64,
     /// Recording rows dropped for lack of room.
     #[serde(default)]
     pub record_dropped: u64,
-    /// Measurement and process noise.
+    /// Measurement noise per state and input disturbance per input.
     #[serde(default)]
-    pub noise: PlantNoise,
-    /// The true plant parameters: drawn with `--seed`, scaled with `--scale`.
-    pub parameters: DrivetrainParams,
+    pub noise: NoiseSpec,
+    /// The true plant parameters by name: drawn with `--seed`, set with `--set`, scaled with
+    /// `--scale`.
+    pub parameters: BTreeMap<String, f64>,
     /// SIGINT/SIGTERM ended the run before its duration (the key only then).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
@@ -120,81 +212,80 @@ pub struct PlantReport {
 pub struct PlantFlags<'a> {
     /// Prefix of the service names.
     pub channel: &'a str,
-    /// `--rest-angle`: the true rest angle.
+    /// `--rest-angle`: the true rest angle (the drivetrain).
     pub rest_angle: Option<f64>,
-    /// `--seed`: draw every uncertain parameter from its distribution.
+    /// `--seed`: draw the uncertain parameters from their distributions (the drivetrain: its
+    /// rest angle, as it always did; any other model: every `[[uncertain]]` parameter).
     pub seed: Option<u64>,
-    /// Integration rate, Hz.
+    /// `--set NAME=VALUE` specs: true parameters by name.
+    pub set: &'a [String],
+    /// Integration rate, Hz (wall clock).
     pub rate_hz: f64,
     /// State publication rate, Hz (divides the rate).
     pub publish_hz: f64,
-    /// Plant time to run, s (`None`: until SIGTERM/SIGINT).
+    /// Plant time per wall second (`None`: the model's default, see [`default_time_scale`]).
+    pub time_scale: Option<f64>,
+    /// Plant time to run, in the model's unit (`None`: until SIGTERM/SIGINT).
     pub duration: Option<f64>,
     /// Command timeout of the watchdog, ms.
     pub watchdog_ms: f64,
-    /// Motor torque limit.
-    pub torque_limit: f64,
-    /// Measurement and process noise.
-    pub noise: PlantNoise,
+    /// The drivetrain's motor torque limit (`None`: 10 N m); any other model's inputs are
+    /// clipped to their `[mpc]` bounds.
+    pub torque_limit: Option<f64>,
+    /// Measurement noise per state and input disturbance per input.
+    pub noise: NoiseSpec,
     /// `--scale KEY=FACTOR` specs.
     pub scale: &'a [String],
     /// Whether the run is recorded.
     pub record: bool,
+    /// `--hold-until-command`: the plant's clock starts with the first accepted command.
+    pub hold_until_command: bool,
 }
+
+/// The drivetrain's motor limit when `--torque-limit` is not given, N m.
+pub const DEFAULT_TORQUE_LIMIT: f64 = 10.0;
 
 /// Settings of [`plant_loop`].
 #[derive(Clone, Debug)]
 pub struct LoopSettings {
     /// The services.
     pub names: ServiceNames,
-    /// Integration period, ns.
+    /// Integration period, ns (wall clock).
     pub period_ns: u64,
     /// A state is published every this many steps.
     pub publish_every: u64,
     /// Stop after this many steps (`None`: until SIGTERM/SIGINT).
     pub steps_total: Option<u64>,
-    /// Measurement and process noise.
-    pub noise: PlantNoise,
+    /// Plant time per wall second.
+    pub time_scale: f64,
+    /// Measurement noise per state and input disturbance per input.
+    pub noise: NoiseSpec,
     /// Rows reserved for the recording (0: no recording).
     pub record_capacity: usize,
-    /// The true parameters (for the report).
-    pub parameters: DrivetrainParams,
+    /// The plant's model.
+    pub model: ModelKind,
+    /// The true parameters, in the model's order (for the report).
+    pub parameters: Vec<f64>,
+    /// The clock starts with the first accepted command (at most [`HOLD_LIMIT_NS`] after the
+    /// first state), so that a model whose initial state is not at rest under the safe input
+    /// is not left to drift while the controller starts up.
+    pub hold_until_command: bool,
 }
 
-/// A checked plant: the core at its initial state and the loop's settings.
+/// How long `--hold-until-command` waits for a first command before the clock starts anyway.
+pub const HOLD_LIMIT_NS: u64 = 10_000_000_000;
+
+/// A checked plant of model `M`: the core at its initial state and the loop's settings.
 #[derive(Clone, Debug)]
-pub struct PlantSetup {
+pub struct PlantSetup<M, const NX: usize = 2, const NU: usize = 1> {
     /// The plant's logic with the true parameters.
-    pub core: PlantCore<Drivetrain>,
+    pub core: PlantCore<M, NX, NU>,
     /// The loop's settings.
     pub settings: LoopSettings,
 }
 
 fn bad(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(msg.into()))
-}
-
-fn non_negative_std(flag: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(bad(format!(
-            "{flag} must be a finite standard deviation >= 0, got {v}"
-        )))
-    }
-}
-
-/// The drivetrain parameter called `name` (a key of `[plant]`).
-fn parameter_mut<'p>(p: &'p mut DrivetrainParams, name: &str) -> Option<&'p mut f64> {
-    Some(match name {
-        "inertia" => &mut p.inertia,
-        "radius" => &mut p.radius,
-        "stiffness" => &mut p.stiffness,
-        "damping" => &mut p.damping,
-        "distance" => &mut p.distance,
-        "rest_angle" => &mut p.rest_angle,
-        _ => return None,
-    })
 }
 
 /// The true rest angle drawn with `seed` from its `[[uncertain]]` distribution (one draw of a
@@ -216,8 +307,69 @@ pub fn draw_rest_angle(cfg: &Config, seed: u64) -> Result<f64> {
     Ok(dist.to_physical(dist.sample_standard(&mut rng)))
 }
 
-/// Applies `--scale KEY=FACTOR` to the true parameters.
-pub fn scale_parameters(p: &mut DrivetrainParams, specs: &[String]) -> Result<()> {
+/// Every `[[uncertain]]` parameter drawn into `p` with `seed`, in the configuration's order
+/// from one ChaCha8 stream (any model but the drivetrain, whose `--seed` keeps its draw).
+fn draw_uncertain(cfg: &Config, seed: u64, p: &mut [f64]) -> Result<()> {
+    let uncertain = cfg.uncertain_parameters()?;
+    if uncertain.is_empty() {
+        return Err(bad(
+            "--seed draws the [[uncertain]] parameters, but the config has none",
+        ));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for (i, dist) in uncertain {
+        p[i] = dist.to_physical(dist.sample_standard(&mut rng));
+    }
+    Ok(())
+}
+
+/// `NAME=VALUE` with a finite value, for the flag `flag`.
+pub fn parse_assignment<'s>(flag: &str, spec: &'s str) -> Result<(&'s str, f64)> {
+    let (name, value) = spec
+        .split_once('=')
+        .ok_or_else(|| bad(format!("{flag} expects NAME=VALUE, got {spec:?}")))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| bad(format!("{flag} {spec:?}: {value:?} is not a number")))?;
+    if !v.is_finite() {
+        return Err(bad(format!("{flag} {spec:?}: the value must be finite")));
+    }
+    Ok((name.trim(), v))
+}
+
+/// The index of parameter `name` of `model`, or an error for `flag` that lists them.
+fn parameter_index(model: ModelKind, flag: &str, name: &str) -> Result<usize> {
+    let names = model.parameter_names();
+    names.iter().position(|n| *n == name).ok_or_else(|| {
+        bad(format!(
+            "{flag}: \"{name}\" is not a parameter of model \"{}\" ({})",
+            model.name(),
+            names.join(", ")
+        ))
+    })
+}
+
+/// Applies `--set NAME=VALUE` to the true parameters, each within its valid range.
+fn set_parameters(model: ModelKind, p: &mut [f64], specs: &[String]) -> Result<()> {
+    for spec in specs {
+        let (name, v) = parse_assignment("--set", spec)?;
+        let i = parameter_index(model, "--set", name)?;
+        let range = &model.parameters()[i];
+        if !range.accepts(v) {
+            return Err(bad(format!(
+                "--set {name}={v}: {name} must lie in [{}, {}]",
+                range.min, range.max
+            )));
+        }
+        p[i] = v;
+    }
+    Ok(())
+}
+
+/// Applies `--scale KEY=FACTOR` to the true parameters (the drivetrain's rest angle has
+/// `--rest-angle`); a scaled value must stay in the parameter's range.
+pub fn scale_parameters(model: ModelKind, p: &mut [f64], specs: &[String]) -> Result<()> {
     for spec in specs {
         let (key, factor) = spec
             .split_once('=')
@@ -229,18 +381,23 @@ pub fn scale_parameters(p: &mut DrivetrainParams, specs: &[String]) -> Result<()
         if !(factor.is_finite() && factor > 0.0) {
             return Err(bad(format!("--scale {spec:?}: FACTOR must be > 0")));
         }
-        let slot = match key.trim() {
-            "rest_angle" => None,
-            k => parameter_mut(p, k),
-        };
-        let Some(slot) = slot else {
+        let key = key.trim();
+        if model == ModelKind::Drivetrain && key == "rest_angle" {
             return Err(bad(format!(
-                "--scale {spec:?}: unknown parameter {:?} (inertia, radius, stiffness, \
-                 damping, distance; the rest angle has --rest-angle)",
-                key.trim()
+                "--scale {spec:?}: the rest angle has --rest-angle (scale inertia, radius, \
+                 stiffness, damping, distance)"
             )));
-        };
-        *slot *= factor;
+        }
+        let i = parameter_index(model, "--scale", key)?;
+        let scaled = p[i] * factor;
+        let range = &model.parameters()[i];
+        if !range.accepts(scaled) {
+            return Err(bad(format!(
+                "--scale {spec:?}: {key} = {scaled} leaves its range [{}, {}]",
+                range.min, range.max
+            )));
+        }
+        p[i] = scaled;
     }
     Ok(())
 }
@@ -270,80 +427,141 @@ fn rates(rate_hz: f64, publish_hz: f64) -> Result<(u64, u64)> {
 
 /// Checks the flags that are plain positive numbers.
 fn check_limits(f: &PlantFlags) -> Result<()> {
-    if let Some(d) = f.duration {
-        if !(d.is_finite() && d > 0.0) {
+    let positive = |flag: &str, v: Option<f64>| match v {
+        Some(v) if !(v.is_finite() && v > 0.0) => {
+            Err(bad(format!("{flag} must be a positive number, got {v}")))
+        }
+        _ => Ok(()),
+    };
+    positive("--duration", f.duration)?;
+    positive("--watchdog-ms", Some(f.watchdog_ms))?;
+    positive("--torque-limit", f.torque_limit)?;
+    positive("--time-scale", f.time_scale)
+}
+
+/// Plant time per wall second when `--time-scale` is not given: 1 for the drivetrain (it runs
+/// in seconds); any other model passes one `[mpc]` control interval per published state, so
+/// that the controller answering each state runs its MPC at the model's own control period
+/// (the CSTR: 0.005 h per 10 ms at 100 Hz, i.e. 0.5 h per wall second).
+pub fn default_time_scale<const NX: usize, const NU: usize>(cfg: &Config, publish_hz: f64) -> f64 {
+    match cfg.model {
+        ModelKind::Drivetrain => 1.0,
+        _ => ProblemSettings::<NX, NU>::for_model(cfg).grid.spacing() * publish_hz,
+    }
+}
+
+/// A warning in words for each uncertain parameter whose true value lies outside its prior's
+/// support: the controller's expansion then extrapolates (empty when all lie inside).
+pub fn outside_prior_warnings(cfg: &Config, p: &[f64]) -> Result<Vec<String>> {
+    let names = cfg.model.parameter_names();
+    Ok(cfg
+        .uncertain_parameters()?
+        .into_iter()
+        .filter_map(|(i, dist)| {
+            let (a, b) = dist.standard_support();
+            let (a, b) = (dist.to_physical(a), dist.to_physical(b));
+            let (lo, hi) = (a.min(b), a.max(b));
+            (p[i] < lo || p[i] > hi).then(|| {
+                format!(
+                    "the true {} = {} lies outside the controller's prior for it, whose \
+                     support is [{lo}, {hi}]: the robust MPC plans for parameters it does not \
+                     cover here and may not hold its constraints",
+                    names[i], p[i]
+                )
+            })
+        })
+        .collect())
+}
+
+/// The true parameters of any model: the configured ones, with the drivetrain's rest angle set
+/// by `--rest-angle` or drawn with `--seed` (another model: every uncertain parameter drawn);
+/// then `--set`, then `--scale`.
+fn true_parameters(cfg: &Config, f: &PlantFlags) -> Result<Vec<f64>> {
+    let model = cfg.model;
+    let mut p = cfg.parameter_vector();
+    if let Some(a) = f.rest_angle {
+        if model != ModelKind::Drivetrain {
             return Err(bad(format!(
-                "--duration must be a positive number of seconds, got {d}"
+                "--rest-angle is the drivetrain's; model \"{}\" takes --set NAME=VALUE",
+                model.name()
             )));
         }
-    }
-    if !(f.watchdog_ms.is_finite() && f.watchdog_ms > 0.0) {
-        return Err(bad(format!(
-            "--watchdog-ms must be > 0, got {}",
-            f.watchdog_ms
-        )));
-    }
-    if !(f.torque_limit.is_finite() && f.torque_limit > 0.0) {
-        return Err(bad(format!(
-            "--torque-limit must be > 0, got {}",
-            f.torque_limit
-        )));
-    }
-    Ok(())
-}
-
-/// The true parameters: the configured plant with its rest angle set by `--rest-angle` or
-/// drawn with `--seed`; then `--scale`.
-fn true_parameters(cfg: &Config, f: &PlantFlags) -> Result<DrivetrainParams> {
-    let mut params = match (f.rest_angle, f.seed) {
-        (Some(a), _) => {
-            if !a.is_finite() {
-                return Err(bad(format!("--rest-angle must be finite, got {a}")));
-            }
-            DrivetrainParams {
-                rest_angle: a,
-                ..cfg.plant
-            }
+        if !a.is_finite() {
+            return Err(bad(format!("--rest-angle must be finite, got {a}")));
         }
-        (None, Some(seed)) => DrivetrainParams {
-            rest_angle: draw_rest_angle(cfg, seed)?,
-            ..cfg.plant
-        },
-        (None, None) => cfg.plant,
-    };
-    non_negative_std("--angle-noise", f.noise.angle)?;
-    non_negative_std("--speed-noise", f.noise.speed)?;
-    non_negative_std("--torque-noise", f.noise.torque)?;
-    scale_parameters(&mut params, f.scale)?;
-    Ok(params)
+        p[REST_ANGLE] = a;
+    } else if let Some(seed) = f.seed {
+        match model {
+            ModelKind::Drivetrain => p[REST_ANGLE] = draw_rest_angle(cfg, seed)?,
+            _ => draw_uncertain(cfg, seed, &mut p)?,
+        }
+    }
+    set_parameters(model, &mut p, f.set)?;
+    scale_parameters(model, &mut p, f.scale)?;
+    Ok(p)
 }
 
-impl PlantSetup {
-    /// Checks plant-sim's flags against the configuration and builds the plant: a bad flag
-    /// is a [`BadInput`] naming it.
+/// The drivetrain's noise flags on top of the generic ones: `--angle-noise`, `--speed-noise`
+/// are the measurement noise of states 0 and 1, `--torque-noise` the disturbance of input 0.
+pub fn drivetrain_noise(angle: f64, speed: f64, torque: f64, seed: u64) -> NoiseSpec {
+    NoiseSpec {
+        measurement: vec![angle, speed],
+        input: vec![torque],
+        seed,
+    }
+}
+
+impl<M, const NX: usize, const NU: usize> PlantSetup<M, NX, NU>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    /// Checks plant-sim's flags against the configuration (of model `M`) and builds the
+    /// plant: a bad flag is a [`BadInput`] naming it.
     pub fn new(cfg: &Config, f: &PlantFlags) -> Result<Self> {
+        if cfg.model.name() != M::NAME {
+            return Err(bad(format!(
+                "the configuration is for model \"{}\", this plant runs \"{}\"",
+                cfg.model.name(),
+                M::NAME
+            )));
+        }
         let names = ServiceNames::new(f.channel).map_err(|e| bad(e.to_string()))?;
         let (period_ns, publish_every) = rates(f.rate_hz, f.publish_hz)?;
         check_limits(f)?;
+        let state_names = M::STATES.map(|q| q.name);
+        let input_names = M::INPUTS.map(|q| q.name);
+        f.noise
+            .check(&state_names, &input_names)
+            .map_err(|e| bad(format!("--noise: {e}")))?;
         let parameters = true_parameters(cfg, f)?;
-        let steps_total = f.duration.map(|d| (d * f.rate_hz).round().max(1.0) as u64);
+        let time_scale = f
+            .time_scale
+            .unwrap_or_else(|| default_time_scale::<NX, NU>(cfg, f.publish_hz));
+        let step = time_scale / f.rate_hz;
+        let steps_total = f.duration.map(|d| (d / step).round().max(1.0) as u64);
         let record_capacity = match (f.record, steps_total) {
             (false, _) => 0,
             (true, Some(n)) => (n / publish_every) as usize + 16,
             (true, None) => (3600.0 * f.publish_hz) as usize,
         };
-        let x0 = [
-            cfg.initial.angle.unwrap_or(parameters.rest_angle),
-            cfg.initial.speed.unwrap_or(0.0),
-        ];
+        let limits = match cfg.model {
+            ModelKind::Drivetrain => {
+                let l = f.torque_limit.unwrap_or(DEFAULT_TORQUE_LIMIT);
+                std::array::from_fn(|_| (-l, l))
+            }
+            _ => ProblemSettings::<NX, NU>::for_model(cfg).bounds,
+        };
+        let model = M::from_parameters(&parameters);
+        let x0 = initial_state::<NX>(cfg).state(&model, &parameters);
         let core = PlantCore::new(
-            Drivetrain::new(cfg.plant),
-            parameters.to_vec(),
+            model,
+            parameters.clone(),
             x0,
             PlantSettings {
-                step: 1.0 / f.rate_hz,
+                step,
                 command_timeout_ns: (f.watchdog_ms * 1e6) as u64,
-                torque_limit: f.torque_limit,
+                limits,
+                safe_input: PlantSettings::midpoint(&limits),
             },
         );
         Ok(Self {
@@ -353,9 +571,12 @@ impl PlantSetup {
                 period_ns,
                 publish_every,
                 steps_total,
-                noise: f.noise,
+                time_scale,
+                noise: f.noise.clone(),
                 record_capacity,
+                model: cfg.model,
                 parameters,
+                hold_until_command: f.hold_until_command,
             },
         })
     }
@@ -372,8 +593,8 @@ pub struct PlantOutcome {
 
 /// The plant's ports.
 struct PlantPorts {
-    states: LatestPublisher<PlantState>,
-    commands: LatestSubscriber<Command>,
+    states: LatestPublisher<Measurement>,
+    commands: LatestSubscriber<InputPlan>,
     waiter: EventWaiter,
     telemetry: LatestPublisher<PlantTelemetry>,
     // Declared last: dropped after its ports.
@@ -385,53 +606,14 @@ impl PlantPorts {
         let node = create_node("plant-sim")?;
         // The state publisher first: a second plant on a live channel is refused before it
         // creates any port that the running pair would see.
-        let states = LatestPublisher::<PlantState>::create_sole(
-            &node,
-            &names.state,
-            Some(&names.state_event),
-            "plant-sim",
-        )?;
+        let states = LatestPublisher::create_sole(&node, &names.state, "plant-sim")?;
         Ok(Self {
             states,
-            commands: LatestSubscriber::<Command>::create(&node, &names.command)?,
-            waiter: EventWaiter::create(&node, &names.command_event)?,
-            telemetry: LatestPublisher::create(&node, &names.plant_telemetry, None)?,
+            commands: LatestSubscriber::create(&node, &names.command)?,
+            waiter: EventWaiter::create(&node, names.command.event_name())?,
+            telemetry: LatestPublisher::create(&node, &names.plant_telemetry)?,
             _node: node,
         })
-    }
-}
-
-/// Seeded Gaussian measurement and process noise.
-struct NoiseSource {
-    noise: PlantNoise,
-    rng: rand_chacha::ChaCha8Rng,
-}
-
-impl NoiseSource {
-    fn new(noise: PlantNoise) -> Self {
-        Self {
-            noise,
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(noise.seed),
-        }
-    }
-
-    fn gauss(&mut self, std: f64) -> f64 {
-        if std > 0.0 {
-            std * self.rng.sample::<f64, _>(rand_distr::StandardNormal)
-        } else {
-            0.0
-        }
-    }
-
-    /// Noise on the measured `[angle, speed]` (drawn in that order).
-    fn measurement(&mut self) -> [f64; 2] {
-        let angle = self.gauss(self.noise.angle);
-        let speed = self.gauss(self.noise.speed);
-        [angle, speed]
-    }
-
-    fn torque(&mut self) -> f64 {
-        self.gauss(self.noise.torque)
     }
 }
 
@@ -462,18 +644,20 @@ impl RoundTrip {
 }
 
 /// The running plant.
-struct PlantLoop<'a> {
-    core: PlantCore<Drivetrain>,
+struct PlantLoop<'a, M, const NX: usize, const NU: usize> {
+    core: PlantCore<M, NX, NU>,
     settings: &'a LoopSettings,
     ports: PlantPorts,
     run_id: u32,
     recorder: Recorder<PlantRecord>,
     round_trip: RoundTrip,
-    noise: NoiseSource,
+    noise: NoiseSource<NX, NU>,
     logged: u32,
+    /// A command of another model before any was accepted: the run ends, naming both.
+    refused_model: Option<PlantRejection>,
 }
 
-impl PlantLoop<'_> {
+impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX, NU> {
     /// Publishes the current state (with `extra` flags) and records it.
     fn publish(&mut self, extra: StatusFlags) {
         let noise = self.noise.measurement();
@@ -481,15 +665,13 @@ impl PlantLoop<'_> {
         let s = self.core.measure(ts, noise, extra, self.run_id);
         self.round_trip.published(s.seq, ts);
         self.ports.states.send(&s);
-        let x = self.core.state();
-        self.recorder.push(PlantRecord {
-            t: s.plant_time,
-            angle: x[0],
-            speed: x[1],
-            torque: s.torque,
-            flags: s.flags,
-            command_seq: s.command_seq,
-        });
+        self.recorder.push(PlantRecord::of(
+            s.plant_time,
+            &self.core.state(),
+            &self.core.input(),
+            s.flags,
+            s.command_seq,
+        ));
     }
 
     /// Holds the newest command, if one arrived.
@@ -500,6 +682,11 @@ impl PlantLoop<'_> {
         let now = monotonic_ns();
         match self.core.accept(&cmd, now) {
             Ok(()) => self.round_trip.answered(cmd.answers_state_seq, now),
+            Err(r @ PlantRejection::WrongModel { .. })
+                if self.core.counters().commands_received == 0 =>
+            {
+                self.refused_model = Some(r);
+            }
             Err(r) => {
                 if self.logged < 20 {
                     self.logged += 1;
@@ -510,11 +697,11 @@ impl PlantLoop<'_> {
     }
 
     /// Waits for the period's deadline, holding every command as soon as it arrives. Returns
-    /// `false` on SIGTERM/SIGINT.
+    /// `false` on SIGTERM/SIGINT or a controller of another model.
     fn wait_for(&mut self, deadline: u64) -> bool {
         loop {
             self.take_command();
-            if shutdown_requested() {
+            if shutdown_requested() || self.refused_model.is_some() {
                 return false;
             }
             let now = monotonic_ns();
@@ -532,13 +719,13 @@ impl PlantLoop<'_> {
     }
 
     fn send_telemetry(&mut self, pacer: &Pacer) {
-        let x = self.core.state();
         let k = *self.core.counters();
+        let mut x = [0.0; MAX_STATES];
+        x[..NX].copy_from_slice(&self.core.state());
+        let mut u = [0.0; MAX_INPUTS];
+        u[..NU].copy_from_slice(&self.core.input());
         self.ports.telemetry.send(&PlantTelemetry {
             plant_time: self.core.time(),
-            angle: x[0],
-            speed: x[1],
-            torque: self.core.torque(),
             steps: self.core.steps(),
             states_published: k.states_published,
             commands_received: k.commands_received,
@@ -549,7 +736,28 @@ impl PlantLoop<'_> {
             round_trip_p99_us: self.round_trip.hist.quantile_us(0.99),
             flags: self.core.flags().0,
             reserved: 0,
+            model: self.core.model_tag(),
+            x,
+            u,
         });
+    }
+
+    /// With `hold_until_command`, waits (period by period, taking commands) until the first
+    /// command is accepted, [`HOLD_LIMIT_NS`] passes or a signal comes; returns `false` on a
+    /// signal or a controller of another model.
+    fn hold(&mut self) -> bool {
+        if !self.settings.hold_until_command {
+            return true;
+        }
+        let until = monotonic_ns() + HOLD_LIMIT_NS;
+        let mut deadline = monotonic_ns();
+        while self.core.counters().commands_received == 0 && deadline < until {
+            deadline += self.settings.period_ns;
+            if !self.wait_for(deadline) {
+                return false;
+            }
+        }
+        true
     }
 
     /// The periods until the duration ends or SIGTERM/SIGINT; returns whether a signal ended
@@ -557,6 +765,9 @@ impl PlantLoop<'_> {
     fn run(&mut self) -> (Pacer, bool) {
         // The state at t = 0, so that a waiting controller can answer at once.
         self.publish(StatusFlags::NONE);
+        if !self.hold() {
+            return (Pacer::new(self.settings.period_ns, monotonic_ns()), true);
+        }
         let start_ns = monotonic_ns();
         let mut pacer = Pacer::new(self.settings.period_ns, start_ns);
         let mut next_telemetry = start_ns + TELEMETRY_PERIOD_NS;
@@ -565,7 +776,7 @@ impl PlantLoop<'_> {
             if !self.wait_for(pacer.deadline_ns()) {
                 return (pacer, true);
             }
-            let disturbance = self.noise.torque();
+            let disturbance = self.noise.input();
             self.core.set_disturbance(disturbance);
             self.core.step(monotonic_ns());
             if self
@@ -602,8 +813,15 @@ impl PlantLoop<'_> {
     fn report(&self, pacer: &Pacer, interrupted: bool) -> PlantReport {
         let x = self.core.state();
         let k = *self.core.counters();
+        let drivetrain = self.settings.model == ModelKind::Drivetrain;
+        let (rest_angle, final_angle, final_speed) = match (drivetrain, x.as_slice()) {
+            (true, &[angle, speed]) => (self.settings.parameters[REST_ANGLE], angle, speed),
+            _ => (f64::NAN, f64::NAN, f64::NAN),
+        };
+        let names = self.settings.model.parameter_names();
         PlantReport {
-            rest_angle: self.settings.parameters.rest_angle,
+            model: self.settings.model.name().to_string(),
+            rest_angle,
             run_id: self.run_id,
             steps: self.core.steps(),
             states_published: k.states_published,
@@ -611,9 +829,12 @@ impl PlantLoop<'_> {
             commands_rejected: k.commands_rejected(),
             overruns: pacer.overruns(),
             watchdog_events: k.watchdog_events,
-            final_angle: x[0],
-            final_speed: x[1],
+            final_angle,
+            final_speed,
+            final_state: x.to_vec(),
+            final_input: self.core.input().to_vec(),
             plant_time: self.core.time(),
+            time_scale: self.settings.time_scale,
             round_trip_us: self.round_trip.hist.percentiles(),
             late_commands: k.late_commands,
             rejected_invalid: k.rejected_invalid,
@@ -623,8 +844,12 @@ impl PlantLoop<'_> {
             } else {
                 0
             },
-            noise: self.settings.noise,
-            parameters: self.settings.parameters,
+            noise: self.settings.noise.clone(),
+            parameters: names
+                .iter()
+                .zip(&self.settings.parameters)
+                .map(|(n, v)| (n.to_string(), *v))
+                .collect(),
             interrupted,
         }
     }
@@ -632,9 +857,10 @@ impl PlantLoop<'_> {
 
 /// Runs the plant until its duration ends or SIGTERM/SIGINT. Everything is allocated before
 /// the loop; the loop allocates nothing of its own (iceoryx2 loans one small `Rc` per
-/// published sample).
-pub fn plant_loop(
-    core: PlantCore<Drivetrain>,
+/// published sample). A controller of another model (its first command) ends the run with a
+/// [`PortError`] that is the user's to fix (exit code 2), naming both models.
+pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    core: PlantCore<M, NX, NU>,
     settings: &LoopSettings,
 ) -> Result<PlantOutcome, PortError> {
     let ports = PlantPorts::create(&settings.names)?;
@@ -645,17 +871,28 @@ pub fn plant_loop(
         run_id: new_run_id(),
         recorder: Recorder::new(settings.record_capacity),
         round_trip: RoundTrip::new(),
-        noise: NoiseSource::new(settings.noise),
+        noise: NoiseSource::new(&settings.noise),
         logged: 0,
+        refused_model: None,
     };
     tracing::info!(
         channel = %settings.names.channel,
-        rest_angle = settings.parameters.rest_angle,
+        model = settings.model.name(),
         period_ns = settings.period_ns,
         publish_every = settings.publish_every,
+        time_scale = settings.time_scale,
         "plant-sim running"
     );
     let (pacer, interrupted) = plant.run();
+    if let Some(r) = plant.refused_model {
+        return Err(PortError {
+            message: format!(
+                "channel {:?}: {r}; start the controller with this plant's configuration",
+                settings.names.channel
+            ),
+            bad_input: true,
+        });
+    }
     let report = plant.report(&pacer, interrupted);
     tracing::info!(
         steps = report.steps,
@@ -675,21 +912,29 @@ pub fn plant_loop(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::{Cstr, Drivetrain, DAMPING};
 
     fn flags(seed: Option<u64>) -> PlantFlags<'static> {
         PlantFlags {
             channel: "unit/plant-loop",
             rest_angle: None,
             seed,
+            set: &[],
             rate_hz: 1000.0,
             publish_hz: 100.0,
+            time_scale: None,
             duration: Some(1.0),
             watchdog_ms: 100.0,
-            torque_limit: 10.0,
-            noise: PlantNoise::default(),
+            torque_limit: None,
+            noise: NoiseSpec::default(),
             scale: &[],
             record: true,
+            hold_until_command: false,
         }
+    }
+
+    fn drivetrain(cfg: &Config, f: &PlantFlags) -> Result<PlantSetup<Drivetrain>> {
+        PlantSetup::new(cfg, f)
     }
 
     /// `--seed` draws what it always drew: the rest angle, one draw from its distribution.
@@ -703,23 +948,19 @@ mod tests {
             let before = dist.to_physical(dist.sample_standard(&mut rng));
             let angle = draw_rest_angle(&cfg, seed).unwrap();
             assert_eq!(angle.to_bits(), before.to_bits(), "seed {seed}");
-            let setup = PlantSetup::new(&cfg, &flags(Some(seed))).unwrap();
-            let p = setup.settings.parameters;
-            assert_eq!(p.rest_angle.to_bits(), before.to_bits());
-            assert_eq!(
-                DrivetrainParams {
-                    rest_angle: cfg.plant.rest_angle,
-                    ..p
-                },
-                cfg.plant
-            );
-            assert_eq!(setup.core.params(), p.to_vec().as_slice());
-            assert_eq!(setup.core.state(), [p.rest_angle, 0.0]);
+            let setup = drivetrain(&cfg, &flags(Some(seed))).unwrap();
+            let p = &setup.settings.parameters;
+            assert_eq!(p[REST_ANGLE].to_bits(), before.to_bits());
+            let mut nominal = p.clone();
+            nominal[REST_ANGLE] = cfg.plant.rest_angle;
+            assert_eq!(nominal, cfg.plant.to_vec());
+            assert_eq!(&setup.core.params()[..p.len()], p.as_slice());
+            assert_eq!(setup.core.state(), [p[REST_ANGLE], 0.0]);
         }
         // Without an uncertain rest angle there is nothing to draw: bad input naming it.
         let mut none = Config::paper();
         none.uncertain.clear();
-        let e = PlantSetup::new(&none, &flags(Some(1))).unwrap_err();
+        let e = drivetrain(&none, &flags(Some(1))).unwrap_err();
         assert!(
             e.is::<BadInput>() && e.to_string().contains("rest_angle"),
             "{e}"
@@ -729,7 +970,7 @@ mod tests {
     #[test]
     fn flags_are_checked() {
         let cfg = Config::paper();
-        let setup = PlantSetup::new(&cfg, &flags(None)).unwrap();
+        let setup = drivetrain(&cfg, &flags(None)).unwrap();
         let s = &setup.settings;
         assert_eq!(
             (s.period_ns, s.publish_every, s.steps_total),
@@ -737,7 +978,7 @@ mod tests {
         );
         assert_eq!(s.record_capacity, 116);
         let bad = |f: PlantFlags, needle: &str| {
-            let e = PlantSetup::new(&cfg, &f).unwrap_err();
+            let e = drivetrain(&cfg, &f).unwrap_err();
             assert!(e.to_string().contains(needle), "{e}");
         };
         bad(
@@ -754,10 +995,107 @@ mod tests {
             },
             "--rest-angle",
         );
+        bad(
+            PlantFlags {
+                set: &["damping=-0.5".to_string()],
+                ..flags(None)
+            },
+            "must lie in",
+        );
+        bad(
+            PlantFlags {
+                set: &["alpha=1".to_string()],
+                ..flags(None)
+            },
+            "not a parameter of model \"drivetrain\"",
+        );
+        bad(
+            PlantFlags {
+                set: &["damping=nan".to_string()],
+                ..flags(None)
+            },
+            "finite",
+        );
+        bad(
+            PlantFlags {
+                noise: NoiseSpec {
+                    measurement: vec![0.0, -1.0],
+                    ..NoiseSpec::default()
+                },
+                ..flags(None)
+            },
+            "speed",
+        );
         let mut scaled = flags(None);
         let spec = ["damping=1.2".to_string()];
         scaled.scale = &spec;
-        let s = PlantSetup::new(&cfg, &scaled).unwrap();
-        assert!((s.settings.parameters.damping - 0.6).abs() < 1e-12);
+        let s = drivetrain(&cfg, &scaled).unwrap();
+        assert!((s.settings.parameters[DAMPING] - 0.6).abs() < 1e-12);
+        // A config of one model cannot build a plant of another.
+        let cstr = Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/cstr.toml"
+        ))))
+        .unwrap();
+        let e = drivetrain(&cstr, &flags(None)).unwrap_err();
+        assert!(e.to_string().contains("\"cstr\""), "{e}");
+    }
+
+    fn cstr_config() -> Config {
+        Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/cstr.toml"
+        ))))
+        .unwrap()
+    }
+
+    /// The CSTR as plant-sim builds it: do-mpc's x0, its true parameters set by name, one MPC
+    /// interval (0.005 h) per published state, inputs clipped to the `[mpc]` bounds and the
+    /// watchdog's safe input their middle.
+    #[test]
+    fn a_cstr_plant_runs_in_hours_with_its_own_parameters() {
+        let cfg = cstr_config();
+        let set = ["alpha=0.95".to_string(), "beta=0.9".to_string()];
+        let f = PlantFlags {
+            set: &set,
+            duration: Some(0.25),
+            ..flags(None)
+        };
+        let setup = PlantSetup::<Cstr, 4, 2>::new(&cfg, &f).unwrap();
+        let s = &setup.settings;
+        assert!((s.time_scale - 0.5).abs() < 1e-12, "{}", s.time_scale);
+        assert_eq!(s.steps_total, Some(500));
+        assert_eq!((s.parameters[0], s.parameters[1]), (0.95, 0.9));
+        assert_eq!(setup.core.state(), [0.8, 0.5, 134.14, 130.0]);
+        assert_eq!(setup.core.input(), [52.5, -4250.0]);
+        assert!(outside_prior_warnings(&cfg, &s.parameters)
+            .unwrap()
+            .is_empty());
+        // Outside the prior U(0.95, 1.05): a warning that names the parameter and the support.
+        let mut p = s.parameters.clone();
+        p[0] = 1.2;
+        let w = outside_prior_warnings(&cfg, &p).unwrap();
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("alpha = 1.2") && w[0].contains("[0.95, 1.05]"),
+            "{w:?}"
+        );
+        let e = PlantSetup::<Cstr, 4, 2>::new(
+            &cfg,
+            &PlantFlags {
+                rest_angle: Some(1.0),
+                ..flags(None)
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("--set"), "{e}");
+        // --seed draws both uncertain parameters inside their supports.
+        let drawn = PlantSetup::<Cstr, 4, 2>::new(&cfg, &flags(Some(5))).unwrap();
+        let p = &drawn.settings.parameters;
+        assert!(
+            (0.95..=1.05).contains(&p[0]) && (0.9..=1.1).contains(&p[1]),
+            "{p:?}"
+        );
+        assert_ne!((p[0], p[1]), (1.0, 1.0));
     }
 }

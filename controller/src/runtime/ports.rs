@@ -16,7 +16,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use shm_types::{MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
+use shm_types::{Topic, MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
 use std::fmt::Debug;
 use std::mem::MaybeUninit;
 
@@ -78,11 +78,12 @@ fn service_name(name: &str) -> Result<ServiceName, PortError> {
     ServiceName::new(name).map_err(|e| port_error(format!("service name {name:?}"), e))
 }
 
-/// Opens (or creates) a latest-value publish-subscribe service for `T`.
+/// Opens (or creates) the latest-value publish-subscribe service of `topic`.
 pub fn latest_value_service<T: ZeroCopySend + Debug + Copy + 'static>(
     node: &Node<Ipc>,
-    name: &str,
+    topic: &Topic<T>,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, PortError> {
+    let name = topic.name.as_str();
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .history_size(0)
@@ -116,15 +117,15 @@ fn channel_of(service: &str) -> &str {
     service.rsplit_once('/').map_or(service, |(c, _)| c)
 }
 
-/// The live process that publishes on the latest-value service `name` (the plant on
-/// `C/state`, the controller on `C/command`), described for a message, if there is one. Dead
-/// publishers (SIGKILLed processes) are removed first. For launchers that must not start a
-/// process into a channel that is taken.
+/// The live process that publishes on `topic` (the plant on `C/state`, the controller on
+/// `C/command`), described for a message, if there is one. Dead publishers (SIGKILLed
+/// processes) are removed first. For launchers that must not start a process into a channel
+/// that is taken.
 pub fn live_writer<T: ZeroCopySend + Debug + Copy + 'static>(
     node: &Node<Ipc>,
-    name: &str,
+    topic: &Topic<T>,
 ) -> Result<Option<String>, PortError> {
-    let service = latest_value_service::<T>(node, name)?;
+    let service = latest_value_service(node, topic)?;
     service.blocking_cleanup_dead_nodes(DEAD_NODE_CLEANUP_WAIT);
     Ok(live_publisher(&service))
 }
@@ -204,14 +205,14 @@ pub struct LatestPublisher<T: ZeroCopySend + Debug + Copy + 'static> {
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
-    /// Creates the ports; `event` is the event service to notify after each send, if any.
-    pub fn create(node: &Node<Ipc>, name: &str, event: Option<&str>) -> Result<Self, PortError> {
-        let service = latest_value_service::<T>(node, name)?;
+    /// Creates the ports of `topic` (with a notifier of its event service, if it has one).
+    pub fn create(node: &Node<Ipc>, topic: &Topic<T>) -> Result<Self, PortError> {
+        let service = latest_value_service(node, topic)?;
         let publisher = service
             .publisher_builder()
             .create()
-            .map_err(|e| port_error(format!("creating a publisher on {name}"), e))?;
-        Self::with_publisher(node, service, publisher, event)
+            .map_err(|e| port_error(format!("creating a publisher on {}", topic.name), e))?;
+        Self::with_publisher(node, service, publisher, topic.event.as_deref())
     }
 
     /// Creates the ports as the one writer of `name`, for `role` (what the process is, for the
@@ -223,13 +224,9 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
     /// Every service has room for one publisher ([`MAX_PUBLISHERS`]), so two processes that
     /// start at the same instant cannot both get it: the loser's creation fails, and is
     /// reported the same way.
-    pub fn create_sole(
-        node: &Node<Ipc>,
-        name: &str,
-        event: Option<&str>,
-        role: &str,
-    ) -> Result<Self, PortError> {
-        let service = latest_value_service::<T>(node, name)?;
+    pub fn create_sole(node: &Node<Ipc>, topic: &Topic<T>, role: &str) -> Result<Self, PortError> {
+        let name = topic.name.as_str();
+        let service = latest_value_service(node, topic)?;
         // Node creation already removed every dead node; this waits for a cleanup that another
         // process may be running on this service right now.
         service.blocking_cleanup_dead_nodes(DEAD_NODE_CLEANUP_WAIT);
@@ -246,7 +243,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> LatestPublisher<T> {
             }
             Err(e) => return Err(port_error(format!("creating a publisher on {name}"), e)),
         };
-        Self::with_publisher(node, service, publisher, event)
+        Self::with_publisher(node, service, publisher, topic.event.as_deref())
     }
 
     fn with_publisher(
@@ -342,14 +339,14 @@ pub struct LatestSubscriber<T: ZeroCopySend + Debug + Copy + 'static> {
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> LatestSubscriber<T> {
-    /// Creates the subscriber (buffer of one sample).
-    pub fn create(node: &Node<Ipc>, name: &str) -> Result<Self, PortError> {
-        let service = latest_value_service::<T>(node, name)?;
+    /// Creates the subscriber of `topic` (buffer of one sample).
+    pub fn create(node: &Node<Ipc>, topic: &Topic<T>) -> Result<Self, PortError> {
+        let service = latest_value_service(node, topic)?;
         let subscriber = service
             .subscriber_builder()
             .buffer_size(1)
             .create()
-            .map_err(|e| port_error(format!("creating a subscriber on {name}"), e))?;
+            .map_err(|e| port_error(format!("creating a subscriber on {}", topic.name), e))?;
         Ok(Self {
             subscriber,
             service,

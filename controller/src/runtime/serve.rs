@@ -7,14 +7,14 @@
 
 use super::alloc_count::allocations;
 use super::clock::{monotonic_ns, sleep_until_ns};
-use super::cycle::{ControllerCycle, CycleCounters};
+use super::cycle::{ControllerCycle, CycleCounters, StateIssue};
 use super::planner::Planner;
 use super::ports::{create_node, EventWaiter, LatestPublisher, LatestSubscriber, PortError, Wake};
 use super::record::Recorder;
 use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
 use serde::{Deserialize, Serialize};
-use shm_types::{Command, ControllerTelemetry, PlantState, ServiceNames};
+use shm_types::{ControllerTelemetry, InputPlan, Measurement, ServiceNames};
 
 /// How the controller learns of a new state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,8 +64,8 @@ crate::record! {
         solve_us: f64,
         /// The command's solver status (`shm_types::SolverStatus` code).
         solver_status: u32,
-        /// The measured angle, rad.
-        angle: f64,
+        /// The first measured state (the drivetrain's angle, rad).
+        x0: f64,
         /// The plant run id of the state.
         plant_run: u32,
         /// The published estimate (NaN unless the planner estimates).
@@ -195,8 +195,8 @@ pub struct ControllerRunReport {
 
 /// The controller's ports.
 struct ControllerPorts {
-    commands: LatestPublisher<Command>,
-    states: LatestSubscriber<PlantState>,
+    commands: LatestPublisher<InputPlan>,
+    states: LatestSubscriber<Measurement>,
     waiter: EventWaiter,
     telemetry: LatestPublisher<ControllerTelemetry>,
     // Declared last: dropped after its ports.
@@ -212,25 +212,20 @@ impl ControllerPorts {
         let node = create_node("controller")?;
         // The command publisher first: a second controller on a live channel is refused
         // before it creates any port that the running pair would see.
-        let mut commands = LatestPublisher::<Command>::create_sole(
-            &node,
-            &names.command,
-            Some(&names.command_event),
-            "controller",
-        )?;
+        let mut commands = LatestPublisher::create_sole(&node, &names.command, "controller")?;
         // The first cycle's sample, loaned at start-up.
         commands.prepare();
         Ok(Self {
             commands,
             states: LatestSubscriber::create(&node, &names.state)?,
-            waiter: EventWaiter::create(&node, &names.state_event)?,
-            telemetry: LatestPublisher::create(&node, &names.controller_telemetry, None)?,
+            waiter: EventWaiter::create(&node, names.state.event_name())?,
+            telemetry: LatestPublisher::create(&node, &names.controller_telemetry)?,
             _node: node,
         })
     }
 
     /// The newest state, waiting for one as `wake` says (up to 50 ms with events).
-    fn next_state(&mut self, wake: WakeMode) -> Option<PlantState> {
+    fn next_state(&mut self, wake: WakeMode) -> Option<Measurement> {
         match wake {
             WakeMode::Event => {
                 // Take a state that is already there first; sleep only if none is.
@@ -286,7 +281,13 @@ struct Bookkeeping {
 
 impl Bookkeeping {
     /// Records an answered cycle (after its command went out).
-    fn answered(&mut self, state: &PlantState, cmd: &Command, k: &CycleCounters, m: &CycleMarks) {
+    fn answered(
+        &mut self,
+        state: &Measurement,
+        cmd: &InputPlan,
+        k: &CycleCounters,
+        m: &CycleMarks,
+    ) {
         let cycle_ns = m.published_ns.saturating_sub(m.received_ns);
         let notify_ns = m.notified_ns.saturating_sub(m.published_ns);
         self.cycle_hist.record_ns(cycle_ns);
@@ -304,7 +305,7 @@ impl Bookkeeping {
             cycle_us: cycle_ns as f64 / 1000.0,
             solve_us: cmd.solve_time_us,
             solver_status: cmd.solver_status,
-            angle: state.angle,
+            x0: state.x[0],
             plant_run: state.run_id,
             estimate: cmd.estimate,
             estimate_low: cmd.estimate_low,
@@ -322,14 +323,15 @@ impl Bookkeeping {
     }
 }
 
-/// Answers one state: the cycle, the command out, the plant woken; then the bookkeeping.
+/// Answers one state: the cycle, the command out, the plant woken; then the bookkeeping. A
+/// plant of another model than the planner's is the one issue returned: nothing can control it.
 fn answer<P: Planner>(
     cycle: &mut ControllerCycle<P>,
     ports: &mut ControllerPorts,
     books: &mut Bookkeeping,
-    state: &PlantState,
+    state: &Measurement,
     settings: &ServeSettings,
-) {
+) -> Result<(), StateIssue> {
     let received_ns = monotonic_ns();
     let allocations_before = allocations();
     let (missed_before, late_before) = {
@@ -338,12 +340,13 @@ fn answer<P: Planner>(
     };
     let cmd = match cycle.on_state(state, received_ns) {
         Ok(cmd) => cmd,
+        Err(issue @ StateIssue::WrongModel { .. }) => return Err(issue),
         Err(issue) => {
             if books.logged < 20 {
                 books.logged += 1;
                 tracing::warn!(seq = state.seq, "state not answered: {issue}");
             }
-            return;
+            return Ok(());
         }
     };
     if settings.artificial_delay_ns > 0 {
@@ -370,6 +373,7 @@ fn answer<P: Planner>(
     if let Some(cmd) = cycle.last_command() {
         books.answered(state, cmd, cycle.counters(), &marks);
     }
+    Ok(())
 }
 
 fn send_telemetry<P: Planner>(
@@ -432,6 +436,9 @@ fn report<P: Planner>(
 
 /// Runs the controller until shutdown. Everything is allocated before the loop; the loop
 /// allocates nothing (log lines for rejected states are rate-limited and only in fault paths).
+/// A state from a plant of another model ends the run with a [`PortError`] that is the user's
+/// to fix (exit code 2), naming both models: the controller predicts with its configured model
+/// and cannot control another.
 pub fn serve<P: Planner>(
     mut cycle: ControllerCycle<P>,
     settings: &ServeSettings,
@@ -469,7 +476,16 @@ pub fn serve<P: Planner>(
             Some(state) => {
                 last_state_ns = monotonic_ns();
                 in_timeout = false;
-                answer(&mut cycle, &mut ports, &mut books, &state, settings);
+                if let Err(issue) = answer(&mut cycle, &mut ports, &mut books, &state, settings) {
+                    return Err(PortError {
+                        message: format!(
+                            "channel {:?}: {issue}; start a plant of this model, or the \
+                             controller with the plant's configuration",
+                            settings.channel
+                        ),
+                        bad_input: true,
+                    });
+                }
             }
             None => {
                 let now = monotonic_ns();

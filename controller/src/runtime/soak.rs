@@ -585,11 +585,13 @@ pub fn run_episodes(
             duration: plan.episode,
             rest_angle: Some(angle),
             seed: None,
+            set: &[],
             out: &out,
             record: &record,
             rt_priority: plan.rt_priority,
             mlockall: plan.mlockall,
             disturbance: &plan.disturbance,
+            hold_until_command: false,
         }
         .start(procs.plant)?;
         let status = watch_episode(&mut plant, &mut ctrl, &mut live, t0)?;
@@ -795,7 +797,7 @@ fn episode(
         read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
     let answered = runs.get(&p.run_id).map(|r| r.answered.as_slice());
     let states = account_states(answered.into_iter().flatten().copied(), p.states_published);
-    let samples: Vec<(f64, f64, f64)> = rows.iter().map(|r| (r.t, r.angle, r.speed)).collect();
+    let samples = super::demo::plant_samples(&rows);
     let track = tracking(&samples);
     let reference = closed_loop(
         &plan.cfg,

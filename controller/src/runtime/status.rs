@@ -8,6 +8,7 @@
 //! command that plant sample had received answered an earlier state, so the controller had sent
 //! it before it published its sample, and received <= sent always holds.
 
+use crate::model::ModelKind;
 use shm_types::{ControllerTelemetry, PlantTelemetry};
 use std::collections::VecDeque;
 
@@ -64,21 +65,40 @@ impl StatusSnapshots {
     }
 }
 
-/// The status line: plant time, angle and its error against the reference `r1`, the cycle
-/// percentiles, commands sent / received / lost, deadline misses, watchdog events, and the
-/// estimate when there is one.
+/// The plant's part of the status line in the model's names and units: the drivetrain's time,
+/// angle and its error against the reference `r1`; any other model's time and every state.
+fn plant_part(p: &PlantTelemetry, model: ModelKind, r1: Option<f64>) -> String {
+    match (model, r1) {
+        (ModelKind::Drivetrain, Some(r1)) => format!(
+            "t={:6.2} s  angle={:7.3} rad  err={:+7.3}",
+            p.plant_time,
+            p.x[0],
+            p.x[0] - r1
+        ),
+        _ => {
+            let mut part = format!("t={:8.4} {}", p.plant_time, model.time_unit());
+            for (q, v) in model.states().iter().zip(p.x) {
+                part += &format!("  {}={:.4} {}", q.name, v, q.unit);
+            }
+            part
+        }
+    }
+}
+
+/// The status line: the plant's part ([`plant_part`]: the drivetrain's angle and its error
+/// against the reference `r1`, another model's states), the cycle percentiles, commands sent /
+/// received / lost, deadline misses, watchdog events, and the estimate when there is one.
 pub fn status_line(
     p: &PlantTelemetry,
     c: &ControllerTelemetry,
-    r1: f64,
+    model: ModelKind,
+    r1: Option<f64>,
     estimate: Option<ShownEstimate>,
 ) -> String {
     let mut line = format!(
-        "t={:6.2} s  angle={:7.3} rad  err={:+7.3}  cycle p50/p99={:6.1}/{:6.1} us  \
+        "{}  cycle p50/p99={:6.1}/{:6.1} us  \
          cmds sent/recv/lost={}/{}/{}  misses={}  watchdog={}",
-        p.plant_time,
-        p.angle,
-        p.angle - r1,
+        plant_part(p, model, r1),
         c.cycle_p50_us,
         c.cycle_p99_us,
         c.commands_sent,
@@ -143,7 +163,8 @@ mod tests {
         let line = status_line(
             &plant(9.0, 36),
             &c,
-            8.5,
+            ModelKind::Drivetrain,
+            Some(8.5),
             Some(ShownEstimate {
                 mean: 0.9021,
                 low: 0.876,
@@ -152,6 +173,26 @@ mod tests {
         );
         assert!(line.contains("estimate=0.902 [0.876, 0.928]"), "{line}");
         assert!(line.contains("sent/recv/lost=900/36/865"), "{line}");
-        assert!(!status_line(&plant(9.0, 36), &c, 8.5, None).contains("estimate"));
+        let drivetrain = status_line(&plant(9.0, 36), &c, ModelKind::Drivetrain, Some(8.5), None);
+        assert!(!drivetrain.contains("estimate"));
+        assert!(drivetrain.starts_with("t=  9.00 s  angle="), "{drivetrain}");
+    }
+
+    #[test]
+    fn another_models_line_names_its_states_and_units() {
+        let mut p = plant(0.05, 10);
+        p.x[..4].copy_from_slice(&[0.8, 0.5, 134.14, 130.0]);
+        let line = status_line(
+            &p,
+            &ControllerTelemetry::default(),
+            ModelKind::Cstr,
+            None,
+            None,
+        );
+        assert!(
+            line.starts_with("t=  0.0500 h  C_a=0.8000 mol/l  C_b=0.5000 mol/l"),
+            "{line}"
+        );
+        assert!(line.contains("T_R=134.1400 degC"), "{line}");
     }
 }

@@ -6,9 +6,10 @@
 //! service-name suffixes of `shm-types`.
 
 use shm_types::{
-    Command, ControllerTelemetry, PlantState, PlantTelemetry, ServiceNames, SolverStatus,
-    StatusFlags, ZeroCopySend, DEFAULT_CHANNEL, MAX_CHANNEL_LEN, MAX_KNOTS, MAX_LISTENERS,
-    MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS, MIN_KNOTS,
+    ControllerTelemetry, InputPlan, Measurement, ModelTag, PlantTelemetry, ServiceNames,
+    SolverStatus, StatusFlags, ZeroCopySend, DEFAULT_CHANNEL, MAX_CHANNEL_LEN, MAX_INPUTS,
+    MAX_KNOTS, MAX_LISTENERS, MAX_MODEL_NAME, MAX_NODES, MAX_NOTIFIERS, MAX_PLAN_VALUES,
+    MAX_PUBLISHERS, MAX_STATES, MAX_SUBSCRIBERS, MIN_KNOTS,
 };
 
 /// One field: name, offset, size.
@@ -48,22 +49,23 @@ macro_rules! layout {
 
 fn layouts() -> Vec<Layout> {
     vec![
+        layout!(ModelTag, [id, n_states, n_inputs, name]),
         layout!(
-            PlantState,
+            Measurement,
             [
                 seq,
                 plant_time,
                 timestamp_ns,
-                angle,
-                speed,
-                torque,
                 command_seq,
                 flags,
-                run_id
+                run_id,
+                model,
+                x,
+                u
             ]
         ),
         layout!(
-            Command,
+            InputPlan,
             [
                 seq,
                 answers_state_seq,
@@ -78,6 +80,7 @@ fn layouts() -> Vec<Layout> {
                 estimate_low,
                 estimate_high,
                 ess,
+                model,
                 knots
             ]
         ),
@@ -85,9 +88,6 @@ fn layouts() -> Vec<Layout> {
             PlantTelemetry,
             [
                 plant_time,
-                angle,
-                speed,
-                torque,
                 steps,
                 states_published,
                 commands_received,
@@ -97,7 +97,10 @@ fn layouts() -> Vec<Layout> {
                 round_trip_p50_us,
                 round_trip_p99_us,
                 flags,
-                reserved
+                reserved,
+                model,
+                x,
+                u
             ]
         ),
         layout!(
@@ -175,6 +178,10 @@ fn json() -> String {
     let constants: Vec<(String, String)> = [
         ("MAX_KNOTS", MAX_KNOTS),
         ("MIN_KNOTS", MIN_KNOTS),
+        ("MAX_STATES", MAX_STATES),
+        ("MAX_INPUTS", MAX_INPUTS),
+        ("MAX_PLAN_VALUES", MAX_PLAN_VALUES),
+        ("MAX_MODEL_NAME", MAX_MODEL_NAME),
         ("MAX_CHANNEL_LEN", MAX_CHANNEL_LEN),
         ("MAX_PUBLISHERS", MAX_PUBLISHERS),
         ("MAX_SUBSCRIBERS", MAX_SUBSCRIBERS),
@@ -200,12 +207,12 @@ fn json() -> String {
     let n = ServiceNames::new("C").expect("a valid channel");
     let suffix = |s: &str| q(s.strip_prefix("C/").expect("channel prefix"));
     let services: Vec<(String, String)> = [
-        ("state", &n.state),
-        ("state_event", &n.state_event),
-        ("command", &n.command),
-        ("command_event", &n.command_event),
-        ("plant_telemetry", &n.plant_telemetry),
-        ("controller_telemetry", &n.controller_telemetry),
+        ("state", n.state.name.as_str()),
+        ("state_event", n.state.event_name()),
+        ("command", n.command.name.as_str()),
+        ("command_event", n.command.event_name()),
+        ("plant_telemetry", n.plant_telemetry.name.as_str()),
+        ("controller_telemetry", n.controller_telemetry.name.as_str()),
     ]
     .iter()
     .map(|(k, v)| (k.to_string(), suffix(v)))

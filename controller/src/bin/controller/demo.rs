@@ -1,10 +1,14 @@
-//! `controller demo`: both processes, the start-up scenario, a status line a second, the
-//! summary JSON and the plot. The run and the summary are `controller::runtime::demo`.
+//! `controller demo`: both processes for the configured model (the drivetrain's start-up
+//! scenario, or any model's closed loop), a status line a second, the summary JSON and the
+//! plot. The run and the summary are `controller::runtime::demo`.
 
+use super::demo_plot::Series;
 use super::{bad, positive, DemoArgs};
 use anyhow::{Context, Result};
+use controller::config::Config;
+use controller::model::ModelKind;
 use controller::output::check_outputs;
-use controller::plot::{self, LegendEntry, PlotError};
+use controller::plot::{self, PlotError};
 use controller::runtime::demo::{
     plant_samples, run_pair, summarise, DemoFiles, DemoProcesses, DemoReport,
 };
@@ -31,26 +35,45 @@ fn check_files(a: &DemoArgs, files: &DemoFiles) -> Result<()> {
     Ok(())
 }
 
-fn check(a: &DemoArgs) -> Result<controller::config::Config> {
+/// Control periods a demo of a model other than the drivetrain runs by default (do-mpc's
+/// closed loop of the CSTR).
+const MODEL_DEMO_PERIODS: f64 = 50.0;
+
+/// The checked configuration and the plant time to run. The plant's own flags (`--set`,
+/// `--seed` of another model) are checked by plant-sim, which exits 2 naming them.
+fn check(a: &DemoArgs) -> Result<(Config, f64)> {
     let cfg = a.opts.check()?;
-    positive("--duration", a.duration)?;
+    let drivetrain = cfg.model == ModelKind::Drivetrain;
+    let duration = match a.duration {
+        Some(d) => d,
+        None if drivetrain => 20.0,
+        None => MODEL_DEMO_PERIODS * cfg.mpc.horizon / cfg.mpc.intervals as f64,
+    };
+    positive("--duration", duration)?;
     if let Some(r) = a.rest_angle {
+        if !drivetrain {
+            return Err(bad(format!(
+                "--rest-angle is the drivetrain's; model \"{}\" takes --set NAME=VALUE",
+                cfg.model.name()
+            )));
+        }
         if !r.is_finite() {
             return Err(bad(format!("--rest-angle must be finite, got {r}")));
         }
     }
-    if a.seed.is_some() && !cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
+    if drivetrain && a.seed.is_some() && !cfg.uncertain.iter().any(|u| u.parameter == "rest_angle")
+    {
         return Err(bad(
             "--seed draws the rest angle from its [[uncertain]] distribution, but the config \
              has no uncertain rest_angle",
         ));
     }
-    Ok(cfg)
+    Ok((cfg, duration))
 }
 
 pub fn demo(mut a: DemoArgs) -> Result<()> {
     a.opts.default_channel("demo");
-    check(&a)?;
+    let (cfg, duration) = check(&a)?;
     let files = DemoFiles::next_to(&a.out);
     check_files(&a, &files)?;
     let plant_bin = sibling_binary("plant-sim")?;
@@ -63,6 +86,7 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     let disturbance = a.plant.disturbance();
     let o = &a.opts;
     let processes = DemoProcesses {
+        model: cfg.model,
         channel: o.channel(),
         mode: o.mode.name(),
         controller: (&me, &run_args),
@@ -70,24 +94,31 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         plant: PlantArgs {
             channel: o.channel(),
             config: o.config.as_deref(),
-            duration: a.duration,
+            duration,
             rest_angle: a.rest_angle,
             seed: a.seed,
+            set: &a.set,
             out: &files.plant_json,
             record: &files.plant_csv,
             rt_priority: o.rt_priority,
             mlockall: o.mlockall,
             disturbance: &disturbance,
+            // Any model but the drivetrain (at rest under torque 0) starts where its x0 is not
+            // an equilibrium of the safe input: its clock waits for the first plan.
+            hold_until_command: cfg.model != ModelKind::Drivetrain,
         },
     };
     let interrupted = run_pair(&processes, &mut |line| println!("{line}"))?;
 
-    let report = summarise(o.mode.name(), &files, interrupted)?;
+    let report = summarise(&cfg, o.mode.name(), &files, interrupted)?;
     write_report(&a.out, &report)?;
-    print_final_line(&report);
+    println!("{}", final_line(&report));
     println!("demo: wrote {}", a.out.display());
     if let Some(plot) = &a.plot {
-        plot_files(plot, &files, &report)?;
+        match cfg.model {
+            ModelKind::Drivetrain => plot_files(plot, &files, &report)?,
+            _ => super::demo_plot::plot_model_run(plot, &cfg, &files, &report)?,
+        }
         println!("demo: wrote {}", plot.display());
     }
     if interrupted {
@@ -98,7 +129,9 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
-fn print_final_line(report: &DemoReport) {
+/// The summary line: the drivetrain's tracking of the ramp, or any model's setpoints and
+/// bounds; then the loop's figures.
+fn final_line(report: &DemoReport) -> String {
     let estimate = match &report.last_estimate {
         Some(e) => format!(
             ", estimate {:.4} rad (99% interval [{:.4}, {:.4}], ESS {:.1})",
@@ -106,18 +139,40 @@ fn print_final_line(report: &DemoReport) {
         ),
         None => String::new(),
     };
-    println!(
-        "demo: rest angle {:.4} rad, rms angle error {:.4} rad, cost {:.4}, cycle p50 {:.1} us, \
-         round trip p50 {:.1} us, lost {}, deadline misses {}, watchdog events {}{estimate}",
-        report.rest_angle,
-        report.tracking.rms_angle,
-        report.tracking.cost,
+    let plant = match (&report.tracking, report.rest_angle) {
+        (Some(t), Some(r)) => format!(
+            "rest angle {r:.4} rad, rms angle error {:.4} rad, cost {:.4}",
+            t.rms_angle, t.cost
+        ),
+        _ => {
+            let mut parts: Vec<String> = report
+                .setpoints
+                .iter()
+                .map(|s| {
+                    format!(
+                        "sum ({} - {})^2 = {:.5}, last {} = {:.4}",
+                        s.state, s.setpoint, s.sum_squared, s.state, s.last
+                    )
+                })
+                .collect();
+            parts.extend(report.constraints.iter().map(|c| {
+                format!(
+                    "max {} = {:.3}, {} of {} states outside the bound",
+                    c.state, c.max, c.violating, c.states
+                )
+            }));
+            format!("{}: {}", report.model, parts.join(", "))
+        }
+    };
+    format!(
+        "demo: {plant}, cycle p50 {:.1} us, round trip p50 {:.1} us, lost {}, deadline misses \
+         {}, watchdog events {}{estimate}",
         report.cycle_us.p50,
         report.round_trip_us.p50,
         report.messages.lost,
         report.deadline_misses,
         report.watchdog_events
-    );
+    )
 }
 
 /// The plot from the recordings.
@@ -128,7 +183,7 @@ fn plot_files(plot: &Path, files: &DemoFiles, report: &DemoReport) -> Result<()>
         .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
     let samples = plant_samples(&plant);
     let cycle_times: Vec<(f64, f64)> = cycles.iter().map(|r| (r.plant_time, r.cycle_us)).collect();
-    let torque: Vec<(f64, f64)> = plant.iter().map(|r| (r.t, r.torque)).collect();
+    let torque: Vec<(f64, f64)> = plant.iter().map(|r| (r.t, r.u0)).collect();
     let estimates: Vec<[f64; 4]> = cycles
         .iter()
         .filter(|r| r.estimate.is_finite())
@@ -157,43 +212,22 @@ fn plot_run(
             (s.0, r.angle, r.speed)
         })
         .collect();
-    type Series<'a> = Vec<(&'a str, RGBColor, Vec<(f64, f64)>)>;
     let draw = |area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
                 title: &str,
                 ylabel: &str,
                 series: Series|
      -> Result<(), Box<dyn std::error::Error>> {
-        let (lo, hi) = value_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let legend: Vec<LegendEntry> = series
-            .iter()
-            .map(|(name, color, _)| LegendEntry::line(*name, *color))
-            .collect();
-        let area = plot::with_legend_column(area, &legend)?;
-        let mut chart = ChartBuilder::on(&area)
-            .caption(title, ("sans-serif", 16))
-            .margin(plot::MARGIN)
-            .margin_right(plot::MARGIN_RIGHT)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_end, lo..hi)?;
-        chart
-            .configure_mesh()
-            .x_desc("plant time [s]")
-            .y_desc(ylabel)
-            .x_label_formatter(&plot::tick)
-            .y_label_formatter(&plot::tick)
-            .draw()?;
-        for (_, color, pts) in series {
-            chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
-        }
-        Ok(())
+        super::demo_plot::panel(area, title, "plant time [s]", ylabel, t_end, series)
     };
     plot::drawing(path, || {
         root.fill(&WHITE)?;
+        let rest_angle = report.rest_angle.unwrap_or(f64::NAN);
+        let rms = report.tracking.map_or(f64::NAN, |t| t.rms_angle);
         let root = root.titled(
             &format!(
-                "controller demo: {} mode, rest angle {:.3} rad, rms angle error {:.3} rad",
-                report.mode, report.rest_angle, report.tracking.rms_angle
+                "controller demo: {} mode, rest angle {rest_angle:.3} rad, rms angle error \
+                 {rms:.3} rad",
+                report.mode
             ),
             ("sans-serif", 20),
         )?;
@@ -249,7 +283,7 @@ fn plot_run(
                     (
                         "true rest angle",
                         RED,
-                        vec![(0.0, report.rest_angle), (t_end, report.rest_angle)],
+                        vec![(0.0, rest_angle), (t_end, rest_angle)],
                     ),
                 ],
             )?;
@@ -260,7 +294,7 @@ fn plot_run(
 }
 
 /// The finite range of `values`, padded by 5% (0..1 when there is none).
-fn value_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn value_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
         lo = lo.min(v);
