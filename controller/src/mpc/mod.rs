@@ -741,6 +741,9 @@ where
         let shooting = &mut self.sqp.shooting;
         shooting.set_initial_state(x);
         shooting.set_time_offset(t);
+        // The input in force at t (the shifted plan's first knot) anchors the rate penalty's
+        // first change, as do-mpc's rterm weighs u_0 - u_prev (no effect without rate weights).
+        shooting.set_previous_input(Some(&self.plan[..NU]));
         let mut outcome = CycleOutcome {
             solved: true,
             iterations: 0,

@@ -46,8 +46,10 @@ pub fn mass_matrix(grid: &ControlGrid) -> (Vec<f64>, Vec<f64>) {
 /// eq. (25), last term: the control cost `eps R U^T M U` of the hat-function plan, with the
 /// mass matrix of eq. (23) held as its bands, input by input (`U` knot by knot: input `j` of
 /// knot `k` at `k * NU + j`), plus an optional penalty `rho_j sum_k (U_(k+1) j - U_kj)^2` on
-/// each input's change from knot to knot (the input-rate term of do-mpc and acados). One home
-/// for what both shootings add to their state cost.
+/// each input's change from knot to knot (the input-rate term of do-mpc and acados), and, once
+/// [`ControlCost::set_previous`] gives the input applied before the plan starts, on the first
+/// knot's change from it, `rho_j (U_0j - u_prev j)^2` (do-mpc's `rterm` penalises the first move
+/// from the last applied input too). One home for what both shootings add to their state cost.
 #[derive(Clone, Debug)]
 pub struct ControlCost {
     diag: Vec<f64>,
@@ -56,6 +58,9 @@ pub struct ControlCost {
     weights: Vec<f64>,
     /// `rho_j` per input.
     rates: Vec<f64>,
+    /// The input applied before the plan starts, per input (empty: none, the first knot's
+    /// change is free).
+    previous: Vec<f64>,
 }
 
 impl ControlCost {
@@ -74,6 +79,17 @@ impl ControlCost {
             off,
             weights: weights.to_vec(),
             rates: rates.to_vec(),
+            previous: Vec::with_capacity(rates.len()),
+        }
+    }
+
+    /// The input applied before the plan starts (one per input), from which the rate penalty
+    /// also weighs the first knot's change; `None`: no such term (the default). Allocates nothing.
+    pub fn set_previous(&mut self, previous: Option<&[f64]>) {
+        self.previous.clear();
+        if let Some(u) = previous {
+            assert_eq!(u.len(), self.rates.len(), "one previous input per input");
+            self.previous.extend_from_slice(u);
         }
     }
 
@@ -108,6 +124,11 @@ impl ControlCost {
                 cost += rate * change * change;
                 half_gradient[at] -= rate * change;
                 half_gradient[next] += rate * change;
+            }
+            if let Some(&previous) = self.previous.get(j) {
+                let change = u[j] - previous;
+                cost += rate * change * change;
+                half_gradient[j] += rate * change;
             }
         }
         cost
@@ -151,6 +172,9 @@ impl ControlCost {
                 hessian[next * n + next] += rate;
                 hessian[at * n + next] -= rate;
                 hessian[next * n + at] -= rate;
+            }
+            if !self.previous.is_empty() {
+                hessian[j * n + j] += rate;
             }
         }
     }
@@ -253,6 +277,42 @@ mod tests {
         for (a, b) in got.iter().zip(&h) {
             assert!((a - b).abs() < 1e-14);
         }
+    }
+
+    /// The first knot's change from the previous input: `rho_j (U_0j - u_prev j)^2` added to
+    /// the value, its half gradient on knot 0 and `rho_j` on knot 0's diagonal; `None` removes it.
+    #[test]
+    fn previous_input_weighs_the_first_change() {
+        let grid = ControlGrid {
+            horizon: 1.0,
+            intervals: 2,
+        };
+        let (w, rho) = ([0.2, 0.0], [0.5, 3.0]);
+        let mut c = ControlCost::with_inputs(&grid, &w, &rho);
+        let n = grid.knots() * 2;
+        let u: Vec<f64> = (0..n).map(|k| 0.3 * k as f64 - 0.4).collect();
+        let mut half = vec![0.0; n];
+        let free = c.value(&u, &mut half);
+        let mut free_h = vec![0.0; n * n];
+        c.add_hessian(&mut free_h);
+        let prev = [1.5, -2.0];
+        c.set_previous(Some(&prev));
+        let mut anchored_half = vec![0.0; n];
+        let anchored = c.value(&u, &mut anchored_half);
+        let extra: f64 = (0..2).map(|j| rho[j] * (u[j] - prev[j]).powi(2)).sum();
+        assert!((anchored - free - extra).abs() < 1e-12);
+        for k in 0..n {
+            let want = half[k] + if k < 2 { rho[k] * (u[k] - prev[k]) } else { 0.0 };
+            assert!((anchored_half[k] - want).abs() < 1e-12, "half gradient {k}");
+        }
+        let mut h = vec![0.0; n * n];
+        c.add_hessian(&mut h);
+        for i in 0..n * n {
+            let want = free_h[i] + if i == 0 || i == n + 1 { rho[i / n] } else { 0.0 };
+            assert!((h[i] - want).abs() < 1e-14, "hessian {i}");
+        }
+        c.set_previous(None);
+        assert_eq!(c.value(&u, &mut half), free);
     }
 
     #[test]

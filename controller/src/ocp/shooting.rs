@@ -335,6 +335,12 @@ impl<
         self.t0 = t0;
     }
 
+    /// The input applied just before the horizon starts (one per input), from which the rate
+    /// penalty weighs the first knot's change ([`ControlCost::set_previous`]); `None`: none.
+    pub fn set_previous_input(&mut self, u: Option<&[f64]>) {
+        self.control.set_previous(u);
+    }
+
     /// The coefficient trajectory under controls `u` (for reports and plots).
     pub fn trajectory(&self, u: &[f64]) -> CoeffTrajectory {
         let input = PiecewiseLinear {
