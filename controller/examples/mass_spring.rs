@@ -139,6 +139,7 @@ fn main() {
         steps: 60,
         period: 0.15,
         plant_substeps: 20,
+        noise: Default::default(),
     };
     println!("true stiffness | mode    | position at 3 s | at 9 s  | solve p50 [us]");
     for k in [2.0, 4.0, 6.0] {
@@ -152,7 +153,7 @@ fn main() {
                 &MassSpring::from_parameters(&truth),
                 &truth,
                 [0.0, 0.0],
-                spec,
+                &spec,
             );
             let mut solve = run.solve_ms.clone();
             solve.sort_by(f64::total_cmp);

@@ -32,6 +32,8 @@ const THETA0: usize = REST_ANGLE;
 pub const REST_ANGLE: usize = 5;
 /// Index of the damping `b` in the parameter vector.
 pub const DAMPING: usize = 3;
+/// Index of the inertia `J` in the parameter vector.
+pub const INERTIA: usize = 0;
 /// Derived constants that [`Model::prepare`] appends after the six parameters: the spring's rest
 /// length `s(theta0)`, `r^2 + l^2`, `r l`, `1 / J`, `k / J`, `b / J` and `k s(theta0) / J`.
 const REST_LENGTH: usize = 6;

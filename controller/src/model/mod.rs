@@ -15,7 +15,7 @@ mod registry;
 pub use cstr::{Cstr, CstrParams, PARAMETER_NAMES as CSTR_PARAMETER_NAMES};
 pub use decay::Decay;
 pub use describe::{model_id, Describe, FromParameters, Parameter, Quantity};
-pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, PARAMETER_NAMES, REST_ANGLE};
+pub use drivetrain::{Drivetrain, DrivetrainParams, DAMPING, INERTIA, PARAMETER_NAMES, REST_ANGLE};
 use real::state_point;
 pub use real::{Pair, PairParams, Params, Real};
 pub use registry::ModelKind;

@@ -1,14 +1,16 @@
-//! In-process closed loop, faster than real time and without IPC: the plant integrated at its
-//! own rate, the controller run at its sampling period, each plan applied as the plant would.
+//! In-process closed loop of the drivetrain's start-up scenario, faster than real time and
+//! without IPC: the plant ([`super::plant`], the same simulated plant and noise model as
+//! [`super::run_model_loop`]) integrated at its own rate, the controller run at its sampling
+//! period, each plan applied as the plant would.
 
+use super::plant::SimulatedPlant;
 use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
-use crate::model::{DAMPING, REST_ANGLE};
-use crate::ocp::{ChanceConstraint, Ramp};
-use crate::propagate::{rk4_step, PiecewiseLinear};
-use rand::SeedableRng;
-use rand_distr::{Distribution as _, StandardNormal};
+use crate::model::{DAMPING, INERTIA, REST_ANGLE};
+use crate::noise::NoiseSpec;
+use crate::ocp::{ChanceConstraint, Ramp, Reference};
+use crate::propagate::PiecewiseLinear;
 
 /// Settings of an in-process closed loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,6 +28,9 @@ pub struct ClosedLoopSpec {
 /// Disturbances of an in-process closed loop, all off by default: seeded measurement noise on
 /// the states the controller sees, process noise on the plant, and a plant damping that differs
 /// from the controller's model (a parameter the controller does not treat as uncertain).
+///
+/// The noise is the plant's [`NoiseSpec`] ([`Disturbances::noise_spec`]): the measurement
+/// noise as it is, the process noise as a torque disturbance drawn every plant step.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Disturbances {
     /// Seed of the noise.
@@ -35,10 +40,33 @@ pub struct Disturbances {
     /// Measurement noise standard deviation of the speed, rad/s.
     pub speed_noise: f64,
     /// Process noise on the plant's acceleration: standard deviation of the speed's random walk
-    /// per square-root second (white-noise torque over the inertia).
+    /// per square-root second (white-noise torque over the inertia). Applied as a torque
+    /// disturbance of standard deviation `J process_noise / sqrt(h)` held over each plant step
+    /// `h` (`J` the plant's true inertia): its speed increment over a step has the standard
+    /// deviation `process_noise sqrt(h)` of the random walk's.
     pub process_noise: f64,
     /// The plant's damping is the configured one times this factor (1: no mismatch).
     pub damping_factor: f64,
+}
+
+impl Disturbances {
+    /// The plant's noise model of these disturbances for a plant of inertia `inertia` stepped
+    /// every `h` seconds: measurement noise `[angle_noise, speed_noise]`, the torque
+    /// disturbance `inertia * process_noise / sqrt(h)` per plant step, the same seed. The
+    /// draws come in the order the loop made them before the noise model was shared (angle,
+    /// speed at each controller cycle, then the process noise at every plant step); the noise
+    /// model draws only for a positive standard deviation, where the loop drew both measurement
+    /// draws at every cycle. So a loop without noise, or with measurement noise on both states
+    /// and no process noise, is unchanged bit for bit; with measurement noise on one state
+    /// only, the draws differ; with process noise, the torque disturbance replaces the speed's
+    /// jump after each step (the same draws, a slightly different trajectory).
+    pub fn noise_spec(&self, inertia: f64, h: f64) -> NoiseSpec {
+        NoiseSpec {
+            measurement: vec![self.angle_noise, self.speed_noise],
+            input: vec![inertia * self.process_noise / h.sqrt()],
+            seed: self.seed,
+        }
+    }
 }
 
 impl Default for Disturbances {
@@ -70,13 +98,26 @@ pub struct Violation {
 }
 
 impl Violation {
-    /// Counts plant step `x` at time `t` against `constraints`.
+    /// Counts the drivetrain's plant step `x` at time `t` against `constraints` (error states
+    /// against the ramp).
     pub fn count(&mut self, constraints: &[ChanceConstraint], x: [f64; 2], t: f64) {
+        self.count_against(constraints, x, t, &Ramp)
+    }
+
+    /// Counts step `x` of any model at time `t` against `constraints`, error states against
+    /// `reference`.
+    pub fn count_against<R: Reference<NX>, const NX: usize>(
+        &mut self,
+        constraints: &[ChanceConstraint],
+        x: [f64; NX],
+        t: f64,
+        reference: &R,
+    ) {
         let mut inside = false;
         let mut excess = 0.0f64;
         for c in constraints.iter().filter(|c| c.active_at(t)) {
             inside = true;
-            excess = excess.max(c.excess(c.state.value(x, t, &Ramp)));
+            excess = excess.max(c.excess(c.state.value(x, t, reference)));
         }
         if inside {
             self.steps += 1;
@@ -102,7 +143,7 @@ pub struct ClosedLoopResult {
     pub rms_speed: f64,
     /// `int (angle - r1)^2 + (speed - r2)^2 dt`.
     pub cost: f64,
-    /// `int u^2 dt`.
+    /// `int u^2 dt` of the planned torque (without the process noise's disturbance).
     pub energy: f64,
     /// Final angle.
     pub final_angle: f64,
@@ -198,8 +239,6 @@ pub(crate) fn closed_loop_measured(
     let constraints = measure;
     let mut violation = (!constraints.is_empty()).then(Violation::default);
     let (mut softened, mut infeasible) = (0, 0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(d.seed);
-    let mut gauss = move || -> f64 { StandardNormal.sample(&mut rng) };
     let posterior_grid: Vec<f64> = mpc
         .adaptation()
         .map(|a| {
@@ -213,8 +252,9 @@ pub(crate) fn closed_loop_measured(
     let mut estimates = Vec::new();
     let mut posteriors = Vec::new();
     let mut snapshot = 0;
-    let mut x = plant.rest_state(&p);
     let h = 1.0 / spec.plant_hz;
+    let noise = d.noise_spec(p[INERTIA], h);
+    let mut sim = SimulatedPlant::new(&plant, &p, plant.rest_state(&p), &noise);
     let steps = (spec.duration * spec.plant_hz).round() as usize;
     let per_cycle = ((spec.plant_hz / spec.control_hz).round() as usize).max(1);
     let spacing = mpc.spacing();
@@ -226,10 +266,7 @@ pub(crate) fn closed_loop_measured(
     for k in 0..steps {
         let t = k as f64 * h;
         if k % per_cycle == 0 {
-            let y = [
-                x[0] + d.angle_noise * gauss(),
-                x[1] + d.speed_noise * gauss(),
-            ];
+            let y = sim.measure();
             let outcome = mpc.cycle(t, y);
             samples.push([t, y[0], y[1]]);
             if let Some(e) = mpc.estimate() {
@@ -264,6 +301,7 @@ pub(crate) fn closed_loop_measured(
             knots: &plan,
         };
         let u = input.scalar(t);
+        let x = sim.state();
         let (da, ds) = (x[0] - Ramp::angle(t), x[1] - Ramp::speed(t));
         cost += (da * da + ds * ds) * h;
         energy += u * u * h;
@@ -272,10 +310,7 @@ pub(crate) fn closed_loop_measured(
         if let Some(v) = violation.as_mut() {
             v.count(constraints, x, t);
         }
-        x = rk4_step(&plant, &x, t, h, &input, &p);
-        if d.process_noise > 0.0 {
-            x[1] += d.process_noise * h.sqrt() * gauss();
-        }
+        sim.step(t, h, &input);
     }
     let n = steps.max(1) as f64;
     Ok(ClosedLoopResult {
@@ -283,7 +318,7 @@ pub(crate) fn closed_loop_measured(
         rms_speed: (e_speed / n).sqrt(),
         cost,
         energy,
-        final_angle: x[0],
+        final_angle: sim.state()[0],
         failed_cycles: failed,
         cycles,
         softened_cycles: softened,

@@ -17,11 +17,15 @@ use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 pub mod campaign;
 mod closed_loop;
 mod model_loop;
+mod plant;
 pub use closed_loop::{
     closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
 };
-pub use model_loop::{model_closed_loop, run_model_loop, ModelLoopResult, ModelLoopSpec};
+pub use model_loop::{
+    model_closed_loop, model_loop_at, parameters_with, run_model_loop, ModelLoopResult,
+    ModelLoopSpec,
+};
 
 /// Which uncertainty the controller plans against: `--mode` of `controller run` and `soak`,
 /// and the `mode` of their JSON reports (the clap and serde spellings are the same).
