@@ -13,9 +13,9 @@
 
 use crate::config::{Config, ConfigError};
 use crate::mpc::campaign::{
-    adaptive_criteria, draw_parameters, energy_matched_r, run_controller_draws, summarise,
-    summarise_violation, AdaptiveCriteria, CampaignSummary, Controller as Kind, DrawResult,
-    DrawSet, PriorDraws, ViolationSummary,
+    adaptive_criteria, draw_parameters, energy_matched_r, run_controller_draws, run_model_draws,
+    summarise, summarise_model, summarise_violation, AdaptiveCriteria, CampaignSummary,
+    Controller as Kind, DrawResult, DrawSet, ModelRun, PriorDraws, ViolationSummary,
 };
 use crate::mpc::Disturbances;
 use crate::setup::Uncertainty;
@@ -202,6 +202,10 @@ pub struct CampaignSpec {
     pub tune_steps: usize,
     /// The slice to run (`None`: all draws).
     pub shard: Option<Shard>,
+    /// A model's closed loop instead of the drivetrain's start-up scenario (`None`): then
+    /// `duration`, `scenarios`, `disturbances` and the tuning are unused, and the campaign runs
+    /// once per probability.
+    pub model_run: Option<ModelRun>,
 }
 
 impl CampaignSpec {
@@ -223,20 +227,24 @@ impl CampaignSpec {
         } else {
             0
         };
-        let runs = self.scenarios.len() * self.probabilities.len().max(1);
+        let runs = self.runs().len();
         ((self.selection.runs_per_draw() * mine.len() + tuning) * runs) as u64
     }
 
-    /// `(control rate, torque bound, probability)` of every scenario run.
-    fn runs(&self) -> Vec<(f64, f64, Option<f64>)> {
+    /// `(control rate, torque bound, probability)` of every scenario run (a model's campaign:
+    /// no rate nor bound, one run per probability).
+    fn runs(&self) -> Vec<(Option<f64>, Option<f64>, Option<f64>)> {
         let ps: Vec<Option<f64>> = if self.probabilities.is_empty() {
             vec![None]
         } else {
             self.probabilities.iter().map(|&p| Some(p)).collect()
         };
+        if self.model_run.is_some() {
+            return ps.into_iter().map(|p| (None, None, p)).collect();
+        }
         self.scenarios
             .iter()
-            .flat_map(|&(hz, b)| ps.iter().map(move |&p| (hz, b, p)))
+            .flat_map(|&(hz, b)| ps.iter().map(move |&p| (Some(hz), Some(b), p)))
             .collect()
     }
 }
@@ -244,10 +252,12 @@ impl CampaignSpec {
 /// One controller's draws in a scenario and their summary.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ControllerResult {
-    /// `robust`, `nominal`, `nominal, energy-matched`, `adaptive` or `oracle`.
+    /// `robust`, `nominal`, `nominal, energy-matched`, `adaptive`, `oracle`, `robust-mean`,
+    /// `robust-nodes` or `robust-unconstrained`.
     pub mode: String,
-    /// The control weight R it ran with.
-    pub r_weight: f64,
+    /// The control weight R it ran with (the drivetrain's; absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub r_weight: Option<f64>,
     /// Statistics over its draws.
     pub summary: CampaignSummary,
     /// With `[[constraint]]`: the true state against the constraints over its draws.
@@ -258,12 +268,16 @@ pub struct ControllerResult {
 }
 
 impl ControllerResult {
-    /// `mode` over `draws`, with their summaries.
-    fn new(mode: String, r_weight: f64, draws: Vec<DrawResult>) -> Self {
+    /// `mode` over `draws`, with their summaries (the drivetrain's, or with `model` another
+    /// model's: [`summarise_model`]).
+    fn new(mode: String, r_weight: Option<f64>, draws: Vec<DrawResult>, model: bool) -> Self {
         Self {
             mode,
             r_weight,
-            summary: summarise(&draws),
+            summary: match model {
+                false => summarise(&draws),
+                true => summarise_model(&draws),
+            },
             violation: summarise_violation(&draws),
             draws,
         }
@@ -273,10 +287,12 @@ impl ControllerResult {
 /// One scenario's controllers.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ScenarioResult {
-    /// Control rate, Hz.
-    pub control_hz: f64,
-    /// Torque bound, N m.
-    pub torque_bound: f64,
+    /// Control rate, Hz (the drivetrain's scenario; absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_hz: Option<f64>,
+    /// Torque bound, N m (the drivetrain's scenario; absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_bound: Option<f64>,
     /// The constraints' probability this scenario ran at (`--probability`; absent: the
     /// configured ones).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -368,24 +384,32 @@ pub struct Settings {
     pub draws: usize,
     /// Seed of the draws.
     pub seed: u64,
-    /// Simulated seconds per closed loop.
-    pub duration_s: f64,
-    /// Noise and mismatch.
-    pub disturbances: Disturbances,
+    /// Simulated seconds per closed loop (the drivetrain's; absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+    /// Noise and mismatch (the drivetrain's; absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbances: Option<Disturbances>,
     /// The controller list.
     pub controllers: String,
-    /// Draws the energy-matched weight is tuned on.
-    pub tune_draws: usize,
-    /// Bisection steps of the tuning.
-    pub tune_steps: usize,
+    /// Draws the energy-matched weight is tuned on (the drivetrain's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune_draws: Option<usize>,
+    /// Bisection steps of the tuning (the drivetrain's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune_steps: Option<usize>,
     /// The effective configuration.
     pub config: Config,
+    /// Another model's closed loop: its model, control periods, period, plant substeps and
+    /// noise (absent for the drivetrain's start-up scenario).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_loop: Option<ModelRun>,
 }
 
 impl Settings {
     /// Each setting as `(JSON key, value)`, in the document's order (slices must agree on all
     /// of them).
-    fn entries(&self) -> [(&'static str, Value); 8] {
+    fn entries(&self) -> [(&'static str, Value); 9] {
         fn json<T: Serialize>(v: &T) -> Value {
             serde_json::to_value(v).expect("a setting serialises")
         }
@@ -398,6 +422,7 @@ impl Settings {
             ("tune_draws", json(&self.tune_draws)),
             ("tune_steps", json(&self.tune_steps)),
             ("config", json(&self.config)),
+            ("model_loop", json(&self.model_loop)),
         ]
     }
 }
@@ -439,21 +464,32 @@ impl CampaignDoc {
     }
 }
 
-/// The support of the configured rest-angle prior (a bounded prior's; otherwise its mean +- 3
-/// standard deviations): its outer 10% on each side are the adaptive criteria's "ends".
-pub fn prior_support(cfg: &Config) -> Result<(f64, f64), ConfigError> {
+/// The support of the configured prior of parameter `name` (a bounded prior's; otherwise its
+/// mean +- 3 standard deviations); `None` when `name` is not uncertain.
+pub fn parameter_support(cfg: &Config, name: &str) -> Result<Option<(f64, f64)>, ConfigError> {
     let unc = Uncertainty::from_config(cfg)?;
-    let d = unc.dists.first().ok_or_else(|| ConfigError::Invalid {
-        key: "uncertain".into(),
-        message: "the campaign needs an uncertain rest_angle".into(),
-    })?;
+    let names = cfg.model.parameter_names();
+    let Some(k) = unc.indices.iter().position(|&i| names[i] == name) else {
+        return Ok(None);
+    };
+    let d = &unc.dists[k];
     let (lo, hi) = d.standard_support();
     if lo.is_finite() && hi.is_finite() {
-        Ok((d.to_physical(lo), d.to_physical(hi)))
+        Ok(Some((d.to_physical(lo), d.to_physical(hi))))
     } else {
         let (m, s) = (d.mean(), d.variance().sqrt());
-        Ok((m - 3.0 * s, m + 3.0 * s))
+        Ok(Some((m - 3.0 * s, m + 3.0 * s)))
     }
+}
+
+/// The support of the configured rest-angle prior ([`parameter_support`] of `rest_angle`, an
+/// error when the rest angle is not uncertain): its outer 10% on each side are the adaptive
+/// criteria's "ends".
+pub fn prior_support(cfg: &Config) -> Result<(f64, f64), ConfigError> {
+    parameter_support(cfg, "rest_angle")?.ok_or_else(|| ConfigError::Invalid {
+        key: "uncertain".into(),
+        message: "the adaptive MPC's criteria need an uncertain rest_angle".into(),
+    })
 }
 
 /// What [`run`] needs besides the spec: a tick per finished closed loop and the interrupt flag.
@@ -496,15 +532,17 @@ pub fn run(spec: &CampaignSpec, hooks: &Hooks) -> Result<CampaignDoc, ConfigErro
 }
 
 fn settings(spec: &CampaignSpec) -> Settings {
+    let drivetrain = spec.model_run.is_none();
     Settings {
         draws: spec.draws,
         seed: spec.seed,
-        duration_s: spec.duration,
-        disturbances: spec.disturbances,
+        duration_s: drivetrain.then_some(spec.duration),
+        disturbances: drivetrain.then_some(spec.disturbances),
         controllers: spec.controllers.clone(),
-        tune_draws: spec.tune_draws,
-        tune_steps: spec.tune_steps,
+        tune_draws: drivetrain.then_some(spec.tune_draws),
+        tune_steps: drivetrain.then_some(spec.tune_steps),
         config: spec.cfg.clone(),
+        model_loop: spec.model_run.clone(),
     }
 }
 
@@ -521,16 +559,24 @@ pub fn with_bound(cfg: &Config, bound: f64) -> Config {
 fn run_scenario(
     spec: &CampaignSpec,
     all: &PriorDraws,
-    (hz, bound, p): (f64, f64, Option<f64>),
+    (rate, bound, p): (Option<f64>, Option<f64>, Option<f64>),
     hooks: &Hooks,
 ) -> Result<(ScenarioResult, bool), ConfigError> {
     let sel = spec.selection;
-    let mut c = with_bound(&spec.cfg, bound);
+    let mut c = match bound {
+        Some(b) => with_bound(&spec.cfg, b),
+        None => spec.cfg.clone(),
+    };
     if let Some(p) = p {
         c = c.with_constraint_probability(p);
     }
+    let hz = rate.unwrap_or(f64::NAN);
     let mine = DrawSet::slice(all, spec.range());
     let run = |cfg: &Config, kind: Kind| -> Result<ControllerResult, ConfigError> {
+        if let Some(m) = &spec.model_run {
+            let draws = run_model_draws(cfg, kind, m, mine, hooks.tick, hooks.stop)?;
+            return Ok(ControllerResult::new(kind.name().into(), None, draws, true));
+        }
         let draws = run_controller_draws(
             cfg,
             kind,
@@ -543,15 +589,16 @@ fn run_scenario(
         )?;
         Ok(ControllerResult::new(
             kind.name().into(),
-            cfg.mpc.r_weight,
+            Some(cfg.mpc.r_weight),
             draws,
+            false,
         ))
     };
     let robust = (sel.robust || sel.energy_matched)
         .then(|| run(&c, Kind::Robust))
         .transpose()?;
     let nominal = sel.nominal.then(|| run(&c, Kind::Nominal)).transpose()?;
-    let nominal_energy_matched = match (&robust, sel.energy_matched) {
+    let nominal_energy_matched = match (&robust, sel.energy_matched && rate.is_some()) {
         (Some(robust), true) => match energy_matched_weight(spec, all, &c, hz, robust, hooks)? {
             Some(r) => {
                 let mut tuned = c.clone();
@@ -593,7 +640,7 @@ fn run_scenario(
         && (!sel.energy_matched || nominal_energy_matched.is_some());
     let nonempty = |c: Option<ControllerResult>| c.filter(|c| !c.draws.is_empty());
     let mut s = ScenarioResult {
-        control_hz: hz,
+        control_hz: rate,
         torque_bound: bound,
         probability: p,
         robust: if sel.robust { nonempty(robust) } else { None },
@@ -652,7 +699,7 @@ fn robust_energy_on(
 ) -> Result<Option<f64>, ConfigError> {
     let mut energy: Vec<Option<f64>> = vec![None; tune.len()];
     for d in have.iter().filter(|d| tune.contains(&d.draw)) {
-        energy[d.draw - tune.start] = Some(d.energy);
+        energy[d.draw - tune.start] = d.energy;
     }
     for gap in missing_ranges(&energy) {
         let range = tune.start + gap.start..tune.start + gap.end;
@@ -667,7 +714,7 @@ fn robust_energy_on(
             hooks.stop,
         )?;
         for d in extra {
-            energy[d.draw - tune.start] = Some(d.energy);
+            energy[d.draw - tune.start] = d.energy;
         }
     }
     let values: Option<Vec<f64>> = energy.into_iter().collect();
@@ -690,10 +737,14 @@ fn missing_ranges<T>(v: &[Option<T>]) -> Vec<Range<usize>> {
 }
 
 /// The adaptive MPC's criteria when adaptive, oracle, nominal and robust all ran, over the
-/// draws all four finished (all of them unless interrupted).
+/// draws all four finished (all of them unless interrupted), and the rest angle is uncertain
+/// (the criteria's "ends" are those of the rest angle's prior).
 fn criteria(s: &ScenarioResult, cfg: &Config) -> Result<Option<AdaptiveCriteria>, ConfigError> {
     let (Some(ad), Some(or), Some(no), Some(ro)) = (&s.adaptive, &s.oracle, &s.nominal, &s.robust)
     else {
+        return Ok(None);
+    };
+    let Some(support) = parameter_support(cfg, "rest_angle")? else {
         return Ok(None);
     };
     let sets = [&ad.draws, &or.draws, &no.draws, &ro.draws];
@@ -704,7 +755,7 @@ fn criteria(s: &ScenarioResult, cfg: &Config) -> Result<Option<AdaptiveCriteria>
         &pick(&or.draws),
         &pick(&no.draws),
         &pick(&ro.draws),
-        prior_support(cfg)?,
+        support,
     )))
 }
 
@@ -777,23 +828,26 @@ fn check_same_settings(a: (&str, &CampaignDoc), b: (&str, &CampaignDoc)) -> Resu
     }
     for (x, y) in sa.iter().zip(sb) {
         let shape = |s: &ScenarioResult| {
-            let controllers: Vec<(&str, u64)> = s
+            let controllers: Vec<(&str, Option<u64>)> = s
                 .controllers()
-                .map(|(k, c)| (k, c.r_weight.to_bits()))
+                .map(|(k, c)| (k, c.r_weight.map(f64::to_bits)))
                 .collect();
             (
-                s.control_hz.to_bits(),
-                s.torque_bound.to_bits(),
+                s.control_hz.map(f64::to_bits),
+                s.torque_bound.map(f64::to_bits),
                 s.probability.map(f64::to_bits),
                 controllers,
             )
         };
         if shape(x) != shape(y) {
-            return Err(differ(format!(
-                "the scenario {} Hz, +-{} has other controllers or control weights",
-                Value::from(x.control_hz),
-                Value::from(x.torque_bound)
-            )));
+            return Err(differ(match (x.control_hz, x.torque_bound) {
+                (Some(hz), Some(bound)) => format!(
+                    "the scenario {} Hz, +-{} has other controllers or control weights",
+                    Value::from(hz),
+                    Value::from(bound)
+                ),
+                _ => "a run has other controllers".into(),
+            }));
         }
     }
     Ok(())
@@ -811,7 +865,13 @@ fn merge_scenario(
     for (key, slot) in s.slots_mut() {
         if let Some(head) = slot.take() {
             let draws = merged_draws(files, k, key, settings.draws)?;
-            *slot = Some(ControllerResult::new(head.mode, head.r_weight, draws));
+            let model = settings.model_loop.is_some();
+            *slot = Some(ControllerResult::new(
+                head.mode,
+                head.r_weight,
+                draws,
+                model,
+            ));
         }
     }
     s.criteria = criteria(&s, &settings.config).map_err(|e| merge_error(e.to_string()))?;
@@ -931,6 +991,7 @@ mod tests {
             tune_draws: 2,
             tune_steps: 2,
             shard,
+            model_run: None,
         }
     }
 
@@ -1010,5 +1071,90 @@ mod tests {
         assert!(read.interrupted);
         let e = merge(&[("i.json".into(), read)]).unwrap_err().to_string();
         assert!(e.contains("interrupted"), "{e}");
+    }
+
+    /// A small CSTR campaign at p = 0.95: every controller's draws name alpha and beta inside
+    /// their supports; each controller's aggregate violation is the one recomputed from the
+    /// draws' trajectories (T_R > 140 after a control period); the document has the model's keys
+    /// instead of the drivetrain's; two slices merge into the whole run.
+    #[test]
+    fn a_small_cstr_campaign_runs_and_its_violations_match_its_trajectories() {
+        let cfg = Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/cstr.toml"
+        ))))
+        .unwrap();
+        let list = "robust,robust-unconstrained,nominal";
+        let spec = |shard| CampaignSpec {
+            model_run: Some(ModelRun::new(&cfg, 20, 10, Default::default())),
+            scenarios: vec![],
+            probabilities: vec![0.95],
+            controllers: list.into(),
+            selection: Selection::parse(list).unwrap(),
+            cfg: cfg.clone(),
+            ..spec(3, shard)
+        };
+        let whole = spec(None);
+        let (doc, loops) = count_loops(&whole);
+        assert_eq!(loops, whole.loops());
+        assert_eq!(loops, 9);
+        assert_eq!(doc.scenarios.len(), 1);
+        let s = &doc.scenarios[0];
+        assert_eq!(
+            (s.control_hz, s.torque_bound, s.probability),
+            (None, None, Some(0.95))
+        );
+        let keys: Vec<&str> = s.controllers().map(|(k, _)| k).collect();
+        assert_eq!(keys, ["robust", "nominal", "robust_unconstrained"]);
+        for (key, c) in s.controllers() {
+            assert_eq!(c.draws.len(), 3, "{key}");
+            assert_eq!(c.r_weight, None);
+            assert!(c.summary.cost_p95.is_some() && c.summary.energy_mean.is_none());
+            let (mut steps, mut over, mut any, mut worst) = (0, 0, 0, 0.0f64);
+            for d in &c.draws {
+                let (alpha, beta) = (d.parameters["alpha"], d.parameters["beta"]);
+                assert!((0.95..=1.05).contains(&alpha), "{key}: alpha {alpha}");
+                assert!((0.9..=1.1).contains(&beta), "{key}: beta {beta}");
+                let x = &d.trajectory.as_ref().expect("trajectories").x;
+                let excess: Vec<f64> = x.iter().map(|x| x[2] - 140.0).collect();
+                let n = excess.iter().filter(|e| **e > 0.0).count();
+                steps += x.len();
+                over += n;
+                any += usize::from(n > 0);
+                worst = excess.iter().copied().fold(worst, f64::max);
+            }
+            let v = c.violation.expect("T_R <= 140 measured");
+            assert!(
+                (v.time_fraction - over as f64 / steps as f64).abs() < 1e-15,
+                "{key}"
+            );
+            assert!((v.draws_fraction - any as f64 / 3.0).abs() < 1e-15, "{key}");
+            assert_eq!(v.max_excess, worst.max(0.0), "{key}");
+        }
+        // The same draws for every controller.
+        let drawn = |k: &str| -> Vec<_> {
+            let c = s.controller(k).unwrap();
+            c.draws.iter().map(|d| d.parameters.clone()).collect()
+        };
+        assert_eq!(drawn("robust"), drawn("nominal"));
+        let json: Value = serde_json::from_str(&doc.to_json()).unwrap();
+        for absent in ["duration_s", "disturbances", "tune_draws", "tune_steps"] {
+            assert!(json.get(absent).is_none(), "{absent}");
+        }
+        assert_eq!(json["model_loop"]["model"], "cstr");
+        assert_eq!(json["model_loop"]["steps"], 20);
+        let d0 = &json["scenarios"][0]["robust"]["draws"][0];
+        for absent in ["rest_angle", "energy", "rotated", "trajectory"] {
+            assert!(d0.get(absent).is_none(), "{absent}");
+        }
+        let files: Vec<(String, CampaignDoc)> = (1..=2)
+            .map(|index| {
+                let (d, _) = count_loops(&spec(Some(Shard { index, count: 2 })));
+                let name = format!("cstr{index}.json");
+                let read = CampaignDoc::parse(&name, &d.to_json()).unwrap();
+                (name, read)
+            })
+            .collect();
+        assert_eq!(merge(&files).unwrap().to_json(), doc.to_json());
     }
 }

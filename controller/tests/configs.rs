@@ -311,7 +311,7 @@ fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
     stdout_of(&o, "controller campaign");
     let doc = campaign(&out);
     for d in &doc.scenarios[0].robust.as_ref().expect("robust").draws {
-        assert!(d.rotated, "{d:?}");
+        assert_eq!(d.rotated, Some(true), "{d:?}");
         assert_eq!(d.failed_cycles, 0, "{d:?}");
     }
 }
@@ -386,7 +386,7 @@ fn two_parameters_campaign_draws_both() {
     for d in &draws {
         let p = &d.parameters;
         assert_eq!(p.len(), 2, "{d:?}");
-        assert_eq!(p["rest_angle"], d.rest_angle);
+        assert_eq!(Some(p["rest_angle"]), d.rest_angle);
         let damping = p["damping"];
         assert!((0.3..=0.7).contains(&damping), "{damping}");
         assert!(d.violation.is_none(), "no constraints, no violation: {d:?}");

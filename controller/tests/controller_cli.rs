@@ -97,7 +97,7 @@ fn campaign_rejects_bad_flags_and_writes_its_json() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let v = campaign(&out);
     let s = &v.scenarios[0];
-    assert_eq!(s.control_hz, 50.0);
+    assert_eq!(s.control_hz, Some(50.0));
     let of = |c: &str| s.controller(c).unwrap_or_else(|| panic!("no {c}"));
     for c in ["robust", "nominal", "nominal_energy_matched"] {
         assert_eq!(of(c).draws.len(), 4, "{c}");
@@ -105,7 +105,8 @@ fn campaign_rejects_bad_flags_and_writes_its_json() {
         assert!(of(c).summary.cost_median > 0.0);
     }
     // Every controller saw the same rest angles.
-    let angles = |c: &str| -> Vec<f64> { of(c).draws.iter().map(|d| d.rest_angle).collect() };
+    let angles =
+        |c: &str| -> Vec<f64> { of(c).draws.iter().filter_map(|d| d.rest_angle).collect() };
     assert_eq!(angles("robust"), angles("nominal"));
     assert_eq!(angles("robust"), angles("nominal_energy_matched"));
     let _ = std::fs::remove_file(&out);
@@ -165,7 +166,7 @@ fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
     let c = s.criteria.as_ref().expect("the criteria");
     assert!(c.median_ratio_to_oracle > 0.0);
     assert_eq!(c.coverage.len(), 11);
-    assert_eq!(v.settings.disturbances.speed_noise, 0.01);
+    assert_eq!(v.settings.disturbances.unwrap().speed_noise, 0.01);
     let table = String::from_utf8_lossy(&r.stdout);
     assert!(table.contains("adaptive / oracle"), "{table}");
     let _ = std::fs::remove_file(&out);

@@ -90,7 +90,7 @@ fn four_shards_merged_give_the_same_json_as_one_run() {
     }
     assert!(s.criteria.is_some(), "{s:#?}");
     let matched = s.nominal_energy_matched.as_ref().expect("energy-matched");
-    assert_ne!(matched.r_weight, 1.0);
+    assert_ne!(matched.r_weight, Some(1.0));
     assert!(a.shard.is_none());
     // Each slice has its part and says which it is.
     let slice = read_campaign(&shards[1]);

@@ -1,13 +1,17 @@
-//! A closed-loop Monte Carlo campaign: many rest angles drawn from the prior, each run through
-//! the exact in-process loop ([`super::closed_loop()`]), in parallel over the cores. It compares
-//! controllers fairly: same draws, same plant, same duration.
+//! A closed-loop Monte Carlo campaign: every uncertain parameter drawn from its prior, each
+//! draw run through the exact in-process loop, in parallel over the cores: the drivetrain's
+//! start-up scenario ([`super::closed_loop()`], [`run_controller_draws`]) or any model's loop
+//! ([`super::model_loop_at`], [`run_model_draws`]). It compares controllers fairly: same draws,
+//! same plant, same duration, same noise.
 
 use super::closed_loop::closed_loop_measured;
+use super::{model_loop_at, ModelLoopResult, MpcSettings};
 use super::{ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode, Violation};
 use crate::config::{Config, ConfigError};
-use crate::model::REST_ANGLE;
-use crate::model::{DrivetrainParams, PARAMETER_NAMES};
-use crate::ocp::ConstraintMethod;
+use crate::model::DrivetrainParams;
+use crate::model::{Cstr, Describe, Drivetrain, FromParameters, ModelKind, REST_ANGLE};
+use crate::noise::NoiseSpec;
+use crate::ocp::{ConstraintMethod, Setpoint};
 use crate::setup::Uncertainty;
 use rand::SeedableRng;
 use rayon::prelude::*;
@@ -117,7 +121,52 @@ impl Controller {
     }
 }
 
-/// Sets parameter `index` (in [`PARAMETER_NAMES`] order) of `p`.
+impl Controller {
+    /// The configuration and planning mode this controller runs on a model's plant whose
+    /// uncertain parameters took the values `drawn` (by name): the oracle's model knows them.
+    /// The adaptive MPC is the drivetrain's.
+    pub fn model_config(
+        &self,
+        cfg: &Config,
+        drawn: &BTreeMap<String, f64>,
+    ) -> Result<(Config, Mode), ConfigError> {
+        Ok(match self {
+            Self::Robust => (cfg.clone(), Mode::Robust),
+            Self::Nominal => (cfg.clone(), Mode::Nominal),
+            Self::Oracle => {
+                let mut c = cfg.clone();
+                for (name, v) in drawn {
+                    c.parameters.insert(name.clone(), *v);
+                }
+                (c, Mode::Nominal)
+            }
+            Self::RobustMean => (
+                cfg.with_constraint_method(ConstraintMethod::Mean),
+                Mode::Robust,
+            ),
+            Self::RobustNodes => (
+                cfg.with_constraint_method(ConstraintMethod::Nodes),
+                Mode::Robust,
+            ),
+            Self::RobustUnconstrained => {
+                let mut c = cfg.clone();
+                c.constraint.clear();
+                (c, Mode::Robust)
+            }
+            Self::Adaptive => {
+                return Err(ConfigError::Invalid {
+                    key: "plant.model".into(),
+                    message: format!(
+                        "the adaptive MPC runs the drivetrain only, not model \"{}\"",
+                        cfg.model.name()
+                    ),
+                })
+            }
+        })
+    }
+}
+
+/// Sets parameter `index` (in [`crate::model::PARAMETER_NAMES`] order) of `p`.
 fn set_parameter(p: &mut DrivetrainParams, index: usize, v: f64) {
     match index {
         0 => p.inertia = v,
@@ -153,6 +202,11 @@ pub struct EstimateTrace {
 /// A number that JSON may hold as `null` (serde_json writes NaN so): `null` reads as NaN.
 fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// [`nan_if_null`] for an optional number: present and `null` reads as `Some(NaN)`.
+fn some_nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    Ok(Some(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN)))
 }
 
 /// [`nan_if_null`] for a list of numbers.
@@ -211,22 +265,30 @@ impl EstimateTrace {
 /// One draw of a campaign.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DrawResult {
-    /// The draw's index in the campaign (0-based): its rest angle is the campaign's draw of
+    /// The draw's index in the campaign (0-based): its parameters are the campaign's draw of
     /// that index and its noise seed the noise seed plus the index, whichever slice runs it.
     pub draw: usize,
-    /// The plant's rest angle.
-    pub rest_angle: f64,
+    /// The drivetrain's rest angle (absent for another model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest_angle: Option<f64>,
     /// The drawn value of every uncertain parameter, by name.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
-    /// `int |x - r|^2 dt`.
+    /// The tracking cost: the drivetrain's `int |x - r|^2 dt`; another model's
+    /// [`tracking_cost`] (a sum over its control periods).
     #[serde(deserialize_with = "nan_if_null")]
     pub cost: f64,
-    /// `int u^2 dt`.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub energy: f64,
-    /// Whether the final angle passed [`ROTATION_THRESHOLD`].
-    pub rotated: bool,
+    /// The drivetrain's `int u^2 dt` (absent for another model).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "some_nan_if_null"
+    )]
+    pub energy: Option<f64>,
+    /// Whether the drivetrain's final angle passed [`ROTATION_THRESHOLD`] (absent for another
+    /// model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotated: Option<bool>,
     /// Controller cycles whose solve failed.
     pub failed_cycles: usize,
     /// The adaptive MPC's estimate over time.
@@ -241,13 +303,19 @@ pub struct DrawResult {
     /// With `[[constraint]]`: cycles whose hard constraints were infeasible.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub infeasible_cycles: Option<usize>,
+    /// Another model's closed loop itself (its trajectories; not written to the JSON).
+    #[serde(skip)]
+    pub trajectory: Option<Box<ModelLoopResult>>,
 }
 
 /// The campaign's draws of every uncertain parameter from its prior.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorDraws {
-    /// The uncertain parameters' indices in the drivetrain's vector, in `[[uncertain]]` order.
+    /// The uncertain parameters' indices in the model's parameter vector, in `[[uncertain]]`
+    /// order.
     pub indices: Vec<usize>,
+    /// Their names, in that order.
+    pub names: Vec<&'static str>,
     /// Per draw, the value of each uncertain parameter (in that order).
     pub values: Vec<Vec<f64>>,
     /// Per draw, the plant's rest angle: drawn, or the configured one when it is not uncertain.
@@ -259,6 +327,7 @@ impl PriorDraws {
     pub fn rest_angles(angles: &[f64]) -> Self {
         Self {
             indices: vec![REST_ANGLE],
+            names: vec![crate::model::PARAMETER_NAMES[REST_ANGLE]],
             values: angles.iter().map(|&a| vec![a]).collect(),
             rest_angles: angles.to_vec(),
         }
@@ -285,8 +354,10 @@ pub struct DrawSet<'a> {
     pub angles: &'a [f64],
     /// The uncertain parameters' values, per draw.
     pub values: &'a [Vec<f64>],
-    /// Their indices in the drivetrain's parameter vector.
+    /// Their indices in the model's parameter vector.
     pub indices: &'a [usize],
+    /// Their names.
+    pub names: &'a [&'static str],
 }
 
 impl<'a> DrawSet<'a> {
@@ -302,6 +373,7 @@ impl<'a> DrawSet<'a> {
             angles: &all.rest_angles[range.clone()],
             values: &all.values[range],
             indices: &all.indices,
+            names: &all.names,
         }
     }
 
@@ -326,9 +398,10 @@ impl<'a> DrawSet<'a> {
 
     /// The drawn values of draw `k` by parameter name.
     fn named(&self, k: usize) -> BTreeMap<String, f64> {
-        self.parameters(k)
-            .into_iter()
-            .map(|(i, v)| (PARAMETER_NAMES[i].to_string(), v))
+        self.names
+            .iter()
+            .zip(&self.values[k])
+            .map(|(n, v)| (n.to_string(), *v))
             .collect()
     }
 }
@@ -355,12 +428,28 @@ pub struct CampaignSummary {
     /// Largest tracking cost.
     #[serde(deserialize_with = "nan_if_null")]
     pub cost_max: f64,
-    /// Mean control energy.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub energy_mean: f64,
-    /// Fraction of draws that fail to rotate.
-    #[serde(deserialize_with = "nan_if_null")]
-    pub fail_fraction: f64,
+    /// 95th percentile of the tracking cost (another model's campaign; absent for the
+    /// drivetrain's).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "some_nan_if_null"
+    )]
+    pub cost_p95: Option<f64>,
+    /// Mean control energy (the drivetrain's; absent for another model).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "some_nan_if_null"
+    )]
+    pub energy_mean: Option<f64>,
+    /// Fraction of draws that fail to rotate (the drivetrain's; absent for another model).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "some_nan_if_null"
+    )]
+    pub fail_fraction: Option<f64>,
     /// Failed solves over all draws.
     pub failed_cycles: usize,
 }
@@ -400,9 +489,11 @@ pub fn summarise_violation(draws: &[DrawResult]) -> Option<ViolationSummary> {
     })
 }
 
-/// `n` draws (seeded) of every uncertain parameter from its distribution: per draw, one sample
-/// of each in `[[uncertain]]` order from one seeded stream, so that a configuration whose only
-/// uncertain parameter is the rest angle draws exactly [`draw_rest_angles`].
+/// `n` draws (seeded) of every uncertain parameter of the configured model from its
+/// distribution: per draw, one sample of each in `[[uncertain]]` order from one seeded stream,
+/// so that a configuration whose only uncertain parameter is the rest angle draws exactly
+/// [`draw_rest_angles`]. The rest angles are the drivetrain's (the configured one where it is
+/// not uncertain; unused for another model).
 pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, ConfigError> {
     let unc = Uncertainty::from_config(cfg)?;
     if unc.indices.is_empty() {
@@ -425,7 +516,9 @@ pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, 
         .iter()
         .map(|v| at.map_or(cfg.plant.rest_angle, |k| v[k]))
         .collect();
+    let names = cfg.model.parameter_names();
     Ok(PriorDraws {
+        names: unc.indices.iter().map(|&i| names[i]).collect(),
         indices: unc.indices,
         values,
         rest_angles,
@@ -448,36 +541,6 @@ pub fn draw_rest_angles(cfg: &Config, n: usize, seed: u64) -> Result<Vec<f64>, C
     Ok((0..n)
         .map(|_| d.to_physical(d.sample_standard(&mut rng)))
         .collect())
-}
-
-/// Runs the controller `mode` of `cfg` on every rest angle (in parallel), without
-/// disturbances; `tick` is called once per finished draw (for a progress bar).
-pub fn run_draws(
-    cfg: &Config,
-    mode: Mode,
-    duration: f64,
-    control_hz: f64,
-    angles: &[f64],
-    tick: &(dyn Fn() + Sync),
-) -> Result<Vec<DrawResult>, ConfigError> {
-    let controller = match mode {
-        Mode::Robust => Controller::Robust,
-        Mode::Nominal => Controller::Nominal,
-        Mode::Adaptive => Controller::Adaptive,
-    };
-    let none = Disturbances::default();
-    let draws = PriorDraws::rest_angles(angles);
-    let set = DrawSet::all(&draws);
-    run_controller_draws(
-        cfg,
-        controller,
-        duration,
-        control_hz,
-        set,
-        &none,
-        tick,
-        &never_stop,
-    )
 }
 
 /// Runs `controller` on every draw of `draws` (in parallel) with `disturbances`; draw `i` uses
@@ -519,16 +582,162 @@ pub fn run_controller_draws(
             let constrained = r.violation.is_some();
             Ok(Some(DrawResult {
                 draw: i,
-                rest_angle,
+                rest_angle: Some(rest_angle),
                 parameters: draws.named(k),
                 cost: r.cost,
-                energy: r.energy,
-                rotated: r.final_angle > ROTATION_THRESHOLD,
+                energy: Some(r.energy),
+                rotated: Some(r.final_angle > ROTATION_THRESHOLD),
                 failed_cycles: r.failed_cycles,
                 estimate: EstimateTrace::from_rows(&r.estimates),
                 violation: r.violation,
                 softened_cycles: constrained.then_some(r.softened_cycles),
                 infeasible_cycles: constrained.then_some(r.infeasible_cycles),
+                trajectory: None,
+            }))
+        })
+        .collect::<Result<_, ConfigError>>()?;
+    Ok(results.into_iter().flatten().collect())
+}
+
+/// How a campaign runs a model other than the drivetrain: `steps` control periods of the MPC's
+/// interval (`period`, the model's time unit) from `[initial] state`, `plant_substeps` RK4
+/// steps of the plant per period, with the plant's `noise` (draw `i` uses the seed
+/// `noise.seed + i`), exactly the loop of [`super::model_closed_loop`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelRun {
+    /// The model.
+    pub model: ModelKind,
+    /// Control periods per closed loop.
+    pub steps: usize,
+    /// The control period (`[mpc] horizon / intervals`), in the model's time unit.
+    pub period: f64,
+    /// RK4 steps of the plant per control period.
+    pub plant_substeps: usize,
+    /// The plant's noise.
+    pub noise: NoiseSpec,
+}
+
+impl ModelRun {
+    /// `steps` periods of `plant_substeps` with `noise` for the model of `cfg`.
+    pub fn new(cfg: &Config, steps: usize, plant_substeps: usize, noise: NoiseSpec) -> Self {
+        Self {
+            model: cfg.model,
+            steps,
+            period: cfg.mpc.horizon / cfg.mpc.intervals as f64,
+            plant_substeps,
+            noise,
+        }
+    }
+}
+
+/// The tracking cost of a model's closed loop: `sum_k sum_s w_s (x_s(t_k) - r_s)^2` over the
+/// states after each control period `k = 1..steps`, with `r` the `[mpc] setpoint`s and
+/// `w_s = q_s / max(q)` the `[mpc] q_weights` scaled so that the largest is 1 (equal weights
+/// where none is positive). For the CSTR (`q = [0, 400, 0, 0]`, `C_b = 0.6`) it is
+/// `sum_k (C_b(t_k) - 0.6)^2`, do-mpc's stage cost summed over the run.
+pub fn tracking_cost(x: &[Vec<f64>], setpoint: &[f64], q: &[f64]) -> f64 {
+    let top = q.iter().copied().fold(0.0f64, f64::max);
+    let w = |s: usize| {
+        if top > 0.0 {
+            q.get(s).copied().unwrap_or(0.0) / top
+        } else {
+            1.0
+        }
+    };
+    x.iter()
+        .map(|x| {
+            x.iter()
+                .zip(setpoint)
+                .enumerate()
+                .map(|(s, (v, r))| w(s) * (v - r) * (v - r))
+                .sum::<f64>()
+        })
+        .sum()
+}
+
+/// Runs `controller` on every draw of `draws` (in parallel) on the plant of the configured
+/// model (any but the drivetrain's start-up scenario, which is [`run_controller_draws`]'s) for
+/// `run`; each plant has the configured parameters with the draw's values, each record the
+/// tracking cost ([`tracking_cost`]), the constraints of `cfg` measured on the true state after
+/// every control period (whichever constraints the controller imposed) and the trajectories. A
+/// draw not yet started when `stop()` turns true is skipped.
+pub fn run_model_draws(
+    cfg: &Config,
+    controller: Controller,
+    run: &ModelRun,
+    draws: DrawSet,
+    tick: &(dyn Fn() + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Vec<DrawResult>, ConfigError> {
+    match cfg.model {
+        ModelKind::Drivetrain => {
+            model_draws::<Drivetrain, 2, 1, 2, 3>(cfg, controller, run, draws, tick, stop)
+        }
+        ModelKind::Cstr => model_draws::<Cstr, 4, 2, 4, 5>(cfg, controller, run, draws, tick, stop),
+    }
+}
+
+fn model_draws<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    cfg: &Config,
+    controller: Controller,
+    run: &ModelRun,
+    draws: DrawSet,
+    tick: &(dyn Fn() + Sync),
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Vec<DrawResult>, ConfigError>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let measure = cfg.chance_constraints();
+    let reference = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?.reference;
+    let results: Vec<Option<DrawResult>> = (0..draws.len())
+        .into_par_iter()
+        .map(|k| {
+            if stop() {
+                return Ok(None);
+            }
+            let i = draws.first + k;
+            let named = draws.named(k);
+            let mut truth = cfg.parameter_vector();
+            for (index, v) in draws.parameters(k) {
+                truth[index] = v;
+            }
+            let (c, mode) = controller.model_config(cfg, &named)?;
+            let noise = NoiseSpec {
+                seed: run.noise.seed.wrapping_add(i as u64),
+                ..run.noise.clone()
+            };
+            let r = model_loop_at::<M, NX, NU, NW, NG>(
+                &c,
+                mode,
+                &truth,
+                run.steps,
+                run.plant_substeps,
+                &noise,
+            )?;
+            tick();
+            let violation = (!measure.is_empty()).then(|| {
+                let mut v = Violation::default();
+                for (t, x) in r.t.iter().zip(&r.x) {
+                    let x: [f64; NX] = std::array::from_fn(|s| x[s]);
+                    v.count_against(&measure, x, *t, &reference);
+                }
+                v
+            });
+            let constrained = violation.is_some();
+            Ok(Some(DrawResult {
+                draw: i,
+                rest_angle: None,
+                parameters: named,
+                cost: tracking_cost(&r.x, &reference.0, &cfg.mpc.q_weights),
+                energy: None,
+                rotated: None,
+                failed_cycles: r.failed_cycles,
+                estimate: None,
+                violation,
+                softened_cycles: constrained.then_some(r.softened_cycles),
+                infeasible_cycles: constrained.then_some(r.infeasible_cycles),
+                trajectory: Some(Box::new(r)),
             }))
         })
         .collect::<Result<_, ConfigError>>()?;
@@ -597,12 +806,13 @@ pub fn adaptive_criteria(
     robust: &[DrawResult],
     support: (f64, f64),
 ) -> AdaptiveCriteria {
+    let angle = |d: &DrawResult| d.rest_angle.unwrap_or(f64::NAN);
     let cost = |d: &[DrawResult]| d.iter().map(|r| r.cost).collect::<Vec<_>>();
     let width = support.1 - support.0;
     let (lo_cut, hi_cut) = (support.0 + 0.1 * width, support.1 - 0.1 * width);
     let pick = |d: &[DrawResult], f: &dyn Fn(f64) -> bool| {
         d.iter()
-            .filter(|r| f(r.rest_angle))
+            .filter(|r| f(angle(r)))
             .map(|r| r.cost)
             .collect::<Vec<_>>()
     };
@@ -615,7 +825,7 @@ pub fn adaptive_criteria(
         let q = a.cost / r.cost;
         if q > worst {
             worst = q;
-            worst_angle = a.rest_angle;
+            worst_angle = angle(a);
         }
         if q > 1.05 {
             worse += 1;
@@ -624,7 +834,7 @@ pub fn adaptive_criteria(
     let at = |f: &dyn Fn(&EstimateTrace, f64) -> f64| {
         adaptive
             .iter()
-            .filter_map(|d| d.estimate.map(|e| f(&e, d.rest_angle)))
+            .filter_map(|d| d.estimate.map(|e| f(&e, angle(d))))
             .collect::<Vec<_>>()
     };
     let coverage = (0..ESTIMATE_TIMES)
@@ -648,8 +858,8 @@ pub fn adaptive_criteria(
         high_end_ratio_to_nominal: ratio(&high),
         ends_ratio_to_nominal: ratio(&ends),
         end_draws: (
-            adaptive.iter().filter(|r| low(r.rest_angle)).count(),
-            adaptive.iter().filter(|r| high(r.rest_angle)).count(),
+            adaptive.iter().filter(|r| low(angle(r))).count(),
+            adaptive.iter().filter(|r| high(angle(r))).count(),
         ),
         worst_ratio_to_robust: worst,
         worst_ratio_rest_angle: worst_angle,
@@ -664,8 +874,23 @@ pub fn adaptive_criteria(
     }
 }
 
-/// The statistics of a set of draws (empty: NaN statistics).
+/// The statistics of a set of the drivetrain's draws (empty: NaN statistics).
 pub fn summarise(draws: &[DrawResult]) -> CampaignSummary {
+    let n = draws.len();
+    let mean = |f: &dyn Fn(&DrawResult) -> f64| draws.iter().map(f).sum::<f64>() / n as f64;
+    CampaignSummary {
+        energy_mean: Some(mean(&|d| d.energy.unwrap_or(f64::NAN))),
+        fail_fraction: Some(
+            draws.iter().filter(|d| d.rotated != Some(true)).count() as f64 / n as f64,
+        ),
+        ..summarise_model(draws)
+    }
+    .without_p95()
+}
+
+/// The statistics of a set of another model's draws: the tracking cost's, with its 95th
+/// percentile; no energy nor rotation (empty: NaN statistics).
+pub fn summarise_model(draws: &[DrawResult]) -> CampaignSummary {
     let n = draws.len();
     let mut costs: Vec<f64> = draws.iter().map(|d| d.cost).collect();
     costs.sort_by(f64::total_cmp);
@@ -676,16 +901,25 @@ pub fn summarise(draws: &[DrawResult]) -> CampaignSummary {
             costs[((q * (n - 1) as f64).round() as usize).min(n - 1)]
         }
     };
-    let mean = |f: &dyn Fn(&DrawResult) -> f64| draws.iter().map(f).sum::<f64>() / n as f64;
     CampaignSummary {
         draws: n,
-        cost_mean: mean(&|d| d.cost),
+        cost_mean: draws.iter().map(|d| d.cost).sum::<f64>() / n as f64,
         cost_median: quantile(0.5),
         cost_p90: quantile(0.9),
         cost_max: costs.last().copied().unwrap_or(f64::NAN),
-        energy_mean: mean(&|d| d.energy),
-        fail_fraction: draws.iter().filter(|d| !d.rotated).count() as f64 / n as f64,
+        cost_p95: Some(quantile(0.95)),
+        energy_mean: None,
+        fail_fraction: None,
         failed_cycles: draws.iter().map(|d| d.failed_cycles).sum(),
+    }
+}
+
+impl CampaignSummary {
+    fn without_p95(self) -> Self {
+        Self {
+            cost_p95: None,
+            ..self
+        }
     }
 }
 
@@ -723,7 +957,7 @@ pub fn energy_matched_r(
         if runs.len() < draws.len() {
             return Ok(None);
         }
-        if summarise(&runs).energy_mean > energy {
+        if summarise(&runs).energy_mean.unwrap_or(f64::NAN) > energy {
             lo = mid;
         } else {
             hi = mid;
@@ -832,7 +1066,7 @@ mod tests {
                 (r.parameters["rest_angle"], r.parameters["damping"]),
                 (v[0], v[1])
             );
-            assert_eq!(r.rest_angle, v[0]);
+            assert_eq!(r.rest_angle, Some(v[0]));
             let spec = ClosedLoopSpec {
                 duration: 2.0,
                 plant_hz: 1000.0,
@@ -866,11 +1100,11 @@ mod tests {
     fn violation_summary_of_known_draws() {
         let d = |steps, violating, excess: f64, softened| DrawResult {
             draw: 0,
-            rest_angle: 1.0,
+            rest_angle: Some(1.0),
             parameters: BTreeMap::new(),
             cost: 1.0,
-            energy: 1.0,
-            rotated: true,
+            energy: Some(1.0),
+            rotated: Some(true),
             failed_cycles: 0,
             estimate: None,
             violation: Some(Violation {
@@ -882,6 +1116,7 @@ mod tests {
             }),
             softened_cycles: Some(softened),
             infeasible_cycles: Some(1),
+            trajectory: None,
         };
         let s = summarise_violation(&[d(100, 0, 0.0, 2), d(100, 30, 0.4, 0), d(200, 10, 0.1, 5)])
             .unwrap();
@@ -898,22 +1133,31 @@ mod tests {
     fn summary_of_known_draws() {
         let d = |cost, energy, rotated| DrawResult {
             draw: 0,
-            rest_angle: 1.0,
+            rest_angle: Some(1.0),
             parameters: BTreeMap::new(),
             cost,
-            energy,
-            rotated,
+            energy: Some(energy),
+            rotated: Some(rotated),
             failed_cycles: 0,
             estimate: None,
             violation: None,
             softened_cycles: None,
             infeasible_cycles: None,
+            trajectory: None,
         };
         let s = summarise(&[d(3.0, 1.0, true), d(1.0, 2.0, true), d(2.0, 3.0, false)]);
         assert_eq!(s.draws, 3);
         assert_eq!((s.cost_median, s.cost_max), (2.0, 3.0));
-        assert!((s.cost_mean - 2.0).abs() < 1e-15 && (s.energy_mean - 2.0).abs() < 1e-15);
-        assert!((s.fail_fraction - 1.0 / 3.0).abs() < 1e-15);
+        let energy = s.energy_mean.unwrap();
+        assert!((s.cost_mean - 2.0).abs() < 1e-15 && (energy - 2.0).abs() < 1e-15);
+        assert!((s.fail_fraction.unwrap() - 1.0 / 3.0).abs() < 1e-15);
+        assert_eq!(s.cost_p95, None, "the drivetrain's summary has no p95");
+        let m = summarise_model(&[d(3.0, 1.0, true), d(1.0, 2.0, true), d(2.0, 3.0, false)]);
+        assert_eq!(
+            (m.cost_p95, m.energy_mean, m.fail_fraction),
+            (Some(3.0), None, None)
+        );
+        assert_eq!((m.cost_median, m.cost_mean), (s.cost_median, s.cost_mean));
     }
 
     #[test]
@@ -922,12 +1166,18 @@ mod tests {
         let angles = [0.9, 1.6, 2.2];
         let none = |_: ()| {};
         let tick = || none(());
-        let robust = summarise(&run_draws(&cfg, Mode::Robust, 6.0, 50.0, &angles, &tick).unwrap());
-        assert_eq!(robust.fail_fraction, 0.0);
         let draws = PriorDraws::rest_angles(&angles);
+        let run = |c: &Config, kind| {
+            let set = DrawSet::all(&draws);
+            let quiet = Disturbances::default();
+            run_controller_draws(c, kind, 6.0, 50.0, set, &quiet, &tick, &never_stop).unwrap()
+        };
+        let robust = summarise(&run(&cfg, Controller::Robust));
+        assert_eq!(robust.fail_fraction, Some(0.0));
+        let robust_energy = robust.energy_mean.unwrap();
         let r = energy_matched_r(
             &cfg,
-            robust.energy_mean,
+            robust_energy,
             6.0,
             50.0,
             DrawSet::all(&draws),
@@ -939,23 +1189,23 @@ mod tests {
         .expect("not stopped");
         let mut c = cfg.clone();
         c.mpc.r_weight = r;
-        let tuned = summarise(&run_draws(&c, Mode::Nominal, 6.0, 50.0, &angles, &tick).unwrap());
+        let tuned = summarise(&run(&c, Controller::Nominal))
+            .energy_mean
+            .unwrap();
         assert!(
-            (tuned.energy_mean - robust.energy_mean).abs() < 0.02 * robust.energy_mean,
-            "R = {r}: {} vs {}",
-            tuned.energy_mean,
-            robust.energy_mean
+            (tuned - robust_energy).abs() < 0.02 * robust_energy,
+            "R = {r}: {tuned} vs {robust_energy}",
         );
     }
 
     fn draw(rest_angle: f64, cost: f64, interval: Option<(f64, f64)>) -> DrawResult {
         DrawResult {
             draw: 0,
-            rest_angle,
+            rest_angle: Some(rest_angle),
             parameters: BTreeMap::new(),
             cost,
-            energy: 1.0,
-            rotated: true,
+            energy: Some(1.0),
+            rotated: Some(true),
             failed_cycles: 0,
             estimate: interval.map(|(lo, hi)| EstimateTrace {
                 mean: [0.5 * (lo + hi); ESTIMATE_TIMES],
@@ -966,6 +1216,7 @@ mod tests {
             violation: None,
             softened_cycles: None,
             infeasible_cycles: None,
+            trajectory: None,
         }
     }
 
@@ -1048,5 +1299,109 @@ mod tests {
         assert!(c.coverage[3] == 1.0, "{:?}", c.coverage);
         assert_eq!(Controller::parse("oracle"), Ok(Controller::Oracle));
         assert!(Controller::parse("magic").is_err());
+    }
+
+    fn cstr() -> Config {
+        Config::load(Some(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/cstr.toml"
+        ))))
+        .unwrap()
+    }
+
+    /// The CSTR's draws: both uncertain parameters, by name, inside their supports; a model's
+    /// records agree with their own trajectories: the tracking cost is `sum (C_b - 0.6)^2` over
+    /// the states after each period, the violation the steps with T_R > 140 (recomputed here
+    /// from the trajectory, not by the campaign's counter).
+    #[test]
+    fn a_cstr_campaign_draws_every_parameter_and_counts_violations_from_its_trajectories() {
+        let cfg = cstr();
+        let many = draw_parameters(&cfg, 200, 11).unwrap();
+        assert_eq!(many.names, ["alpha", "beta"]);
+        assert_eq!(many, draw_parameters(&cfg, 200, 11).unwrap());
+        for (k, (lo, hi)) in [(0.95, 1.05), (0.9, 1.1)].into_iter().enumerate() {
+            let v: Vec<f64> = many.values.iter().map(|x| x[k]).collect();
+            assert!(v.iter().all(|x| (lo..=hi).contains(x)), "{k}");
+            // Uniform: the mean within 4 standard errors of the midpoint.
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let se = (hi - lo) / 12f64.sqrt() / (v.len() as f64).sqrt();
+            assert!((mean - 0.5 * (lo + hi)).abs() < 4.0 * se, "{k}: {mean}");
+        }
+        // Two drawn plants and the hot corner of the box, where the nominal MPC runs over 140.
+        let mut draws = draw_parameters(&cfg, 2, 11).unwrap();
+        draws.values.extend([vec![0.95, 0.9], vec![0.96, 1.1]]);
+        draws.rest_angles.extend([0.0, 0.0]);
+        let run = ModelRun::new(&cfg, 30, 20, NoiseSpec::default());
+        assert!((run.period - 0.005).abs() < 1e-15);
+        let tick = || {};
+        let mut violating_draws = 0;
+        for kind in [Controller::Nominal, Controller::RobustUnconstrained] {
+            let out = run_model_draws(&cfg, kind, &run, DrawSet::all(&draws), &tick, &never_stop)
+                .unwrap();
+            assert_eq!(out.len(), 4);
+            for (d, v) in out.iter().zip(&draws.values) {
+                let (alpha, beta) = (d.parameters["alpha"], d.parameters["beta"]);
+                assert_eq!((alpha, beta), (v[0], v[1]));
+                assert!((0.95..=1.05).contains(&alpha) && (0.9..=1.1).contains(&beta));
+                assert!(d.rest_angle.is_none() && d.rotated.is_none() && d.energy.is_none());
+                let r = d.trajectory.as_ref().expect("the model's trajectories");
+                assert_eq!(r.x.len(), 30);
+                let cost: f64 = r.x.iter().map(|x| (x[1] - 0.6).powi(2)).sum();
+                assert!(
+                    (d.cost - cost).abs() <= 1e-12 * cost,
+                    "{} vs {cost}",
+                    d.cost
+                );
+                let over: Vec<f64> =
+                    r.x.iter()
+                        .map(|x| x[2] - 140.0)
+                        .filter(|e| *e > 0.0)
+                        .collect();
+                let v = d.violation.expect("measured against T_R <= 140");
+                assert_eq!((v.steps, v.violating_steps), (30, over.len()));
+                assert_eq!(v.any, !over.is_empty());
+                assert_eq!(v.max_excess, over.iter().copied().fold(0.0, f64::max));
+                assert!((v.time_fraction - over.len() as f64 / 30.0).abs() < 1e-15);
+                violating_draws += usize::from(v.any);
+            }
+        }
+        // The unconstrained robust MPC and the nominal one run hot on some plants.
+        assert!(
+            violating_draws > 0,
+            "no draw violated: the check checks nothing"
+        );
+        // The oracle's model knows the drawn parameters; the adaptive MPC is refused.
+        let one = DrawSet::slice(&draws, 0..1);
+        let o = run_model_draws(&cfg, Controller::Oracle, &run, one, &tick, &never_stop).unwrap();
+        let mut truth = cfg.clone();
+        truth.parameters.insert("alpha".into(), draws.values[0][0]);
+        truth.parameters.insert("beta".into(), draws.values[0][1]);
+        let direct = super::super::model_loop_at::<Cstr, 4, 2, 4, 5>(
+            &truth,
+            Mode::Nominal,
+            &truth.parameter_vector(),
+            30,
+            20,
+            &NoiseSpec::default(),
+        )
+        .unwrap();
+        let oracle = o[0].trajectory.as_deref().unwrap();
+        // The same loop (the wall times aside).
+        assert_eq!((&oracle.x, &oracle.u), (&direct.x, &direct.u));
+        let e = run_model_draws(&cfg, Controller::Adaptive, &run, one, &tick, &never_stop);
+        assert!(e.unwrap_err().to_string().contains("drivetrain only"));
+    }
+
+    /// The weights of the tracking cost are the q weights over the largest.
+    #[test]
+    fn tracking_cost_of_known_states() {
+        let x = vec![vec![1.0, 0.5], vec![0.0, 0.8]];
+        let close = |a: f64, b: f64| assert!((a - b).abs() < 1e-15, "{a} vs {b}");
+        close(tracking_cost(&x, &[0.0, 0.6], &[0.0, 400.0]), 0.01 + 0.04);
+        close(
+            tracking_cost(&x, &[0.0, 0.6], &[2.0, 4.0]),
+            0.5 + 0.01 + 0.04,
+        );
+        close(tracking_cost(&x, &[0.0, 0.0], &[0.0, 0.0]), 1.25 + 0.64);
     }
 }

@@ -556,6 +556,28 @@ pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
     .check_qp()
 }
 
+/// Builds the robust and the nominal MPC of the configured model ([`MpcSettings::for_model`])
+/// to report a configuration they refuse (e.g. the box QP with `[[constraint]]`) before any
+/// closed loop runs.
+pub fn check_model_mpc(cfg: &Config) -> Result<(), ConfigError> {
+    fn build<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+        cfg: &Config,
+    ) -> Result<(), ConfigError>
+    where
+        M: Describe<NX, NU> + FromParameters + Copy,
+    {
+        let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
+        for mode in [Mode::Robust, Mode::Nominal] {
+            AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(&settings, mode)?;
+        }
+        Ok(())
+    }
+    match cfg.model {
+        crate::model::ModelKind::Drivetrain => build::<Drivetrain, 2, 1, 2, 3>(cfg),
+        crate::model::ModelKind::Cstr => build::<crate::model::Cstr, 4, 2, 4, 5>(cfg),
+    }
+}
+
 /// The truncated OCP of `[mpc]` for `mode` ([`MpcSettings::shooting`]).
 pub fn mpc_shooting(cfg: &Config, mode: Mode) -> Result<MpcShooting, ConfigError> {
     MpcSettings::from_config(cfg)?.shooting(mode)

@@ -2,6 +2,9 @@
 //! nominal MPC, a nominal MPC whose control weight is tuned to spend the same energy, the
 //! adaptive MPC and an oracle (a nominal MPC given the true rest angle), optionally with
 //! measurement and process noise and a damping mismatch; one slice of it with `--shard K/N`.
+//! On a model other than the drivetrain (`[plant] model`), every uncertain parameter drawn, the
+//! robust MPC with and without `[[constraint]]`, the nominal MPC and the oracle over the model's
+//! closed loop of `--steps` control periods.
 //! `controller campaign-merge`: joins the slices' JSON into the document one run gives.
 //! The campaign itself is `controller::campaign_job`; this file parses, prints and plots.
 
@@ -13,8 +16,10 @@ use controller::campaign_job::{
     Shard,
 };
 use controller::config::Config;
-use controller::mpc::campaign::ESTIMATE_TIMES;
+use controller::model::ModelKind;
+use controller::mpc::campaign::{draw_parameters, ModelRun, ESTIMATE_TIMES};
 use controller::mpc::{closed_loop_with, ClosedLoopSpec, Disturbances, Mode};
+use controller::noise::NoiseSpec;
 use controller::output::check_outputs;
 use controller::plot::{self, draw_histograms, Histogram, PlotError};
 use controller::progress::Progress;
@@ -32,7 +37,7 @@ pub struct CampaignArgs {
     /// TOML configuration; default: the paper's (the real-time default of `[mpc]`).
     #[arg(long, value_name = "F")]
     config: Option<PathBuf>,
-    /// Rest angles drawn from the configured prior.
+    /// Draws of the uncertain parameters, each from its configured prior.
     #[arg(long, default_value_t = 1000, value_name = "N")]
     draws: usize,
     /// Seed of the draws.
@@ -43,21 +48,27 @@ pub struct CampaignArgs {
     /// writes.
     #[arg(long, value_name = "K/N")]
     shard: Option<Shard>,
-    /// Simulated seconds per run.
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
-    duration: f64,
-    /// Scenarios as `CONTROL_HZ:TORQUE_BOUND`; repeat the flag for several.
-    #[arg(long = "scenario", value_name = "HZ:BOUND", default_values_t = ["100:3".to_string(), "20:3".to_string(), "100:1.2".to_string()])]
+    /// Simulated seconds per run (the drivetrain; default 10).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Another model: control periods per run (default 50: do-mpc's CSTR run).
+    #[arg(long, value_name = "N")]
+    steps: Option<usize>,
+    /// Another model: RK4 steps of the plant per control period.
+    #[arg(long, default_value_t = 50, value_name = "N")]
+    plant_substeps: usize,
+    /// Scenarios as `CONTROL_HZ:TORQUE_BOUND` (the drivetrain); repeat the flag for several.
+    /// Default: 100:3, 20:3 and 100:1.2.
+    #[arg(long = "scenario", value_name = "HZ:BOUND")]
     scenarios: Vec<String>,
     /// Controllers, comma-separated: robust, nominal, energy-matched, adaptive, oracle, and
     /// with `[[constraint]]` in the config robust-mean, robust-nodes (the robust MPC with the
     /// constraints on the mean or at every node) and robust-unconstrained (without them).
-    #[arg(
-        long,
-        default_value = "robust,nominal,energy-matched",
-        value_name = "LIST"
-    )]
-    controllers: String,
+    /// Default: robust,nominal,energy-matched for the drivetrain; for another model
+    /// robust,robust-unconstrained,nominal (robust,nominal without constraints). Another model
+    /// runs neither energy-matched nor adaptive.
+    #[arg(long, value_name = "LIST")]
+    controllers: Option<String>,
     /// Measurement noise standard deviation of the angle the controllers see, rad.
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     angle_noise: f64,
@@ -71,6 +82,14 @@ pub struct CampaignArgs {
     /// as uncertain).
     #[arg(long, default_value_t = 1.0, value_name = "F")]
     damping_factor: f64,
+    /// Another model: measurement noise standard deviation of each state, comma-separated in
+    /// state order (missing trailing ones 0).
+    #[arg(long, value_name = "STD,..", value_delimiter = ',')]
+    measurement_noise: Vec<f64>,
+    /// Another model: standard deviation of the disturbance added to each input every plant
+    /// step, comma-separated in input order.
+    #[arg(long, value_name = "STD,..", value_delimiter = ',')]
+    input_noise: Vec<f64>,
     /// Seed of the noise (draw i uses seed + i, the same for every controller).
     #[arg(long, default_value_t = 1, value_name = "S")]
     noise_seed: u64,
@@ -144,21 +163,101 @@ impl CampaignArgs {
         })
     }
 
+    /// The default controller list of the configured model.
+    fn controllers(&self, cfg: &Config) -> String {
+        match (&self.controllers, cfg.model, cfg.constraint.is_empty()) {
+            (Some(list), _, _) => list.clone(),
+            (None, ModelKind::Drivetrain, _) => "robust,nominal,energy-matched".into(),
+            (None, _, false) => "robust,robust-unconstrained,nominal".into(),
+            (None, _, true) => "robust,nominal".into(),
+        }
+    }
+
+    /// Another model's loop (`None` for the drivetrain), refusing the drivetrain's flags.
+    fn model_run(&self, cfg: &Config) -> Result<Option<ModelRun>> {
+        if cfg.model == ModelKind::Drivetrain {
+            for (on, flag) in [
+                (self.steps.is_some(), "--steps"),
+                (!self.measurement_noise.is_empty(), "--measurement-noise"),
+                (!self.input_noise.is_empty(), "--input-noise"),
+            ] {
+                if on {
+                    return Err(bad(format!(
+                        "{flag} is for a model other than the drivetrain (its runs last \
+                         --duration, its noise is --angle-noise, --speed-noise, --process-noise)"
+                    )));
+                }
+            }
+            return Ok(None);
+        }
+        let name = cfg.model.name();
+        let drivetrain_only = [
+            (self.duration.is_some(), "--duration"),
+            (!self.scenarios.is_empty(), "--scenario"),
+            (self.angle_noise != 0.0, "--angle-noise"),
+            (self.speed_noise != 0.0, "--speed-noise"),
+            (self.process_noise != 0.0, "--process-noise"),
+            (self.damping_factor != 1.0, "--damping-factor"),
+            (self.posterior_plot.is_some(), "--posterior-plot"),
+        ];
+        for (on, flag) in drivetrain_only {
+            if on {
+                return Err(bad(format!(
+                    "{flag} is the drivetrain's; model \"{name}\" runs --steps control periods \
+                     with --measurement-noise and --input-noise"
+                )));
+            }
+        }
+        let steps = self.steps.unwrap_or(50);
+        if steps == 0 || self.plant_substeps == 0 {
+            return Err(bad("--steps and --plant-substeps must be at least 1"));
+        }
+        let noise = NoiseSpec {
+            measurement: self.measurement_noise.clone(),
+            input: self.input_noise.clone(),
+            seed: self.noise_seed,
+        };
+        let inputs: Vec<&str> = cfg.model.inputs().iter().map(|q| q.name).collect();
+        noise
+            .check(&cfg.model.state_names(), &inputs)
+            .map_err(|e| bad(format!("--measurement-noise/--input-noise: {e}")))?;
+        Ok(Some(ModelRun::new(cfg, steps, self.plant_substeps, noise)))
+    }
+
     /// The checked settings.
     fn spec(&self) -> Result<CampaignSpec> {
         let cfg = Config::load(self.config.as_deref())?;
-        cfg.require_drivetrain("controller campaign")?;
         if self.draws == 0 || self.tune_draws == 0 {
             return Err(bad("--draws and --tune-draws must be at least 1"));
         }
-        positive("--duration", self.duration)?;
-        let scenarios = self
-            .scenarios
-            .iter()
-            .map(|s| parse_scenario(s).map_err(|e| bad(format!("--scenario {e}"))))
-            .collect::<Result<Vec<_>>>()?;
+        let model_run = self.model_run(&cfg)?;
+        let duration = self.duration.unwrap_or(10.0);
+        positive("--duration", duration)?;
+        let scenarios = match (self.scenarios.is_empty(), &model_run) {
+            (_, Some(_)) => vec![],
+            (true, None) => vec![(100.0, 3.0), (20.0, 3.0), (100.0, 1.2)],
+            (false, None) => self
+                .scenarios
+                .iter()
+                .map(|s| parse_scenario(s).map_err(|e| bad(format!("--scenario {e}"))))
+                .collect::<Result<Vec<_>>>()?,
+        };
+        let controllers = self.controllers(&cfg);
         let selection =
-            Selection::parse(&self.controllers).map_err(|e| bad(format!("--controllers: {e}")))?;
+            Selection::parse(&controllers).map_err(|e| bad(format!("--controllers: {e}")))?;
+        if model_run.is_some() {
+            for (on, name) in [
+                (selection.energy_matched, "energy-matched"),
+                (selection.adaptive, "adaptive"),
+            ] {
+                if on {
+                    return Err(bad(format!(
+                        "--controllers: {name} runs the drivetrain only, not model \"{}\"",
+                        cfg.model.name()
+                    )));
+                }
+            }
+        }
         if selection.adaptive {
             // Fail early with the config's message if the adaptive MPC cannot be built.
             controller::mpc::AnyMpc::from_config(&cfg, Mode::Adaptive)?;
@@ -187,30 +286,35 @@ impl CampaignArgs {
                     "--calibration-plot needs [[constraint]] in the configuration",
                 ));
             }
-        } else {
+        } else if model_run.is_none() {
             // The constrained MPC needs the Clarabel QP: refuse the box QP now.
             controller::mpc::AnyMpc::from_config(&cfg, Mode::Robust)?;
+        }
+        if model_run.is_some() {
+            // Fail early with the config's message if the model's MPC cannot be built.
+            controller::mpc::check_model_mpc(&cfg)?;
         }
         for &p in &self.probabilities {
             if !(p > 0.0 && p < 1.0) {
                 return Err(bad(format!("--probability must lie in (0, 1), got {p}")));
             }
         }
-        // The campaign needs an uncertain rest angle: fail now, not after the first scenario.
-        campaign_job::prior_support(&cfg)?;
+        // The campaign draws the uncertain parameters: fail now without any.
+        draw_parameters(&cfg, 0, self.seed)?;
         Ok(CampaignSpec {
             cfg,
             draws: self.draws,
             seed: self.seed,
-            duration: self.duration,
+            duration,
             scenarios,
             probabilities: self.probabilities.clone(),
-            controllers: self.controllers.clone(),
+            controllers,
             selection,
             disturbances: self.disturbances()?,
             tune_draws: self.tune_draws,
             tune_steps: self.tune_steps,
             shard: self.shard,
+            model_run,
         })
     }
 }
@@ -262,12 +366,13 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         calibration_plot(path, &doc.scenarios, &spec.cfg)?;
         eprintln!("campaign: wrote {}", path.display());
     }
-    if let (Some(path), Some(first)) = (&a.posterior_plot, doc.scenarios.first()) {
-        let c = with_bound(&spec.cfg, first.torque_bound);
+    let first = doc.scenarios.first();
+    if let (Some(path), Some(first), None) = (&a.posterior_plot, first, &spec.model_run) {
+        let c = with_bound(&spec.cfg, first.torque_bound.unwrap_or(f64::NAN));
         let run_spec = ClosedLoopSpec {
             duration: spec.duration,
             plant_hz: 1000.0,
-            control_hz: first.control_hz,
+            control_hz: first.control_hz.unwrap_or(f64::NAN),
             rest_angle: a.posterior_angle,
         };
         let run = closed_loop_with(&c, Mode::Adaptive, run_spec, &spec.disturbances)?;
@@ -321,7 +426,9 @@ fn print_criteria(scenarios: &[ScenarioResult]) {
     for s in scenarios {
         let Some(c) = &s.criteria else { continue };
         println!();
-        println!("Adaptive MPC, {} Hz, +-{}:", s.control_hz, s.torque_bound);
+        let (hz, bound) = (s.control_hz, s.torque_bound);
+        let (hz, bound) = (hz.unwrap_or(f64::NAN), bound.unwrap_or(f64::NAN));
+        println!("Adaptive MPC, {hz} Hz, +-{bound}:");
         println!("| criterion | target | measured | holds |");
         println!("|---|---|---|---|");
         let row_or = |name: &str, target: &str, v: f64, ok: bool, missing: &str| {
@@ -407,23 +514,44 @@ fn print_criteria(scenarios: &[ScenarioResult]) {
 }
 
 fn print_table(scenarios: &[ScenarioResult]) {
-    println!("| rate, bound | controller | R | draws | cost median | cost mean | cost p90 | cost max | energy mean | fail to rotate |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let model = scenarios.iter().any(|s| s.control_hz.is_none());
+    if model {
+        println!("| run | controller | draws | cost mean | cost median | cost p90 | cost p95 | cost max | failed cycles |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+    } else {
+        println!("| rate, bound | controller | R | draws | cost median | cost mean | cost p90 | cost max | energy mean | fail to rotate |");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+    }
     for s in scenarios {
         for (_, c) in s.controllers() {
             let m = &c.summary;
+            if model {
+                println!(
+                    "| {} | {} | {} | {:.5} | {:.5} | {:.5} | {:.5} | {:.5} | {} |",
+                    scenario_name(s),
+                    c.mode,
+                    m.draws,
+                    m.cost_mean,
+                    m.cost_median,
+                    m.cost_p90,
+                    m.cost_p95.unwrap_or(f64::NAN),
+                    m.cost_max,
+                    m.failed_cycles
+                );
+                continue;
+            }
             println!(
                 "| {} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
                 scenario_name(s),
                 c.mode,
-                c.r_weight,
+                c.r_weight.unwrap_or(f64::NAN),
                 m.draws,
                 m.cost_median,
                 m.cost_mean,
                 m.cost_p90,
                 m.cost_max,
-                m.energy_mean,
-                100.0 * m.fail_fraction
+                m.energy_mean.unwrap_or(f64::NAN),
+                100.0 * m.fail_fraction.unwrap_or(f64::NAN)
             );
         }
     }
@@ -434,7 +562,11 @@ fn print_table(scenarios: &[ScenarioResult]) {
         return;
     }
     println!();
-    println!("| rate, bound | controller | draws violating | plant steps violating | largest excess | softened cycles | infeasible cycles |");
+    if model {
+        println!("| run | controller | draws violating | steps violating | largest excess | softened cycles | infeasible cycles |");
+    } else {
+        println!("| rate, bound | controller | draws violating | plant steps violating | largest excess | softened cycles | infeasible cycles |");
+    }
     println!("|---|---|---|---|---|---|---|");
     for s in scenarios {
         for (_, c) in s.controllers() {
@@ -453,11 +585,18 @@ fn print_table(scenarios: &[ScenarioResult]) {
     }
 }
 
-/// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run).
+/// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run); another model's run: `p = 0.9`
+/// or `configured p`.
 fn scenario_name(s: &ScenarioResult) -> String {
-    match s.probability {
-        Some(p) => format!("{} Hz, +-{}, p = {p}", s.control_hz, s.torque_bound),
-        None => format!("{} Hz, +-{}", s.control_hz, s.torque_bound),
+    let rate = match (s.control_hz, s.torque_bound) {
+        (Some(hz), Some(bound)) => Some(format!("{hz} Hz, +-{bound}")),
+        _ => None,
+    };
+    match (rate, s.probability) {
+        (Some(r), Some(p)) => format!("{r}, p = {p}"),
+        (Some(r), None) => r,
+        (None, Some(p)) => format!("p = {p}"),
+        (None, None) => "configured p".into(),
     }
 }
 
@@ -507,7 +646,12 @@ fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotError
             (title.as_str(), hists)
         })
         .collect();
-    draw_histograms(path, "int |x - r|^2 dt", 40, true, &panels)
+    let model = scenarios.iter().any(|s| s.control_hz.is_none());
+    let label = match model {
+        false => "int |x - r|^2 dt",
+        true => "tracking cost sum_k w (x_k - r)^2",
+    };
+    draw_histograms(path, label, 40, true, &panels)
 }
 
 /// Coverage of the 99% interval at t = 0, 1, ..., 10 s: the criteria's, or from the adaptive
@@ -521,7 +665,7 @@ fn coverage(scenario: &ScenarioResult) -> Option<Vec<f64>> {
         let hits: Vec<f64> = a
             .draws
             .iter()
-            .filter_map(|d| d.estimate.map(|t| (t, d.rest_angle)))
+            .filter_map(|d| d.estimate.zip(d.rest_angle))
             .map(|(t, x)| f64::from(u8::from(t.low99[k] <= x && x <= t.high99[k])))
             .collect();
         hits.iter().sum::<f64>() / hits.len().max(1) as f64
@@ -701,7 +845,10 @@ fn calibration_plot(
         let p = s.probability.unwrap_or(configured);
         for (key, c) in s.controllers() {
             let Some(v) = &c.violation else { continue };
-            let label = format!("{}, {} Hz, +-{}", c.mode, s.control_hz, s.torque_bound);
+            let label = match (s.control_hz, s.torque_bound) {
+                (Some(hz), Some(bound)) => format!("{}, {hz} Hz, +-{bound}", c.mode),
+                _ => c.mode.clone(),
+            };
             let point = (p, 1.0 - v.time_fraction, c.summary.cost_median);
             match series.iter_mut().find(|(l, _, _)| *l == label) {
                 Some((_, _, pts)) => pts.push(point),
@@ -756,11 +903,11 @@ fn calibration_plot(
             lo..1.0,
             0.0..cost_hi.max(1e-3),
         )?;
-        mesh(
-            &mut chart,
-            "target probability p",
-            "median of int |x - r|^2 dt",
-        )?;
+        let y = match scenarios.iter().any(|s| s.control_hz.is_none()) {
+            false => "median of int |x - r|^2 dt",
+            true => "median tracking cost",
+        };
+        mesh(&mut chart, "target probability p", y)?;
         for (_, key, pts) in &series {
             let c = colour(key);
             chart.draw_series(LineSeries::new(
