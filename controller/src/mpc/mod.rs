@@ -17,11 +17,15 @@ use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 pub mod campaign;
 mod closed_loop;
 mod model_loop;
+mod plant;
 pub use closed_loop::{
     closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
 };
-pub use model_loop::{model_closed_loop, run_model_loop, ModelLoopResult, ModelLoopSpec};
+pub use model_loop::{
+    model_closed_loop, model_loop_at, parameters_with, run_model_loop, ModelLoopResult,
+    ModelLoopSpec,
+};
 
 /// Which uncertainty the controller plans against: `--mode` of `controller run` and `soak`,
 /// and the `mode` of their JSON reports (the clap and serde spellings are the same).
@@ -550,6 +554,28 @@ pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
         adaptive: cfg.adaptive.clone(),
     }
     .check_qp()
+}
+
+/// Builds the robust and the nominal MPC of the configured model ([`MpcSettings::for_model`])
+/// to report a configuration they refuse (e.g. the box QP with `[[constraint]]`) before any
+/// closed loop runs.
+pub fn check_model_mpc(cfg: &Config) -> Result<(), ConfigError> {
+    fn build<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+        cfg: &Config,
+    ) -> Result<(), ConfigError>
+    where
+        M: Describe<NX, NU> + FromParameters + Copy,
+    {
+        let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
+        for mode in [Mode::Robust, Mode::Nominal] {
+            AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(&settings, mode)?;
+        }
+        Ok(())
+    }
+    match cfg.model {
+        crate::model::ModelKind::Drivetrain => build::<Drivetrain, 2, 1, 2, 3>(cfg),
+        crate::model::ModelKind::Cstr => build::<crate::model::Cstr, 4, 2, 4, 5>(cfg),
+    }
 }
 
 /// The truncated OCP of `[mpc]` for `mode` ([`MpcSettings::shooting`]).
