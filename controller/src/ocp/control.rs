@@ -302,13 +302,23 @@ mod tests {
         let extra: f64 = (0..2).map(|j| rho[j] * (u[j] - prev[j]).powi(2)).sum();
         assert!((anchored - free - extra).abs() < 1e-12);
         for k in 0..n {
-            let want = half[k] + if k < 2 { rho[k] * (u[k] - prev[k]) } else { 0.0 };
+            let want = half[k]
+                + if k < 2 {
+                    rho[k] * (u[k] - prev[k])
+                } else {
+                    0.0
+                };
             assert!((anchored_half[k] - want).abs() < 1e-12, "half gradient {k}");
         }
         let mut h = vec![0.0; n * n];
         c.add_hessian(&mut h);
         for i in 0..n * n {
-            let want = free_h[i] + if i == 0 || i == n + 1 { rho[i / n] } else { 0.0 };
+            let want = free_h[i]
+                + if i == 0 || i == n + 1 {
+                    rho[i / n]
+                } else {
+                    0.0
+                };
             assert!((h[i] - want).abs() < 1e-14, "hessian {i}");
         }
         c.set_previous(None);
