@@ -123,8 +123,17 @@ fn drivetrain_only_commands_refuse_another_model() {
     let out = out.to_str().unwrap();
     let controller = env!("CARGO_BIN_EXE_controller");
     let gpc = env!("CARGO_BIN_EXE_gpc");
-    let cases: [(&str, Vec<&str>, &str); 4] = [
-        (controller, vec!["run", "--config", config], "plant.model"),
+    let cases: [(&str, Vec<&str>, &str); 5] = [
+        (
+            controller,
+            vec!["soak", "--config", config, "--out", out],
+            "plant.model",
+        ),
+        (
+            controller,
+            vec!["run", "--config", config, "--mode", "adaptive"],
+            "plant.model",
+        ),
         (
             gpc,
             vec!["propagate", "--config", config, "--out", out],

@@ -142,6 +142,14 @@ fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
         args.noise_seed,
     );
     let named = [args.angle_noise, args.speed_noise, args.torque_noise];
+    let flags = ["--angle-noise", "--speed-noise", "--torque-noise"];
+    for (flag, v) in flags.iter().zip(named) {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(controller::exit::bad_input(format!(
+                "{flag} must be a finite standard deviation >= 0, got {v}"
+            )));
+        }
+    }
     if M::NAME != "drivetrain" {
         if named.iter().any(|v| *v != 0.0) {
             return Err(controller::exit::bad_input(format!(

@@ -319,7 +319,7 @@ mod tests {
                 end += f.size;
             }
             assert_eq!(end, l.size, "{}: fields missing", l.rust_name);
-            assert!(l.type_name.starts_with("gpc_mpc::") && l.type_name.ends_with(".v1"));
+            assert!(l.type_name.starts_with("gpc_mpc::") && l.type_name.ends_with(".v2"));
         }
     }
 
@@ -327,8 +327,9 @@ mod tests {
     fn prints_json_with_every_type() {
         let text = json();
         for name in [
-            "PlantState",
-            "Command",
+            "ModelTag",
+            "Measurement",
+            "InputPlan",
             "PlantTelemetry",
             "ControllerTelemetry",
         ] {

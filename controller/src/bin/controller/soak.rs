@@ -64,6 +64,8 @@ pub struct SoakArgs {
 
 fn plan(a: &SoakArgs) -> Result<SoakPlan> {
     let cfg = a.opts.check()?;
+    // Its episodes draw rest angles and judge the ramp's tracking: the drivetrain's.
+    cfg.require_drivetrain("controller soak")?;
     let mut plan = SoakPlan::new(
         cfg,
         a.opts.mode,
