@@ -85,7 +85,7 @@ fn plant_part(p: &PlantTelemetry, model: ModelKind, r1: Option<f64>) -> String {
     }
 }
 
-/// The status line: the plant's part ([`plant_part`]: the drivetrain's angle and its error
+/// The status line: the plant's part (the drivetrain's angle and its error
 /// against the reference `r1`, another model's states), the cycle percentiles, commands sent /
 /// received / lost, deadline misses, watchdog events, and the estimate when there is one.
 pub fn status_line(
