@@ -4,9 +4,9 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use controller::config::Config;
-use controller::model::{Cstr, Drivetrain, ModelKind};
 use controller::mpc::{model_closed_loop, Mode, ModelLoopResult};
 use controller::output::check_outputs;
+use controller::runtime::plant_loop::parse_assignment;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]
@@ -31,23 +31,11 @@ pub struct ClosedLoopArgs {
     out: PathBuf,
 }
 
-/// `NAME=VALUE` pairs.
+/// `NAME=VALUE` pairs, each value finite (plant-sim's `--set` parser).
 fn parse_set(specs: &[String]) -> Result<Vec<(String, f64)>> {
     specs
         .iter()
-        .map(|s| {
-            let (name, value) = s
-                .split_once('=')
-                .ok_or_else(|| super::bad(format!("--set {s}: expected NAME=VALUE")))?;
-            let v: f64 = value
-                .trim()
-                .parse()
-                .map_err(|_| super::bad(format!("--set {s}: {value} is not a number")))?;
-            if !v.is_finite() {
-                return Err(super::bad(format!("--set {s}: must be finite")));
-            }
-            Ok((name.trim().to_string(), v))
-        })
+        .map(|s| parse_assignment("--set", s).map(|(name, v)| (name.to_string(), v)))
         .collect()
 }
 
@@ -64,12 +52,11 @@ pub fn closed_loop(a: ClosedLoopArgs) -> Result<()> {
     }
     check_outputs([("--out", Some(a.out.as_path()))])?;
     let (steps, sub) = (a.steps, a.plant_substeps);
-    let run: ModelLoopResult = match cfg.model {
-        ModelKind::Drivetrain => {
-            model_closed_loop::<Drivetrain, 2, 1, 2, 3>(&cfg, a.mode, &set, steps, sub)?
-        }
-        ModelKind::Cstr => model_closed_loop::<Cstr, 4, 2, 4, 5>(&cfg, a.mode, &set, steps, sub)?,
-    };
+    let run: ModelLoopResult = controller::with_model!(
+        cfg.model,
+        model_closed_loop,
+        (&cfg, a.mode, &set, steps, sub)
+    )?;
     let mut solve = run.solve_ms.clone();
     solve.sort_by(f64::total_cmp);
     let doc = serde_json::json!({
