@@ -87,6 +87,28 @@ fn controller_rejects_bad_flags() {
         "--max-miss-fraction",
     );
     expect_2("controller", &soak(&["--duration", "nan"]), "--duration");
+    expect_2(
+        "controller",
+        &soak(&["--max-cost-ratio", "0"]),
+        "--max-cost-ratio",
+    );
+    // Any other model: episodes of whole control periods (0.005 h), no drivetrain flags.
+    const CSTR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
+    expect_2(
+        "controller",
+        &soak(&["--config", CSTR, "--episode", "0.0123"]),
+        "--episode",
+    );
+    expect_2(
+        "controller",
+        &soak(&["--config", CSTR, "--settle", "0.1"]),
+        "--settle",
+    );
+    expect_2(
+        "controller",
+        &soak(&["--config", CSTR, "--angle-noise", "0.01"]),
+        "--angle-noise",
+    );
 }
 
 #[test]

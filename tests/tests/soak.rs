@@ -1,5 +1,6 @@
 //! The closed-loop soak: `controller soak` runs both processes over several episodes and checks
-//! its own recordings. Alone in its test binary, so that no other test loads the machine.
+//! its own recordings. Alone in its test binary, and one soak at a time, so that no other test
+//! loads the machine (the checks against the in-process loop measure the command's latency).
 
 use controller::runtime::soak::SoakReport;
 use std::f64::consts::{FRAC_PI_4, PI};
@@ -8,9 +9,17 @@ use system_tests::*;
 
 const LONG: Duration = Duration::from_secs(600);
 
+/// Held by each test for its whole run: the tests of this binary run one after the other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn alone() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// One minute of plant time in six episodes: every check passes and the figures add up.
 #[test]
 fn a_one_minute_soak_passes_every_check() {
+    let _alone = alone();
     let test = "soak";
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
@@ -50,20 +59,85 @@ fn a_one_minute_soak_passes_every_check() {
     assert_eq!(t.plant_steps, 60_000);
     assert!(r.rss.expect("RSS figures").samples >= 100, "{r:#?}");
     // Rest angles drawn from the prior: distinct, inside its support.
-    let angles: Vec<f64> = r.episode.iter().map(|e| e.rest_angle).collect();
+    assert_eq!(r.model, "drivetrain");
+    let angles: Vec<f64> = r.episode.iter().map(|e| e.rest_angle.unwrap()).collect();
     for a in &angles {
         assert!((FRAC_PI_4..=3.0 * FRAC_PI_4).contains(a), "{angles:?}");
     }
     assert!(angles.windows(2).all(|w| w[0] != w[1]), "{angles:?}");
     for e in &r.episode {
-        assert!(e.final_angle > 2.0 * PI, "{e:#?}");
+        assert!(e.final_angle.unwrap() > 2.0 * PI, "{e:#?}");
+        assert!(e.parameters.is_empty() && e.bound_violations.is_none());
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The CSTR (`configs/cstr.toml`): four episodes of do-mpc's 50 control periods, each plant's
+/// alpha and beta drawn from the prior; the runtime checks as for the drivetrain, the control
+/// judged against the in-process loop of the same plant.
+#[test]
+fn a_cstr_soak_draws_its_plants_and_passes_every_check() {
+    let _alone = alone();
+    let test = "soak-cstr";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
+    let (s, err) = run_to_end(
+        &bin("controller"),
+        &[
+            "soak",
+            "--config",
+            config,
+            "--channel",
+            &channel,
+            "--duration",
+            "1.0",
+            "--seed",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        LONG,
+    );
+    let r: SoakReport = read(&out);
+    assert!(s.success(), "soak failed: {s}\n{err}\n{r:#?}");
+    assert_eq!((r.model.as_str(), r.time_unit.as_str()), ("cstr", "h"));
+    assert_eq!(r.episodes, 4, "0.25 h episodes by default");
+    let names: Vec<&str> = r.checks.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(r.checks.len(), 12, "{names:?}");
+    assert!(names.contains(&"setpoint_cost_as_in_process"), "{names:?}");
+    assert!(names.contains(&"bounds_as_in_process"), "{names:?}");
+    for c in &r.checks {
+        assert!(c.passed, "{c:#?}");
+    }
+    // 51 states per episode (t = 0 included), the controller saw each new plant.
+    assert_eq!(r.totals.states_published, 4 * 51);
+    assert_eq!(r.totals.states_unaccounted, 0);
+    assert_eq!(r.totals.plant_restarts_seen, 3);
+    let mut drawn = Vec::new();
+    for e in &r.episode {
+        let (alpha, beta) = (e.parameters["alpha"], e.parameters["beta"]);
+        assert!(
+            (0.95..=1.05).contains(&alpha) && (0.9..=1.1).contains(&beta),
+            "{e:#?}"
+        );
+        drawn.push((alpha, beta));
+        assert!(e.rest_angle.is_none() && e.final_angle.is_none(), "{e:#?}");
+        assert_eq!(e.final_state.len(), 4, "{e:#?}");
+        // C_b reaches its setpoint's neighbourhood in both loops.
+        assert!((e.final_state[1] - 0.6).abs() < 0.05, "{e:#?}");
+        assert!(e.cost > 0.0 && e.cost_in_process > 0.0, "{e:#?}");
+        assert!(e.bound_violations.is_some(), "{e:#?}");
+    }
+    assert!(drawn.windows(2).all(|w| w[0] != w[1]), "{drawn:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A limit the run cannot meet fails its check, the summary and the exit code.
 #[test]
 fn a_failing_check_fails_the_soak() {
+    let _alone = alone();
     let test = "soak-fail";
     let dir = scratch_dir(test);
     let channel = unique_channel(test);

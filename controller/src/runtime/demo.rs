@@ -308,20 +308,21 @@ pub fn plant_samples(rows: &[PlantRecord]) -> Vec<(f64, f64, f64)> {
     rows.iter().map(|r| (r.t, r.x0, r.x1)).collect()
 }
 
-/// Every `[mpc] setpoint` of `cfg` over the recorded states after the first.
-pub fn setpoint_tracking(cfg: &Config, rows: &[PlantRecord]) -> Vec<SetpointTracking> {
+/// Every `[mpc] setpoint` of `cfg` over the states after the first (each state a model's
+/// state vector, or longer: a [`PlantRecord`]'s columns).
+pub fn setpoint_tracking<S: AsRef<[f64]>>(cfg: &Config, states: &[S]) -> Vec<SetpointTracking> {
     let Some(setpoints) = &cfg.mpc.setpoint else {
         return Vec::new();
     };
     let names = cfg.model.state_names();
-    let after_first = rows.get(1..).unwrap_or(&[]);
+    let after_first = states.get(1..).unwrap_or(&[]);
     setpoints
         .iter()
         .filter_map(|(name, &setpoint)| {
             let k = names.iter().position(|n| n == name)?;
             let errors: Vec<f64> = after_first
                 .iter()
-                .map(|r| r.state()[k] - setpoint)
+                .map(|x| x.as_ref()[k] - setpoint)
                 .collect();
             let sum_squared: f64 = errors.iter().map(|e| e * e).sum();
             Some(SetpointTracking {
@@ -329,21 +330,24 @@ pub fn setpoint_tracking(cfg: &Config, rows: &[PlantRecord]) -> Vec<SetpointTrac
                 setpoint,
                 sum_squared,
                 rms: (sum_squared / errors.len().max(1) as f64).sqrt(),
-                last: rows.last().map_or(f64::NAN, |r| r.state()[k]),
+                last: states.last().map_or(f64::NAN, |x| x.as_ref()[k]),
             })
         })
         .collect()
 }
 
 /// The `[[constraint]]` bounds of `cfg` on plain states (not `_error` ones) against every
-/// recorded true state.
-pub fn bound_checks(cfg: &Config, rows: &[PlantRecord]) -> Vec<BoundCheck> {
+/// state of `states` (as in [`setpoint_tracking`]).
+pub fn bound_checks<S: AsRef<[f64]>>(cfg: &Config, states: &[S]) -> Vec<BoundCheck> {
     let names = cfg.model.state_names();
     cfg.constraint
         .iter()
         .filter_map(|c| {
             let state = ConstrainedState::parse(&c.state, &names).filter(|s| !s.is_error())?;
-            let values: Vec<f64> = rows.iter().map(|r| r.state()[state.component()]).collect();
+            let values: Vec<f64> = states
+                .iter()
+                .map(|x| x.as_ref()[state.component()])
+                .collect();
             let outside = |v: f64| c.upper.is_some_and(|u| v > u) || c.lower.is_some_and(|l| v < l);
             Some(BoundCheck {
                 state: c.state.clone(),
@@ -356,6 +360,11 @@ pub fn bound_checks(cfg: &Config, rows: &[PlantRecord]) -> Vec<BoundCheck> {
             })
         })
         .collect()
+}
+
+/// The recorded true states, all [`shm_types::MAX_STATES`] columns of each row.
+pub fn recorded_states(rows: &[PlantRecord]) -> Vec<[f64; shm_types::MAX_STATES]> {
+    rows.iter().map(|r| r.state()).collect()
 }
 
 /// The summary from the processes' outputs, for the configuration `cfg` both ran.
@@ -378,8 +387,8 @@ pub fn summarise(
         parameters: plant.parameters.clone(),
         mode: mode.to_string(),
         tracking: drivetrain.then(|| tracking(&plant_samples(&rows))),
-        setpoints: setpoint_tracking(cfg, &rows),
-        constraints: bound_checks(cfg, &rows),
+        setpoints: setpoint_tracking(cfg, &recorded_states(&rows)),
+        constraints: bound_checks(cfg, &recorded_states(&rows)),
         cycle_us: ctrl.report.cycle_us,
         round_trip_us: plant.round_trip_us,
         messages: LoopMessages::of(&plant, &ctrl),

@@ -1,9 +1,9 @@
 //! The soak: one `controller run` serves a sequence of `plant-sim` runs (episodes), each with
-//! a rest angle drawn from the prior and the reference restarting at t = 0; afterwards the
-//! recordings are checked and every episode is compared with the exact in-process closed loop
-//! of the same rest angle.
+//! a plant drawn from the prior (the drivetrain's rest angle, or every uncertain parameter of
+//! any other model) and its clock restarting at t = 0; afterwards the recordings are checked
+//! and every episode is compared with the exact in-process closed loop of the same plant.
 //!
-//! - [`SoakPlan::new`] checks the settings and draws the rest angles;
+//! - [`SoakPlan::new`] checks the settings and draws the episodes' plants;
 //! - [`run_episodes`] runs the processes (the controller once, a plant per episode) through
 //!   [`super::launch`], sampling the controller's resident memory;
 //! - [`analyse`] reads the recordings back and makes the [`SoakReport`] (`soak.json`) with its
@@ -25,13 +25,15 @@ use super::stats::Percentiles;
 use super::tracking::tracking;
 use super::BadInput;
 use crate::config::{Config, QpKind};
-use crate::mpc::campaign::{draw_rest_angles, ROTATION_THRESHOLD};
-use crate::mpc::{closed_loop, ClosedLoopSpec, Mode};
+use crate::model::ModelKind;
+use crate::mpc::campaign::{draw_parameters, draw_rest_angles, ROTATION_THRESHOLD};
+use crate::mpc::{closed_loop, model_loop_at, ClosedLoopSpec, Mode, ModelLoopResult};
+use crate::noise::NoiseSpec;
 use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -240,32 +242,46 @@ impl Check {
     }
 }
 
-/// One episode's figures.
+/// One episode's figures. The drivetrain's keys (`rest_angle`, `rms_angle`,
+/// `max_error_after_settle`, `final_angle`) are absent for another model, whose `parameters`,
+/// `final_state` and bound counts are absent for the drivetrain.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Episode {
-    /// The plant's true rest angle.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub rest_angle: f64,
+    /// The drivetrain plant's true rest angle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest_angle: Option<f64>,
+    /// Any other model's drawn parameters by name.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub parameters: BTreeMap<String, f64>,
     /// The plant run's id.
     pub run_id: u32,
-    /// Tracking cost over the episode (two processes).
+    /// Tracking cost over the episode (two processes): the drivetrain's against its ramp, any
+    /// other model's `sum (x - setpoint)^2` over its published states after the first.
     #[serde(deserialize_with = "f64_or_nan")]
     pub cost: f64,
     /// The same of the exact in-process loop.
     #[serde(deserialize_with = "f64_or_nan")]
     pub cost_in_process: f64,
-    /// RMS angle error.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub rms_angle: f64,
-    /// Largest angle error after the settle time.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub max_error_after_settle: f64,
-    /// Largest angle gap to the in-process loop.
+    /// RMS angle error (the drivetrain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_angle: Option<f64>,
+    /// Largest angle error after the settle time (the drivetrain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_error_after_settle: Option<f64>,
+    /// Largest gap to the in-process loop: the drivetrain's angle, rad; any other model's
+    /// largest over its states, each as a fraction of its span in the in-process run.
     #[serde(deserialize_with = "f64_or_nan")]
     pub deviation_from_in_process: f64,
-    /// The plant's final angle.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub final_angle: f64,
+    /// The drivetrain plant's final angle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_angle: Option<f64>,
+    /// Any other model's final state.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub final_state: Vec<f64>,
+    /// Published states outside a `[[constraint]]` bound on a state (any model but the
+    /// drivetrain), and the same of the in-process loop's states.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound_violations: Option<BoundCounts>,
     /// How the controller answered the states.
     pub states: SeqAccount,
     /// Commands the plant applied.
@@ -285,6 +301,16 @@ pub struct Episode {
     /// Largest round trip, microseconds.
     #[serde(deserialize_with = "f64_or_nan")]
     pub round_trip_max_us: f64,
+}
+
+/// States outside the `[[constraint]]` bounds in an episode: the two processes' and the
+/// in-process loop's.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BoundCounts {
+    /// Published states of the two-process run outside a bound (one per state and bound).
+    pub two_processes: u64,
+    /// The in-process loop's states at the same times outside a bound.
+    pub in_process: u64,
 }
 
 /// Sums over the complete episodes.
@@ -317,15 +343,21 @@ pub struct Totals {
 /// What `controller soak` writes (`soak.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SoakReport {
-    /// Plant time of the complete episodes, s.
+    /// Plant time of the complete episodes, in the model's time unit (s for the drivetrain).
     pub duration_s: f64,
     /// Wall time, s.
     pub wall_s: f64,
     /// Complete episodes.
     pub episodes: usize,
+    /// The plant's model.
+    #[serde(default)]
+    pub model: String,
+    /// The unit of `duration_s`.
+    #[serde(default)]
+    pub time_unit: String,
     /// The planning mode.
     pub mode: String,
-    /// Seed of the rest angles.
+    /// Seed of the plants' draws.
     pub seed: u64,
     /// SIGINT/SIGTERM cut the soak short (the episode it interrupted is left out).
     pub interrupted: bool,
@@ -342,7 +374,9 @@ pub struct SoakReport {
     pub round_trip_max_us: f64,
     /// The controller's resident memory.
     pub rss: Option<RssFigures>,
-    /// The episode with the largest error after the settle time (from 1).
+    /// The episode farthest from its goal (from 1): the drivetrain's with the largest angle
+    /// error after the settle time, any other model's with the largest cost ratio to the
+    /// in-process loop.
     pub worst_episode: Option<usize>,
     /// Every complete episode.
     pub episode: Vec<Episode>,
@@ -353,17 +387,63 @@ pub struct SoakReport {
 pub struct SoakLimits {
     /// Deadline misses allowed, as a fraction of plant periods and of controller cycles.
     pub max_miss_fraction: f64,
-    /// Largest angle error allowed after the settle time, rad.
+    /// The drivetrain: largest angle error allowed after the settle time, rad.
     pub max_angle_error: f64,
-    /// Settle time of an episode, s.
+    /// The drivetrain: settle time of an episode, s.
     pub settle: f64,
-    /// Largest angle deviation from the in-process closed loop, rad.
+    /// Largest deviation from the in-process closed loop: the drivetrain's angle in rad; any
+    /// other model's states each as a fraction of its span over the in-process run.
     pub max_deviation: f64,
+    /// Any model but the drivetrain: the largest ratio of an episode's setpoint cost to the
+    /// in-process loop's.
+    pub max_cost_ratio: f64,
     /// Largest growth of the controller's RSS after the first episode, KiB.
     pub max_rss_growth_kib: u64,
 }
 
-/// A checked soak: its settings and the episodes' rest angles.
+/// The true plant of one episode.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EpisodePlant {
+    /// The drivetrain's rest angle (plant-sim's `--rest-angle`).
+    RestAngle(f64),
+    /// Any other model's uncertain parameters by name (plant-sim's `--set NAME=VALUE`).
+    Parameters(Vec<(String, f64)>),
+}
+
+impl EpisodePlant {
+    /// The drivetrain's rest angle.
+    pub fn rest_angle(&self) -> Option<f64> {
+        match self {
+            Self::RestAngle(a) => Some(*a),
+            Self::Parameters(_) => None,
+        }
+    }
+
+    /// plant-sim's `--set` values (`NAME=VALUE`, exact: Rust prints an f64 that reads back
+    /// to itself).
+    pub fn set_args(&self) -> Vec<String> {
+        match self {
+            Self::RestAngle(_) => Vec::new(),
+            Self::Parameters(p) => p.iter().map(|(n, v)| format!("{n}={v}")).collect(),
+        }
+    }
+
+    /// The model's parameter vector of this plant: the configured one with the drawn values.
+    fn truth(&self, cfg: &Config) -> Vec<f64> {
+        let mut truth = cfg.parameter_vector();
+        let names = cfg.model.parameter_names();
+        if let Self::Parameters(p) = self {
+            for (name, v) in p {
+                if let Some(i) = names.iter().position(|n| n == name) {
+                    truth[i] = *v;
+                }
+            }
+        }
+        truth
+    }
+}
+
+/// A checked soak: its settings and the episodes' plants.
 #[derive(Clone, Debug)]
 pub struct SoakPlan {
     /// The configuration (of the controller and the plants).
@@ -372,12 +452,14 @@ pub struct SoakPlan {
     pub config_path: Option<PathBuf>,
     /// The planning mode.
     pub mode: Mode,
-    /// Plant time of one episode, s.
+    /// Plant time of one episode, in the model's time unit.
     pub episode: f64,
-    /// Seed of the rest angles.
+    /// Plant time between two published states (one control period), in the model's unit.
+    pub state_period: f64,
+    /// Seed of the plants' draws.
     pub seed: u64,
-    /// The rest angle of each episode.
-    pub angles: Vec<f64>,
+    /// The true plant of each episode.
+    pub plants: Vec<EpisodePlant>,
     /// The limits of the checks.
     pub limits: SoakLimits,
     /// The plants' noise and mismatch.
@@ -400,7 +482,7 @@ fn positive(flag: &str, v: f64) -> Result<()> {
     }
 }
 
-/// The soak's durations as given: total and per episode, seconds.
+/// The soak's durations as given: total and per episode, in the model's time unit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SoakLength {
     /// Total plant time (`--duration`).
@@ -433,6 +515,7 @@ impl SoakLength {
 fn check_limits(l: &SoakLimits, episode: f64) -> Result<()> {
     positive("--max-angle-error", l.max_angle_error)?;
     positive("--max-deviation", l.max_deviation)?;
+    positive("--max-cost-ratio", l.max_cost_ratio)?;
     if !(l.max_miss_fraction.is_finite() && (0.0..=1.0).contains(&l.max_miss_fraction)) {
         return Err(bad(format!(
             "--max-miss-fraction must lie in [0, 1], got {}",
@@ -448,11 +531,47 @@ fn check_limits(l: &SoakLimits, episode: f64) -> Result<()> {
     Ok(())
 }
 
+/// Plant time per published state: plant-sim's 10 ms state period at its default time scale
+/// (the drivetrain in seconds; any other model one `[mpc]` control interval per state).
+pub fn state_period(cfg: &Config) -> f64 {
+    match cfg.model {
+        ModelKind::Drivetrain => 1.0 / PUBLISH_HZ,
+        _ => cfg.mpc.horizon / cfg.mpc.intervals as f64,
+    }
+}
+
+/// The episodes' plants drawn from the configured prior with `seed`: the drivetrain's rest
+/// angle (the configured one when it is not uncertain), or every uncertain parameter of any
+/// other model (which must have one: episodes of one plant would repeat one run).
+fn draw_plants(cfg: &Config, n: usize, seed: u64) -> Result<Vec<EpisodePlant>> {
+    if cfg.model == ModelKind::Drivetrain {
+        let angles = if cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
+            draw_rest_angles(cfg, n, seed)?
+        } else {
+            vec![cfg.plant.rest_angle; n]
+        };
+        return Ok(angles.into_iter().map(EpisodePlant::RestAngle).collect());
+    }
+    let draws = draw_parameters(cfg, n, seed)?;
+    Ok(draws
+        .values
+        .iter()
+        .map(|v| {
+            let named = draws
+                .names
+                .iter()
+                .map(|n| n.to_string())
+                .zip(v.iter().copied());
+            EpisodePlant::Parameters(named.collect())
+        })
+        .collect())
+}
+
 impl SoakPlan {
-    /// Checks the durations and limits (a [`BadInput`] naming the flag) and draws the rest
-    /// angles from the configured prior with `seed` (the nominal rest angle without an
-    /// uncertain one). `plan.config_path`, `rt_priority`, `mlockall` and `disturbance` are
-    /// left at their defaults for the caller to set.
+    /// Checks the durations and limits (a [`BadInput`] naming the flag) and draws the
+    /// episodes' plants from the configured prior with `seed`. `plan.config_path`,
+    /// `rt_priority`, `mlockall` and `disturbance` are left at their defaults for the caller
+    /// to set.
     pub fn new(
         cfg: Config,
         mode: Mode,
@@ -463,25 +582,25 @@ impl SoakPlan {
         positive("--duration", length.duration)?;
         positive("--episode", length.episode)?;
         check_limits(&limits, length.episode)?;
-        if length.episode * PLANT_HZ < 1.0 || (length.episode * PUBLISH_HZ).fract().abs() > 1e-9 {
+        let period = state_period(&cfg);
+        let periods = length.episode / period;
+        if periods.round() < 1.0 || (periods - periods.round()).abs() > 1e-9 * periods {
             return Err(bad(format!(
-                "--episode must be a whole number of 10 ms state periods, got {}",
+                "--episode must be a whole number of state periods ({period} {}), got {}",
+                cfg.model.time_unit(),
                 length.episode
             )));
         }
         let n = length.episodes()?;
-        let angles = if cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
-            draw_rest_angles(&cfg, n, seed)?
-        } else {
-            vec![cfg.plant.rest_angle; n]
-        };
+        let plants = draw_plants(&cfg, n, seed)?;
         Ok(Self {
             cfg,
             config_path: None,
             mode,
             episode: length.episode,
+            state_period: period,
             seed,
-            angles,
+            plants,
             limits,
             disturbance: PlantDisturbance::default(),
             rt_priority: None,
@@ -489,9 +608,14 @@ impl SoakPlan {
         })
     }
 
+    /// Published states per episode (t = 0 included).
+    fn states_per_episode(&self) -> usize {
+        (self.episode / self.state_period).round() as usize + 1
+    }
+
     /// Rows the controller's recording needs: every state of every episode, and a margin.
     pub fn record_rows(&self) -> usize {
-        (self.episode * PUBLISH_HZ) as usize * self.angles.len() + 1024
+        self.states_per_episode() * self.plants.len() + 1024
     }
 }
 
@@ -561,7 +685,7 @@ pub fn run_episodes(
     let (program, args) = procs.controller;
     let spawn = Spawn::new("controller run", program, args);
     let mut ctrl = start_controller(&spawn, procs.channel, Duration::from_secs(30))?;
-    let n = plan.angles.len();
+    let n = plan.plants.len();
     say(format!(
         "soak: {} mode, {n} episodes of {} s on channel {:?} (controller pid {})",
         plan.mode.name(),
@@ -577,21 +701,24 @@ pub fn run_episodes(
         wall_s: 0.0,
         interrupted: false,
     };
-    for (i, &angle) in plan.angles.iter().enumerate() {
+    for (i, truth) in plan.plants.iter().enumerate() {
         let (out, record) = (files.episode(i, "json"), files.episode(i, "csv"));
+        let set = truth.set_args();
         let mut plant = PlantArgs {
             channel: procs.channel,
             config: plan.config_path.as_deref(),
             duration: plan.episode,
-            rest_angle: Some(angle),
+            rest_angle: truth.rest_angle(),
             seed: None,
-            set: &[],
+            set: &set,
             out: &out,
             record: &record,
             rt_priority: plan.rt_priority,
             mlockall: plan.mlockall,
             disturbance: &plan.disturbance,
-            hold_until_command: false,
+            // As in the demo: a model whose initial state is not at rest under the safe input
+            // waits for the first plan (the drivetrain is at rest under torque 0).
+            hold_until_command: plan.cfg.model != ModelKind::Drivetrain,
         }
         .start(procs.plant)?;
         let status = watch_episode(&mut plant, &mut ctrl, &mut live, t0)?;
@@ -614,7 +741,7 @@ pub fn run_episodes(
         say(episode_line(
             i,
             n,
-            angle,
+            &plant_words(&plan.cfg, truth, &out),
             &out,
             &live.rss,
             t0.elapsed().as_secs_f64(),
@@ -659,10 +786,33 @@ fn watch_episode(
     }
 }
 
+/// An episode's plant in words for its progress line: the drivetrain's rest angle and final
+/// angle, or any other model's drawn parameters and final state.
+fn plant_words(cfg: &Config, truth: &EpisodePlant, out: &Path) -> String {
+    let p: Option<PlantReport> = read_report(out).ok();
+    match truth {
+        EpisodePlant::RestAngle(angle) => format!(
+            "rest angle {angle:.3}  final angle {:6.2}",
+            p.as_ref().map_or(f64::NAN, |p| p.final_angle)
+        ),
+        EpisodePlant::Parameters(values) => {
+            let drawn: Vec<String> = values.iter().map(|(n, v)| format!("{n} {v:.4}")).collect();
+            let finals: Vec<String> = cfg
+                .model
+                .state_names()
+                .iter()
+                .zip(p.iter().flat_map(|p| p.final_state.iter()))
+                .map(|(n, v)| format!("{n} {v:.4}"))
+                .collect();
+            format!("{}  final {}", drawn.join(" "), finals.join(" "))
+        }
+    }
+}
+
 fn episode_line(
     i: usize,
     n: usize,
-    angle: f64,
+    plant: &str,
     out: &Path,
     rss: &[(f64, u64)],
     wall: f64,
@@ -670,11 +820,10 @@ fn episode_line(
     let p: Option<PlantReport> = read_report(out).ok();
     let field = |f: fn(&PlantReport) -> u64| p.as_ref().map_or(0, f);
     format!(
-        "soak: episode {:>5}/{n}  wall {:7.1} s  rest angle {angle:.3}  final angle {:6.2}  \
-         commands {}/{}  overruns {}  watchdog {}  controller RSS {} KiB",
+        "soak: episode {:>5}/{n}  wall {:7.1} s  {plant}  commands {}/{}  overruns {}  \
+         watchdog {}  controller RSS {} KiB",
         i + 1,
         wall,
-        p.as_ref().map_or(f64::NAN, |p| p.final_angle),
         field(|p| p.commands_received),
         field(|p| p.states_published),
         field(|p| p.overruns),
@@ -741,15 +890,14 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
     let worst = episodes
         .iter()
         .enumerate()
-        .max_by(|x, y| {
-            x.1.max_error_after_settle
-                .total_cmp(&y.1.max_error_after_settle)
-        })
+        .max_by(|x, y| badness(x.1).total_cmp(&badness(y.1)))
         .map(|(i, _)| i + 1);
     Ok(SoakReport {
         duration_s: episodes.len() as f64 * plan.episode,
         wall_s: live.wall_s,
         episodes: episodes.len(),
+        model: plan.cfg.model.name().to_string(),
+        time_unit: plan.cfg.model.time_unit().to_string(),
         mode: plan.mode.name().to_string(),
         seed: plan.seed,
         interrupted: live.interrupted,
@@ -765,6 +913,13 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
         worst_episode: worst,
         episode: episodes,
     })
+}
+
+/// How far an episode is from its goal: the drivetrain's largest angle error after the settle
+/// time, any other model's cost over the in-process loop's.
+fn badness(e: &Episode) -> f64 {
+    e.max_error_after_settle
+        .unwrap_or(e.cost / e.cost_in_process.max(f64::MIN_POSITIVE))
 }
 
 fn totals(episodes: &[Episode], ctrl: &ControllerFigures, restarts: u64) -> Totals {
@@ -784,7 +939,114 @@ fn totals(episodes: &[Episode], ctrl: &ControllerFigures, restarts: u64) -> Tota
     }
 }
 
-/// One episode from its recordings, with the in-process closed loop of the same rest angle.
+/// How an episode's control went, against the exact in-process loop of the same plant.
+struct ControlFit {
+    cost: f64,
+    cost_in_process: f64,
+    deviation: f64,
+    /// The drivetrain's `(rms angle error, largest error after the settle time)`.
+    angle_errors: Option<(f64, f64)>,
+    bound_violations: Option<BoundCounts>,
+}
+
+/// The drivetrain's episode at rest angle `rest_angle`: its ramp tracking, and its angle against
+/// the in-process closed loop ([`closed_loop`]) at equal times.
+fn drivetrain_fit(plan: &SoakPlan, rest_angle: f64, rows: &[PlantRecord]) -> Result<ControlFit> {
+    let samples = super::demo::plant_samples(rows);
+    let track = tracking(&samples);
+    let reference = closed_loop(
+        &plan.cfg,
+        plan.mode,
+        ClosedLoopSpec {
+            duration: plan.episode,
+            plant_hz: PLANT_HZ,
+            control_hz: PUBLISH_HZ,
+            rest_angle,
+        },
+    )?;
+    // Both loops sample at the state period: compare at equal times.
+    let deviation = samples
+        .iter()
+        .filter_map(|&(t, angle, _)| {
+            let k = (t * PUBLISH_HZ).round() as usize;
+            reference.samples.get(k).map(|s| (s[1] - angle).abs())
+        })
+        .fold(0.0, f64::max);
+    let after_settle = max_error_after(
+        samples.iter().map(|s| (s.0, s.1)),
+        plan.limits.settle,
+        |t| ramp(t).angle,
+    );
+    Ok(ControlFit {
+        cost: track.cost,
+        cost_in_process: reference.cost,
+        deviation,
+        angle_errors: Some((track.rms_angle, after_settle)),
+        bound_violations: None,
+    })
+}
+
+/// The in-process loop of any model at `truth`, one state per control period from t = 0 (the
+/// initial state first), as the plant publishes them.
+fn in_process_states(plan: &SoakPlan, truth: &[f64], x0: &[f64]) -> Result<Vec<Vec<f64>>> {
+    let steps = plan.states_per_episode() - 1;
+    let substeps = (PLANT_HZ / PUBLISH_HZ).round() as usize;
+    let (cfg, noise) = (&plan.cfg, NoiseSpec::default());
+    let run: ModelLoopResult = crate::with_model!(
+        cfg.model,
+        model_loop_at,
+        (cfg, plan.mode, truth, steps, substeps, &noise)
+    )?;
+    Ok(std::iter::once(x0.to_vec()).chain(run.x).collect())
+}
+
+/// Largest gap of `recorded` to `reference` over states and equal times, each state's as a
+/// fraction of its span over `reference` (a state that does not move: of its magnitude, at
+/// least 1e-9).
+fn relative_deviation<S: AsRef<[f64]>>(recorded: &[S], reference: &[Vec<f64>]) -> f64 {
+    let nx = reference.first().map_or(0, Vec::len);
+    (0..nx)
+        .map(|i| {
+            let (lo, hi) = reference
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+                    (l.min(x[i]), h.max(x[i]))
+                });
+            let scale = (hi - lo).max(1e-6 * hi.abs().max(lo.abs())).max(1e-9);
+            let gap = recorded
+                .iter()
+                .zip(reference)
+                .map(|(r, x)| (r.as_ref()[i] - x[i]).abs())
+                .fold(0.0, f64::max);
+            gap / scale
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Any other model's episode: its setpoint cost and `[[constraint]]` bounds against those of
+/// the in-process loop of the same plant, and its states' relative gap to it.
+fn model_fit(plan: &SoakPlan, truth: &EpisodePlant, rows: &[PlantRecord]) -> Result<ControlFit> {
+    let recorded = super::demo::recorded_states(rows);
+    let nx = plan.cfg.model.state_names().len();
+    let x0 = recorded.first().map_or(&[][..], |x| &x[..nx]);
+    let reference = in_process_states(plan, &truth.truth(&plan.cfg), x0)?;
+    let cost = |t: Vec<super::demo::SetpointTracking>| t.iter().map(|s| s.sum_squared).sum();
+    let violations = |b: Vec<super::demo::BoundCheck>| b.iter().map(|b| b.violating as u64).sum();
+    // The recording's states at the reference's times (the same count when none was lost).
+    let n = recorded.len().min(reference.len());
+    Ok(ControlFit {
+        cost: cost(super::demo::setpoint_tracking(&plan.cfg, &recorded)),
+        cost_in_process: cost(super::demo::setpoint_tracking(&plan.cfg, &reference)),
+        deviation: relative_deviation(&recorded[..n], &reference[..n]),
+        angle_errors: None,
+        bound_violations: Some(BoundCounts {
+            two_processes: violations(super::demo::bound_checks(&plan.cfg, &recorded)),
+            in_process: violations(super::demo::bound_checks(&plan.cfg, &reference)),
+        }),
+    })
+}
+
+/// One episode from its recordings, with the in-process closed loop of the same plant.
 fn episode(
     plan: &SoakPlan,
     files: &SoakFiles,
@@ -797,39 +1059,32 @@ fn episode(
         read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
     let answered = runs.get(&p.run_id).map(|r| r.answered.as_slice());
     let states = account_states(answered.into_iter().flatten().copied(), p.states_published);
-    let samples = super::demo::plant_samples(&rows);
-    let track = tracking(&samples);
-    let reference = closed_loop(
-        &plan.cfg,
-        plan.mode,
-        ClosedLoopSpec {
-            duration: plan.episode,
-            plant_hz: PLANT_HZ,
-            control_hz: PUBLISH_HZ,
-            rest_angle: plan.angles[i],
-        },
-    )?;
-    // Both loops sample at the state period: compare at equal times.
-    let deviation = samples
-        .iter()
-        .filter_map(|&(t, angle, _)| {
-            let k = (t * PUBLISH_HZ).round() as usize;
-            reference.samples.get(k).map(|s| (s[1] - angle).abs())
-        })
-        .fold(0.0, f64::max);
+    let truth = &plan.plants[i];
+    let fit = match truth {
+        EpisodePlant::RestAngle(a) => drivetrain_fit(plan, *a, &rows)?,
+        EpisodePlant::Parameters(_) => model_fit(plan, truth, &rows)?,
+    };
+    let drivetrain = truth.rest_angle().is_some();
+    let parameters = match truth {
+        EpisodePlant::Parameters(v) => v.iter().cloned().collect(),
+        EpisodePlant::RestAngle(_) => BTreeMap::new(),
+    };
     Ok(Episode {
-        rest_angle: plan.angles[i],
+        rest_angle: truth.rest_angle(),
+        parameters,
         run_id: p.run_id,
-        cost: track.cost,
-        cost_in_process: reference.cost,
-        rms_angle: track.rms_angle,
-        max_error_after_settle: max_error_after(
-            samples.iter().map(|s| (s.0, s.1)),
-            plan.limits.settle,
-            |t| ramp(t).angle,
-        ),
-        deviation_from_in_process: deviation,
-        final_angle: p.final_angle,
+        cost: fit.cost,
+        cost_in_process: fit.cost_in_process,
+        rms_angle: fit.angle_errors.map(|e| e.0),
+        max_error_after_settle: fit.angle_errors.map(|e| e.1),
+        deviation_from_in_process: fit.deviation,
+        final_angle: drivetrain.then_some(p.final_angle),
+        final_state: if drivetrain {
+            Vec::new()
+        } else {
+            p.final_state.clone()
+        },
+        bound_violations: fit.bound_violations,
         states,
         commands_applied: p.commands_received,
         commands_rejected: p.commands_rejected,
@@ -864,10 +1119,7 @@ fn checks(
     let cycles = ctrl.cycles.max(1);
     let regressions: u64 = episodes.iter().map(|e| e.held_command_regressions).sum();
     let rejected: u64 = episodes.iter().map(|e| e.commands_rejected).sum();
-    let not_rotated = episodes
-        .iter()
-        .filter(|e| e.final_angle.is_nan() || e.final_angle <= ROTATION_THRESHOLD)
-        .count();
+    let [tracking, bounds_or_rotation] = control_checks(plan, episodes);
     vec![
         Check::at_most(
             "every_state_answered_or_counted",
@@ -912,21 +1164,8 @@ fn checks(
             l.max_miss_fraction,
             format!("plans over budget / cycles ({} of {cycles})", t.plans_late),
         ),
-        Check::at_most(
-            "tracking_error_after_settle",
-            max_of(&|e| e.max_error_after_settle),
-            l.max_angle_error,
-            format!(
-                "largest |angle - r1| after {} s in any episode, rad",
-                l.settle
-            ),
-        ),
-        Check::at_most(
-            "every_episode_rotates",
-            not_rotated as f64,
-            0.0,
-            "episodes whose final angle stays below 2 pi",
-        ),
+        tracking,
+        bounds_or_rotation,
         matches_in_process(plan, max_of(&|e| e.deviation_from_in_process)),
         Check::at_most(
             "no_allocation_in_cycle",
@@ -951,22 +1190,84 @@ fn checks(
     ]
 }
 
+/// The two checks of the control itself: the drivetrain's ramp tracking after the settle time
+/// and its rotation; any other model's setpoint cost and `[[constraint]]` bounds against the
+/// in-process loop of the same plant.
+fn control_checks(plan: &SoakPlan, episodes: &[Episode]) -> [Check; 2] {
+    let l = &plan.limits;
+    if plan.cfg.model == ModelKind::Drivetrain {
+        let after_settle = episodes
+            .iter()
+            .map(|e| e.max_error_after_settle.unwrap_or(f64::NAN))
+            .fold(0.0, f64::max);
+        let not_rotated = episodes
+            .iter()
+            .filter(|e| !e.final_angle.is_some_and(|a| a > ROTATION_THRESHOLD))
+            .count();
+        return [
+            Check::at_most(
+                "tracking_error_after_settle",
+                after_settle,
+                l.max_angle_error,
+                format!(
+                    "largest |angle - r1| after {} s in any episode, rad",
+                    l.settle
+                ),
+            ),
+            Check::at_most(
+                "every_episode_rotates",
+                not_rotated as f64,
+                0.0,
+                "episodes whose final angle stays below 2 pi",
+            ),
+        ];
+    }
+    let ratio = episodes
+        .iter()
+        .map(|e| e.cost / e.cost_in_process.max(f64::MIN_POSITIVE))
+        .fold(0.0, f64::max);
+    let counts = episodes.iter().filter_map(|e| e.bound_violations);
+    let (two, one) = counts.fold((0, 0), |(a, b), c| (a + c.two_processes, b + c.in_process));
+    let bounds = Check::at_most(
+        "bounds_as_in_process",
+        two as f64,
+        (one + episodes.len() as u64) as f64,
+        format!(
+            "published states outside a [[constraint]] bound, against the in-process loop's \
+             {one} at the same times and one per episode"
+        ),
+    );
+    let cost = Check::at_most(
+        "setpoint_cost_as_in_process",
+        ratio,
+        l.max_cost_ratio,
+        "largest ratio of an episode's sum (x - setpoint)^2 to the in-process loop's of the same \
+         plant",
+    );
+    if plan.disturbance.is_none() {
+        [cost, bounds]
+    } else {
+        let not_judged = |c: Check| Check::not_judged(&c.name, c.value, f64::INFINITY, NOISY);
+        [not_judged(cost), not_judged(bounds)]
+    }
+}
+
+/// Why a check against the exact in-process loop is not judged.
+const NOISY: &str =
+    "not checked: the plant has noise or a mismatch that the in-process loop does not";
+
 fn matches_in_process(plan: &SoakPlan, deviation: f64) -> Check {
     const NAME: &str = "matches_in_process_loop";
     if plan.disturbance.is_none() {
-        Check::at_most(
-            NAME,
-            deviation,
-            plan.limits.max_deviation,
-            "largest angle gap to the exact in-process closed loop of the same rest angle, rad",
-        )
+        let detail = if plan.cfg.model == ModelKind::Drivetrain {
+            "largest angle gap to the exact in-process closed loop of the same rest angle, rad"
+        } else {
+            "largest gap of a state to the exact in-process closed loop of the same plant, as a \
+             fraction of that state's span in the in-process run"
+        };
+        Check::at_most(NAME, deviation, plan.limits.max_deviation, detail)
     } else {
-        Check::not_judged(
-            NAME,
-            deviation,
-            f64::INFINITY,
-            "not checked: the plant has noise or a mismatch that the in-process loop does not",
-        )
+        Check::not_judged(NAME, deviation, f64::INFINITY, NOISY)
     }
 }
 
@@ -1080,6 +1381,50 @@ mod tests {
         assert_eq!(r.end_kib, 1004);
         assert_eq!(r.samples, 3);
         assert!(rss_figures(&s, 40.0).is_none());
+    }
+
+    #[test]
+    fn the_relative_deviation_is_of_each_states_span() {
+        let reference = vec![vec![0.0, 100.0], vec![1.0, 100.0], vec![2.0, 100.0]];
+        // State 0 spans 2: a gap of 0.1 is 5%; state 1 does not move: its scale is 1e-4.
+        let recorded = [[0.0, 100.0], [1.1, 100.0], [2.0, 100.0]];
+        let d = relative_deviation(&recorded, &reference);
+        assert!((d - 0.05).abs() < 1e-12, "{d}");
+        let moved = [[0.0, 100.0], [1.0, 100.00001], [2.0, 100.0]];
+        let d = relative_deviation(&moved, &reference);
+        assert!((d - 0.1).abs() < 1e-6, "{d}");
+    }
+
+    #[test]
+    fn another_models_episodes_draw_every_uncertain_parameter() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
+        let cfg = Config::load(Some(Path::new(path))).unwrap();
+        let plants = draw_plants(&cfg, 5, 3).unwrap();
+        let again = draw_plants(&cfg, 5, 3).unwrap();
+        assert_eq!(plants, again, "the seed fixes the draws");
+        let mut seen = Vec::new();
+        for p in &plants {
+            let EpisodePlant::Parameters(v) = p else {
+                panic!("{p:?}")
+            };
+            let names: Vec<&str> = v.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(names, ["alpha", "beta"]);
+            assert!((0.95..=1.05).contains(&v[0].1) && (0.9..=1.1).contains(&v[1].1));
+            // plant-sim's --set reads back the exact value.
+            for (arg, (_, x)) in p.set_args().iter().zip(v) {
+                let back: f64 = arg.split_once('=').unwrap().1.parse().unwrap();
+                assert_eq!(back.to_bits(), x.to_bits());
+            }
+            let truth = p.truth(&cfg);
+            assert_eq!((truth[0], truth[1]), (v[0].1, v[1].1));
+            seen.push(v[0].1);
+        }
+        assert!(seen.windows(2).all(|w| w[0] != w[1]), "{seen:?}");
+        // The drivetrain draws its rest angle only, as before.
+        let d = draw_plants(&Config::paper(), 2, 3).unwrap();
+        assert!(d
+            .iter()
+            .all(|p| p.rest_angle().is_some() && p.set_args().is_empty()));
     }
 
     #[test]

@@ -1,18 +1,21 @@
 //! `controller soak`: one `controller run` serves a sequence of `plant-sim` runs (episodes),
-//! each with a rest angle drawn from the prior and the reference restarting at t = 0, for as
-//! long as asked; then the recordings are checked. The episodes, the checks and the report are
+//! each with a plant drawn from the prior (the drivetrain's rest angle, any other model's
+//! uncertain parameters) and its clock restarting at t = 0, for as long as asked; then the
+//! recordings are checked. The episodes, the checks and the report are
 //! `controller::runtime::soak`; this parses the flags, prints and plots.
 
 use super::ControllerOpts;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use controller::model::ModelKind;
 use controller::output::{check_outputs, prepare_dir};
 use controller::plot::{self, PlotError};
 use controller::runtime::launch::sibling_binary;
 use controller::runtime::report::write_report;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::soak::{
-    analyse, run_episodes, SoakFiles, SoakLength, SoakLimits, SoakPlan, SoakProcesses, SoakReport,
+    analyse, run_episodes, state_period, SoakFiles, SoakLength, SoakLimits, SoakPlan,
+    SoakProcesses, SoakReport,
 };
 use controller::runtime::Interrupted;
 use plotters::prelude::*;
@@ -24,13 +27,16 @@ pub struct SoakArgs {
     opts: ControllerOpts,
     #[command(flatten)]
     plant: super::PlantDisturbanceArgs,
-    /// Total plant time, seconds (e.g. 3600 for an hour): a whole number of episodes.
-    #[arg(long, default_value_t = 600.0, value_name = "S")]
+    /// Total plant time in the model's unit (e.g. 3600 s for an hour of the drivetrain): a
+    /// whole number of episodes.
+    #[arg(long, default_value_t = 600.0, value_name = "T")]
     duration: f64,
-    /// Plant time of one episode (one plant-sim run: a new rest angle, the reference restarts).
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
-    episode: f64,
-    /// Seed of the rest angles drawn from the configured prior.
+    /// Plant time of one episode (one plant-sim run: a new plant, its clock restarts).
+    /// Default: 10 s for the drivetrain, 50 control periods for any other model (the CSTR:
+    /// 0.25 h, do-mpc's closed loop).
+    #[arg(long, value_name = "T")]
+    episode: Option<f64>,
+    /// Seed of the plants drawn from the configured prior.
     #[arg(long, default_value_t = 1, value_name = "S")]
     seed: u64,
     /// Summary JSON; episode outputs go to `<stem>.episodes/` next to it.
@@ -44,16 +50,26 @@ pub struct SoakArgs {
     /// 1.2% with two CPU-bound jobs beside; a plant that cannot keep its rate misses far more.
     #[arg(long, default_value_t = 0.05, value_name = "F")]
     max_miss_fraction: f64,
-    /// Largest angle error allowed after the settle time of each episode, rad. The exact
-    /// in-process loop lags by up to 0.41 rad after 5 s at the ends of the prior's support.
-    #[arg(long, default_value_t = 0.5, value_name = "RAD")]
-    max_angle_error: f64,
-    /// Settle time of an episode (the MPC closes the initial offset first), s.
-    #[arg(long, default_value_t = 5.0, value_name = "S")]
-    settle: f64,
-    /// Largest angle deviation from the in-process closed loop of the same rest angle, rad.
-    #[arg(long, default_value_t = 0.05, value_name = "RAD")]
-    max_deviation: f64,
+    /// The drivetrain: largest angle error allowed after the settle time of each episode, rad
+    /// (default 0.5). The exact in-process loop lags by up to 0.41 rad after 5 s at the ends of
+    /// the prior's support.
+    #[arg(long, value_name = "RAD")]
+    max_angle_error: Option<f64>,
+    /// The drivetrain: settle time of an episode (the MPC closes the initial offset first), s
+    /// (default 5).
+    #[arg(long, value_name = "S")]
+    settle: Option<f64>,
+    /// Largest deviation from the in-process closed loop of the same plant: the drivetrain's
+    /// angle in rad (default 0.05); any other model's states, each as a fraction of its span
+    /// in the in-process run (default 0.15: the CSTR's plan reaches the plant 1-2 of the 10
+    /// plant steps of a control period after its state, the in-process loop's at once).
+    #[arg(long, value_name = "D")]
+    max_deviation: Option<f64>,
+    /// Any model but the drivetrain: the largest ratio of an episode's setpoint cost
+    /// (sum (x - setpoint)^2) to the in-process loop's of the same plant (the CSTR: up to
+    /// 1.10 measured, from the same delay).
+    #[arg(long, default_value_t = 1.25, value_name = "R")]
+    max_cost_ratio: f64,
     /// Largest growth of the controller's RSS after the first episode, KiB.
     #[arg(long, default_value_t = 1024, value_name = "KIB")]
     max_rss_growth_kib: u64,
@@ -62,23 +78,54 @@ pub struct SoakArgs {
     keep_records: bool,
 }
 
+/// Episodes of a model other than the drivetrain by default (do-mpc's closed loop of the CSTR).
+const MODEL_EPISODE_PERIODS: f64 = 50.0;
+
+/// The drivetrain's flags refused for another model, naming the flag.
+fn refuse_drivetrain_flags(a: &SoakArgs, model: &str) -> Result<()> {
+    let given = [
+        ("--settle", a.settle.is_some()),
+        ("--max-angle-error", a.max_angle_error.is_some()),
+        ("--angle-noise", a.plant.angle_noise.is_some()),
+        ("--speed-noise", a.plant.speed_noise.is_some()),
+        ("--torque-noise", a.plant.torque_noise.is_some()),
+    ];
+    match given.iter().find(|g| g.1) {
+        Some((flag, _)) => Err(super::bad(format!(
+            "{flag} is the drivetrain's; the soak of model \"{model}\" judges each episode \
+             against the in-process loop of the same plant (--max-deviation, --max-cost-ratio)"
+        ))),
+        None => Ok(()),
+    }
+}
+
 fn plan(a: &SoakArgs) -> Result<SoakPlan> {
     let cfg = a.opts.check()?;
-    // Its episodes draw rest angles and judge the ramp's tracking: the drivetrain's.
-    cfg.require_drivetrain("controller soak")?;
+    let drivetrain = cfg.model == ModelKind::Drivetrain;
+    if !drivetrain {
+        refuse_drivetrain_flags(a, cfg.model.name())?;
+    }
+    let episode = a.episode.unwrap_or(if drivetrain {
+        10.0
+    } else {
+        MODEL_EPISODE_PERIODS * state_period(&cfg)
+    });
     let mut plan = SoakPlan::new(
         cfg,
         a.opts.mode,
         SoakLength {
             duration: a.duration,
-            episode: a.episode,
+            episode,
         },
         a.seed,
         SoakLimits {
             max_miss_fraction: a.max_miss_fraction,
-            max_angle_error: a.max_angle_error,
-            settle: a.settle,
-            max_deviation: a.max_deviation,
+            max_angle_error: a.max_angle_error.unwrap_or(0.5),
+            settle: a.settle.unwrap_or(if drivetrain { 5.0 } else { 0.0 }),
+            max_deviation: a
+                .max_deviation
+                .unwrap_or(if drivetrain { 0.05 } else { 0.15 }),
+            max_cost_ratio: a.max_cost_ratio,
             max_rss_growth_kib: a.max_rss_growth_kib,
         },
     )?;
@@ -153,11 +200,12 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
 
 fn print_summary(r: &SoakReport) {
     println!(
-        "soak: {} episodes, {:.0} s plant time in {:.0} s; states {} published, {} answered, {} \
+        "soak: {} episodes, {} {} plant time in {:.0} s; states {} published, {} answered, {} \
          missed; commands {} applied, {} lost; plant overruns {} of {} steps; late plans {}; \
          watchdog events {}; cycle max {} us; round trip max {:.0} us",
         r.episodes,
         r.duration_s,
+        r.time_unit,
         r.wall_s,
         r.totals.states_published,
         r.totals.states_answered,
