@@ -56,7 +56,7 @@ pub struct Config {
     pub uncertain: Vec<UncertainSpec>,
     /// Initial state; default at rest at the (uncertain) rest angle.
     pub initial: InitialSpec,
-    /// The constant torque step for `gpc propagate`.
+    /// The constant input of `gpc propagate`.
     pub input: InputSpec,
     /// Expansion settings.
     pub gpc: GpcSpec,
@@ -418,17 +418,26 @@ pub struct InitialSpec {
     pub state: Option<Vec<f64>>,
 }
 
-/// `[input]`
+/// `[input]`: the constant input `gpc propagate` holds from t = 0 ([`Config::constant_input`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputSpec {
-    /// Constant torque step for `gpc propagate`.
+    /// The drivetrain's constant torque step (N m). Another model refuses the key
+    /// ([`Config::from_toml`]) and does not write it ([`Config::to_toml`]).
     pub torque: f64,
+    /// Any other model's constant inputs, one per input in its input order, each inside
+    /// `[mpc] input_min` and `input_max` (default: `[mpc] initial_input`, else the midpoints of
+    /// the bounds). The drivetrain refuses the key: its input is `torque`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub values: Option<Vec<f64>>,
 }
 
 impl Default for InputSpec {
     fn default() -> Self {
-        Self { torque: 1.0 }
+        Self {
+            torque: 1.0,
+            values: None,
+        }
     }
 }
 
@@ -461,14 +470,30 @@ impl Default for GpcSpec {
     }
 }
 
-/// `[time]`
+/// `[time]`: the time grid of `gpc propagate`, in the model's time unit. The defaults are the
+/// drivetrain's (10 s in steps of 0.01 s); for another model [`Config::from_toml`] fills an
+/// absent key from `[mpc]` instead ([`TimeSpec::model_defaults`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TimeSpec {
-    /// Seconds.
+    /// The end time (the drivetrain: seconds; also T of `gpc ocp`).
     pub horizon: f64,
     /// Integrator step and output grid.
     pub step: f64,
+}
+
+impl TimeSpec {
+    /// The grid of a model other than the drivetrain where `[time]` does not give it, in the
+    /// model's own time unit: the MPC's horizon, in the MPC's integrator step (its interval
+    /// over its RK4 substeps), so that the propagation covers one prediction as the MPC
+    /// integrates it.
+    pub fn model_defaults(mpc: &MpcSpec) -> Self {
+        let steps = (mpc.intervals * mpc.substeps).max(1);
+        Self {
+            horizon: mpc.horizon,
+            step: mpc.horizon / steps as f64,
+        }
+    }
 }
 
 impl Default for TimeSpec {
@@ -701,6 +726,7 @@ impl Config {
         })?;
         cfg.model = model.unwrap_or_default();
         cfg.parameters = parameters;
+        cfg.model_input_and_time(&table)?;
         if cfg.model != ModelKind::Drivetrain {
             // Every parameter present, so that a file and its printed form are equal.
             for p in cfg.model.parameters() {
@@ -739,6 +765,12 @@ impl Config {
                 }
             }
         }
+        if self.model != ModelKind::Drivetrain {
+            // The drivetrain's torque step: another model refuses it when read back.
+            if let Some(input) = table.get_mut("input").and_then(|i| i.as_table_mut()) {
+                input.remove("torque");
+            }
+        }
         // `[plant]` first, as a reader expects it.
         let mut out = toml::Table::new();
         out.insert("plant".into(), plant.into());
@@ -772,6 +804,118 @@ impl Config {
                 ),
             )),
         }
+    }
+
+    /// The constant input of `gpc propagate`, one value per input of the model: the drivetrain's
+    /// `[input] torque`; another model's `[input] values`, else `[mpc] initial_input`, else the
+    /// midpoints of `[mpc] input_min` and `input_max` (which a validated config of such a model
+    /// has).
+    pub fn constant_input(&self) -> Vec<f64> {
+        if self.model == ModelKind::Drivetrain {
+            return vec![self.input.torque];
+        }
+        let m = &self.mpc;
+        if let Some(v) = self.input.values.as_ref().or(m.initial_input.as_ref()) {
+            return v.clone();
+        }
+        match (&m.input_min, &m.input_max) {
+            (Some(lo), Some(hi)) => lo.iter().zip(hi).map(|(l, h)| 0.5 * (l + h)).collect(),
+            _ => vec![0.0; self.model.inputs().len()],
+        }
+    }
+
+    /// What [`Config::from_toml`] does for a model other than the drivetrain with `[input]` and
+    /// `[time]` (`table`: the file's, to see which keys it gives): refuses the drivetrain's
+    /// `input.torque`, and fills an absent `time.horizon` or `time.step` from
+    /// [`TimeSpec::model_defaults`].
+    fn model_input_and_time(&mut self, table: &toml::Table) -> Result<(), ConfigError> {
+        if self.model == ModelKind::Drivetrain {
+            return Ok(());
+        }
+        let gives = |section: &str, key: &str| {
+            table
+                .get(section)
+                .and_then(|s| s.as_table())
+                .is_some_and(|s| s.contains_key(key))
+        };
+        if gives("input", "torque") {
+            return Err(invalid(
+                "input.torque",
+                format!(
+                    "is the drivetrain's torque step; model \"{}\" takes input.values = [{}]",
+                    self.model.name(),
+                    self.input_names()
+                ),
+            ));
+        }
+        let defaults = TimeSpec::model_defaults(&self.mpc);
+        if !(defaults.horizon.is_finite() && defaults.horizon > 0.0) {
+            // A bad `mpc.horizon`, which `validate` names.
+            return Ok(());
+        }
+        if !gives("time", "horizon") {
+            self.time.horizon = defaults.horizon;
+        }
+        if !gives("time", "step") {
+            // Not past a shorter horizon given.
+            self.time.step = defaults.step.min(self.time.horizon);
+        }
+        Ok(())
+    }
+
+    /// The model's input names, comma-separated (for messages).
+    fn input_names(&self) -> String {
+        let names: Vec<&str> = self.model.inputs().iter().map(|q| q.name).collect();
+        names.join(", ")
+    }
+
+    /// `[input]`: the drivetrain's finite `torque` and no `values`; another model's `values`
+    /// one finite value per input inside `[mpc] input_min` and `input_max`.
+    fn validate_input(&self) -> Result<(), ConfigError> {
+        let values = self.input.values.as_deref();
+        if self.model == ModelKind::Drivetrain {
+            if values.is_some() {
+                return Err(invalid(
+                    "input.values",
+                    "the drivetrain's constant input is input.torque: remove input.values",
+                ));
+            }
+            return finite("input.torque", self.input.torque);
+        }
+        let Some(values) = values else {
+            return Ok(());
+        };
+        let nu = self.model.inputs().len();
+        if values.len() != nu {
+            return Err(invalid(
+                "input.values",
+                format!(
+                    "needs {nu} entries ({}) for model \"{}\", got {}",
+                    self.input_names(),
+                    self.model.name(),
+                    values.len()
+                ),
+            ));
+        }
+        let (lo, hi) = (self.mpc.input_min.as_deref(), self.mpc.input_max.as_deref());
+        for (i, &v) in values.iter().enumerate() {
+            let key = format!("input.values[{i}]");
+            finite(&key, v)?;
+            let (l, h) = (
+                lo.map_or(f64::NEG_INFINITY, |b| b[i]),
+                hi.map_or(f64::INFINITY, |b| b[i]),
+            );
+            if v < l || v > h {
+                return Err(invalid(
+                    key,
+                    format!(
+                        "{} must lie within mpc.input_min[{i}] and mpc.input_max[{i}], [{l}, {h}], got {v}",
+                        self.model.inputs()[i].name
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Reads and validates a file; `None` gives the paper's defaults.
@@ -832,7 +976,6 @@ impl Config {
                 finite(key, v)?;
             }
         }
-        finite("input.torque", self.input.torque)?;
         self.validate_gpc()?;
         positive("time.horizon", self.time.horizon)?;
         positive("time.step", self.time.step)?;
@@ -841,6 +984,8 @@ impl Config {
         }
         self.validate_ocp()?;
         self.validate_mpc()?;
+        // After `[mpc]`: its input bounds are checked.
+        self.validate_input()?;
         self.validate_adaptive()?;
         let states = self.model.state_names();
         for (i, c) in self.constraint.iter().enumerate() {
@@ -1444,6 +1589,56 @@ mod tests {
         assert!(err("[adaptive]\ngrid_points = 4").contains("adaptive.grid_points"));
         assert!(err("[adaptive]\nmin_std = -1").contains("adaptive.min_std"));
         assert!(err("[adaptive]\nfoo = 1").contains("foo"));
+    }
+
+    const CSTR: &str = "[plant]\nmodel = \"cstr\"\n[mpc]\nq_weights = [0.0, 1.0, 0.0, 0.0]\n\
+                        input_min = [5.0, -8500.0]\ninput_max = [100.0, 0.0]\n\
+                        horizon = 0.1\nintervals = 20\nsubsteps = 5\n";
+
+    /// Another model's `[time]` defaults to one MPC horizon in the MPC's integrator step, a key
+    /// given is kept (and the step not past a shorter horizon); the drivetrain keeps 10 s in
+    /// steps of 0.01 s.
+    #[test]
+    fn another_models_time_grid_defaults_to_its_mpc_horizon() {
+        let c = Config::from_toml(CSTR).unwrap();
+        assert_eq!((c.time.horizon, c.time.step), (0.1, 0.1 / 100.0));
+        let c = Config::from_toml(&format!("{CSTR}[time]\nhorizon = 0.5\n")).unwrap();
+        assert_eq!((c.time.horizon, c.time.step), (0.5, 0.001));
+        let c = Config::from_toml(&format!("{CSTR}[time]\nhorizon = 0.0005\n")).unwrap();
+        assert_eq!((c.time.horizon, c.time.step), (0.0005, 0.0005));
+        let c = Config::from_toml(&format!("{CSTR}[time]\nstep = 0.01\n")).unwrap();
+        assert_eq!((c.time.horizon, c.time.step), (0.1, 0.01));
+        assert_eq!(Config::from_toml("").unwrap().time, TimeSpec::default());
+        assert!(err(&format!("{CSTR}[time]\nstep = 0.2\n")).contains("time.step"));
+        round_trips(&Config::from_toml(CSTR).unwrap());
+    }
+
+    /// The constant input: the drivetrain's torque; another model's `values`, else
+    /// `[mpc] initial_input`, else the bounds' midpoints. Each key refused where it is not the
+    /// model's, `values` sized and within the bounds, every error naming its key.
+    #[test]
+    fn the_constant_input_is_the_models_and_its_keys_are_checked() {
+        assert_eq!(Config::paper().constant_input(), [1.0]);
+        let c = Config::from_toml("[input]\ntorque = 0.5").unwrap();
+        assert_eq!(c.constant_input(), [0.5]);
+        assert_eq!(
+            Config::from_toml(CSTR).unwrap().constant_input(),
+            [52.5, -4250.0]
+        );
+        let c = Config::from_toml(&format!("{CSTR}initial_input = [5.0, 0.0]\n")).unwrap();
+        assert_eq!(c.constant_input(), [5.0, 0.0]);
+        let text = format!("{CSTR}initial_input = [5.0, 0.0]\n[input]\nvalues = [10, -1]\n");
+        let c = Config::from_toml(&text).unwrap();
+        assert_eq!(c.constant_input(), [10.0, -1.0]);
+        let printed = round_trips(&c);
+        assert!(!printed.contains("torque ="), "{printed}");
+        assert!(err("[input]\nvalues = [1.0]").contains("input.values"));
+        assert!(err(&format!("{CSTR}[input]\ntorque = 1.0")).contains("input.torque"));
+        assert!(err(&format!("{CSTR}[input]\nvalues = [5.0]")).contains("input.values"));
+        assert!(err(&format!("{CSTR}[input]\nvalues = [5.0, inf]")).contains("input.values[1]"));
+        assert!(err(&format!("{CSTR}[input]\nvalues = [4.0, 0.0]")).contains("input.values[0]"));
+        assert!(err(&format!("{CSTR}[input]\nvalues = [5.0, 1.0]")).contains("input.values[1]"));
+        assert!(err("[input]\ntorque = nan").contains("input.torque"));
     }
 
     /// `to_toml` reads back to the same `Config` (every f64 bit for bit) and prints the same text

@@ -243,6 +243,7 @@ fn y_range(panel: &Panel) -> (f64, f64) {
 fn draw_panel(
     area: &DrawingArea<SVGBackend, Shift>,
     t: &[f64],
+    time_unit: &str,
     panel: &Panel,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let (lo, hi) = y_range(panel);
@@ -256,7 +257,7 @@ fn draw_panel(
         .build_cartesian_2d(t[0]..t_end, lo..hi)?;
     chart
         .configure_mesh()
-        .x_desc("t [s]")
+        .x_desc(format!("t [{time_unit}]"))
         .y_desc(panel.y_label)
         .x_label_formatter(&tick)
         .y_label_formatter(&tick)
@@ -294,8 +295,18 @@ fn draw_panel(
 }
 
 /// Draws `columns` of panels (each column a list of rows) into one SVG, under one legend strip
-/// of every series label.
+/// of every series label; time in seconds.
 pub fn draw_grid(path: &Path, t: &[f64], columns: &[Vec<Panel>]) -> Result<(), PlotError> {
+    draw_grid_in(path, t, "s", columns)
+}
+
+/// [`draw_grid`] with the time axis in `time_unit` (a model's [`crate::model::Describe::TIME_UNIT`]).
+pub fn draw_grid_in(
+    path: &Path,
+    t: &[f64],
+    time_unit: &str,
+    columns: &[Vec<Panel>],
+) -> Result<(), PlotError> {
     let rows = columns.iter().map(Vec::len).max().unwrap_or(1);
     let size = (
         560 * columns.len() as u32,
@@ -318,7 +329,7 @@ pub fn draw_grid(path: &Path, t: &[f64], columns: &[Vec<Panel>]) -> Result<(), P
         let cells = body.split_evenly((rows, columns.len()));
         for (c, column) in columns.iter().enumerate() {
             for (r, panel) in column.iter().enumerate() {
-                draw_panel(&cells[r * columns.len() + c], t, panel)?;
+                draw_panel(&cells[r * columns.len() + c], t, time_unit, panel)?;
             }
         }
         root.present()?;

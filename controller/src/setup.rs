@@ -2,7 +2,7 @@
 //! collocation set and the section V.B optimal control problem.
 
 use crate::config::{Config, ConfigError};
-use crate::model::{Drivetrain, Model};
+use crate::model::{Drivetrain, FromParameters, Model};
 use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting,
     EndConstrainedSqp, GaussNewton, Ramp, Reference, SqpOptions,
@@ -57,6 +57,20 @@ pub fn model(cfg: &Config) -> Drivetrain {
     Drivetrain::new(cfg.plant)
 }
 
+/// Any model `M` at the configured nominal parameters (`[plant]`), as [`model`] is the
+/// drivetrain.
+pub fn any_model<M: FromParameters>(cfg: &Config) -> M {
+    M::from_parameters(&cfg.parameter_vector())
+}
+
+/// The constant input of `gpc propagate` for the configured model, which has `NU` inputs
+/// ([`Config::constant_input`], one value per input of a validated config).
+pub fn constant_input<const NU: usize>(cfg: &Config) -> [f64; NU] {
+    let u = cfg.constant_input();
+    debug_assert_eq!(u.len(), NU, "the configured model has {NU} inputs");
+    std::array::from_fn(|j| u.get(j).copied().unwrap_or(0.0))
+}
+
 /// The configured initial state (`[initial]`; at rest where not given).
 pub fn initial(cfg: &Config) -> Initial<2> {
     Initial([cfg.initial.angle, cfg.initial.speed])
@@ -75,7 +89,8 @@ pub fn initial_state<const NX: usize>(cfg: &Config) -> Initial<NX> {
     Initial(std::array::from_fn(|i| named.get(i).copied().flatten()))
 }
 
-/// The integrator grid of `[time]`.
+/// The integrator grid of `[time]`, in the model's time unit (for a model other than the
+/// drivetrain, absent keys are filled from `[mpc]`: [`crate::config::TimeSpec::model_defaults`]).
 pub fn time_grid(cfg: &Config) -> TimeGrid {
     TimeGrid::new(cfg.time.horizon, cfg.time.step)
 }

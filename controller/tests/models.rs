@@ -122,8 +122,7 @@ fn drivetrain_only_commands_refuse_another_model() {
     let out = std::env::temp_dir().join(format!("models-{}.json", std::process::id()));
     let out = out.to_str().unwrap();
     let controller = env!("CARGO_BIN_EXE_controller");
-    let gpc = env!("CARGO_BIN_EXE_gpc");
-    let cases: [(&str, Vec<&str>, &str); 5] = [
+    let cases: [(&str, Vec<&str>, &str); 4] = [
         (
             controller,
             vec!["soak", "--config", config, "--out", out],
@@ -132,11 +131,6 @@ fn drivetrain_only_commands_refuse_another_model() {
         (
             controller,
             vec!["run", "--config", config, "--mode", "adaptive"],
-            "plant.model",
-        ),
-        (
-            gpc,
-            vec!["propagate", "--config", config, "--out", out],
             "plant.model",
         ),
         (

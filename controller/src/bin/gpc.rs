@@ -6,17 +6,17 @@
 
 use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError, ReferenceKind};
-use controller::model::{Drivetrain, Model};
+use controller::model::{Describe, Drivetrain, FromParameters, Model, Quantity};
 use controller::ocp::{
     computed_torque, ChanceConstrained, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
     SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
-use controller::plot::{draw_grid, Band, Panel, PlotError};
+use controller::plot::{draw_grid, draw_grid_in, Band, Panel, PlotError};
 use controller::progress::Progress;
 use controller::propagate::{
-    monte_carlo, propagate, Constant, Coupling, McDesign, McError, McSamples, PiecewiseLinear,
+    monte_carlo, propagate, Coupling, McDesign, McError, McSamples, PiecewiseLinear,
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
@@ -52,7 +52,8 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Propagate the configured uncertainty through the drivetrain under a constant torque step.
+    /// Propagate the configured uncertainty through the model's ODE under a constant input
+    /// (`[input]`: the drivetrain's torque step, another model's `values`) over `[time]`.
     Propagate {
         /// TOML configuration (defaults: the paper's).
         #[arg(long)]
@@ -229,75 +230,141 @@ fn run_propagate(
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
     let cfg = Config::load(config)?;
-    cfg.require_drivetrain("gpc propagate")?;
     let unc = Uncertainty::from_config(&cfg)?;
-    let coupling = cfg.gpc.coupling;
     if mc == Some(0) {
         return Err(Failure::BadInput("--mc: need at least 1 sample".into()));
     }
     check_outputs([("--out", Some(out)), ("--plot", plot)])?;
-    let model = setup::model(&cfg);
-    let colloc = setup::collocation(
-        &model,
-        setup::initial(&cfg),
-        &unc,
-        setup::Expansion::propagation(&cfg),
-    )?;
-    let tg = setup::time_grid(&cfg);
-    let input = Constant(cfg.input.torque);
-    let traj = propagate(coupling, &model, &colloc, &input, tg);
-    let mean = [traj.mean_series(0), traj.mean_series(1)];
-    let std = [traj.std_series(0), traj.std_series(1)];
+    let run = PropagateRun {
+        cfg: &cfg,
+        unc: &unc,
+        mc,
+        seed,
+        out,
+        plot,
+    };
+    controller::with_model!(cfg.model, propagate_model, (&run))
+}
+
+/// What `gpc propagate` was asked: the loaded configuration and its uncertainty, the Monte
+/// Carlo comparison (`--mc`, `--seed`) and the outputs.
+struct PropagateRun<'a> {
+    cfg: &'a Config,
+    unc: &'a Uncertainty,
+    mc: Option<usize>,
+    seed: u64,
+    out: &'a Path,
+    plot: Option<&'a Path>,
+}
+
+/// `gpc propagate` on model `M`: the configured uncertainty through its ODE under the constant
+/// input of `[input]` over `[time]`, decoupled or coupled (`[gpc] coupling`), optionally against
+/// Monte Carlo; the JSON (states in the model's order), the SVG and the end-time summary.
+fn propagate_model<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    run: &PropagateRun,
+) -> Result<(), Failure>
+where
+    M: Describe<NX, NU> + FromParameters,
+{
+    let cfg = run.cfg;
+    let model: M = setup::any_model(cfg);
+    let initial = setup::initial_state::<NX>(cfg);
+    let expansion = setup::Expansion::propagation(cfg);
+    let colloc = setup::collocation(&model, initial, run.unc, expansion)?;
+    let tg = setup::time_grid(cfg);
+    let input: [f64; NU] = setup::constant_input(cfg);
+    let traj = propagate(cfg.gpc.coupling, &model, &colloc, &input, tg);
+    let mean: Vec<Vec<f64>> = (0..NX).map(|s| traj.mean_series(s)).collect();
+    let std: Vec<Vec<f64>> = (0..NX).map(|s| traj.std_series(s)).collect();
     let mut doc = json!({
         "t": traj.t, "mean": mean, "std": std, "basis_size": colloc.basis_len(), "nodes": colloc.nodes(),
+        "model": M::NAME, "states": names(&M::STATES), "units": units(&M::STATES),
+        "time_unit": M::TIME_UNIT, "coupling": cfg.gpc.coupling, "input": input.to_vec(),
+        "inputs": names(&M::INPUTS),
     });
-    let samples = match mc {
-        Some(0) => return Err(Failure::BadInput("--mc: need at least 1 sample".into())),
+    let samples = match run.mc {
         Some(n) => {
             let s = monte_carlo(
                 &model,
                 &model.nominal_parameters(),
-                &unc.pairs(),
-                setup::initial(&cfg),
+                &run.unc.pairs(),
+                initial,
                 &input,
                 tg,
-                McDesign::Random { n, seed },
+                McDesign::Random { n, seed: run.seed },
             )?;
-            doc["mc_mean"] = json!([s.mean_series(0), s.mean_series(1)]);
-            doc["mc_std"] = json!([s.std_series(0), s.std_series(1)]);
+            doc["mc_mean"] = json!((0..NX).map(|k| s.mean_series(k)).collect::<Vec<_>>());
+            doc["mc_std"] = json!((0..NX).map(|k| s.std_series(k)).collect::<Vec<_>>());
             Some(s)
         }
         None => None,
     };
-    write_json(out, &doc)?;
-    if let Some(path) = plot {
-        plot_moments(path, &traj.t, &mean, &std, samples.as_ref())?;
+    write_json(run.out, &doc)?;
+    if let Some(path) = run.plot {
+        plot_moments::<M, NX, NU>(path, &traj.t, &mean, &std, samples.as_ref())?;
     }
     println!(
         "basis size p = {}, nodes q = {}, {} steps; wrote {}",
         colloc.basis_len(),
         colloc.nodes(),
         tg.steps,
-        out.display()
+        run.out.display()
     );
+    print_end_moments::<M, NX, NU>(&traj, samples.as_ref());
     Ok(())
 }
 
-fn plot_moments(
+/// The names of quantities (a model's states or inputs).
+fn names(q: &[Quantity]) -> Vec<&'static str> {
+    q.iter().map(|q| q.name).collect()
+}
+
+/// The units of quantities.
+fn units(q: &[Quantity]) -> Vec<&'static str> {
+    q.iter().map(|q| q.unit).collect()
+}
+
+/// The end-time mean and standard deviation of every state, and Monte Carlo's beside them.
+fn print_end_moments<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    traj: &controller::propagate::CoeffTrajectory,
+    mc: Option<&McSamples<NX>>,
+) {
+    let k = traj.t.len() - 1;
+    println!("at t = {} {}:", traj.t[k], M::TIME_UNIT);
+    for (s, q) in M::STATES.iter().enumerate() {
+        let (m, sd) = (traj.mean(k, s), traj.std_dev(k, s));
+        let name = format!("{} [{}]", q.name, q.unit);
+        match mc {
+            Some(mc) => println!(
+                "  {name:<16} gPC mean {m:>12.6} std {sd:>11.4e}   Monte Carlo mean {:>12.6} std {:>11.4e}",
+                mc.mean(k, s),
+                mc.std_dev(k, s)
+            ),
+            None => println!("  {name:<16} gPC mean {m:>12.6} std {sd:>11.4e}"),
+        }
+    }
+}
+
+/// One panel per state of `M` (its name and unit) with the gPC mean and 99% band, and Monte
+/// Carlo's band when given (the drivetrain: the paper's Fig. 3).
+fn plot_moments<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
     path: &Path,
     t: &[f64],
-    mean: &[Vec<f64>; 2],
-    std: &[Vec<f64>; 2],
-    mc: Option<&McSamples<2>>,
+    mean: &[Vec<f64>],
+    std: &[Vec<f64>],
+    mc: Option<&McSamples<NX>>,
 ) -> Result<(), Failure> {
     let mc_moments = mc.map(|s| {
         (
-            [s.mean_series(0), s.mean_series(1)],
-            [s.std_series(0), s.std_series(1)],
+            (0..NX).map(|k| s.mean_series(k)).collect::<Vec<_>>(),
+            (0..NX).map(|k| s.std_series(k)).collect::<Vec<_>>(),
         )
     });
-    let names = ["angle theta [rad]", "speed theta' [rad/s]"];
-    let column: Vec<Panel> = (0..2)
+    let names: Vec<String> = M::STATES
+        .iter()
+        .map(|q| format!("{} [{}]", state_label::<M, NX, NU>(q.name), q.unit))
+        .collect();
+    let column: Vec<Panel> = (0..NX)
         .map(|s| {
             let mut series = vec![Band {
                 label: "gPC mean, 99% band",
@@ -316,13 +383,25 @@ fn plot_moments(
                 });
             }
             Panel {
-                title: names[s],
-                y_label: names[s],
+                title: &names[s],
+                y_label: &names[s],
                 series,
             }
         })
         .collect();
-    Ok(draw_grid(path, t, &[column])?)
+    Ok(draw_grid_in(path, t, M::TIME_UNIT, &[column])?)
+}
+
+/// A state's name in the plots: the drivetrain's as the paper's Fig. 3 writes them, any other
+/// model's as it names them.
+fn state_label<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    name: &'static str,
+) -> &'static str {
+    match (M::NAME, name) {
+        ("drivetrain", "angle") => "angle theta",
+        ("drivetrain", "speed") => "speed theta'",
+        _ => name,
+    }
 }
 
 fn run_ocp(

@@ -62,8 +62,9 @@ impl<const NX: usize> McSamples<NX> {
     }
 }
 
-/// One deterministic trajectory on `grid`, including the initial state.
-pub fn simulate<M: Model<NX>, I: Input + ?Sized, const NX: usize>(
+/// One deterministic trajectory on `grid` of a model with `NU` inputs under `input`, including
+/// the initial state.
+pub fn simulate<M: Model<NX, NU>, I: Input<NU> + ?Sized, const NX: usize, const NU: usize>(
     model: &M,
     p: &[f64],
     x0: [f64; NX],
@@ -122,8 +123,8 @@ fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64
 
 /// Monte Carlo reference, parallel over the available cores. `uncertain` pairs a parameter
 /// index with its distribution. Fails only for an [`McDesign::Equispaced`] design over an
-/// unbounded support ([`McError::UnboundedSupport`]).
-pub fn monte_carlo<M: Model<NX>, I: Input, const NX: usize>(
+/// unbounded support ([`McError::UnboundedSupport`]). Any model: `NU` inputs under `input`.
+pub fn monte_carlo<M: Model<NX, NU>, I: Input<NU>, const NX: usize, const NU: usize>(
     model: &M,
     nominal: &[f64],
     uncertain: &[(usize, Distribution)],
