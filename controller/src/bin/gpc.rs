@@ -6,17 +6,18 @@
 
 use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError, ReferenceKind};
-use controller::model::{Describe, Drivetrain, FromParameters, Model, Quantity};
+use controller::model::{Describe, Drivetrain, FromParameters, Model, ModelKind, Quantity};
+use controller::mpc::{AnyMpc, Mode, MpcSettings};
 use controller::ocp::{
     computed_torque, ChanceConstrained, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
-    SqpOptions, Trajectory,
+    Setpoint, SqpOptions, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
 use controller::plot::{draw_grid, draw_grid_in, Band, Panel, PlotError};
 use controller::progress::Progress;
 use controller::propagate::{
-    monte_carlo, propagate, Coupling, McDesign, McError, McSamples, PiecewiseLinear,
+    monte_carlo, propagate, Coupling, Input, McDesign, McError, McSamples, PiecewiseLinear,
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
@@ -71,7 +72,9 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
-    /// Solve the robust OCP of section V.B and check both policies by Monte Carlo.
+    /// Solve the robust OCP of section V.B and check both policies by Monte Carlo; for another
+    /// model (a setpoint model), the robust and the nominal MPC's OCP from `[initial] state`,
+    /// both open-loop plans checked by Monte Carlo over the prior.
     Ocp {
         /// TOML configuration (defaults: the paper's).
         #[arg(long)]
@@ -412,11 +415,20 @@ fn run_ocp(
     plot: Option<&Path>,
 ) -> Result<(), Failure> {
     let cfg = Config::load(config)?;
-    cfg.require_drivetrain("gpc ocp")?;
     if samples == 0 {
         return Err(Failure::BadInput("--samples: need at least 1".into()));
     }
     check_outputs([("--out", Some(out)), ("--plot", plot)])?;
+    if cfg.model != ModelKind::Drivetrain {
+        let run = SetpointRun {
+            cfg: &cfg,
+            samples,
+            seed,
+            out,
+            plot,
+        };
+        return controller::with_model!(cfg.model, setpoint_ocp, (&run));
+    }
     if !cfg.constraint.is_empty() {
         if cfg.ocp.reference == ReferenceKind::Free {
             return Err(Failure::BadInput(
@@ -748,11 +760,522 @@ fn solve_constrained_ocp(
     Ok(())
 }
 
+/// What `gpc ocp` was asked for a setpoint model: the loaded configuration, the Monte Carlo
+/// check (`--samples`, `--seed`) and the outputs.
+struct SetpointRun<'a> {
+    cfg: &'a Config,
+    samples: usize,
+    seed: u64,
+    out: &'a Path,
+    plot: Option<&'a Path>,
+}
+
+/// Real-time iterations at most when [`converged_plan`] repeats the cycle at t = 0.
+const MAX_CYCLES: usize = 500;
+
+/// A plan's largest change from one cycle to the next, each input relative to its bounds'
+/// range, below which [`converged_plan`] stops.
+const PLAN_TOLERANCE: f64 = 1e-9;
+
+/// An open-loop plan of the configured MPC from `[initial] state` and how it was reached.
+struct ConvergedPlan {
+    /// The knots, input by input (`u[k * NU + j]`).
+    u: Vec<f64>,
+    /// Cycles run.
+    cycles: usize,
+    /// Whether the last cycle changed the plan by less than [`PLAN_TOLERANCE`].
+    converged: bool,
+    /// Whether the iteration ended in a two-cycle instead: every plan equal (to
+    /// [`PLAN_TOLERANCE`]) to the one two cycles before, not to the last.
+    two_cycle: bool,
+    /// The last cycle's change, the largest over the knots relative to the input's range.
+    last_change: f64,
+    /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty).
+    cost: f64,
+    /// Whether the last cycle solved, and whether it relaxed a soft constraint.
+    solved: bool,
+    softened: bool,
+    /// Wall time of all cycles, s.
+    seconds: f64,
+}
+
+/// The largest change between two plans, each input relative to its range.
+fn plan_change<const NU: usize>(a: &[f64], b: &[f64], range: &[f64; NU]) -> f64 {
+    a.iter()
+        .zip(b)
+        .enumerate()
+        .map(|(i, (a, b))| (a - b).abs() / range[i % NU])
+        .fold(0.0, f64::max)
+}
+
+/// The configured MPC (`mode`) run to convergence on one state: the cycle at t = 0 from `x0`,
+/// repeated (each a real-time Gauss-Newton iteration warm-started at the last plan) until the
+/// plan changes by less than [`PLAN_TOLERANCE`] of each input's range (the SQP at its fixed
+/// point: the OCP solved once), or returns to the plan of two cycles before (a two-cycle,
+/// reported), at most [`MAX_CYCLES`] times.
+fn converged_plan<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
+    mode: Mode,
+    x0: [f64; NX],
+) -> Result<ConvergedPlan, Failure>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let mut mpc = AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(settings, mode)?;
+    let range: [f64; NU] = settings.problem.bounds.map(|(lo, hi)| hi - lo);
+    let start = Instant::now();
+    let mut plan = ConvergedPlan {
+        u: mpc.plan().to_vec(),
+        cycles: 0,
+        converged: false,
+        two_cycle: false,
+        last_change: f64::NAN,
+        cost: f64::NAN,
+        solved: false,
+        softened: false,
+        seconds: 0.0,
+    };
+    let mut before = plan.u.clone();
+    while plan.cycles < MAX_CYCLES && !plan.converged && !plan.two_cycle {
+        let outcome = mpc.cycle(0.0, x0);
+        plan.cycles += 1;
+        plan.last_change = plan_change(mpc.plan(), &plan.u, &range);
+        plan.converged = plan.last_change < PLAN_TOLERANCE;
+        plan.two_cycle = !plan.converged
+            && plan.cycles > 2
+            && plan_change(mpc.plan(), &before, &range) < PLAN_TOLERANCE;
+        before.copy_from_slice(&plan.u);
+        plan.u.copy_from_slice(mpc.plan());
+        plan.cost = outcome.cost;
+        plan.solved = outcome.solved;
+        plan.softened = outcome.softened > 0;
+    }
+    plan.seconds = start.elapsed().as_secs_f64();
+    if !plan.converged {
+        eprintln!(
+            "warning: the {} plan did not converge in {} cycles ({}): it still changes by {:.2e} \
+             of an input's range",
+            mode.name(),
+            plan.cycles,
+            if plan.two_cycle {
+                "a two-cycle"
+            } else {
+                "the most allowed"
+            },
+            plan.last_change
+        );
+    }
+    Ok(plan)
+}
+
+/// One constraint bound's Monte Carlo check: the fraction of samples that break it at some
+/// integrator step inside its window, and of all (sample, step) pairs there.
+struct BoundCheck {
+    state: String,
+    side: &'static str,
+    bound: f64,
+    sample_fraction: f64,
+    step_fraction: f64,
+    /// The worst value over all samples and steps (largest for an upper bound, smallest for a
+    /// lower one).
+    worst: f64,
+}
+
+/// An open-loop plan checked by Monte Carlo over the prior: the setpoint cost of every sample
+/// and the bounds' violations.
+struct PlanCheck {
+    costs: Vec<f64>,
+    /// The setpoint cost at the configured (nominal) parameters.
+    nominal_cost: f64,
+    bounds: Vec<BoundCheck>,
+}
+
+impl PlanCheck {
+    fn cost_mean(&self) -> f64 {
+        self.costs.iter().sum::<f64>() / self.costs.len() as f64
+    }
+
+    fn cost_std(&self) -> f64 {
+        let (m, n) = (self.cost_mean(), self.costs.len() as f64);
+        let ss: f64 = self.costs.iter().map(|c| (c - m).powi(2)).sum();
+        (ss / (n - 1.0).max(1.0)).sqrt()
+    }
+}
+
+/// The setpoint cost of one trajectory on `tg`: eq. (25)'s tracking term of one deterministic
+/// trajectory, `eps int_0^T sum_s q_s (x_s - r_s)^2 dt` with `[mpc] epsilon`, `q_weights` and
+/// the setpoints (states without one: 0), by the trapezoid rule on the integrator's grid as
+/// the OCP integrates it (without the input and rate terms, which do not depend on the draw).
+fn setpoint_cost<const NX: usize>(
+    x: &[[f64; NX]],
+    eps: f64,
+    q: &[f64; NX],
+    r: &[f64; NX],
+    h: f64,
+) -> f64 {
+    let at =
+        |x: &[f64; NX]| -> f64 { eps * (0..NX).map(|s| q[s] * (x[s] - r[s]).powi(2)).sum::<f64>() };
+    let n = x.len();
+    let inner: f64 = x[1..n - 1].iter().map(at).sum();
+    h * (inner + 0.5 * (at(&x[0]) + at(&x[n - 1])))
+}
+
+/// Simulates `u` (knots of spacing `spacing`) on model `model` at every parameter vector of
+/// `params` from `x0` over `tg`, and checks the trajectories ([`PlanCheck`]).
+fn check_plan<M, const NX: usize, const NU: usize>(
+    settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
+    params: &[Vec<f64>],
+    x0: [f64; NX],
+    u: &[f64],
+    tg: controller::propagate::TimeGrid,
+) -> PlanCheck
+where
+    M: Describe<NX, NU> + Copy,
+{
+    use rayon::prelude::*;
+    let model = &settings.model;
+    let input = PiecewiseLinear {
+        start: 0.0,
+        spacing: settings.problem.grid.spacing(),
+        knots: u,
+    };
+    let runs: Vec<Vec<[f64; NX]>> = params
+        .par_iter()
+        .map(|p| {
+            let mut p = p.clone();
+            model.prepare(&mut p);
+            controller::propagate::simulate(model, &p, x0, &input, tg)
+        })
+        .collect();
+    let w = &settings.problem.weights;
+    let (eps, q, r) = (w.epsilon, w.q, settings.reference.0);
+    let costs = runs
+        .iter()
+        .map(|x| setpoint_cost(x, eps, &q, &r, tg.h))
+        .collect();
+    let mut p = model.nominal_parameters();
+    model.prepare(&mut p);
+    let nominal_run = controller::propagate::simulate(model, &p, x0, &input, tg);
+    let nominal_cost = setpoint_cost(&nominal_run, eps, &q, &r, tg.h);
+    let times = tg.times();
+    let mut bounds = Vec::new();
+    for c in &settings.constraints {
+        for (bound, side) in [(c.upper, "upper"), (c.lower, "lower")] {
+            let Some(bound) = bound else { continue };
+            let breaks = |v: f64| {
+                if side == "upper" {
+                    v > bound
+                } else {
+                    v < bound
+                }
+            };
+            // The steps after the start (the initial state is given) inside the window.
+            let steps: Vec<usize> = (1..times.len())
+                .filter(|&k| c.active_at(times[k]))
+                .collect();
+            let (mut samples, mut pairs) = (0usize, 0usize);
+            let mut worst = if side == "upper" {
+                f64::NEG_INFINITY
+            } else {
+                f64::INFINITY
+            };
+            for x in &runs {
+                let mut broke = false;
+                for &k in &steps {
+                    let v = c.state.value(x[k], times[k], &settings.reference);
+                    worst = if side == "upper" {
+                        worst.max(v)
+                    } else {
+                        worst.min(v)
+                    };
+                    if breaks(v) {
+                        pairs += 1;
+                        broke = true;
+                    }
+                }
+                samples += usize::from(broke);
+            }
+            bounds.push(BoundCheck {
+                state: c.state.name(),
+                side,
+                bound,
+                sample_fraction: samples as f64 / runs.len() as f64,
+                step_fraction: pairs as f64 / (runs.len() * steps.len()).max(1) as f64,
+                worst,
+            });
+        }
+    }
+    PlanCheck {
+        costs,
+        nominal_cost,
+        bounds,
+    }
+}
+
+/// The JSON of one plan and its check.
+fn plan_json(plan: &ConvergedPlan, check: &PlanCheck) -> serde_json::Value {
+    let bounds: Vec<serde_json::Value> = check
+        .bounds
+        .iter()
+        .map(|b| {
+            json!({
+                "state": b.state, "side": b.side, "bound": b.bound,
+                "mc_sample_fraction_violated": b.sample_fraction,
+                "mc_step_fraction_violated": b.step_fraction, "mc_worst": b.worst,
+            })
+        })
+        .collect();
+    json!({
+        "u": plan.u, "cycles": plan.cycles, "converged": plan.converged,
+        "two_cycle": plan.two_cycle, "last_change": plan.last_change, "cost": plan.cost,
+        "solved": plan.solved, "softened": plan.softened, "solve_seconds": plan.seconds,
+        "mc_cost_mean": check.cost_mean(), "mc_cost_std": check.cost_std(),
+        "nominal_parameters_cost": check.nominal_cost,
+        "constraints": bounds,
+    })
+}
+
+/// `gpc ocp` on a setpoint model `M` (any but the drivetrain): the configured robust MPC's OCP
+/// and the nominal MPC's, each solved once from `[initial] state` over the `[mpc]` horizon
+/// ([`converged_plan`]), both open-loop plans checked by Monte Carlo over the prior
+/// ([`check_plan`]); the JSON, the summary and the plot.
+fn setpoint_ocp<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    run: &SetpointRun,
+) -> Result<(), Failure>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let cfg = run.cfg;
+    let settings = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?;
+    let nominal = settings.model.nominal_parameters();
+    let x0 = settings.initial.state(&settings.model, &nominal);
+    let robust = converged_plan::<M, NX, NU, NW, NG>(&settings, Mode::Robust, x0)?;
+    let nominal_plan = converged_plan::<M, NX, NU, NW, NG>(&settings, Mode::Nominal, x0)?;
+    let unc = Uncertainty::from_config(cfg)?;
+    let params = sample_parameters(&settings.model, &unc, run.samples, run.seed);
+    let grid = settings.problem.grid;
+    let steps = grid.intervals * settings.problem.substeps;
+    let tg = controller::propagate::TimeGrid::new(grid.horizon, grid.horizon / steps as f64);
+    let checks = [&robust, &nominal_plan].map(|p| check_plan(&settings, &params, x0, &p.u, tg));
+    let doc = json!({
+        "model": M::NAME, "states": names(&M::STATES), "inputs": names(&M::INPUTS),
+        "time_unit": M::TIME_UNIT, "horizon": grid.horizon, "intervals": grid.intervals,
+        "spacing": grid.spacing(), "x0": x0.to_vec(), "setpoint": settings.reference.0.to_vec(),
+        "q_weights": settings.problem.weights.q.to_vec(),
+        "mc": { "samples": run.samples, "seed": run.seed, "steps": tg.steps },
+        "robust": plan_json(&robust, &checks[0]),
+        "nominal": plan_json(&nominal_plan, &checks[1]),
+    });
+    write_json(run.out, &doc)?;
+    println!(
+        "{}: the robust and the nominal MPC's OCP from x0 over {} {} ({} intervals); Monte Carlo \
+         of both open-loop plans over {} prior draws",
+        M::NAME,
+        grid.horizon,
+        M::TIME_UNIT,
+        grid.intervals,
+        run.samples
+    );
+    for (name, plan, check) in [
+        ("robust", &robust, &checks[0]),
+        ("nominal", &nominal_plan, &checks[1]),
+    ] {
+        let violations: Vec<String> = check
+            .bounds
+            .iter()
+            .map(|b| {
+                format!(
+                    ", {} {} {}: {:.1}% of draws, {:.2}% of steps",
+                    b.state,
+                    if b.side == "upper" { "<=" } else { ">=" },
+                    b.bound,
+                    100.0 * b.sample_fraction,
+                    100.0 * b.step_fraction
+                )
+            })
+            .collect();
+        println!(
+            "  {name:<8} {} cycles{}, cost {:.4e}; Monte Carlo setpoint cost {:.4e} +- {:.2e}{}",
+            plan.cycles,
+            match (plan.converged, plan.two_cycle) {
+                (true, _) => String::new(),
+                (false, true) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
+                (false, false) => " (not converged)".into(),
+            },
+            plan.cost,
+            check.cost_mean(),
+            check.cost_std(),
+            violations.concat()
+        );
+    }
+    if let Some(path) = run.plot {
+        plot_setpoint_plans(
+            path,
+            &settings,
+            &params,
+            x0,
+            [&robust.u, &nominal_plan.u],
+            tg,
+        )?;
+    }
+    Ok(())
+}
+
+/// The two plans' Monte Carlo state bands (mean and 99%) per state, with the setpoint and the
+/// constraint bounds, and their inputs: one column per plan.
+fn plot_setpoint_plans<M, const NX: usize, const NU: usize>(
+    path: &Path,
+    settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
+    params: &[Vec<f64>],
+    x0: [f64; NX],
+    plans: [&[f64]; 2],
+    tg: controller::propagate::TimeGrid,
+) -> Result<(), Failure>
+where
+    M: Describe<NX, NU> + Copy,
+{
+    use rayon::prelude::*;
+    let t = tg.times();
+    let model = &settings.model;
+    struct Column {
+        mean: Vec<Vec<f64>>,
+        std: Vec<Vec<f64>>,
+        inputs: Vec<Vec<f64>>,
+    }
+    let columns: Vec<Column> = plans
+        .iter()
+        .map(|u| {
+            let input = PiecewiseLinear {
+                start: 0.0,
+                spacing: settings.problem.grid.spacing(),
+                knots: u,
+            };
+            let states = params
+                .par_iter()
+                .map(|p| {
+                    let mut p = p.clone();
+                    model.prepare(&mut p);
+                    controller::propagate::simulate(model, &p, x0, &input, tg)
+                })
+                .collect();
+            let mc = McSamples {
+                t: t.clone(),
+                xi: vec![],
+                states,
+            };
+            let values: Vec<[f64; NU]> = t.iter().map(|&t| input.value(t)).collect();
+            Column {
+                mean: (0..NX).map(|s| mc.mean_series(s)).collect(),
+                std: (0..NX).map(|s| mc.std_series(s)).collect(),
+                inputs: (0..NU)
+                    .map(|j| values.iter().map(|v| v[j]).collect())
+                    .collect(),
+            }
+        })
+        .collect();
+    let setpoints: Vec<Vec<f64>> = (0..NX)
+        .map(|s| vec![settings.reference.0[s]; t.len()])
+        .collect();
+    let bounds: Vec<(usize, String, Vec<f64>)> = settings
+        .constraints
+        .iter()
+        .flat_map(|c| {
+            let t = &t;
+            [(c.upper, "upper"), (c.lower, "lower")]
+                .into_iter()
+                .filter_map(move |(b, side)| {
+                    let b = b?;
+                    let values = t
+                        .iter()
+                        .map(|&t| if c.active_at(t) { b } else { f64::NAN })
+                        .collect();
+                    Some((
+                        c.state.component(),
+                        format!("{side} bound on {}", c.state.name()),
+                        values,
+                    ))
+                })
+        })
+        .collect();
+    let labels: Vec<Vec<String>> = ["robust gPC plan", "nominal plan"]
+        .iter()
+        .map(|plan| {
+            M::STATES
+                .iter()
+                .map(|q| format!("{plan}: {} [{}]", q.name, q.unit))
+                .chain(
+                    M::INPUTS
+                        .iter()
+                        .map(|q| format!("{plan}: {} [{}]", q.name, q.unit)),
+                )
+                .collect()
+        })
+        .collect();
+    let units: Vec<&str> = M::STATES.iter().chain(&M::INPUTS).map(|q| q.unit).collect();
+    let grid: Vec<Vec<Panel>> = columns
+        .iter()
+        .zip(&labels)
+        .map(|(c, labels)| {
+            let mut panels: Vec<Panel> = (0..NX)
+                .map(|s| {
+                    let mut series = vec![Band {
+                        label: "Monte Carlo mean, 99% band",
+                        mean: &c.mean[s],
+                        std: Some(&c.std[s]),
+                        filled: true,
+                        color: GREY,
+                    }];
+                    if settings.problem.weights.q[s] > 0.0 {
+                        series.push(Band {
+                            label: "setpoint",
+                            mean: &setpoints[s],
+                            std: None,
+                            filled: false,
+                            color: RED,
+                        });
+                    }
+                    series.extend(bounds.iter().filter(|b| b.0 == s).map(|b| Band {
+                        label: &b.1,
+                        mean: &b.2,
+                        std: None,
+                        filled: false,
+                        color: ORANGE,
+                    }));
+                    Panel {
+                        title: &labels[s],
+                        y_label: units[s],
+                        series,
+                    }
+                })
+                .collect();
+            panels.extend((0..NU).map(|j| Panel {
+                title: &labels[NX + j],
+                y_label: units[NX + j],
+                series: vec![Band {
+                    label: "u(t)",
+                    mean: &c.inputs[j],
+                    std: None,
+                    filled: false,
+                    color: GREEN,
+                }],
+            }));
+            panels
+        })
+        .collect();
+    Ok(draw_grid_in(path, &t, M::TIME_UNIT, &grid)?)
+}
+
 fn mc_json(m: &PolicyMonteCarlo) -> serde_json::Value {
     json!({ "K": m.k, "rotating": m.rotating })
 }
 
-fn sample_parameters(model: &Drivetrain, unc: &Uncertainty, n: usize, seed: u64) -> Vec<Vec<f64>> {
+/// `n` seeded draws of the uncertain parameters of `model` (the others nominal).
+fn sample_parameters<M: Model<NX, NU>, const NX: usize, const NU: usize>(
+    model: &M,
+    unc: &Uncertainty,
+    n: usize,
+    seed: u64,
+) -> Vec<Vec<f64>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|_| {
