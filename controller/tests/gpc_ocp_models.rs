@@ -152,3 +152,27 @@ fn cstr_ocp_robust_plan_breaks_t_r_no_more_often_than_the_nominal_plan() {
         "nominal plan over 140 degC: gpc {nominal} vs this test {over} (se {se})"
     );
 }
+
+/// Bad input on a setpoint model exits 2 naming the flag or key, before any solve.
+#[test]
+fn cstr_ocp_bad_input_exits_2_naming_it() {
+    let bad = temp("torque.toml");
+    let text = std::fs::read_to_string(CONFIG).unwrap();
+    std::fs::write(&bad, format!("{text}\n[input]\ntorque = 1.0\n")).unwrap();
+    let out = temp("never.json");
+    for (args, key) in [
+        (vec!["--config", CONFIG, "--samples", "0"], "--samples"),
+        (vec!["--config", bad.to_str().unwrap()], "input.torque"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_gpc"))
+            .arg("ocp")
+            .args(&args)
+            .args(["--out", out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(key), "{err} should name {key}");
+    }
+    assert!(!out.exists());
+}
