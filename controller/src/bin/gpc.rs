@@ -920,6 +920,35 @@ fn setpoint_cost<const NX: usize>(
     h * (inner + 0.5 * (at(&x[0]) + at(&x[n - 1])))
 }
 
+/// The open-loop trajectories of plan `u` (the MPC's knots) on the model at every parameter
+/// vector of `params` from `x0` over `tg`, in parallel.
+fn simulate_plan<M, const NX: usize, const NU: usize>(
+    settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
+    params: &[Vec<f64>],
+    x0: [f64; NX],
+    u: &[f64],
+    tg: controller::propagate::TimeGrid,
+) -> Vec<Vec<[f64; NX]>>
+where
+    M: Describe<NX, NU> + Copy,
+{
+    use rayon::prelude::*;
+    let model = &settings.model;
+    let input = PiecewiseLinear {
+        start: 0.0,
+        spacing: settings.problem.grid.spacing(),
+        knots: u,
+    };
+    params
+        .par_iter()
+        .map(|p| {
+            let mut p = p.clone();
+            model.prepare(&mut p);
+            controller::propagate::simulate(model, &p, x0, &input, tg)
+        })
+        .collect()
+}
+
 /// Simulates `u` (knots of spacing `spacing`) on model `model` at every parameter vector of
 /// `params` from `x0` over `tg`, and checks the trajectories ([`PlanCheck`]).
 fn check_plan<M, const NX: usize, const NU: usize>(
@@ -932,31 +961,16 @@ fn check_plan<M, const NX: usize, const NU: usize>(
 where
     M: Describe<NX, NU> + Copy,
 {
-    use rayon::prelude::*;
-    let model = &settings.model;
-    let input = PiecewiseLinear {
-        start: 0.0,
-        spacing: settings.problem.grid.spacing(),
-        knots: u,
-    };
-    let runs: Vec<Vec<[f64; NX]>> = params
-        .par_iter()
-        .map(|p| {
-            let mut p = p.clone();
-            model.prepare(&mut p);
-            controller::propagate::simulate(model, &p, x0, &input, tg)
-        })
-        .collect();
+    let runs = simulate_plan(settings, params, x0, u, tg);
     let w = &settings.problem.weights;
     let (eps, q, r) = (w.epsilon, w.q, settings.reference.0);
     let costs = runs
         .iter()
         .map(|x| setpoint_cost(x, eps, &q, &r, tg.h))
         .collect();
-    let mut p = model.nominal_parameters();
-    model.prepare(&mut p);
-    let nominal_run = controller::propagate::simulate(model, &p, x0, &input, tg);
-    let nominal_cost = setpoint_cost(&nominal_run, eps, &q, &r, tg.h);
+    let nominal = [settings.model.nominal_parameters()];
+    let nominal_run = &simulate_plan(settings, &nominal, x0, u, tg)[0];
+    let nominal_cost = setpoint_cost(nominal_run, eps, &q, &r, tg.h);
     let times = tg.times();
     let mut bounds = Vec::new();
     for c in &settings.constraints {
@@ -1134,9 +1148,7 @@ fn plot_setpoint_plans<M, const NX: usize, const NU: usize>(
 where
     M: Describe<NX, NU> + Copy,
 {
-    use rayon::prelude::*;
     let t = tg.times();
-    let model = &settings.model;
     struct Column {
         mean: Vec<Vec<f64>>,
         std: Vec<Vec<f64>>,
@@ -1150,14 +1162,7 @@ where
                 spacing: settings.problem.grid.spacing(),
                 knots: u,
             };
-            let states = params
-                .par_iter()
-                .map(|p| {
-                    let mut p = p.clone();
-                    model.prepare(&mut p);
-                    controller::propagate::simulate(model, &p, x0, &input, tg)
-                })
-                .collect();
+            let states = simulate_plan(settings, params, x0, u, tg);
             let mc = McSamples {
                 t: t.clone(),
                 xi: vec![],
