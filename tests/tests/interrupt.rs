@@ -1,13 +1,16 @@
 //! Ctrl-C: SIGINT to the whole process group (what a terminal sends) and to the process alone.
 //! `controller soak` stops its children, judges only the complete episodes and exits 130 with
 //! every check passed; `controller demo` writes its summary and exits 130; `controller
-//! campaign` writes the draws it finished, marked `interrupted`, and exits 130.
+//! campaign` writes the draws it finished, marked `interrupted`, and exits 130. SIGHUP (a
+//! terminal or an ssh session closing) to a demo's group counts as an interruption the same
+//! way; and a SIGKILLed demo leaves no child running.
 //!
 //! The tests run one at a time (a lock): a soak's deadline-miss check must not share the
 //! machine with a second soak or a campaign on both cores.
 
 use controller::runtime::demo::DemoReport;
 use controller::runtime::soak::SoakReport;
+use std::os::unix::process::ExitStatusExt;
 use std::sync::Mutex;
 use std::time::Duration;
 use system_tests::*;
@@ -198,5 +201,111 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let index: Vec<usize> = draws.iter().map(|d| d.draw).collect();
     assert!(index.windows(2).all(|w| w[0] < w[1]), "{index:?}");
     assert!(index.iter().all(|&i| i < DRAWS));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The pids of a demo's plant-sim and controller, from its first line
+/// (`... (plant-sim pid P, controller pid C)`).
+fn demo_children(stdout: &str) -> [u32; 2] {
+    let pid_after = |key: &str| -> u32 {
+        let rest = &stdout[stdout
+            .find(key)
+            .unwrap_or_else(|| panic!("no {key:?} in:\n{stdout}"))
+            + key.len()..];
+        let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        digits
+            .parse()
+            .unwrap_or_else(|_| panic!("no pid after {key:?}:\n{stdout}"))
+    };
+    [pid_after("plant-sim pid "), pid_after("controller pid ")]
+}
+
+/// Whether `pid` runs (a zombie that nobody reaped has ended: only its entry is left).
+fn running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => {
+            let state = stat.rsplit_once(')').map(|(_, r)| r.trim_start());
+            !matches!(state.and_then(|s| s.chars().next()), Some('Z' | 'X') | None)
+        }
+        Err(_) => false,
+    }
+}
+
+/// Starts `controller demo --duration 60` in its own process group on a channel of its own
+/// and waits for its first status line; returns it with its children's pids.
+fn running_demo(test: &str, out: &std::path::Path, dir: &std::path::Path) -> (Proc, [u32; 2]) {
+    let mut demo = Proc::spawn_own_group(
+        "demo",
+        &bin("controller"),
+        &["demo", "--duration", "60", "--out", out.to_str().unwrap()],
+        dir,
+    );
+    assert!(
+        wait_for(LONG, || demo.stdout().contains("cmds sent/recv/lost")
+            || demo.exited().is_some()),
+        "{test}: no status line:\n{}",
+        demo.stderr()
+    );
+    assert!(demo.exited().is_none(), "{}", demo.stderr());
+    let children = demo_children(&demo.stdout());
+    for pid in children {
+        assert!(running(pid), "child {pid} is not running:\n{}", demo.stdout());
+    }
+    (demo, children)
+}
+
+/// SIGHUP to the demo's group (a terminal or an ssh session closing) is an interruption like
+/// Ctrl-C: both processes stop with their outputs, the demo writes its summary (marked) and
+/// exits 130, and no child is left running.
+#[test]
+fn sighup_to_the_demos_process_group_writes_the_summary_and_exits_130() {
+    let _one = one_at_a_time();
+    let test = "demo-sighup-group";
+    let dir = scratch_dir(test);
+    let out = dir.join("run.json");
+    let (mut demo, children) = running_demo(test, &out, &dir);
+    demo.signal_group(libc::SIGHUP);
+    let s = demo.wait(LONG);
+    demo.assert_no_panic();
+    assert_eq!(
+        s.code(),
+        Some(130),
+        "{s}\n{}\n{}",
+        demo.stdout(),
+        demo.stderr()
+    );
+    let r: DemoReport = read(&out);
+    assert!(r.interrupted, "{r:#?}");
+    assert!(r.duration_s > 0.0 && r.duration_s < 60.0, "{r:#?}");
+    assert!(r.messages.commands_applied > 0, "{r:#?}");
+    // The processes' own outputs were written too: they stopped as on SIGINT.
+    for side in ["run.plant.json", "run.controller.json"] {
+        assert!(dir.join(side).is_file(), "{side} missing");
+    }
+    for pid in children {
+        assert!(!running(pid), "child {pid} outlived the demo");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIGKILL to the demo alone (it cannot stop its children): they get SIGTERM as it dies
+/// (PR_SET_PDEATHSIG) and end within seconds, instead of running on with parent 1.
+#[test]
+fn the_children_of_a_killed_demo_do_not_outlive_it() {
+    let _one = one_at_a_time();
+    let test = "demo-sigkill";
+    let dir = scratch_dir(test);
+    let out = dir.join("run.json");
+    let (mut demo, children) = running_demo(test, &out, &dir);
+    demo.signal(libc::SIGKILL);
+    let s = demo.wait(LONG);
+    assert_eq!(s.signal(), Some(libc::SIGKILL), "{s}");
+    assert!(
+        wait_for(Duration::from_secs(10), || children
+            .iter()
+            .all(|&pid| !running(pid))),
+        "children still running 10 s after the demo was killed: {:?}",
+        children.map(|pid| (pid, running(pid)))
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

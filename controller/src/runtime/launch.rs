@@ -73,7 +73,11 @@ impl<'a> Spawn<'a> {
     }
 }
 
-/// A child process, killed on drop unless it was reaped.
+/// Exit code of a child whose launcher died between the fork and the exec (it never runs).
+pub const EXIT_ORPHANED: i32 = 125;
+
+/// A child process, killed on drop unless it was reaped. It also dies (SIGTERM) when the
+/// thread that spawned it ends, however it ends: a SIGKILLed launcher leaves no child behind.
 #[derive(Debug)]
 pub struct ChildProcess {
     name: String,
@@ -94,6 +98,23 @@ impl ChildProcess {
             .stderr(s.stderr.stdio()?);
         if s.own_group {
             cmd.process_group(0);
+        }
+        // The child dies with this process: SIGTERM to it when the thread that spawned it ends
+        // (a SIGKILLed launcher included), so that it never runs on with parent 1. If this
+        // process died before the child armed that, the parent is another already: leave.
+        // SAFETY: getpid before the fork; between fork and exec only async-signal-safe calls
+        // (prctl, getppid, _exit), no allocation.
+        let launcher = unsafe { libc::getpid() };
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                if libc::getppid() != launcher {
+                    libc::_exit(EXIT_ORPHANED);
+                }
+                Ok(())
+            });
         }
         let child = cmd
             .spawn()

@@ -1,4 +1,8 @@
-//! SIGINT / SIGTERM -> a shutdown flag.
+//! SIGINT / SIGTERM / SIGHUP -> a shutdown flag.
+//!
+//! SIGHUP (a terminal or an ssh session closing sends it to the process group) is an
+//! interruption like Ctrl-C: every process writes what it has, the launchers exit 130. A SIGHUP
+//! that was already ignored when the process started (`nohup`) stays ignored.
 //!
 //! The handler only stores to an atomic. It is installed without `SA_RESTART`, so a blocking
 //! `clock_nanosleep` or `ppoll` returns `EINTR` and the loop sees the flag at once. iceoryx2's own
@@ -14,9 +18,30 @@ extern "C" fn on_signal(sig: libc::c_int) {
     SHUTDOWN.store(true, Ordering::SeqCst);
 }
 
-/// Installs the handler for SIGINT and SIGTERM. Call once at start-up.
+/// The signals that request a shutdown.
+pub const SHUTDOWN_SIGNALS: [libc::c_int; 3] = [libc::SIGINT, libc::SIGTERM, libc::SIGHUP];
+
+/// Whether `sig` is ignored now (`SIG_IGN`, as `nohup` leaves SIGHUP).
+fn ignored(sig: libc::c_int) -> std::io::Result<bool> {
+    // SAFETY: a null new action only queries the current one into `old`.
+    let (rc, old) = unsafe {
+        let mut old: libc::sigaction = std::mem::zeroed();
+        let rc = libc::sigaction(sig, std::ptr::null(), &mut old);
+        (rc, old)
+    };
+    if rc != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(old.sa_sigaction == libc::SIG_IGN)
+}
+
+/// Installs the handler for SIGINT, SIGTERM and SIGHUP (unless SIGHUP is ignored, as under
+/// `nohup`). Call once at start-up.
 pub fn install_shutdown_handler() -> std::io::Result<()> {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in SHUTDOWN_SIGNALS {
+        if sig == libc::SIGHUP && ignored(sig)? {
+            continue;
+        }
         // SAFETY: a zeroed sigaction is a valid starting point; the handler is async-signal-safe
         // (it only stores to atomics).
         let rc = unsafe {
@@ -33,7 +58,7 @@ pub fn install_shutdown_handler() -> std::io::Result<()> {
     Ok(())
 }
 
-/// Whether SIGINT or SIGTERM has arrived (or [`request_shutdown`] was called).
+/// Whether SIGINT, SIGTERM or SIGHUP has arrived (or [`request_shutdown`] was called).
 #[inline]
 pub fn shutdown_requested() -> bool {
     SHUTDOWN.load(Ordering::Relaxed)

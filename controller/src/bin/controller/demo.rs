@@ -77,7 +77,7 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     let files = DemoFiles::next_to(&a.out);
     check_files(&a, &files)?;
     let plant_bin = sibling_binary("plant-sim")?;
-    install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
+    install_shutdown_handler().context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
     for p in [&files.plant_json, &files.ctrl_json] {
         let _ = std::fs::remove_file(p);
     }
@@ -108,18 +108,18 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
             hold_until_command: cfg.model != ModelKind::Drivetrain,
         },
     };
-    let interrupted = run_pair(&processes, &mut |line| println!("{line}"))?;
+    let interrupted = run_pair(&processes, &mut |line| say(&line))?;
 
     let report = summarise(&cfg, o.mode.name(), &files, interrupted)?;
     write_report(&a.out, &report)?;
-    println!("{}", final_line(&report));
-    println!("demo: wrote {}", a.out.display());
+    say(&final_line(&report));
+    say(&format!("demo: wrote {}", a.out.display()));
     if let Some(plot) = &a.plot {
         match cfg.model {
             ModelKind::Drivetrain => plot_files(plot, &files, &report)?,
             _ => super::demo_plot::plot_model_run(plot, &cfg, &files, &report)?,
         }
-        println!("demo: wrote {}", plot.display());
+        say(&format!("demo: wrote {}", plot.display()));
     }
     if interrupted {
         return Err(
@@ -127,6 +127,13 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A line on stdout. A terminal that has gone (closed, which is what sent the SIGHUP) fails
+/// the write (EIO): the demo goes on to write its summary rather than panic.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout(), "{line}");
 }
 
 /// The summary line: the drivetrain's tracking of the ramp, or any model's setpoints and
