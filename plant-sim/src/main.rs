@@ -9,11 +9,10 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use controller::config::Config;
 use controller::model::{Describe, FromParameters};
-use controller::noise::NoiseSpec;
 use controller::output::check_outputs;
 use controller::runtime::plant_loop::{
-    drivetrain_noise, outside_prior_warnings, parse_assignment, plant_loop, PlantFlags,
-    PlantOutcome, PlantSetup,
+    noise_spec, outside_prior_warnings, plant_loop, NoiseFlags, PlantFlags, PlantOutcome,
+    PlantSetup, DEFAULT_PUBLISH_HZ, DEFAULT_RATE_HZ, DEFAULT_WATCHDOG_MS,
 };
 use controller::runtime::report::write_report;
 use controller::runtime::rt::RtOptions;
@@ -61,10 +60,10 @@ struct Args {
     #[arg(long, value_name = "X")]
     time_scale: Option<f64>,
     /// Integration rate, Hz.
-    #[arg(long, default_value_t = 1000.0, value_name = "HZ")]
+    #[arg(long, default_value_t = DEFAULT_RATE_HZ, value_name = "HZ")]
     rate_hz: f64,
     /// State publication rate, Hz; must divide --rate-hz.
-    #[arg(long, default_value_t = 100.0, value_name = "HZ")]
+    #[arg(long, default_value_t = DEFAULT_PUBLISH_HZ, value_name = "HZ")]
     publish_hz: f64,
     /// Stop after this much plant time, in the model's unit (default: run until
     /// SIGTERM/SIGINT).
@@ -78,7 +77,7 @@ struct Args {
     channel: String,
     /// Safe input (the middle of each input's limits: the drivetrain's torque 0) and watchdog
     /// flag after this long without a valid command, ms (wall clock).
-    #[arg(long, default_value_t = 100.0, value_name = "MS")]
+    #[arg(long, default_value_t = DEFAULT_WATCHDOG_MS, value_name = "MS")]
     watchdog_ms: f64,
     /// The drivetrain's motor torque limit: applied torques are clipped to [-L, L] (default
     /// 10). Any other model's inputs are clipped to its [mpc] input_min / input_max.
@@ -130,68 +129,6 @@ struct Args {
     hold_until_command: bool,
 }
 
-/// The noise flags by name: `--noise STATE=STD`, `--input-noise INPUT=STD`, and for the
-/// drivetrain its three named flags (which a `--noise` of the same state overrides).
-fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
-    args: &Args,
-) -> Result<NoiseSpec> {
-    let mut spec = drivetrain_noise(
-        args.angle_noise,
-        args.speed_noise,
-        args.torque_noise,
-        args.noise_seed,
-    );
-    let named = [args.angle_noise, args.speed_noise, args.torque_noise];
-    let flags = ["--angle-noise", "--speed-noise", "--torque-noise"];
-    for (flag, v) in flags.iter().zip(named) {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(controller::exit::bad_input(format!(
-                "{flag} must be a finite standard deviation >= 0, got {v}"
-            )));
-        }
-    }
-    if M::NAME != "drivetrain" {
-        if named.iter().any(|v| *v != 0.0) {
-            return Err(controller::exit::bad_input(format!(
-                "--angle-noise, --speed-noise and --torque-noise are the drivetrain's; model \
-                 \"{}\" takes --noise STATE=STD and --input-noise INPUT=STD",
-                M::NAME
-            )));
-        }
-        spec.measurement = vec![0.0; NX];
-        spec.input = vec![0.0; NU];
-    }
-    let lists = [
-        (
-            "--noise",
-            &args.noise,
-            &mut spec.measurement,
-            M::STATES.map(|q| q.name).to_vec(),
-        ),
-        (
-            "--input-noise",
-            &args.input_noise,
-            &mut spec.input,
-            M::INPUTS.map(|q| q.name).to_vec(),
-        ),
-    ];
-    for (flag, specs, values, names) in lists {
-        values.resize(names.len(), 0.0);
-        for s in specs {
-            let (name, std) = parse_assignment(flag, s)?;
-            let i = names.iter().position(|n| *n == name).ok_or_else(|| {
-                controller::exit::bad_input(format!(
-                    "{flag} {s:?}: \"{name}\" is not one of model \"{}\"'s ({})",
-                    M::NAME,
-                    names.join(", ")
-                ))
-            })?;
-            values[i] = std;
-        }
-    }
-    Ok(spec)
-}
-
 /// The plant of model `M` (the configuration's), run until its duration or a signal.
 fn run_model<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
     cfg: &Config,
@@ -213,7 +150,14 @@ where
             duration: args.duration,
             watchdog_ms: args.watchdog_ms,
             torque_limit: args.torque_limit,
-            noise: noise_spec::<M, NX, NU>(args)?,
+            noise: noise_spec::<M, NX, NU>(&NoiseFlags {
+                angle_noise: args.angle_noise,
+                speed_noise: args.speed_noise,
+                torque_noise: args.torque_noise,
+                noise_seed: args.noise_seed,
+                noise: &args.noise,
+                input_noise: &args.input_noise,
+            })?,
             scale: &args.scale,
             record: args.record.is_some(),
             hold_until_command: args.hold_until_command,

@@ -104,3 +104,41 @@ fn help_exits_0() {
         assert!(s.success(), "{p} {args:?}: {s}\n{err}");
     }
 }
+
+/// The flags a demo passes on to plant-sim are checked with plant-sim's own checks before
+/// anything starts: exit 2 naming the flag, and nothing written (not even the controller's
+/// outputs, as when plant-sim refused them after the controller had started).
+#[test]
+fn demo_checks_the_plants_flags_before_starting_anything() {
+    let dir = scratch_dir("demo-plant-flags");
+    let out = dir.join("x.json");
+    let out = out.to_str().unwrap();
+    for (args, needle) in [
+        (&["--scale", "dampnig=1.2"][..], "dampnig"),
+        (&["--scale", "damping=0"][..], "FACTOR"),
+        (&["--set", "alpha=1"][..], "alpha"),
+        (&["--set", "damping=-0.5"][..], "damping"),
+        (&["--angle-noise", "-1"][..], "--angle-noise"),
+    ] {
+        let mut a = vec!["demo", "--duration", "5", "--out", out];
+        a.extend_from_slice(args);
+        expect_2("controller", &a, needle);
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert!(left.is_empty(), "demo {args:?} wrote {left:?}");
+    }
+    // Another model's: the CSTR's parameters by name, and the drivetrain's noise refused.
+    let cstr = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
+    for (args, needle) in [
+        (&["--set", "alpah=1"][..], "alpah"),
+        (&["--angle-noise", "0.1"][..], "--angle-noise"),
+    ] {
+        let mut a = vec!["demo", "--config", cstr, "--out", out];
+        a.extend_from_slice(args);
+        expect_2("controller", &a, needle);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "demo {args:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

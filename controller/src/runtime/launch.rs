@@ -4,9 +4,15 @@
 //! `controller run` listens to the plant's states; [`PlantArgs`] builds a `plant-sim` command
 //! line.
 
+use super::plant_loop::{
+    noise_spec, NoiseFlags, PlantFlags, PlantSetup, DEFAULT_PUBLISH_HZ, DEFAULT_RATE_HZ,
+    DEFAULT_WATCHDOG_MS,
+};
 use super::ports::{channel_taken, latest_value_service, live_writer, Ipc, PortError};
 use super::signal::shutdown_requested;
 use super::{BadInput, Interrupted};
+use crate::config::Config;
+use crate::model::{Describe, FromParameters};
 use anyhow::{anyhow, bail, Context, Result};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -351,7 +357,8 @@ pub fn start_controller(spawn: &Spawn, channel: &str, timeout: Duration) -> Resu
     Ok(ctrl)
 }
 
-/// plant-sim's noise and mismatch flags as a launcher passes them on (plant-sim checks them).
+/// plant-sim's noise and mismatch flags as a launcher passes them on (checked with plant-sim's
+/// own checks by [`PlantArgs::check`]).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PlantDisturbance {
     /// `--angle-noise`.
@@ -461,10 +468,60 @@ impl PlantArgs<'_> {
         a
     }
 
+    /// Checks these settings against `cfg` (the configuration plant-sim loads from
+    /// [`PlantArgs::config`]) with plant-sim's own checks ([`noise_spec`],
+    /// [`PlantSetup::new`]: `--set`, `--scale`, `--seed`, `--rest-angle`, the noise flags, the
+    /// channel), so that a launcher refuses a bad flag (exit 2, naming it) before it starts
+    /// any process or writes any file.
+    pub fn check(&self, cfg: &Config) -> Result<()> {
+        crate::with_model!(cfg.model, check_plant, (cfg, self))
+    }
+
     /// Starts `plant-sim` (at `program`) with these settings.
     pub fn start(&self, program: &Path) -> Result<ChildProcess> {
         ChildProcess::spawn(&Spawn::new("plant-sim", program, &self.args()))
     }
+}
+
+/// [`PlantArgs::check`] for model `M`: what plant-sim builds from these flags (and its own
+/// defaults for the rest), then dropped.
+fn check_plant<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    cfg: &Config,
+    a: &PlantArgs,
+) -> Result<()>
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let d = a.disturbance;
+    let noise = noise_spec::<M, NX, NU>(&NoiseFlags {
+        angle_noise: d.angle_noise.unwrap_or(0.0),
+        speed_noise: d.speed_noise.unwrap_or(0.0),
+        torque_noise: d.torque_noise.unwrap_or(0.0),
+        noise_seed: d.noise_seed.unwrap_or(0),
+        noise: &[],
+        input_noise: &[],
+    })?;
+    PlantSetup::<M, NX, NU>::new(
+        cfg,
+        &PlantFlags {
+            channel: a.channel,
+            rest_angle: a.rest_angle,
+            seed: a.seed,
+            set: a.set,
+            rate_hz: DEFAULT_RATE_HZ,
+            publish_hz: DEFAULT_PUBLISH_HZ,
+            time_scale: None,
+            duration: Some(a.duration),
+            watchdog_ms: DEFAULT_WATCHDOG_MS,
+            torque_limit: None,
+            noise,
+            scale: &d.scale,
+            // Nothing is reserved for a recording here.
+            record: false,
+            hold_until_command: a.hold_until_command,
+        },
+    )?;
+    Ok(())
 }
 
 /// Resident memory of a process, KiB (`VmRSS` in `/proc/<pid>/status`), if readable.

@@ -245,6 +245,15 @@ pub struct PlantFlags<'a> {
 /// The drivetrain's motor limit when `--torque-limit` is not given, N m.
 pub const DEFAULT_TORQUE_LIMIT: f64 = 10.0;
 
+/// plant-sim's `--rate-hz` when not given, Hz.
+pub const DEFAULT_RATE_HZ: f64 = 1000.0;
+
+/// plant-sim's `--publish-hz` when not given, Hz.
+pub const DEFAULT_PUBLISH_HZ: f64 = 100.0;
+
+/// plant-sim's `--watchdog-ms` when not given, ms.
+pub const DEFAULT_WATCHDOG_MS: f64 = 100.0;
+
 /// Settings of [`plant_loop`].
 #[derive(Clone, Debug)]
 pub struct LoopSettings {
@@ -509,6 +518,82 @@ pub fn drivetrain_noise(angle: f64, speed: f64, torque: f64, seed: u64) -> Noise
         input: vec![torque],
         seed,
     }
+}
+
+/// plant-sim's noise flags as given, turned into a [`NoiseSpec`] by [`noise_spec`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoiseFlags<'a> {
+    /// `--angle-noise` (the drivetrain's; 0 when not given).
+    pub angle_noise: f64,
+    /// `--speed-noise` (the drivetrain's).
+    pub speed_noise: f64,
+    /// `--torque-noise` (the drivetrain's).
+    pub torque_noise: f64,
+    /// `--noise-seed`.
+    pub noise_seed: u64,
+    /// `--noise STATE=STD`, repeated.
+    pub noise: &'a [String],
+    /// `--input-noise INPUT=STD`, repeated.
+    pub input_noise: &'a [String],
+}
+
+/// The noise flags by name for model `M`: `--noise STATE=STD`, `--input-noise INPUT=STD`, and
+/// for the drivetrain its three named flags (which a `--noise` of the same state overrides).
+/// A bad flag is a [`BadInput`] naming it. plant-sim and the launchers (which check the flags
+/// they pass on before starting anything) both call this.
+pub fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
+    f: &NoiseFlags,
+) -> Result<NoiseSpec> {
+    let mut spec = drivetrain_noise(f.angle_noise, f.speed_noise, f.torque_noise, f.noise_seed);
+    let named = [f.angle_noise, f.speed_noise, f.torque_noise];
+    let flags = ["--angle-noise", "--speed-noise", "--torque-noise"];
+    for (flag, v) in flags.iter().zip(named) {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(bad(format!(
+                "{flag} must be a finite standard deviation >= 0, got {v}"
+            )));
+        }
+    }
+    if M::NAME != "drivetrain" {
+        if named.iter().any(|v| *v != 0.0) {
+            return Err(bad(format!(
+                "--angle-noise, --speed-noise and --torque-noise are the drivetrain's; model \
+                 \"{}\" takes --noise STATE=STD and --input-noise INPUT=STD",
+                M::NAME
+            )));
+        }
+        spec.measurement = vec![0.0; NX];
+        spec.input = vec![0.0; NU];
+    }
+    let lists = [
+        (
+            "--noise",
+            f.noise,
+            &mut spec.measurement,
+            M::STATES.map(|q| q.name).to_vec(),
+        ),
+        (
+            "--input-noise",
+            f.input_noise,
+            &mut spec.input,
+            M::INPUTS.map(|q| q.name).to_vec(),
+        ),
+    ];
+    for (flag, specs, values, names) in lists {
+        values.resize(names.len(), 0.0);
+        for s in specs {
+            let (name, std) = parse_assignment(flag, s)?;
+            let i = names.iter().position(|n| *n == name).ok_or_else(|| {
+                bad(format!(
+                    "{flag} {s:?}: \"{name}\" is not one of model \"{}\"'s ({})",
+                    M::NAME,
+                    names.join(", ")
+                ))
+            })?;
+            values[i] = std;
+        }
+    }
+    Ok(spec)
 }
 
 impl<M, const NX: usize, const NU: usize> PlantSetup<M, NX, NU>

@@ -40,7 +40,8 @@ fn check_files(a: &DemoArgs, files: &DemoFiles) -> Result<()> {
 const MODEL_DEMO_PERIODS: f64 = 50.0;
 
 /// The checked configuration and the plant time to run. The plant's own flags (`--set`,
-/// `--seed` of another model) are checked by plant-sim, which exits 2 naming them.
+/// `--scale`, `--seed`, the noise flags) are checked next with plant-sim's checks
+/// ([`PlantArgs::check`]).
 fn check(a: &DemoArgs) -> Result<(Config, f64)> {
     let cfg = a.opts.check()?;
     let drivetrain = cfg.model == ModelKind::Drivetrain;
@@ -75,6 +76,27 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     a.opts.default_channel("demo");
     let (cfg, duration) = check(&a)?;
     let files = DemoFiles::next_to(&a.out);
+    let disturbance = a.plant.disturbance();
+    let o = &a.opts;
+    let plant = PlantArgs {
+        channel: o.channel(),
+        config: o.config.as_deref(),
+        duration,
+        rest_angle: a.rest_angle,
+        seed: a.seed,
+        set: &a.set,
+        out: &files.plant_json,
+        record: &files.plant_csv,
+        rt_priority: o.rt_priority,
+        mlockall: o.mlockall,
+        disturbance: &disturbance,
+        // Any model but the drivetrain (at rest under torque 0) starts where its x0 is not
+        // an equilibrium of the safe input: its clock waits for the first plan.
+        hold_until_command: cfg.model != ModelKind::Drivetrain,
+    };
+    // The flags passed on to plant-sim, with its own checks: a bad one is refused (exit 2,
+    // naming it) before any process starts or any file is written.
+    plant.check(&cfg)?;
     check_files(&a, &files)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
@@ -82,31 +104,14 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         let _ = std::fs::remove_file(p);
     }
     let me = std::env::current_exe().context("locating the controller executable")?;
-    let run_args = a.opts.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
-    let disturbance = a.plant.disturbance();
-    let o = &a.opts;
+    let run_args = o.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
     let processes = DemoProcesses {
         model: cfg.model,
         channel: o.channel(),
         mode: o.mode.name(),
         controller: (&me, &run_args),
         plant_program: &plant_bin,
-        plant: PlantArgs {
-            channel: o.channel(),
-            config: o.config.as_deref(),
-            duration,
-            rest_angle: a.rest_angle,
-            seed: a.seed,
-            set: &a.set,
-            out: &files.plant_json,
-            record: &files.plant_csv,
-            rt_priority: o.rt_priority,
-            mlockall: o.mlockall,
-            disturbance: &disturbance,
-            // Any model but the drivetrain (at rest under torque 0) starts where its x0 is not
-            // an equilibrium of the safe input: its clock waits for the first plan.
-            hold_until_command: cfg.model != ModelKind::Drivetrain,
-        },
+        plant,
     };
     let interrupted = run_pair(&processes, &mut |line| say(&line))?;
 
