@@ -202,7 +202,12 @@ pub struct PlantReport {
     /// The true plant parameters by name: drawn with `--seed`, set with `--set`, scaled with
     /// `--scale`.
     pub parameters: BTreeMap<String, f64>,
-    /// SIGINT/SIGTERM ended the run before its duration (the key only then).
+    /// Wall seconds from the plant's first state to the first accepted command: how long the
+    /// plant held its safe input without ever hearing a controller (the whole run when none
+    /// answered; [`NO_COMMAND_WARNING_NS`] in, plant-sim warns once).
+    #[serde(default)]
+    pub no_command_s: f64,
+    /// SIGINT/SIGTERM/SIGHUP ended the run before its duration (the key only then).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
 }
@@ -280,6 +285,10 @@ pub struct LoopSettings {
     /// is not left to drift while the controller starts up.
     pub hold_until_command: bool,
 }
+
+/// After this long from the first state without an accepted command, plant-sim warns (once)
+/// that no controller answers on its channel.
+pub const NO_COMMAND_WARNING_NS: u64 = 1_000_000_000;
 
 /// How long `--hold-until-command` waits for a first command before the clock starts anyway.
 pub const HOLD_LIMIT_NS: u64 = 10_000_000_000;
@@ -740,6 +749,12 @@ struct PlantLoop<'a, M, const NX: usize, const NU: usize> {
     logged: u32,
     /// A command of another model before any was accepted: the run ends, naming both.
     refused_model: Option<PlantRejection>,
+    /// When the first state was published (0: not yet).
+    first_state_ns: u64,
+    /// When the first command was accepted (0: none yet).
+    first_command_ns: u64,
+    /// The warning that no controller answers has been given.
+    warned_silence: bool,
 }
 
 impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX, NU> {
@@ -766,7 +781,12 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
         };
         let now = monotonic_ns();
         match self.core.accept(&cmd, now) {
-            Ok(()) => self.round_trip.answered(cmd.answers_state_seq, now),
+            Ok(()) => {
+                self.round_trip.answered(cmd.answers_state_seq, now);
+                if self.first_command_ns == 0 {
+                    self.first_command_ns = now;
+                }
+            }
             Err(r @ PlantRejection::WrongModel { .. })
                 if self.core.counters().commands_received == 0 =>
             {
@@ -827,6 +847,36 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
         });
     }
 
+    /// Once, [`NO_COMMAND_WARNING_NS`] after the first state without an accepted command: a
+    /// warning in words that no controller answers (a typo in the channel, a controller that
+    /// did not start). Called between periods, after the step: the one message of a run
+    /// formats (and allocates) once, never again.
+    fn warn_if_silent(&mut self, now: u64) {
+        if self.warned_silence
+            || self.first_command_ns != 0
+            || now < self.first_state_ns + NO_COMMAND_WARNING_NS
+        {
+            return;
+        }
+        self.warned_silence = true;
+        tracing::warn!(
+            "no controller has answered on channel {:?} within {} s: the plant holds the safe \
+             input",
+            self.settings.names.channel,
+            NO_COMMAND_WARNING_NS / 1_000_000_000
+        );
+    }
+
+    /// Wall seconds the plant went without any accepted command, until `end_ns`.
+    fn no_command_s(&self, end_ns: u64) -> f64 {
+        let until = if self.first_command_ns != 0 {
+            self.first_command_ns
+        } else {
+            end_ns
+        };
+        until.saturating_sub(self.first_state_ns) as f64 * 1e-9
+    }
+
     /// With `hold_until_command`, waits (period by period, taking commands) until the first
     /// command is accepted, [`HOLD_LIMIT_NS`] passes or a signal comes; returns `false` on a
     /// signal or a controller of another model.
@@ -841,6 +891,7 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
             if !self.wait_for(deadline) {
                 return false;
             }
+            self.warn_if_silent(monotonic_ns());
         }
         true
     }
@@ -850,6 +901,7 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
     fn run(&mut self) -> (Pacer, bool) {
         // The state at t = 0, so that a waiting controller can answer at once.
         self.publish(StatusFlags::NONE);
+        self.first_state_ns = monotonic_ns();
         if !self.hold() {
             return (Pacer::new(self.settings.period_ns, monotonic_ns()), true);
         }
@@ -892,10 +944,11 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
                 next_telemetry = done + TELEMETRY_PERIOD_NS;
                 self.send_telemetry(&pacer);
             }
+            self.warn_if_silent(done);
         }
     }
 
-    fn report(&self, pacer: &Pacer, interrupted: bool) -> PlantReport {
+    fn report(&self, pacer: &Pacer, interrupted: bool, end_ns: u64) -> PlantReport {
         let x = self.core.state();
         let k = *self.core.counters();
         let drivetrain = self.settings.model == ModelKind::Drivetrain;
@@ -935,6 +988,7 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
                 .zip(&self.settings.parameters)
                 .map(|(n, v)| (n.to_string(), *v))
                 .collect(),
+            no_command_s: self.no_command_s(end_ns),
             interrupted,
         }
     }
@@ -959,6 +1013,9 @@ pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
         noise: NoiseSource::new(&settings.noise),
         logged: 0,
         refused_model: None,
+        first_state_ns: 0,
+        first_command_ns: 0,
+        warned_silence: false,
     };
     tracing::info!(
         channel = %settings.names.channel,
@@ -969,6 +1026,7 @@ pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
         "plant-sim running"
     );
     let (pacer, interrupted) = plant.run();
+    let end_ns = monotonic_ns();
     if let Some(r) = plant.refused_model {
         return Err(PortError {
             message: format!(
@@ -978,7 +1036,7 @@ pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
             bad_input: true,
         });
     }
-    let report = plant.report(&pacer, interrupted);
+    let report = plant.report(&pacer, interrupted, end_ns);
     tracing::info!(
         steps = report.steps,
         states = report.states_published,
