@@ -29,8 +29,9 @@ use std::path::PathBuf;
              drivetrain by default, do-mpc's CSTR with configs/cstr.toml): RK4 at a fixed rate, \
              states out and input plans in over iceoryx2 shared memory",
     after_help = "Runs until --duration (plant time, in the model's unit) ends or \
-                  SIGTERM/SIGINT, then writes the run summary JSON to --out (stdout without \
-                  it). Refuses (exit 2) a channel on which another plant-sim is alive, and a \
+                  SIGTERM/SIGINT/SIGHUP, then writes the run summary JSON to --out (stdout \
+                  without it). Warns once if no controller has answered 1 s after the first \
+                  state. Refuses (exit 2) a channel on which another plant-sim is alive, and a \
                   controller of another model (its first plan), naming both models. A true \
                   uncertain parameter outside its prior's support gets a warning. Exit codes: \
                   0 success, 2 bad input (a flag, a config key, an output path that cannot be \
@@ -170,7 +171,7 @@ where
         ("--out", args.out.as_deref()),
         ("--record", args.record.as_deref()),
     ])?;
-    install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
+    install_shutdown_handler().context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
     let rt = RtOptions {
         priority: args.rt_priority,
         cpu: args.cpu,

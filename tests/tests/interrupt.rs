@@ -249,7 +249,11 @@ fn running_demo(test: &str, out: &std::path::Path, dir: &std::path::Path) -> (Pr
     assert!(demo.exited().is_none(), "{}", demo.stderr());
     let children = demo_children(&demo.stdout());
     for pid in children {
-        assert!(running(pid), "child {pid} is not running:\n{}", demo.stdout());
+        assert!(
+            running(pid),
+            "child {pid} is not running:\n{}",
+            demo.stdout()
+        );
     }
     (demo, children)
 }

@@ -53,8 +53,8 @@ static ALLOCATOR: controller::runtime::alloc_count::CountingAllocator =
     about = "Real-time receding-horizon gPC controller for the drivetrain, over iceoryx2",
     after_help = "Exit codes: 0 success, 2 bad input (a flag, a config key, an output path that \
                   cannot be written, a channel that already has a live process in the same \
-                  role), 130 interrupted (SIGINT/SIGTERM; demo, soak and campaign write what \
-                  they have first), 1 other failure."
+                  role), 130 interrupted (SIGINT/SIGTERM/SIGHUP; demo, soak and campaign write \
+                  what they have first), 1 other failure."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -377,7 +377,7 @@ fn run(a: RunArgs) -> Result<()> {
         ("--out", a.out.as_deref()),
         ("--record", a.record.as_deref()),
     ])?;
-    install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
+    install_shutdown_handler().context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
     let rt = RtOptions {
         priority: a.opts.rt_priority,
         cpu: a.opts.cpu,
