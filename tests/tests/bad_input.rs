@@ -162,5 +162,15 @@ fn demo_checks_the_plants_flags_before_starting_anything() {
         expect_2("controller", &a, needle);
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "demo {args:?}");
     }
+    // The soak checks them as well, before its episodes folder exists.
+    for (args, needle) in [
+        (&["--scale", "dampnig=1.2"][..], "dampnig"),
+        (&["--torque-noise", "-1"][..], "--torque-noise"),
+    ] {
+        let mut a = vec!["soak", "--duration", "10", "--out", out];
+        a.extend_from_slice(args);
+        expect_2("controller", &a, needle);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "soak {args:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

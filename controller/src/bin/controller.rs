@@ -218,6 +218,13 @@ struct DemoArgs {
     plot: Option<PathBuf>,
 }
 
+/// A line on stdout. A terminal that has gone (closed, which is what sent the SIGHUP) fails
+/// the write (EIO): a launcher goes on to write its summary rather than panic.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stdout(), "{line}");
+}
+
 fn bad(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(msg.into()))
 }

@@ -608,6 +608,18 @@ impl SoakPlan {
         })
     }
 
+    /// plant-sim's flags (noise, mismatch), checked as plant-sim checks them, so that a bad one
+    /// is refused (exit 2, naming it) before any process starts or any file is written; the
+    /// drawn parameters lie inside their ranges by construction.
+    pub fn check_plant_flags(&self, channel: &str, files: &SoakFiles) -> Result<()> {
+        let Some(first) = self.plants.first() else {
+            return Ok(());
+        };
+        let set = first.set_args();
+        let paths = [files.episode(0, "json"), files.episode(0, "csv")];
+        episode_plant(self, channel, first, &set, [&paths[0], &paths[1]]).check(&self.cfg)
+    }
+
     /// Published states per episode (t = 0 included).
     fn states_per_episode(&self) -> usize {
         (self.episode / self.state_period).round() as usize + 1
@@ -704,23 +716,8 @@ pub fn run_episodes(
     for (i, truth) in plan.plants.iter().enumerate() {
         let (out, record) = (files.episode(i, "json"), files.episode(i, "csv"));
         let set = truth.set_args();
-        let mut plant = PlantArgs {
-            channel: procs.channel,
-            config: plan.config_path.as_deref(),
-            duration: plan.episode,
-            rest_angle: truth.rest_angle(),
-            seed: None,
-            set: &set,
-            out: &out,
-            record: &record,
-            rt_priority: plan.rt_priority,
-            mlockall: plan.mlockall,
-            disturbance: &plan.disturbance,
-            // As in the demo: a model whose initial state is not at rest under the safe input
-            // waits for the first plan (the drivetrain is at rest under torque 0).
-            hold_until_command: plan.cfg.model != ModelKind::Drivetrain,
-        }
-        .start(procs.plant)?;
+        let mut plant =
+            episode_plant(plan, procs.channel, truth, &set, [&out, &record]).start(procs.plant)?;
         let status = watch_episode(&mut plant, &mut ctrl, &mut live, t0)?;
         // A plant that the group's SIGINT stopped exits 0 before the soak looks at its flag.
         live.interrupted |= shutdown_requested();
@@ -753,6 +750,33 @@ pub fn run_episodes(
     }
     live.wall_s = t0.elapsed().as_secs_f64();
     Ok(live)
+}
+
+/// The plant-sim run of one episode: its plant `truth` (`set`: its `--set` values), its
+/// outputs `[json, csv]`.
+fn episode_plant<'a>(
+    plan: &'a SoakPlan,
+    channel: &'a str,
+    truth: &EpisodePlant,
+    set: &'a [String],
+    outputs: [&'a Path; 2],
+) -> PlantArgs<'a> {
+    PlantArgs {
+        channel,
+        config: plan.config_path.as_deref(),
+        duration: plan.episode,
+        rest_angle: truth.rest_angle(),
+        seed: None,
+        set,
+        out: outputs[0],
+        record: outputs[1],
+        rt_priority: plan.rt_priority,
+        mlockall: plan.mlockall,
+        disturbance: &plan.disturbance,
+        // As in the demo: a model whose initial state is not at rest under the safe input
+        // waits for the first plan (the drivetrain is at rest under torque 0).
+        hold_until_command: plan.cfg.model != ModelKind::Drivetrain,
+    }
 }
 
 /// Waits for one episode's plant, sampling the controller's RSS; stops the plant on

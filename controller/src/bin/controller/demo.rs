@@ -3,7 +3,7 @@
 //! plot. The run and the summary are `controller::runtime::demo`.
 
 use super::demo_plot::Series;
-use super::{bad, positive, DemoArgs};
+use super::{bad, positive, say, DemoArgs};
 use anyhow::{Context, Result};
 use controller::config::Config;
 use controller::model::ModelKind;
@@ -132,13 +132,6 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// A line on stdout. A terminal that has gone (closed, which is what sent the SIGHUP) fails
-/// the write (EIO): the demo goes on to write its summary rather than panic.
-fn say(line: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stdout(), "{line}");
 }
 
 /// The summary line: the drivetrain's tracking of the ramp, or any model's setpoints and

@@ -4,7 +4,7 @@
 //! recordings are checked. The episodes, the checks and the report are
 //! `controller::runtime::soak`; this parses the flags, prints and plots.
 
-use super::ControllerOpts;
+use super::{say, ControllerOpts};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use controller::model::ModelKind;
@@ -154,6 +154,7 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
     a.opts.default_channel("soak");
     let plan = plan(&a)?;
     let files = SoakFiles::next_to(&a.out);
+    plan.check_plant_flags(a.opts.channel(), &files)?;
     prepare(&a, &files)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
@@ -167,15 +168,15 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
         controller: (&me, &run_args),
         plant: &plant_bin,
     };
-    let live = run_episodes(&plan, &processes, &files, &mut |line| println!("{line}"))?;
-    println!("soak: checking {} episodes", live.ran);
+    let live = run_episodes(&plan, &processes, &files, &mut |line| say(&line))?;
+    say(&format!("soak: checking {} episodes", live.ran));
     let report = analyse(&plan, &files, &live)?;
     write_report(&a.out, &report)?;
     print_summary(&report);
-    println!("soak: wrote {}", a.out.display());
+    say(&format!("soak: wrote {}", a.out.display()));
     if let Some(p) = &a.plot {
         plot_soak(p, &report, &live.rss, live.warm_up_s)?;
-        println!("soak: wrote {}", p.display());
+        say(&format!("soak: wrote {}", p.display()));
     }
     if !a.keep_records {
         let _ = std::fs::remove_file(&files.ctrl_csv);
@@ -199,7 +200,7 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
 }
 
 fn print_summary(r: &SoakReport) {
-    println!(
+    say(&format!(
         "soak: {} episodes, {} {} plant time in {:.0} s; states {} published, {} answered, {} \
          missed; commands {} applied, {} lost; plant overruns {} of {} steps; late plans {}; \
          watchdog events {}; cycle max {} us; round trip max {:.0} us",
@@ -218,22 +219,22 @@ fn print_summary(r: &SoakReport) {
         r.totals.watchdog_events,
         r.cycle_us.max,
         r.round_trip_max_us,
-    );
+    ));
     if let Some(m) = &r.rss {
-        println!(
+        say(&format!(
             "soak: controller RSS {} KiB after the warm-up, {} KiB at the end, growth {} KiB",
             m.after_warm_up_kib, m.end_kib, m.growth_kib
-        );
+        ));
     }
     for c in &r.checks {
-        println!(
+        say(&format!(
             "soak: [{}] {:<34} {:>12.6} (limit {}) {}",
             if c.passed { "pass" } else { "FAIL" },
             c.name,
             c.value,
             c.limit,
             c.detail
-        );
+        ));
     }
 }
 
