@@ -122,12 +122,7 @@ fn drivetrain_only_commands_refuse_another_model() {
     let out = std::env::temp_dir().join(format!("models-{}.json", std::process::id()));
     let out = out.to_str().unwrap();
     let controller = env!("CARGO_BIN_EXE_controller");
-    let cases: [(&str, Vec<&str>, &str); 4] = [
-        (
-            controller,
-            vec!["soak", "--config", config, "--out", out],
-            "plant.model",
-        ),
+    let cases: [(&str, Vec<&str>, &str); 3] = [
         (
             controller,
             vec!["run", "--config", config, "--mode", "adaptive"],

@@ -542,7 +542,7 @@ pub fn state_period(cfg: &Config) -> f64 {
 
 /// The episodes' plants drawn from the configured prior with `seed`: the drivetrain's rest
 /// angle (the configured one when it is not uncertain), or every uncertain parameter of any
-/// other model (which must have one: episodes of one plant would repeat one run).
+/// other model (the configured plant in every episode when none is).
 fn draw_plants(cfg: &Config, n: usize, seed: u64) -> Result<Vec<EpisodePlant>> {
     if cfg.model == ModelKind::Drivetrain {
         let angles = if cfg.uncertain.iter().any(|u| u.parameter == "rest_angle") {
@@ -551,6 +551,9 @@ fn draw_plants(cfg: &Config, n: usize, seed: u64) -> Result<Vec<EpisodePlant>> {
             vec![cfg.plant.rest_angle; n]
         };
         return Ok(angles.into_iter().map(EpisodePlant::RestAngle).collect());
+    }
+    if cfg.uncertain.is_empty() {
+        return Ok(vec![EpisodePlant::Parameters(Vec::new()); n]);
     }
     let draws = draw_parameters(cfg, n, seed)?;
     Ok(draws
@@ -1444,6 +1447,12 @@ mod tests {
             seen.push(v[0].1);
         }
         assert!(seen.windows(2).all(|w| w[0] != w[1]), "{seen:?}");
+        // Without an uncertain parameter every episode runs the configured plant.
+        let mut fixed = cfg.clone();
+        fixed.uncertain.clear();
+        let same = draw_plants(&fixed, 3, 3).unwrap();
+        assert!(same.iter().all(|p| p.set_args().is_empty()));
+        assert_eq!(same[0].truth(&fixed), fixed.parameter_vector());
         // The drivetrain draws its rest angle only, as before.
         let d = draw_plants(&Config::paper(), 2, 3).unwrap();
         assert!(d
