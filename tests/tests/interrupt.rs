@@ -264,6 +264,10 @@ fn running_demo(test: &str, out: &std::path::Path, dir: &std::path::Path) -> (Pr
 #[test]
 fn sighup_to_the_demos_process_group_writes_the_summary_and_exits_130() {
     let _one = one_at_a_time();
+    // Under nohup (a CI started so) SIGHUP is ignored, the children inherit that and keep it,
+    // as nohup asks; a terminal's session does not ignore it: its demo starts with the default.
+    // SAFETY: no other thread of this test binary handles SIGHUP.
+    unsafe { libc::signal(libc::SIGHUP, libc::SIG_DFL) };
     let test = "demo-sighup-group";
     let dir = scratch_dir(test);
     let out = dir.join("run.json");
