@@ -9,25 +9,26 @@ const LONG: Duration = Duration::from_secs(120);
 
 const WARNING: &str = "no controller has answered on channel";
 
+/// plant-sim for 2 s of plant time on `channel`, its report to `out`.
+fn two_second_plant(channel: &str, out: &std::path::Path, dir: &std::path::Path) -> Proc {
+    let args = [
+        "--channel",
+        channel,
+        "--duration",
+        "2",
+        "--out",
+        path_str(out),
+    ];
+    Proc::spawn("plant", &bin("plant-sim"), &args, dir)
+}
+
 #[test]
 fn a_plant_alone_on_its_channel_warns_once_and_reports_the_time_without_commands() {
     let test = "plant-alone";
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let out = dir.join("plant.json");
-    let mut plant = Proc::spawn(
-        "plant",
-        &bin("plant-sim"),
-        &[
-            "--channel",
-            &channel,
-            "--duration",
-            "2",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        &dir,
-    );
+    let mut plant = two_second_plant(&channel, &out, &dir);
     let s = plant.wait(LONG);
     let err = plant.stderr();
     assert!(s.success(), "{s}\n{err}");
@@ -53,19 +54,7 @@ fn a_plant_with_a_controller_does_not_warn() {
     let channel = unique_channel(test);
     let out = dir.join("plant.json");
     let mut ctrl = start_controller("controller", &channel, &[], &dir, LONG);
-    let mut plant = Proc::spawn(
-        "plant",
-        &bin("plant-sim"),
-        &[
-            "--channel",
-            &channel,
-            "--duration",
-            "2",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        &dir,
-    );
+    let mut plant = two_second_plant(&channel, &out, &dir);
     let s = plant.wait(LONG);
     let err = plant.stderr();
     assert!(s.success(), "{s}\n{err}");
