@@ -127,21 +127,7 @@ fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
     // Without --channel it runs on a channel of its own.
     let own = format!("channel \"demo-{}\"", demo.pid());
     assert!(demo.stdout().contains(&own), "{}", demo.stdout());
-    demo.signal_group(libc::SIGINT);
-    let s = demo.wait(LONG);
-    demo.assert_no_panic();
-    assert_eq!(
-        s.code(),
-        Some(130),
-        "{s}\n{}\n{}",
-        demo.stdout(),
-        demo.stderr()
-    );
-    let r: DemoReport = read(&out);
-    assert!(r.interrupted, "{r:#?}");
-    let t = r.duration_s;
-    assert!(t > 0.0 && t < 60.0, "{r:#?}");
-    assert!(r.messages.commands_applied > 0, "{r:#?}");
+    interrupted_demo(&mut demo, libc::SIGINT, &out);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -231,6 +217,26 @@ fn running(pid: u32) -> bool {
     }
 }
 
+/// Sends `sig` to a running 60 s demo's process group: it exits 130 without a panic, and its
+/// summary at `out` is marked interrupted, shorter than 60 s, with commands applied.
+fn interrupted_demo(demo: &mut Proc, sig: i32, out: &std::path::Path) -> DemoReport {
+    demo.signal_group(sig);
+    let s = demo.wait(LONG);
+    demo.assert_no_panic();
+    assert_eq!(
+        s.code(),
+        Some(130),
+        "{s}\n{}\n{}",
+        demo.stdout(),
+        demo.stderr()
+    );
+    let r: DemoReport = read(out);
+    assert!(r.interrupted, "{r:#?}");
+    assert!(r.duration_s > 0.0 && r.duration_s < 60.0, "{r:#?}");
+    assert!(r.messages.commands_applied > 0, "{r:#?}");
+    r
+}
+
 /// Starts `controller demo --duration 60` in its own process group on a channel of its own
 /// and waits for its first status line; returns it with its children's pids.
 fn running_demo(test: &str, out: &std::path::Path, dir: &std::path::Path) -> (Proc, [u32; 2]) {
@@ -272,20 +278,7 @@ fn sighup_to_the_demos_process_group_writes_the_summary_and_exits_130() {
     let dir = scratch_dir(test);
     let out = dir.join("run.json");
     let (mut demo, children) = running_demo(test, &out, &dir);
-    demo.signal_group(libc::SIGHUP);
-    let s = demo.wait(LONG);
-    demo.assert_no_panic();
-    assert_eq!(
-        s.code(),
-        Some(130),
-        "{s}\n{}\n{}",
-        demo.stdout(),
-        demo.stderr()
-    );
-    let r: DemoReport = read(&out);
-    assert!(r.interrupted, "{r:#?}");
-    assert!(r.duration_s > 0.0 && r.duration_s < 60.0, "{r:#?}");
-    assert!(r.messages.commands_applied > 0, "{r:#?}");
+    interrupted_demo(&mut demo, libc::SIGHUP, &out);
     // The processes' own outputs were written too: they stopped as on SIGINT.
     for side in ["run.plant.json", "run.controller.json"] {
         assert!(dir.join(side).is_file(), "{side} missing");
