@@ -245,7 +245,7 @@ impl Check {
 /// One episode's figures. The drivetrain's keys (`rest_angle`, `rms_angle`,
 /// `max_error_after_settle`, `final_angle`) are absent for another model, whose `parameters`,
 /// `final_state` and bound counts are absent for the drivetrain.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Episode {
     /// The drivetrain plant's true rest angle.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -268,6 +268,9 @@ pub struct Episode {
     /// Largest angle error after the settle time (the drivetrain).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_error_after_settle: Option<f64>,
+    /// The same of the exact in-process loop of the same rest angle (the drivetrain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_error_after_settle_in_process: Option<f64>,
     /// Largest gap to the in-process loop: the drivetrain's angle, rad; any other model's
     /// largest over its states, each as a fraction of its span in the in-process run.
     #[serde(deserialize_with = "f64_or_nan")]
@@ -275,6 +278,9 @@ pub struct Episode {
     /// The drivetrain plant's final angle.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub final_angle: Option<f64>,
+    /// The exact in-process loop's final angle (the drivetrain).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_angle_in_process: Option<f64>,
     /// Any other model's final state.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub final_state: Vec<f64>,
@@ -387,8 +393,9 @@ pub struct SoakReport {
 pub struct SoakLimits {
     /// Deadline misses allowed, as a fraction of plant periods and of controller cycles.
     pub max_miss_fraction: f64,
-    /// The drivetrain: largest angle error allowed after the settle time, rad.
-    pub max_angle_error: f64,
+    /// The drivetrain: largest angle error allowed after the settle time, rad; `None`: each
+    /// episode's error judged against its in-process loop's (see [`SoakLimits::excess_allowed`]).
+    pub max_angle_error: Option<f64>,
     /// The drivetrain: settle time of an episode, s.
     pub settle: f64,
     /// Largest deviation from the in-process closed loop: the drivetrain's angle in rad; any
@@ -399,6 +406,19 @@ pub struct SoakLimits {
     pub max_cost_ratio: f64,
     /// Largest growth of the controller's RSS after the first episode, KiB.
     pub max_rss_growth_kib: u64,
+}
+
+impl SoakLimits {
+    /// The drivetrain without `--max-angle-error`: how far an episode's angle error after the
+    /// settle time may exceed its in-process loop's: `max_deviation` (the two processes follow
+    /// the exact loop), or 0.5 rad when the plant has noise or a mismatch that loop lacks.
+    pub fn excess_allowed(&self, disturbed: bool) -> f64 {
+        if disturbed {
+            0.5
+        } else {
+            self.max_deviation
+        }
+    }
 }
 
 /// The true plant of one episode.
@@ -513,7 +533,9 @@ impl SoakLength {
 }
 
 fn check_limits(l: &SoakLimits, episode: f64) -> Result<()> {
-    positive("--max-angle-error", l.max_angle_error)?;
+    if let Some(a) = l.max_angle_error {
+        positive("--max-angle-error", a)?;
+    }
     positive("--max-deviation", l.max_deviation)?;
     positive("--max-cost-ratio", l.max_cost_ratio)?;
     if !(l.max_miss_fraction.is_finite() && (0.0..=1.0).contains(&l.max_miss_fraction)) {
@@ -971,9 +993,18 @@ struct ControlFit {
     cost: f64,
     cost_in_process: f64,
     deviation: f64,
-    /// The drivetrain's `(rms angle error, largest error after the settle time)`.
-    angle_errors: Option<(f64, f64)>,
+    /// The drivetrain's angle errors.
+    angle_errors: Option<AngleErrors>,
     bound_violations: Option<BoundCounts>,
+}
+
+/// The drivetrain's tracking of its ramp, by the two processes and by the in-process loop.
+#[derive(Clone, Copy)]
+struct AngleErrors {
+    rms: f64,
+    after_settle: f64,
+    after_settle_in_process: f64,
+    final_in_process: f64,
 }
 
 /// The drivetrain's episode at rest angle `rest_angle`: its ramp tracking, and its angle against
@@ -999,16 +1030,19 @@ fn drivetrain_fit(plan: &SoakPlan, rest_angle: f64, rows: &[PlantRecord]) -> Res
             reference.samples.get(k).map(|s| (s[1] - angle).abs())
         })
         .fold(0.0, f64::max);
-    let after_settle = max_error_after(
-        samples.iter().map(|s| (s.0, s.1)),
-        plan.limits.settle,
-        |t| ramp(t).angle,
-    );
+    let (settle, ramp_angle) = (plan.limits.settle, |t| ramp(t).angle);
+    let in_process = reference.samples.iter().map(|s| (s[0], s[1]));
+    let errors = AngleErrors {
+        rms: track.rms_angle,
+        after_settle: max_error_after(samples.iter().map(|s| (s.0, s.1)), settle, ramp_angle),
+        after_settle_in_process: max_error_after(in_process, settle, ramp_angle),
+        final_in_process: reference.samples.last().map_or(f64::NAN, |s| s[1]),
+    };
     Ok(ControlFit {
         cost: track.cost,
         cost_in_process: reference.cost,
         deviation,
-        angle_errors: Some((track.rms_angle, after_settle)),
+        angle_errors: Some(errors),
         bound_violations: None,
     })
 }
@@ -1102,10 +1136,12 @@ fn episode(
         run_id: p.run_id,
         cost: fit.cost,
         cost_in_process: fit.cost_in_process,
-        rms_angle: fit.angle_errors.map(|e| e.0),
-        max_error_after_settle: fit.angle_errors.map(|e| e.1),
+        rms_angle: fit.angle_errors.map(|e| e.rms),
+        max_error_after_settle: fit.angle_errors.map(|e| e.after_settle),
+        max_error_after_settle_in_process: fit.angle_errors.map(|e| e.after_settle_in_process),
         deviation_from_in_process: fit.deviation,
         final_angle: drivetrain.then_some(p.final_angle),
+        final_angle_in_process: fit.angle_errors.map(|e| e.final_in_process),
         final_state: if drivetrain {
             Vec::new()
         } else {
@@ -1221,34 +1257,10 @@ fn checks(
 /// and its rotation; any other model's setpoint cost and `[[constraint]]` bounds against the
 /// in-process loop of the same plant.
 fn control_checks(plan: &SoakPlan, episodes: &[Episode]) -> [Check; 2] {
-    let l = &plan.limits;
     if plan.cfg.model == ModelKind::Drivetrain {
-        let after_settle = episodes
-            .iter()
-            .map(|e| e.max_error_after_settle.unwrap_or(f64::NAN))
-            .fold(0.0, f64::max);
-        let not_rotated = episodes
-            .iter()
-            .filter(|e| !e.final_angle.is_some_and(|a| a > ROTATION_THRESHOLD))
-            .count();
-        return [
-            Check::at_most(
-                "tracking_error_after_settle",
-                after_settle,
-                l.max_angle_error,
-                format!(
-                    "largest |angle - r1| after {} s in any episode, rad",
-                    l.settle
-                ),
-            ),
-            Check::at_most(
-                "every_episode_rotates",
-                not_rotated as f64,
-                0.0,
-                "episodes whose final angle stays below 2 pi",
-            ),
-        ];
+        return drivetrain_checks(plan, episodes);
     }
+    let l = &plan.limits;
     let ratio = episodes
         .iter()
         .map(|e| e.cost / e.cost_in_process.max(f64::MIN_POSITIVE))
@@ -1277,6 +1289,47 @@ fn control_checks(plan: &SoakPlan, episodes: &[Episode]) -> [Check; 2] {
         let not_judged = |c: Check| Check::not_judged(&c.name, c.value, f64::INFINITY, NOISY);
         [not_judged(cost), not_judged(bounds)]
     }
+}
+
+/// The drivetrain's tracking after the settle time and its rotation. With `--max-angle-error`
+/// the error is judged against that fixed limit; without it, against the design's own: an
+/// episode's error beyond that of the in-process loop of the same rest angle (a speed limit, say,
+/// slows the catch-up in both), by at most `--max-deviation` (the plant's noise or mismatch: 0.5
+/// rad). An episode must rotate where its in-process loop does.
+fn drivetrain_checks(plan: &SoakPlan, episodes: &[Episode]) -> [Check; 2] {
+    let l = &plan.limits;
+    let largest = |f: &dyn Fn(&Episode) -> f64| episodes.iter().map(f).fold(0.0, f64::max);
+    let error = |e: &Episode| e.max_error_after_settle.unwrap_or(f64::NAN);
+    let tracking = match l.max_angle_error {
+        Some(limit) => Check::at_most(
+            "tracking_error_after_settle",
+            largest(&error),
+            limit,
+            format!("largest |angle - r1| after {} s in any episode, rad", l.settle),
+        ),
+        None => Check::at_most(
+            "tracking_error_after_settle",
+            largest(&|e| error(e) - e.max_error_after_settle_in_process.unwrap_or(f64::NAN)),
+            l.excess_allowed(!plan.disturbance.is_none()),
+            format!(
+                "largest excess of an episode's |angle - r1| after {} s over the in-process \
+                 loop's of the same rest angle, rad",
+                l.settle
+            ),
+        ),
+    };
+    let rotates = |a: Option<f64>| a.is_some_and(|a| a > ROTATION_THRESHOLD);
+    let not_rotated = episodes
+        .iter()
+        .filter(|e| !rotates(e.final_angle) && rotates(e.final_angle_in_process))
+        .count();
+    let rotation = Check::at_most(
+        "every_episode_rotates",
+        not_rotated as f64,
+        0.0,
+        "episodes whose final angle stays below 2 pi where the in-process loop's passes it",
+    );
+    [tracking, rotation]
 }
 
 /// Why a check against the exact in-process loop is not judged.
@@ -1458,6 +1511,50 @@ mod tests {
         assert!(d
             .iter()
             .all(|p| p.rest_angle().is_some() && p.set_args().is_empty()));
+    }
+
+    /// Without `--max-angle-error` the drivetrain's tracking is judged against the in-process
+    /// loop's of the same rest angle (a design that lags is not a runtime failure); with it,
+    /// against the fixed limit.
+    #[test]
+    fn the_drivetrains_tracking_is_judged_against_its_in_process_loop() {
+        let limits = SoakLimits {
+            max_miss_fraction: 0.05,
+            max_angle_error: None,
+            settle: 5.0,
+            max_deviation: 0.05,
+            max_cost_ratio: 1.25,
+            max_rss_growth_kib: 1024,
+        };
+        let length = SoakLength {
+            duration: 20.0,
+            episode: 10.0,
+        };
+        let mut plan = SoakPlan::new(Config::paper(), Mode::Robust, length, 1, limits).unwrap();
+        let episode = |error: f64, in_process: f64, angle: f64, angle_in_process: f64| Episode {
+            max_error_after_settle: Some(error),
+            max_error_after_settle_in_process: Some(in_process),
+            final_angle: Some(angle),
+            final_angle_in_process: Some(angle_in_process),
+            ..Episode::default()
+        };
+        // A lagging design (0.6 rad, as under a speed limit) followed to 0.01 rad passes.
+        let lagging = [episode(0.61, 0.60, 7.0, 7.0), episode(0.2, 0.2, 7.0, 7.0)];
+        let [tracking, rotation] = control_checks(&plan, &lagging);
+        assert!(tracking.passed && rotation.passed, "{tracking:?} {rotation:?}");
+        assert!((tracking.value - 0.01).abs() < 1e-12, "{tracking:?}");
+        // 0.1 rad beyond the loop's own error fails; so does a plant that stops where the
+        // loop rotates, but not one that stops where the loop stops too.
+        let worse = [episode(0.7, 0.6, 5.0, 7.0), episode(0.2, 0.2, 5.0, 5.0)];
+        let [tracking, rotation] = control_checks(&plan, &worse);
+        assert!(!tracking.passed && !rotation.passed, "{tracking:?} {rotation:?}");
+        assert_eq!(rotation.value, 1.0);
+        // The fixed limit judges the error itself; noise allows 0.5 rad beyond the loop's.
+        plan.limits.max_angle_error = Some(0.5);
+        assert!(!control_checks(&plan, &lagging)[0].passed);
+        plan.limits.max_angle_error = None;
+        plan.disturbance.angle_noise = Some(0.01);
+        assert!(control_checks(&plan, &worse)[0].passed);
     }
 
     #[test]

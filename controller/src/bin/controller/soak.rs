@@ -50,9 +50,11 @@ pub struct SoakArgs {
     /// 1.2% with two CPU-bound jobs beside; a plant that cannot keep its rate misses far more.
     #[arg(long, default_value_t = 0.05, value_name = "F")]
     max_miss_fraction: f64,
-    /// The drivetrain: largest angle error allowed after the settle time of each episode, rad
-    /// (default 0.5). The exact in-process loop lags by up to 0.41 rad after 5 s at the ends of
-    /// the prior's support.
+    /// The drivetrain: largest angle error allowed after the settle time of each episode, rad.
+    /// Without it, each episode's error may exceed that of the exact in-process loop of the
+    /// same rest angle by `--max-deviation` (0.5 rad with plant noise or a mismatch): the loop
+    /// itself lags by up to 0.41 rad after 5 s at the ends of the prior's support, and more
+    /// under a speed limit.
     #[arg(long, value_name = "RAD")]
     max_angle_error: Option<f64>,
     /// The drivetrain: settle time of an episode (the MPC closes the initial offset first), s
@@ -120,7 +122,7 @@ fn plan(a: &SoakArgs) -> Result<SoakPlan> {
         a.seed,
         SoakLimits {
             max_miss_fraction: a.max_miss_fraction,
-            max_angle_error: a.max_angle_error.unwrap_or(0.5),
+            max_angle_error: a.max_angle_error,
             settle: a.settle.unwrap_or(if drivetrain { 5.0 } else { 0.0 }),
             max_deviation: a
                 .max_deviation
