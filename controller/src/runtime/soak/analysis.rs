@@ -1,0 +1,284 @@
+//! The soak's report from its recordings: every complete episode against the exact in-process
+//! closed loop of the same plant, the totals and the checks.
+
+use super::checks::{account_states, held_command_regressions, ControllerRun};
+use super::checks::{checks, controller_runs, max_error_after, rss_figures, ControllerFigures};
+use super::episodes::{Live, SoakFiles};
+use super::plan::{EpisodePlant, SoakPlan};
+use super::report::{BoundCounts, Episode, SoakReport, Totals};
+use super::{PLANT_HZ, PUBLISH_HZ};
+use crate::mpc::{closed_loop, model_loop_at, ClosedLoopSpec, ModelLoopResult};
+use crate::noise::NoiseSpec;
+use crate::progress::Progress;
+use crate::runtime::demo;
+use crate::runtime::plant_loop::{PlantRecord, PlantReport};
+use crate::runtime::record::read_records;
+use crate::runtime::reference::ramp;
+use crate::runtime::report::read_report;
+use crate::runtime::serve::{ControllerRunReport, CycleRecord};
+use crate::runtime::tracking::tracking;
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use std::collections::{BTreeMap, HashMap};
+
+/// The soak's report from its recordings: every complete episode against the in-process
+/// loop of its rest angle (in parallel), the totals and the twelve checks.
+pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakReport> {
+    let ctrl_report: ControllerRunReport = read_report(&files.ctrl_json)?;
+    let rows: Vec<CycleRecord> = read_records(&files.ctrl_csv)
+        .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
+    let runs = controller_runs(&rows);
+    let progress = Progress::new(live.ran as u64, "soak: in-process reference", "episodes");
+    let episodes: Vec<Episode> = (0..live.ran)
+        .into_par_iter()
+        .map(|i| {
+            let e = episode(plan, files, i, &runs);
+            progress.inc();
+            e
+        })
+        .collect::<Result<_>>()?;
+    progress.finish();
+    let ctrl = ControllerFigures::of(episodes.iter().filter_map(|e| runs.get(&e.run_id)));
+    let totals = totals(&episodes, &ctrl, ctrl_report.report.counters.plant_restarts);
+    let rss = rss_figures(&live.rss, live.warm_up_s);
+    let checks = checks(plan, &episodes, &totals, &ctrl, rss.as_ref(), live);
+    let worst = episodes
+        .iter()
+        .enumerate()
+        .max_by(|x, y| badness(x.1).total_cmp(&badness(y.1)))
+        .map(|(i, _)| i + 1);
+    Ok(SoakReport {
+        duration_s: episodes.len() as f64 * plan.episode,
+        wall_s: live.wall_s,
+        episodes: episodes.len(),
+        model: plan.cfg.model.name().to_string(),
+        time_unit: plan.cfg.model.time_unit().to_string(),
+        mode: plan.mode.name().to_string(),
+        seed: plan.seed,
+        interrupted: live.interrupted,
+        passed: checks.iter().all(|c| c.passed),
+        checks,
+        totals,
+        cycle_us: ctrl_report.report.cycle_us,
+        round_trip_max_us: episodes
+            .iter()
+            .map(|e| e.round_trip_max_us)
+            .fold(0.0, f64::max),
+        rss,
+        worst_episode: worst,
+        episode: episodes,
+    })
+}
+
+/// How far an episode is from its goal: the drivetrain's largest angle error after the settle
+/// time, any other model's cost over the in-process loop's.
+fn badness(e: &Episode) -> f64 {
+    e.max_error_after_settle
+        .unwrap_or(e.cost / e.cost_in_process.max(f64::MIN_POSITIVE))
+}
+
+fn totals(episodes: &[Episode], ctrl: &ControllerFigures, restarts: u64) -> Totals {
+    let sum = |f: &dyn Fn(&Episode) -> u64| episodes.iter().map(f).sum::<u64>();
+    Totals {
+        states_published: sum(&|e| e.states.published),
+        states_answered: sum(&|e| e.states.answered),
+        states_missed: sum(&|e| e.states.gaps),
+        states_unaccounted: sum(&|e| e.states.tail_unaccounted + e.states.not_increasing),
+        commands_applied: sum(&|e| e.commands_applied),
+        commands_lost: sum(&|e| e.states.published.saturating_sub(e.commands_applied)),
+        plant_steps: sum(&|e| e.steps),
+        plant_overruns: sum(&|e| e.overruns),
+        plans_late: ctrl.late,
+        watchdog_events: sum(&|e| e.watchdog_events),
+        plant_restarts_seen: restarts,
+    }
+}
+
+/// How an episode's control went, against the exact in-process loop of the same plant.
+struct ControlFit {
+    cost: f64,
+    cost_in_process: f64,
+    deviation: f64,
+    /// The drivetrain's angle errors.
+    angle_errors: Option<AngleErrors>,
+    bound_violations: Option<BoundCounts>,
+}
+
+/// The drivetrain's tracking of its ramp, by the two processes and by the in-process loop.
+#[derive(Clone, Copy)]
+struct AngleErrors {
+    rms: f64,
+    after_settle: f64,
+    after_settle_in_process: f64,
+    final_in_process: f64,
+}
+
+/// The drivetrain's episode at rest angle `rest_angle`: its ramp tracking, and its angle against
+/// the in-process closed loop ([`closed_loop`]) at equal times.
+fn drivetrain_fit(plan: &SoakPlan, rest_angle: f64, rows: &[PlantRecord]) -> Result<ControlFit> {
+    let samples = demo::plant_samples(rows);
+    let track = tracking(&samples);
+    let reference = closed_loop(
+        &plan.cfg,
+        plan.mode,
+        ClosedLoopSpec {
+            duration: plan.episode,
+            plant_hz: PLANT_HZ,
+            control_hz: PUBLISH_HZ,
+            rest_angle,
+        },
+    )?;
+    // Both loops sample at the state period: compare at equal times.
+    let deviation = samples
+        .iter()
+        .filter_map(|&(t, angle, _)| {
+            let k = (t * PUBLISH_HZ).round() as usize;
+            reference.samples.get(k).map(|s| (s[1] - angle).abs())
+        })
+        .fold(0.0, f64::max);
+    let (settle, ramp_angle) = (plan.limits.settle, |t| ramp(t).angle);
+    let in_process = reference.samples.iter().map(|s| (s[0], s[1]));
+    let errors = AngleErrors {
+        rms: track.rms_angle,
+        after_settle: max_error_after(samples.iter().map(|s| (s.0, s.1)), settle, ramp_angle),
+        after_settle_in_process: max_error_after(in_process, settle, ramp_angle),
+        final_in_process: reference.samples.last().map_or(f64::NAN, |s| s[1]),
+    };
+    Ok(ControlFit {
+        cost: track.cost,
+        cost_in_process: reference.cost,
+        deviation,
+        angle_errors: Some(errors),
+        bound_violations: None,
+    })
+}
+
+/// The in-process loop of any model at `truth`, one state per control period from t = 0 (the
+/// initial state first), as the plant publishes them.
+fn in_process_states(plan: &SoakPlan, truth: &[f64], x0: &[f64]) -> Result<Vec<Vec<f64>>> {
+    let steps = plan.states_per_episode() - 1;
+    let substeps = (PLANT_HZ / PUBLISH_HZ).round() as usize;
+    let (cfg, noise) = (&plan.cfg, NoiseSpec::default());
+    let run: ModelLoopResult = crate::with_model!(
+        cfg.model,
+        model_loop_at,
+        (cfg, plan.mode, truth, steps, substeps, &noise)
+    )?;
+    Ok(std::iter::once(x0.to_vec()).chain(run.x).collect())
+}
+
+/// Largest gap of `recorded` to `reference` over states and equal times, each state's as a
+/// fraction of its span over `reference` (a state that does not move: of its magnitude, at
+/// least 1e-9).
+fn relative_deviation<S: AsRef<[f64]>>(recorded: &[S], reference: &[Vec<f64>]) -> f64 {
+    let nx = reference.first().map_or(0, Vec::len);
+    (0..nx)
+        .map(|i| {
+            let (lo, hi) = reference
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+                    (l.min(x[i]), h.max(x[i]))
+                });
+            let scale = (hi - lo).max(1e-6 * hi.abs().max(lo.abs())).max(1e-9);
+            let gap = recorded
+                .iter()
+                .zip(reference)
+                .map(|(r, x)| (r.as_ref()[i] - x[i]).abs())
+                .fold(0.0, f64::max);
+            gap / scale
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Any other model's episode: its setpoint cost and `[[constraint]]` bounds against those of
+/// the in-process loop of the same plant, and its states' relative gap to it.
+fn model_fit(plan: &SoakPlan, truth: &EpisodePlant, rows: &[PlantRecord]) -> Result<ControlFit> {
+    let recorded = demo::recorded_states(rows);
+    let nx = plan.cfg.model.state_names().len();
+    let x0 = recorded.first().map_or(&[][..], |x| &x[..nx]);
+    let reference = in_process_states(plan, &truth.truth(&plan.cfg), x0)?;
+    let cost = |t: Vec<demo::SetpointTracking>| t.iter().map(|s| s.sum_squared).sum();
+    let violations = |b: Vec<demo::BoundCheck>| b.iter().map(|b| b.violating as u64).sum();
+    // The recording's states at the reference's times (the same count when none was lost).
+    let n = recorded.len().min(reference.len());
+    Ok(ControlFit {
+        cost: cost(demo::setpoint_tracking(&plan.cfg, &recorded)),
+        cost_in_process: cost(demo::setpoint_tracking(&plan.cfg, &reference)),
+        deviation: relative_deviation(&recorded[..n], &reference[..n]),
+        angle_errors: None,
+        bound_violations: Some(BoundCounts {
+            two_processes: violations(demo::bound_checks(&plan.cfg, &recorded)),
+            in_process: violations(demo::bound_checks(&plan.cfg, &reference)),
+        }),
+    })
+}
+
+/// One episode from its recordings, with the in-process closed loop of the same plant.
+fn episode(
+    plan: &SoakPlan,
+    files: &SoakFiles,
+    i: usize,
+    runs: &HashMap<u32, ControllerRun>,
+) -> Result<Episode> {
+    let p: PlantReport = read_report(&files.episode(i, "json"))?;
+    let csv = files.episode(i, "csv");
+    let rows: Vec<PlantRecord> =
+        read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
+    let answered = runs.get(&p.run_id).map(|r| r.answered.as_slice());
+    let states = account_states(answered.into_iter().flatten().copied(), p.states_published);
+    let truth = &plan.plants[i];
+    let fit = match truth {
+        EpisodePlant::RestAngle(a) => drivetrain_fit(plan, *a, &rows)?,
+        EpisodePlant::Parameters(_) => model_fit(plan, truth, &rows)?,
+    };
+    let drivetrain = truth.rest_angle().is_some();
+    let parameters = match truth {
+        EpisodePlant::Parameters(v) => v.iter().cloned().collect(),
+        EpisodePlant::RestAngle(_) => BTreeMap::new(),
+    };
+    Ok(Episode {
+        rest_angle: truth.rest_angle(),
+        parameters,
+        run_id: p.run_id,
+        cost: fit.cost,
+        cost_in_process: fit.cost_in_process,
+        rms_angle: fit.angle_errors.map(|e| e.rms),
+        max_error_after_settle: fit.angle_errors.map(|e| e.after_settle),
+        max_error_after_settle_in_process: fit.angle_errors.map(|e| e.after_settle_in_process),
+        deviation_from_in_process: fit.deviation,
+        final_angle: drivetrain.then_some(p.final_angle),
+        final_angle_in_process: fit.angle_errors.map(|e| e.final_in_process),
+        final_state: if drivetrain {
+            Vec::new()
+        } else {
+            p.final_state.clone()
+        },
+        bound_violations: fit.bound_violations,
+        states,
+        commands_applied: p.commands_received,
+        commands_rejected: p.commands_rejected,
+        held_command_regressions: held_command_regressions(rows.iter().map(|r| r.command_seq)),
+        late_commands: p.late_commands,
+        overruns: p.overruns,
+        steps: p.steps,
+        watchdog_events: p.watchdog_events,
+        round_trip_max_us: p.round_trip_us.max,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_relative_deviation_is_of_each_states_span() {
+        let reference = vec![vec![0.0, 100.0], vec![1.0, 100.0], vec![2.0, 100.0]];
+        // State 0 spans 2: a gap of 0.1 is 5%; state 1 does not move: its scale is 1e-4.
+        let recorded = [[0.0, 100.0], [1.1, 100.0], [2.0, 100.0]];
+        let d = relative_deviation(&recorded, &reference);
+        assert!((d - 0.05).abs() < 1e-12, "{d}");
+        let moved = [[0.0, 100.0], [1.0, 100.00001], [2.0, 100.0]];
+        let d = relative_deviation(&moved, &reference);
+        assert!((d - 0.1).abs() < 1e-6, "{d}");
+    }
+}
