@@ -420,12 +420,14 @@ class ControllerTelemetry(ctypes.Structure):
         ("cycle_p50_us", ctypes.c_double),
         ("cycle_p99_us", ctypes.c_double),
         ("cycle_max_us", ctypes.c_double),
+        ("plans_softened", ctypes.c_uint64),
+        ("plans_infeasible", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name():
         """The iceoryx2 type name, the same as the Rust type's."""
-        return "gpc_mpc::ControllerTelemetry.v2"
+        return "gpc_mpc::ControllerTelemetry.v3"
 
 
 # The payloads of the services, and every wire structure (the payloads and the ModelTag inside

@@ -622,7 +622,7 @@ pub struct PlantTelemetry {
 /// The controller's counters, published four times a second for monitors.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("gpc_mpc::ControllerTelemetry.v2")]
+#[type_name("gpc_mpc::ControllerTelemetry.v3")]
 pub struct ControllerTelemetry {
     /// Plant time of the last state answered.
     pub plant_time: f64,
@@ -642,6 +642,10 @@ pub struct ControllerTelemetry {
     pub cycle_p99_us: f64,
     /// Cycle time max, microseconds.
     pub cycle_max_us: f64,
+    /// Plans that relaxed a soft chance constraint (solver status `softened`).
+    pub plans_softened: u64,
+    /// Of the failed plans, those whose hard chance constraints were infeasible.
+    pub plans_infeasible: u64,
 }
 
 /// One iceoryx2 service of a channel, paired with its payload type `T` once, here: a port
@@ -787,7 +791,7 @@ mod tests {
             assert_eq!(Measurement::type_name(), "gpc_mpc::Measurement.v2");
             assert_eq!(InputPlan::type_name(), "gpc_mpc::InputPlan.v2");
             assert!(PlantTelemetry::type_name().ends_with(".v2"));
-            assert!(ControllerTelemetry::type_name().ends_with(".v2"));
+            assert!(ControllerTelemetry::type_name().ends_with(".v3"));
         }
     }
 

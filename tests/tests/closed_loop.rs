@@ -244,6 +244,8 @@ fn demo_writes_the_summary_and_the_plot() {
         "round_trip_us",
         "messages",
         "deadline_misses",
+        "plant_periods_skipped",
+        "plans",
         "watchdog_events",
     ];
     let mut got = keys.clone();
@@ -275,6 +277,9 @@ fn demo_writes_the_summary_and_the_plot() {
     assert!(m.commands_sent <= m.states_received);
     assert!(m.commands_applied <= m.commands_sent);
     assert_eq!(m.lost, m.states_published - m.commands_applied);
+    // The misses named apart add up; the box-bounded MPC has no constraint to soften.
+    assert_eq!(r.deadline_misses, r.plant_periods_skipped + r.plans.late);
+    assert_eq!((r.plans.softened, r.plans.infeasible), (0, 0));
     // Starting at the nominal rest angle, the loop tracks well.
     assert!(t.rms_angle < TRACKING_BOUND);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");

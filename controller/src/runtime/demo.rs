@@ -2,6 +2,7 @@
 //! model's closed loop), a status line a second in the model's names and units, and the summary
 //! ([`DemoReport`], `run.json`) from the processes' own outputs.
 
+use super::cycle::CycleCounters;
 use super::launch::{
     child_failed, ensure_channel_free, side_path, start_controller, ChildProcess, PlantArgs, Spawn,
 };
@@ -13,7 +14,7 @@ use super::report::{f64_or_nan, read_report};
 use super::serve::{ControllerRunReport, PublishedEstimate};
 use super::signal::shutdown_requested;
 use super::stats::Percentiles;
-use super::status::{status_line, ShownEstimate, StatusSnapshots};
+use super::status::{softened_warning, status_line, ShownEstimate, StatusSnapshots};
 use super::tracking::{tracking, Tracking};
 use super::BadInput;
 use crate::config::Config;
@@ -135,8 +136,12 @@ pub struct DemoReport {
     pub round_trip_us: Percentiles,
     /// The message counts.
     pub messages: LoopMessages,
-    /// Plant periods missed plus controller plans over budget.
+    /// Plant periods skipped plus controller plans over budget (both named apart below).
     pub deadline_misses: u64,
+    /// Plant periods skipped (the plant's overruns).
+    pub plant_periods_skipped: u64,
+    /// The controller's plans by outcome.
+    pub plans: PlanOutcomes,
     /// Watchdog entries of the plant.
     pub watchdog_events: u64,
     /// SIGINT/SIGTERM stopped the plant before its duration (the key only then: a complete
@@ -146,6 +151,38 @@ pub struct DemoReport {
     /// The adaptive MPC's last estimate (`controller.json`'s `last_estimate`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_estimate: Option<PublishedEstimate>,
+}
+
+/// The controller's plans by outcome (`controller.json`'s counters): every one but the failed
+/// went out as planned; a failed or late plan was bridged by the shifted previous plan.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PlanOutcomes {
+    /// Over the time budget.
+    pub late: u64,
+    /// The planner failed (bridged when a previous plan existed).
+    pub failed: u64,
+    /// Of the failed, those whose hard chance constraints were infeasible.
+    pub infeasible: u64,
+    /// Failed with nothing to bridge: no command went out.
+    pub unbridged: u64,
+    /// Relaxed a soft chance constraint.
+    pub softened: u64,
+    /// Constrained QPs solved again from the cold start (the plan unaffected, only its time).
+    pub qp_cold_restarts: u64,
+}
+
+impl PlanOutcomes {
+    /// From the controller's counters.
+    pub fn of(k: &CycleCounters) -> Self {
+        Self {
+            late: k.plans_late,
+            failed: k.plans_failed,
+            infeasible: k.plans_infeasible,
+            unbridged: k.plans_unbridged,
+            softened: k.plans_softened,
+            qp_cold_restarts: k.qp_cold_restarts,
+        }
+    }
 }
 
 /// The demo's output files beside its summary.
@@ -223,6 +260,7 @@ pub fn run_pair(p: &DemoProcesses, say: &mut dyn FnMut(String)) -> Result<bool> 
         snapshots: StatusSnapshots::new(),
         estimate: None,
         next_ns: super::clock::monotonic_ns() + 1_000_000_000,
+        warned_softened: false,
     };
     let plant_status = loop {
         if shutdown_requested() {
@@ -245,6 +283,10 @@ pub fn run_pair(p: &DemoProcesses, say: &mut dyn FnMut(String)) -> Result<bool> 
             status.snapshots.push_plant(t);
         }
         if let Some(t) = ctrl_tel.take_latest() {
+            if let Some(w) = softened_warning(&t).filter(|_| !status.warned_softened) {
+                status.warned_softened = true;
+                say(format!("demo: {w}"));
+            }
             status.snapshots.set_controller(t);
         }
         if let Some(c) = commands.take_latest() {
@@ -283,6 +325,8 @@ struct Status {
     snapshots: StatusSnapshots,
     estimate: Option<ShownEstimate>,
     next_ns: u64,
+    /// The softened plans' warning was given.
+    warned_softened: bool,
 }
 
 impl Status {
@@ -393,6 +437,8 @@ pub fn summarise(
         round_trip_us: plant.round_trip_us,
         messages: LoopMessages::of(&plant, &ctrl),
         deadline_misses: plant.overruns + ctrl.report.deadline_misses,
+        plant_periods_skipped: plant.overruns,
+        plans: PlanOutcomes::of(&ctrl.report.counters),
         watchdog_events: plant.watchdog_events,
         interrupted,
         last_estimate: ctrl.report.last_estimate,

@@ -392,6 +392,8 @@ fn send_telemetry<P: Planner>(
         cycle_p50_us: books.cycle_hist.quantile_us(0.5),
         cycle_p99_us: books.cycle_hist.quantile_us(0.99),
         cycle_max_us: books.cycle_hist.percentiles().max,
+        plans_softened: k.plans_softened,
+        plans_infeasible: k.plans_infeasible,
     });
 }
 

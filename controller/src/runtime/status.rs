@@ -87,7 +87,8 @@ fn plant_part(p: &PlantTelemetry, model: ModelKind, r1: Option<f64>) -> String {
 
 /// The status line: the plant's part (the drivetrain's angle and its error
 /// against the reference `r1`, another model's states), the cycle percentiles, commands sent /
-/// received / lost, deadline misses, watchdog events, and the estimate when there is one.
+/// received / lost, the plant's skipped periods, the controller's late, softened and failed
+/// plans, watchdog events, and the estimate when there is one.
 pub fn status_line(
     p: &PlantTelemetry,
     c: &ControllerTelemetry,
@@ -97,20 +98,47 @@ pub fn status_line(
 ) -> String {
     let mut line = format!(
         "{}  cycle p50/p99={:6.1}/{:6.1} us  \
-         cmds sent/recv/lost={}/{}/{}  misses={}  watchdog={}",
+         cmds sent/recv/lost={}/{}/{}  periods skipped={}  \
+         plans late/softened/failed={}/{}/{}  watchdog={}",
         plant_part(p, model, r1),
         c.cycle_p50_us,
         c.cycle_p99_us,
         c.commands_sent,
         p.commands_received,
         p.states_published.saturating_sub(p.commands_received),
-        p.overruns + c.plans_late,
+        p.overruns,
+        c.plans_late,
+        c.plans_softened,
+        c.plans_failed,
         p.watchdog_events,
     );
     if let Some(e) = estimate.filter(|e| e.mean.is_finite()) {
         line += &format!("  estimate={:.3} [{:.3}, {:.3}]", e.mean, e.low, e.high);
     }
     line
+}
+
+/// Plans a monitor may see before it judges the share softened.
+const SOFTENED_AFTER: u64 = 50;
+/// The share of softened plans above which a monitor warns.
+pub const SOFTENED_WARN_FRACTION: f64 = 0.05;
+
+/// A warning in words when more than [`SOFTENED_WARN_FRACTION`] of the plans sent so far (at
+/// least 50) relaxed a soft chance constraint: the tightened bounds cannot be met from the
+/// states the plant is in, and the controller trades them against its cost every cycle.
+pub fn softened_warning(c: &ControllerTelemetry) -> Option<String> {
+    let sent = c.commands_sent;
+    let share = c.plans_softened as f64 / sent.max(1) as f64;
+    (sent >= SOFTENED_AFTER && share > SOFTENED_WARN_FRACTION).then(|| {
+        format!(
+            "warning: the chance constraints were softened in {:.0}% of the {sent} plans so far \
+             ({} plans): their tightened bounds cannot be met from the plant's states, so every \
+             such plan trades the bound against the cost (see docs/configuration.md, \
+             \"When a constraint is softened\"); the run goes on",
+            100.0 * share,
+            c.plans_softened
+        )
+    })
 }
 
 #[cfg(test)]
@@ -173,9 +201,43 @@ mod tests {
         );
         assert!(line.contains("estimate=0.902 [0.876, 0.928]"), "{line}");
         assert!(line.contains("sent/recv/lost=900/36/865"), "{line}");
+        assert!(
+            line.contains("periods skipped=0  plans late/softened/failed=0/0/0"),
+            "{line}"
+        );
         let drivetrain = status_line(&plant(9.0, 36), &c, ModelKind::Drivetrain, Some(8.5), None);
         assert!(!drivetrain.contains("estimate"));
         assert!(drivetrain.starts_with("t=  9.00 s  angle="), "{drivetrain}");
+    }
+
+    /// Skipped plant periods and the controller's late, softened and failed plans are named
+    /// apart, and a share of softened plans above 5% (after 50 plans) is warned about.
+    #[test]
+    fn plan_outcomes_are_named_and_softening_is_warned_about() {
+        let mut p = plant(2.0, 150);
+        p.overruns = 3;
+        let mut c = ControllerTelemetry {
+            plant_time: 2.0,
+            commands_sent: 200,
+            plans_late: 4,
+            plans_softened: 10,
+            plans_failed: 1,
+            ..ControllerTelemetry::default()
+        };
+        let line = status_line(&p, &c, ModelKind::Drivetrain, Some(1.0), None);
+        assert!(
+            line.contains("periods skipped=3  plans late/softened/failed=4/10/1"),
+            "{line}"
+        );
+        assert!(softened_warning(&c).is_none(), "10 of 200 is 5%");
+        c.plans_softened = 11;
+        let w = softened_warning(&c).expect("11 of 200");
+        assert!(
+            w.contains("softened in 6% of the 200 plans so far (11 plans)"),
+            "{w}"
+        );
+        c.commands_sent = 40;
+        assert!(softened_warning(&c).is_none(), "too few plans to judge");
     }
 
     #[test]

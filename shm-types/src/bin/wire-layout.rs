@@ -114,7 +114,9 @@ fn layouts() -> Vec<Layout> {
                 plans_late,
                 cycle_p50_us,
                 cycle_p99_us,
-                cycle_max_us
+                cycle_max_us,
+                plans_softened,
+                plans_infeasible
             ]
         ),
     ]

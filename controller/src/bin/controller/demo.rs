@@ -170,12 +170,17 @@ fn final_line(report: &DemoReport) -> String {
         }
     };
     format!(
-        "demo: {plant}, cycle p50 {:.1} us, round trip p50 {:.1} us, lost {}, deadline misses \
-         {}, watchdog events {}{estimate}",
+        "demo: {plant}, cycle p50 {:.1} us, round trip p50 {:.1} us, lost {}, plant periods \
+         skipped {}, plans late {} softened {} failed {} (infeasible {}), watchdog events \
+         {}{estimate}",
         report.cycle_us.p50,
         report.round_trip_us.p50,
         report.messages.lost,
-        report.deadline_misses,
+        report.plant_periods_skipped,
+        report.plans.late,
+        report.plans.softened,
+        report.plans.failed,
+        report.plans.infeasible,
         report.watchdog_events
     )
 }
