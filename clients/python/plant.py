@@ -56,6 +56,9 @@ PAPER = {
 }
 TELEMETRY_PERIOD_NS = 250_000_000
 RING = 256
+# After this long from the first state without an accepted command, the plant warns (once) that
+# no controller answers on its channel (plant-sim's NO_COMMAND_WARNING_NS).
+NO_COMMAND_WARNING_NS = 1_000_000_000
 
 
 class Drivetrain:
@@ -646,6 +649,43 @@ def resolve(a):
     return Setup(spec, params, x0, time_scale, lo, hi, safe)
 
 
+class Silence:
+    """How long the plant went without hearing a controller, as plant-sim counts it: the
+    report's ``no_command_s`` (wall seconds from the first state to the first accepted command,
+    the whole run when none was accepted) and one warning ``NO_COMMAND_WARNING_NS`` after the
+    first state if no command was accepted by then."""
+
+    def __init__(self, channel):
+        self.channel = channel
+        self.first_state_ns = 0
+        self.first_command_ns = 0
+        self.warned = False
+
+    def state_published(self, now_ns):
+        if self.first_state_ns == 0:
+            self.first_state_ns = now_ns
+
+    def command_accepted(self, now_ns):
+        if self.first_command_ns == 0:
+            self.first_command_ns = now_ns
+
+    def warning(self, now_ns):
+        """The warning's text, once, when it is due; otherwise None."""
+        if (self.warned or self.first_command_ns != 0 or self.first_state_ns == 0
+                or now_ns < self.first_state_ns + NO_COMMAND_WARNING_NS):
+            return None
+        self.warned = True
+        return (f"plant.py: warning: no controller has answered on channel {self.channel!r} "
+                f"within {NO_COMMAND_WARNING_NS // 1_000_000_000} s: the plant holds the safe "
+                "input")
+
+    def no_command_s(self, end_ns):
+        if self.first_state_ns == 0:
+            return 0.0
+        until = self.first_command_ns if self.first_command_ns != 0 else end_ns
+        return max(0, until - self.first_state_ns) * 1e-9
+
+
 class Stop:
     """Set by SIGINT / SIGTERM."""
 
@@ -699,6 +739,7 @@ def run(a, setup):
     seq = 0
     logged = 0
     other_models = set()
+    silence = Silence(a.channel)
 
     def publish(extra_flags):
         nonlocal seq
@@ -730,6 +771,7 @@ def run(a, setup):
         rejected = core.accept(cmd, now)
         if rejected is None:
             counts["received"] += 1
+            silence.command_accepted(now)
             s, ts = ring[cmd.answers_state_seq % RING]
             if s == cmd.answers_state_seq and s != 0:
                 round_trips.append(now - ts)
@@ -782,6 +824,7 @@ def run(a, setup):
           f"{a.substeps} RK4 steps, {setup.time_scale} {info.time_unit} of plant time per "
           "wall-clock second", file=sys.stderr)
     publish(0)  # the state at t = 0, so that a waiting controller answers at once
+    silence.state_published(wire.monotonic_ns())
     deadline = wire.monotonic_ns() + period_ns
     next_telemetry = deadline - period_ns + TELEMETRY_PERIOD_NS
     overrun_pending = False
@@ -813,6 +856,10 @@ def run(a, setup):
         if done >= next_telemetry:
             next_telemetry = done + TELEMETRY_PERIOD_NS
             send_telemetry()
+        warning = silence.warning(done)
+        if warning is not None:
+            print(warning, file=sys.stderr)
+    end_ns = wire.monotonic_ns()
     send_telemetry()
     # Release the ports before the file output.
     del states, commands, telemetry, node
@@ -845,6 +892,7 @@ def run(a, setup):
         "final_input": list(core.u),
         "rejected_other_model": counts["other_model"],
         "time_scale": setup.time_scale,
+        "no_command_s": silence.no_command_s(end_ns),
     })
     if a.record is not None:
         with open(a.record, "w") as f:

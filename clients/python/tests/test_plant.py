@@ -319,6 +319,33 @@ class PlantLogic(unittest.TestCase):
         self.assertEqual(p.watchdog_events, 2)
 
 
+class NoCommand(unittest.TestCase):
+    """plant-sim's no_command_s and its one warning, on a clock given here."""
+
+    def test_the_silence_until_the_first_command_is_counted_and_warned_of_once(self):
+        s = plant.Silence("lab")
+        self.assertIsNone(s.warning(5))  # no state published yet
+        s.state_published(1_000)
+        s.state_published(9_000)  # only the first state counts
+        self.assertIsNone(s.warning(1_000 + plant.NO_COMMAND_WARNING_NS - 1))
+        w = s.warning(1_000 + plant.NO_COMMAND_WARNING_NS)
+        self.assertIn("no controller has answered on channel 'lab' within 1 s", w)
+        self.assertIsNone(s.warning(1_000 + 5 * plant.NO_COMMAND_WARNING_NS))
+        # No command at all: the whole run.
+        self.assertAlmostEqual(s.no_command_s(3_000_001_000), 3.0, places=12)
+        s.command_accepted(2_500_001_000)
+        s.command_accepted(2_900_001_000)  # only the first command counts
+        self.assertAlmostEqual(s.no_command_s(3_000_001_000), 2.5, places=12)
+
+    def test_a_command_within_the_second_means_no_warning(self):
+        s = plant.Silence("lab")
+        s.state_published(10)
+        s.command_accepted(10 + plant.NO_COMMAND_WARNING_NS // 2)
+        self.assertIsNone(s.warning(10 + 10 * plant.NO_COMMAND_WARNING_NS))
+        self.assertAlmostEqual(s.no_command_s(10**12), 0.5, places=12)
+        self.assertEqual(plant.Silence("lab").no_command_s(10**12), 0.0)
+
+
 class CommandLine(unittest.TestCase):
     def run_plant(self, *args, timeout=60):
         return subprocess.run([sys.executable, os.path.join(support.CLIENT, "plant.py"), *args],
@@ -407,7 +434,8 @@ class CommandLine(unittest.TestCase):
         for key in ["rest_angle", "run_id", "steps", "states_published", "commands_received",
                     "commands_rejected", "overruns", "watchdog_events", "final_angle",
                     "final_speed", "plant_time", "round_trip_us", "late_commands",
-                    "rejected_invalid", "rejected_not_newer", "interrupted", "parameters"]:
+                    "rejected_invalid", "rejected_not_newer", "interrupted", "parameters",
+                    "no_command_s"]:
             self.assertIn(key, report)
         self.assertEqual(report["model"], "drivetrain")
         self.assertEqual(sorted(report["parameters"]), sorted(plant.PAPER))
@@ -424,6 +452,19 @@ class CommandLine(unittest.TestCase):
         self.assertTrue(all(r[6:8] == r[1:3] and r[8:14] == [0.0] * 6 and r[14] == r[3]
                             for r in rows))
         self.assertEqual(report["final_input"], [0.0])
+
+    def test_a_plant_without_controller_warns_once_and_reports_the_silence(self):
+        with tempfile.TemporaryDirectory() as d:
+            out = os.path.join(d, "p.json")
+            r = self.run_plant("--channel", support.unique_channel("silent"), "--duration",
+                               "1.5", "--out", out, timeout=120)
+            self.assertEqual(r.returncode, 0, r.stderr)
+            with open(out) as f:
+                report = json.load(f)
+        self.assertEqual(r.stderr.count("no controller has answered"), 1, r.stderr)
+        self.assertEqual(report["commands_received"], 0)
+        # No command the whole run: at least the 1.5 s it paced.
+        self.assertGreaterEqual(report["no_command_s"], 1.5 - 0.01)
 
     def test_the_cstr_alone_runs_in_hours_under_its_safe_input(self):
         with tempfile.TemporaryDirectory() as d:
