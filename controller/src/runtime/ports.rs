@@ -71,7 +71,34 @@ pub fn create_node(name: &str) -> Result<Node<Ipc>, PortError> {
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| port_error("creating the iceoryx2 node", e))
+        .map_err(|e| {
+            let mut err = port_error("creating the iceoryx2 node", e);
+            err.message.push_str(&not_ours_hint());
+            err
+        })
+}
+
+/// Why node creation fails for a user other than the one whose iceoryx2 directory exists:
+/// iceoryx2 creates its files for their owner only (its directory `rwxr-x---`), and reports
+/// only an internal error. Empty when the directory is this user's (or missing).
+fn not_ours_hint() -> String {
+    use std::os::unix::fs::MetadataExt;
+    let root = Config::global_config().global.root_path().to_string();
+    let Ok(m) = std::fs::metadata(&root) else {
+        return String::new();
+    };
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    if m.uid() == me {
+        return String::new();
+    }
+    format!(
+        " (permission denied: the iceoryx2 directory {root} belongs to user id {} with mode \
+         {:o}, and iceoryx2 gives its files and shared memory to their owner only; run as that \
+         user)",
+        m.uid(),
+        m.mode() & 0o7777
+    )
 }
 
 fn service_name(name: &str) -> Result<ServiceName, PortError> {
