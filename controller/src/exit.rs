@@ -5,7 +5,7 @@
 //! | code | meaning |
 //! |---|---|
 //! | 0 | success |
-//! | [`BAD_INPUT`] (2) | a bad flag or configuration value, an output path that cannot be written, a port error of the input (an incompatible service, a channel with a live process in the same role) |
+//! | [`BAD_INPUT`] (2) | a bad flag or configuration value, an output path that cannot be written or that a running job owns, a port error of the input (an incompatible service, a channel with a live process in the same role) |
 //! | [`INTERRUPTED`] (130) | SIGINT/SIGTERM stopped the run after it wrote what it had |
 //! | [`FAILURE`] (1) | anything else |
 

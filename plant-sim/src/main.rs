@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use controller::config::Config;
 use controller::model::{Describe, FromParameters};
-use controller::output::check_outputs;
+use controller::output::check_and_lock;
 use controller::runtime::plant_loop::{
     noise_spec, outside_prior_warnings, plant_loop, NoiseFlags, PlantFlags, PlantOutcome,
     PlantSetup, DEFAULT_PUBLISH_HZ, DEFAULT_RATE_HZ, DEFAULT_WATCHDOG_MS,
@@ -35,7 +35,7 @@ use std::path::PathBuf;
                   controller of another model (its first plan), naming both models. A true \
                   uncertain parameter outside its prior's support gets a warning. Exit codes: \
                   0 success, 2 bad input (a flag, a config key, an output path that cannot be \
-                  written, a live plant on the channel, a controller of another model), 1 \
+                  written or that a running job owns, a live plant on the channel, a controller of another model), 1 \
                   other failure."
 )]
 struct Args {
@@ -167,7 +167,7 @@ where
     for warning in outside_prior_warnings(cfg, &setup.settings.parameters)? {
         eprintln!("plant-sim: warning: {warning}");
     }
-    check_outputs([
+    let _locks = check_and_lock([
         ("--out", args.out.as_deref()),
         ("--record", args.record.as_deref()),
     ])?;

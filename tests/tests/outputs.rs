@@ -208,3 +208,92 @@ fn campaign_and_its_merge_check_their_outputs_first() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Two demos given the same `--out` at once (each on a channel of its own): one runs to the
+/// end and writes its summary, the other exits 2 at once naming the path and the running one's
+/// pid, before it starts a child. A plant-sim on the `--out` of a running plant-sim (another
+/// channel) is refused the same way. No lock file is left behind.
+#[test]
+fn a_second_job_on_the_output_of_a_running_one_exits_2_naming_the_path_and_its_pid() {
+    let test = "output-owned";
+    let dir = scratch_dir(test);
+    let out = dir.join("run.json");
+    let mut demos: Vec<Proc> = (0..2)
+        .map(|i| {
+            Proc::spawn_own_group(
+                &format!("demo{i}"),
+                &bin("controller"),
+                &["demo", "--duration", "3", "--out", s(&out)],
+                &dir,
+            )
+        })
+        .collect();
+    let statuses: Vec<_> = demos.iter_mut().map(|d| d.wait(T)).collect();
+    for d in &demos {
+        d.assert_no_panic();
+    }
+    let refused: Vec<usize> = (0..2).filter(|&i| statuses[i].code() == Some(2)).collect();
+    assert_eq!(
+        refused.len(),
+        1,
+        "exactly one demo is refused: {statuses:?}\n{}\n{}",
+        demos[0].stderr(),
+        demos[1].stderr()
+    );
+    let (lost, won) = (&demos[refused[0]], &demos[1 - refused[0]]);
+    assert!(
+        statuses[1 - refused[0]].success(),
+        "the first demo completes: {}",
+        won.stderr()
+    );
+    let err = lost.stderr();
+    assert!(err.contains(&format!("--out {}", out.display())), "{err}");
+    assert!(
+        err.contains(&format!("process {} holds its lock", won.pid())),
+        "{err}"
+    );
+    assert!(
+        !lost.stdout().contains("plant-sim pid"),
+        "the refused demo started its children:\n{}",
+        lost.stdout()
+    );
+    assert!(won.stdout().contains("plant-sim pid"), "{}", won.stdout());
+    let r: controller::runtime::demo::DemoReport = read(&out);
+    assert_eq!(r.messages.states_published, 301, "{r:#?}");
+    assert!(!dir.join("run.json.lock").exists(), "the lock file is left");
+
+    // plant-sim: the same output path on another channel.
+    let pj = dir.join("plant.json");
+    let channel = unique_channel(test);
+    let mut plant = Proc::spawn(
+        "plant-sim",
+        &bin("plant-sim"),
+        &["--channel", &channel, "--duration", "30", "--out", s(&pj)],
+        &dir,
+    );
+    let mut watch = PlantWatch::new(&channel, "systest-output-owned");
+    assert!(
+        watch.until(T, |t| t.states_published > 0),
+        "the plant never ran: {}",
+        plant.stderr()
+    );
+    let other = unique_channel("output-owned-2");
+    let (st, err) = run_to_end(
+        &bin("plant-sim"),
+        &["--channel", &other, "--duration", "1", "--out", s(&pj)],
+        T,
+    );
+    assert_eq!(st.code(), Some(2), "{st}\n{err}");
+    assert!(err.contains(&format!("--out {}", pj.display())), "{err}");
+    assert!(err.contains(&format!("process {}", plant.pid())), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let ps = plant.terminate(T);
+    assert!(ps.success(), "{ps}\n{}", plant.stderr());
+    let p = read_plant(&pj);
+    assert!(p.interrupted, "the first plant's own report: {p:#?}");
+    assert!(
+        !dir.join("plant.json.lock").exists(),
+        "the lock file is left"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

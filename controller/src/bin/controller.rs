@@ -25,7 +25,7 @@ use controller::config::Config;
 use controller::model::{Describe, Drivetrain, FromParameters, ModelKind};
 use controller::mpc::Mode;
 use controller::ocp::Setpoint;
-use controller::output::check_outputs;
+use controller::output::check_and_lock;
 use controller::runtime::launch::PlantDisturbance;
 use controller::runtime::record::Recorder;
 use controller::runtime::report::write_report;
@@ -52,9 +52,9 @@ static ALLOCATOR: controller::runtime::alloc_count::CountingAllocator =
     version,
     about = "Real-time receding-horizon gPC controller for the drivetrain, over iceoryx2",
     after_help = "Exit codes: 0 success, 2 bad input (a flag, a config key, an output path that \
-                  cannot be written, a channel that already has a live process in the same \
-                  role), 130 interrupted (SIGINT/SIGTERM/SIGHUP; demo, soak and campaign write \
-                  what they have first), 1 other failure."
+                  cannot be written or that a running job owns, a channel that already has a \
+                  live process in the same role), 130 interrupted (SIGINT/SIGTERM/SIGHUP; \
+                  demo, soak and campaign write what they have first), 1 other failure."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -380,7 +380,7 @@ fn run(a: RunArgs) -> Result<()> {
             a.record_rows
         )));
     }
-    check_outputs([
+    let _locks = check_and_lock([
         ("--out", a.out.as_deref()),
         ("--record", a.record.as_deref()),
     ])?;

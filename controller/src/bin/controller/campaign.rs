@@ -20,7 +20,7 @@ use controller::model::ModelKind;
 use controller::mpc::campaign::{draw_parameters, ModelRun, ESTIMATE_TIMES};
 use controller::mpc::{closed_loop_with, ClosedLoopSpec, Disturbances, Mode};
 use controller::noise::NoiseSpec;
-use controller::output::check_outputs;
+use controller::output::{check_outputs, lock_output};
 use controller::plot::{self, draw_histograms, Histogram, PlotError};
 use controller::progress::Progress;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
@@ -327,6 +327,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         ("--posterior-plot", a.posterior_plot.as_deref()),
         ("--calibration-plot", a.calibration_plot.as_deref()),
     ])?;
+    let _lock = lock_output("--out", &a.out)?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     if let Some(s) = spec.shard {
         let r = spec.range();
@@ -387,6 +388,7 @@ pub fn campaign_merge(a: MergeArgs) -> Result<()> {
         ("--out", Some(a.out.as_path())),
         ("--plot", a.plot.as_deref()),
     ])?;
+    let _lock = lock_output("--out", &a.out)?;
     let mut files = Vec::with_capacity(a.files.len());
     for path in &a.files {
         let name = path.display().to_string();

@@ -7,7 +7,7 @@ use super::{bad, positive, say, DemoArgs};
 use anyhow::{Context, Result};
 use controller::config::Config;
 use controller::model::ModelKind;
-use controller::output::check_outputs;
+use controller::output::{check_outputs, lock_output};
 use controller::plot::{self, PlotError};
 use controller::runtime::demo::{
     plant_samples, run_pair, summarise, DemoFiles, DemoProcesses, DemoReport,
@@ -98,9 +98,18 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     // naming it) before any process starts or any file is written.
     plant.check(&cfg)?;
     check_files(&a, &files)?;
+    // This run owns --out (and the children's files beside it) until it ends: a second job on
+    // the same path is refused here, before it starts anything.
+    let _lock = lock_output("--out", &a.out)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT/SIGHUP handler")?;
-    for p in [&files.plant_json, &files.ctrl_json] {
+    // The summary reads only what this run's children write: no earlier run's files.
+    for p in [
+        &files.plant_json,
+        &files.plant_csv,
+        &files.ctrl_json,
+        &files.ctrl_csv,
+    ] {
         let _ = std::fs::remove_file(p);
     }
     let me = std::env::current_exe().context("locating the controller executable")?;

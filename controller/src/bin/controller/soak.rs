@@ -8,7 +8,7 @@ use super::{say, ControllerOpts};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use controller::model::ModelKind;
-use controller::output::{check_outputs, prepare_dir};
+use controller::output::{check_outputs, lock_output, prepare_dir};
 use controller::plot::{self, PlotError};
 use controller::runtime::launch::sibling_binary;
 use controller::runtime::report::write_report;
@@ -156,6 +156,8 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
     let files = SoakFiles::next_to(&a.out);
     plan.check_plant_flags(a.opts.channel(), &files)?;
     prepare(&a, &files)?;
+    // This run owns --out (and the files beside it) until it ends.
+    let _lock = lock_output("--out", &a.out)?;
     let plant_bin = sibling_binary("plant-sim")?;
     install_shutdown_handler().context("installing the SIGTERM/SIGINT handler")?;
     let _ = std::fs::remove_file(&files.ctrl_json);
