@@ -99,6 +99,24 @@ impl Selection {
         Ok(s)
     }
 
+    /// The JSON keys of the selected controllers, in the document's order; the energy-matched
+    /// nominal MPC only in a scenario with a control rate (the drivetrain's: `rated`).
+    pub fn keys(&self, rated: bool) -> Vec<&'static str> {
+        [
+            ("robust", self.robust),
+            ("nominal", self.nominal),
+            ("nominal_energy_matched", self.energy_matched && rated),
+            ("adaptive", self.adaptive),
+            ("oracle", self.oracle),
+            ("robust_mean", self.robust_mean),
+            ("robust_nodes", self.robust_nodes),
+            ("robust_unconstrained", self.robust_unconstrained),
+        ]
+        .into_iter()
+        .filter_map(|(k, on)| on.then_some(k))
+        .collect()
+    }
+
     /// Closed loops per draw of the slice: each selected controller once, and the robust MPC
     /// also when only the energy-matched one needs it.
     fn runs_per_draw(&self) -> usize {
@@ -439,8 +457,40 @@ pub struct CampaignDoc {
     pub shard: Option<SliceInfo>,
     /// SIGINT/SIGTERM stopped the run: the document holds the draws finished until then.
     pub interrupted: bool,
+    /// An interrupted run only: every scenario the run was to do and how many draws each
+    /// selected controller finished in it (`scenarios` lacks a controller that finished none,
+    /// and a scenario that never started).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub draws_run: Option<Vec<ScenarioDraws>>,
     /// The scenarios.
     pub scenarios: Vec<ScenarioResult>,
+}
+
+/// How far an interrupted run got in one scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioDraws {
+    /// Control rate, Hz (absent for a model's campaign).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_hz: Option<f64>,
+    /// Torque bound, N m (absent for a model's campaign).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_bound: Option<f64>,
+    /// The constraints' probability (absent: the configured ones).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probability: Option<f64>,
+    /// The draws each controller was to run (those of the run's slice).
+    pub draws: usize,
+    /// Each selected controller's finished draws, in the document's order.
+    pub controllers: Vec<ControllerDraws>,
+}
+
+/// One controller's finished draws in a scenario of an interrupted run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ControllerDraws {
+    /// Its JSON key in a scenario (`robust`, `nominal`, `nominal_energy_matched`, ...).
+    pub controller: String,
+    /// The draws it finished (0: it did not run).
+    pub finished: usize,
 }
 
 impl CampaignDoc {
@@ -515,6 +565,7 @@ pub fn run(spec: &CampaignSpec, hooks: &Hooks) -> Result<CampaignDoc, ConfigErro
         complete &= done;
         scenarios.push(s);
     }
+    let draws_run = (!complete).then(|| draws_run(spec, &scenarios));
     Ok(CampaignDoc {
         settings: settings(spec),
         shard: spec.shard.map(|s| {
@@ -527,8 +578,38 @@ pub fn run(spec: &CampaignSpec, hooks: &Hooks) -> Result<CampaignDoc, ConfigErro
             }
         }),
         interrupted: !complete,
+        draws_run,
         scenarios,
     })
+}
+
+/// Every scenario of `spec` with the draws each selected controller finished in `done` (the
+/// scenarios run, in `spec`'s order: a prefix of them).
+fn draws_run(spec: &CampaignSpec, done: &[ScenarioResult]) -> Vec<ScenarioDraws> {
+    spec.runs()
+        .into_iter()
+        .enumerate()
+        .map(
+            |(i, (control_hz, torque_bound, probability))| ScenarioDraws {
+                control_hz,
+                torque_bound,
+                probability,
+                draws: spec.range().len(),
+                controllers: spec
+                    .selection
+                    .keys(control_hz.is_some())
+                    .into_iter()
+                    .map(|key| ControllerDraws {
+                        controller: key.to_string(),
+                        finished: done
+                            .get(i)
+                            .and_then(|s| s.controller(key))
+                            .map_or(0, |c| c.draws.len()),
+                    })
+                    .collect(),
+            },
+        )
+        .collect()
 }
 
 fn settings(spec: &CampaignSpec) -> Settings {
@@ -792,6 +873,7 @@ pub fn merge(files: &[(String, CampaignDoc)]) -> Result<CampaignDoc, MergeError>
         settings,
         shard: None,
         interrupted: false,
+        draws_run: None,
         scenarios,
     })
 }
@@ -1014,6 +1096,8 @@ mod tests {
         let (all, loops) = count_loops(&whole);
         assert_eq!(loops, whole.loops());
         assert!(!all.interrupted);
+        assert!(all.draws_run.is_none());
+        assert!(!all.to_json().contains("draws_run"));
         let mut files = Vec::new();
         for index in 1..=2 {
             let s = spec(3, Some(Shard { index, count: 2 }));
@@ -1067,8 +1151,33 @@ mod tests {
         );
         assert_eq!(robust.summary.draws, robust.draws.len());
         assert!(doc.scenarios[0].nominal_energy_matched.is_none());
+        // Every selected controller's count, the unfinished ones too.
+        let ran = doc
+            .draws_run
+            .as_ref()
+            .expect("the draws each controller ran");
+        assert_eq!(ran.len(), 1);
+        assert_eq!(
+            (ran[0].control_hz, ran[0].torque_bound),
+            (Some(50.0), Some(3.0))
+        );
+        assert_eq!(ran[0].draws, 4);
+        let counts: Vec<(&str, usize)> = ran[0]
+            .controllers
+            .iter()
+            .map(|c| (c.controller.as_str(), c.finished))
+            .collect();
+        assert_eq!(
+            counts,
+            [
+                ("robust", robust.draws.len()),
+                ("nominal", 0),
+                ("nominal_energy_matched", 0)
+            ]
+        );
         let read = CampaignDoc::parse("i.json", &doc.to_json()).unwrap();
         assert!(read.interrupted);
+        assert_eq!(read.draws_run, doc.draws_run);
         let e = merge(&[("i.json".into(), read)]).unwrap_err().to_string();
         assert!(e.contains("interrupted"), "{e}");
     }

@@ -60,17 +60,19 @@ impl Progress {
         self.bar.position()
     }
 
-    /// Clears the bar (terminal) or prints the last line (otherwise).
+    /// Clears the bar (terminal) or prints the last line with the steps done (otherwise).
     pub fn finish(mut self) {
         self.stop();
     }
 
     fn stop(&mut self) {
-        self.bar.finish_and_clear();
+        // The last plain line first: finishing the bar sets its position to its length, and
+        // the line must count the steps done (fewer when a run was interrupted).
         if let Some((stop, printer)) = self.printer.take() {
             let _ = stop.send(());
             let _ = printer.join();
         }
+        self.bar.finish_and_clear();
     }
 }
 

@@ -187,6 +187,58 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let index: Vec<usize> = draws.iter().map(|d| d.draw).collect();
     assert!(index.windows(2).all(|w| w[0] < w[1]), "{index:?}");
     assert!(index.iter().all(|&i| i < DRAWS));
+
+    // The document says how many draws each selected controller finished, the missing one too.
+    let nominal = scenario.nominal.as_ref().map_or(0, |c| c.draws.len());
+    let ran = r
+        .draws_run
+        .as_ref()
+        .expect("draws_run in an interrupted document");
+    assert_eq!(ran.len(), 1, "{ran:?}");
+    assert_eq!(
+        (ran[0].control_hz, ran[0].torque_bound, ran[0].draws),
+        (Some(50.0), Some(3.0), DRAWS),
+        "{ran:?}"
+    );
+    let counts: Vec<(&str, usize)> = ran[0]
+        .controllers
+        .iter()
+        .map(|c| (c.controller.as_str(), c.finished))
+        .collect();
+    assert_eq!(counts, [("robust", draws.len()), ("nominal", nominal)]);
+    // The last progress line counts the loops that finished (one per finished draw here), not
+    // the planned total; the line after it names each controller's finished draws.
+    let err = campaign.stderr();
+    let done = draws.len() + nominal;
+    let total = 2 * DRAWS;
+    let last_progress = err
+        .lines()
+        .filter(|l| l.starts_with("campaign: ") && l.contains(" closed loops done ("))
+        .last()
+        .unwrap_or_else(|| panic!("no progress line:\n{err}"));
+    assert!(
+        last_progress.starts_with(&format!("campaign: {done}/{total} closed loops done (")),
+        "{last_progress}\n{err}"
+    );
+    let summary = format!(
+        "campaign: interrupted after {done} of {total} closed loops: robust {}/{DRAWS} draws, \
+         nominal {nominal}/{DRAWS} draws (50 Hz, +-3)",
+        draws.len()
+    );
+    assert!(err.contains(&summary), "{summary}\n{err}");
+    // The table says it was interrupted and what it lacks.
+    let out_text = campaign.stdout();
+    assert!(out_text.contains("INTERRUPTED"), "{out_text}");
+    let robust_note = format!("robust at 50 Hz, +-3 ({} of {DRAWS} draws)", draws.len());
+    assert!(out_text.contains(&robust_note), "{robust_note}\n{out_text}");
+    let nominal_note = match nominal {
+        0 => "Missing (no draw ran): nominal at 50 Hz, +-3.".to_string(),
+        n => format!("nominal at 50 Hz, +-3 ({n} of {DRAWS} draws)"),
+    };
+    assert!(
+        out_text.contains(&nominal_note),
+        "{nominal_note}\n{out_text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -12,8 +12,8 @@ use super::{bad, positive};
 use anyhow::{Context, Result};
 use clap::Args;
 use controller::campaign_job::{
-    self, parse_scenario, with_bound, CampaignDoc, CampaignSpec, Hooks, ScenarioResult, Selection,
-    Shard,
+    self, parse_scenario, with_bound, CampaignDoc, CampaignSpec, Hooks, ScenarioDraws,
+    ScenarioResult, Selection, Shard,
 };
 use controller::config::Config;
 use controller::model::ModelKind;
@@ -345,12 +345,22 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
             stop: &shutdown_requested,
         },
     )?;
+    let loops_done = progress.position();
     progress.finish();
     print_table(&doc.scenarios);
+    if let Some(ran) = &doc.draws_run {
+        println!();
+        println!("{}", interrupted_note(ran));
+    }
     print_criteria(&doc.scenarios);
     std::fs::write(&a.out, doc.to_json())
         .with_context(|| format!("writing {}", a.out.display()))?;
-    if doc.interrupted {
+    if let Some(ran) = &doc.draws_run {
+        eprintln!(
+            "campaign: interrupted after {loops_done} of {} closed loops: {}",
+            spec.loops(),
+            finished_draws(ran)
+        );
         eprintln!(
             "campaign: interrupted: wrote the draws finished so far to {} (marked \
              \"interrupted\"); no plots",
@@ -413,6 +423,57 @@ pub fn campaign_merge(a: MergeArgs) -> Result<()> {
         eprintln!("campaign-merge: wrote {}", path.display());
     }
     Ok(())
+}
+
+/// Each selected controller's finished draws of an interrupted run, per scenario
+/// (`robust 2800/40000 draws, nominal 0/40000 draws (50 Hz, +-3)`).
+fn finished_draws(ran: &[ScenarioDraws]) -> String {
+    ran.iter()
+        .map(|s| {
+            let counts: Vec<String> = s
+                .controllers
+                .iter()
+                .map(|c| format!("{} {}/{} draws", c.controller, c.finished, s.draws))
+                .collect();
+            format!("{} ({})", counts.join(", "), draws_scenario_name(s))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// The note under the table of an interrupted run: which controllers are missing from it or
+/// hold fewer draws than the run was to do.
+fn interrupted_note(ran: &[ScenarioDraws]) -> String {
+    let mut missing = Vec::new();
+    let mut partial = Vec::new();
+    for s in ran {
+        for c in &s.controllers {
+            let at = format!("{} at {}", c.controller, draws_scenario_name(s));
+            match c.finished {
+                0 => missing.push(at),
+                n if n < s.draws => partial.push(format!("{at} ({n} of {} draws)", s.draws)),
+                _ => {}
+            }
+        }
+    }
+    let list = |v: &[String]| {
+        if v.is_empty() {
+            "none".to_string()
+        } else {
+            v.join(", ")
+        }
+    };
+    format!(
+        "INTERRUPTED: the table holds only the draws finished. Missing (no draw ran): {}. \
+         Incomplete: {}.",
+        list(&missing),
+        list(&partial)
+    )
+}
+
+/// A scenario's name as in the table, for a [`ScenarioDraws`].
+fn draws_scenario_name(s: &ScenarioDraws) -> String {
+    run_name(s.control_hz, s.torque_bound, s.probability)
 }
 
 /// A measured value for the tables, or why there is none.
@@ -590,11 +651,20 @@ fn print_table(scenarios: &[ScenarioResult]) {
 /// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run); another model's run: `p = 0.9`
 /// or `configured p`.
 fn scenario_name(s: &ScenarioResult) -> String {
-    let rate = match (s.control_hz, s.torque_bound) {
+    run_name(s.control_hz, s.torque_bound, s.probability)
+}
+
+/// A scenario's name from its rate, bound and probability.
+fn run_name(
+    control_hz: Option<f64>,
+    torque_bound: Option<f64>,
+    probability: Option<f64>,
+) -> String {
+    let rate = match (control_hz, torque_bound) {
         (Some(hz), Some(bound)) => Some(format!("{hz} Hz, +-{bound}")),
         _ => None,
     };
-    match (rate, s.probability) {
+    match (rate, probability) {
         (Some(r), Some(p)) => format!("{r}, p = {p}"),
         (Some(r), None) => r,
         (None, Some(p)) => format!("p = {p}"),
