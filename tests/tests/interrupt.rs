@@ -213,8 +213,7 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
     let total = 2 * DRAWS;
     let last_progress = err
         .lines()
-        .filter(|l| l.starts_with("campaign: ") && l.contains(" closed loops done ("))
-        .last()
+        .rfind(|l| l.starts_with("campaign: ") && l.contains(" closed loops done ("))
         .unwrap_or_else(|| panic!("no progress line:\n{err}"));
     assert!(
         last_progress.starts_with(&format!("campaign: {done}/{total} closed loops done (")),
