@@ -119,12 +119,14 @@ impl std::ops::BitOr for StatusFlags {
 }
 
 impl std::fmt::Display for StatusFlags {
-    /// `watchdog|plan_exhausted`, or `-` when empty.
+    /// `watchdog|plan_exhausted`, or `-` when empty; bits without a name in hex
+    /// (`watchdog|0x100`).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.is_empty() {
             return f.write_str("-");
         }
         let mut first = true;
+        let mut unnamed = self.0;
         for (flag, name) in Self::NAMES {
             if self.contains(flag) {
                 if !first {
@@ -132,7 +134,14 @@ impl std::fmt::Display for StatusFlags {
                 }
                 f.write_str(name)?;
                 first = false;
+                unnamed &= !flag.0;
             }
+        }
+        if unnamed != 0 {
+            if !first {
+                f.write_str("|")?;
+            }
+            write!(f, "{unnamed:#x}")?;
         }
         Ok(())
     }
@@ -189,11 +198,19 @@ impl Default for ModelTag {
 
 impl ModelTag {
     /// The tag of model `name` with `n_states` states and `n_inputs` inputs; `None` if the
-    /// name is empty or too long, or a dimension is 0 or above its maximum.
+    /// name is empty, too long or has a zero byte (the padding, which would cut it short), or
+    /// a dimension is 0 or above its maximum.
     pub const fn new(name: &str, n_states: usize, n_inputs: usize) -> Option<Self> {
         let bytes = name.as_bytes();
         if bytes.is_empty() || bytes.len() > MAX_MODEL_NAME {
             return None;
+        }
+        let mut i = 0;
+        while i < bytes.len() {
+            if bytes[i] == 0 {
+                return None;
+            }
+            i += 1;
         }
         if n_states == 0 || n_states > MAX_STATES || n_inputs == 0 || n_inputs > MAX_INPUTS {
             return None;
@@ -540,10 +557,15 @@ impl InputPlan {
         }
     }
 
-    /// Knot `k`'s values, one per input (empty if out of range).
+    /// Knot `k`'s values, one per input (empty if out of range, for any `k`).
     pub fn knot(&self, k: usize) -> &[f64] {
         let nu = self.n_inputs();
-        self.plan().get(k * nu..(k + 1) * nu).unwrap_or(&[])
+        let plan = self.plan();
+        if k >= plan.len() {
+            return &[];
+        }
+        // `k < plan.len() <= MAX_PLAN_VALUES`: no product here wraps around.
+        plan.get(k * nu..(k + 1) * nu).unwrap_or(&[])
     }
 
     /// The plant time of the last knot.
@@ -829,6 +851,11 @@ mod tests {
         let mut forged = CSTR;
         forged.name[0] = b'x';
         assert!(!forged.is_valid());
+        // Found by the fuzz tests: a name with a zero byte made a tag that was not valid (its
+        // name read up to the zero byte, whose identity was not the tag's).
+        for name in ["\0", "a\0b", "cstr\0"] {
+            assert!(ModelTag::new(name, 2, 1).is_none(), "{name:?}");
+        }
         assert!(!ModelTag::default().is_valid());
     }
 
@@ -924,6 +951,15 @@ mod tests {
         let mut bad = c;
         bad.n_knots = 1000;
         assert!(bad.plan().is_empty());
+        // Found by the fuzz tests: an index whose product with the input count wrapped around
+        // read another knot's values (knot(usize::MAX / 3 + 1) of three inputs was knot 0).
+        let mut three = good_command();
+        three.model = ModelTag::new("m", 2, 3).unwrap();
+        three.n_knots = 2;
+        for k in [usize::MAX / 3 + 1, usize::MAX / 2 + 1, usize::MAX] {
+            assert!(three.knot(k).is_empty(), "knot({k})");
+        }
+        assert_eq!(three.knot(1).len(), 3);
     }
 
     #[test]
@@ -944,6 +980,12 @@ mod tests {
         f.set(StatusFlags::WATCHDOG, false);
         assert_eq!(f, StatusFlags::PLAN_EXHAUSTED);
         assert_eq!(StatusFlags::NONE.to_string(), "-");
+        // Found by the fuzz tests: bits without a name printed nothing at all.
+        assert_eq!(StatusFlags(1 << 8).to_string(), "0x100");
+        assert_eq!(
+            (StatusFlags::WATCHDOG | StatusFlags(1 << 31)).to_string(),
+            "watchdog|0x80000000"
+        );
         // Every flag is a distinct single bit.
         let all = StatusFlags::NAMES.iter().fold(0u32, |acc, (f, _)| {
             assert_eq!(f.0.count_ones(), 1);
