@@ -231,7 +231,12 @@ impl<P: Planner> ControllerCycle<P> {
             return Err(StateIssue::Stale { age_ns });
         }
         // From 0 at a plant run's start: states it published before the first one taken count.
-        self.counters.states_missed += s.seq - self.last_state_seq - 1;
+        // Saturating: a peer's sequence numbers can be anything (u64::MAX in two plant runs
+        // overflowed the sum).
+        self.counters.states_missed = self
+            .counters
+            .states_missed
+            .saturating_add(s.seq - self.last_state_seq - 1);
         self.last_state_seq = s.seq;
 
         let t0 = monotonic_ns();
@@ -448,6 +453,23 @@ mod tests {
         s.run_id = 4;
         assert!(c.on_state(&s, 0).is_ok());
         assert_eq!(c.counters().plant_restarts, 1);
+    }
+
+    /// Sequence numbers of any size (a corrupt or hostile peer, the fuzz tests): the missed
+    /// count saturates instead of overflowing (a panic in a debug build, a count that went
+    /// back in a release build) and the cycle goes on answering.
+    #[test]
+    fn huge_sequence_numbers_saturate_the_missed_count() {
+        let mut c = ControllerCycle::new(
+            FeedforwardPlanner::from_config(&Config::paper()),
+            settings(),
+        );
+        c.on_state(&state(u64::MAX, 0.0, 0), 0).unwrap();
+        let mut restarted = state(u64::MAX, 0.0, 0);
+        restarted.run_id = 4;
+        c.on_state(&restarted, 0).unwrap();
+        assert_eq!(c.counters().states_missed, u64::MAX);
+        assert_eq!(c.counters().commands_sent, 2);
     }
 
     /// Records the resets it is given.

@@ -97,6 +97,11 @@ pub fn shift_plan(cmd: &mut InputPlan, t: f64) -> bool {
         return false;
     }
     let s = (t - cmd.plan_start) / cmd.knot_spacing;
+    // Compared before the cast: a time far past the plan (s beyond usize) saturated `drop` to
+    // usize::MAX, and `drop + MIN_KNOTS` wrapped around to a slice index out of range.
+    if s > (n - MIN_KNOTS + 1) as f64 {
+        return false;
+    }
     let drop = if s > 0.0 { s.floor() as usize } else { 0 };
     if drop == 0 {
         return true;
@@ -196,6 +201,19 @@ mod tests {
             Plan::from_command(&cmd(&[0.0, 1.0, 2.0]))
         );
         assert!(!shift_plan(&mut e, f64::NAN));
+        // Found by the fuzz tests: a state's plant time far past the plan (a huge one from the
+        // wire) panicked here with a slice index out of range instead of refusing the shift.
+        for t in [1e245, 1e19, f64::MAX] {
+            let mut far = cmd(&[0.0, 1.0, 2.0]);
+            assert!(!shift_plan(&mut far, t), "t = {t}");
+            assert_eq!(
+                Plan::from_command(&far),
+                Plan::from_command(&cmd(&[0.0, 1.0, 2.0]))
+            );
+        }
+        let mut tiny = cmd(&[0.0, 1.0, 2.0]);
+        tiny.knot_spacing = 5e-324;
+        assert!(!shift_plan(&mut tiny, 2.0));
     }
 
     #[test]

@@ -104,7 +104,7 @@ pub fn status_line(
         c.commands_sent,
         p.commands_received,
         p.states_published.saturating_sub(p.commands_received),
-        p.overruns + c.plans_late,
+        p.overruns.saturating_add(c.plans_late),
         p.watchdog_events,
     );
     if let Some(e) = estimate.filter(|e| e.mean.is_finite()) {
@@ -194,5 +194,22 @@ mod tests {
             "{line}"
         );
         assert!(line.contains("T_R=134.1400 degC"), "{line}");
+    }
+
+    /// Counts of any size from the wire (the fuzz tests' telemetry): the misses saturate
+    /// instead of overflowing (a panic in a debug build, a wrapped sum in a release build).
+    #[test]
+    fn huge_counts_saturate() {
+        let p = PlantTelemetry {
+            overruns: u64::MAX - 1,
+            ..plant(1.0, 1)
+        };
+        let c = ControllerTelemetry {
+            plant_time: 2.0,
+            plans_late: 5,
+            ..ControllerTelemetry::default()
+        };
+        let line = status_line(&p, &c, ModelKind::Drivetrain, Some(1.0), None);
+        assert!(line.contains(&format!("misses={}", u64::MAX)), "{line}");
     }
 }
