@@ -1167,6 +1167,9 @@ impl Config {
     /// to the model, weights non-negative, bounds ordered, setpoints on its states.
     fn validate_model_mpc(&self) -> Result<(), ConfigError> {
         let m = &self.mpc;
+        // The drivetrain's torque keys bound nothing here, but what is given must read back.
+        finite("mpc.torque_min", m.torque_min)?;
+        finite("mpc.torque_max", m.torque_max)?;
         let (states, inputs) = (self.model.state_names(), self.model.inputs());
         let (nx, nu) = (states.len(), inputs.len());
         let names = |q: &[crate::model::Quantity]| -> String {
@@ -1576,6 +1579,11 @@ mod tests {
         assert!(err("[gpc]\ndegree = 6\nnodes = 5").contains("gpc.nodes"));
         assert!(err("[ocp]\nepsilon = 1.5").contains("ocp.epsilon"));
         assert!(err("[ocp]\ntorque_min = 1\ntorque_max = 2").contains("ocp.torque_min"));
+        let cstr =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml"))
+                .unwrap();
+        let nan = Config::from_toml(&cstr.replace("[mpc]\n", "[mpc]\ntorque_max = nan\n"));
+        assert!(nan.unwrap_err().to_string().contains("mpc.torque_max"));
         assert!(err("[ocp]\ntorque_min = 3\ntorque_max = 2").contains("ocp.torque_min"));
         assert!(err("[ocp]\nintervals = 0").contains("ocp.intervals"));
         assert!(Config::from_toml("[mpc]\nintervals = 63").is_ok());
