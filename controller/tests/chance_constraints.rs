@@ -466,3 +466,55 @@ fn the_offline_optimum_holds_its_constraints() {
         );
     }
 }
+
+/// Controller cycles at or after `from` whose measured angle error leaves `[-half, half]`.
+fn outside_band(samples: &[[f64; 3]], from: f64, half: f64) -> usize {
+    use controller::ocp::Reference;
+    samples
+        .iter()
+        .filter(|s| s[0] >= from && (s[1] - Ramp.value(s[0])[0]).abs() > half)
+        .count()
+}
+
+/// A two-sided band on the angle error over an open window (the first constraint a user
+/// writes from the docs), and the same band as two one-sided tables: the tightened band is
+/// empty at the far end of the horizon, where the predicted spread is widest. Against the
+/// unconstrained robust MPC of the same plant (rest angle 0.9, 10 s, the exact in-process
+/// loop), the constrained controller must leave the band no more often and cost at most 1.5x
+/// its tracking cost and energy: a constraint that the plant keeps must not make it worse.
+#[test]
+fn a_two_sided_band_over_an_open_window_does_no_worse_than_no_constraint() {
+    const BAND: &str = "[[constraint]]\nstate = \"angle_error\"\nlower = -0.3\nupper = 0.3\n\
+                        probability = 0.9\nfrom = 3.0\n";
+    const SIDES: &str = "[[constraint]]\nstate = \"angle_error\"\nlower = -0.3\n\
+                         probability = 0.95\nfrom = 3.0\n\n[[constraint]]\n\
+                         state = \"angle_error\"\nupper = 0.3\nprobability = 0.95\nfrom = 3.0\n";
+    let run = |toml: &str| closed_loop(&cfg(toml), Mode::Robust, spec(10.0, 0.9)).unwrap();
+    let free = run("[mpc]\nqp = \"clarabel\"\n");
+    let free_out = outside_band(&free.samples, 3.0, 0.3);
+    for (name, toml) in [("band", BAND), ("two sides", SIDES)] {
+        let r = run(toml);
+        let out = outside_band(&r.samples, 3.0, 0.3);
+        eprintln!(
+            "{name}: cost {:.3} (free {:.3}), energy {:.3} (free {:.3}), cycles outside the \
+             band {out} (free {free_out}), softened {} of {}",
+            r.cost, free.cost, r.energy, free.energy, r.softened_cycles, r.cycles
+        );
+        assert!(
+            out <= free_out,
+            "{name}: {out} cycles outside against {free_out}"
+        );
+        assert!(
+            r.cost <= 1.5 * free.cost,
+            "{name}: cost {} against {}",
+            r.cost,
+            free.cost
+        );
+        assert!(
+            r.energy <= 1.5 * free.energy,
+            "{name}: energy {} against {}",
+            r.energy,
+            free.energy
+        );
+    }
+}

@@ -435,6 +435,42 @@ pub struct ConstraintRows {
     /// groups and single points; NaN for the others).
     mean: Vec<f64>,
     std: Vec<f64>,
+    /// Per cone group: the cone group of the opposite side on the same state at the same
+    /// shooting node (the other bound of a band), if there is one.
+    partner: Vec<Option<usize>>,
+}
+
+/// The share of a band's width that the tightening of both its sides may take at a shooting
+/// node: where `(kappa_upper + kappa_lower) std` is wider, both kappas shrink to fit, and the
+/// rest of the band is left to the mean.
+pub const BAND_SHARE: f64 = 0.8;
+
+/// For each cone group, the opposite side's cone group on the same state and shooting node
+/// with the tightest bound.
+fn band_partners(constraints: &[ChanceConstraint], groups: &[Group]) -> Vec<Option<usize>> {
+    let bound = |g: &Group| {
+        let c = &constraints[g.constraint];
+        if g.upper { c.upper } else { c.lower }.unwrap_or(f64::NAN)
+    };
+    let cone = |g: &Group| matches!(g.kind, GroupKind::Cone { .. });
+    groups
+        .iter()
+        .map(|g| {
+            let state = constraints[g.constraint].state;
+            let opposite = groups.iter().enumerate().filter(|(_, h)| {
+                cone(g)
+                    && cone(h)
+                    && h.upper != g.upper
+                    && h.node == g.node
+                    && constraints[h.constraint].state == state
+            });
+            // The tightest opposite bound: the highest lower bound, the lowest upper bound.
+            let key = |h: &Group| if h.upper { -bound(h) } else { bound(h) };
+            opposite
+                .max_by(|a, b| key(a.1).total_cmp(&key(b.1)))
+                .map(|(i, _)| i)
+        })
+        .collect()
 }
 
 impl ConstraintRows {
@@ -517,6 +553,7 @@ impl ConstraintRows {
             dcoef: vec![0.0; basis * knots],
             mean: vec![f64::NAN; g],
             std: vec![f64::NAN; g],
+            partner: band_partners(constraints, &groups),
             groups,
         }
     }
@@ -674,7 +711,7 @@ impl ConstraintRows {
                     let (mean, std) = self.coefficients(colloc);
                     (self.mean[gi], self.std[gi]) = (mean, std);
                     let (n, z) = (self.knots, self.basis - 1);
-                    let kappa = c.kappa();
+                    let kappa = self.cone_kappa(gi, bound, std, t);
                     let norm0 = colloc.norms[0];
                     for (s, ds) in self.cone_s[index * n..(index + 1) * n]
                         .iter_mut()
@@ -694,6 +731,36 @@ impl ConstraintRows {
                     kappa * std - self.cone_beta[index]
                 }
             };
+        }
+    }
+
+    /// The tightening of cone group `gi` (its bound `bound`, its state's spread `std` at the
+    /// linearisation point, plant time `t`): the constraint's kappa, or, where the group is one
+    /// side of a band whose two tightenings would take more than [`BAND_SHARE`] of its width,
+    /// that kappa shrunk in proportion, so that the band stays open for the mean. An empty
+    /// tightened band would otherwise relax both sides, whose slacks then add up to a penalty on
+    /// the spread alone (the mean drops out), and the plan would trade its tracking for a
+    /// narrower prediction at the slack's weight.
+    fn cone_kappa(&self, gi: usize, bound: f64, std: f64, t: f64) -> f64 {
+        let g = self.groups[gi];
+        let kappa = self.constraints[g.constraint].kappa();
+        let Some(pi) = self.partner[gi] else {
+            return kappa;
+        };
+        let (pg, pc) = {
+            let pg = self.groups[pi];
+            (pg, self.constraints[pg.constraint])
+        };
+        if !pc.active_at(t) {
+            return kappa;
+        }
+        let other = if pg.upper { pc.upper } else { pc.lower }.unwrap_or(f64::NAN);
+        let width = (bound - other).abs();
+        let spread = (kappa + pc.kappa()) * std;
+        if spread > BAND_SHARE * width {
+            kappa * BAND_SHARE * width / spread
+        } else {
+            kappa
         }
     }
 
