@@ -42,7 +42,7 @@ use controller::runtime::{
     ControllerCycle, CycleSettings, FeedforwardPlanner, MpcPlanner, Planner,
 };
 use controller::setup::{time_grid, Expansion, ProblemSettings, Uncertainty};
-use fuzz_cases::{bounded, run, Inputs, Tier};
+use fuzz_cases::{bounded, run, Bytes, Inputs, Tier};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use shm_types::{
@@ -1067,28 +1067,6 @@ fn fuzz_plant_core_long() {
 // ---------------------------------------------------------------------------------------------
 // Telemetry
 // ---------------------------------------------------------------------------------------------
-
-struct Bytes<'a>(&'a [u8], usize);
-
-impl Bytes<'_> {
-    fn take<const N: usize>(&mut self) -> [u8; N] {
-        let mut out = [0u8; N];
-        for b in &mut out {
-            *b = self.0.get(self.1).copied().unwrap_or(0);
-            self.1 += 1;
-        }
-        out
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take())
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take())
-    }
-    fn f64(&mut self) -> f64 {
-        f64::from_bits(self.u64())
-    }
-}
 
 fn plant_telemetry(b: &[u8]) -> PlantTelemetry {
     let mut r = Bytes(b, 0);

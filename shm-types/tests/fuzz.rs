@@ -10,7 +10,7 @@
 #[path = "support/fuzz_cases.rs"]
 mod fuzz_cases;
 
-use fuzz_cases::{run, Tier};
+use fuzz_cases::{run, Bytes, Tier};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use shm_types::{
@@ -49,34 +49,13 @@ fn any_seq() -> impl Strategy<Value = u64> {
     prop_oneof![Just(0u64), 1..100u64, any::<u64>(), Just(u64::MAX)]
 }
 
-/// Reads the fields of a message from raw bytes (little-endian, zero past the end).
-struct Bytes<'a>(&'a [u8], usize);
-
-impl Bytes<'_> {
-    fn take<const N: usize>(&mut self) -> [u8; N] {
-        let mut out = [0u8; N];
-        for b in &mut out {
-            *b = self.0.get(self.1).copied().unwrap_or(0);
-            self.1 += 1;
-        }
-        out
-    }
-    fn u64(&mut self) -> u64 {
-        u64::from_le_bytes(self.take())
-    }
-    fn u32(&mut self) -> u32 {
-        u32::from_le_bytes(self.take())
-    }
-    fn f64(&mut self) -> f64 {
-        f64::from_bits(self.u64())
-    }
-    fn tag(&mut self) -> ModelTag {
-        ModelTag {
-            id: self.u64(),
-            n_states: self.u32(),
-            n_inputs: self.u32(),
-            name: self.take(),
-        }
+/// A model tag's fields from raw bytes.
+fn read_tag(r: &mut Bytes) -> ModelTag {
+    ModelTag {
+        id: r.u64(),
+        n_states: r.u32(),
+        n_inputs: r.u32(),
+        name: r.take(),
     }
 }
 
@@ -105,7 +84,7 @@ fn any_tag() -> impl Strategy<Value = ModelTag> {
                 }
                 t
             }),
-        1 => prop::collection::vec(any::<u8>(), 40).prop_map(|b| Bytes(&b, 0).tag()),
+        1 => prop::collection::vec(any::<u8>(), 40).prop_map(|b| read_tag(&mut Bytes(&b, 0))),
     ]
 }
 
@@ -159,7 +138,7 @@ fn measurements() -> impl Strategy<Value = Measurement> {
                 command_seq: r.u64(),
                 flags: r.u32(),
                 run_id: r.u32(),
-                model: r.tag(),
+                model: read_tag(&mut r),
                 x: std::array::from_fn(|_| r.f64()),
                 u: std::array::from_fn(|_| r.f64()),
             }
@@ -291,7 +270,7 @@ fn input_plans() -> impl Strategy<Value = InputPlan> {
                 estimate_low: r.f64(),
                 estimate_high: r.f64(),
                 ess: r.f64(),
-                model: r.tag(),
+                model: read_tag(&mut r),
                 knots: [0.0; MAX_PLAN_VALUES],
             }
         }),
@@ -426,7 +405,7 @@ fn model_tag(tier: Tier) {
         prop::collection::vec(any::<u8>(), 0..30)
             .prop_map(|b| String::from_utf8_lossy(&b).into_owned()),
     ];
-    let raw = prop::collection::vec(any::<u8>(), 40).prop_map(|b| Bytes(&b, 0).tag());
+    let raw = prop::collection::vec(any::<u8>(), 40).prop_map(|b| read_tag(&mut Bytes(&b, 0)));
     run(
         "shm-types ModelTag",
         tier.cases(2000, 1_000_000),

@@ -106,3 +106,30 @@ pub fn run<S: Strategy>(
         inputs.get()
     );
 }
+
+/// Reads the fields of a message from raw bytes (little-endian, zero past the end).
+pub struct Bytes<'a>(pub &'a [u8], pub usize);
+
+impl Bytes<'_> {
+    /// The next `N` bytes.
+    pub fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0u8; N];
+        for b in &mut out {
+            *b = self.0.get(self.1).copied().unwrap_or(0);
+            self.1 += 1;
+        }
+        out
+    }
+    /// The next `u64`.
+    pub fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    /// The next `u32`.
+    pub fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    /// The next `f64`, any bit pattern.
+    pub fn f64(&mut self) -> f64 {
+        f64::from_bits(self.u64())
+    }
+}
