@@ -35,7 +35,7 @@ use controller::runtime::serve::{
 };
 use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::{
-    new_run_id, BadInput, ControllerCycle, CycleSettings, MpcPlanner, Planner,
+    bad, new_run_id, positive, ControllerCycle, CycleSettings, MpcPlanner, Planner,
 };
 use shm_types::{ServiceNames, DEFAULT_CHANNEL};
 use std::path::{Path, PathBuf};
@@ -223,18 +223,6 @@ struct DemoArgs {
 fn say(line: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stdout(), "{line}");
-}
-
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
-}
-
-fn positive(flag: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(bad(format!("{flag} must be a positive number, got {v}")))
-    }
 }
 
 impl ControllerOpts {

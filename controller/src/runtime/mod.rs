@@ -57,6 +57,20 @@ impl std::fmt::Display for BadInput {
 
 impl std::error::Error for BadInput {}
 
+/// `msg` as a [`BadInput`] error (the binaries exit with code 2).
+pub fn bad(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
+/// A flag's value must be a finite positive number: else a [`BadInput`] naming the flag.
+pub fn positive(flag: &str, v: f64) -> anyhow::Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(format!("{flag} must be a positive number, got {v}")))
+    }
+}
+
 /// The run was stopped by SIGINT or SIGTERM after it had written what it had: the binaries exit
 /// with code 130 ([`crate::exit::INTERRUPTED`]), as a shell does for a process killed by Ctrl-C.
 #[derive(Debug)]

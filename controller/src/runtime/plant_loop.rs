@@ -24,7 +24,7 @@ use super::report::f64_or_nan;
 use super::serve::TELEMETRY_PERIOD_NS;
 use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
-use super::{new_run_id, BadInput};
+use super::{bad, new_run_id};
 use crate::config::Config;
 use crate::model::{Describe, FromParameters, ModelKind, REST_ANGLE};
 use crate::noise::{NoiseSource, NoiseSpec};
@@ -300,10 +300,6 @@ pub struct PlantSetup<M, const NX: usize = 2, const NU: usize = 1> {
     pub core: PlantCore<M, NX, NU>,
     /// The loop's settings.
     pub settings: LoopSettings,
-}
-
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
 }
 
 /// The true rest angle drawn with `seed` from its `[[uncertain]]` distribution (one draw of a
@@ -1056,6 +1052,7 @@ pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
 mod tests {
     use super::*;
     use crate::model::{Cstr, Drivetrain, DAMPING};
+    use crate::runtime::BadInput;
 
     fn flags(seed: Option<u64>) -> PlantFlags<'static> {
         PlantFlags {

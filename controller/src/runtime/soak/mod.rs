@@ -26,22 +26,9 @@ pub use episodes::{run_episodes, Live, SoakFiles, SoakProcesses};
 pub use plan::{state_period, EpisodePlant, SoakLength, SoakLimits, SoakPlan};
 pub use report::{BoundCounts, Episode, SoakReport, Totals};
 
-use super::BadInput;
-use anyhow::Result;
+use super::{bad, positive};
 
 /// The plant's integration and publication rates (plant-sim's defaults, which the soak uses).
 pub const PLANT_HZ: f64 = 1000.0;
 /// States per second.
 pub const PUBLISH_HZ: f64 = 100.0;
-
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
-}
-
-fn positive(flag: &str, v: f64) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(bad(format!("{flag} must be a positive number, got {v}")))
-    }
-}
