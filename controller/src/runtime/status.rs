@@ -258,8 +258,9 @@ mod tests {
         assert!(line.contains("T_R=134.1400 degC"), "{line}");
     }
 
-    /// Counts of any size from the wire (the fuzz tests' telemetry): the misses saturate
-    /// instead of overflowing (a panic in a debug build, a wrapped sum in a release build).
+    /// Counts of any size from the wire (the fuzz tests' telemetry): the line shows each as it
+    /// is (no sum of two counts that could overflow: a panic in a debug build, a wrapped sum in
+    /// a release build).
     #[test]
     fn huge_counts_saturate() {
         let p = PlantTelemetry {
@@ -272,6 +273,10 @@ mod tests {
             ..ControllerTelemetry::default()
         };
         let line = status_line(&p, &c, ModelKind::Drivetrain, Some(1.0), None);
-        assert!(line.contains(&format!("misses={}", u64::MAX)), "{line}");
+        let parts = format!(
+            "periods skipped={}  plans late/softened/failed=5/0/0",
+            u64::MAX - 1
+        );
+        assert!(line.contains(&parts), "{line}");
     }
 }
