@@ -321,7 +321,15 @@ mod tests {
                 end += f.size;
             }
             assert_eq!(end, l.size, "{}: fields missing", l.rust_name);
-            assert!(l.type_name.starts_with("gpc_mpc::") && l.type_name.ends_with(".v2"));
+            // Versioned: `gpc_mpc::Name.vN` (each type's version is asserted in the library).
+            let version = l.type_name.rsplit_once(".v").map(|(_, v)| v);
+            assert!(
+                l.type_name.starts_with("gpc_mpc::")
+                    && version
+                        .is_some_and(|v| !v.is_empty() && v.bytes().all(|b| b.is_ascii_digit())),
+                "{}",
+                l.type_name
+            );
         }
     }
 
