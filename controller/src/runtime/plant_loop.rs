@@ -544,7 +544,7 @@ pub struct NoiseFlags<'a> {
 
 /// The noise flags by name for model `M`: `--noise STATE=STD`, `--input-noise INPUT=STD`, and
 /// for the drivetrain its three named flags (which a `--noise` of the same state overrides).
-/// A bad flag is a [`BadInput`] naming it. plant-sim and the launchers (which check the flags
+/// A bad flag is a [`BadInput`](super::BadInput) naming it. plant-sim and the launchers (which check the flags
 /// they pass on before starting anything) both call this.
 pub fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
     f: &NoiseFlags,
@@ -606,7 +606,7 @@ where
     M: Describe<NX, NU> + FromParameters + Copy,
 {
     /// Checks plant-sim's flags against the configuration (of model `M`) and builds the
-    /// plant: a bad flag is a [`BadInput`] naming it.
+    /// plant: a bad flag is a [`BadInput`](super::BadInput) naming it.
     pub fn new(cfg: &Config, f: &PlantFlags) -> Result<Self> {
         if cfg.model.name() != M::NAME {
             return Err(bad(format!(

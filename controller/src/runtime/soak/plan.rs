@@ -203,7 +203,7 @@ fn draw_plants(cfg: &Config, n: usize, seed: u64) -> Result<Vec<EpisodePlant>> {
 }
 
 impl SoakPlan {
-    /// Checks the durations and limits (a [`BadInput`] naming the flag) and draws the
+    /// Checks the durations and limits (a [`BadInput`](crate::runtime::BadInput) naming the flag) and draws the
     /// episodes' plants from the configured prior with `seed`. `plan.config_path`,
     /// `rt_priority`, `mlockall` and `disturbance` are left at their defaults for the caller
     /// to set.
