@@ -42,7 +42,7 @@ use controller::runtime::{
     ControllerCycle, CycleSettings, FeedforwardPlanner, MpcPlanner, Planner,
 };
 use controller::setup::{time_grid, Expansion, ProblemSettings, Uncertainty};
-use fuzz_cases::{bounded, run, Bytes, Inputs, Tier};
+use fuzz_cases::{any_f64, bounded, run, Bytes, Inputs, Tier};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use shm_types::{
@@ -57,32 +57,6 @@ fn ensure(ok: bool, what: impl FnOnce() -> String) -> Result<(), TestCaseError> 
     } else {
         Err(TestCaseError::fail(what()))
     }
-}
-
-/// Any f64: every bit pattern, the special values, and ordinary ones.
-fn any_f64() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        any::<f64>(),
-        any::<u64>().prop_map(f64::from_bits),
-        prop::sample::select(vec![
-            0.0,
-            -0.0,
-            1.0,
-            -1.0,
-            f64::NAN,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::MAX,
-            f64::MIN,
-            f64::MIN_POSITIVE,
-            5e-324,
-            1e300,
-            -1e300,
-            1e9,
-            -1e9,
-        ]),
-        -10.0..10.0f64,
-    ]
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@
 #[path = "support/fuzz_cases.rs"]
 mod fuzz_cases;
 
-use fuzz_cases::{run, Bytes, Tier};
+use fuzz_cases::{any_f64, run, Bytes, Tier};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use shm_types::{
@@ -18,31 +18,6 @@ use shm_types::{
     SolverStatus, StateRejection, StatusFlags, MAX_CHANNEL_LEN, MAX_INPUTS, MAX_KNOTS,
     MAX_MODEL_NAME, MAX_PLAN_VALUES, MAX_STATES, MIN_KNOTS,
 };
-
-/// Any f64: every bit pattern, the special values, and ordinary ones.
-fn any_f64() -> impl Strategy<Value = f64> {
-    prop_oneof![
-        any::<f64>(),
-        any::<u64>().prop_map(f64::from_bits),
-        prop::sample::select(vec![
-            0.0,
-            -0.0,
-            1.0,
-            -1.0,
-            f64::NAN,
-            -f64::NAN,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::MAX,
-            f64::MIN,
-            f64::MIN_POSITIVE,
-            5e-324,
-            1e300,
-            -1e300,
-        ]),
-        -10.0..10.0f64,
-    ]
-}
 
 /// Sequence numbers: 0, small, huge, any.
 fn any_seq() -> impl Strategy<Value = u64> {

@@ -133,3 +133,31 @@ impl Bytes<'_> {
         f64::from_bits(self.u64())
     }
 }
+
+/// Any f64 for both crates' properties: every bit pattern, the special values, and ordinary
+/// ones.
+pub fn any_f64() -> impl Strategy<Value = f64> {
+    proptest::prop_oneof![
+        proptest::prelude::any::<f64>(),
+        proptest::prelude::any::<u64>().prop_map(f64::from_bits),
+        proptest::sample::select(vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::NAN,
+            -f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            5e-324,
+            1e300,
+            -1e300,
+            1e9,
+            -1e9,
+        ]),
+        -10.0..10.0f64,
+    ]
+}
