@@ -196,6 +196,7 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
     let (cj, pj, pcsv) = (dir.join("c.json"), dir.join("p.json"), dir.join("p.csv"));
     let extra = ["--artificial-delay-ms", "15", "--out", cj.to_str().unwrap()];
     let mut ctrl = start_controller("controller", &channel, &extra, &dir, LONG);
+    let plant_started = std::time::Instant::now();
     let mut plant = Proc::spawn(
         "plant-sim",
         &bin("plant-sim"),
@@ -214,6 +215,8 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
         &dir,
     );
     let ps = plant.wait(LONG);
+    // The plant's wall time, not its 3 s of plant time: on a loaded host its steps overrun.
+    let plant_wall = plant_started.elapsed();
     assert!(ps.success(), "plant: {ps}\n{}", plant.stderr());
     let cs = ctrl.terminate(Duration::from_secs(30));
     assert!(cs.success(), "controller: {cs}\n{}", ctrl.stderr());
@@ -223,8 +226,12 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
     let c = read_controller(&cj);
     assert_eq!(p.steps, 3000, "the plant blocked: {p:#?}");
     let received = p.commands_received;
-    // At most one command per 15 ms, at least a few dozen in 3 s.
-    assert!((30..=210).contains(&received), "{p:#?}");
+    // At most one command per 15 ms of the plant's wall time, at least a few dozen in 3 s.
+    let most = (plant_wall.as_secs_f64() / 0.015).ceil() as u64 + 1;
+    assert!(
+        (30..=most).contains(&received),
+        "{received} commands in {plant_wall:?}: {p:#?}"
+    );
     // Every command answers a state older than the newest one published.
     assert!(p.late_commands >= received - 2, "{p:#?}");
     assert_eq!(p.commands_rejected, 0, "{p:#?}");
