@@ -357,6 +357,7 @@ where
         scale: &[],
         record: false,
         hold_until_command: false,
+        slow_down: 1.0,
     };
     match PlantSetup::<M, NX, NU>::new(cfg, &flags) {
         Ok(setup) => {
@@ -867,6 +868,7 @@ where
         scale: &[],
         record: false,
         hold_until_command: false,
+        slow_down: 1.0,
     };
     let mut plant = PlantSetup::<M, NX, NU>::new(cfg, &flags)
         .map_err(|e| TestCaseError::fail(format!("plant setup: {e}")))?

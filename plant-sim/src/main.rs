@@ -128,6 +128,11 @@ struct Args {
     /// CSTR at do-mpc's x0) does not drift while the controller starts up.
     #[arg(long)]
     hold_until_command: bool,
+    /// Run K times slower than real time: every wall-clock period (integration, publication,
+    /// the watchdog's timeout) K times longer, the same steps in plant time, for a host or a
+    /// controller that cannot keep the real rate (at most 1000).
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    slow_down: f64,
 }
 
 /// The plant of model `M` (the configuration's), run until its duration or a signal.
@@ -162,6 +167,7 @@ where
             scale: &args.scale,
             record: args.record.is_some(),
             hold_until_command: args.hold_until_command,
+            slow_down: args.slow_down,
         },
     )?;
     for warning in outside_prior_warnings(cfg, &setup.settings.parameters)? {

@@ -175,6 +175,13 @@ struct PlantDisturbanceArgs {
     /// Model mismatch unknown to the controller: plant-sim's `--scale KEY=FACTOR` (repeatable).
     #[arg(long = "scale", value_name = "KEY=FACTOR")]
     scale: Vec<String>,
+    /// Run the pair K times slower than real time (plant-sim's `--slow-down K`; at most
+    /// 1000): the same plant steps and control periods in plant time, each K times longer on
+    /// the wall clock, and the controller's --budget-us, --max-state-age-ms and
+    /// --state-timeout-ms (given for real time) K times longer too. For a host or a model
+    /// that cannot keep the real rate.
+    #[arg(long, value_name = "K")]
+    slow_down: Option<f64>,
 }
 
 impl PlantDisturbanceArgs {
@@ -230,6 +237,15 @@ impl ControllerOpts {
     /// `soak` set their own first with [`ControllerOpts::default_channel`]).
     fn channel(&self) -> &str {
         self.channel.as_deref().unwrap_or(DEFAULT_CHANNEL)
+    }
+
+    /// The wall-clock limits (budget, state age, state timeout) `k` times longer, for a pair
+    /// run `k` times slower than real time.
+    fn slow_down(&mut self, k: Option<f64>) {
+        let k = k.unwrap_or(1.0);
+        self.budget_us *= k;
+        self.max_state_age_ms *= k;
+        self.state_timeout_ms *= k;
     }
 
     /// Without `--channel`, a channel of this process's own: `<prefix>-<pid>`.

@@ -435,6 +435,8 @@ pub struct PlantArgs<'a> {
     pub disturbance: &'a PlantDisturbance,
     /// `--hold-until-command`.
     pub hold_until_command: bool,
+    /// `--slow-down K` (`None`: real time).
+    pub slow_down: Option<f64>,
 }
 
 impl PlantArgs<'_> {
@@ -470,6 +472,9 @@ impl PlantArgs<'_> {
         }
         if self.hold_until_command {
             a.push("--hold-until-command".into());
+        }
+        if let Some(k) = self.slow_down {
+            a.extend(["--slow-down".into(), k.to_string()]);
         }
         a.extend(self.disturbance.args());
         a
@@ -526,6 +531,7 @@ where
             // Nothing is reserved for a recording here.
             record: false,
             hold_until_command: a.hold_until_command,
+            slow_down: a.slow_down.unwrap_or(1.0),
         },
     )?;
     Ok(())

@@ -190,6 +190,11 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantCore<M, NX, NU>
         self.steps as f64 * self.settings.step
     }
 
+    /// The step, limits, safe input and watchdog timeout.
+    pub fn settings(&self) -> &PlantSettings<NU> {
+        &self.settings
+    }
+
     /// Steps taken.
     pub fn steps(&self) -> u64 {
         self.steps

@@ -245,6 +245,9 @@ pub struct PlantFlags<'a> {
     pub record: bool,
     /// `--hold-until-command`: the plant's clock starts with the first accepted command.
     pub hold_until_command: bool,
+    /// `--slow-down K`: every wall-clock period (integration, publication, watchdog) K times
+    /// longer, the plant's steps in its own time unchanged (1: real time).
+    pub slow_down: f64,
 }
 
 /// The drivetrain's motor limit when `--torque-limit` is not given, N m.
@@ -439,6 +442,14 @@ fn rates(rate_hz: f64, publish_hz: f64) -> Result<(u64, u64)> {
     Ok(((1e9 / rate_hz).round() as u64, publish_every))
 }
 
+/// The wall period and the plant time per wall second, `slow_down` times slower.
+fn slowed(period_ns: u64, time_scale: f64, slow_down: f64) -> (u64, f64) {
+    (
+        (period_ns as f64 * slow_down).round() as u64,
+        time_scale / slow_down,
+    )
+}
+
 /// Checks the flags that are plain positive numbers.
 fn check_limits(f: &PlantFlags) -> Result<()> {
     let positive = |flag: &str, v: Option<f64>| match v {
@@ -450,8 +461,19 @@ fn check_limits(f: &PlantFlags) -> Result<()> {
     positive("--duration", f.duration)?;
     positive("--watchdog-ms", Some(f.watchdog_ms))?;
     positive("--torque-limit", f.torque_limit)?;
-    positive("--time-scale", f.time_scale)
+    positive("--time-scale", f.time_scale)?;
+    positive("--slow-down", Some(f.slow_down))?;
+    if f.slow_down > MAX_SLOW_DOWN {
+        return Err(bad(format!(
+            "--slow-down must be at most {MAX_SLOW_DOWN}, got {}",
+            f.slow_down
+        )));
+    }
+    Ok(())
 }
+
+/// The largest `--slow-down`: a 1 kHz plant then steps once a second.
+pub const MAX_SLOW_DOWN: f64 = 1000.0;
 
 /// Plant time per wall second when `--time-scale` is not given: 1 for the drivetrain (it runs
 /// in seconds); any other model passes one `[mpc]` control interval per published state, so
@@ -628,6 +650,8 @@ where
             .time_scale
             .unwrap_or_else(|| default_time_scale::<NX, NU>(cfg, f.publish_hz));
         let step = time_scale / f.rate_hz;
+        // Slowed down, the same steps take K times longer on the wall clock.
+        let (period_ns, time_scale) = slowed(period_ns, time_scale, f.slow_down);
         let steps_total = f.duration.map(|d| (d / step).round().max(1.0) as u64);
         let record_capacity = match (f.record, steps_total) {
             (false, _) => 0,
@@ -649,7 +673,7 @@ where
             x0,
             PlantSettings {
                 step,
-                command_timeout_ns: (f.watchdog_ms * 1e6) as u64,
+                command_timeout_ns: (f.watchdog_ms * f.slow_down * 1e6) as u64,
                 limits,
                 safe_input: PlantSettings::midpoint(&limits),
             },
@@ -1070,6 +1094,7 @@ mod tests {
             scale: &[],
             record: true,
             hold_until_command: false,
+            slow_down: 1.0,
         }
     }
 
@@ -1192,6 +1217,43 @@ mod tests {
     /// The CSTR as plant-sim builds it: do-mpc's x0, its true parameters set by name, one MPC
     /// interval (0.005 h) per published state, inputs clipped to the `[mpc]` bounds and the
     /// watchdog's safe input their middle.
+    #[test]
+    fn a_slowed_plant_takes_the_same_steps_k_times_longer() {
+        let cfg = cstr_config();
+        let real = PlantSetup::<Cstr, 4, 2>::new(&cfg, &flags(None)).unwrap();
+        let slow = PlantSetup::<Cstr, 4, 2>::new(
+            &cfg,
+            &PlantFlags {
+                slow_down: 10.0,
+                ..flags(None)
+            },
+        )
+        .unwrap();
+        let (r, s) = (&real.settings, &slow.settings);
+        assert_eq!(s.period_ns, 10 * r.period_ns);
+        assert!((s.time_scale - r.time_scale / 10.0).abs() < 1e-15);
+        // Same steps of plant time: the same count, every state published at the same time.
+        assert_eq!(
+            (s.steps_total, s.publish_every),
+            (r.steps_total, r.publish_every)
+        );
+        assert_eq!(
+            slow.core.settings().command_timeout_ns,
+            10 * real.core.settings().command_timeout_ns
+        );
+        for k in [0.0, -1.0, f64::NAN, f64::INFINITY, 1001.0] {
+            let e = PlantSetup::<Cstr, 4, 2>::new(
+                &cfg,
+                &PlantFlags {
+                    slow_down: k,
+                    ..flags(None)
+                },
+            )
+            .unwrap_err();
+            assert!(e.to_string().contains("--slow-down"), "{k}: {e}");
+        }
+    }
+
     #[test]
     fn a_cstr_plant_runs_in_hours_with_its_own_parameters() {
         let cfg = cstr_config();

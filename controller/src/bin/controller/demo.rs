@@ -93,6 +93,7 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         // Any model but the drivetrain (at rest under torque 0) starts where its x0 is not
         // an equilibrium of the safe input: its clock waits for the first plan.
         hold_until_command: cfg.model != ModelKind::Drivetrain,
+        slow_down: a.plant.slow_down,
     };
     // The flags passed on to plant-sim, with its own checks: a bad one is refused (exit 2,
     // naming it) before any process starts or any file is written.
@@ -113,7 +114,9 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         let _ = std::fs::remove_file(p);
     }
     let me = std::env::current_exe().context("locating the controller executable")?;
-    let run_args = o.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
+    let mut slowed = o.clone();
+    slowed.slow_down(a.plant.slow_down);
+    let run_args = slowed.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
     let processes = DemoProcesses {
         model: cfg.model,
         channel: o.channel(),

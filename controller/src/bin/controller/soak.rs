@@ -133,6 +133,7 @@ fn plan(a: &SoakArgs) -> Result<SoakPlan> {
     )?;
     plan.config_path = a.opts.config.clone();
     plan.disturbance = a.plant.disturbance();
+    plan.slow_down = a.plant.slow_down;
     plan.rt_priority = a.opts.rt_priority;
     plan.mlockall = a.opts.mlockall;
     Ok(plan)
@@ -166,7 +167,9 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
 
     let me = std::env::current_exe().context("locating the controller executable")?;
     let extra = ["--record-rows".to_string(), plan.record_rows().to_string()];
-    let run_args = a.opts.run_args(&files.ctrl_json, &files.ctrl_csv, &extra);
+    let mut slowed = a.opts.clone();
+    slowed.slow_down(plan.slow_down);
+    let run_args = slowed.run_args(&files.ctrl_json, &files.ctrl_csv, &extra);
     let processes = SoakProcesses {
         channel: a.opts.channel(),
         controller: (&me, &run_args),

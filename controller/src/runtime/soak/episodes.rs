@@ -159,6 +159,7 @@ pub(super) fn episode_plant<'a>(
         // As in the demo: a model whose initial state is not at rest under the safe input
         // waits for the first plan (the drivetrain is at rest under torque 0).
         hold_until_command: plan.cfg.model != ModelKind::Drivetrain,
+        slow_down: plan.slow_down,
     }
 }
 

@@ -110,6 +110,8 @@ pub struct SoakPlan {
     pub rt_priority: Option<i32>,
     /// mlockall for the plants.
     pub mlockall: bool,
+    /// The plants' `--slow-down` (`None`: real time).
+    pub slow_down: Option<f64>,
 }
 
 /// The soak's durations as given: total and per episode, in the model's time unit.
@@ -240,6 +242,7 @@ impl SoakPlan {
             disturbance: PlantDisturbance::default(),
             rt_priority: None,
             mlockall: false,
+            slow_down: None,
         })
     }
 
