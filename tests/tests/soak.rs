@@ -16,38 +16,10 @@ fn alone() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The checks that measure the host's scheduling rather than the code: on this shared machine
-/// the hypervisor steals time as soon as both cores are busy (seen: 6-16 % steal, plant-sim
-/// alone skipping 7 % of its 1 ms periods), which fails them with no change to the code. The soak
-/// judges them against its limit on the user's machine; here each is asserted to be computed
-/// from the run's own counts.
-const HOST_TIMING: [&str; 2] = ["plant_deadline_misses", "controller_deadline_misses"];
-
-/// Every check but the host-timing ones passed; those are the run's own counts; the summary and
-/// the exit code follow the checks.
-fn assert_checks_pass_but_host_timing(r: &SoakReport, s: std::process::ExitStatus, err: &str) {
-    for c in &r.checks {
-        if HOST_TIMING.contains(&c.name.as_str()) {
-            assert!((0.0..=1.0).contains(&c.value), "{c:#?}");
-        } else {
-            assert!(c.passed, "{c:#?}\n{err}");
-        }
-    }
-    let t = r.totals;
-    let plant = r.checks.iter().find(|c| c.name == HOST_TIMING[0]);
-    let plant = plant.expect("the plant's deadline check");
-    assert_eq!(plant.value, t.plant_overruns as f64 / t.plant_steps as f64);
-    let ctrl = r.checks.iter().find(|c| c.name == HOST_TIMING[1]);
-    let ctrl = ctrl.expect("the controller's deadline check");
-    assert_eq!(ctrl.value == 0.0, t.plans_late == 0, "{ctrl:#?}\n{t:#?}");
-    let all = r.checks.iter().all(|c| c.passed);
-    assert_eq!(r.passed, all, "{r:#?}");
-    assert_eq!(s.success(), all, "{s}\n{err}");
-}
-
-/// One minute of plant time in six episodes: every check passes and the figures add up.
+/// One minute of plant time in six episodes: every check passes (the host's deadline misses are
+/// asserted as the run's counts) and the figures add up.
 #[test]
-fn a_one_minute_soak_passes_every_check() {
+fn a_one_minute_soak_passes_its_checks() {
     let _alone = alone();
     let test = "soak";
     let dir = scratch_dir(test);
@@ -65,13 +37,17 @@ fn a_one_minute_soak_passes_every_check() {
             "10",
             "--seed",
             "3",
+            // The host decides the deadline checks: asserted as counts, not against a limit.
+            "--max-miss-fraction",
+            HOST_TIMING_UNJUDGED,
             "--out",
             out.to_str().unwrap(),
         ],
         LONG,
     );
     let r: SoakReport = read(&out);
-    assert_checks_pass_but_host_timing(&r, s, &err);
+    assert_soak_checks_pass_but_host_timing(&r);
+    assert!(s.success(), "{s}\n{err}");
     assert_eq!(r.episodes, 6);
     assert_eq!(r.checks.len(), 12, "{r:#?}");
     // 1001 states per 10 s episode (t = 0 included), all answered or counted.
@@ -105,7 +81,7 @@ fn a_one_minute_soak_passes_every_check() {
 /// of a state's span against the limit 0.15 when both cores are busy); slowed, the same plant
 /// steps and plans are compared with a period of 100 ms.
 #[test]
-fn a_cstr_soak_draws_its_plants_and_passes_every_check() {
+fn a_cstr_soak_draws_its_plants_and_passes_its_checks() {
     let _alone = alone();
     let test = "soak-cstr";
     let dir = scratch_dir(test);
@@ -124,6 +100,9 @@ fn a_cstr_soak_draws_its_plants_and_passes_every_check() {
             "1.0",
             "--seed",
             "4",
+            // The host decides the deadline checks: asserted as counts, not against a limit.
+            "--max-miss-fraction",
+            HOST_TIMING_UNJUDGED,
             "--slow-down",
             "10",
             "--out",
@@ -132,7 +111,8 @@ fn a_cstr_soak_draws_its_plants_and_passes_every_check() {
         LONG,
     );
     let r: SoakReport = read(&out);
-    assert_checks_pass_but_host_timing(&r, s, &err);
+    assert_soak_checks_pass_but_host_timing(&r);
+    assert!(s.success(), "{s}\n{err}");
     assert_eq!((r.model.as_str(), r.time_unit.as_str()), ("cstr", "h"));
     assert_eq!(r.episodes, 4, "0.25 h episodes by default");
     let names: Vec<&str> = r.checks.iter().map(|c| c.name.as_str()).collect();
