@@ -548,12 +548,21 @@ class PythonControllerOverPlantPy(unittest.TestCase):
         self.assertGreater(report["commands_received"], len(seen) // 2, report)
         # A held plan starts at the state it answers and drives the period after it; a state
         # carries the inputs of the period's last step, 0.0045 h into the plan: 0.9 of the way
-        # from knot 0 to knot 1 of each input (F 18.9, Q_dot -4090), or (after a preemption
-        # of this test past the 100 ms watchdog) the safe input (52.5, -4250).
+        # from knot 0 to knot 1 of each input (F 18.9, Q_dot -4090). An answer that reaches
+        # the plant after that step (this test preempted on a loaded host) leaves the previous
+        # plan k periods further on (F 18.9 + k, Q_dot -4090 - 100 k); after a preemption past
+        # the 100 ms watchdog, the safe input (52.5, -4250).
         held = [s.inputs() for s in seen if s.command_seq > 0]
-        planned = [u for u in held if abs(u[0] - 18.9) < 1e-9 and abs(u[1] + 4090.0) < 1e-6]
+
+        def periods_into_the_plan(u):
+            k = round(u[0] - 18.9)
+            on_plan = abs(u[0] - 18.9 - k) < 1e-9 and abs(u[1] + 4090.0 + 100.0 * k) < 1e-6
+            return k if on_plan and k >= 0 else None
+
+        planned = [u for u in held if periods_into_the_plan(u) == 0]
+        bridged = [u for u in held if (periods_into_the_plan(u) or 0) > 0]
         safe = [u for u in held if u == [52.5, -4250.0]]
-        self.assertEqual(len(planned) + len(safe), len(held), held)
+        self.assertEqual(len(planned) + len(bridged) + len(safe), len(held), held)
         self.assertGreater(len(planned), len(seen) // 2, held)
         self.assertTrue(all(math.isfinite(v) for v in report["final_state"]))
 
