@@ -14,6 +14,7 @@ use controller::ocp::{
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
+use controller::pce::physical_draws;
 use controller::plot::{draw_grid, draw_grid_in, Band, Panel, PlotError};
 use controller::progress::Progress;
 use controller::propagate::{
@@ -21,7 +22,6 @@ use controller::propagate::{
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
-use rand::SeedableRng;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -1281,12 +1281,12 @@ fn sample_parameters<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     n: usize,
     seed: u64,
 ) -> Vec<Vec<f64>> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..n)
-        .map(|_| {
+    physical_draws(&unc.dists, n, seed)
+        .into_iter()
+        .map(|draw| {
             let mut p = model.nominal_parameters();
-            for (&i, d) in unc.indices.iter().zip(&unc.dists) {
-                p[i] = d.to_physical(d.sample_standard(&mut rng));
+            for (&i, v) in unc.indices.iter().zip(draw) {
+                p[i] = v;
             }
             p
         })

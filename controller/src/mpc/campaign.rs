@@ -12,8 +12,8 @@ use crate::model::DrivetrainParams;
 use crate::model::{Cstr, Describe, Drivetrain, FromParameters, ModelKind, REST_ANGLE};
 use crate::noise::NoiseSpec;
 use crate::ocp::{ConstraintMethod, Setpoint};
+use crate::pce::physical_draws;
 use crate::setup::Uncertainty;
-use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
@@ -502,15 +502,7 @@ pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, 
             message: "the campaign draws the uncertain parameters: configure at least one".into(),
         });
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let values: Vec<Vec<f64>> = (0..n)
-        .map(|_| {
-            unc.dists
-                .iter()
-                .map(|d| d.to_physical(d.sample_standard(&mut rng)))
-                .collect()
-        })
-        .collect();
+    let values = physical_draws(&unc.dists, n, seed);
     let at = unc.indices.iter().position(|&i| i == REST_ANGLE);
     let rest_angles = values
         .iter()
@@ -536,11 +528,8 @@ pub fn draw_rest_angles(cfg: &Config, n: usize, seed: u64) -> Result<Vec<f64>, C
             key: "uncertain".into(),
             message: "the campaign needs an uncertain rest_angle".into(),
         })?;
-    let d = unc.dists[k];
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    Ok((0..n)
-        .map(|_| d.to_physical(d.sample_standard(&mut rng)))
-        .collect())
+    let draws = physical_draws(&unc.dists[k..=k], n, seed);
+    Ok(draws.into_iter().map(|v| v[0]).collect())
 }
 
 /// Runs `controller` on every draw of `draws` (in parallel) with `disturbances`; draw `i` uses

@@ -3,7 +3,7 @@
 
 use super::error::PceError;
 use super::family::Family;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution as _, Gamma, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -232,6 +232,28 @@ pub fn ln_gamma(x: f64) -> f64 {
         a += c / (x + i as f64);
     }
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// `n` seeded draws of the standard variables of `dists`: per draw one sample of each, in
+/// order, from one ChaCha8 stream seeded with `seed`. The one place that draws from a prior:
+/// the Monte Carlo references, the campaigns' plants, plant-sim's `--seed` and the offline
+/// OCP's samples all take their draws from here, so that one seed means one set of plants.
+pub fn standard_draws(dists: &[Distribution], n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| dists.iter().map(|d| d.sample_standard(&mut rng)).collect())
+        .collect()
+}
+
+/// [`standard_draws`] in physical units.
+pub fn physical_draws(dists: &[Distribution], n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut draws = standard_draws(dists, n, seed);
+    for draw in &mut draws {
+        for (v, d) in draw.iter_mut().zip(dists) {
+            *v = d.to_physical(*v);
+        }
+    }
+    draws
 }
 
 #[cfg(test)]

@@ -26,7 +26,7 @@ pub mod stieltjes;
 
 pub use basis::PolyBasis;
 pub use chaos::{BasisKind, Chaos};
-pub use distribution::Distribution;
+pub use distribution::{physical_draws, standard_draws, Distribution};
 pub use error::PceError;
 pub use family::{askey_basis, Basis1d, Family, Recurrence};
 pub use grid::{smolyak_grid, smolyak_grid_of, tensor_grid, Grid, GridKind};

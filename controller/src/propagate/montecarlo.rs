@@ -2,9 +2,7 @@
 
 use super::{rk4_step, Initial, Input, TimeGrid};
 use crate::model::Model;
-use crate::pce::Distribution;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use crate::pce::{standard_draws, Distribution};
 use rayon::prelude::*;
 
 /// How the Monte Carlo parameter values are chosen.
@@ -83,12 +81,7 @@ pub fn simulate<M: Model<NX, NU>, I: Input<NU> + ?Sized, const NX: usize, const 
 
 fn design_points(dists: &[Distribution], design: McDesign) -> Result<Vec<Vec<f64>>, McError> {
     match design {
-        McDesign::Random { n, seed } => {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            Ok((0..n)
-                .map(|_| dists.iter().map(|d| d.sample_standard(&mut rng)).collect())
-                .collect())
-        }
+        McDesign::Random { n, seed } => Ok(standard_draws(dists, n, seed)),
         McDesign::Equispaced { n } => {
             let mut axes = Vec::with_capacity(dists.len());
             for d in dists {

@@ -28,9 +28,9 @@ use super::{bad, new_run_id};
 use crate::config::Config;
 use crate::model::{Describe, FromParameters, ModelKind, REST_ANGLE};
 use crate::noise::{NoiseSource, NoiseSpec};
+use crate::pce::{physical_draws, Distribution};
 use crate::setup::{initial_state, ProblemSettings};
 use anyhow::Result;
-use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use shm_types::{
     InputPlan, Measurement, PlantTelemetry, ServiceNames, StatusFlags, MAX_INPUTS, MAX_STATES,
@@ -320,8 +320,7 @@ pub fn draw_rest_angle(cfg: &Config, seed: u64) -> Result<f64> {
                  config has no uncertain rest_angle",
             )
         })?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    Ok(dist.to_physical(dist.sample_standard(&mut rng)))
+    Ok(physical_draws(&[dist], 1, seed)[0][0])
 }
 
 /// Every `[[uncertain]]` parameter drawn into `p` with `seed`, in the configuration's order
@@ -333,9 +332,10 @@ fn draw_uncertain(cfg: &Config, seed: u64, p: &mut [f64]) -> Result<()> {
             "--seed draws the [[uncertain]] parameters, but the config has none",
         ));
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    for (i, dist) in uncertain {
-        p[i] = dist.to_physical(dist.sample_standard(&mut rng));
+    let dists: Vec<Distribution> = uncertain.iter().map(|(_, d)| *d).collect();
+    let draw = &physical_draws(&dists, 1, seed)[0];
+    for ((i, _), v) in uncertain.iter().zip(draw) {
+        p[*i] = *v;
     }
     Ok(())
 }
@@ -1105,6 +1105,7 @@ mod tests {
     /// `--seed` draws what it always drew: the rest angle, one draw from its distribution.
     #[test]
     fn the_seeded_rest_angle_is_the_draw_it_always_was() {
+        use rand::SeedableRng;
         let cfg = Config::paper();
         let (index, dist) = cfg.uncertain_parameters().unwrap()[0];
         assert_eq!(index, REST_ANGLE);
