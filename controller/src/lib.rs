@@ -30,6 +30,7 @@ pub mod exit;
 pub mod mathx;
 pub mod model;
 pub mod mpc;
+pub mod nan_serde;
 pub mod noise;
 pub mod ocp;
 pub mod output;

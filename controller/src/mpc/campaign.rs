@@ -15,7 +15,7 @@ use crate::ocp::{ConstraintMethod, Setpoint};
 use crate::pce::physical_draws;
 use crate::setup::Uncertainty;
 use rayon::prelude::*;
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// A run "fails to rotate" when its final angle stays below this (one revolution from the
@@ -186,50 +186,17 @@ pub const ESTIMATE_TIMES: usize = 11;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EstimateTrace {
     /// Posterior mean.
-    #[serde(deserialize_with = "nan_if_null_array")]
+    #[serde(deserialize_with = "crate::nan_serde::array_f64_or_nan")]
     pub mean: [f64; ESTIMATE_TIMES],
     /// Lower end of the 99% credible interval.
-    #[serde(deserialize_with = "nan_if_null_array")]
+    #[serde(deserialize_with = "crate::nan_serde::array_f64_or_nan")]
     pub low99: [f64; ESTIMATE_TIMES],
     /// Upper end.
-    #[serde(deserialize_with = "nan_if_null_array")]
+    #[serde(deserialize_with = "crate::nan_serde::array_f64_or_nan")]
     pub high99: [f64; ESTIMATE_TIMES],
     /// Effective sample size.
-    #[serde(deserialize_with = "nan_if_null_array")]
+    #[serde(deserialize_with = "crate::nan_serde::array_f64_or_nan")]
     pub ess: [f64; ESTIMATE_TIMES],
-}
-
-/// A number that JSON may hold as `null` (serde_json writes NaN so): `null` reads as NaN.
-fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// [`nan_if_null`] for an optional number: present and `null` reads as `Some(NaN)`.
-fn some_nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
-    Ok(Some(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN)))
-}
-
-/// [`nan_if_null`] for a list of numbers.
-fn nan_if_null_vec<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-    let v = Vec::<Option<f64>>::deserialize(d)?;
-    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
-}
-
-/// [`nan_if_null`] for the arrays of an [`EstimateTrace`].
-fn nan_if_null_array<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; ESTIMATE_TIMES], D::Error> {
-    let v = Vec::<Option<f64>>::deserialize(d)?;
-    let n = v.len();
-    let mut out = [f64::NAN; ESTIMATE_TIMES];
-    if n != ESTIMATE_TIMES {
-        return Err(serde::de::Error::invalid_length(
-            n,
-            &"an array of 11 numbers (t = 0, 1, ..., 10 s)",
-        ));
-    }
-    for (o, x) in out.iter_mut().zip(v) {
-        *o = x.unwrap_or(f64::NAN);
-    }
-    Ok(out)
 }
 
 impl EstimateTrace {
@@ -276,13 +243,13 @@ pub struct DrawResult {
     pub parameters: BTreeMap<String, f64>,
     /// The tracking cost: the drivetrain's `int |x - r|^2 dt`; another model's
     /// [`tracking_cost`] (a sum over its control periods).
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub cost: f64,
     /// The drivetrain's `int u^2 dt` (absent for another model).
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
-        deserialize_with = "some_nan_if_null"
+        deserialize_with = "crate::nan_serde::some_f64_or_nan"
     )]
     pub energy: Option<f64>,
     /// Whether the drivetrain's final angle passed [`ROTATION_THRESHOLD`] (absent for another
@@ -417,37 +384,37 @@ pub struct CampaignSummary {
     /// Draws.
     pub draws: usize,
     /// Mean tracking cost.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub cost_mean: f64,
     /// Median tracking cost.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub cost_median: f64,
     /// 90th percentile of the tracking cost.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub cost_p90: f64,
     /// Largest tracking cost.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub cost_max: f64,
     /// 95th percentile of the tracking cost (another model's campaign; absent for the
     /// drivetrain's).
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
-        deserialize_with = "some_nan_if_null"
+        deserialize_with = "crate::nan_serde::some_f64_or_nan"
     )]
     pub cost_p95: Option<f64>,
     /// Mean control energy (the drivetrain's; absent for another model).
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
-        deserialize_with = "some_nan_if_null"
+        deserialize_with = "crate::nan_serde::some_f64_or_nan"
     )]
     pub energy_mean: Option<f64>,
     /// Fraction of draws that fail to rotate (the drivetrain's; absent for another model).
     #[serde(
         default,
         skip_serializing_if = "Option::is_none",
-        deserialize_with = "some_nan_if_null"
+        deserialize_with = "crate::nan_serde::some_f64_or_nan"
     )]
     pub fail_fraction: Option<f64>,
     /// Failed solves over all draws.
@@ -458,13 +425,13 @@ pub struct CampaignSummary {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViolationSummary {
     /// Fraction of draws with at least one violating plant step.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub draws_fraction: f64,
     /// Violating plant steps over all plant steps inside the windows, all draws together.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub time_fraction: f64,
     /// The largest excess over a bound in any draw.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub max_excess: f64,
     /// Cycles whose plan relaxed a soft constraint, over all draws.
     pub softened_cycles: usize,
@@ -737,37 +704,37 @@ where
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdaptiveCriteria {
     /// Median cost of the adaptive MPC over the oracle's (target: at most 1.1).
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub median_ratio_to_oracle: f64,
     /// Median cost of the adaptive over the nominal MPC on the draws in the lowest 10% of the
     /// support (target: at most 0.7), and the draws there.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub low_end_ratio_to_nominal: f64,
     /// The same in the highest 10% of the support.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub high_end_ratio_to_nominal: f64,
     /// The same over both ends together.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub ends_ratio_to_nominal: f64,
     /// Draws in the low and the high end.
     pub end_draws: (usize, usize),
     /// Largest per-draw cost ratio adaptive / robust (target: at most 1.05), and its rest angle.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub worst_ratio_to_robust: f64,
     /// The rest angle of that draw.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub worst_ratio_rest_angle: f64,
     /// Draws on which the adaptive MPC costs more than 1.05 times the robust one.
     pub draws_worse_than_robust_by_5_percent: usize,
     /// Fraction of draws whose 99% interval contains the true rest angle at `t = 0, 1, .., 10` s
     /// (target: at least 0.97 at 5 s).
-    #[serde(deserialize_with = "nan_if_null_vec")]
+    #[serde(deserialize_with = "crate::nan_serde::vec_f64_or_nan")]
     pub coverage: Vec<f64>,
     /// Median effective sample size of the posterior at `t = 0, 1, .., 10` s.
-    #[serde(deserialize_with = "nan_if_null_vec")]
+    #[serde(deserialize_with = "crate::nan_serde::vec_f64_or_nan")]
     pub ess_median: Vec<f64>,
     /// Median width of the 99% interval at `t = 0, 1, .., 10` s.
-    #[serde(deserialize_with = "nan_if_null_vec")]
+    #[serde(deserialize_with = "crate::nan_serde::vec_f64_or_nan")]
     pub width_median: Vec<f64>,
 }
 

@@ -5,17 +5,12 @@
 //! `soak.json`).
 //!
 //! JSON has no NaN or infinity: `serde_json` writes a non-finite number as `null`, and
-//! [`f64_or_nan`] reads a `null` back as NaN.
+//! [`crate::nan_serde`] reads a `null` back as NaN.
 
 use anyhow::{Context, Result};
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::Serialize;
 use std::path::Path;
-
-/// Reads a number that may have been written as `null` (a NaN or an infinity): `null` is NaN.
-pub fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
 
 /// Reads the report `T` from the JSON file at `path`.
 pub fn read_report<T: DeserializeOwned>(path: &Path) -> Result<T> {

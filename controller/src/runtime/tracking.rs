@@ -1,7 +1,7 @@
 //! Tracking figures of a recorded run against the reference of eq. (29).
 
 use super::reference::ramp;
-use super::report::f64_or_nan;
+use crate::nan_serde::f64_or_nan;
 use serde::{Deserialize, Serialize};
 
 /// Tracking figures over a run.

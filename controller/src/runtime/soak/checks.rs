@@ -7,7 +7,7 @@ use super::report::{Episode, Totals};
 use crate::config::{Config, QpKind};
 use crate::model::ModelKind;
 use crate::mpc::campaign::ROTATION_THRESHOLD;
-use crate::runtime::report::f64_or_nan;
+use crate::nan_serde::f64_or_nan;
 use crate::runtime::serve::CycleRecord;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

@@ -1,7 +1,7 @@
 //! What `controller soak` writes (`soak.json`): the episodes, the totals, the checks.
 
 use super::checks::{Check, RssFigures, SeqAccount};
-use crate::runtime::report::f64_or_nan;
+use crate::nan_serde::f64_or_nan;
 use crate::runtime::stats::Percentiles;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
