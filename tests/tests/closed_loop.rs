@@ -253,7 +253,7 @@ fn demo_writes_the_summary_and_the_plot() {
     want.sort_unstable();
     assert_eq!(got, want, "{doc:#}");
     let r: DemoReport = read(&out);
-    assert_eq!(r.mode, "robust");
+    assert_eq!(r.mode, controller::mpc::Mode::Robust);
     assert_eq!(r.duration_s, 3.0);
     assert_eq!(
         (r.model.as_str(), r.time_unit.as_str()),

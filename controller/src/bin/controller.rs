@@ -420,7 +420,7 @@ fn run(a: RunArgs) -> Result<()> {
             .with_context(|| format!("writing the recording {}", path.display()))?;
     }
     let report = ControllerRunReport {
-        mode: a.opts.mode.name().to_string(),
+        mode: a.opts.mode,
         report,
     };
     match &a.out {

@@ -45,6 +45,12 @@ pub enum Mode {
     Adaptive,
 }
 
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl Mode {
     /// Parses `robust` | `nominal` | `adaptive`.
     pub fn parse(s: &str) -> Result<Self, UnknownMode> {

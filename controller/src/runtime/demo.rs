@@ -19,6 +19,7 @@ use super::tracking::{tracking, Tracking};
 use super::BadInput;
 use crate::config::Config;
 use crate::model::ModelKind;
+use crate::mpc::Mode;
 use crate::nan_serde::f64_or_nan;
 use crate::ocp::ConstrainedState;
 use anyhow::{Context, Result};
@@ -121,7 +122,7 @@ pub struct DemoReport {
     #[serde(default)]
     pub parameters: std::collections::BTreeMap<String, f64>,
     /// The planning mode.
-    pub mode: String,
+    pub mode: Mode,
     /// Tracking of the drivetrain's reference over the plant's recorded states.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking: Option<Tracking>,
@@ -220,7 +221,7 @@ pub struct DemoProcesses<'a> {
     /// The channel.
     pub channel: &'a str,
     /// The planning mode, for the first line.
-    pub mode: &'a str,
+    pub mode: Mode,
     /// The controller executable and its `run` arguments.
     pub controller: (&'a Path, &'a [String]),
     /// The plant-sim executable.
@@ -415,7 +416,7 @@ pub fn recorded_states(rows: &[PlantRecord]) -> Vec<[f64; shm_types::MAX_STATES]
 /// The summary from the processes' outputs, for the configuration `cfg` both ran.
 pub fn summarise(
     cfg: &Config,
-    mode: &str,
+    mode: Mode,
     files: &DemoFiles,
     interrupted: bool,
 ) -> Result<DemoReport> {
@@ -430,7 +431,7 @@ pub fn summarise(
         time_unit: cfg.model.time_unit().to_string(),
         rest_angle: drivetrain.then_some(plant.rest_angle),
         parameters: plant.parameters.clone(),
-        mode: mode.to_string(),
+        mode,
         tracking: drivetrain.then(|| tracking(&plant_samples(&rows))),
         setpoints: setpoint_tracking(cfg, &recorded_states(&rows)),
         constraints: bound_checks(cfg, &recorded_states(&rows)),

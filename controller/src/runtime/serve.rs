@@ -13,6 +13,7 @@ use super::ports::{create_node, EventWaiter, LatestPublisher, LatestSubscriber, 
 use super::record::Recorder;
 use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
+use crate::mpc::Mode;
 use serde::{Deserialize, Serialize};
 use shm_types::{ControllerTelemetry, InputPlan, Measurement, ServiceNames};
 
@@ -187,7 +188,7 @@ pub struct ControllerReport {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControllerRunReport {
     /// `robust`, `nominal` or `adaptive`.
-    pub mode: String,
+    pub mode: Mode,
     /// The run's figures (their keys at the top level of the document).
     #[serde(flatten)]
     pub report: ControllerReport,

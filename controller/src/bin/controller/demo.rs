@@ -120,14 +120,14 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     let processes = DemoProcesses {
         model: cfg.model,
         channel: o.channel(),
-        mode: o.mode.name(),
+        mode: o.mode,
         controller: (&me, &run_args),
         plant_program: &plant_bin,
         plant,
     };
     let interrupted = run_pair(&processes, &mut |line| say(&line))?;
 
-    let report = summarise(&cfg, o.mode.name(), &files, interrupted)?;
+    let report = summarise(&cfg, o.mode, &files, interrupted)?;
     write_report(&a.out, &report)?;
     say(&final_line(&report));
     say(&format!("demo: wrote {}", a.out.display()));

@@ -53,7 +53,7 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
         episodes: episodes.len(),
         model: plan.cfg.model.name().to_string(),
         time_unit: plan.cfg.model.time_unit().to_string(),
-        mode: plan.mode.name().to_string(),
+        mode: plan.mode,
         seed: plan.seed,
         interrupted: live.interrupted,
         passed: checks.iter().all(|c| c.passed),

@@ -1,6 +1,7 @@
 //! What `controller soak` writes (`soak.json`): the episodes, the totals, the checks.
 
 use super::checks::{Check, RssFigures, SeqAccount};
+use crate::mpc::Mode;
 use crate::nan_serde::f64_or_nan;
 use crate::runtime::stats::Percentiles;
 use serde::{Deserialize, Serialize};
@@ -126,7 +127,7 @@ pub struct SoakReport {
     #[serde(default)]
     pub time_unit: String,
     /// The planning mode.
-    pub mode: String,
+    pub mode: Mode,
     /// Seed of the plants' draws.
     pub seed: u64,
     /// SIGINT/SIGTERM cut the soak short (the episode it interrupted is left out).
