@@ -15,6 +15,10 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use shm_types::{Topic, MAX_LISTENERS, MAX_NODES, MAX_NOTIFIERS, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
 use std::fmt::Debug;
@@ -44,18 +48,64 @@ impl std::fmt::Display for PortError {
 impl std::error::Error for PortError {}
 
 fn port_error(what: impl std::fmt::Display, e: impl Debug) -> PortError {
-    let reason = format!("{e:?}");
-    let incompatible = reason.contains("Incompatible") || reason.contains("DoesNotSupport");
-    let hint = if incompatible {
-        " (the service exists with another payload type version or settings: is another build \
-         of plant-sim / controller running on this channel?)"
-    } else {
-        ""
-    };
     PortError {
-        message: format!("{what}: {reason}{hint}"),
-        bad_input: incompatible,
+        message: format!("{what}: {e:?}"),
+        bad_input: false,
     }
+}
+
+/// A failure to open a service: one that exists with another payload type or settings is the
+/// user's to fix (another build of the programs holds the channel), with a hint.
+fn service_error(what: impl std::fmt::Display, e: impl Debug, incompatible: bool) -> PortError {
+    let mut err = port_error(what, e);
+    if incompatible {
+        err.message.push_str(
+            " (the service exists with another payload type version or settings: is another \
+             build of plant-sim / controller running on this channel?)",
+        );
+        err.bad_input = true;
+    }
+    err
+}
+
+/// Whether a publish-subscribe service exists with another type or settings than ours.
+fn incompatible_topic(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use PublishSubscribeOpenError as E;
+    matches!(
+        e,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            E::IncompatibleTypes
+                | E::IncompatibleMessagingPattern
+                | E::IncompatibleAttributes
+                | E::IncompatibleOverflowBehavior
+                | E::DoesNotSupportRequestedMinBufferSize
+                | E::DoesNotSupportRequestedMinHistorySize
+                | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+                | E::DoesNotSupportRequestedAmountOfPublishers
+                | E::DoesNotSupportRequestedAmountOfSubscribers
+                | E::DoesNotSupportRequestedAmountOfNodes
+        )
+    )
+}
+
+/// Whether an event service exists with other settings than ours.
+fn incompatible_event(e: &EventOpenOrCreateError) -> bool {
+    use EventOpenError as E;
+    matches!(
+        e,
+        EventOpenOrCreateError::EventOpenError(
+            E::IncompatibleMessagingPattern
+                | E::IncompatibleAttributes
+                | E::IncompatibleDeadline
+                | E::IncompatibleNotifierCreatedEvent
+                | E::IncompatibleNotifierDroppedEvent
+                | E::IncompatibleNotifierDeadEvent
+                | E::DoesNotSupportRequestedAmountOfNotifiers
+                | E::DoesNotSupportRequestedAmountOfListeners
+                | E::DoesNotSupportRequestedMaxEventId
+                | E::DoesNotSupportRequestedAmountOfNodes
+        )
+    )
 }
 
 /// Creates this process's iceoryx2 node, with iceoryx2's own signal handling disabled (see
@@ -121,7 +171,10 @@ pub fn latest_value_service<T: ZeroCopySend + Debug + Copy + 'static>(
         .max_subscribers(MAX_SUBSCRIBERS)
         .max_nodes(MAX_NODES)
         .open_or_create()
-        .map_err(|e| port_error(format!("opening service {name}"), e))
+        .map_err(|e| {
+            let incompatible = incompatible_topic(&e);
+            service_error(format!("opening service {name}"), e, incompatible)
+        })
 }
 
 /// Opens (or creates) an event service.
@@ -132,7 +185,10 @@ pub fn event_service(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<
         .max_listeners(MAX_LISTENERS)
         .max_nodes(MAX_NODES)
         .open_or_create()
-        .map_err(|e| port_error(format!("opening event service {name}"), e))
+        .map_err(|e| {
+            let incompatible = incompatible_event(&e);
+            service_error(format!("opening event service {name}"), e, incompatible)
+        })
 }
 
 /// How long [`LatestPublisher::create_sole`] waits for another process's cleanup of a dead
