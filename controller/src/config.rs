@@ -647,7 +647,7 @@ pub struct MpcSpec {
     pub backtracking: usize,
     /// `box` (the warm-started box active set: exact for the box-constrained QP, the fastest) |
     /// `clarabel` (interior point). Absent from a file with `[[constraint]]`: `clarabel`
-    /// ([`Config::from_toml`]); `box` with constraints is refused ([`crate::mpc::check_qp`]).
+    /// ([`Config::from_toml`]); `box` with constraints is refused ([`Config::validate`]).
     pub qp: QpKind,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
@@ -738,7 +738,7 @@ impl Config {
         }
         if !has_qp && !cfg.constraint.is_empty() {
             // The box QP has box bounds only: with constraints the default is the one that can
-            // impose them. An explicit `qp = "box"` is kept, and refused where the MPC is built.
+            // impose them. An explicit `qp = "box"` is refused with them (`validate`).
             cfg.mpc.qp = QpKind::Clarabel;
         }
         cfg.validate()?;
@@ -1139,6 +1139,14 @@ impl Config {
         }
         if m.iterations == 0 {
             return Err(invalid("mpc.iterations", "must be at least 1"));
+        }
+        if !self.constraint.is_empty() && m.qp == QpKind::Box {
+            return Err(invalid(
+                "mpc.qp",
+                "the box QP cannot impose [[constraint]] (it has box bounds only): set qp = \
+                 \"clarabel\" (the default with constraints: remove the key) or remove the \
+                 constraints",
+            ));
         }
         if self.model == ModelKind::Drivetrain {
             check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
@@ -1746,8 +1754,8 @@ mod tests {
     }
 
     /// The `[mpc] qp` default depends on the constraints: the box QP without, Clarabel with
-    /// (the box QP cannot impose them); an explicit choice is kept either way, and the resolved
-    /// choice is what the file round-trips to.
+    /// (the box QP cannot impose them, and an explicit `box` with them is refused); the
+    /// resolved choice is what the file round-trips to.
     #[test]
     fn the_qp_default_is_clarabel_with_constraints() {
         let limit = "[[constraint]]\nstate = \"speed\"\nupper = 2\n";
@@ -1756,7 +1764,8 @@ mod tests {
         assert_eq!(qp("[mpc]\nhorizon = 2.0\n"), "box");
         assert_eq!(qp(limit), "clarabel");
         assert_eq!(qp(&format!("[mpc]\nhorizon = 2.0\n{limit}")), "clarabel");
-        assert_eq!(qp(&format!("[mpc]\nqp = \"box\"\n{limit}")), "box");
+        let e = Config::from_toml(&format!("[mpc]\nqp = \"box\"\n{limit}")).unwrap_err();
+        assert!(e.to_string().contains("mpc.qp"), "{e}");
         assert_eq!(qp("[mpc]\nqp = \"clarabel\"\n"), "clarabel");
         let cfg = Config::from_toml(limit).unwrap();
         let text = cfg.to_toml().unwrap();

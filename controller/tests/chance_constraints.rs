@@ -380,11 +380,18 @@ fn the_nominal_mpc_constrains_its_one_prediction() {
     assert_eq!(robust_low, 0.0, "robust at {low}");
 }
 
-/// The box QP cannot impose constraints: refused when the MPC is built (the error names
-/// `mpc.qp`), and by `controller run` at start-up with exit code 2.
+/// The box QP cannot impose constraints: a file that asks for both is refused by the loader
+/// (the error names `mpc.qp`), so by every command with exit code 2 (`controller run`,
+/// `controller campaign`, `gpc config`); a `Config` built in code with both is refused when its
+/// MPC is built.
 #[test]
 fn the_box_qp_refuses_constraints() {
-    let c = cfg(&format!("[mpc]\nqp = \"box\"\n{SPEED_LIMIT}"));
+    let text = format!("[mpc]\nqp = \"box\"\n{SPEED_LIMIT}");
+    let e = Config::from_toml(&text).expect_err("refused");
+    assert!(e.to_string().contains("mpc.qp"), "{e}");
+    assert!(e.to_string().contains("box bounds only"), "{e}");
+    let mut c = cfg(SPEED_LIMIT);
+    c.mpc.qp = QpKind::Box;
     let e = AnyMpc::from_config(&c, Mode::Robust)
         .err()
         .expect("refused");
@@ -408,10 +415,14 @@ fn the_box_qp_refuses_constraints() {
             "unused.json",
             "--config",
         ],
+        vec!["gpc", "config", "--config"],
     ] {
-        let mut a = args.clone();
+        let (program, mut a) = match args[0] {
+            "gpc" => (env!("CARGO_BIN_EXE_gpc"), args[1..].to_vec()),
+            _ => (env!("CARGO_BIN_EXE_controller"), args.clone()),
+        };
         a.push(path.to_str().unwrap());
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_controller"))
+        let o = std::process::Command::new(program)
             .args(&a)
             .current_dir(&dir)
             .output()

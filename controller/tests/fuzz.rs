@@ -29,7 +29,7 @@ mod fuzz_cases;
 
 use controller::config::{Config, ConfigError};
 use controller::model::{Cstr, Drivetrain, ModelKind};
-use controller::mpc::{check_qp, Mode, MpcSettings};
+use controller::mpc::{Mode, MpcSettings};
 use controller::noise::NoiseSpec;
 use controller::ocp::Setpoint;
 use controller::runtime::cycle::{CycleCounters, StateIssue};
@@ -409,9 +409,8 @@ fn check_config(text: &str) -> Result<(), TestCaseError> {
         cfg.chance_constraints().len() == cfg.constraint.len(),
         || "constraint count".into(),
     )?;
-    if let Err(e) = check_qp(&cfg) {
-        typed_error(&e)?;
-    }
+    // Every cross-field rule is the loader's: an accepted config builds its MPC (the box QP
+    // with constraints is refused by the loader, not here).
     match cfg.model {
         ModelKind::Drivetrain => {
             MpcSettings::from_config(&cfg)

@@ -298,7 +298,6 @@ impl ControllerOpts {
         if self.mode == Mode::Adaptive {
             cfg.require_drivetrain("--mode adaptive")?;
         }
-        controller::mpc::check_qp(&cfg)?;
         ServiceNames::new(self.channel()).map_err(|e| bad(e.to_string()))?;
         positive("--budget-us", self.budget_us)?;
         positive("--max-state-age-ms", self.max_state_age_ms)?;

@@ -543,25 +543,6 @@ where
     }
 }
 
-/// Checks that the real-time QP of `cfg` can impose its constraints ([`MpcSettings::check_qp`]).
-pub fn check_qp(cfg: &Config) -> Result<(), ConfigError> {
-    MpcSettings {
-        model: setup::model(cfg),
-        reference: Ramp,
-        initial: setup::initial(cfg),
-        first_plan: FirstPlan::ComputedTorque,
-        uncertainty: Uncertainty::none(),
-        problem: ProblemSettings::real_time(cfg),
-        iterations: cfg.mpc.iterations,
-        backtracking: cfg.mpc.backtracking,
-        input_scale: None,
-        qp: cfg.mpc.qp,
-        constraints: cfg.chance_constraints(),
-        adaptive: cfg.adaptive.clone(),
-    }
-    .check_qp()
-}
-
 /// Builds the robust and the nominal MPC of the configured model ([`MpcSettings::for_model`])
 /// to report a configuration they refuse (e.g. the box QP with `[[constraint]]`) before any
 /// closed loop runs.
