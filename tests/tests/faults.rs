@@ -232,8 +232,10 @@ fn a_slow_controller_never_blocks_the_plant_and_the_newest_command_wins() {
         (30..=most).contains(&received),
         "{received} commands in {plant_wall:?}: {p:#?}"
     );
-    // Every command answers a state older than the newest one published.
-    assert!(p.late_commands >= received - 2, "{p:#?}");
+    // Every command answers a state older than the newest one published: held 15 ms against a
+    // 10 ms state period, a command can reach the plant before the next state only where the
+    // plant fell 5 ms behind, and that skips periods, which the plant counts as overruns.
+    assert!(received - p.late_commands <= 2 + p.overruns, "{p:#?}");
     assert_eq!(p.commands_rejected, 0, "{p:#?}");
     assert_eq!(p.watchdog_events, 0, "{p:#?}");
     assert!(c.report.messages.states_missed >= 50, "{c:#?}");
