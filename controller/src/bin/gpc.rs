@@ -44,32 +44,32 @@ enum Command {
     /// Reproduce Table I: both scenarios, PM and LS, decoupled and coupled, d in {2,4,10,20}, q in {3,5,11,21}.
     Table1 {
         /// Monte Carlo samples of the true surface (random for rmse, equispaced for ise).
-        #[arg(long, default_value_t = 500)]
+        #[arg(long, default_value_t = 500, value_name = "N")]
         samples: usize,
         /// Seed of the random samples.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_name = "S")]
         seed: u64,
         /// Output JSON.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         out: PathBuf,
     },
     /// Propagate the configured uncertainty through the model's ODE under a constant input
     /// (`[input]`: the drivetrain's torque step, another model's `values`) over `[time]`.
     Propagate {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long)]
+        #[arg(long, value_name = "F")]
         config: Option<PathBuf>,
         /// Monte Carlo samples for comparison.
-        #[arg(long)]
+        #[arg(long, value_name = "N")]
         mc: Option<usize>,
         /// Seed of the Monte Carlo samples.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_name = "S")]
         seed: u64,
         /// Output JSON.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         out: PathBuf,
         /// SVG figure like the paper's Fig. 3.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
     /// Solve the robust OCP of section V.B and check both policies by Monte Carlo; for another
@@ -77,19 +77,19 @@ enum Command {
     /// both open-loop plans checked by Monte Carlo over the prior.
     Ocp {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long)]
+        #[arg(long, value_name = "F")]
         config: Option<PathBuf>,
         /// Monte Carlo samples of the check.
-        #[arg(long, default_value_t = 2000)]
+        #[arg(long, default_value_t = 2000, value_name = "N")]
         samples: usize,
         /// Seed of the Monte Carlo check.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_name = "S")]
         seed: u64,
         /// Output JSON.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         out: PathBuf,
         /// SVG of the paper's Figs. 4 and 5 side by side.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
     /// Print the effective configuration as TOML: every section and key, defaults filled in
@@ -97,7 +97,7 @@ enum Command {
     /// output back to the same configuration.
     Config {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long)]
+        #[arg(long, value_name = "F")]
         config: Option<PathBuf>,
     },
 }
@@ -173,7 +173,14 @@ fn main() {
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(value).map_err(other)?;
     std::fs::write(path, text)
-        .map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))
+        .map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))?;
+    wrote(path);
+    Ok(())
+}
+
+/// Says what a command wrote, a line per file, as the controller's commands do.
+fn wrote(path: &Path) {
+    println!("gpc: wrote {}", path.display());
 }
 
 fn run_config(config: Option<&Path>) -> Result<(), Failure> {
@@ -302,18 +309,18 @@ where
         }
         None => None,
     };
-    write_json(run.out, &doc)?;
-    if let Some(path) = run.plot {
-        plot_moments::<M, NX, NU>(path, &traj.t, &mean, &std, samples.as_ref())?;
-    }
     println!(
-        "basis size p = {}, nodes q = {}, {} steps; wrote {}",
+        "basis size p = {}, nodes q = {}, {} steps",
         colloc.basis_len(),
         colloc.nodes(),
         tg.steps,
-        run.out.display()
     );
     print_end_moments::<M, NX, NU>(&traj, samples.as_ref());
+    write_json(run.out, &doc)?;
+    if let Some(path) = run.plot {
+        plot_moments::<M, NX, NU>(path, &traj.t, &mean, &std, samples.as_ref())?;
+        wrote(path);
+    }
     Ok(())
 }
 
@@ -589,6 +596,7 @@ fn solve_offline<O: OfflineSolver>(
     );
     if let Some(path) = plot {
         plot_ocp(path, ocp.shooting(), &model, &params, cfg, [&u_ct, &u])?;
+        wrote(path);
     }
     Ok(())
 }
@@ -756,6 +764,7 @@ fn solve_constrained_ocp(
     }
     if let Some(path) = plot {
         plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
+        wrote(path);
     }
     Ok(())
 }
@@ -1131,6 +1140,7 @@ where
             [&robust.u, &nominal_plan.u],
             tg,
         )?;
+        wrote(path);
     }
     Ok(())
 }
