@@ -239,13 +239,16 @@ impl ControllerOpts {
         self.channel.as_deref().unwrap_or(DEFAULT_CHANNEL)
     }
 
-    /// The wall-clock limits (budget, state age, state timeout) `k` times longer, for a pair
-    /// run `k` times slower than real time.
-    fn slow_down(&mut self, k: Option<f64>) {
+    /// These options with the wall-clock limits (budget, state age, state timeout) `k` times
+    /// longer, for a pair run `k` times slower than real time (`None`: as they are).
+    fn slowed(&self, k: Option<f64>) -> Self {
         let k = k.unwrap_or(1.0);
-        self.budget_us *= k;
-        self.max_state_age_ms *= k;
-        self.state_timeout_ms *= k;
+        Self {
+            budget_us: self.budget_us * k,
+            max_state_age_ms: self.max_state_age_ms * k,
+            state_timeout_ms: self.state_timeout_ms * k,
+            ..self.clone()
+        }
     }
 
     /// Without `--channel`, a channel of this process's own: `<prefix>-<pid>`.

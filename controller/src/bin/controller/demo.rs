@@ -114,9 +114,9 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         let _ = std::fs::remove_file(p);
     }
     let me = std::env::current_exe().context("locating the controller executable")?;
-    let mut slowed = o.clone();
-    slowed.slow_down(a.plant.slow_down);
-    let run_args = slowed.run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
+    let run_args = o
+        .slowed(a.plant.slow_down)
+        .run_args(&files.ctrl_json, &files.ctrl_csv, &[]);
     let processes = DemoProcesses {
         model: cfg.model,
         channel: o.channel(),

@@ -167,9 +167,10 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
 
     let me = std::env::current_exe().context("locating the controller executable")?;
     let extra = ["--record-rows".to_string(), plan.record_rows().to_string()];
-    let mut slowed = a.opts.clone();
-    slowed.slow_down(plan.slow_down);
-    let run_args = slowed.run_args(&files.ctrl_json, &files.ctrl_csv, &extra);
+    let run_args =
+        a.opts
+            .slowed(plan.slow_down)
+            .run_args(&files.ctrl_json, &files.ctrl_csv, &extra);
     let processes = SoakProcesses {
         channel: a.opts.channel(),
         controller: (&me, &run_args),
