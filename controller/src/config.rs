@@ -4,7 +4,10 @@
 //! out-of-range values and inconsistent settings are rejected with a message naming the key.
 
 use crate::model::{DrivetrainParams, ModelKind, PARAMETER_NAMES, REST_ANGLE};
-use crate::ocp::{ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening};
+use crate::ocp::{
+    ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening, DEFAULT_QUANTILE_SAMPLES,
+    MAX_QUANTILE_SAMPLES,
+};
 use crate::paper::paper_rest_angle;
 use crate::pce::{BasisKind, Distribution, GridKind, Method};
 use crate::propagate::Coupling;
@@ -91,15 +94,20 @@ pub struct ConstraintSpec {
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub lower: Option<f64>,
     /// Probability that it holds at each shooting node, in (0, 1) (default 0.95; with both
-    /// bounds, of both together). Used by `moment`; `nodes` and `mean` do not depend on it.
+    /// bounds, of both together). Used by `moment` and `quantile`; `nodes` and `mean` do not
+    /// depend on it.
     #[serde(default = "default_probability")]
     pub probability: f64,
-    /// `moment` (default) | `nodes` | `mean`.
+    /// `moment` (default) | `quantile` | `nodes` | `mean`.
     #[serde(default)]
     pub method: ConstraintMethod,
     /// `cantelli` (default) | `gaussian`; `method = "moment"` only.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub tightening: Option<Tightening>,
+    /// Quasi-random germ samples from which `method = "quantile"` reads its quantile (default
+    /// 256; `quantile` only; at least `2 / (1 - p)` for the per-side probability `p`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub samples: Option<usize>,
     /// Start of the plant-time window, s (default: from the start).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub from: Option<f64>,
@@ -131,7 +139,57 @@ impl ConstraintSpec {
             tightening: self.tightening.unwrap_or_default(),
             from: self.from.unwrap_or(f64::NEG_INFINITY),
             until: self.until.unwrap_or(f64::INFINITY),
+            samples: self.samples.unwrap_or(DEFAULT_QUANTILE_SAMPLES),
             slack_weight: (weight > 0.0).then_some(weight),
+        }
+    }
+
+    /// `samples`: `quantile` only, between the count that leaves two samples beyond the
+    /// per-side quantile and [`MAX_QUANTILE_SAMPLES`].
+    fn validate_samples(&self, key: &str) -> Result<(), ConfigError> {
+        let key = format!("{key}.samples");
+        let Some(n) = self.samples else {
+            return match self.method == ConstraintMethod::Quantile {
+                true => self.check_sample_count(&key, DEFAULT_QUANTILE_SAMPLES),
+                false => Ok(()),
+            };
+        };
+        if self.method != ConstraintMethod::Quantile {
+            return Err(invalid(
+                key,
+                format!(
+                    "applies to method = \"quantile\" only (this constraint's method is \"{}\")",
+                    self.method.name()
+                ),
+            ));
+        }
+        if n > MAX_QUANTILE_SAMPLES {
+            return Err(invalid(
+                key,
+                format!("at most {MAX_QUANTILE_SAMPLES}, got {n}"),
+            ));
+        }
+        self.check_sample_count(&key, n)
+    }
+
+    /// Whether `n` samples resolve the per-side quantile: at least two lie beyond it.
+    fn check_sample_count(&self, key: &str, n: usize) -> Result<(), ConfigError> {
+        let p = self.to_constraint(&[]).side_probability();
+        let need = (2.0 / (1.0 - p)).ceil() as usize;
+        match n >= need {
+            true => Ok(()),
+            false => Err(invalid(
+                key,
+                format!(
+                    "{n} samples cannot resolve the {p} quantile of a side: at least {need} \
+                     (2 / (1 - p)) are needed{}",
+                    if self.samples.is_none() {
+                        "; set samples"
+                    } else {
+                        ""
+                    }
+                ),
+            )),
         }
     }
 
@@ -178,6 +236,7 @@ impl ConstraintSpec {
                 ),
             ));
         }
+        self.validate_samples(key)?;
         if let Some(f) = self.from {
             finite(&format!("{key}.from"), f)?;
         }
@@ -1751,6 +1810,34 @@ mod tests {
         );
         let hard = Config::from_toml(&c("upper = 2\nslack_weight = 0")).unwrap();
         assert_eq!(hard.chance_constraints()[0].slack_weight, None);
+    }
+
+    /// `samples` belongs to `quantile`, within bounds, and must leave two samples beyond the
+    /// per-side quantile (a band's sides hold with `1 - (1 - p) / 2` each).
+    #[test]
+    fn quantile_samples_are_checked() {
+        let c = |body: &str| format!("[[constraint]]\nstate = \"speed\"\nupper = 1\n{body}");
+        let q = |body: &str| c(&format!("method = \"quantile\"\n{body}"));
+        assert!(err(&c("samples = 100")).contains("constraint[0].samples"));
+        assert!(err(&q("samples = 100000")).contains("at most 65536"));
+        // p = 0.99: 2 / 0.01 = 200 samples; the default 256 is enough, 199 is not.
+        assert!(Config::from_toml(&q("probability = 0.99")).is_ok());
+        assert!(Config::from_toml(&q("probability = 0.99\nsamples = 200")).is_ok());
+        assert!(err(&q("probability = 0.99\nsamples = 199")).contains("at least 200"));
+        // The default count at p = 0.999 is named, with what to set.
+        let e = err(&q("probability = 0.999"));
+        assert!(
+            e.contains("at least 2000") && e.contains("set samples"),
+            "{e}"
+        );
+        // A band at p = 0.99: each side at 0.995, 400 samples.
+        assert!(err(&q("lower = -1\nprobability = 0.99")).contains("at least 400"));
+        let k = Config::from_toml(&q("samples = 1024"))
+            .unwrap()
+            .chance_constraints()[0];
+        assert_eq!((k.method, k.samples), (ConstraintMethod::Quantile, 1024));
+        let d = Config::from_toml(&q("")).unwrap().chance_constraints()[0];
+        assert_eq!(d.samples, DEFAULT_QUANTILE_SAMPLES);
     }
 
     /// The `[mpc] qp` default depends on the constraints: the box QP without, Clarabel with

@@ -296,6 +296,15 @@ pub fn offline_coupled_ocp(cfg: &Config) -> Result<OfflineCoupledOcp, ConfigErro
     ))
 }
 
+/// The expansion of the section V.B problem: `[ocp]`'s degree and nodes, `[gpc]`'s method and
+/// grid, the uncertainty.
+pub fn offline_chaos(cfg: &Config) -> Result<Chaos, ConfigError> {
+    chaos(
+        &Uncertainty::from_config(cfg)?,
+        ProblemSettings::offline(cfg).expansion,
+    )
+}
+
 /// Builds the section V.B problem from `[ocp]`, `[gpc] method` and the uncertainty.
 pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
     let (p, model, colloc) = ocp_parts(cfg)?;

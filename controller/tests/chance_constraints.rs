@@ -8,6 +8,7 @@ use controller::model::REST_ANGLE;
 use controller::model::{Drivetrain, Model};
 use controller::mpc::{
     closed_loop, closed_loop_with, mpc_shooting, AnyMpc, ClosedLoopSpec, Disturbances, Mode,
+    MpcSettings,
 };
 use controller::ocp::{
     computed_torque, ChanceConstraint, ConstrainedState, ConstraintMethod, ConstraintRows, Ramp,
@@ -105,6 +106,7 @@ fn the_moment_estimate_of_the_probability_agrees_with_monte_carlo() {
             tightening: Tightening::Cantelli,
             from: f64::NEG_INFINITY,
             until: f64::INFINITY,
+            samples: 0,
             slack_weight: None,
         };
         let c = s.collocation();
@@ -453,7 +455,12 @@ fn the_offline_optimum_holds_its_constraints() {
         let mut free_u = vec![0.5; n];
         let free = sqp.solve(&mut free_u);
         assert!(free.status.is_optimal(), "{free:?}");
-        let mut chance = ChanceConstrained::new(&c.chance_constraints(), &sqp.shooting).unwrap();
+        let chaos = MpcSettings::from_config(&c)
+            .unwrap()
+            .chaos(Mode::Robust)
+            .unwrap();
+        let mut chance =
+            ChanceConstrained::new(&c.chance_constraints(), &sqp.shooting, &chaos).unwrap();
         let mut u = vec![0.5; n];
         let report = chance.solve(
             &mut sqp,
@@ -488,7 +495,8 @@ fn outside_band(samples: &[[f64; 3]], from: f64, half: f64) -> usize {
 }
 
 /// A two-sided band on the angle error over an open window (the first constraint a user
-/// writes from the docs), and the same band as two one-sided tables: the tightened band is
+/// writes from the docs), and the same band as two one-sided tables, by the moment and the
+/// quantile method: the tightened band is
 /// empty at the far end of the horizon, where the predicted spread is widest. Against the
 /// unconstrained robust MPC of the same plant (rest angle 0.9, 10 s, the exact in-process
 /// loop), the constrained controller must leave the band no more often and cost at most 1.5x
@@ -503,8 +511,19 @@ fn a_two_sided_band_over_an_open_window_does_no_worse_than_no_constraint() {
     let run = |toml: &str| closed_loop(&cfg(toml), Mode::Robust, spec(10.0, 0.9)).unwrap();
     let free = run("[mpc]\nqp = \"clarabel\"\n");
     let free_out = outside_band(&free.samples, 3.0, 0.3);
-    for (name, toml) in [("band", BAND), ("two sides", SIDES)] {
-        let r = run(toml);
+    let cases = [("band", BAND), ("two sides", SIDES)]
+        .into_iter()
+        .flat_map(|(name, toml)| {
+            ["moment", "quantile"].map(|method| {
+                let tables = toml.replace(
+                    "from = 3.0\n",
+                    &format!("from = 3.0\nmethod = \"{method}\"\n"),
+                );
+                (format!("{name}, {method}"), tables)
+            })
+        });
+    for (name, toml) in cases {
+        let r = run(&toml);
         let out = outside_band(&r.samples, 3.0, 0.3);
         eprintln!(
             "{name}: cost {:.3} (free {:.3}), energy {:.3} (free {:.3}), cycles outside the \
@@ -528,4 +547,75 @@ fn a_two_sided_band_over_an_open_window_does_no_worse_than_no_constraint() {
             free.energy
         );
     }
+}
+
+/// The quantile method against Cantelli's moment method on the speed limit at p = 0.8, over
+/// twelve plants at the prior's twelve quantile midpoints of the rest angle (no noise, 6 s,
+/// the exact in-process loop): both keep the fraction of violating plant steps in the window
+/// within 1 - p, the quantile method at least a quarter of it (calibrated, not only safe), and
+/// it pays less than half of Cantelli's price over the unconstrained MPC's median cost, where
+/// Cantelli's `kappa = 2` for every distribution makes it brake for spreads the expansion
+/// never reaches.
+#[test]
+fn the_quantile_method_keeps_the_limit_for_less_than_cantelli() {
+    let prior = controller::paper::paper_rest_angle();
+    let angles: Vec<f64> = (0..12)
+        .map(|k| prior.to_physical(2.0 * (k as f64 + 0.5) / 12.0 - 1.0))
+        .collect();
+    let limit = |method: &str| {
+        let c = SPEED_LIMIT.replace("0.95", "0.8");
+        cfg(&format!("{c}method = \"{method}\"\n"))
+    };
+    let run = |c: &Config| -> (f64, Vec<f64>) {
+        let runs: Vec<_> = angles
+            .par_iter()
+            .map(|&a| closed_loop(c, Mode::Robust, spec(6.0, a)).unwrap())
+            .collect();
+        // The free run has no constraints to measure (0 / 0).
+        let (steps, bad) = runs.iter().fold((0, 0), |(s, b), r| {
+            let v = r.violation.unwrap_or_default();
+            (s + v.steps, b + v.violating_steps)
+        });
+        (
+            bad as f64 / steps as f64,
+            runs.iter().map(|r| r.cost).collect(),
+        )
+    };
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        0.5 * (v[5] + v[6])
+    };
+    let (moment, moment_cost) = run(&limit("moment"));
+    let (quantile, quantile_cost) = run(&limit("quantile"));
+    let mut free = limit("moment");
+    free.constraint.clear();
+    let free_cost = median(run(&free).1);
+    let (mc, qc) = (median(moment_cost), median(quantile_cost));
+    eprintln!(
+        "violating steps: moment {moment:.4}, quantile {quantile:.4}; median cost: free \
+         {free_cost:.4}, moment {mc:.4}, quantile {qc:.4}"
+    );
+    assert!(moment <= 0.2 && quantile <= 0.2, "{moment}, {quantile}");
+    // Calibrated, not only safe: at least a quarter of what p allows (Cantelli: none).
+    assert!(quantile >= 0.25 * 0.2, "quantile {quantile}");
+    assert!(
+        qc - free_cost < 0.5 * (mc - free_cost),
+        "price of safety: quantile {} against moment {}",
+        qc - free_cost,
+        mc - free_cost
+    );
+}
+
+/// The adaptive MPC replaces the prior by its posterior, so the quantile method's samples of
+/// the prior would tighten for the wrong distribution: the controller refuses to build, naming
+/// the key.
+#[test]
+fn the_adaptive_mpc_refuses_the_quantile_method() {
+    let c = cfg(&format!("{SPEED_LIMIT}method = \"quantile\"\n"));
+    let e = AnyMpc::from_config(&c, Mode::Adaptive)
+        .err()
+        .expect("refused");
+    assert!(e.to_string().contains("constraint.method"), "{e}");
+    assert!(AnyMpc::from_config(&c, Mode::Robust).is_ok());
+    assert!(AnyMpc::from_config(&c, Mode::Nominal).is_ok());
 }

@@ -247,16 +247,24 @@ fn the_mpc_cycle_does_not_allocate() {
 }
 
 /// The MPC cycle with a chance constraint (the speed limit of `cycle-latency --speed-limit`,
-/// moment + Cantelli at every shooting node, soft) keeps the same rule: nothing of its own, at
-/// most Clarabel's one timer map per QP solve (when a cycle's constraint cannot bind, the
-/// unconstrained Clarabel QP gives the step). And the dense interior-point method that solves
-/// the constrained QP allocates nothing at all, solve after solve.
+/// at every shooting node, soft; moment + Cantelli, and the quantile method) keeps the same
+/// rule: nothing of its own, at most Clarabel's one timer map per QP solve (when a cycle's
+/// constraint cannot bind, the unconstrained Clarabel QP gives the step). The rows (the
+/// quantile's back-offs among them) and the dense interior-point method that solves the
+/// constrained QP allocate nothing at all, build after build and solve after solve.
 #[test]
 fn the_constrained_mpc_cycle_does_not_allocate() {
-    use controller::mpc::{mpc_shooting, Mode};
+    for method in ["moment", "quantile"] {
+        constrained_cycle_does_not_allocate(&format!(
+            "[[constraint]]\nstate = \"speed\"\nupper = 1.5\nmethod = \"{method}\"\n"
+        ));
+    }
+}
+
+fn constrained_cycle_does_not_allocate(limit: &str) {
+    use controller::mpc::{mpc_shooting, Mode, MpcSettings};
     use controller::ocp::{ConeQp, ConeSolver, ConstraintRows, Ramp, Shooting};
     use controller::runtime::MpcPlanner;
-    let limit = "[[constraint]]\nstate = \"speed\"\nupper = 1.5\n";
     let mut cfg = Config::paper();
     cfg.constraint = Config::from_toml(limit).unwrap().constraint;
     cfg.mpc.qp = QpKind::Clarabel;
@@ -283,7 +291,10 @@ fn the_constrained_mpc_cycle_does_not_allocate() {
             }
         });
         let qp_solves = 150 * cfg.mpc.iterations as u64;
-        assert!(n <= qp_solves, "{mode:?}: {n} allocations in 150 cycles");
+        assert!(
+            n <= qp_solves,
+            "{limit} {mode:?}: {n} allocations in 150 cycles"
+        );
         assert_eq!(cycle.counters().plans_failed, 0, "{mode:?}");
     }
     // The dense method alone, on the rows of the default robust MPC at a plan that brakes late.
@@ -293,9 +304,20 @@ fn the_constrained_mpc_cycle_does_not_allocate() {
     let u: Vec<f64> = (0..n_knots).map(|k| 2.0 - 0.1 * k as f64).collect();
     let constraints = cfg.chance_constraints();
     let c = s.collocation();
-    let mut rows = ConstraintRows::new(&constraints, s.grid(), (2, 1), c.nodes(), c.basis_len());
+    let chaos = MpcSettings::from_config(&cfg)
+        .unwrap()
+        .chaos(Mode::Robust)
+        .unwrap();
+    let mut rows = ConstraintRows::new(&constraints, s.grid(), (2, 1), c.nodes(), c.basis_len())
+        .with_germ(&chaos);
     s.linearise(&u);
     rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, 0.0);
+    let n = allocations(|| {
+        for _ in 0..20 {
+            rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, 0.0);
+        }
+    });
+    assert_eq!(n, 0, "{limit}: {n} allocations in 20 builds of the rows");
     s.condense();
     let (h, g) = (s.hessian().to_vec(), s.gradient().to_vec());
     let lo: Vec<f64> = u.iter().map(|u| -3.0 - u).collect();

@@ -54,9 +54,10 @@ struct Args {
     #[arg(long)]
     json: bool,
     /// Also time each mode with one chance constraint on the speed, `speed <= V` with
-    /// probability 0.95 (moment, Cantelli, the default slack) at every shooting node of every
-    /// cycle, in the same run and on the same recorded states as the unconstrained one
-    /// (Clarabel only: the box QP cannot impose it).
+    /// probability 0.95 and the default slack at every shooting node of every cycle: the moment
+    /// method (Cantelli), and for the robust MPC also the quantile method, in the same run and
+    /// on the same recorded states as the unconstrained one (Clarabel only: the box QP cannot
+    /// impose them).
     #[arg(long, value_name = "V", conflicts_with = "scaling")]
     speed_limit: Option<f64>,
 }
@@ -156,17 +157,35 @@ fn default_cases(base: &Config, speed_limit: Option<f64>) -> anyhow::Result<Vec<
             mode,
             cfg: base.clone(),
         });
-        if let Some(v) = speed_limit {
-            let limit = format!("[[constraint]]\nstate = \"speed\"\nupper = {v:?}\n");
+        let Some(v) = speed_limit else {
+            continue;
+        };
+        // The moment method (a cone per shooting node), and for the robust MPC the quantile
+        // method (a linear row per node; the nominal MPC's single point makes it the mean row).
+        let methods: &[&str] = match mode {
+            Mode::Nominal => &["moment"],
+            _ => &["moment", "quantile"],
+        };
+        for method in methods {
+            let limit = format!(
+                "[[constraint]]\nstate = \"speed\"\nupper = {v:?}\nmethod = \"{method}\"\n"
+            );
             let mut cfg = base.clone();
             cfg.constraint.extend(
                 Config::from_toml(&limit)
                     .context("--speed-limit")?
                     .constraint,
             );
+            // Validated as it is timed: with Clarabel (the box QP's cases skip it).
+            cfg.mpc.qp = QpKind::Clarabel;
             cfg.validate().context("--speed-limit")?;
+            let suffix = if *method == "moment" {
+                ""
+            } else {
+                ", quantile"
+            };
             cases.push(Case {
-                name: format!("{}, speed<={v}", mode.name()),
+                name: format!("{}, speed<={v}{suffix}", mode.name()),
                 mode,
                 cfg,
             });
@@ -205,7 +224,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             args.cycles
         );
         println!(
-            "{:<18} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5} {:>4}",
+            "{:<28} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5} {:>4}",
             "case",
             "nodes",
             "qp",
@@ -242,7 +261,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             } else {
                 let (c, p) = (&t.cycle_us, &t.phases_p50_us);
                 println!(
-                    "{:<18} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5} {:>4}",
+                    "{:<28} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5} {:>4}",
                     t.case, t.nodes, t.qp, c.p50, c.p99, c.p999, c.max, p.shift, p.estimate,
                     p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50,
                     t.qp_cold_restarts

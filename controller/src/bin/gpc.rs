@@ -667,7 +667,8 @@ fn solve_constrained_ocp(
     let (model, u_ct, k_ct) = computed_torque_start(cfg, &mut ocp.shooting);
     let (grid, tg) = (ocp.shooting.control_grid(), ocp.shooting.integrator_grid());
     let constraints = cfg.chance_constraints();
-    let mut chance = ChanceConstrained::new(&constraints, &ocp.shooting)
+    let chaos = setup::offline_chaos(cfg)?;
+    let mut chance = ChanceConstrained::new(&constraints, &ocp.shooting, &chaos)
         .map_err(|e| Failure::Other(e.to_string()))?;
     let mut u = u_ct.clone();
     let start = Instant::now();

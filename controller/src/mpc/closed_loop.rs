@@ -416,6 +416,7 @@ mod tests {
             tightening: Tightening::Cantelli,
             from,
             until,
+            samples: 0,
             slack_weight: None,
         };
         let cs = [

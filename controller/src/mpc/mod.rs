@@ -7,10 +7,11 @@ pub use crate::estimate::Estimate;
 use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 use crate::model::{Describe, Drivetrain, FromParameters, Model};
 use crate::ocp::{
-    BoxQp, ChanceConstrained, ChanceConstraint, ClarabelQp, ControlGrid, DecoupledShooting,
-    GaussNewton, QpSolver, Ramp, Reference, Setpoint, Shooting, SqpOptions, SqpStatus,
+    BoxQp, ChanceConstrained, ChanceConstraint, ClarabelQp, ConstraintMethod, ControlGrid,
+    DecoupledShooting, GaussNewton, QpSolver, Ramp, Reference, Setpoint, Shooting, SqpOptions,
+    SqpStatus,
 };
-use crate::pce::{BasisRegenerator, Distribution, GridKind, Method};
+use crate::pce::{BasisRegenerator, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Initial, PiecewiseLinear};
 use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 
@@ -130,6 +131,14 @@ impl PhaseTimes {
             + self.update_ns
     }
 }
+
+/// The nominal MPC's expansion: a single point (degree 0, one node).
+const DETERMINISTIC: Expansion = Expansion {
+    degree: 0,
+    nodes: 1,
+    method: Method::Projection,
+    grid: GridKind::Tensor,
+};
 
 /// The shooting problem of the controller: the drivetrain's by default; any model `M` with
 /// `NX` states and `NU` inputs tracking `R` (`NW = 2 NU`, `NG = NW + 1`, see
@@ -448,22 +457,56 @@ where
                 &self.uncertainty,
                 self.problem.expansion,
             )?,
-            Mode::Nominal => {
-                let deterministic = Expansion {
-                    degree: 0,
-                    nodes: 1,
-                    method: Method::Projection,
-                    grid: GridKind::Tensor,
-                };
-                setup::collocation(
-                    &self.model,
-                    Initial::rest(),
-                    &Uncertainty::none(),
-                    deterministic,
-                )?
-            }
+            Mode::Nominal => setup::collocation(
+                &self.model,
+                Initial::rest(),
+                &Uncertainty::none(),
+                DETERMINISTIC,
+            )?,
         };
         Ok(self.problem.shooting(self.model, self.reference, colloc))
+    }
+
+    /// The expansion of `mode`'s OCP: the prior's, or a single point for the nominal MPC.
+    pub fn chaos(&self, mode: Mode) -> Result<Chaos, ConfigError> {
+        match mode {
+            Mode::Robust | Mode::Adaptive => {
+                setup::chaos(&self.uncertainty, self.problem.expansion)
+            }
+            Mode::Nominal => setup::chaos(&Uncertainty::none(), DETERMINISTIC),
+        }
+    }
+
+    /// The chance constraints of `mode`'s controller, refused where the mode cannot keep them:
+    /// the adaptive MPC regenerates its basis for the posterior, while the `quantile`
+    /// method's germ samples are drawn once from the prior.
+    fn chance_constrained<const NW: usize, const NG: usize>(
+        &self,
+        mode: Mode,
+        shooting: &MpcShooting<M, R, NX, NU, NW, NG>,
+    ) -> Result<Option<Box<ChanceConstrained>>, ConfigError> {
+        if self.constraints.is_empty() {
+            return Ok(None);
+        }
+        let quantile = self
+            .constraints
+            .iter()
+            .any(|c| c.method == ConstraintMethod::Quantile);
+        if quantile && mode == Mode::Adaptive {
+            return Err(ConfigError::Invalid {
+                key: "constraint.method".into(),
+                message: "\"quantile\" reads its quantiles from samples of the prior; the \
+                          adaptive MPC replaces the prior by its posterior (use \"moment\")"
+                    .into(),
+            });
+        }
+        let chaos = self.chaos(mode)?;
+        ChanceConstrained::new(&self.constraints, shooting, &chaos)
+            .map(|c| Some(Box::new(c)))
+            .map_err(|e| ConfigError::Invalid {
+                key: "constraint".into(),
+                message: e.to_string(),
+            })
     }
 
     /// The QP solver of [`MpcSettings::qp`] for `n` knots.
@@ -511,17 +554,7 @@ where
             _ => None,
         };
         settings.check_qp()?;
-        let chance = match settings.constraints.is_empty() {
-            true => None,
-            false => Some(Box::new(
-                ChanceConstrained::new(&settings.constraints, &shooting).map_err(|e| {
-                    ConfigError::Invalid {
-                        key: "constraint".into(),
-                        message: e.to_string(),
-                    }
-                })?,
-            )),
-        };
+        let chance = settings.chance_constrained(mode, &shooting)?;
         let qp = settings.qp_solver(n);
         let mut mpc = Mpc::with_plan(
             shooting,

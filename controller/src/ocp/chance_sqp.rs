@@ -14,6 +14,7 @@ use super::reference::Reference;
 use super::shooting::{DecoupledShooting, Shooting};
 use super::sqp::{GaussNewton, SqpOptions, SqpStatus};
 use crate::model::Model;
+use crate::pce::Chaos;
 use std::time::Instant;
 
 /// Where the time of the last constrained real-time iteration went, ns.
@@ -102,9 +103,9 @@ fn ns_since(t: Instant) -> u64 {
 }
 
 impl ChanceConstrained {
-    /// Rows and QP for `constraints` on `shooting`'s grid and expansion (the node count and basis
-    /// size are fixed from here on; an adaptive MPC's regenerated map and norms are read at
-    /// every linearisation).
+    /// Rows and QP for `constraints` on `shooting`'s grid and expansion, `chaos` (the node count
+    /// and basis size are fixed from here on; an adaptive MPC's regenerated map and norms are
+    /// read at every linearisation, but the `quantile` method's germ samples stay `chaos`'s).
     pub fn new<
         M: Model<NX, NU>,
         R: Reference<NX>,
@@ -115,6 +116,7 @@ impl ChanceConstrained {
     >(
         constraints: &[ChanceConstraint],
         shooting: &DecoupledShooting<M, R, NX, NU, NW, NG>,
+        chaos: &Chaos,
     ) -> Result<Self, ConeQpError> {
         let colloc = shooting.collocation();
         let rows = ConstraintRows::new(
@@ -123,7 +125,8 @@ impl ChanceConstrained {
             (NX, NU),
             colloc.nodes(),
             colloc.basis_len(),
-        );
+        )
+        .with_germ(chaos);
         let qp = ConeQp::new(&rows)?;
         let n = shooting.controls();
         Ok(Self {

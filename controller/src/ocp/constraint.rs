@@ -11,7 +11,14 @@
 //!   non-constant basis functions. `kappa = sqrt(p / (1 - p))` (Cantelli's one-sided inequality:
 //!   it holds for every distribution with that mean and variance) or the normal quantile;
 //! - `nodes`: the bound at every quadrature node (linear rows): robust over the nodes;
-//! - `mean`: on the expected value only (one linear row).
+//! - `mean`: on the expected value only (one linear row);
+//! - `quantile`: the mean tightened by a back-off, `mean + (q_p - mean) <= upper` (and
+//!   `mean - (mean - q_{1-p}) >= lower`), one linear row, where `q_p` is the empirical
+//!   `p`-quantile of the expansion over a fixed set of quasi-random germ samples
+//!   ([`GermSamples`]), recomputed at every linearisation from the current coefficients. The
+//!   back-off is held fixed in the QP (the row is linear in the step); it is what the expansion
+//!   itself says the spread costs at `p`, where Cantelli's `kappa` assumes the worst
+//!   distribution with that variance.
 //!
 //! Every (constraint, side, shooting node) is one *group* with one slack (soft constraints): a
 //! cone, or one linear row per node (`nodes`), or one row (`mean`, or any method when the
@@ -27,6 +34,9 @@ use super::condense::LocalBlocks;
 use super::control::ControlGrid;
 use super::reference::Reference;
 use crate::model::lanes::{Lanes, LANES};
+use crate::pce::germ::{sample_quantile, GermSamples, SampleQuantile};
+pub use crate::pce::normal::{normal_cdf, normal_quantile};
+use crate::pce::Chaos;
 use crate::propagate::Collocation;
 use serde::{Deserialize, Serialize};
 
@@ -117,6 +127,9 @@ pub enum ConstraintMethod {
     Nodes,
     /// The bound on the expected value only.
     Mean,
+    /// The bound on the mean tightened by the back-off to the expansion's empirical quantile
+    /// over quasi-random germ samples: one linear row.
+    Quantile,
 }
 
 impl ConstraintMethod {
@@ -126,6 +139,7 @@ impl ConstraintMethod {
             Self::Moment => "moment",
             Self::Nodes => "nodes",
             Self::Mean => "mean",
+            Self::Quantile => "quantile",
         }
     }
 }
@@ -176,116 +190,6 @@ pub fn cantelli_kappa(p: f64) -> f64 {
     (p / (1.0 - p)).sqrt()
 }
 
-/// The standard normal distribution function `Phi(x) = erfc(-x / sqrt 2) / 2`.
-pub fn normal_cdf(x: f64) -> f64 {
-    0.5 * erfc(-x / std::f64::consts::SQRT_2)
-}
-
-/// The complementary error function, to about 1e-15 relative: the Maclaurin series of `erf`
-/// for `|x| < 2.5`, the continued fraction of `erfc` (Lentz) beyond.
-fn erfc(x: f64) -> f64 {
-    if x.is_nan() {
-        return f64::NAN;
-    }
-    if x < 0.0 {
-        return 2.0 - erfc(-x);
-    }
-    if x < 2.5 {
-        // erf(x) = 2/sqrt(pi) sum (-1)^n x^(2n+1) / (n! (2n+1))
-        let (mut term, mut sum) = (x, x);
-        let x2 = x * x;
-        for n in 1..200 {
-            term *= -x2 / n as f64;
-            let add = term / (2 * n + 1) as f64;
-            sum += add;
-            if add.abs() < 1e-17 * sum.abs() {
-                break;
-            }
-        }
-        return 1.0 - std::f64::consts::FRAC_2_SQRT_PI * sum;
-    }
-    if x > 27.0 {
-        return 0.0;
-    }
-    // erfc(x) = exp(-x^2)/sqrt(pi) * 1/(x + (1/2)/(x + 1/(x + (3/2)/(x + ...))))
-    let tiny = 1e-300;
-    let mut f = x;
-    let (mut c, mut d) = (x, 0.0);
-    for n in 1..500 {
-        let a = n as f64 * 0.5;
-        d = x + a * d;
-        d = if d.abs() < tiny { tiny } else { d };
-        c = x + a / c;
-        c = if c.abs() < tiny { tiny } else { c };
-        d = 1.0 / d;
-        let delta = c * d;
-        f *= delta;
-        if (delta - 1.0).abs() < 1e-16 {
-            break;
-        }
-    }
-    (-x * x).exp() / (f * std::f64::consts::PI.sqrt())
-}
-
-/// The standard normal quantile `Phi^-1(p)`: Acklam's rational approximation (relative error
-/// 1.2e-9) polished by one Newton step on [`normal_cdf`].
-pub fn normal_quantile(p: f64) -> f64 {
-    if !(p > 0.0 && p < 1.0) {
-        return if p == 0.0 {
-            f64::NEG_INFINITY
-        } else if p == 1.0 {
-            f64::INFINITY
-        } else {
-            f64::NAN
-        };
-    }
-    const A: [f64; 6] = [
-        -3.969683028665376e1,
-        2.209460984245205e2,
-        -2.759285104469687e2,
-        1.383_577_518_672_69e2,
-        -3.066479806614716e1,
-        2.506628277459239,
-    ];
-    const B: [f64; 5] = [
-        -5.447609879822406e1,
-        1.615858368580409e2,
-        -1.556989798598866e2,
-        6.680131188771972e1,
-        -1.328068155288572e1,
-    ];
-    const C: [f64; 6] = [
-        -7.784894002430293e-3,
-        -3.223964580411365e-1,
-        -2.400758277161838,
-        -2.549732539343734,
-        4.374664141464968,
-        2.938163982698783,
-    ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
-    let tail = |q: f64| {
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    };
-    let x = if p < 0.02425 {
-        tail((-2.0 * p.ln()).sqrt())
-    } else if p > 1.0 - 0.02425 {
-        -tail((-2.0 * (1.0 - p).ln()).sqrt())
-    } else {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    };
-    let density = (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
-    x - (normal_cdf(x) - p) / density
-}
-
 /// The mean and variance of one output from its gPC coefficients, eq. (6): `mean = c_1 <Psi_1^2>`
 /// and `variance = sum_{i > 1} c_i^2 <Psi_i^2>` (`Psi_1 = 1`, so `<Psi_1^2> = 1` and the second
 /// moment minus the squared mean leaves the non-constant terms).
@@ -320,7 +224,15 @@ pub struct ChanceConstraint {
     pub until: f64,
     /// Penalty per unit of slack added to the cost `K`; `None`: a hard constraint.
     pub slack_weight: Option<f64>,
+    /// Germ samples of the `quantile` method's back-off (unused by the others).
+    pub samples: usize,
 }
+
+/// The `quantile` method's default number of germ samples.
+pub const DEFAULT_QUANTILE_SAMPLES: usize = 256;
+
+/// The most germ samples a `quantile` constraint may take.
+pub const MAX_QUANTILE_SAMPLES: usize = 65_536;
 
 impl ChanceConstraint {
     /// The probability each side must hold with: `p`, or with both bounds `1 - (1 - p) / 2`
@@ -435,9 +347,18 @@ pub struct ConstraintRows {
     /// groups and single points; NaN for the others).
     mean: Vec<f64>,
     std: Vec<f64>,
-    /// Per cone group: the cone group of the opposite side on the same state at the same
-    /// shooting node (the other bound of a band), if there is one.
+    /// Per cone or quantile group: the group of the same method on the opposite side of the
+    /// same state at the same shooting node (the other bound of a band), if there is one.
     partner: Vec<Option<usize>>,
+    /// Per constraint: the `quantile` method's germ samples (none for the other methods and
+    /// for a single-point expansion).
+    germs: Vec<Option<GermSamples>>,
+    /// Scratch: the expansion at the germ samples, their order, a row's gradient.
+    draws: Vec<f64>,
+    order: Vec<usize>,
+    grad: Vec<f64>,
+    /// Per group: the back-off of the last linearisation (0 but for `quantile` groups).
+    backoff: Vec<f64>,
 }
 
 /// The share of a band's width that the tightening of both its sides may take at a shooting
@@ -445,21 +366,27 @@ pub struct ConstraintRows {
 /// rest of the band is left to the mean.
 pub const BAND_SHARE: f64 = 0.8;
 
-/// For each cone group, the opposite side's cone group on the same state and shooting node
-/// with the tightest bound.
+/// For each tightened group (a cone, or a `quantile` row), the opposite side's group of the
+/// same kind on the same state and shooting node with the tightest bound.
 fn band_partners(constraints: &[ChanceConstraint], groups: &[Group]) -> Vec<Option<usize>> {
     let bound = |g: &Group| {
         let c = &constraints[g.constraint];
         if g.upper { c.upper } else { c.lower }.unwrap_or(f64::NAN)
     };
-    let cone = |g: &Group| matches!(g.kind, GroupKind::Cone { .. });
+    let tightened = |g: &Group| match g.kind {
+        GroupKind::Cone { .. } => Some(ConstraintMethod::Moment),
+        _ if constraints[g.constraint].method == ConstraintMethod::Quantile => {
+            Some(ConstraintMethod::Quantile)
+        }
+        _ => None,
+    };
     groups
         .iter()
         .map(|g| {
             let state = constraints[g.constraint].state;
             let opposite = groups.iter().enumerate().filter(|(_, h)| {
-                cone(g)
-                    && cone(h)
+                tightened(g).is_some()
+                    && tightened(g) == tightened(h)
                     && h.upper != g.upper
                     && h.node == g.node
                     && constraints[h.constraint].state == state
@@ -554,8 +481,32 @@ impl ConstraintRows {
             mean: vec![f64::NAN; g],
             std: vec![f64::NAN; g],
             partner: band_partners(constraints, &groups),
+            germs: vec![None; constraints.len()],
+            draws: Vec::new(),
+            order: Vec::new(),
+            grad: vec![0.0; knots],
+            backoff: vec![0.0; g],
             groups,
         }
+    }
+
+    /// The `quantile` constraints' germ samples from `chaos` (the expansion the rows are built
+    /// on: its basis size must be the rows'). Without this, or on a single-point expansion,
+    /// their back-off is 0 (the `mean` row). Allocates.
+    pub fn with_germ(mut self, chaos: &Chaos) -> Self {
+        assert_eq!(chaos.len(), self.basis, "the expansion of the rows");
+        if self.point {
+            return self;
+        }
+        for (germ, c) in self.germs.iter_mut().zip(&self.constraints) {
+            if c.method == ConstraintMethod::Quantile {
+                *germ = Some(GermSamples::new(chaos, c.samples));
+            }
+        }
+        let most = self.germs.iter().flatten().map(GermSamples::len).max();
+        self.draws = vec![0.0; most.unwrap_or(0)];
+        self.order = vec![0; most.unwrap_or(0)];
+        self
     }
 
     /// The constraints.
@@ -619,7 +570,7 @@ impl ConstraintRows {
 
     /// Group `g`'s constraint value at the linearisation point: `mean + kappa std - upper`
     /// (moment), the largest node value minus the bound (nodes), the mean minus the bound
-    /// (mean); mirrored for lower bounds; `<= 0` where it holds; `-inf` outside the window.
+    /// (mean), the sampled quantile minus the bound (quantile); mirrored for lower bounds; `<= 0` where it holds; `-inf` outside the window.
     pub fn value(&self, g: usize) -> f64 {
         self.value[g]
     }
@@ -639,9 +590,15 @@ impl ConstraintRows {
     }
 
     /// Mean and standard deviation of group `g`'s state at its node (NaN unless the group is a
-    /// cone or a single point, or outside the window).
+    /// cone, a `mean` or `quantile` row or a single point, or outside the window).
     pub fn moments_of(&self, g: usize) -> (f64, f64) {
         (self.mean[g], self.std[g])
+    }
+
+    /// Group `g`'s back-off at the last linearisation: `q_p - mean` for an upper bound,
+    /// `mean - q_{1-p}` for a lower one (`quantile` groups; 0 for the others).
+    pub fn backoff_of(&self, g: usize) -> f64 {
+        self.backoff[g]
     }
 
     /// Fills every row from the last linearisation of a decoupled shooting problem: `blocks`
@@ -667,6 +624,7 @@ impl ConstraintRows {
             self.active[gi] = c.active_at(t);
             self.mean[gi] = f64::NAN;
             self.std[gi] = f64::NAN;
+            self.backoff[gi] = 0.0;
             if !self.active[gi] {
                 self.deactivate(g.kind);
                 self.value[gi] = f64::NEG_INFINITY;
@@ -700,11 +658,17 @@ impl ConstraintRows {
                     (self.mean[gi], self.std[gi]) = (mean, std);
                     let n = self.knots;
                     let norm0 = colloc.norms[0];
-                    let row = &mut self.lin_a[first * n..(first + 1) * n];
-                    for (a, ds) in row.iter_mut().zip(&self.dcoef[..n]) {
-                        *a = sign * ds * norm0;
+                    for (d, ds) in self.grad.iter_mut().zip(&self.dcoef[..n]) {
+                        *d = ds * norm0;
                     }
-                    self.lin_beta[first] = sign * (bound - mean);
+                    // The mean's gradient; a quantile row's becomes the quantile's.
+                    let backoff = self.quantile_backoff(gi, mean, t);
+                    self.backoff[gi] = backoff;
+                    let row = &mut self.lin_a[first * n..(first + 1) * n];
+                    for (a, d) in row.iter_mut().zip(&self.grad) {
+                        *a = sign * d;
+                    }
+                    self.lin_beta[first] = sign * (bound - mean) - backoff;
                     -self.lin_beta[first]
                 }
                 GroupKind::Cone { index } => {
@@ -761,6 +725,95 @@ impl ConstraintRows {
             kappa * BAND_SHARE * width / spread
         } else {
             kappa
+        }
+    }
+
+    /// The back-off of group `gi` (mean `mean` at the linearisation point, plant time `t`) from the current coefficients: `q_p - mean` (upper) or `mean - q_{1-p}`
+    /// (lower) over its germ samples, 0 without samples; and the row's gradient in `grad`
+    /// turned from the mean's into the quantile's (that of the samples it interpolates), so
+    /// that the row is the quantile's linearisation: the step sees what it does to the
+    /// spread. As for the cones ([`Self::cone_kappa`]), one side of a band whose two back-offs
+    /// would take more than [`BAND_SHARE`] of its width shrinks in proportion (the row then
+    /// linearises the shrunk back-off). Allocates nothing.
+    fn quantile_backoff(&mut self, gi: usize, mean: f64, t: f64) -> f64 {
+        let g = self.groups[gi];
+        let c = self.constraints[g.constraint];
+        let Some((own, at)) = self.side_quantile(g.constraint, g.upper, c.side_probability(), mean)
+        else {
+            return 0.0;
+        };
+        let share = self.band_share(gi, own, mean, t);
+        self.quantile_gradient(g.constraint, at, share);
+        share * own
+    }
+
+    /// The factor (at most 1) by which a band's side with back-off `own` shrinks so that both
+    /// its back-offs fit in [`BAND_SHARE`] of its width; 1 without an active partner.
+    fn band_share(&mut self, gi: usize, own: f64, mean: f64, t: f64) -> f64 {
+        let Some(pi) = self.partner[gi] else {
+            return 1.0;
+        };
+        let (g, pg) = (self.groups[gi], self.groups[pi]);
+        let (c, pc) = (
+            self.constraints[g.constraint],
+            self.constraints[pg.constraint],
+        );
+        if !pc.active_at(t) {
+            return 1.0;
+        }
+        let other = self
+            .side_quantile(pg.constraint, pg.upper, pc.side_probability(), mean)
+            .map_or(0.0, |(b, _)| b);
+        let bound = |g: &Group, c: &ChanceConstraint| if g.upper { c.upper } else { c.lower };
+        let width = (bound(&g, &c).unwrap_or(f64::NAN) - bound(&pg, &pc).unwrap_or(f64::NAN)).abs();
+        let total = own + other;
+        match total > BAND_SHARE * width {
+            true => BAND_SHARE * width / total,
+            false => 1.0,
+        }
+    }
+
+    /// One side's back-off from the expansion in `coef` over constraint `ci`'s germ samples
+    /// at the side's probability `p`, and the quantile's samples; `None` without samples (or
+    /// with a non-finite expansion).
+    fn side_quantile(
+        &mut self,
+        ci: usize,
+        upper: bool,
+        p: f64,
+        mean: f64,
+    ) -> Option<(f64, SampleQuantile)> {
+        let germ = self.germs[ci].as_ref()?;
+        let draws = &mut self.draws[..germ.len()];
+        germ.values_into(&self.coef, draws);
+        let level = if upper { p } else { 1.0 - p };
+        let q = sample_quantile(draws, &mut self.order, level)?;
+        Some((
+            if upper {
+                q.value - mean
+            } else {
+                mean - q.value
+            },
+            q,
+        ))
+    }
+
+    /// `grad` (the mean's gradient) moved by `share` towards the gradient of the quantile `at`
+    /// of constraint `ci`'s samples: `(1 - w) dv_lower + w dv_upper`, `dv_m = sum_i Psi_i(m)
+    /// dcoef_i`.
+    fn quantile_gradient(&mut self, ci: usize, at: SampleQuantile, share: f64) {
+        let Some(germ) = self.germs[ci].as_ref() else {
+            return;
+        };
+        let n = self.knots;
+        for (col, d) in self.grad.iter_mut().enumerate() {
+            let mut dq = 0.0;
+            for i in 0..self.basis {
+                let psi =
+                    (1.0 - at.weight) * germ.psi(at.lower, i) + at.weight * germ.psi(at.upper, i);
+                dq += psi * self.dcoef[i * n + col];
+            }
+            *d += share * (dq - *d);
         }
     }
 
@@ -909,16 +962,20 @@ mod tests {
     use crate::pce::{BasisKind, Chaos, Method};
     use crate::propagate::{simulate, Initial, PiecewiseLinear};
 
-    fn shooting() -> DecoupledShooting<Drivetrain, Ramp, 2> {
-        let m = Drivetrain::default();
-        let chaos = Chaos::new(
+    fn test_chaos() -> Chaos {
+        Chaos::new(
             &[paper_rest_angle()],
             &[BasisKind::Askey],
             3,
             5,
             Method::Projection,
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    fn shooting() -> DecoupledShooting<Drivetrain, Ramp, 2> {
+        let m = Drivetrain::default();
+        let chaos = test_chaos();
         let colloc = Collocation::new(
             &m,
             &m.nominal_parameters(),
@@ -948,6 +1005,7 @@ mod tests {
             tightening: Tightening::Cantelli,
             from: f64::NEG_INFINITY,
             until: f64::INFINITY,
+            samples: DEFAULT_QUANTILE_SAMPLES,
             slack_weight: Some(100.0),
         }
     }
@@ -966,7 +1024,8 @@ mod tests {
         t0: f64,
     ) -> ConstraintRows {
         let c = s.collocation();
-        let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len());
+        let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len())
+            .with_germ(&test_chaos());
         s.set_time_offset(t0);
         s.linearise(u);
         rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
@@ -1043,6 +1102,137 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The `quantile` rows: each back-off is the expansion's quantile (of the propagated
+    /// coefficients, by 200 000 Monte Carlo draws of the germ) minus its mean, for the speed's
+    /// upper bound and the angle error's lower bound (the sampled quantile of the germ set lies
+    /// within 1% of the spread of Monte Carlo's), and the row's linear part is the derivative of
+    /// the sampled quantile (central finite differences).
+    #[test]
+    fn quantile_rows_back_off_to_the_monte_carlo_quantile() {
+        use crate::pce::quantiles_by_sampling;
+        let mut s = shooting();
+        let t0 = 1.3;
+        let speed = ChanceConstraint {
+            probability: 0.95,
+            ..constraint(ConstraintMethod::Quantile, Some(2.5), None)
+        };
+        let error = ChanceConstraint {
+            state: ConstrainedState::ANGLE_ERROR,
+            probability: 0.8,
+            ..constraint(ConstraintMethod::Quantile, None, Some(-0.8))
+        };
+        let mean_speed = constraint(ConstraintMethod::Mean, Some(2.5), None);
+        let mean_error = ChanceConstraint {
+            state: ConstrainedState::ANGLE_ERROR,
+            ..constraint(ConstraintMethod::Mean, None, Some(-0.8))
+        };
+        let cs = [speed, error, mean_speed, mean_error];
+        let u = knots();
+        let rows = rows_at(&mut s, &cs, &u, t0);
+        let truth = s.trajectory(&u);
+        let per = s.time_grid().steps / s.grid().intervals;
+        let chaos = test_chaos();
+        let groups = rows.groups();
+        let mut checked = 0;
+        for (gi, g) in groups.iter().enumerate().filter(|(_, g)| g.constraint < 2) {
+            let c = cs[g.constraint];
+            let t = t0 + s.grid().knot_time(g.node);
+            let mut coef = truth.coeffs_of(g.node * per, c.state.component());
+            if c.state.is_error() {
+                coef[0] -= Ramp.value(t)[0];
+            }
+            let (mean, var) = moments(&coef, chaos.basis.norms());
+            let level = if g.upper {
+                c.probability
+            } else {
+                1.0 - c.probability
+            };
+            let q =
+                quantiles_by_sampling(&chaos.basis, &coef, &chaos.dists, 200_000, 3, &[level])[0];
+            let want = if g.upper { q - mean } else { mean - q };
+            let got = rows.backoff_of(gi);
+            assert!(
+                (got - want).abs() < 0.01 * var.sqrt() + 1e-9,
+                "node {}: back-off {got} vs Monte Carlo {want} (std {})",
+                g.node,
+                var.sqrt()
+            );
+            assert!(
+                got > 0.0 && got < c.kappa() * var.sqrt(),
+                "inside Cantelli's"
+            );
+            let bound = if g.upper { c.upper } else { c.lower }.unwrap();
+            let value = if g.upper { q - bound } else { bound - q };
+            assert!((rows.value(gi) - value).abs() < 0.01 * var.sqrt() + 1e-9);
+            // Its beta is the twin mean row's (same state and side) less the back-off.
+            let twin = groups
+                .iter()
+                .position(|h| h.constraint == g.constraint + 2 && h.node == g.node)
+                .unwrap();
+            let (GroupKind::Linear { first: a, .. }, GroupKind::Linear { first: b, .. }) =
+                (g.kind, groups[twin].kind)
+            else {
+                panic!("quantile and mean groups are linear rows")
+            };
+            assert!((rows.linear(b).1 - rows.linear(a).1 - got).abs() < 1e-12);
+            checked += 1;
+        }
+        assert_eq!(checked, 20);
+        // The row's `a` is the sampled quantile's derivative: central differences of the
+        // rebuilt values.
+        let h = 1e-6;
+        for m in 0..u.len() {
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[m] += h;
+            um[m] -= h;
+            let (rp, rm) = (rows_at(&mut s, &cs, &up, t0), rows_at(&mut s, &cs, &um, t0));
+            for (gi, g) in groups.iter().enumerate().filter(|(_, g)| g.constraint < 2) {
+                let GroupKind::Linear { first, .. } = g.kind else {
+                    unreachable!()
+                };
+                let fd = (rp.value(gi) - rm.value(gi)) / (2.0 * h);
+                let a = rows.linear(first).0[m];
+                assert!(
+                    (a - fd).abs() <= 1e-5 * (1.0 + fd.abs()),
+                    "node {} knot {m}: {a} vs fd {fd}",
+                    g.node
+                );
+            }
+        }
+    }
+
+    /// A narrow two-sided `quantile` band: both back-offs together take at most
+    /// [`BAND_SHARE`] of its width, in proportion to their own sizes.
+    #[test]
+    fn a_narrow_quantile_band_leaves_the_mean_room() {
+        let mut s = shooting();
+        let wide = constraint(ConstraintMethod::Quantile, Some(1e3), Some(-1e3));
+        let narrow = constraint(ConstraintMethod::Quantile, Some(0.01), Some(-0.01));
+        let u = knots();
+        let (w, n) = (
+            rows_at(&mut s, &[wide], &u, 0.0),
+            rows_at(&mut s, &[narrow], &u, 0.0),
+        );
+        let nodes = w.groups().len() / 2;
+        let mut shrunk = 0;
+        for k in 0..nodes {
+            let (up, lo) = (k, k + nodes);
+            let (bu, bl) = (w.backoff_of(up), w.backoff_of(lo));
+            let (nu, nl) = (n.backoff_of(up), n.backoff_of(lo));
+            if bu + bl > BAND_SHARE * 0.02 {
+                shrunk += 1;
+                assert!((nu + nl - BAND_SHARE * 0.02).abs() < 1e-12, "{nu} + {nl}");
+                assert!((nu / nl - bu / bl).abs() < 1e-9 * (bu / bl));
+            } else {
+                assert_eq!((nu, nl), (bu, bl));
+            }
+        }
+        assert!(
+            shrunk > 5,
+            "the band is narrower than the spread at most nodes"
+        );
     }
 
     /// The cone of the moment method and the mean row: their data at `u` against eq. (6) on the
@@ -1399,6 +1589,7 @@ mod tests {
             tightening: Tightening::Cantelli,
             from: 1.0,
             until: 2.0,
+            samples: 0,
             slack_weight: None,
         };
         assert!((c.side_probability() - 0.95).abs() < 1e-15);

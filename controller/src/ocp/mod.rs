@@ -28,7 +28,8 @@ pub use condense::{Condenser, LocalBlocks};
 pub use cone_qp::{ClarabelStatus, ConeQp, ConeQpError, ConeQpInfo, ConeSolver, SOFTENED};
 pub use constraint::{
     cantelli_kappa, moments, normal_cdf, normal_quantile, ChanceConstraint, ConstrainedState,
-    ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening,
+    ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening, DEFAULT_QUANTILE_SAMPLES,
+    MAX_QUANTILE_SAMPLES,
 };
 pub use control::{mass_matrix, ControlCost, ControlGrid};
 pub use cost::{CostWeights, GramForm, NodeCost};
