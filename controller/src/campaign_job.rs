@@ -40,6 +40,8 @@ pub struct Selection {
     pub robust_mean: bool,
     /// The robust MPC with the constraints at every quadrature node.
     pub robust_nodes: bool,
+    /// The robust MPC with the constraints tightened to the sampled quantile.
+    pub robust_quantile: bool,
     /// The robust MPC without the constraints (measured against them).
     pub robust_unconstrained: bool,
 }
@@ -50,7 +52,7 @@ pub enum CampaignArgError {
     /// A controller name outside the list.
     #[error(
         "unknown controller {0:?} (robust | nominal | energy-matched | adaptive | oracle | \
-         robust-mean | robust-nodes | robust-unconstrained)"
+         robust-mean | robust-nodes | robust-quantile | robust-unconstrained)"
     )]
     UnknownController(String),
     /// An empty controller list.
@@ -77,7 +79,7 @@ pub enum CampaignArgError {
 
 impl Selection {
     /// Parses a comma-separated list of `robust`, `nominal`, `energy-matched`, `adaptive`,
-    /// `oracle`, `robust-mean`, `robust-nodes`, `robust-unconstrained`.
+    /// `oracle`, `robust-mean`, `robust-nodes`, `robust-quantile`, `robust-unconstrained`.
     pub fn parse(list: &str) -> Result<Self, CampaignArgError> {
         let mut s = Self::default();
         for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
@@ -89,6 +91,7 @@ impl Selection {
                 "oracle" => s.oracle = true,
                 "robust-mean" => s.robust_mean = true,
                 "robust-nodes" => s.robust_nodes = true,
+                "robust-quantile" => s.robust_quantile = true,
                 "robust-unconstrained" => s.robust_unconstrained = true,
                 other => return Err(CampaignArgError::UnknownController(other.into())),
             }
@@ -110,6 +113,7 @@ impl Selection {
             ("oracle", self.oracle),
             ("robust_mean", self.robust_mean),
             ("robust_nodes", self.robust_nodes),
+            ("robust_quantile", self.robust_quantile),
             ("robust_unconstrained", self.robust_unconstrained),
         ]
         .into_iter()
@@ -128,6 +132,7 @@ impl Selection {
             self.oracle,
             self.robust_mean,
             self.robust_nodes,
+            self.robust_quantile,
             self.robust_unconstrained,
         ]
         .iter()
@@ -271,7 +276,7 @@ impl CampaignSpec {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ControllerResult {
     /// `robust`, `nominal`, `nominal, energy-matched`, `adaptive`, `oracle`, `robust-mean`,
-    /// `robust-nodes` or `robust-unconstrained`.
+    /// `robust-nodes`, `robust-quantile` or `robust-unconstrained`.
     pub mode: String,
     /// The control weight R it ran with (the drivetrain's; absent for another model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -336,6 +341,9 @@ pub struct ScenarioResult {
     /// The robust MPC with the constraints at every quadrature node.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust_nodes: Option<ControllerResult>,
+    /// The robust MPC with the constraints tightened to the sampled quantile.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust_quantile: Option<ControllerResult>,
     /// The robust MPC without the constraints.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust_unconstrained: Option<ControllerResult>,
@@ -356,6 +364,7 @@ impl ScenarioResult {
             ("oracle", &self.oracle),
             ("robust_mean", &self.robust_mean),
             ("robust_nodes", &self.robust_nodes),
+            ("robust_quantile", &self.robust_quantile),
             ("robust_unconstrained", &self.robust_unconstrained),
         ]
         .into_iter()
@@ -363,7 +372,7 @@ impl ScenarioResult {
     }
 
     /// Every controller's place, present or not, with its JSON key.
-    fn slots_mut(&mut self) -> [(&'static str, &mut Option<ControllerResult>); 8] {
+    fn slots_mut(&mut self) -> [(&'static str, &mut Option<ControllerResult>); 9] {
         [
             ("robust", &mut self.robust),
             ("nominal", &mut self.nominal),
@@ -372,6 +381,7 @@ impl ScenarioResult {
             ("oracle", &mut self.oracle),
             ("robust_mean", &mut self.robust_mean),
             ("robust_nodes", &mut self.robust_nodes),
+            ("robust_quantile", &mut self.robust_quantile),
             ("robust_unconstrained", &mut self.robust_unconstrained),
         ]
     }
@@ -702,6 +712,10 @@ fn run_scenario(
         .robust_nodes
         .then(|| run(&c, Kind::RobustNodes))
         .transpose()?;
+    let robust_quantile = sel
+        .robust_quantile
+        .then(|| run(&c, Kind::RobustQuantile))
+        .transpose()?;
     let robust_unconstrained = sel
         .robust_unconstrained
         .then(|| run(&c, Kind::RobustUnconstrained))
@@ -714,6 +728,7 @@ fn run_scenario(
         &oracle,
         &robust_mean,
         &robust_nodes,
+        &robust_quantile,
         &robust_unconstrained,
     ]
     .iter()
@@ -731,6 +746,7 @@ fn run_scenario(
         oracle: nonempty(oracle),
         robust_mean: nonempty(robust_mean),
         robust_nodes: nonempty(robust_nodes),
+        robust_quantile: nonempty(robust_quantile),
         robust_unconstrained: nonempty(robust_unconstrained),
         criteria: None,
     };

@@ -5,7 +5,7 @@
 
 use crate::model::{DrivetrainParams, ModelKind, PARAMETER_NAMES, REST_ANGLE};
 use crate::ocp::{
-    ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening, DEFAULT_QUANTILE_SAMPLES,
+    default_quantile_samples, ChanceConstraint, ConstrainedState, ConstraintMethod, Tightening,
     MAX_QUANTILE_SAMPLES,
 };
 use crate::paper::paper_rest_angle;
@@ -105,7 +105,8 @@ pub struct ConstraintSpec {
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub tightening: Option<Tightening>,
     /// Quasi-random germ samples from which `method = "quantile"` reads its quantile (default
-    /// 256; `quantile` only; at least `2 / (1 - p)` for the per-side probability `p`).
+    /// 256, more where the probability needs it: 8 samples beyond the quantile of a side;
+    /// `quantile` only; at least `2 / (1 - p)` for the per-side probability `p`).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub samples: Option<usize>,
     /// Start of the plant-time window, s (default: from the start).
@@ -130,7 +131,7 @@ impl ConstraintSpec {
     /// state was checked by [`Config::validate`]).
     pub fn to_constraint(&self, states: &[&'static str]) -> ChanceConstraint {
         let weight = self.slack_weight.unwrap_or(DEFAULT_SLACK_WEIGHT);
-        ChanceConstraint {
+        let mut c = ChanceConstraint {
             state: ConstrainedState::parse(&self.state, states).unwrap_or(ConstrainedState::ANGLE),
             upper: self.upper,
             lower: self.lower,
@@ -139,9 +140,13 @@ impl ConstraintSpec {
             tightening: self.tightening.unwrap_or_default(),
             from: self.from.unwrap_or(f64::NEG_INFINITY),
             until: self.until.unwrap_or(f64::INFINITY),
-            samples: self.samples.unwrap_or(DEFAULT_QUANTILE_SAMPLES),
+            samples: 0,
             slack_weight: (weight > 0.0).then_some(weight),
-        }
+        };
+        c.samples = self
+            .samples
+            .unwrap_or_else(|| default_quantile_samples(c.side_probability()));
+        c
     }
 
     /// `samples`: `quantile` only, between the count that leaves two samples beyond the
@@ -149,10 +154,7 @@ impl ConstraintSpec {
     fn validate_samples(&self, key: &str) -> Result<(), ConfigError> {
         let key = format!("{key}.samples");
         let Some(n) = self.samples else {
-            return match self.method == ConstraintMethod::Quantile {
-                true => self.check_sample_count(&key, DEFAULT_QUANTILE_SAMPLES),
-                false => Ok(()),
-            };
+            return Ok(());
         };
         if self.method != ConstraintMethod::Quantile {
             return Err(invalid(
@@ -182,12 +184,7 @@ impl ConstraintSpec {
                 key,
                 format!(
                     "{n} samples cannot resolve the {p} quantile of a side: at least {need} \
-                     (2 / (1 - p)) are needed{}",
-                    if self.samples.is_none() {
-                        "; set samples"
-                    } else {
-                        ""
-                    }
+                     (2 / (1 - p)) are needed"
                 ),
             )),
         }
@@ -1063,13 +1060,15 @@ impl Config {
     }
 
     /// The configuration with every constraint imposed by `method` (the campaign's
-    /// `robust-mean` and `robust-nodes`); the tightening goes with `moment` only.
+    /// `robust-mean`, `robust-nodes` and `robust-quantile`); the tightening goes with `moment`
+    /// only, the samples with `quantile` only (a changed method takes its defaults).
     pub fn with_constraint_method(&self, method: ConstraintMethod) -> Self {
         let mut c = self.clone();
         for k in &mut c.constraint {
             if k.method != method {
                 k.method = method;
                 k.tightening = None;
+                k.samples = None;
             }
         }
         c
@@ -1820,24 +1819,27 @@ mod tests {
         let q = |body: &str| c(&format!("method = \"quantile\"\n{body}"));
         assert!(err(&c("samples = 100")).contains("constraint[0].samples"));
         assert!(err(&q("samples = 100000")).contains("at most 65536"));
-        // p = 0.99: 2 / 0.01 = 200 samples; the default 256 is enough, 199 is not.
-        assert!(Config::from_toml(&q("probability = 0.99")).is_ok());
+        // p = 0.99: 2 / 0.01 = 200 samples at least.
         assert!(Config::from_toml(&q("probability = 0.99\nsamples = 200")).is_ok());
         assert!(err(&q("probability = 0.99\nsamples = 199")).contains("at least 200"));
-        // The default count at p = 0.999 is named, with what to set.
-        let e = err(&q("probability = 0.999"));
-        assert!(
-            e.contains("at least 2000") && e.contains("set samples"),
-            "{e}"
-        );
         // A band at p = 0.99: each side at 0.995, 400 samples.
-        assert!(err(&q("lower = -1\nprobability = 0.99")).contains("at least 400"));
+        let band = "lower = -1\nprobability = 0.99";
+        assert!(err(&q(&format!("{band}\nsamples = 256"))).contains("at least 400"));
         let k = Config::from_toml(&q("samples = 1024"))
             .unwrap()
             .chance_constraints()[0];
         assert_eq!((k.method, k.samples), (ConstraintMethod::Quantile, 1024));
-        let d = Config::from_toml(&q("")).unwrap().chance_constraints()[0];
-        assert_eq!(d.samples, DEFAULT_QUANTILE_SAMPLES);
+        // Defaults: 256, or 8 samples beyond a side's quantile in a power of two.
+        let default = |body: &str| Config::from_toml(&q(body)).unwrap().chance_constraints()[0];
+        assert_eq!(default("").samples, 256);
+        assert_eq!(default("probability = 0.99").samples, 1024);
+        assert_eq!(default(band).samples, 2048);
+        assert_eq!(default("probability = 0.999").samples, 8192);
+        // Another method drops the samples (and a tightening) for its own defaults.
+        let moved = Config::from_toml(&q("samples = 1024"))
+            .unwrap()
+            .with_constraint_method(ConstraintMethod::Moment);
+        assert!(moved.validate().is_ok());
     }
 
     /// The `[mpc] qp` default depends on the constraints: the box QP without, Clarabel with

@@ -148,6 +148,31 @@ pub fn with_legend_strip<'a>(
     Ok(rest)
 }
 
+/// Height of a legend strip of `entries` entries in rows of `per_row`, pixels.
+pub fn legend_rows_height(entries: usize, per_row: usize) -> u32 {
+    LEGEND_HEIGHT + 22 * (entries.div_ceil(per_row.max(1)).max(1) as u32 - 1)
+}
+
+/// Like [`with_legend_strip`] for more entries than one line holds: `entries` in rows of
+/// `per_row`, each entry in a column of equal width; the strip is
+/// [`legend_rows_height`] high.
+pub fn with_legend_rows<'a>(
+    area: &DrawingArea<SVGBackend<'a>, Shift>,
+    entries: &[LegendEntry],
+    per_row: usize,
+) -> Result<DrawingArea<SVGBackend<'a>, Shift>, Box<dyn std::error::Error>> {
+    let entries = distinct(entries);
+    let per_row = per_row.max(1);
+    let (strip, rest) = area.split_vertically(legend_rows_height(entries.len(), per_row));
+    let column = (area.dim_in_pixel().0 as i32 - 32) / per_row as i32;
+    for (i, e) in entries.iter().enumerate() {
+        let x = 16 + column * (i % per_row) as i32;
+        let y = LEGEND_HEIGHT as i32 / 2 + 22 * (i / per_row) as i32;
+        draw_entry(&strip, e, (x, y))?;
+    }
+    Ok(rest)
+}
+
 /// Width of the legend column beside a panel, pixels.
 pub const LEGEND_WIDTH: u32 = 160;
 
@@ -347,8 +372,59 @@ pub struct Histogram<'a> {
     pub values: &'a [f64],
 }
 
-/// Histograms of several sets of values over common bins (`bins` equal bins on a log10 axis of
-/// the values when `log`, linear otherwise), drawn as step outlines in one panel per `panels`
+/// The bins of a histogram: `count` of `width` from `lo`, one empty bin beyond the smallest
+/// and the largest value on each side, so that every value is drawn clear of the axes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct HistogramBins {
+    lo: f64,
+    width: f64,
+    count: usize,
+}
+
+impl HistogramBins {
+    /// `inner` bins across the finite `values`, and the two margin bins.
+    fn covering(values: &[f64], inner: usize) -> Self {
+        let inner = inner.max(1);
+        let (lo, hi) = values
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let (lo, hi) = if lo < hi {
+            (lo, hi)
+        } else if lo.is_finite() {
+            (lo - 0.5, lo + 0.5)
+        } else {
+            (0.0, 1.0)
+        };
+        let width = (hi - lo) / inner as f64;
+        Self {
+            lo: lo - width,
+            width,
+            count: inner + 2,
+        }
+    }
+
+    /// The upper end of the last bin.
+    fn hi(&self) -> f64 {
+        self.lo + self.count as f64 * self.width
+    }
+
+    /// How many of the finite `values` fall in each bin.
+    fn counts(&self, values: impl Iterator<Item = f64>) -> Vec<u32> {
+        let mut c = vec![0u32; self.count];
+        for x in values.filter(|x| x.is_finite()) {
+            let i = ((x - self.lo) / self.width).max(0.0) as usize;
+            c[i.min(self.count - 1)] += 1;
+        }
+        c
+    }
+}
+
+/// Histograms of several sets of values over common bins (`bins` equal bins across all values
+/// on a log10 axis of the values when `log`, linear otherwise, and an empty bin beyond each
+/// end, so that no draw hides against an axis), drawn as step outlines in one panel per `panels`
 /// entry (title, histograms), with whole-number count ticks and one legend strip on top.
 pub fn draw_histograms(
     path: &Path,
@@ -357,35 +433,15 @@ pub fn draw_histograms(
     log: bool,
     panels: &[(&str, Vec<Histogram>)],
 ) -> Result<(), PlotError> {
-    let bins = bins.max(1);
     let map = |v: f64| if log { v.max(1e-300).log10() } else { v };
-    let all = panels
+    let all: Vec<f64> = panels
         .iter()
-        .flat_map(|(_, h)| h.iter().flat_map(|h| h.values));
-    let (lo, hi) = all
+        .flat_map(|(_, h)| h.iter().flat_map(|h| h.values))
         .map(|&v| map(v))
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    let (lo, hi) = if lo < hi {
-        (lo, hi)
-    } else if lo.is_finite() {
-        (lo - 0.5, lo + 0.5)
-    } else {
-        (0.0, 1.0)
-    };
-    let width = (hi - lo) / bins as f64;
-    let counts = |values: &[f64]| {
-        let mut c = vec![0u32; bins];
-        for &v in values {
-            let x = map(v);
-            if x.is_finite() {
-                c[(((x - lo) / width) as usize).min(bins - 1)] += 1;
-            }
-        }
-        c
-    };
+        .collect();
+    let bins = HistogramBins::covering(&all, bins);
+    let (lo, hi, width) = (bins.lo, bins.hi(), bins.width);
+    let counts = |values: &[f64]| bins.counts(values.iter().map(|&v| map(v)));
     let legend: Vec<LegendEntry> = panels
         .iter()
         .flat_map(|(_, h)| h)
@@ -440,6 +496,22 @@ pub fn draw_histograms(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every finite value is counted once, none in the margin bins: the smallest and the
+    /// largest draw stand clear of the axes.
+    #[test]
+    fn histogram_bins_hold_every_value_inside_the_margins() {
+        let values = [3.0, -1.0, 7.5, 7.5, 0.25, f64::NAN, 2.0, f64::INFINITY];
+        let bins = HistogramBins::covering(&values, 10);
+        let c = bins.counts(values.iter().copied());
+        assert_eq!(c.len(), 12);
+        assert_eq!(c.iter().sum::<u32>(), 6);
+        assert_eq!((c[0], c[11]), (0, 0));
+        assert_eq!((c[1], c[10]), (1, 2));
+        assert!(bins.lo < -1.0 && bins.hi() > 7.5);
+        let one = HistogramBins::covering(&[4.0], 5);
+        assert_eq!(one.counts([4.0].into_iter()).iter().sum::<u32>(), 1);
+    }
 
     #[test]
     fn tick_labels_have_no_negative_zero() {

@@ -5,6 +5,7 @@
 //! same plant, same duration, same noise.
 
 use super::closed_loop::closed_loop_measured;
+use super::confidence::{clopper_pearson, cluster_interval, Interval};
 use super::{model_loop_at, ModelLoopResult, MpcSettings};
 use super::{ClosedLoopResult, ClosedLoopSpec, Disturbances, Mode, Violation};
 use crate::config::{Config, ConfigError};
@@ -37,6 +38,8 @@ pub enum Controller {
     RobustMean,
     /// The robust MPC with every `[[constraint]]` imposed at every quadrature node.
     RobustNodes,
+    /// The robust MPC with every `[[constraint]]` tightened to the expansion's sampled quantile.
+    RobustQuantile,
     /// The robust MPC without the constraints (measured against them all the same).
     RobustUnconstrained,
 }
@@ -45,13 +48,13 @@ pub enum Controller {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error(
     "unknown controller \"{0}\" (robust | nominal | adaptive | oracle | robust-mean | \
-     robust-nodes | robust-unconstrained)"
+     robust-nodes | robust-quantile | robust-unconstrained)"
 )]
 pub struct UnknownController(pub String);
 
 impl Controller {
     /// Parses `robust` | `nominal` | `adaptive` | `oracle` | `robust-mean` | `robust-nodes` |
-    /// `robust-unconstrained`.
+    /// `robust-quantile` | `robust-unconstrained`.
     pub fn parse(s: &str) -> Result<Self, UnknownController> {
         match s {
             "robust" => Ok(Self::Robust),
@@ -60,6 +63,7 @@ impl Controller {
             "oracle" => Ok(Self::Oracle),
             "robust-mean" => Ok(Self::RobustMean),
             "robust-nodes" => Ok(Self::RobustNodes),
+            "robust-quantile" => Ok(Self::RobustQuantile),
             "robust-unconstrained" => Ok(Self::RobustUnconstrained),
             other => Err(UnknownController(other.into())),
         }
@@ -74,6 +78,7 @@ impl Controller {
             Self::Oracle => "oracle",
             Self::RobustMean => "robust-mean",
             Self::RobustNodes => "robust-nodes",
+            Self::RobustQuantile => "robust-quantile",
             Self::RobustUnconstrained => "robust-unconstrained",
         }
     }
@@ -112,6 +117,10 @@ impl Controller {
                 &cfg.with_constraint_method(ConstraintMethod::Nodes),
                 Mode::Robust,
             ),
+            Self::RobustQuantile => run(
+                &cfg.with_constraint_method(ConstraintMethod::Quantile),
+                Mode::Robust,
+            ),
             Self::RobustUnconstrained => {
                 let mut c = cfg.clone();
                 c.constraint.clear();
@@ -146,6 +155,10 @@ impl Controller {
             ),
             Self::RobustNodes => (
                 cfg.with_constraint_method(ConstraintMethod::Nodes),
+                Mode::Robust,
+            ),
+            Self::RobustQuantile => (
+                cfg.with_constraint_method(ConstraintMethod::Quantile),
                 Mode::Robust,
             ),
             Self::RobustUnconstrained => {
@@ -430,6 +443,12 @@ pub struct ViolationSummary {
     /// Violating plant steps over all plant steps inside the windows, all draws together.
     #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub time_fraction: f64,
+    /// The [95%](super::confidence::CONFIDENCE) interval of `draws_fraction` (Clopper-Pearson over the draws).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub draws_interval: Option<Interval>,
+    /// The [95%](super::confidence::CONFIDENCE) interval of `time_fraction`, the draws as clusters of steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_interval: Option<Interval>,
     /// The largest excess over a bound in any draw.
     #[serde(deserialize_with = "crate::nan_serde::f64_or_nan")]
     pub max_excess: f64,
@@ -447,9 +466,13 @@ pub fn summarise_violation(draws: &[DrawResult]) -> Option<ViolationSummary> {
     }
     let steps: usize = v.iter().map(|x| x.steps).sum();
     let violating: usize = v.iter().map(|x| x.violating_steps).sum();
+    let any = v.iter().filter(|x| x.any).count();
+    let clusters: Vec<(usize, usize)> = v.iter().map(|x| (x.violating_steps, x.steps)).collect();
     Some(ViolationSummary {
-        draws_fraction: v.iter().filter(|x| x.any).count() as f64 / v.len() as f64,
+        draws_fraction: any as f64 / v.len() as f64,
         time_fraction: violating as f64 / steps.max(1) as f64,
+        draws_interval: clopper_pearson(any as f64, v.len() as f64),
+        time_interval: cluster_interval(&clusters),
         max_excess: v.iter().fold(0.0, |m, x| m.max(x.max_excess)),
         softened_cycles: draws.iter().filter_map(|d| d.softened_cycles).sum(),
         infeasible_cycles: draws.iter().filter_map(|d| d.infeasible_cycles).sum(),
@@ -1080,6 +1103,9 @@ mod tests {
         assert!((s.time_fraction - 40.0 / 400.0).abs() < 1e-15);
         assert_eq!(s.max_excess, 0.4);
         assert_eq!((s.softened_cycles, s.infeasible_cycles), (7, 3));
+        assert_eq!(s.draws_interval, clopper_pearson(2.0, 3.0));
+        let steps = s.time_interval.unwrap();
+        assert!(steps.lower < s.time_fraction && s.time_fraction < steps.upper);
         let mut free = d(1, 0, 0.0, 0);
         free.violation = None;
         assert!(summarise_violation(&[free]).is_none());

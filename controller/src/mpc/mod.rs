@@ -17,6 +17,7 @@ use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 
 pub mod campaign;
 mod closed_loop;
+pub mod confidence;
 mod model_loop;
 mod plant;
 pub use closed_loop::{

@@ -228,8 +228,16 @@ pub struct ChanceConstraint {
     pub samples: usize,
 }
 
-/// The `quantile` method's default number of germ samples.
+/// The `quantile` method's least default number of germ samples.
 pub const DEFAULT_QUANTILE_SAMPLES: usize = 256;
+
+/// The `quantile` method's default number of germ samples for a side that holds with
+/// probability `p`: [`DEFAULT_QUANTILE_SAMPLES`], or the power of two that puts 8 samples
+/// beyond the quantile where `p` needs more (1024 at 0.99, 8192 at 0.999).
+pub fn default_quantile_samples(p: f64) -> usize {
+    let beyond = (8.0 / (1.0 - p)).ceil().min(MAX_QUANTILE_SAMPLES as f64) as usize;
+    beyond.next_power_of_two().max(DEFAULT_QUANTILE_SAMPLES)
+}
 
 /// The most germ samples a `quantile` constraint may take.
 pub const MAX_QUANTILE_SAMPLES: usize = 65_536;

@@ -27,9 +27,9 @@ pub use computed_torque::computed_torque;
 pub use condense::{Condenser, LocalBlocks};
 pub use cone_qp::{ClarabelStatus, ConeQp, ConeQpError, ConeQpInfo, ConeSolver, SOFTENED};
 pub use constraint::{
-    cantelli_kappa, moments, normal_cdf, normal_quantile, ChanceConstraint, ConstrainedState,
-    ConstraintMethod, ConstraintRows, Group, GroupKind, Tightening, DEFAULT_QUANTILE_SAMPLES,
-    MAX_QUANTILE_SAMPLES,
+    cantelli_kappa, default_quantile_samples, moments, normal_cdf, normal_quantile,
+    ChanceConstraint, ConstrainedState, ConstraintMethod, ConstraintRows, Group, GroupKind,
+    Tightening, DEFAULT_QUANTILE_SAMPLES, MAX_QUANTILE_SAMPLES,
 };
 pub use control::{mass_matrix, ControlCost, ControlGrid};
 pub use cost::{CostWeights, GramForm, NodeCost};

@@ -18,10 +18,11 @@ use controller::campaign_job::{
 use controller::config::Config;
 use controller::model::ModelKind;
 use controller::mpc::campaign::{draw_parameters, ModelRun, ESTIMATE_TIMES};
+use controller::mpc::confidence::Interval;
 use controller::mpc::{closed_loop_with, ClosedLoopSpec, Disturbances, Mode};
 use controller::noise::NoiseSpec;
 use controller::output::{check_outputs, lock_output};
-use controller::plot::{self, draw_histograms, Histogram, PlotError};
+use controller::plot::{self, draw_histograms, Histogram, LegendEntry, PlotError};
 use controller::progress::Progress;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::Interrupted;
@@ -62,8 +63,9 @@ pub struct CampaignArgs {
     #[arg(long = "scenario", value_name = "HZ:BOUND")]
     scenarios: Vec<String>,
     /// Controllers, comma-separated: robust, nominal, energy-matched, adaptive, oracle, and
-    /// with `[[constraint]]` in the config robust-mean, robust-nodes (the robust MPC with the
-    /// constraints on the mean or at every node) and robust-unconstrained (without them).
+    /// with `[[constraint]]` in the config robust-mean, robust-nodes, robust-quantile (the
+    /// robust MPC with the constraints on the mean, at every node or tightened to the
+    /// expansion's sampled quantile) and robust-unconstrained (without them).
     /// Default: robust,nominal,energy-matched for the drivetrain; for another model
     /// robust,robust-unconstrained,nominal (robust,nominal without constraints). Another model
     /// runs neither energy-matched nor adaptive.
@@ -266,6 +268,7 @@ impl CampaignArgs {
             for (on, name) in [
                 (selection.robust_mean, "robust-mean"),
                 (selection.robust_nodes, "robust-nodes"),
+                (selection.robust_quantile, "robust-quantile"),
                 (selection.robust_unconstrained, "robust-unconstrained"),
             ] {
                 if on {
@@ -626,26 +629,39 @@ fn print_table(scenarios: &[ScenarioResult]) {
     }
     println!();
     if model {
-        println!("| run | controller | draws violating | steps violating | largest excess | softened cycles | infeasible cycles |");
+        println!("| run | controller | draws violating [95% CI] | steps violating [95% CI] | largest excess | softened cycles | infeasible cycles |");
     } else {
-        println!("| rate, bound | controller | draws violating | plant steps violating | largest excess | softened cycles | infeasible cycles |");
+        println!("| rate, bound | controller | draws violating [95% CI] | plant steps violating [95% CI] | largest excess | softened cycles | infeasible cycles |");
     }
     println!("|---|---|---|---|---|---|---|");
     for s in scenarios {
         for (_, c) in s.controllers() {
             let Some(v) = &c.violation else { continue };
             println!(
-                "| {} | {} | {:.1}% | {:.2}% | {:.4} | {} | {} |",
+                "| {} | {} | {:.1}% {} | {:.2}% {} | {:.4} | {} | {} |",
                 scenario_name(s),
                 c.mode,
                 100.0 * v.draws_fraction,
+                percent_interval(v.draws_interval, 1),
                 100.0 * v.time_fraction,
+                percent_interval(v.time_interval, 2),
                 v.max_excess,
                 v.softened_cycles,
                 v.infeasible_cycles
             );
         }
     }
+}
+
+/// `[2.1, 3.4]`: an interval in percent with `digits` decimals (empty when absent).
+fn percent_interval(interval: Option<Interval>, digits: usize) -> String {
+    interval.map_or(String::new(), |i| {
+        format!(
+            "[{:.digits$}, {:.digits$}]",
+            100.0 * i.lower,
+            100.0 * i.upper
+        )
+    })
 }
 
 /// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run); another model's run: `p = 0.9`
@@ -681,6 +697,7 @@ fn colour(key: &str) -> RGBColor {
         "adaptive" => RGBColor(30, 150, 60),
         "robust_mean" => RGBColor(0, 170, 190),
         "robust_nodes" => RGBColor(140, 90, 40),
+        "robust_quantile" => RGBColor(200, 60, 160),
         "robust_unconstrained" => RGBColor(110, 110, 110),
         _ => RGBColor(120, 60, 160),
     }
@@ -900,28 +917,48 @@ fn posterior_plot(
     })
 }
 
-/// The calibration plot: per controller and `(rate, bound)`, the fraction of plant steps inside
-/// the windows that satisfy the constraints against the target probability (left, with the
-/// diagonal: on or above it the target holds per step), and the median tracking cost against
-/// the probability (right: the price of safety).
-fn calibration_plot(
-    path: &Path,
+/// One point of the calibration plot: the target p, the fraction of steps satisfied with its
+/// 95% interval, and the price of safety.
+#[derive(Clone, Copy)]
+struct CalibrationPoint {
+    p: f64,
+    satisfied: f64,
+    interval: Option<(f64, f64)>,
+    price: f64,
+}
+
+/// A calibration series: its legend label, its controller's key, its points by p.
+type CalibrationSeries = (String, &'static str, Vec<CalibrationPoint>);
+
+/// The calibration plot's series, one per controller and `(rate, bound)`, and whether the
+/// price is relative (median cost over the unconstrained robust MPC's, the same draws and p)
+/// or, without that controller, the median cost itself.
+fn calibration_series(
     scenarios: &[ScenarioResult],
     cfg: &Config,
-) -> Result<(), PlotError> {
+) -> (Vec<CalibrationSeries>, bool) {
     let configured = cfg.constraint.first().map_or(f64::NAN, |c| c.probability);
-    // (label, key) -> points (p, satisfied, cost median)
-    type Series = (String, &'static str, Vec<(f64, f64, f64)>);
-    let mut series: Vec<Series> = Vec::new();
+    let free = |s: &ScenarioResult| {
+        s.controllers()
+            .find(|(key, _)| *key == "robust-unconstrained")
+            .map(|(_, c)| c.summary.cost_median)
+    };
+    let relative = scenarios.iter().all(|s| free(s).is_some());
+    let mut series: Vec<CalibrationSeries> = Vec::new();
     for s in scenarios {
-        let p = s.probability.unwrap_or(configured);
+        let reference = free(s).filter(|_| relative).unwrap_or(1.0);
         for (key, c) in s.controllers() {
             let Some(v) = &c.violation else { continue };
             let label = match (s.control_hz, s.torque_bound) {
                 (Some(hz), Some(bound)) => format!("{}, {hz} Hz, +-{bound}", c.mode),
                 _ => c.mode.clone(),
             };
-            let point = (p, 1.0 - v.time_fraction, c.summary.cost_median);
+            let point = CalibrationPoint {
+                p: s.probability.unwrap_or(configured),
+                satisfied: 1.0 - v.time_fraction,
+                interval: v.time_interval.map(|i| (1.0 - i.upper, 1.0 - i.lower)),
+                price: c.summary.cost_median / reference,
+            };
             match series.iter_mut().find(|(l, _, _)| *l == label) {
                 Some((_, _, pts)) => pts.push(point),
                 None => series.push((label, key, vec![point])),
@@ -929,17 +966,49 @@ fn calibration_plot(
         }
     }
     for (_, _, pts) in &mut series {
-        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        pts.sort_by(|a, b| a.p.total_cmp(&b.p));
     }
+    (series, relative)
+}
+
+/// The calibration plot: per controller and `(rate, bound)`, the fraction of plant steps inside
+/// the windows that satisfy the constraints against the target probability (left, with the
+/// diagonal and each point's 95% interval: on or above the diagonal the target holds per
+/// step), and the price of safety against p (right: the median cost over the unconstrained
+/// robust MPC's when it ran). The legend sits in its own strip below, clear of the data.
+fn calibration_plot(
+    path: &Path,
+    scenarios: &[ScenarioResult],
+    cfg: &Config,
+) -> Result<(), PlotError> {
+    let (series, relative) = calibration_series(scenarios, cfg);
     let all = || series.iter().flat_map(|(_, _, p)| p.iter());
-    let p_lo = all().map(|p| p.0).fold(1.0f64, f64::min);
-    let sat_lo = all().map(|p| p.1).fold(p_lo, f64::min);
+    let p_lo = all().map(|p| p.p).fold(1.0f64, f64::min);
+    let sat_lo = all()
+        .map(|p| p.interval.map_or(p.satisfied, |i| i.0))
+        .fold(p_lo, f64::min);
     let lo = (sat_lo - 0.02).max(0.0);
-    let cost_hi = all().map(|p| p.2).fold(0.0f64, f64::max) * 1.15;
-    let root = SVGBackend::new(path, (1200, 480)).into_drawing_area();
+    let price_lo = all().map(|p| p.price).fold(f64::INFINITY, f64::min);
+    let price_hi = all().map(|p| p.price).fold(0.0f64, f64::max);
+    let price_range = match relative {
+        true => (price_lo.min(1.0) - 0.02).max(0.0)..(price_hi * 1.05).max(1.05),
+        false => 0.0..(price_hi * 1.15).max(1e-3),
+    };
+    let mut entries = vec![LegendEntry::line(
+        "target (diagonal); bars: 95% interval",
+        RGBColor(128, 128, 128),
+    )];
+    entries.extend(
+        series
+            .iter()
+            .map(|(l, k, _)| LegendEntry::line(l, colour(k))),
+    );
+    let strip = plot::legend_rows_height(entries.len(), 3);
+    let root = SVGBackend::new(path, (1200, 480 + strip)).into_drawing_area();
     plot::drawing(path, || {
         root.fill(&WHITE)?;
-        let (left, right) = root.split_horizontally(600);
+        let panels = plot::with_legend_rows(&root, &entries, 3)?;
+        let (left, right) = panels.split_horizontally(600);
         let mut chart = panel(
             &left,
             "plant steps satisfying the constraints against the target",
@@ -952,41 +1021,47 @@ fn calibration_plot(
             "target probability p",
             "achieved fraction of steps satisfied",
         )?;
-        chart
-            .draw_series(LineSeries::new(vec![(lo, lo), (1.0, 1.0)], BLACK.mix(0.5)))?
-            .label("target (diagonal)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
-        for (label, key, pts) in &series {
+        chart.draw_series(LineSeries::new(vec![(lo, lo), (1.0, 1.0)], BLACK.mix(0.5)))?;
+        for (_, key, pts) in &series {
             let c = colour(key);
-            chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|p| (p.0, p.1)),
-                    c.stroke_width(2),
-                ))?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-            chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))?;
+            chart.draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.p, p.satisfied)),
+                c.stroke_width(2),
+            ))?;
+            chart.draw_series(
+                pts.iter()
+                    .map(|p| Circle::new((p.p, p.satisfied), 3, c.filled())),
+            )?;
+            chart.draw_series(pts.iter().filter_map(|p| {
+                let (a, b) = p.interval?;
+                Some(PathElement::new(
+                    vec![(p.p, a), (p.p, b)],
+                    c.stroke_width(1),
+                ))
+            }))?;
         }
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
-        let mut chart = panel(
-            &right,
-            "the price of safety: tracking cost against p",
-            55,
-            lo..1.0,
-            0.0..cost_hi.max(1e-3),
-        )?;
-        let y = match scenarios.iter().any(|s| s.control_hz.is_none()) {
-            false => "median of int |x - r|^2 dt",
-            true => "median tracking cost",
+        let (caption, y) = match relative {
+            true => (
+                "the price of safety: median cost over the unconstrained robust MPC",
+                "median cost / unconstrained robust's",
+            ),
+            false => (
+                "the price of safety: tracking cost against p",
+                "median tracking cost",
+            ),
         };
+        let mut chart = panel(&right, caption, 55, lo..1.0, price_range)?;
         mesh(&mut chart, "target probability p", y)?;
         for (_, key, pts) in &series {
             let c = colour(key);
             chart.draw_series(LineSeries::new(
-                pts.iter().map(|p| (p.0, p.2)),
+                pts.iter().map(|p| (p.p, p.price)),
                 c.stroke_width(2),
             ))?;
-            chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.2), 3, c.filled())))?;
+            chart.draw_series(
+                pts.iter()
+                    .map(|p| Circle::new((p.p, p.price), 3, c.filled())),
+            )?;
         }
         root.present()?;
         Ok(())
