@@ -411,12 +411,13 @@ impl HistogramBins {
         self.lo + self.count as f64 * self.width
     }
 
-    /// How many of the finite `values` fall in each bin.
+    /// How many of the finite `values` fall in each bin (the largest value closes the last
+    /// inner bin; the margins stay empty for the values the bins were made to cover).
     fn counts(&self, values: impl Iterator<Item = f64>) -> Vec<u32> {
         let mut c = vec![0u32; self.count];
         for x in values.filter(|x| x.is_finite()) {
             let i = ((x - self.lo) / self.width).max(0.0) as usize;
-            c[i.min(self.count - 1)] += 1;
+            c[i.clamp(1, self.count - 2)] += 1;
         }
         c
     }

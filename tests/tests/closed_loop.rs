@@ -284,5 +284,46 @@ fn demo_writes_the_summary_and_the_plot() {
     assert!(t.rms_angle < TRACKING_BOUND);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");
     assert!(svg_text.starts_with("<svg") && svg_text.contains("angle"));
+    // Without a constraint: no bounds, no error panel.
+    assert!(!svg_text.contains("tracking error") && !svg_text.contains("upper bound"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// With a `[[constraint]]` the demo's figure draws its bound over its window and adds the
+/// tracking-error panel.
+#[test]
+fn the_demo_figure_shows_a_constraint_and_the_errors() {
+    let test = "demo-constraint";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let (out, svg) = (dir.join("run.json"), dir.join("run.svg"));
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/speed_limit.toml");
+    let mut demo = Proc::spawn(
+        "demo",
+        &bin("controller"),
+        &[
+            "demo",
+            "--config",
+            config,
+            "--duration",
+            "3",
+            "--channel",
+            &channel,
+            "--out",
+            path_str(&out),
+            "--plot",
+            path_str(&svg),
+        ],
+        &dir,
+    );
+    let s = demo.wait(LONG);
+    assert!(s.success(), "demo: {s}\n{}", demo.stderr());
+    demo.assert_no_panic();
+    let svg_text = std::fs::read_to_string(&svg).expect("svg written");
+    assert!(
+        svg_text.contains("tracking error: state - reference"),
+        "no error panel"
+    );
+    assert!(svg_text.contains("upper bound"), "no bound drawn");
     let _ = std::fs::remove_dir_all(&dir);
 }

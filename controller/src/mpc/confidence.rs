@@ -20,7 +20,7 @@ pub struct Interval {
 /// generalised to a non-integer count (the effective counts of [`cluster_interval`]). `None`
 /// without trials.
 pub fn clopper_pearson(successes: f64, trials: f64) -> Option<Interval> {
-    if !(trials > 0.0) || !(0.0..=trials).contains(&successes) {
+    if !trials.is_finite() || trials <= 0.0 || !(0.0..=trials).contains(&successes) {
         return None;
     }
     let tail = (1.0 - CONFIDENCE) / 2.0;
@@ -47,7 +47,7 @@ pub fn cluster_interval(clusters: &[(usize, usize)]) -> Option<Interval> {
     let n = clusters.len() as f64;
     let steps: f64 = clusters.iter().map(|c| c.1 as f64).sum();
     let violating: f64 = clusters.iter().map(|c| c.0 as f64).sum();
-    if !(steps > 0.0) {
+    if steps == 0.0 {
         return None;
     }
     if violating == 0.0 {

@@ -2,10 +2,10 @@
 //! scenario, or any model's closed loop), a status line a second, the summary JSON and the
 //! plot. The run and the summary are `controller::runtime::demo`.
 
-use super::demo_plot::Series;
+use super::demo_plot::{bound_series, Series};
 use super::{bad, positive, say, DemoArgs};
 use anyhow::{Context, Result};
-use controller::config::Config;
+use controller::config::{Config, ConstraintSpec};
 use controller::model::ModelKind;
 use controller::output::{check_outputs, lock_output};
 use controller::plot::{self, PlotError};
@@ -133,7 +133,7 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
     say(&format!("demo: wrote {}", a.out.display()));
     if let Some(plot) = &a.plot {
         match cfg.model {
-            ModelKind::Drivetrain => plot_files(plot, &files, &report)?,
+            ModelKind::Drivetrain => plot_files(plot, &cfg.constraint, &files, &report)?,
             _ => super::demo_plot::plot_model_run(plot, &cfg, &files, &report)?,
         }
         say(&format!("demo: wrote {}", plot.display()));
@@ -197,8 +197,13 @@ fn final_line(report: &DemoReport) -> String {
     )
 }
 
-/// The plot from the recordings.
-fn plot_files(plot: &Path, files: &DemoFiles, report: &DemoReport) -> Result<()> {
+/// The plot from the recordings, with the `constraints`' bounds.
+fn plot_files(
+    plot: &Path,
+    constraints: &[ConstraintSpec],
+    files: &DemoFiles,
+    report: &DemoReport,
+) -> Result<()> {
     let plant: Vec<PlantRecord> = read_records(&files.plant_csv)
         .with_context(|| format!("reading {}", files.plant_csv.display()))?;
     let cycles: Vec<CycleRecord> = read_records(&files.ctrl_csv)
@@ -211,21 +216,44 @@ fn plot_files(plot: &Path, files: &DemoFiles, report: &DemoReport) -> Result<()>
         .filter(|r| r.estimate.is_finite())
         .map(|r| [r.plant_time, r.estimate, r.estimate_low, r.estimate_high])
         .collect();
-    plot_run(plot, &samples, &torque, &cycle_times, &estimates, report)?;
+    let run = Recorded {
+        samples: &samples,
+        torque: &torque,
+        cycles: &cycle_times,
+        estimates: &estimates,
+    };
+    plot_run(plot, &run, constraints, report)?;
     Ok(())
 }
 
+/// What the drivetrain's demo figure draws: plant samples `(t, angle, speed)`, the applied
+/// torque, the cycle times and the adaptive estimates `(t, mean, low, high)`.
+struct Recorded<'a> {
+    samples: &'a [(f64, f64, f64)],
+    torque: &'a [(f64, f64)],
+    cycles: &'a [(f64, f64)],
+    estimates: &'a [[f64; 4]],
+}
+
+/// The drivetrain's demo figure: angle and speed against the ramp of eq. (29), with a
+/// constraint's bounds over its window; when a constraint is configured, the tracking errors
+/// with any error bounds; the torque, the cycle time and (adaptive) the estimate.
 fn plot_run(
     path: &Path,
-    samples: &[(f64, f64, f64)],
-    torque: &[(f64, f64)],
-    cycles: &[(f64, f64)],
-    estimates: &[[f64; 4]],
+    run: &Recorded,
+    constraints: &[ConstraintSpec],
     report: &DemoReport,
 ) -> Result<(), PlotError> {
     use plotters::prelude::*;
+    let Recorded {
+        samples,
+        torque,
+        cycles,
+        estimates,
+    } = *run;
     let t_end = samples.last().map_or(1.0, |s| s.0).max(1e-3);
-    let rows = if estimates.is_empty() { 4 } else { 5 };
+    let errors = !constraints.is_empty();
+    let rows = 4 + usize::from(errors) + usize::from(!estimates.is_empty());
     let root = SVGBackend::new(path, (1000, 300 * rows as u32)).into_drawing_area();
     let reference: Vec<(f64, f64, f64)> = samples
         .iter()
@@ -254,40 +282,58 @@ fn plot_run(
             ("sans-serif", 20),
         )?;
         let panels = root.split_evenly((rows, 1));
+        let bounds = |state: &str| bound_series(constraints, state, t_end);
+        let mut angle: Series = vec![
+            ("angle", BLUE, samples.iter().map(|s| (s.0, s.1)).collect()),
+            (
+                "reference r1",
+                RED,
+                reference.iter().map(|s| (s.0, s.1)).collect(),
+            ),
+        ];
+        angle.extend(bounds("angle"));
+        draw(&panels[0], "angle", "rad", angle)?;
+        let mut speed: Series = vec![
+            ("speed", BLUE, samples.iter().map(|s| (s.0, s.2)).collect()),
+            (
+                "reference r2",
+                RED,
+                reference.iter().map(|s| (s.0, s.2)).collect(),
+            ),
+        ];
+        speed.extend(bounds("speed"));
+        draw(&panels[1], "speed", "rad/s", speed)?;
+        let mut next = 2;
+        if errors {
+            let error = |k: usize| {
+                let rows = samples.iter().zip(&reference);
+                match k {
+                    1 => rows.map(|(s, r)| (s.0, s.1 - r.1)).collect(),
+                    _ => rows.map(|(s, r)| (s.0, s.2 - r.2)).collect(),
+                }
+            };
+            let mut series: Series = vec![
+                ("angle error", BLUE, error(1)),
+                ("speed error", RGBColor(0, 150, 0), error(2)),
+            ];
+            series.extend(bounds("angle_error"));
+            series.extend(bounds("speed_error"));
+            draw(
+                &panels[next],
+                "tracking error: state - reference of eq. (29)",
+                "rad, rad/s",
+                series,
+            )?;
+            next += 1;
+        }
         draw(
-            &panels[0],
-            "angle",
-            "rad",
-            vec![
-                ("angle", BLUE, samples.iter().map(|s| (s.0, s.1)).collect()),
-                (
-                    "reference r1",
-                    RED,
-                    reference.iter().map(|s| (s.0, s.1)).collect(),
-                ),
-            ],
-        )?;
-        draw(
-            &panels[1],
-            "speed",
-            "rad/s",
-            vec![
-                ("speed", BLUE, samples.iter().map(|s| (s.0, s.2)).collect()),
-                (
-                    "reference r2",
-                    RED,
-                    reference.iter().map(|s| (s.0, s.2)).collect(),
-                ),
-            ],
-        )?;
-        draw(
-            &panels[2],
+            &panels[next],
             "torque applied",
             "N m",
             vec![("torque", GREEN, torque.to_vec())],
         )?;
         draw(
-            &panels[3],
+            &panels[next + 1],
             "controller cycle time (state received -> command published)",
             "us",
             vec![("cycle", MAGENTA, cycles.to_vec())],
@@ -295,7 +341,7 @@ fn plot_run(
         if !estimates.is_empty() {
             let col = |k: usize| estimates.iter().map(|e| (e[0], e[k])).collect::<Vec<_>>();
             draw(
-                &panels[4],
+                &panels[next + 2],
                 "rest-angle posterior: mean and 99% interval against the true value",
                 "rad",
                 vec![

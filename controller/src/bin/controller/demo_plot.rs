@@ -1,10 +1,10 @@
 //! The demo's figure for any model: one panel per state (with its setpoint and its
-//! `[[constraint]]` bounds), one per input, and the controller's cycle time, in the model's
+//! `[[constraint]]` bounds over their windows), one per input, and the controller's cycle time, in the model's
 //! names and units. The drivetrain keeps its own figure (`demo.rs`).
 
 use super::demo::value_range;
 use anyhow::{Context, Result};
-use controller::config::Config;
+use controller::config::{Config, ConstraintSpec};
 use controller::plot::{self, LegendEntry, PlotError};
 use controller::runtime::demo::{DemoFiles, DemoReport};
 use controller::runtime::plant_loop::PlantRecord;
@@ -50,6 +50,29 @@ pub fn panel(
         chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
     }
     Ok(())
+}
+
+/// Colour of the `[[constraint]]` bounds in the demo's figures.
+pub const BOUND_COLOUR: RGBColor = RGBColor(230, 140, 20);
+
+/// Every `[[constraint]]` bound on `state` (its name in the configuration, e.g. `speed` or
+/// `angle_error`) as a line over the constraint's window `[from, until)`, clipped to
+/// `0..t_end`.
+pub fn bound_series(constraints: &[ConstraintSpec], state: &str, t_end: f64) -> Series<'static> {
+    let mut series: Series = Vec::new();
+    for c in constraints.iter().filter(|c| c.state == state) {
+        let from = c.from.unwrap_or(0.0).max(0.0);
+        let until = c.until.unwrap_or(f64::INFINITY).min(t_end);
+        if from >= until {
+            continue;
+        }
+        for (name, bound) in [("upper bound", c.upper), ("lower bound", c.lower)] {
+            if let Some(b) = bound {
+                series.push((name, BOUND_COLOUR, vec![(from, b), (until, b)]));
+            }
+        }
+    }
+    series
 }
 
 /// A horizontal line at `v` over `0..t_end`.
@@ -106,13 +129,7 @@ fn draw(
             if let Some(s) = report.setpoints.iter().find(|s| s.state == q.name) {
                 series.push(("setpoint", RED, level(s.setpoint, t_end)));
             }
-            for c in report.constraints.iter().filter(|c| c.state == q.name) {
-                for (name, bound) in [("upper bound", c.upper), ("lower bound", c.lower)] {
-                    if let Some(b) = bound {
-                        series.push((name, RGBColor(230, 140, 20), level(b, t_end)));
-                    }
-                }
-            }
+            series.extend(bound_series(&cfg.constraint, q.name, t_end));
             panel(&panels[k], q.name, &x_label, q.unit, t_end, series)?;
         }
         for (j, q) in inputs.iter().enumerate() {
