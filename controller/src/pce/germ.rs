@@ -161,7 +161,7 @@ pub struct SampleQuantile {
 
 /// The empirical `p`-quantile of `values` (Hyndman-Fan type 7, as
 /// [`super::moments::quantiles_by_sampling`]) and the samples it interpolates, without sorting
-/// or allocating: a tail quantile (within [`TAIL`] order statistics of either end, as a chance
+/// or allocating: a tail quantile (within 64 order statistics of either end, as a chance
 /// constraint's) from one pass that keeps that tail on the stack, any other by selection over
 /// `order` (scratch of `values.len()` indices). `p` in `[0, 1]`; `None` for no values or a NaN
 /// among them.
