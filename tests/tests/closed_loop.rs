@@ -6,6 +6,7 @@
 
 use controller::runtime::demo::DemoReport;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+use std::path::PathBuf;
 use std::time::Duration;
 use system_tests::*;
 
@@ -197,34 +198,27 @@ fn sigterm_mid_run_writes_the_json_and_exits_cleanly() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `controller demo` starts both processes and writes its summary JSON and a plot.
-#[test]
-fn demo_writes_the_summary_and_the_plot() {
-    let test = "demo";
+/// Runs `controller demo` for 3 s of plant time with `args`, on its own channel in the test's
+/// scratch directory, and checks it succeeded; returns the directory, `run.json` and `run.svg`.
+fn run_demo(test: &str, args: &[&str]) -> (PathBuf, PathBuf, PathBuf) {
     let dir = scratch_dir(test);
     let channel = unique_channel(test);
     let (out, svg) = (dir.join("run.json"), dir.join("run.svg"));
-    let mut demo = Proc::spawn(
-        "demo",
-        &bin("controller"),
-        &[
-            "demo",
-            "--duration",
-            "3",
-            "--channel",
-            &channel,
-            "--rest-angle",
-            &FRAC_PI_2.to_string(),
-            "--out",
-            path_str(&out),
-            "--plot",
-            path_str(&svg),
-        ],
-        &dir,
-    );
+    let mut all = vec!["demo", "--duration", "3", "--channel", &channel];
+    all.extend_from_slice(args);
+    all.extend(["--out", path_str(&out), "--plot", path_str(&svg)]);
+    let mut demo = Proc::spawn("demo", &bin("controller"), &all, &dir);
     let s = demo.wait(LONG);
     assert!(s.success(), "demo: {s}\n{}", demo.stderr());
     demo.assert_no_panic();
+    (dir, out, svg)
+}
+
+/// `controller demo` starts both processes and writes its summary JSON and a plot.
+#[test]
+fn demo_writes_the_summary_and_the_plot() {
+    let rest_angle = FRAC_PI_2.to_string();
+    let (dir, out, svg) = run_demo("demo", &["--rest-angle", &rest_angle]);
     let doc = read_json(&out);
     let keys: Vec<&str> = doc
         .as_object()
@@ -293,32 +287,8 @@ fn demo_writes_the_summary_and_the_plot() {
 /// tracking-error panel.
 #[test]
 fn the_demo_figure_shows_a_constraint_and_the_errors() {
-    let test = "demo-constraint";
-    let dir = scratch_dir(test);
-    let channel = unique_channel(test);
-    let (out, svg) = (dir.join("run.json"), dir.join("run.svg"));
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/speed_limit.toml");
-    let mut demo = Proc::spawn(
-        "demo",
-        &bin("controller"),
-        &[
-            "demo",
-            "--config",
-            config,
-            "--duration",
-            "3",
-            "--channel",
-            &channel,
-            "--out",
-            path_str(&out),
-            "--plot",
-            path_str(&svg),
-        ],
-        &dir,
-    );
-    let s = demo.wait(LONG);
-    assert!(s.success(), "demo: {s}\n{}", demo.stderr());
-    demo.assert_no_panic();
+    let (dir, _, svg) = run_demo("demo-constraint", &["--config", config]);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");
     assert!(
         svg_text.contains("tracking error: state - reference"),

@@ -283,34 +283,28 @@ fn plot_run(
         )?;
         let panels = root.split_evenly((rows, 1));
         let bounds = |state: &str| bound_series(constraints, state, t_end);
-        let mut angle: Series = vec![
-            ("angle", BLUE, samples.iter().map(|s| (s.0, s.1)).collect()),
-            (
-                "reference r1",
-                RED,
-                reference.iter().map(|s| (s.0, s.1)).collect(),
-            ),
+        // Component k (1: angle, 2: speed) of (t, angle, speed) rows.
+        let column = |rows: &[(f64, f64, f64)], k: usize| -> Vec<(f64, f64)> {
+            let pick = |s: &(f64, f64, f64)| if k == 1 { s.1 } else { s.2 };
+            rows.iter().map(|s| (s.0, pick(s))).collect()
+        };
+        let states = [
+            ("angle", "rad", "reference r1"),
+            ("speed", "rad/s", "reference r2"),
         ];
-        angle.extend(bounds("angle"));
-        draw(&panels[0], "angle", "rad", angle)?;
-        let mut speed: Series = vec![
-            ("speed", BLUE, samples.iter().map(|s| (s.0, s.2)).collect()),
-            (
-                "reference r2",
-                RED,
-                reference.iter().map(|s| (s.0, s.2)).collect(),
-            ),
-        ];
-        speed.extend(bounds("speed"));
-        draw(&panels[1], "speed", "rad/s", speed)?;
+        for (i, (name, unit, reference_name)) in states.into_iter().enumerate() {
+            let mut series: Series = vec![
+                (name, BLUE, column(samples, i + 1)),
+                (reference_name, RED, column(&reference, i + 1)),
+            ];
+            series.extend(bounds(name));
+            draw(&panels[i], name, unit, series)?;
+        }
         let mut next = 2;
         if errors {
-            let error = |k: usize| {
-                let rows = samples.iter().zip(&reference);
-                match k {
-                    1 => rows.map(|(s, r)| (s.0, s.1 - r.1)).collect(),
-                    _ => rows.map(|(s, r)| (s.0, s.2 - r.2)).collect(),
-                }
+            let error = |k: usize| -> Vec<(f64, f64)> {
+                let (x, r) = (column(samples, k), column(&reference, k));
+                x.iter().zip(&r).map(|(x, r)| (x.0, x.1 - r.1)).collect()
             };
             let mut series: Series = vec![
                 ("angle error", BLUE, error(1)),
