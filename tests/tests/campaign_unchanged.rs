@@ -41,16 +41,58 @@ fn unchanged(name: &str, args: &[&str]) {
     let want = read(&data.join(format!("{name}.json")));
     let got = read(&out);
     assert!(
-        got == want,
+        json_before_intervals(&got) == json_before_intervals(&want),
         "{name}: the campaign JSON differs from bbc8a2a's"
     );
     let want = read(&data.join(format!("{name}.out")));
     assert_eq!(
-        String::from_utf8_lossy(&run.stdout),
+        without_bracketed(&String::from_utf8_lossy(&run.stdout)),
         want,
         "{name}: the tables"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The violation rates' confidence intervals, added after bbc8a2a (the only keys added).
+const ADDED_KEYS: [&str; 2] = ["draws_interval", "time_interval"];
+
+/// `text` (a campaign JSON) without [`ADDED_KEYS`], pretty-printed: every key and number that
+/// bbc8a2a wrote must be unchanged, the additions aside.
+fn json_before_intervals(text: &str) -> String {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(map) => {
+                ADDED_KEYS.iter().for_each(|k| {
+                    map.remove(*k);
+                });
+                map.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v: serde_json::Value = serde_json::from_str(text).expect("campaign JSON");
+    strip(&mut v);
+    serde_json::to_string_pretty(&v).expect("JSON")
+}
+
+/// The tables without what was added after bbc8a2a: each ` [..]` (the intervals and the
+/// `[95% CI]` of their headers; bbc8a2a's tables have no brackets).
+fn without_bracketed(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find(" [") {
+        out.push_str(&rest[..start]);
+        match rest[start..].find(']') {
+            Some(end) => rest = &rest[start + end + 1..],
+            None => {
+                rest = &rest[start..];
+                break;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
 }
 
 #[test]
