@@ -5,7 +5,7 @@
 //! `--rate-hz` paced by absolute deadlines, a state every `--publish-hz`, the newest valid
 //! command's plan applied at its own rate, the watchdog); this writes what it reports.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Parser;
 use controller::config::Config;
 use controller::model::{Describe, FromParameters};
@@ -186,15 +186,23 @@ where
     .apply();
     tracing::debug!(?rt, "real-time set-up");
 
-    let PlantOutcome { report, recording } = plant_loop(setup.core, &setup.settings)?;
-    if let Some(path) = &args.record {
+    let PlantOutcome {
+        mut report,
+        recording,
+    } = plant_loop(setup.core, &setup.settings)?;
+    // A recording that cannot be written does not cost the report.
+    report.recording_error = args.record.as_ref().and_then(|path| {
         recording
             .write_csv(path)
-            .with_context(|| format!("writing the recording {}", path.display()))?;
-    }
+            .err()
+            .map(|e| format!("writing the recording {}: {e}", path.display()))
+    });
     match &args.out {
         Some(path) => write_report(path, &report)?,
         None => println!("{}", serde_json::to_string_pretty(&report)?),
+    }
+    if let Some(e) = report.recording_error {
+        bail!("{e} (the report was written; the recording's rows are lost)");
     }
     Ok(())
 }

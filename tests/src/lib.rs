@@ -43,9 +43,10 @@ pub fn assert_soak_checks_pass_but_host_timing(r: &SoakReport) {
     let find = |name: &str| r.checks.iter().find(|c| c.name == name).expect(name);
     let t = r.totals;
     let plant = find(HOST_TIMING_CHECKS[0]);
+    // With chaos, the periods skipped during plant freezes and CPU hogs are set apart.
     assert_eq!(
         plant.value,
-        t.plant_overruns as f64 / t.plant_steps as f64,
+        (t.plant_overruns - t.plant_overruns_in_faults) as f64 / t.plant_steps as f64,
         "{t:#?}"
     );
     let ctrl = find(HOST_TIMING_CHECKS[1]);

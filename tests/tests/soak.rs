@@ -182,3 +182,95 @@ fn a_failing_check_fails_the_soak() {
     assert!(tracking.value > 1e-6);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A chaos soak of ten episodes at a fault a second: one fault an episode, the first nine one
+/// of each kind (the schedule shuffles all nine kinds in each round). Every fault is detected
+/// and recovered from, the plant holds its safe input past the watchdog's deadline, every state
+/// of the episodes with a surviving controller recording is answered or counted, the killed
+/// processes leave no lock behind, and the report says which episode a plant kill cut.
+#[test]
+fn a_chaos_soak_detects_and_recovers_from_every_kind_of_fault() {
+    use controller::runtime::soak::FaultKind;
+    let _alone = alone();
+    let test = "soak-chaos";
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let (s, err) = run_to_end(
+        &bin("controller"),
+        &[
+            "soak",
+            "--channel",
+            &channel,
+            "--duration",
+            "100",
+            "--episode",
+            "10",
+            "--chaos",
+            "2",
+            "--chaos-rate",
+            "60",
+            "--max-miss-fraction",
+            HOST_TIMING_UNJUDGED,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        LONG,
+    );
+    let r: SoakReport = read(&out);
+    assert_soak_checks_pass_but_host_timing(&r);
+    assert!(s.success(), "{s}\n{err}");
+    let chaos = r.chaos.as_ref().expect("the chaos report");
+    assert!(chaos.faults.len() >= 9, "{chaos:#?}");
+    for k in &chaos.kinds {
+        assert!(k.injected >= 1, "{:?} never injected: {chaos:#?}", k.kind);
+        assert_eq!(
+            (k.detected, k.recovered),
+            (k.injected, k.injected),
+            "{k:#?}"
+        );
+    }
+    // One fault an episode.
+    let mut hit: Vec<usize> = chaos.faults.iter().map(|f| f.episode).collect();
+    hit.dedup();
+    assert_eq!(hit.len(), chaos.faults.len(), "{chaos:#?}");
+    let kills = |kind| chaos.faults.iter().filter(|f| f.kind == kind).count();
+    assert_eq!(
+        r.killed_episodes.len(),
+        kills(FaultKind::PlantKill),
+        "{r:#?}"
+    );
+    assert_eq!(r.episodes + r.killed_episodes.len(), 10);
+    for f in chaos
+        .faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::ControllerKill)
+    {
+        assert!(f.recovery_ms.is_finite() && f.states_lost > 0, "{f:#?}");
+    }
+    let lost = r.episode.iter().filter(|e| e.recording_lost).count();
+    assert_eq!(lost, kills(FaultKind::RecordingUnwritable), "{r:#?}");
+    assert_eq!(r.totals.states_unaccounted, 0, "{:#?}", r.totals);
+    // The restarted controller wrote its own files; nothing is left locked.
+    assert!(dir.join("soak.controller.2.json").exists());
+    let locks: Vec<_> = walk(&dir)
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "lock"))
+        .collect();
+    assert!(locks.is_empty(), "{locks:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every file under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

@@ -210,6 +210,10 @@ pub struct PlantReport {
     /// SIGINT/SIGTERM/SIGHUP ended the run before its duration (the key only then).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
+    /// Why the `--record` file could not be written (the key only then: the run went on, its
+    /// rows are lost, and plant-sim exits 1 after writing this report).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_error: Option<String>,
 }
 
 /// plant-sim's flags as given, checked by [`PlantSetup::new`].
@@ -1010,6 +1014,7 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
                 .collect(),
             no_command_s: self.no_command_s(end_ns),
             interrupted,
+            recording_error: None,
         }
     }
 }

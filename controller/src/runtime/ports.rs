@@ -177,6 +177,52 @@ pub fn latest_value_service<T: ZeroCopySend + Debug + Copy + 'static>(
         })
 }
 
+/// Opens the existing publish-subscribe service `name` as if it carried payload `T`: what a
+/// stray process of another build does. `Ok(true)` if iceoryx2 refused it as incompatible (the
+/// payload type or settings differ), `Ok(false)` if it opened; any other failure is an error.
+pub fn refuses_payload<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<bool, PortError> {
+    let opened = node
+        .service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(1)
+        .enable_safe_overflow(true)
+        .open();
+    match opened {
+        Ok(_) => Ok(false),
+        Err(e) => {
+            let wrapped = PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e);
+            if incompatible_topic(&wrapped) {
+                Ok(true)
+            } else {
+                Err(port_error(format!("opening service {name}"), wrapped))
+            }
+        }
+    }
+}
+
+/// Tries to add a publisher to `topic` beside its owner: what a stray process does. `Ok(true)`
+/// if refused for the publisher limit ([`MAX_PUBLISHERS`]); `Ok(false)` if it was created (and
+/// at once dropped: the service had no live publisher).
+pub fn refuses_publisher<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<Ipc>,
+    topic: &Topic<T>,
+) -> Result<bool, PortError> {
+    match latest_value_service(node, topic)?
+        .publisher_builder()
+        .create()
+    {
+        Ok(_) => Ok(false),
+        Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => Ok(true),
+        Err(e) => Err(port_error(
+            format!("creating a publisher on {}", topic.name),
+            e,
+        )),
+    }
+}
+
 /// Opens (or creates) an event service.
 pub fn event_service(node: &Node<Ipc>, name: &str) -> Result<event::PortFactory<Ipc>, PortError> {
     node.service_builder(&service_name(name)?)

@@ -14,8 +14,8 @@ use controller::runtime::launch::sibling_binary;
 use controller::runtime::report::write_report;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::soak::{
-    analyse, run_episodes, state_period, SoakFiles, SoakLength, SoakLimits, SoakPlan,
-    SoakProcesses, SoakReport,
+    analyse, run_episodes, state_period, ChaosReport, ChaosSettings, SoakFiles, SoakLength,
+    SoakLimits, SoakPlan, SoakProcesses, SoakReport,
 };
 use controller::runtime::Interrupted;
 use plotters::prelude::*;
@@ -78,6 +78,15 @@ pub struct SoakArgs {
     /// Keep every episode's plant recording (CSV); by default only the JSON files stay.
     #[arg(long)]
     keep_records: bool,
+    /// A chaos soak: faults injected on the schedule of seed S (controller and plant killed
+    /// and restarted, frozen 20-1000 ms, a CPU hog on the controller's core, stray processes
+    /// on the channel, the recording path made unwritable), each judged from the plant's
+    /// recording; `soak.json` gains `chaos` with every fault and a summary per kind.
+    #[arg(long, value_name = "S")]
+    chaos: Option<u64>,
+    /// Chaos faults per minute of wall time (Poisson; with --chaos).
+    #[arg(long, default_value_t = 3.0, value_name = "R", requires = "chaos")]
+    chaos_rate: f64,
 }
 
 /// Episodes of a model other than the drivetrain by default (do-mpc's closed loop of the CSTR).
@@ -136,7 +145,11 @@ fn plan(a: &SoakArgs) -> Result<SoakPlan> {
     plan.slow_down = a.plant.slow_down;
     plan.rt_priority = a.opts.rt_priority;
     plan.mlockall = a.opts.mlockall;
-    Ok(plan)
+    let chaos = a
+        .chaos
+        .map(|seed| ChaosSettings::new(seed, a.chaos_rate))
+        .transpose()?;
+    plan.with_chaos(chaos)
 }
 
 /// Every output can be written (checked, and the episodes folder created, before anything
@@ -167,10 +180,11 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
 
     let me = std::env::current_exe().context("locating the controller executable")?;
     let extra = ["--record-rows".to_string(), plan.record_rows().to_string()];
-    let run_args =
-        a.opts
-            .slowed(plan.slow_down)
-            .run_args(&files.ctrl_json, &files.ctrl_csv, &extra);
+    let slowed = a.opts.slowed(plan.slow_down);
+    let run_args = |g: usize| {
+        let (json, csv) = files.controller_run(g);
+        slowed.run_args(&json, &csv, &extra)
+    };
     let processes = SoakProcesses {
         channel: a.opts.channel(),
         controller: (&me, &run_args),
@@ -187,7 +201,9 @@ pub fn soak(mut a: SoakArgs) -> Result<()> {
         say(&format!("soak: wrote {}", p.display()));
     }
     if !a.keep_records {
-        let _ = std::fs::remove_file(&files.ctrl_csv);
+        for g in 0..live.controller_starts.len() {
+            let _ = std::fs::remove_file(files.controller_run(g).1);
+        }
         for i in 0..live.ran + usize::from(live.interrupted) {
             let _ = std::fs::remove_file(files.episode(i, "csv"));
         }
@@ -234,6 +250,9 @@ fn print_summary(r: &SoakReport) {
             m.after_warm_up_kib, m.end_kib, m.growth_kib
         ));
     }
+    if let Some(c) = &r.chaos {
+        print_chaos(c);
+    }
     for c in &r.checks {
         say(&format!(
             "soak: [{}] {:<34} {:>12.6} (limit {}) {}",
@@ -242,6 +261,40 @@ fn print_summary(r: &SoakReport) {
             c.value,
             c.limit,
             c.detail
+        ));
+    }
+}
+
+fn print_chaos(c: &ChaosReport) {
+    say(&format!(
+        "soak: chaos seed {}, {} faults ({} a minute asked)",
+        c.seed,
+        c.faults.len(),
+        c.rate_per_min
+    ));
+    say(&format!(
+        "soak: {:<22} {:>8} {:>8} {:>9} {:>13} {:>13} {:>11}",
+        "fault", "injected", "detected", "recovered", "recovery p50", "recovery max", "states lost"
+    ));
+    for k in c.kinds.iter().filter(|k| k.injected > 0) {
+        say(&format!(
+            "soak: {:<22} {:>8} {:>8} {:>9} {:>10.1} ms {:>10.1} ms {:>11}",
+            k.kind.name(),
+            k.injected,
+            k.detected,
+            k.recovered,
+            k.recovery_ms.p50,
+            k.recovery_ms.max,
+            k.states_lost
+        ));
+    }
+    for f in c.faults.iter().filter(|f| !(f.detected && f.recovered)) {
+        say(&format!(
+            "soak: {} at {:.1} s (episode {}): {}",
+            f.kind.name(),
+            f.at_s,
+            f.episode,
+            f.how
         ));
     }
 }

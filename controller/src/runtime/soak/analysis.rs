@@ -1,9 +1,11 @@
 //! The soak's report from its recordings: every complete episode against the exact in-process
 //! closed loop of the same plant, the totals and the checks.
 
-use super::checks::{account_states, held_command_regressions, ControllerRun};
+use super::chaos::{outcome, ChaosReport, EpisodeView, FaultKind, FaultOutcome, PlantTiming};
+use super::checks::RssFigures;
+use super::checks::{account_states, held_command_regressions_across, Check, ControllerRun};
 use super::checks::{checks, controller_runs, max_error_after, rss_figures, ControllerFigures};
-use super::episodes::{Live, SoakFiles};
+use super::episodes::{Live, SoakFiles, CHAOS_WARM_UP_S};
 use super::plan::{EpisodePlant, SoakPlan};
 use super::report::{BoundCounts, Episode, SoakReport, Totals};
 use super::{PLANT_HZ, PUBLISH_HZ};
@@ -11,7 +13,7 @@ use crate::mpc::{closed_loop, model_loop_at, ClosedLoopSpec, ModelLoopResult};
 use crate::noise::NoiseSpec;
 use crate::progress::Progress;
 use crate::runtime::demo;
-use crate::runtime::plant_loop::{PlantRecord, PlantReport};
+use crate::runtime::plant_loop::{PlantRecord, PlantReport, DEFAULT_WATCHDOG_MS};
 use crate::runtime::record::read_records;
 use crate::runtime::reference::ramp;
 use crate::runtime::report::read_report;
@@ -22,29 +24,47 @@ use rayon::prelude::*;
 use std::collections::{BTreeMap, HashMap};
 
 /// The soak's report from its recordings: every complete episode against the in-process
-/// loop of its rest angle (in parallel), the totals and the twelve checks.
+/// loop of its rest angle (in parallel), the totals and the twelve checks; with chaos, every
+/// fault's outcome and the chaos checks.
 pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakReport> {
-    let ctrl_report: ControllerRunReport = read_report(&files.ctrl_json)?;
-    let rows: Vec<CycleRecord> = read_records(&files.ctrl_csv)
-        .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
+    let generations = live.controller_starts.len().max(1);
+    let (last_json, _) = files.controller_run(generations - 1);
+    let ctrl_report: ControllerRunReport = read_report(&last_json)?;
+    let rows = controller_rows(files, generations)?;
     let runs = controller_runs(&rows);
-    let progress = Progress::new(live.ran as u64, "soak: in-process reference", "episodes");
-    let episodes: Vec<Episode> = (0..live.ran)
-        .into_par_iter()
-        .map(|i| {
-            let e = episode(plan, files, i, &runs);
+    let done: Vec<usize> = (0..live.ran).filter(|i| !live.killed.contains(i)).collect();
+    let progress = Progress::new(done.len() as u64, "soak: in-process reference", "episodes");
+    let episodes: Vec<Episode> = done
+        .par_iter()
+        .map(|&i| {
+            let e = episode(plan, files, i, &runs, live);
             progress.inc();
             e
         })
         .collect::<Result<_>>()?;
     progress.finish();
-    let ctrl = ControllerFigures::of(episodes.iter().filter_map(|e| runs.get(&e.run_id)));
-    let totals = totals(&episodes, &ctrl, ctrl_report.report.counters.plant_restarts);
-    let rss = rss_figures(&live.rss, live.warm_up_s);
-    let checks = checks(plan, &episodes, &totals, &ctrl, rss.as_ref(), live);
+    let recorded = |e: &&Episode| !e.controller_recording_lost;
+    let ctrl = ControllerFigures::of(
+        episodes
+            .iter()
+            .filter(recorded)
+            .filter_map(|e| runs.get(&e.run_id)),
+    );
+    let mut totals = totals(&episodes, &ctrl, ctrl_report.report.counters.plant_restarts);
+    totals.plant_overruns_in_faults = live.chaos.iter().filter_map(|f| f.overruns).sum();
+    let rss = controller_rss(live);
+    let chaos = plan
+        .chaos
+        .map(|c| chaos_report(plan, files, live, c.seed, c.rate_per_min))
+        .transpose()?;
+    let mut checks = checks(plan, &episodes, &totals, &ctrl, rss.as_ref(), live);
+    if let Some(c) = &chaos {
+        checks.extend(chaos_checks(c));
+    }
     let worst = episodes
         .iter()
         .enumerate()
+        .filter(|(_, e)| e.faults.is_empty())
         .max_by(|x, y| badness(x.1).total_cmp(&badness(y.1)))
         .map(|(i, _)| i + 1);
     Ok(SoakReport {
@@ -67,8 +87,163 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
         rss,
         worst_episode: worst,
         episode: episodes,
+        chaos,
+        killed_episodes: live.killed.iter().map(|i| i + 1).collect(),
     })
 }
+
+/// The per-cycle rows of every controller run whose recording exists (a killed one's died
+/// with it).
+fn controller_rows(files: &SoakFiles, generations: usize) -> Result<Vec<CycleRecord>> {
+    let mut rows = Vec::new();
+    for g in 0..generations {
+        let (_, csv) = files.controller_run(g);
+        if g + 1 < generations && !csv.exists() {
+            continue;
+        }
+        let mut r: Vec<CycleRecord> =
+            read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
+        rows.append(&mut r);
+    }
+    Ok(rows)
+}
+
+/// The controller's RSS figures: over the whole soak, or with chaos kills over the last
+/// controller run (the one that ran to the end), from the warm-up after its start.
+fn controller_rss(live: &Live) -> Option<RssFigures> {
+    let last_start = live.controller_starts.last().copied().unwrap_or(0.0);
+    if last_start == 0.0 {
+        return rss_figures(&live.rss, live.warm_up_s);
+    }
+    let warm = last_start + live.warm_up_s.max(CHAOS_WARM_UP_S);
+    rss_figures(&live.rss, warm)
+}
+
+/// Every fault's outcome from the plant recordings of the episode it hit and the next one.
+fn chaos_report(
+    plan: &SoakPlan,
+    files: &SoakFiles,
+    live: &Live,
+    seed: u64,
+    rate_per_min: f64,
+) -> Result<ChaosReport> {
+    let slow = plan.slow_down.unwrap_or(1.0);
+    let timing = PlantTiming {
+        period: plan.state_period,
+        wall_period_ms: 1e3 / PUBLISH_HZ * slow,
+        // plant-sim's default watchdog, slowed like every wall period.
+        watchdog_states: DEFAULT_WATCHDOG_MS * PUBLISH_HZ / 1e3,
+        plant_periods_per_ms: PLANT_HZ / 1e3 / slow,
+    };
+    let mut views: BTreeMap<usize, Recorded> = BTreeMap::new();
+    for f in &live.chaos {
+        for i in [f.episode, f.episode + 1] {
+            if i < live.ran && !views.contains_key(&i) {
+                views.insert(i, Recorded::read(files, i, live.killed.contains(&i)));
+            }
+        }
+    }
+    let outcomes = live
+        .chaos
+        .iter()
+        .map(|f| {
+            let hit = views
+                .get(&f.episode)
+                .map_or(Recorded::MISSING, Recorded::view);
+            let next = views.get(&(f.episode + 1)).map(Recorded::view);
+            outcome(f, hit, next, &timing)
+        })
+        .collect();
+    Ok(ChaosReport::new(seed, rate_per_min, outcomes))
+}
+
+/// An episode's plant outputs as far as they exist.
+struct Recorded {
+    rows: Option<Vec<PlantRecord>>,
+    report: Option<PlantReport>,
+}
+
+impl Recorded {
+    const MISSING: EpisodeView<'static> = EpisodeView {
+        rows: None,
+        recording_lost: false,
+        commands: None,
+        overruns: None,
+    };
+
+    fn read(files: &SoakFiles, i: usize, killed: bool) -> Self {
+        if killed {
+            return Self {
+                rows: None,
+                report: None,
+            };
+        }
+        Self {
+            rows: read_records(&files.episode(i, "csv")).ok(),
+            report: read_report(&files.episode(i, "json")).ok(),
+        }
+    }
+
+    fn view(&self) -> EpisodeView<'_> {
+        EpisodeView {
+            rows: self.rows.as_deref(),
+            recording_lost: self
+                .report
+                .as_ref()
+                .is_some_and(|r| r.recording_error.is_some()),
+            commands: self.report.as_ref().map(|r| r.commands_received),
+            overruns: self.report.as_ref().map(|r| r.overruns),
+        }
+    }
+}
+
+/// The chaos checks: every fault detected and recovered, the safe input within the watchdog's
+/// deadline, the recovery after a controller fault.
+fn chaos_checks(c: &ChaosReport) -> Vec<Check> {
+    let count = |f: &dyn Fn(&FaultOutcome) -> bool| c.faults.iter().filter(|o| f(o)).count();
+    let unsafe_states: u64 = c.faults.iter().map(|o| o.unsafe_states).sum();
+    vec![
+        Check::at_most(
+            "every_fault_detected",
+            count(&|o| !o.detected) as f64,
+            0.0,
+            format!("faults not detected, of {} injected", c.faults.len()),
+        ),
+        Check::at_most(
+            "every_fault_recovered",
+            count(&|o| !o.recovered) as f64,
+            0.0,
+            format!("faults not recovered from, of {} injected", c.faults.len()),
+        ),
+        Check::at_most(
+            "safe_input_within_watchdog_deadline",
+            unsafe_states as f64,
+            0.0,
+            "stalled states past the watchdog's deadline without its safe input",
+        ),
+        recovery_check(c.controller_recovery_p99_ms()),
+    ]
+}
+
+fn recovery_check(p99: f64) -> Check {
+    const NAME: &str = "controller_fault_recovery_p99_ms";
+    const DETAIL: &str = "p99 of the wall time from a controller kill, or a freeze's end, \
+                          until the plant held a fresh plan, ms";
+    if p99.is_nan() {
+        Check::not_judged(
+            NAME,
+            p99,
+            CONTROLLER_RECOVERY_P99_MS,
+            "not judged: no controller fault with a recovery",
+        )
+    } else {
+        Check::at_most(NAME, p99, CONTROLLER_RECOVERY_P99_MS, DETAIL)
+    }
+}
+
+/// The recovery allowed after a controller kill or freeze (p99): the watchdog's 100 ms and
+/// a restart.
+pub const CONTROLLER_RECOVERY_P99_MS: f64 = 150.0;
 
 /// How far an episode is from its goal: the drivetrain's largest angle error after the settle
 /// time, any other model's cost over the in-process loop's.
@@ -79,15 +254,31 @@ fn badness(e: &Episode) -> f64 {
 
 fn totals(episodes: &[Episode], ctrl: &ControllerFigures, restarts: u64) -> Totals {
     let sum = |f: &dyn Fn(&Episode) -> u64| episodes.iter().map(f).sum::<u64>();
+    // Only the episodes with a surviving controller recording are accounted against it.
+    let recorded = |f: &dyn Fn(&Episode) -> u64| {
+        episodes
+            .iter()
+            .filter(|e| !e.controller_recording_lost)
+            .map(f)
+            .sum::<u64>()
+    };
     Totals {
         states_published: sum(&|e| e.states.published),
-        states_answered: sum(&|e| e.states.answered),
-        states_missed: sum(&|e| e.states.gaps),
-        states_unaccounted: sum(&|e| e.states.tail_unaccounted + e.states.not_increasing),
+        states_answered: recorded(&|e| e.states.answered),
+        states_missed: recorded(&|e| e.states.gaps),
+        states_unaccounted: recorded(&|e| e.states.tail_unaccounted + e.states.not_increasing),
+        states_accounted_by_plant_only: sum(&|e| {
+            if e.controller_recording_lost {
+                e.states.published
+            } else {
+                0
+            }
+        }),
         commands_applied: sum(&|e| e.commands_applied),
         commands_lost: sum(&|e| e.states.published.saturating_sub(e.commands_applied)),
         plant_steps: sum(&|e| e.steps),
         plant_overruns: sum(&|e| e.overruns),
+        plant_overruns_in_faults: 0,
         plans_late: ctrl.late,
         watchdog_events: sum(&|e| e.watchdog_events),
         plant_restarts_seen: restarts,
@@ -102,6 +293,19 @@ struct ControlFit {
     /// The drivetrain's angle errors.
     angle_errors: Option<AngleErrors>,
     bound_violations: Option<BoundCounts>,
+}
+
+impl ControlFit {
+    /// An episode without a recording.
+    fn unknown() -> Self {
+        Self {
+            cost: f64::NAN,
+            cost_in_process: f64::NAN,
+            deviation: f64::NAN,
+            angle_errors: None,
+            bound_violations: None,
+        }
+    }
 }
 
 /// The drivetrain's tracking of its ramp, by the two processes and by the in-process loop.
@@ -219,18 +423,40 @@ fn episode(
     files: &SoakFiles,
     i: usize,
     runs: &HashMap<u32, ControllerRun>,
+    live: &Live,
 ) -> Result<Episode> {
     let p: PlantReport = read_report(&files.episode(i, "json"))?;
     let csv = files.episode(i, "csv");
-    let rows: Vec<PlantRecord> =
-        read_records(&csv).with_context(|| format!("reading {}", csv.display()))?;
+    let recording_lost = p.recording_error.is_some();
+    let rows: Vec<PlantRecord> = if recording_lost {
+        Vec::new()
+    } else {
+        read_records(&csv).with_context(|| format!("reading {}", csv.display()))?
+    };
     let answered = runs.get(&p.run_id).map(|r| r.answered.as_slice());
     let states = account_states(answered.into_iter().flatten().copied(), p.states_published);
     let truth = &plan.plants[i];
-    let fit = match truth {
-        EpisodePlant::RestAngle(a) => drivetrain_fit(plan, *a, &rows)?,
-        EpisodePlant::Parameters(_) => model_fit(plan, truth, &rows)?,
+    let fit = if recording_lost {
+        ControlFit::unknown()
+    } else {
+        match truth {
+            EpisodePlant::RestAngle(a) => drivetrain_fit(plan, *a, &rows)?,
+            EpisodePlant::Parameters(_) => model_fit(plan, truth, &rows)?,
+        }
     };
+    let faults: Vec<FaultKind> = live
+        .chaos
+        .iter()
+        .filter(|f| f.episode == i)
+        .filter_map(|f| f.kind)
+        .collect();
+    let restarts = faults
+        .iter()
+        .filter(|k| **k == FaultKind::ControllerKill)
+        .count() as u64;
+    // The controller that served (part of) it was killed if a kill came after its start.
+    let start = live.episode_starts.get(i).copied().unwrap_or(0.0);
+    let last_controller_start = live.controller_starts.last().copied().unwrap_or(0.0);
     let drivetrain = truth.rest_angle().is_some();
     let parameters = match truth {
         EpisodePlant::Parameters(v) => v.iter().cloned().collect(),
@@ -257,12 +483,19 @@ fn episode(
         states,
         commands_applied: p.commands_received,
         commands_rejected: p.commands_rejected,
-        held_command_regressions: held_command_regressions(rows.iter().map(|r| r.command_seq)),
+        held_command_regressions: held_command_regressions_across(
+            rows.iter().map(|r| r.command_seq),
+            restarts,
+        ),
         late_commands: p.late_commands,
         overruns: p.overruns,
         steps: p.steps,
         watchdog_events: p.watchdog_events,
         round_trip_max_us: p.round_trip_us.max,
+        faults,
+        controller_restarts: restarts,
+        controller_recording_lost: start < last_controller_start,
+        recording_lost,
     })
 }
 

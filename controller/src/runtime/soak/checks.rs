@@ -112,13 +112,25 @@ pub fn controller_runs(rows: &[CycleRecord]) -> HashMap<u32, ControllerRun> {
 /// How many times the command a plant held went back to an older one (seq decreasing): an
 /// out-of-order or duplicate command applied. Seq 0 (no command yet) is skipped.
 pub fn held_command_regressions(held: impl IntoIterator<Item = u64>) -> u64 {
-    let mut last = 0;
-    let mut regressions = 0;
+    held_command_regressions_across(held, 0)
+}
+
+/// The held commands' seqs of a restarted controller begin again at 1: a drop to one of its
+/// first seqs is a restart, not a regression.
+const RESTARTED_SEQ_MAX: u64 = 100;
+
+/// [`held_command_regressions`] over a plant run in which the controller restarted `restarts`
+/// times: each restart may take the held seq back once, to one of a new run's first seqs.
+pub fn held_command_regressions_across(held: impl IntoIterator<Item = u64>, restarts: u64) -> u64 {
+    let (mut last, mut resets, mut regressions) = (0, restarts, 0);
     for seq in held.into_iter().filter(|&s| s != 0) {
-        if seq < last {
-            regressions += 1;
-        } else {
+        if seq >= last {
             last = seq;
+        } else if resets > 0 && seq <= RESTARTED_SEQ_MAX {
+            resets -= 1;
+            last = seq;
+        } else {
+            regressions += 1;
         }
     }
     regressions
@@ -264,11 +276,18 @@ pub(super) fn checks(
     live: &Live,
 ) -> Vec<Check> {
     let l = &plan.limits;
-    let max_of = |f: &dyn Fn(&Episode) -> f64| episodes.iter().map(f).fold(0.0, f64::max);
+    // The control is judged on the episodes no chaos fault hit.
+    let calm: Vec<Episode> = episodes
+        .iter()
+        .filter(|e| e.faults.is_empty())
+        .cloned()
+        .collect();
+    let max_of = |f: &dyn Fn(&Episode) -> f64| calm.iter().map(f).fold(0.0, f64::max);
     let cycles = ctrl.cycles.max(1);
     let regressions: u64 = episodes.iter().map(|e| e.held_command_regressions).sum();
     let rejected: u64 = episodes.iter().map(|e| e.commands_rejected).sum();
-    let [tracking, bounds_or_rotation] = control_checks(plan, episodes);
+    let faults = live.chaos.len() as f64;
+    let [tracking, bounds_or_rotation] = control_checks(plan, &calm);
     vec![
         Check::at_most(
             "every_state_answered_or_counted",
@@ -298,15 +317,7 @@ pub(super) fn checks(
             0.0,
             "commands the plant rejected (invalid or not newer)",
         ),
-        Check::at_most(
-            "plant_deadline_misses",
-            t.plant_overruns as f64 / t.plant_steps.max(1) as f64,
-            l.max_miss_fraction,
-            format!(
-                "skipped plant periods / periods ({} of {})",
-                t.plant_overruns, t.plant_steps
-            ),
-        ),
+        plant_misses(t, l.max_miss_fraction),
         Check::at_most(
             "controller_deadline_misses",
             t.plans_late as f64 / cycles as f64,
@@ -330,10 +341,10 @@ pub(super) fn checks(
         Check::at_most(
             "publish_allocations",
             ctrl.publish_over_one as f64,
-            2.0 * episodes.len() as f64,
+            2.0 * (episodes.len() as f64 + faults),
             "publications that allocated more than iceoryx2's one loan per sample; allowed: \
-             two per plant run (iceoryx2 updates its connections when a plant connects and \
-             when it leaves)",
+             two per plant run and per chaos fault (iceoryx2 updates its connections when a \
+             port connects and when it leaves)",
         ),
         rss_flat(l, rss, live.interrupted),
     ]
@@ -342,6 +353,29 @@ pub(super) fn checks(
 /// The two checks of the control itself: the drivetrain's ramp tracking after the settle time
 /// and its rotation; any other model's setpoint cost and `[[constraint]]` bounds against the
 /// in-process loop of the same plant.
+/// Skipped plant periods over periods, less those a chaos plant freeze or CPU hog caused.
+fn plant_misses(t: &Totals, limit: f64) -> Check {
+    let own = t.plant_overruns.saturating_sub(t.plant_overruns_in_faults);
+    let detail = if t.plant_overruns_in_faults == 0 {
+        format!(
+            "skipped plant periods / periods ({own} of {})",
+            t.plant_steps
+        )
+    } else {
+        format!(
+            "skipped plant periods / periods ({own} of {}), besides the {} skipped during \
+             chaos plant freezes and CPU hogs",
+            t.plant_steps, t.plant_overruns_in_faults
+        )
+    };
+    Check::at_most(
+        "plant_deadline_misses",
+        own as f64 / t.plant_steps.max(1) as f64,
+        limit,
+        detail,
+    )
+}
+
 pub(super) fn control_checks(plan: &SoakPlan, episodes: &[Episode]) -> [Check; 2] {
     if plan.cfg.model == ModelKind::Drivetrain {
         return drivetrain_checks(plan, episodes);
@@ -526,6 +560,15 @@ mod tests {
     fn held_commands_must_not_go_back() {
         assert_eq!(held_command_regressions([0, 0, 3, 3, 4, 7, 7]), 0);
         assert_eq!(held_command_regressions([0, 3, 2, 4, 1, 5]), 2);
+        // A restarted controller's seqs start again: once per restart, and only from 1 on.
+        let restarted = [0, 500, 501, 1, 2, 3, 502];
+        assert_eq!(held_command_regressions(restarted), 3);
+        assert_eq!(held_command_regressions_across(restarted, 1), 0);
+        assert_eq!(
+            held_command_regressions_across([900, 901, 1, 2, 1, 3], 1),
+            1
+        );
+        assert_eq!(held_command_regressions_across([900, 901, 400, 902], 1), 1);
     }
 
     #[test]

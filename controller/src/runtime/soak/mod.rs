@@ -9,21 +9,27 @@
 //! - [`analysis`]: [`analyse`] reads the recordings back, runs the in-process loop of every
 //!   episode's plant and makes the [`SoakReport`] ([`report`], `soak.json`);
 //! - [`checks`]: its twelve [`Check`]s, pure functions over the controller's per-cycle
-//!   recording and the plant's per-state recordings, so that each is testable on its own.
+//!   recording and the plant's per-state recordings, so that each is testable on its own;
+//! - [`chaos`] and [`inject`]: the chaos soak (`--chaos SEED`): faults on a seeded schedule
+//!   ([`chaos::ChaosSchedule`]) injected into the live processes ([`inject::ChaosRun`]), and
+//!   each fault's outcome read from the plant's recording ([`chaos::outcome`]).
 
 pub mod analysis;
+pub mod chaos;
 pub mod checks;
 pub mod episodes;
+pub mod inject;
 pub mod plan;
 pub mod report;
 
 pub use analysis::analyse;
+pub use chaos::{ChaosReport, FaultKind, FaultOutcome};
 pub use checks::{
-    account_states, controller_runs, held_command_regressions, max_error_after, rss_figures, Check,
-    ControllerRun, RssFigures, SeqAccount,
+    account_states, controller_runs, held_command_regressions, held_command_regressions_across,
+    max_error_after, rss_figures, Check, ControllerRun, RssFigures, SeqAccount,
 };
 pub use episodes::{run_episodes, Live, SoakFiles, SoakProcesses};
-pub use plan::{state_period, EpisodePlant, SoakLength, SoakLimits, SoakPlan};
+pub use plan::{state_period, ChaosSettings, EpisodePlant, SoakLength, SoakLimits, SoakPlan};
 pub use report::{BoundCounts, Episode, SoakReport, Totals};
 
 use super::{bad, positive};

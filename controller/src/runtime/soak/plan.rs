@@ -1,6 +1,7 @@
 //! A checked soak: its durations, limits and the episodes' plants drawn from the prior.
 
 use super::episodes::{episode_plant, SoakFiles};
+use super::inject::MIN_CHAOS_EPISODE_S;
 use super::{bad, positive, PUBLISH_HZ};
 use crate::config::Config;
 use crate::model::ModelKind;
@@ -112,6 +113,31 @@ pub struct SoakPlan {
     pub mlockall: bool,
     /// The plants' `--slow-down` (`None`: real time).
     pub slow_down: Option<f64>,
+    /// Faults injected on a seeded schedule (`--chaos`); `None`: a fault-free soak.
+    pub chaos: Option<ChaosSettings>,
+}
+
+/// A chaos soak's schedule: its seed and rate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChaosSettings {
+    /// Seed of the schedule (`--chaos`).
+    pub seed: u64,
+    /// Faults per minute of wall time (`--chaos-rate`).
+    pub rate_per_min: f64,
+}
+
+impl ChaosSettings {
+    /// Checks the rate: positive, at most 60 a minute (a fault and its settling need about a
+    /// second).
+    pub fn new(seed: u64, rate_per_min: f64) -> Result<Self> {
+        positive("--chaos-rate", rate_per_min)?;
+        if rate_per_min > 60.0 {
+            return Err(bad(format!(
+                "--chaos-rate must be at most 60 faults a minute, got {rate_per_min}"
+            )));
+        }
+        Ok(Self { seed, rate_per_min })
+    }
 }
 
 /// The soak's durations as given: total and per episode, in the model's time unit.
@@ -243,6 +269,7 @@ impl SoakPlan {
             rt_priority: None,
             mlockall: false,
             slow_down: None,
+            chaos: None,
         })
     }
 
@@ -256,6 +283,26 @@ impl SoakPlan {
         let set = first.set_args();
         let paths = [files.episode(0, "json"), files.episode(0, "csv")];
         episode_plant(self, channel, first, &set, [&paths[0], &paths[1]]).check(&self.cfg)
+    }
+
+    /// Wall time of one episode, s: its states at plant-sim's 100 a second, slowed down.
+    pub fn episode_wall_s(&self) -> f64 {
+        self.episode / self.state_period / PUBLISH_HZ * self.slow_down.unwrap_or(1.0)
+    }
+
+    /// Sets the chaos schedule, refused (naming the flags) when an episode is too short in
+    /// wall time for a fault and the loop's recovery.
+    pub fn with_chaos(mut self, chaos: Option<ChaosSettings>) -> Result<Self> {
+        let wall = self.episode_wall_s();
+        if chaos.is_some() && wall < MIN_CHAOS_EPISODE_S {
+            return Err(bad(format!(
+                "--chaos needs episodes of at least {MIN_CHAOS_EPISODE_S} s of wall time for \
+                 a fault and the loop's recovery; these take {wall} s: give a longer \
+                 --episode or a --slow-down"
+            )));
+        }
+        self.chaos = chaos;
+        Ok(self)
     }
 
     /// Published states per episode (t = 0 included).

@@ -1,5 +1,6 @@
 //! What `controller soak` writes (`soak.json`): the episodes, the totals, the checks.
 
+use super::chaos::{ChaosReport, FaultKind};
 use super::checks::{Check, RssFigures, SeqAccount};
 use crate::mpc::Mode;
 use crate::nan_serde::f64_or_nan;
@@ -72,6 +73,25 @@ pub struct Episode {
     /// Largest round trip, microseconds.
     #[serde(deserialize_with = "f64_or_nan")]
     pub round_trip_max_us: f64,
+    /// The chaos faults that hit this episode (the key only then): its control is not judged
+    /// against the in-process loop.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultKind>,
+    /// Controller restarts during the episode (chaos kills): each starts the commands'
+    /// sequence numbers again, which `held_command_regressions` does not count.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub controller_restarts: u64,
+    /// A killed controller served (part of) this episode and its per-cycle recording died with
+    /// it: the states are accounted by the plant's counts only, not against the controller's.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub controller_recording_lost: bool,
+    /// The plant could not write its recording (the key only then): no per-state figures.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub recording_lost: bool,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// States outside the `[[constraint]]` bounds in an episode: the two processes' and the
@@ -103,12 +123,21 @@ pub struct Totals {
     pub plant_steps: u64,
     /// Plant periods skipped.
     pub plant_overruns: u64,
+    /// Of them, skipped while a chaos plant freeze or CPU hog lasted (the plant's counters
+    /// before and after it).
+    #[serde(default)]
+    pub plant_overruns_in_faults: u64,
     /// Controller plans over budget.
     pub plans_late: u64,
     /// Watchdog entries.
     pub watchdog_events: u64,
     /// Plant restarts the controller saw (a new plant run id).
     pub plant_restarts_seen: u64,
+    /// States of episodes a killed controller served, not in a surviving recording: the
+    /// plant published them, and applied `commands_applied` of all commands (see
+    /// [`Episode::controller_recording_lost`]).
+    #[serde(default)]
+    pub states_accounted_by_plant_only: u64,
 }
 
 /// What `controller soak` writes (`soak.json`).
@@ -151,4 +180,10 @@ pub struct SoakReport {
     pub worst_episode: Option<usize>,
     /// Every complete episode.
     pub episode: Vec<Episode>,
+    /// The chaos soak's faults (`--chaos`; the key only then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chaos: Option<ChaosReport>,
+    /// Episodes whose plant a chaos fault killed (from 1; the key only then).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub killed_episodes: Vec<usize>,
 }
