@@ -1,8 +1,9 @@
 //! Ctrl-C: SIGINT to the whole process group (what a terminal sends) and to the process alone.
 //! `controller soak` stops its children, judges only the complete episodes (every check passes
-//! but the host's deadline misses, which are asserted as its counts) and exits 130; `controller demo` writes its summary and exits 130; `controller
-//! campaign` writes the draws it finished, marked `interrupted`, and exits 130. SIGHUP (a
-//! terminal or an ssh session closing) to a demo's group counts as an interruption the same
+//! but the host's deadline misses, which are asserted as its counts) and exits 130;
+//! `controller demo` writes its summary and exits 130; `controller campaign` writes the draws
+//! it finished, marked `interrupted`, and exits 130. SIGHUP (a terminal or an ssh session
+//! closing) to a demo's or a soak's group, or to a campaign, counts as an interruption the same
 //! way; and a SIGKILLed demo leaves no child running.
 //!
 //! The tests run one at a time (a lock): a soak's comparison with the in-process loop must not
@@ -136,9 +137,36 @@ fn ctrl_c_to_the_demos_process_group_writes_the_summary_and_exits_130() {
 /// the first progress line that counts finished loops, ~10 s in.
 #[test]
 fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
+    interrupted_campaign("campaign-sigint", libc::SIGINT);
+}
+
+/// SIGHUP (its terminal or ssh session closing) interrupts a campaign as SIGINT does.
+#[test]
+fn sighup_to_a_campaign_writes_the_draws_it_finished_and_exits_130() {
+    default_sighup();
+    interrupted_campaign("campaign-sighup", libc::SIGHUP);
+}
+
+/// SIGHUP to the soak's group is an interruption like Ctrl-C: the complete episodes are
+/// judged and written, exit 130.
+#[test]
+fn sighup_to_the_soaks_process_group_exits_130_and_judges_the_complete_episodes() {
+    default_sighup();
+    interrupted_soak("soak-sighup-group", |p| p.signal_group(libc::SIGHUP));
+}
+
+/// Under nohup (a CI started so) SIGHUP is ignored, the children inherit that and keep it, as
+/// nohup asks; a terminal's session does not ignore it: the children start with the default.
+fn default_sighup() {
+    // SAFETY: no thread of this test binary handles SIGHUP; the disposition is inherited by
+    // the children it spawns.
+    unsafe { libc::signal(libc::SIGHUP, libc::SIG_DFL) };
+}
+
+/// A campaign sized to run for minutes, interrupted by `sig` after its first progress line.
+fn interrupted_campaign(test: &str, sig: i32) {
     let _one = one_at_a_time();
     const DRAWS: usize = 40_000;
-    let test = "campaign-sigint";
     let dir = scratch_dir(test);
     let out = dir.join("c.json");
     let mut campaign = Proc::spawn_own_group(
@@ -173,7 +201,7 @@ fn an_interrupted_campaign_writes_the_draws_it_finished_and_exits_130() {
         "no progress line:\n{}",
         campaign.stderr()
     );
-    campaign.signal(libc::SIGINT);
+    campaign.signal(sig);
     let s = campaign.wait(LONG);
     campaign.assert_no_panic();
     assert_eq!(s.code(), Some(130), "{s}\n{}", campaign.stderr());
@@ -321,10 +349,7 @@ fn running_demo(test: &str, out: &std::path::Path, dir: &std::path::Path) -> (Pr
 #[test]
 fn sighup_to_the_demos_process_group_writes_the_summary_and_exits_130() {
     let _one = one_at_a_time();
-    // Under nohup (a CI started so) SIGHUP is ignored, the children inherit that and keep it,
-    // as nohup asks; a terminal's session does not ignore it: its demo starts with the default.
-    // SAFETY: no other thread of this test binary handles SIGHUP.
-    unsafe { libc::signal(libc::SIGHUP, libc::SIG_DFL) };
+    default_sighup();
     let test = "demo-sighup-group";
     let dir = scratch_dir(test);
     let out = dir.join("run.json");

@@ -16,38 +16,31 @@ fn alone() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Runs `controller soak` with `args` on a channel and in a scratch folder of its own, its
+/// deadline checks unjudged (asserted as counts: the host decides them); returns its report,
+/// asserted to pass every other check and to exit 0, and the folder.
+fn passing_soak(test: &str, args: &[&str]) -> (SoakReport, std::path::PathBuf) {
+    let dir = scratch_dir(test);
+    let channel = unique_channel(test);
+    let out = dir.join("soak.json");
+    let mut all = vec!["soak", "--channel", &channel];
+    all.extend_from_slice(args);
+    all.extend(["--max-miss-fraction", HOST_TIMING_UNJUDGED]);
+    all.extend(["--out", out.to_str().unwrap()]);
+    let (s, err) = run_to_end(&bin("controller"), &all, LONG);
+    let r: SoakReport = read(&out);
+    assert_soak_checks_pass_but_host_timing(&r);
+    assert!(s.success(), "{s}\n{err}");
+    (r, dir)
+}
+
 /// One minute of plant time in six episodes: every check passes (the host's deadline misses are
 /// asserted as the run's counts) and the figures add up.
 #[test]
 fn a_one_minute_soak_passes_its_checks() {
     let _alone = alone();
-    let test = "soak";
-    let dir = scratch_dir(test);
-    let channel = unique_channel(test);
-    let out = dir.join("soak.json");
-    let (s, err) = run_to_end(
-        &bin("controller"),
-        &[
-            "soak",
-            "--channel",
-            &channel,
-            "--duration",
-            "60",
-            "--episode",
-            "10",
-            "--seed",
-            "3",
-            // The host decides the deadline checks: asserted as counts, not against a limit.
-            "--max-miss-fraction",
-            HOST_TIMING_UNJUDGED,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        LONG,
-    );
-    let r: SoakReport = read(&out);
-    assert_soak_checks_pass_but_host_timing(&r);
-    assert!(s.success(), "{s}\n{err}");
+    let args = ["--duration", "60", "--episode", "10", "--seed", "3"];
+    let (r, dir) = passing_soak("soak", &args);
     assert_eq!(r.episodes, 6);
     assert_eq!(r.checks.len(), 12, "{r:#?}");
     // 1001 states per 10 s episode (t = 0 included), all answered or counted.
@@ -83,36 +76,18 @@ fn a_one_minute_soak_passes_its_checks() {
 #[test]
 fn a_cstr_soak_draws_its_plants_and_passes_its_checks() {
     let _alone = alone();
-    let test = "soak-cstr";
-    let dir = scratch_dir(test);
-    let channel = unique_channel(test);
-    let out = dir.join("soak.json");
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml");
-    let (s, err) = run_to_end(
-        &bin("controller"),
-        &[
-            "soak",
-            "--config",
-            config,
-            "--channel",
-            &channel,
-            "--duration",
-            "1.0",
-            "--seed",
-            "4",
-            // The host decides the deadline checks: asserted as counts, not against a limit.
-            "--max-miss-fraction",
-            HOST_TIMING_UNJUDGED,
-            "--slow-down",
-            "10",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        LONG,
-    );
-    let r: SoakReport = read(&out);
-    assert_soak_checks_pass_but_host_timing(&r);
-    assert!(s.success(), "{s}\n{err}");
+    let args = [
+        "--config",
+        config,
+        "--duration",
+        "1.0",
+        "--seed",
+        "4",
+        "--slow-down",
+        "10",
+    ];
+    let (r, dir) = passing_soak("soak-cstr", &args);
     assert_eq!((r.model.as_str(), r.time_unit.as_str()), ("cstr", "h"));
     assert_eq!(r.episodes, 4, "0.25 h episodes by default");
     let names: Vec<&str> = r.checks.iter().map(|c| c.name.as_str()).collect();
@@ -192,34 +167,17 @@ fn a_failing_check_fails_the_soak() {
 fn a_chaos_soak_detects_and_recovers_from_every_kind_of_fault() {
     use controller::runtime::soak::FaultKind;
     let _alone = alone();
-    let test = "soak-chaos";
-    let dir = scratch_dir(test);
-    let channel = unique_channel(test);
-    let out = dir.join("soak.json");
-    let (s, err) = run_to_end(
-        &bin("controller"),
-        &[
-            "soak",
-            "--channel",
-            &channel,
-            "--duration",
-            "100",
-            "--episode",
-            "10",
-            "--chaos",
-            "2",
-            "--chaos-rate",
-            "60",
-            "--max-miss-fraction",
-            HOST_TIMING_UNJUDGED,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        LONG,
-    );
-    let r: SoakReport = read(&out);
-    assert_soak_checks_pass_but_host_timing(&r);
-    assert!(s.success(), "{s}\n{err}");
+    let args = [
+        "--duration",
+        "100",
+        "--episode",
+        "10",
+        "--chaos",
+        "2",
+        "--chaos-rate",
+        "60",
+    ];
+    let (r, dir) = passing_soak("soak-chaos", &args);
     let chaos = r.chaos.as_ref().expect("the chaos report");
     assert!(chaos.faults.len() >= 9, "{chaos:#?}");
     for k in &chaos.kinds {

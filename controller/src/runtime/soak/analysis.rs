@@ -169,6 +169,7 @@ impl Recorded {
         recording_lost: false,
         commands: None,
         overruns: None,
+        published: None,
     };
 
     fn read(files: &SoakFiles, i: usize, killed: bool) -> Self {
@@ -193,6 +194,7 @@ impl Recorded {
                 .is_some_and(|r| r.recording_error.is_some()),
             commands: self.report.as_ref().map(|r| r.commands_received),
             overruns: self.report.as_ref().map(|r| r.overruns),
+            published: self.report.as_ref().map(|r| r.states_published),
         }
     }
 }

@@ -285,6 +285,11 @@ pub struct FaultOutcome {
     pub states_lost: u64,
     /// Stalled states past the watchdog's deadline without the safe input (must be 0).
     pub unsafe_states: u64,
+    /// The plant's count for the episode it hit: states published without an applied command
+    /// answering them (`null`: no report; a healthy episode loses its last one, answered after
+    /// the plant ended).
+    #[serde(default)]
+    pub commands_lost: Option<u64>,
     /// How it was detected and recovered, in words.
     pub how: String,
 }
@@ -300,6 +305,8 @@ pub struct EpisodeView<'a> {
     pub commands: Option<u64>,
     /// Plant periods it skipped (`None`: no report).
     pub overruns: Option<u64>,
+    /// States it published (`None`: no report).
+    pub published: Option<u64>,
 }
 
 /// How `f` went, from the episode it hit (`hit`) and the next one (`next`, for a plant kill
@@ -321,6 +328,10 @@ pub fn outcome(
         recovery_ms: f64::NAN,
         states_lost: 0,
         unsafe_states: 0,
+        commands_lost: hit
+            .published
+            .zip(hit.commands)
+            .map(|(p, c)| p.saturating_sub(c)),
         how: String::new(),
     };
     let all = hit.rows.map(|r| stalls(r, t)).unwrap_or_default();
@@ -512,6 +523,9 @@ pub struct KindSummary {
     pub recovery_ms: RecoveryMs,
     /// States published without a fresh answer in the faults' stalls.
     pub states_lost: u64,
+    /// The plant's commands lost over the episodes the faults hit (see
+    /// [`FaultOutcome::commands_lost`]).
+    pub commands_lost: u64,
 }
 
 /// Recovery times of one kind, ms (`null` in JSON where none has one).
@@ -596,6 +610,7 @@ fn summary(kind: FaultKind, faults: &[FaultOutcome]) -> KindSummary {
         recovered: of.iter().filter(|f| f.recovered).count(),
         recovery_ms,
         states_lost: of.iter().map(|f| f.states_lost).sum(),
+        commands_lost: of.iter().filter_map(|f| f.commands_lost).sum(),
     }
 }
 
@@ -726,6 +741,7 @@ mod tests {
             recording_lost: false,
             commands: Some(rows.len() as u64),
             overruns: Some(0),
+            published: Some(rows.len() as u64),
         }
     }
 
@@ -813,6 +829,7 @@ mod tests {
             recording_lost: false,
             commands: None,
             overruns: None,
+            published: None,
         };
         let o = outcome(&f, dead, Some(view(&next)), &TIMING);
         assert!(o.detected && o.recovered);
@@ -855,6 +872,7 @@ mod tests {
             recovery_ms,
             states_lost: 2,
             unsafe_states: 0,
+            commands_lost: Some(1),
             how: String::new(),
         };
         let r = ChaosReport::new(
@@ -870,6 +888,7 @@ mod tests {
         let kill = &r.kinds[0];
         assert_eq!((kill.injected, kill.detected, kill.recovered), (2, 1, 1));
         assert_eq!((kill.states_lost, kill.recovery_ms.count), (4, 1));
+        assert_eq!(kill.commands_lost, 2);
         assert_eq!(r.kinds.iter().map(|k| k.injected).sum::<usize>(), 4);
         assert_eq!(r.controller_recovery_p99_ms(), 120.0);
         // A kind without recovery times reads back from its nulls.

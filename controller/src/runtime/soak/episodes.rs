@@ -170,6 +170,7 @@ pub fn run_episodes(
                 episode: i,
                 record: &record,
                 restart: &mut restart,
+                say: &mut *say,
             };
             let ended = watch.run(&mut live, t0)?;
             if let Some(c) = chaos.as_mut() {
@@ -297,6 +298,8 @@ struct Watch<'a> {
     episode: usize,
     record: &'a Path,
     restart: &'a mut dyn FnMut() -> Result<ChildProcess>,
+    /// The progress lines (a line per injected fault).
+    say: &'a mut dyn FnMut(String),
 }
 
 /// How often the chaos soak looks at its faults; the plain soak only samples the RSS.
@@ -312,6 +315,10 @@ impl Watch<'_> {
         loop {
             if shutdown_requested() {
                 live.interrupted = true;
+                // A frozen plant must run again to stop.
+                if let Some(chaos) = self.chaos.as_deref_mut() {
+                    chaos.finish();
+                }
                 return Ok(Ended::Exited(self.plant.stop(Duration::from_secs(10))?));
             }
             if let Some(s) = self.plant.try_wait()? {
@@ -333,7 +340,12 @@ impl Watch<'_> {
                     record: self.record,
                     restart: self.restart,
                 };
-                if chaos.poll(t0.elapsed().as_secs_f64(), &mut targets)? == Effect::PlantKilled {
+                let logged = chaos.log.len();
+                let effect = chaos.poll(t0.elapsed().as_secs_f64(), &mut targets)?;
+                if let Some(f) = chaos.log.get(logged) {
+                    (self.say)(fault_line(f));
+                }
+                if effect == Effect::PlantKilled {
                     return Ok(Ended::Killed);
                 }
             }
@@ -350,6 +362,22 @@ impl Watch<'_> {
             });
         }
     }
+}
+
+/// The progress line of an injected fault.
+fn fault_line(f: &Injected) -> String {
+    format!(
+        "soak: fault {} at {:.1} s in episode {}{}: {}",
+        f.kind.map_or("?", FaultKind::name),
+        f.at_s,
+        f.episode + 1,
+        if f.length_s > 0.0 {
+            format!(" for {:.0} ms", f.length_s * 1e3)
+        } else {
+            String::new()
+        },
+        f.note
+    )
 }
 
 /// An episode's plant in words for its progress line: the drivetrain's rest angle and final
