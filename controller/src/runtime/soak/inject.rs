@@ -232,8 +232,12 @@ impl ChaosRun {
                 let since = Instant::now();
                 let status = t.ctrl.kill()?;
                 *t.ctrl = (t.restart)()?;
-                log.restart_ms = Some(since.elapsed().as_secs_f64() * 1e3);
-                log.note = format!("killed ({status}); restarted as pid {}", t.ctrl.pid());
+                let ms = since.elapsed().as_secs_f64() * 1e3;
+                log.restart_ms = Some(ms);
+                log.note = format!(
+                    "killed ({status}); restarted as pid {}, subscribed after {ms:.0} ms",
+                    t.ctrl.pid()
+                );
             }
             FaultKind::PlantKill => {
                 let status = t.plant.kill()?;
