@@ -55,8 +55,7 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
     let rss = controller_rss(live);
     let chaos = plan
         .chaos
-        .map(|c| chaos_report(plan, files, live, c.seed, c.rate_per_min))
-        .transpose()?;
+        .map(|c| chaos_report(plan, files, live, c.seed, c.rate_per_min));
     let mut checks = checks(plan, &episodes, &totals, &ctrl, rss.as_ref(), live);
     if let Some(c) = &chaos {
         checks.extend(chaos_checks(c));
@@ -126,7 +125,7 @@ fn chaos_report(
     live: &Live,
     seed: u64,
     rate_per_min: f64,
-) -> Result<ChaosReport> {
+) -> ChaosReport {
     let slow = plan.slow_down.unwrap_or(1.0);
     let timing = PlantTiming {
         period: plan.state_period,
@@ -154,7 +153,7 @@ fn chaos_report(
             outcome(f, hit, next, &timing)
         })
         .collect();
-    Ok(ChaosReport::new(seed, rate_per_min, outcomes))
+    ChaosReport::new(seed, rate_per_min, outcomes)
 }
 
 /// An episode's plant outputs as far as they exist.
