@@ -12,7 +12,7 @@
 //!
 //! `cargo run --release -p controller --example mass_spring`
 
-use controller::config::{AdaptiveSpec, QpKind};
+use controller::config::{AdaptiveSpec, Phases, QpKind};
 use controller::model::{Describe, FromParameters, Model, Parameter, Quantity, Real};
 use controller::mpc::{run_model_loop, AnyMpc, FirstPlan, Mode, ModelLoopSpec, MpcSettings};
 use controller::ocp::{ControlGrid, CostWeights, Setpoint};
@@ -132,6 +132,9 @@ fn main() {
         backtracking: 0,
         input_scale: None,
         qp: QpKind::Box,
+        // Linearise after each command for the predicted next state; the state's arrival
+        // costs the QP alone.
+        phases: Phases::Split,
         constraints: vec![],
         adaptive: AdaptiveSpec::default(),
     };

@@ -622,6 +622,30 @@ pub enum ReferenceKind {
     Free,
 }
 
+/// `[mpc] phases`: how a real-time iteration is split around the measurement.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Phases {
+    /// The whole iteration when the state arrives: linearise and condense at the measured
+    /// state, then the QP.
+    #[default]
+    Whole,
+    /// Preparation, then feedback: after a command is sent, the controller predicts the next
+    /// sample's state and linearises and condenses there; when the state arrives, it embeds
+    /// the measured deviation in the QP's gradient and solves the QP alone.
+    Split,
+}
+
+impl Phases {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Whole => "whole",
+            Self::Split => "split",
+        }
+    }
+}
+
 /// `[mpc] qp`: the real-time QP solver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -707,6 +731,9 @@ pub struct MpcSpec {
     pub qp: QpKind,
     /// `tensor` (`nodes` per dimension) | `smolyak` (sparse, level `degree + 1`).
     pub grid: GridKind,
+    /// `whole` (the default: the whole iteration when the state arrives) | `split`
+    /// (preparation after each command, feedback when the state arrives).
+    pub phases: Phases,
 }
 
 impl Default for MpcSpec {
@@ -733,6 +760,7 @@ impl Default for MpcSpec {
             backtracking: 0,
             qp: QpKind::Box,
             grid: GridKind::Tensor,
+            phases: Phases::Whole,
         }
     }
 }
@@ -1204,6 +1232,20 @@ impl Config {
                 "the box QP cannot impose [[constraint]] (it has box bounds only): set qp = \
                  \"clarabel\" (the default with constraints: remove the key) or remove the \
                  constraints",
+            ));
+        }
+        if m.phases == Phases::Split && m.backtracking > 0 {
+            return Err(invalid(
+                "mpc.phases",
+                "\"split\" takes the full step in its feedback phase (no cost evaluation \
+                 there): set backtracking = 0, or phases = \"whole\"",
+            ));
+        }
+        if m.phases == Phases::Split && !self.constraint.is_empty() {
+            return Err(invalid(
+                "mpc.phases",
+                "\"split\" does not embed the measured state in the [[constraint]] rows yet: \
+                 use phases = \"whole\" with constraints",
             ));
         }
         if self.model == ModelKind::Drivetrain {

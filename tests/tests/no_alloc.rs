@@ -9,7 +9,7 @@
 //! that at no more than one allocation per published sample, so any allocation of our own in the
 //! loop still fails it.
 
-use controller::config::{Config, QpKind};
+use controller::config::{Config, Phases, QpKind};
 use controller::model::Describe;
 use controller::model::Drivetrain;
 use controller::runtime::clock::monotonic_ns;
@@ -186,7 +186,8 @@ fn resting_plant(cfg: &Config) -> PlantCore<Drivetrain> {
 }
 
 /// The receding-horizon gPC MPC cycle (the real-time default, robust and nominal, with either QP
-/// solver), driven through the controller cycle along a closed loop, allocates nothing of its own
+/// solver; whole and split iterations, the split ones' preparation and the adaptive MPC's
+/// too), driven through the controller cycle along a closed loop, allocates nothing of its own
 /// once started, a plant restart (clock reset, warm start rebuilt) included; at the paper's 5
 /// nodes and at 9, where the running cost's products take the low-rank form
 /// (`controller::ocp::GramForm`). Run with `TRACE_ALLOC=1` to see a backtrace of each counted
@@ -195,11 +196,24 @@ fn resting_plant(cfg: &Config) -> PlantCore<Drivetrain> {
 fn the_mpc_cycle_does_not_allocate() {
     use controller::mpc::Mode;
     use controller::runtime::MpcPlanner;
-    for (nodes, qp) in [(5, QpKind::Clarabel), (5, QpKind::Box), (9, QpKind::Box)] {
-        for mode in [Mode::Robust, Mode::Nominal] {
+    let cases = [
+        (5, QpKind::Clarabel, Phases::Whole),
+        (5, QpKind::Box, Phases::Whole),
+        (9, QpKind::Box, Phases::Whole),
+        (5, QpKind::Clarabel, Phases::Split),
+        (5, QpKind::Box, Phases::Split),
+        (9, QpKind::Box, Phases::Split),
+    ];
+    for (nodes, qp, phases) in cases {
+        let modes = match phases {
+            Phases::Whole => &[Mode::Robust, Mode::Nominal][..],
+            Phases::Split => &[Mode::Robust, Mode::Nominal, Mode::Adaptive][..],
+        };
+        for &mode in modes {
             let mut cfg = Config::paper();
             cfg.mpc.qp = qp;
             cfg.mpc.nodes = nodes;
+            cfg.mpc.phases = phases;
             let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
             let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
             let new_plant = || resting_plant(&cfg);
@@ -213,6 +227,8 @@ fn the_mpc_cycle_does_not_allocate() {
                 let s = measured(plant, seq, run_id);
                 let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
                 plant.accept(&c, monotonic_ns()).expect("accepted");
+                // Split iterations: the next state's preparation, as the loop runs it.
+                cycle.prepare_next();
             };
             for _ in 0..5 {
                 round(&mut plant, 1);
@@ -234,9 +250,13 @@ fn the_mpc_cycle_does_not_allocate() {
             let allowed = if qp == QpKind::Clarabel { qp_solves } else { 0 };
             assert!(
                 n <= allowed,
-                "{qp} {mode:?} {nodes} nodes: {n} allocations in 120 MPC cycles ({qp_solves} QP solves)"
+                "{qp} {mode:?} {phases:?} {nodes} nodes: {n} allocations in 120 MPC cycles \
+                 ({qp_solves} QP solves)"
             );
             let counters = cycle.counters();
+            // After every state but each plant run's first (no period known yet): 104 + 19.
+            let prepared = if phases == Phases::Split { 123 } else { 0 };
+            assert_eq!(counters.plans_prepared, prepared, "{mode:?} {phases:?}");
             assert_eq!(
                 counters.plans_failed, 0,
                 "{qp} {mode:?} {nodes}: {counters:?}"

@@ -5,7 +5,7 @@
 use anyhow::Context;
 use benches::{closed_loop_states, Replay};
 use clap::Parser;
-use controller::config::{Config, QpKind};
+use controller::config::{Config, Phases, QpKind};
 use controller::model::{Cstr, Describe, FromParameters, ModelKind};
 use controller::mpc::{model_closed_loop, AnyMpc, Mode, MpcSettings, PhaseTimes};
 use controller::ocp::Setpoint;
@@ -42,6 +42,11 @@ struct Args {
         default_value = "clarabel,box"
     )]
     qp: Vec<QpKind>,
+    /// Real-time iterations to time: `whole` (linearise, condense and solve when the state
+    /// arrives) and/or `split` (the state's feedback phase timed as the cycle, the preparation
+    /// after each command timed apart; not with chance constraints).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "whole,split")]
+    phases: Vec<Phases>,
     /// The scaling table instead of the default: the robust MPC over one uncertain parameter
     /// with 1, 5, 9, 15 and 25 nodes, over two (rest angle, damping) and three (and stiffness)
     /// on the tensor and the Smolyak grid.
@@ -86,8 +91,14 @@ struct Timed {
     case: String,
     mode: &'static str,
     qp: &'static str,
+    /// `whole` or `split`.
+    phases: &'static str,
     nodes: usize,
+    /// State in -> command out (split: the feedback phase).
     cycle_us: Percentiles,
+    /// Split iterations: the preparation after each command (prediction, linearisation,
+    /// condensing), outside the cycle; `null` for whole iterations.
+    prepare_us: Option<Percentiles>,
     phases_p50_us: PhaseMedians,
     /// QP solver iterations per cycle: median and largest.
     qp_iterations_p50: u32,
@@ -224,10 +235,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
             args.cycles
         );
         println!(
-            "{:<28} {:>5} {:<9} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5} {:>4}",
+            "{:<28} {:>5} {:<9} {:<6} {:>8} {:>8} {:>8} {:>8} | {:>6} {:>6} {:>8} {:>8} {:>7} {:>6} | {:>5} {:>4} | {:>8} {:>8}",
             "case",
             "nodes",
             "qp",
+            "phases",
             "p50",
             "p99",
             "p99.9",
@@ -239,36 +251,47 @@ fn run(args: &Args) -> anyhow::Result<()> {
             "qp",
             "update",
             "iters",
-            "cold"
+            "cold",
+            "prep p50",
+            "prep p99"
         );
     }
     let mut results = Vec::new();
-    for &qp in &args.qp {
-        for case in &cases {
-            if qp == QpKind::Box && !case.cfg.constraint.is_empty() {
-                continue;
-            }
-            let mut cfg = case.cfg.clone();
-            cfg.mpc.qp = qp;
-            let t = match cfg.model {
-                ModelKind::Drivetrain => time_cycles(&cfg, case, qp, args.cycles)?,
-                ModelKind::Cstr => {
-                    time_model_cycles::<Cstr, 4, 2, 4, 5>(&cfg, case, qp, args.cycles)?
-                }
-            };
-            if args.json {
-                println!("{}", serde_json::to_string(&t)?);
-            } else {
-                let (c, p) = (&t.cycle_us, &t.phases_p50_us);
-                println!(
-                    "{:<28} {:>5} {:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5} {:>4}",
-                    t.case, t.nodes, t.qp, c.p50, c.p99, c.p999, c.max, p.shift, p.estimate,
-                    p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50,
-                    t.qp_cold_restarts
-                );
-            }
-            results.push(t);
+    for (&qp, case, &phases) in args
+        .qp
+        .iter()
+        .flat_map(|qp| cases.iter().map(move |c| (qp, c)))
+        .flat_map(|(qp, c)| args.phases.iter().map(move |p| (qp, c, p)))
+    {
+        // The box QP cannot impose constraints; split iterations do not embed them yet.
+        let constrained = !case.cfg.constraint.is_empty();
+        if constrained && (qp == QpKind::Box || phases == Phases::Split) {
+            continue;
         }
+        let mut cfg = case.cfg.clone();
+        cfg.mpc.qp = qp;
+        cfg.mpc.phases = phases;
+        let t = match cfg.model {
+            ModelKind::Drivetrain => time_cycles(&cfg, case, qp, args.cycles)?,
+            ModelKind::Cstr => time_model_cycles::<Cstr, 4, 2, 4, 5>(&cfg, case, qp, args.cycles)?,
+        };
+        if args.json {
+            println!("{}", serde_json::to_string(&t)?);
+        } else {
+            let (c, p) = (&t.cycle_us, &t.phases_p50_us);
+            let prep = |f: fn(&Percentiles) -> f64| {
+                t.prepare_us
+                    .as_ref()
+                    .map_or("-".into(), |q| format!("{:.1}", f(q)))
+            };
+            println!(
+                "{:<28} {:>5} {:<9} {:<6} {:>8.1} {:>8.1} {:>8.1} {:>8.1} | {:>6.1} {:>6.1} {:>8.1} {:>8.1} {:>7.1} {:>6.1} | {:>5} {:>4} | {:>8} {:>8}",
+                t.case, t.nodes, t.qp, t.phases, c.p50, c.p99, c.p999, c.max, p.shift,
+                p.estimate, p.linearise, p.condense, p.qp, p.update, t.qp_iterations_p50,
+                t.qp_cold_restarts, prep(|q| q.p50), prep(|q| q.p99)
+            );
+        }
+        results.push(t);
     }
     if args.scaling && !args.json {
         print_slopes(&results);
@@ -322,6 +345,10 @@ fn time_cycles(cfg: &Config, case: &Case, qp: QpKind, cycles: u64) -> anyhow::Re
             let p = outcome.map(|o| o.phases).unwrap_or_default();
             samples.record(dt, &p, outcome.map_or(0, |o| o.qp_iterations));
         }
+        let prepared = cycle.prepare_next();
+        if let Some(ns) = prepared.filter(|_| i >= 200) {
+            samples.prepare.record_ns(ns);
+        }
     }
     let cold = cycle.counters().qp_cold_restarts;
     Ok(samples.timed(case.name.clone(), case, qp, nodes, cold))
@@ -332,6 +359,8 @@ struct Samples {
     hist: LatencyHistogram,
     phases: [LatencyHistogram; 6],
     iterations: Vec<u32>,
+    /// Split iterations' preparations, ns.
+    prepare: LatencyHistogram,
 }
 
 impl Samples {
@@ -340,6 +369,7 @@ impl Samples {
             hist: LatencyHistogram::new(),
             phases: std::array::from_fn(|_| LatencyHistogram::new()),
             iterations: Vec::with_capacity(cycles as usize),
+            prepare: LatencyHistogram::new(),
         }
     }
 
@@ -364,12 +394,15 @@ impl Samples {
             update: m(5),
         };
         self.iterations.sort_unstable();
+        let prepare = self.prepare.percentiles();
         Timed {
             case: name,
             mode: case.mode.name(),
             qp: qp.name(),
+            phases: if prepare.count > 0 { "split" } else { "whole" },
             nodes,
             cycle_us: self.hist.percentiles(),
+            prepare_us: (prepare.count > 0).then_some(prepare),
             phases_p50_us,
             qp_iterations_p50: self
                 .iterations
@@ -403,11 +436,16 @@ where
     for i in 0..cycles + 200 {
         let x: [f64; NX] = std::array::from_fn(|s| states[i as usize % states.len()][s]);
         let t0 = monotonic_ns();
-        let outcome = mpc.cycle(i as f64 * period, x);
+        let outcome = mpc.step(i as f64 * period, x);
         let dt = monotonic_ns() - t0;
         anyhow::ensure!(outcome.solved, "cycle {i} of {} failed", case.name);
         if i >= 200 {
             samples.record(dt, &outcome.phases, outcome.qp_iterations);
+        }
+        let t0 = monotonic_ns();
+        let prepared = mpc.prepare((i + 1) as f64 * period).is_some();
+        if prepared && i >= 200 {
+            samples.prepare.record_ns(monotonic_ns() - t0);
         }
     }
     let cold = mpc.constraints().map_or(0, |c| c.qp().warm_failures());

@@ -267,7 +267,7 @@ pub(crate) fn closed_loop_measured(
         let t = k as f64 * h;
         if k % per_cycle == 0 {
             let y = sim.measure();
-            let outcome = mpc.cycle(t, y);
+            let outcome = mpc.step(t, y);
             samples.push([t, y[0], y[1]]);
             if let Some(e) = mpc.estimate() {
                 estimates.push([t, e.mean, e.low99, e.high99, e.ess]);
@@ -294,6 +294,8 @@ pub(crate) fn closed_loop_measured(
             infeasible += usize::from(outcome.infeasible);
             plan.copy_from_slice(mpc.plan());
             plan_start = t;
+            // Split iterations: the next cycle's preparation, once the plan is out.
+            mpc.prepare(t + per_cycle as f64 * h);
         }
         let input = PiecewiseLinear {
             start: plan_start,

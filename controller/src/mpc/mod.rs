@@ -2,14 +2,13 @@
 //! warm-started by shifting the previous plan, one (or a few) real-time Gauss-Newton iterations
 //! per cycle.
 
-use crate::config::{AdaptiveSpec, Config, ConfigError, QpKind};
+use crate::config::{AdaptiveSpec, Config, ConfigError, Phases, QpKind};
 pub use crate::estimate::Estimate;
 use crate::estimate::{EstimatorSettings, GridPosterior, NoiseModel};
 use crate::model::{Describe, Drivetrain, FromParameters, Model};
 use crate::ocp::{
     BoxQp, ChanceConstrained, ChanceConstraint, ClarabelQp, ConstraintMethod, ControlGrid,
     DecoupledShooting, GaussNewton, QpSolver, Ramp, Reference, Setpoint, Shooting, SqpOptions,
-    SqpStatus,
 };
 use crate::pce::{BasisRegenerator, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Initial, PiecewiseLinear};
@@ -20,6 +19,7 @@ mod closed_loop;
 pub mod confidence;
 mod model_loop;
 mod plant;
+mod split;
 pub use closed_loop::{
     closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,
@@ -121,6 +121,14 @@ pub struct PhaseTimes {
 }
 
 impl PhaseTimes {
+    /// Adds a real-time iteration's times.
+    fn add(&mut self, times: crate::ocp::IterationTimes) {
+        self.linearise_ns += times.linearise_ns;
+        self.condense_ns += times.condense_ns;
+        self.qp_ns += times.qp_ns;
+        self.update_ns += times.update_ns;
+    }
+
     /// The sum of the phases.
     pub fn total_ns(&self) -> u64 {
         self.shift_ns
@@ -187,6 +195,7 @@ pub struct Mpc<
     adaptive: Option<Box<Adaptation<M, NX, NU>>>,
     chance: Option<Box<ChanceConstrained>>,
     qp_kind: Option<QpKind>,
+    split: split::Split<NX>,
 }
 
 /// The adaptive part of an [`Mpc`]: the posterior of the uncertain parameter and the in-place
@@ -273,6 +282,23 @@ impl<M: Model<NX, NU> + Copy, const NX: usize, const NU: usize> Adaptation<M, NX
     /// Regenerates the basis, Gauss rule and map for the current posterior and installs them in
     /// the OCP. A refused regeneration (a measure with too few support points) keeps the previous
     /// ones. Allocates nothing.
+    /// The posterior observes `x` at `t` under `applied`; every `[adaptive] every`
+    /// observations the OCP's basis is regenerated for it.
+    fn observe<R: Reference<NX>, const NW: usize, const NG: usize>(
+        &mut self,
+        t: f64,
+        x: [f64; NX],
+        applied: &PiecewiseLinear<'_>,
+        shooting: &mut MpcShooting<M, R, NX, NU, NW, NG>,
+    ) {
+        self.posterior.observe(t, x, applied);
+        self.since += 1;
+        if self.since >= self.every {
+            self.since = 0;
+            self.regenerate(shooting);
+        }
+    }
+
     fn regenerate<R: Reference<NX>, const NW: usize, const NG: usize>(
         &mut self,
         shooting: &mut MpcShooting<M, R, NX, NU, NW, NG>,
@@ -340,6 +366,8 @@ pub struct MpcSettings<M = Drivetrain, R = Ramp, const NX: usize = 2, const NU: 
     pub input_scale: Option<[f64; NU]>,
     /// The real-time QP solver.
     pub qp: QpKind,
+    /// Whole or split real-time iterations (`[mpc] phases`).
+    pub phases: Phases,
     /// `[[constraint]]`.
     pub constraints: Vec<ChanceConstraint>,
     /// `[adaptive]`.
@@ -360,6 +388,7 @@ impl MpcSettings {
             backtracking: cfg.mpc.backtracking,
             input_scale: None,
             qp: cfg.mpc.qp,
+            phases: cfg.mpc.phases,
             constraints: cfg.chance_constraints(),
             adaptive: cfg.adaptive.clone(),
         })
@@ -417,6 +446,7 @@ where
                 0.5 * (problem.bounds[j].1 - problem.bounds[j].0)
             })),
             qp: m.qp,
+            phases: m.phases,
             constraints: cfg.chance_constraints(),
             adaptive: cfg.adaptive.clone(),
         })
@@ -565,7 +595,8 @@ where
             settings.iterations,
         )
         .with_adaptation(adaptive)
-        .with_constraints(chance);
+        .with_constraints(chance)
+        .with_phases(settings.phases);
         mpc.qp_kind = Some(settings.qp);
         mpc.sqp.options.rti_backtracking = settings.backtracking;
         if let Some(scale) = settings.input_scale {
@@ -661,6 +692,7 @@ where
             adaptive: None,
             chance: None,
             qp_kind: None,
+            split: split::Split::new(n),
         }
     }
 
@@ -722,6 +754,7 @@ where
             t,
         );
         self.plan_start = None;
+        self.split.forget(&self.plan);
         if let Some(chance) = self.chance.as_deref_mut() {
             chance.forget_warm_start();
         }
@@ -774,23 +807,17 @@ where
                 spacing: self.sqp.shooting.grid().spacing(),
                 knots: &self.plan,
             };
-            a.posterior.observe(t, x, &applied);
-            a.since += 1;
-            if a.since >= a.every {
-                a.since = 0;
-                a.regenerate(&mut self.sqp.shooting);
-            }
+            a.observe(t, x, &applied, &mut self.sqp.shooting);
         }
         phases.estimate_ns = clock.elapsed().as_nanos() as u64;
+        self.whole_iterations(t, x, phases)
+    }
+
+    /// The cycle after the posterior's update: the warm start shifted to `t`, the measured
+    /// state set, then the configured real-time iterations.
+    fn whole_iterations(&mut self, t: f64, x: [f64; NX], phases: PhaseTimes) -> CycleOutcome {
         let clock = std::time::Instant::now();
-        self.shift_plan(t);
-        self.plan_start = Some(t);
-        let shooting = &mut self.sqp.shooting;
-        shooting.set_initial_state(x);
-        shooting.set_time_offset(t);
-        // The input in force at t (the shifted plan's first knot) anchors the rate penalty's
-        // first change, as do-mpc's rterm weighs u_0 - u_prev (no effect without rate weights).
-        shooting.set_previous_input(Some(&self.plan[..NU]));
+        self.set_up(t, x);
         let mut outcome = CycleOutcome {
             solved: true,
             iterations: 0,
@@ -801,58 +828,82 @@ where
             max_slack: 0.0,
             infeasible: false,
         };
-        self.scratch.copy_from_slice(&self.plan);
         outcome.phases.shift_ns = clock.elapsed().as_nanos() as u64;
         for _ in 0..self.iterations {
-            if let Some(chance) = self.chance.as_deref_mut() {
-                let reference = *self.sqp.shooting.reference();
-                let result =
-                    chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &reference, t);
-                let times = chance.times();
-                let p = &mut outcome.phases;
-                p.linearise_ns += times.linearise_ns;
-                p.condense_ns += times.condense_ns;
-                p.constraints_ns += times.constraints_ns;
-                p.qp_ns += times.qp_ns;
-                p.update_ns += times.update_ns;
-                match result {
-                    Ok(step) => {
-                        outcome.iterations += 1;
-                        outcome.qp_iterations += step.qp_iterations;
-                        (outcome.softened, outcome.max_slack) = (step.softened, step.max_slack);
-                        if outcome.cost.is_nan() {
-                            outcome.cost = step.cost;
-                        }
-                    }
-                    Err(failure) => {
-                        outcome.solved = false;
-                        outcome.infeasible = failure.is_infeasible();
-                        break;
-                    }
-                }
-                continue;
+            if !self.iterate(&mut outcome, t) {
+                break;
             }
-            let result = self.sqp.real_time_iteration(&mut self.scratch);
-            let times = self.sqp.iteration_times();
+        }
+        self.accept_plan(&mut outcome);
+        outcome
+    }
+
+    /// The warm start shifted to `t` (into the scratch plan too) and the measured (or
+    /// predicted) state `x` set as every node's initial state.
+    fn set_up(&mut self, t: f64, x: [f64; NX]) {
+        self.shift_plan(t);
+        self.plan_start = Some(t);
+        let shooting = &mut self.sqp.shooting;
+        shooting.set_initial_state(x);
+        shooting.set_time_offset(t);
+        // The input in force at t (the shifted plan's first knot) anchors the rate penalty's
+        // first change, as do-mpc's rterm weighs u_0 - u_prev (no effect without rate weights).
+        shooting.set_previous_input(Some(&self.plan[..NU]));
+        self.scratch.copy_from_slice(&self.plan);
+    }
+
+    /// One real-time iteration on the scratch plan (with the chance constraints, if any),
+    /// counted into `outcome`; `false` when it failed.
+    fn iterate(&mut self, outcome: &mut CycleOutcome, t: f64) -> bool {
+        if let Some(chance) = self.chance.as_deref_mut() {
+            let reference = *self.sqp.shooting.reference();
+            let result =
+                chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &reference, t);
+            let times = chance.times();
             let p = &mut outcome.phases;
             p.linearise_ns += times.linearise_ns;
             p.condense_ns += times.condense_ns;
+            p.constraints_ns += times.constraints_ns;
             p.qp_ns += times.qp_ns;
             p.update_ns += times.update_ns;
-            match result {
-                Ok((cost, qp)) => {
+            return match result {
+                Ok(step) => {
                     outcome.iterations += 1;
-                    outcome.qp_iterations += qp;
+                    outcome.qp_iterations += step.qp_iterations;
+                    (outcome.softened, outcome.max_slack) = (step.softened, step.max_slack);
                     if outcome.cost.is_nan() {
-                        outcome.cost = cost;
+                        outcome.cost = step.cost;
                     }
+                    true
                 }
-                Err(SqpStatus::QpFailed(_)) | Err(_) => {
+                Err(failure) => {
                     outcome.solved = false;
-                    break;
+                    outcome.infeasible = failure.is_infeasible();
+                    false
                 }
+            };
+        }
+        let result = self.sqp.real_time_iteration(&mut self.scratch);
+        outcome.phases.add(self.sqp.iteration_times());
+        match result {
+            Ok((cost, qp)) => {
+                outcome.iterations += 1;
+                outcome.qp_iterations += qp;
+                if outcome.cost.is_nan() {
+                    outcome.cost = cost;
+                }
+                true
+            }
+            Err(_) => {
+                outcome.solved = false;
+                false
             }
         }
+    }
+
+    /// The scratch plan becomes the plan if the cycle solved and it is finite (else the
+    /// shifted plan stays, and the cycle counts as failed).
+    fn accept_plan(&mut self, outcome: &mut CycleOutcome) {
         let clock = std::time::Instant::now();
         if outcome.solved && self.scratch.iter().all(|u| u.is_finite()) {
             self.plan.copy_from_slice(&self.scratch);
@@ -860,7 +911,6 @@ where
             outcome.solved = false;
         }
         outcome.phases.update_ns += clock.elapsed().as_nanos() as u64;
-        outcome
     }
 }
 

@@ -78,12 +78,14 @@ where
         let t = k as f64 * spec.period;
         let y = sim.measure();
         let clock = Instant::now();
-        let outcome = mpc.cycle(t, y);
+        let outcome = mpc.step(t, y);
         out.solve_ms.push(clock.elapsed().as_secs_f64() * 1e3);
         out.failed_cycles += usize::from(!outcome.solved);
         out.softened_cycles += usize::from(outcome.solved && outcome.softened > 0);
         out.infeasible_cycles += usize::from(outcome.infeasible);
         plan.copy_from_slice(mpc.plan());
+        // Split iterations: the next cycle's preparation, once the plan is out.
+        mpc.prepare(t + spec.period);
         let input = PiecewiseLinear {
             start: t,
             spacing: mpc.spacing(),

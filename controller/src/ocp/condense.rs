@@ -17,6 +17,9 @@
 //! - the block between `w_b` and `w_a`, `b < a`: `Gamma_b^T Phi_{b+1}^T ... Phi_{a-1}^T C_a`
 //!   with `C_a = Phi_a^T V_{a+1} Gamma_a + Qxw_a`, one `Phi^T` per step back.
 //!
+//! - for a split real-time iteration, the block between `w_a` and the initial state (every
+//!   node starts from the same `x0`): `C_a` pushed back to `X_0`, summed over the nodes.
+//!
 //! The cost is `O(N (NX q)^2)` for the `V` sweep and `O(N^2 NX q)` for the off-diagonal blocks,
 //! instead of carrying the sensitivities of every state to every knot forwards. Knot `k` belongs
 //! to `w_{k-1}` and `w_k`; the blocks are scattered onto the knots at the end.
@@ -182,6 +185,9 @@ pub struct Condenser<const NX: usize, const NW: usize = 2> {
     reach: Vec<[[Lanes; NW]; NX]>,
     /// `lambda_{a+1}` per pack.
     lambda: Vec<[Lanes; NX]>,
+    /// The cross block between the knots and the initial state, `n x NX` row-major (empty
+    /// unless [`Condenser::track_initial_state`] was called).
+    initial: Vec<f64>,
 }
 
 /// `Phi^T z` for one pack: `out[l] = sum_k phi[k][l] z[k]`, for each of `W` columns.
@@ -261,7 +267,24 @@ impl<const NX: usize, const NW: usize> Condenser<NX, NW> {
             v_gamma: vec![[[zero; NW]; NX]; packs],
             reach: vec![[[zero; NW]; NX]; packs],
             lambda: vec![[zero; NX]; packs],
+            initial: Vec::new(),
         }
+    }
+
+    /// From now on, every [`Condenser::condense`] also computes the block of the Gauss-Newton
+    /// Hessian between the knots and the initial state shared by every node
+    /// ([`Condenser::initial_state_block`]), for `knots` knots of `NW / 2` inputs. At start-up
+    /// only (allocates).
+    pub fn track_initial_state(&mut self, knots: usize) {
+        self.initial = vec![0.0; knots * (NW / 2) * NX];
+    }
+
+    /// `d grad / d x0` of the last [`Condenser::condense`]: row `i` (decision variable `i`)
+    /// holds, at `i * NX + s`, how the half gradient moves per unit of initial state `s` when
+    /// every node starts from it (the initial-value embedding of a split real-time iteration:
+    /// `grad(x0 + d) = grad + M d` in the Gauss-Newton model). Empty unless tracked.
+    pub fn initial_state_block(&self) -> &[f64] {
+        &self.initial
     }
 
     /// The knots' Gauss-Newton Hessian (`hess`, `(NU (N + 1))^2` row-major, overwritten) and
@@ -274,6 +297,7 @@ impl<const NX: usize, const NW: usize> Condenser<NX, NW> {
         let zero = Lanes::default();
         self.v.fill([[zero; NX]; NX]);
         self.lambda.fill([zero; NX]);
+        self.initial.fill(0.0);
         for a in (0..blocks.intervals()).rev() {
             self.times_gamma(blocks.gamma(a));
             self.diagonal_block(blocks, a, &mut hess[..], grad, n);
@@ -371,6 +395,28 @@ impl<const NX: usize, const NW: usize> Condenser<NX, NW> {
             }
             for (r, phi) in self.reach.iter_mut().zip(blocks.phi(b)) {
                 *r = transposed_times(phi, r);
+            }
+        }
+        if !self.initial.is_empty() {
+            self.initial_block(blocks, a);
+        }
+    }
+
+    /// The block between `w_a` and the initial state: `reach` (here `C_a` pushed back to
+    /// `X_1`, or `C_0` itself) through `Phi_0^T` once more, summed over the nodes, which all
+    /// start from the same state (padding lanes of `reach` are zero).
+    fn initial_block(&mut self, blocks: &LocalBlocks<NX, NW>, a: usize) {
+        if a > 0 {
+            for (r, phi) in self.reach.iter_mut().zip(blocks.phi(0)) {
+                *r = transposed_times(phi, r);
+            }
+        }
+        let at = a * (NW / 2);
+        for r in &self.reach {
+            for (l, row) in r.iter().enumerate() {
+                for (m, v) in row.iter().enumerate() {
+                    self.initial[(at + m) * NX + l] += v.sum();
+                }
             }
         }
     }

@@ -43,6 +43,21 @@ pub trait Shooting {
 
     /// Gauss-Newton Hessian (half the curvature) of the last evaluation with derivatives.
     fn hessian(&self) -> &[f64];
+
+    /// Makes every later [`Shooting::condense`] also compute
+    /// [`Shooting::initial_state_block`]. Returns whether the problem can (at start-up only:
+    /// may allocate). The default: it cannot.
+    fn track_initial_state(&mut self) -> bool {
+        false
+    }
+
+    /// The block of the Gauss-Newton Hessian between the controls and the initial state of
+    /// the last condensing, `controls() x NX` row-major: the half gradient at initial state
+    /// `x0 + d` is `gradient() + M d` in the Gauss-Newton model (the initial-value embedding).
+    /// Empty unless tracked.
+    fn initial_state_block(&self) -> &[f64] {
+        &[]
+    }
 }
 
 /// A shooting problem on a control grid whose state trajectory can be reported.
@@ -580,6 +595,15 @@ impl<
 
     fn hessian(&self) -> &[f64] {
         &self.hess
+    }
+
+    fn track_initial_state(&mut self) -> bool {
+        self.condenser.track_initial_state(self.grid.knots());
+        true
+    }
+
+    fn initial_state_block(&self) -> &[f64] {
+        self.condenser.initial_state_block()
     }
 }
 

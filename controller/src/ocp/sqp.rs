@@ -112,6 +112,8 @@ pub struct GaussNewton<S, Q> {
     hi: Vec<f64>,
     times: IterationTimes,
     scaling: Option<Box<Scaling>>,
+    /// The gradient moved by the initial-value embedding (a split iteration's feedback).
+    embedded: Vec<f64>,
 }
 
 /// The QP in scaled variables `d = S d_s` (`S` diagonal): `S H S`, `S g` and the box over `S`,
@@ -181,6 +183,7 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             hi: vec![0.0; n],
             times: IterationTimes::default(),
             scaling: None,
+            embedded: vec![0.0; n],
         }
     }
 
@@ -216,21 +219,31 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     /// One Gauss-Newton step from `u` (cost and derivatives already evaluated there):
     /// solves the QP into the internal step buffer.
     fn qp_step(&mut self, u: &[f64]) -> Result<u32, QpError> {
+        self.qp_step_with(u, false)
+    }
+
+    /// [`GaussNewton::qp_step`] with the shooting problem's gradient, or with `embedded`'s.
+    fn qp_step_with(&mut self, u: &[f64], embedded: bool) -> Result<u32, QpError> {
         for i in 0..u.len() {
             self.lo[i] = self.lower[i] - u[i];
             self.hi[i] = self.upper[i] - u[i];
         }
         self.step.fill(0.0);
+        let gradient = if embedded {
+            &self.embedded[..]
+        } else {
+            self.shooting.gradient()
+        };
         let info = match self.scaling.as_deref_mut() {
             None => self.qp.solve(
                 self.shooting.hessian(),
-                self.shooting.gradient(),
+                gradient,
                 &self.lo,
                 &self.hi,
                 &mut self.step,
             )?,
             Some(sc) => {
-                let (h, g) = (self.shooting.hessian(), self.shooting.gradient());
+                let (h, g) = (self.shooting.hessian(), gradient);
                 sc.apply(h, g, &mut self.lo, &mut self.hi);
                 let info = self
                     .qp
@@ -268,6 +281,57 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
         }
         self.times.update_ns = ns_since(t);
         Ok((cost, it))
+    }
+
+    /// The preparation phase of a split real-time iteration: linearise and condense at `u`
+    /// from the initial state the shooting problem holds (the state predicted for the next
+    /// sample), before the measurement arrives. Returns the cost at `u`. The problem must
+    /// track its initial state ([`Shooting::track_initial_state`]).
+    pub fn prepare(&mut self, u: &[f64]) -> Result<f64, SqpStatus> {
+        self.times = IterationTimes::default();
+        let t = Instant::now();
+        let cost = self.shooting.linearise(u);
+        self.times.linearise_ns = ns_since(t);
+        if !cost.is_finite() {
+            return Err(SqpStatus::NonFinite);
+        }
+        let t = Instant::now();
+        self.shooting.condense();
+        self.times.condense_ns = ns_since(t);
+        Ok(cost)
+    }
+
+    /// The feedback phase: the prepared gradient moved by the measured deviation `dx0` from
+    /// the predicted initial state (initial-value embedding, `grad + M dx0` with `M` the
+    /// Hessian's cross block, [`Shooting::initial_state_block`]), one QP, the full step from
+    /// `u`. No linearisation, no condensing, no allocation. Returns the QP's iterations.
+    pub fn feedback(&mut self, u: &mut [f64], dx0: &[f64]) -> Result<u32, SqpStatus> {
+        let t = Instant::now();
+        let block = self.shooting.initial_state_block();
+        let nx = dx0.len();
+        if block.len() != u.len() * nx {
+            return Err(SqpStatus::NonFinite);
+        }
+        for ((e, g), row) in self
+            .embedded
+            .iter_mut()
+            .zip(self.shooting.gradient())
+            .zip(block.chunks_exact(nx))
+        {
+            *e = row
+                .iter()
+                .zip(dx0)
+                .fold(*g, |acc, (m, d)| m.mul_add(*d, acc));
+        }
+        let it = self.qp_step_with(u, true).map_err(SqpStatus::QpFailed);
+        self.times.qp_ns = ns_since(t);
+        let it = it?;
+        let t = Instant::now();
+        for (x, d) in u.iter_mut().zip(&self.step) {
+            *x += d;
+        }
+        self.times.update_ns = ns_since(t);
+        Ok(it)
     }
 
     /// The real-time iteration's step length: 1, or with `options.rti_backtracking = k > 0`

@@ -112,6 +112,10 @@ pub struct CycleCounters {
     /// (`Planner::qp_cold_restarts`); the plan is unaffected, only its time.
     #[serde(default)]
     pub qp_cold_restarts: u64,
+    /// Preparations done for the next state after a command went out
+    /// ([`ControllerCycle::prepare_next`]; split real-time iterations only).
+    #[serde(default)]
+    pub plans_prepared: u64,
 }
 
 impl CycleCounters {
@@ -135,6 +139,11 @@ pub struct ControllerCycle<P: Planner> {
     reset_pending: bool,
     counters: CycleCounters,
     solve: LatencyHistogram,
+    /// The plant time of the last state the planner planned from.
+    last_planned: Option<(u64, f64)>,
+    /// Plant time per state sequence number, from the last two planned states.
+    sample_period: Option<f64>,
+    prepare: LatencyHistogram,
 }
 
 impl<P: Planner> ControllerCycle<P> {
@@ -157,6 +166,9 @@ impl<P: Planner> ControllerCycle<P> {
             reset_pending: false,
             counters: CycleCounters::default(),
             solve: LatencyHistogram::new(),
+            last_planned: None,
+            sample_period: None,
+            prepare: LatencyHistogram::new(),
         }
     }
 
@@ -173,6 +185,42 @@ impl<P: Planner> ControllerCycle<P> {
     /// Planner times (ns) so far.
     pub fn solve_times(&self) -> &LatencyHistogram {
         &self.solve
+    }
+
+    /// Preparation times (ns) so far ([`ControllerCycle::prepare_next`]).
+    pub fn prepare_times(&self) -> &LatencyHistogram {
+        &self.prepare
+    }
+
+    /// After a command went out: the planner prepares for the next state, expected one sample
+    /// period after the last planned one (the period learnt from the plant times and sequence
+    /// numbers of the last two). Returns how long it took (ns), or `None` when nothing was
+    /// prepared (no period known yet, or a planner with nothing to prepare). Outside the
+    /// cycle's time; allocates nothing.
+    pub fn prepare_next(&mut self) -> Option<u64> {
+        let (_, t) = self.last_planned?;
+        let period = self.sample_period?;
+        let t0 = monotonic_ns();
+        let prepared = self.planner.prepare(t + period);
+        let ns = monotonic_ns().saturating_sub(t0);
+        if !prepared {
+            return None;
+        }
+        self.prepare.record_ns(ns);
+        self.counters.plans_prepared += 1;
+        Some(ns)
+    }
+
+    /// Learns the sample period from the state `seq` at plant time `t` about to be planned
+    /// from and the one planned before it.
+    fn learn_period(&mut self, seq: u64, t: f64) {
+        if let Some((seq0, t0)) = self.last_planned.filter(|(seq0, _)| seq > *seq0) {
+            let period = (t - t0) / (seq - seq0) as f64;
+            if period.is_finite() && period > 0.0 {
+                self.sample_period = Some(period);
+            }
+        }
+        self.last_planned = Some((seq, t));
     }
 
     /// Plans once from state `x` at plant time 0 and forgets it again (the planner's reset):
@@ -217,6 +265,8 @@ impl<P: Planner> ControllerCycle<P> {
             self.plant_run = s.run_id;
             self.last_state_seq = 0;
             self.have_plan = false;
+            self.last_planned = None;
+            self.sample_period = None;
         }
         if s.seq <= self.last_state_seq {
             self.counters.states_rejected_order += 1;
@@ -239,6 +289,7 @@ impl<P: Planner> ControllerCycle<P> {
             .saturating_add(s.seq - self.last_state_seq - 1);
         self.last_state_seq = s.seq;
 
+        self.learn_period(s.seq, s.plant_time);
         let t0 = monotonic_ns();
         if self.reset_pending {
             // At the new run's first answered state, in its time.
@@ -368,6 +419,55 @@ mod tests {
 
     fn drivetrain() -> ModelTag {
         ModelTag::new("drivetrain", 2, 1).unwrap()
+    }
+
+    /// A planner that remembers the times it was asked to prepare for.
+    #[derive(Default)]
+    struct Preparing {
+        asked: Vec<f64>,
+    }
+
+    impl Planner for Preparing {
+        fn model(&self) -> ModelTag {
+            drivetrain()
+        }
+        fn plan(&mut self, t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
+            Scripted {
+                fail: false,
+                sleep_ms: 0,
+            }
+            .plan(t, x, knots)
+        }
+        fn prepare(&mut self, t_next: f64) -> bool {
+            self.asked.push(t_next);
+            true
+        }
+        fn name(&self) -> &'static str {
+            "preparing"
+        }
+    }
+
+    #[test]
+    fn the_next_state_is_prepared_for_one_learnt_sample_period_ahead() {
+        let mut c = ControllerCycle::new(Preparing::default(), settings());
+        c.on_state(&state(1, 0.5, 0), 1000).unwrap();
+        // One state: no period known yet.
+        assert_eq!(c.prepare_next(), None);
+        c.on_state(&state(2, 0.51, 0), 1000).unwrap();
+        assert!(c.prepare_next().is_some());
+        // Two states missed in between: the period per sequence number stays 10 ms.
+        c.on_state(&state(5, 0.54, 0), 1000).unwrap();
+        assert!(c.prepare_next().is_some());
+        let asked = &c.planner().asked;
+        assert_eq!(asked.len(), 2);
+        assert!((asked[0] - 0.52).abs() < 1e-12 && (asked[1] - 0.55).abs() < 1e-12);
+        assert_eq!(c.counters().plans_prepared, 2);
+        assert_eq!(c.prepare_times().percentiles().count, 2);
+        // A new plant run restarts its clock: its period is learnt again.
+        let mut s = state(1, 0.0, 0);
+        s.run_id = 4;
+        c.on_state(&s, 1000).unwrap();
+        assert_eq!(c.prepare_next(), None);
     }
 
     fn state(seq: u64, t: f64, ts: u64) -> Measurement {

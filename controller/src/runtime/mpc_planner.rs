@@ -86,7 +86,7 @@ where
         if !t.is_finite() || !state.iter().all(|v| v.is_finite()) {
             return PlanOutcome::failed(t);
         }
-        let outcome = self.mpc.cycle(t, state);
+        let outcome = self.mpc.step(t, state);
         self.last = Some(outcome);
         let plan = self.mpc.plan();
         if outcome.infeasible {
@@ -109,6 +109,12 @@ where
                 PlanStatus::Ok
             },
         }
+    }
+
+    /// Split iterations (`[mpc] phases = "split"`): linearise and condense for the state
+    /// expected at `t_next`.
+    fn prepare(&mut self, t_next: f64) -> bool {
+        self.mpc.prepare(t_next).is_some()
     }
 
     fn qp_cold_restarts(&self) -> u64 {

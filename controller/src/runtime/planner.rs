@@ -109,6 +109,15 @@ pub trait Planner {
         let _ = t;
     }
 
+    /// The last plan went out and the next state is expected at plant time `t_next`: prepare
+    /// what can be done before it arrives (a split real-time iteration's linearisation), so
+    /// that [`Planner::plan`] has less to do. Returns whether anything was prepared. Must not
+    /// allocate. The default: nothing to prepare.
+    fn prepare(&mut self, t_next: f64) -> bool {
+        let _ = t_next;
+        false
+    }
+
     /// Constrained QPs whose warm start failed and were solved again from the cold start,
     /// since construction (the chance-constrained MPC's dense method). The default: none.
     fn qp_cold_restarts(&self) -> u64 {
@@ -119,6 +128,9 @@ pub trait Planner {
 impl<P: Planner + ?Sized> Planner for Box<P> {
     fn plan(&mut self, t: f64, state: &[f64], knots: &mut [f64]) -> PlanOutcome {
         (**self).plan(t, state, knots)
+    }
+    fn prepare(&mut self, t_next: f64) -> bool {
+        (**self).prepare(t_next)
     }
     fn model(&self) -> ModelTag {
         (**self).model()

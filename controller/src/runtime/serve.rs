@@ -168,6 +168,10 @@ pub struct ControllerReport {
     /// microseconds.
     #[serde(default)]
     pub notify_us: Percentiles,
+    /// Preparing the next cycle after the command went out (split real-time iterations:
+    /// prediction, linearisation, condensing), microseconds; not part of `cycle_us`.
+    #[serde(default)]
+    pub prepare_us: Percentiles,
     /// Message counts.
     pub messages: ControllerMessages,
     /// Cycles over budget (bridged by the shifted previous plan).
@@ -374,6 +378,8 @@ fn answer<P: Planner>(
     if let Some(cmd) = cycle.last_command() {
         books.answered(state, cmd, cycle.counters(), &marks);
     }
+    // The next cycle's preparation, while the plant integrates.
+    cycle.prepare_next();
     Ok(())
 }
 
@@ -413,6 +419,7 @@ fn report<P: Planner>(
         solve_us: cycle.solve_times().percentiles(),
         publish_us: books.publish_hist.percentiles(),
         notify_us: books.notify_hist.percentiles(),
+        prepare_us: cycle.prepare_times().percentiles(),
         messages: ControllerMessages {
             states_received: k.states_received,
             states_missed: k.states_missed,
