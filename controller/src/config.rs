@@ -591,6 +591,10 @@ pub struct OcpSpec {
     pub nodes: usize,
     /// RK4 substeps per control interval.
     pub substeps: usize,
+    /// The offline SQP's iteration limit (absent: 400; 200 with `[[constraint]]`). A solve
+    /// that stops at it is reported and `gpc ocp` exits 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<usize>,
 }
 
 impl Default for OcpSpec {
@@ -606,6 +610,7 @@ impl Default for OcpSpec {
             degree: 7,
             nodes: 15,
             substeps: 25,
+            max_iterations: None,
         }
     }
 }
@@ -1184,6 +1189,9 @@ impl Config {
         }
         if o.substeps == 0 {
             return Err(invalid("ocp.substeps", "must be at least 1"));
+        }
+        if o.max_iterations == Some(0) {
+            return Err(invalid("ocp.max_iterations", "must be at least 1"));
         }
         check_weights("ocp", o.epsilon, &o.q_weights, o.r_weight)?;
         check_bounds("ocp", o.torque_min, o.torque_max)?;

@@ -292,7 +292,7 @@ pub fn offline_coupled_ocp(cfg: &Config) -> Result<OfflineCoupledOcp, ConfigErro
         ClarabelQp::new(p.grid.knots()),
         p.bounds[0].0,
         p.bounds[0].1,
-        SqpOptions::default(),
+        offline_options(cfg, OFFLINE_ITERATIONS),
     ))
 }
 
@@ -314,7 +314,7 @@ pub fn offline_ocp(cfg: &Config) -> Result<OfflineOcp, ConfigError> {
         BoxQp::new(p.grid.knots()),
         p.bounds[0].0,
         p.bounds[0].1,
-        SqpOptions::default(),
+        offline_options(cfg, OFFLINE_ITERATIONS),
     ))
 }
 
@@ -334,9 +334,19 @@ pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
         // Without the mean-tracking residuals, the variance residuals dominate and do not vanish
         // at the optimum: Gauss-Newton converges linearly here (about 0.93 per iteration on
         // section V.B), hence more iterations than the default.
-        SqpOptions {
-            max_iterations: 400,
-            ..SqpOptions::default()
-        },
+        offline_options(cfg, 400),
     ))
+}
+
+/// The offline Gauss-Newton SQP's default iteration limit: section V.B converges in 35, the
+/// shipped two- and three-parameter problems in about 100 and 200 (Gauss-Newton converges
+/// linearly where the residuals do not vanish at the optimum).
+pub const OFFLINE_ITERATIONS: usize = 400;
+
+/// The offline SQP's settings: `[ocp] max_iterations`, else `limit`.
+pub fn offline_options(cfg: &Config, limit: usize) -> SqpOptions {
+    SqpOptions {
+        max_iterations: cfg.ocp.max_iterations.unwrap_or(limit),
+        ..SqpOptions::default()
+    }
 }

@@ -572,3 +572,56 @@ fn cstr_runs_do_mpcs_example_in_closed_loop() {
     assert_eq!(corner["failed_cycles"], 0);
     assert_eq!(corner["x"].as_array().unwrap().len(), 50);
 }
+
+/// Every shipped drivetrain example's offline OCP converges (the two- and three-parameter
+/// problems need about 100 and 200 Gauss-Newton iterations, within the default limit).
+#[test]
+fn the_multi_parameter_ocps_converge() {
+    for name in ["two_parameters.toml", "three_parameters.toml"] {
+        let out = temp(&format!("converge-{name}.json"));
+        let path = config_path(name);
+        let args = [
+            "ocp",
+            "--config",
+            s(&path),
+            "--samples",
+            "20",
+            "--out",
+            s(&out),
+        ];
+        stdout_of(&gpc(&args), "gpc ocp");
+        let v = json(&out);
+        assert_eq!(v["status"], "Converged", "{name}: {v}");
+    }
+}
+
+/// A solve that stops at `[ocp] max_iterations` writes its last iterate, says so and exits 1.
+#[test]
+fn an_ocp_stopped_at_its_iteration_limit_exits_1() {
+    let (cfg, out) = (temp("limit-10.toml"), temp("limit-10.json"));
+    std::fs::write(&cfg, "[ocp]\nmax_iterations = 10\n").unwrap();
+    let o = gpc(&[
+        "ocp",
+        "--config",
+        s(&cfg),
+        "--samples",
+        "20",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("did not converge") && err.contains("max_iterations"),
+        "{err}"
+    );
+    let v = json(&out);
+    assert_eq!(
+        (v["status"].as_str(), v["iterations"].as_u64()),
+        (Some("MaxIterations"), Some(10))
+    );
+    std::fs::write(&cfg, "[ocp]\nmax_iterations = 0\n").unwrap();
+    let o = gpc(&["ocp", "--config", s(&cfg), "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("ocp.max_iterations"));
+}

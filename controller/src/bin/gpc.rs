@@ -10,7 +10,7 @@ use controller::model::{Describe, Drivetrain, FromParameters, Model, ModelKind, 
 use controller::mpc::{AnyMpc, Mode, MpcSettings};
 use controller::ocp::{
     computed_torque, ChanceConstrained, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp,
-    Setpoint, SqpOptions, Trajectory,
+    Setpoint, Trajectory,
 };
 use controller::output::{check_outputs, OutputError};
 use controller::paper::{table1, Table1Row};
@@ -32,7 +32,8 @@ use std::time::Instant;
     version,
     about = "Offline gPC analysis: Table I, propagation, the robust OCP of section V.B, and the \
              effective configuration",
-    after_help = "Exit codes: 0 success, 2 bad input, 1 other failure."
+    after_help = "Exit codes: 0 success, 2 bad input, 1 other failure (`ocp`: the SQP stopped short \
+                  of an optimum; its last iterate is written)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -575,7 +576,6 @@ fn solve_offline<O: OfflineSolver>(
     let start = Instant::now();
     let report = ocp.solve(&mut u);
     let seconds = start.elapsed().as_secs_f64();
-    warn_unless_optimal(&report.status, report.iterations);
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
@@ -598,7 +598,7 @@ fn solve_offline<O: OfflineSolver>(
         plot_ocp(path, ocp.shooting(), &model, &params, cfg, [&u_ct, &u])?;
         wrote(path);
     }
-    Ok(())
+    unless_optimal(&report.status, report.iterations, out)
 }
 
 /// The model, the computed-torque knots on the shooting grid (the start of every solve) and their
@@ -613,10 +613,20 @@ fn computed_torque_start<S: Trajectory>(
     (model, u_ct, k_ct)
 }
 
-fn warn_unless_optimal(status: &controller::ocp::SqpStatus, iterations: usize) {
-    if !status.is_optimal() {
-        eprintln!("warning: the SQP stopped with status {status:?} after {iterations} iterations");
+/// A solve that stopped short of an optimum fails (exit 1) once its results are written.
+fn unless_optimal(
+    status: &controller::ocp::SqpStatus,
+    iterations: usize,
+    out: &Path,
+) -> Result<(), Failure> {
+    if status.is_optimal() {
+        return Ok(());
     }
+    Err(Failure::Other(format!(
+        "the SQP did not converge: it stopped with status {status:?} after {iterations} \
+         iterations ([ocp] max_iterations raises the limit); its last iterate is in {}",
+        out.display()
+    )))
 }
 
 /// `samples` seeded draws of the uncertain parameters.
@@ -672,13 +682,9 @@ fn solve_constrained_ocp(
         .map_err(|e| Failure::Other(e.to_string()))?;
     let mut u = u_ct.clone();
     let start = Instant::now();
-    let options = SqpOptions {
-        max_iterations: 200,
-        ..SqpOptions::default()
-    };
+    let options = setup::offline_options(cfg, 200);
     let report = chance.solve(&mut ocp, &mut u, &Ramp, options);
     let seconds = start.elapsed().as_secs_f64();
-    warn_unless_optimal(&report.status, report.iterations);
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
@@ -767,7 +773,7 @@ fn solve_constrained_ocp(
         plot_ocp(path, &ocp.shooting, &model, &params, cfg, [&u_ct, &u])?;
         wrote(path);
     }
-    Ok(())
+    unless_optimal(&report.status, report.iterations, out)
 }
 
 /// What `gpc ocp` was asked for a setpoint model: the loaded configuration, the Monte Carlo

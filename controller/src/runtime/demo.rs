@@ -136,6 +136,10 @@ pub struct DemoReport {
     pub cycle_us: Percentiles,
     /// The plant's round trip: state published -> answering command held, microseconds.
     pub round_trip_us: Percentiles,
+    /// Split real-time iterations (`[mpc] phases = "split"`): the controller's preparation
+    /// after each command, microseconds, outside `cycle_us` (the key only then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prepare_us: Option<Percentiles>,
     /// The message counts.
     pub messages: LoopMessages,
     /// Plant periods skipped plus controller plans over budget (both named apart below).
@@ -437,6 +441,7 @@ pub fn summarise(
         constraints: bound_checks(cfg, &recorded_states(&rows)),
         cycle_us: ctrl.report.cycle_us,
         round_trip_us: plant.round_trip_us,
+        prepare_us: (ctrl.report.prepare_us.count > 0).then_some(ctrl.report.prepare_us),
         messages: LoopMessages::of(&plant, &ctrl),
         deadline_misses: plant.overruns + ctrl.report.deadline_misses,
         plant_periods_skipped: plant.overruns,

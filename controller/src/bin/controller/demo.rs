@@ -181,11 +181,16 @@ fn final_line(report: &DemoReport) -> String {
             format!("{}: {}", report.model, parts.join(", "))
         }
     };
+    let cycle = match &report.prepare_us {
+        Some(p) => format!(
+            "cycle (feedback) p50 {:.1} us, preparation p50 {:.1} us",
+            report.cycle_us.p50, p.p50
+        ),
+        None => format!("cycle p50 {:.1} us", report.cycle_us.p50),
+    };
     format!(
-        "demo: {plant}, cycle p50 {:.1} us, round trip p50 {:.1} us, lost {}, plant periods \
-         skipped {}, plans late {} softened {} failed {} (infeasible {}), watchdog events \
-         {}{estimate}",
-        report.cycle_us.p50,
+        "demo: {plant}, {cycle}, round trip p50 {:.1} us, lost {}, plant periods skipped {}, \
+         plans late {} softened {} failed {} (infeasible {}), watchdog events {}{estimate}",
         report.round_trip_us.p50,
         report.messages.lost,
         report.plant_periods_skipped,
