@@ -358,6 +358,7 @@ where
         record: false,
         hold_until_command: false,
         slow_down: 1.0,
+        spin_us: 0.0,
     };
     match PlantSetup::<M, NX, NU>::new(cfg, &flags) {
         Ok(setup) => {
@@ -868,6 +869,7 @@ where
         record: false,
         hold_until_command: false,
         slow_down: 1.0,
+        spin_us: 0.0,
     };
     let mut plant = PlantSetup::<M, NX, NU>::new(cfg, &flags)
         .map_err(|e| TestCaseError::fail(format!("plant setup: {e}")))?

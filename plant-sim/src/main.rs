@@ -133,6 +133,10 @@ struct Args {
     /// controller that cannot keep the real rate (at most 1000).
     #[arg(long, default_value_t = 1.0, value_name = "K")]
     slow_down: f64,
+    /// After publishing a state, poll for its command this long, us, before sleeping on the
+    /// command event (never past the period's deadline; 0: sleep at once).
+    #[arg(long, default_value_t = 0.0, value_name = "US")]
+    spin_us: f64,
 }
 
 /// The plant of model `M` (the configuration's), run until its duration or a signal.
@@ -168,6 +172,7 @@ where
             record: args.record.is_some(),
             hold_until_command: args.hold_until_command,
             slow_down: args.slow_down,
+            spin_us: args.spin_us,
         },
     )?;
     for warning in outside_prior_warnings(cfg, &setup.settings.parameters)? {

@@ -60,6 +60,9 @@ fn controller_rejects_bad_flags() {
     expect_2("controller", &["run", "--mode", "fancy"], "fancy");
     expect_2("controller", &["run", "--channel", "/x"], "--channel");
     expect_2("controller", &["run", "--budget-us", "0"], "--budget-us");
+    expect_2("controller", &["run", "--spin-us", "-1"], "--spin-us");
+    expect_2("controller", &["run", "--spin-us", "5000"], "--spin-us");
+    expect_2("plant-sim", &["--spin-us", "nan"], "--spin-us");
     expect_2("controller", &["demo"], "--out");
     expect_2(
         "controller",

@@ -95,6 +95,9 @@ enum Cmd {
     ClosedLoop(closed_loop::ClosedLoopArgs),
 }
 
+/// The longest spin window around a due state, us.
+const MAX_SPIN_US: f64 = 2000.0;
+
 /// Settings shared by `run` and `demo` (the demo passes them on to `run`).
 #[derive(Args, Debug, Clone)]
 struct ControllerOpts {
@@ -113,6 +116,12 @@ struct ControllerOpts {
     /// burns a core; not for a loaded machine).
     #[arg(long)]
     busy_poll: bool,
+    /// With event wake-ups, wake this long before the next state is due and poll for it
+    /// until as long after (the due time learnt from the states' timestamps); the demo passes
+    /// it to plant-sim too, which polls for the command that long after publishing a state.
+    /// 0: sleep on the events alone.
+    #[arg(long, default_value_t = 0.0, value_name = "US")]
+    spin_us: f64,
     /// Time budget of one plan, microseconds; a later plan is replaced by the shifted previous
     /// plan and counted as a deadline miss.
     #[arg(long, default_value_t = 5000.0, value_name = "US")]
@@ -283,6 +292,9 @@ impl ControllerOpts {
         if self.busy_poll {
             a.push("--busy-poll".into());
         }
+        if self.spin_us > 0.0 {
+            a.extend(["--spin-us".into(), self.spin_us.to_string()]);
+        }
         if let Some(p) = self.rt_priority {
             a.extend(["--rt-priority".into(), p.to_string()]);
         }
@@ -305,6 +317,12 @@ impl ControllerOpts {
         positive("--budget-us", self.budget_us)?;
         positive("--max-state-age-ms", self.max_state_age_ms)?;
         positive("--state-timeout-ms", self.state_timeout_ms)?;
+        if !(self.spin_us.is_finite() && (0.0..=MAX_SPIN_US).contains(&self.spin_us)) {
+            return Err(bad(format!(
+                "--spin-us must lie in [0, {MAX_SPIN_US}] (a share of the 10 ms period), got {}",
+                self.spin_us
+            )));
+        }
         Ok(cfg)
     }
 }
@@ -413,6 +431,7 @@ fn run(a: RunArgs) -> Result<()> {
         record_capacity: if a.record.is_some() { a.record_rows } else { 0 },
         max_runtime_ns: None,
         artificial_delay_ns: (a.artificial_delay_ms * 1e6) as u64,
+        spin_ns: (a.opts.spin_us * 1e3) as u64,
     };
     tracing::debug!(?rt, "real-time set-up");
     let (report, recorder) = serve_mode(&cfg, a.opts.mode, cycle, &settings)?;

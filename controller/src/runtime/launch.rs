@@ -437,6 +437,8 @@ pub struct PlantArgs<'a> {
     pub hold_until_command: bool,
     /// `--slow-down K` (`None`: real time).
     pub slow_down: Option<f64>,
+    /// `--spin-us` (`None`: plant-sim's default).
+    pub spin_us: Option<f64>,
 }
 
 impl PlantArgs<'_> {
@@ -475,6 +477,9 @@ impl PlantArgs<'_> {
         }
         if let Some(k) = self.slow_down {
             a.extend(["--slow-down".into(), k.to_string()]);
+        }
+        if let Some(us) = self.spin_us {
+            a.extend(["--spin-us".into(), us.to_string()]);
         }
         a.extend(self.disturbance.args());
         a
@@ -532,6 +537,7 @@ where
             record: false,
             hold_until_command: a.hold_until_command,
             slow_down: a.slow_down.unwrap_or(1.0),
+            spin_us: a.spin_us.unwrap_or(0.0),
         },
     )?;
     Ok(())

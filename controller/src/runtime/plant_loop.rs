@@ -207,6 +207,12 @@ pub struct PlantReport {
     /// answered; [`NO_COMMAND_WARNING_NS`] in, plant-sim warns once).
     #[serde(default)]
     pub no_command_s: f64,
+    /// CPU time the plant process used (user + system), seconds.
+    #[serde(default)]
+    pub cpu_s: f64,
+    /// Wall time of the run, seconds (`cpu_s / wall_s`: the share of one core).
+    #[serde(default)]
+    pub wall_s: f64,
     /// SIGINT/SIGTERM/SIGHUP ended the run before its duration (the key only then).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
@@ -252,6 +258,9 @@ pub struct PlantFlags<'a> {
     /// `--slow-down K`: every wall-clock period (integration, publication, watchdog) K times
     /// longer, the plant's steps in its own time unchanged (1: real time).
     pub slow_down: f64,
+    /// `--spin-us`: after publishing a state, poll for its command this long (us) before
+    /// sleeping on the command event (0: sleep at once); never past the period's deadline.
+    pub spin_us: f64,
 }
 
 /// The drivetrain's motor limit when `--torque-limit` is not given, N m.
@@ -291,6 +300,9 @@ pub struct LoopSettings {
     /// first state), so that a model whose initial state is not at rest under the safe input
     /// is not left to drift while the controller starts up.
     pub hold_until_command: bool,
+    /// After publishing a state, poll for its command this long (ns) before sleeping on the
+    /// command event (0: sleep at once); never past the period's deadline.
+    pub spin_ns: u64,
 }
 
 /// After this long from the first state without an accepted command, plant-sim warns (once)
@@ -473,8 +485,17 @@ fn check_limits(f: &PlantFlags) -> Result<()> {
             f.slow_down
         )));
     }
+    if !(f.spin_us.is_finite() && (0.0..=MAX_SPIN_US).contains(&f.spin_us)) {
+        return Err(bad(format!(
+            "--spin-us must lie in [0, {MAX_SPIN_US}], got {}",
+            f.spin_us
+        )));
+    }
     Ok(())
 }
+
+/// The longest `--spin-us`, us.
+pub const MAX_SPIN_US: f64 = 2000.0;
 
 /// The largest `--slow-down`: a 1 kHz plant then steps once a second.
 pub const MAX_SLOW_DOWN: f64 = 1000.0;
@@ -695,6 +716,7 @@ where
                 model: cfg.model,
                 parameters,
                 hold_until_command: f.hold_until_command,
+                spin_ns: (f.spin_us * 1e3) as u64,
             },
         })
     }
@@ -739,6 +761,9 @@ impl PlantPorts {
 struct RoundTrip {
     ring: [(u64, u64); RING],
     hist: LatencyHistogram,
+    /// The newest state published and the newest one answered.
+    newest: u64,
+    newest_answered: u64,
 }
 
 impl RoundTrip {
@@ -746,11 +771,14 @@ impl RoundTrip {
         Self {
             ring: [(0, 0); RING],
             hist: LatencyHistogram::new(),
+            newest: 0,
+            newest_answered: 0,
         }
     }
 
     fn published(&mut self, seq: u64, ts: u64) {
         self.ring[(seq as usize) % RING] = (seq, ts);
+        self.newest = seq;
     }
 
     fn answered(&mut self, state_seq: u64, now: u64) {
@@ -758,6 +786,12 @@ impl RoundTrip {
         if s == state_seq && s != 0 {
             self.hist.record_ns(now.saturating_sub(ts));
         }
+        self.newest_answered = self.newest_answered.max(state_seq);
+    }
+
+    /// Whether the newest state published has its command.
+    fn last_answered(&self) -> bool {
+        self.newest_answered >= self.newest
     }
 }
 
@@ -779,6 +813,8 @@ struct PlantLoop<'a, M, const NX: usize, const NU: usize> {
     first_command_ns: u64,
     /// The warning that no controller answers has been given.
     warned_silence: bool,
+    /// Until when the loop polls for the last state's command (the spin window).
+    spin_until_ns: u64,
 }
 
 impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX, NU> {
@@ -789,6 +825,7 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
         let s = self.core.measure(ts, noise, extra, self.run_id);
         self.round_trip.published(s.seq, ts);
         self.ports.states.send(&s);
+        self.spin_until_ns = monotonic_ns() + self.settings.spin_ns;
         self.recorder.push(PlantRecord::of(
             s.plant_time,
             &self.core.state(),
@@ -826,7 +863,8 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
     }
 
     /// Waits for the period's deadline, holding every command as soon as it arrives. Returns
-    /// `false` on SIGTERM/SIGINT or a controller of another model.
+    /// `false` on SIGTERM/SIGINT or a controller of another model. Within the spin window
+    /// after a publication, until its command came, it polls instead of sleeping.
     fn wait_for(&mut self, deadline: u64) -> bool {
         loop {
             self.take_command();
@@ -836,6 +874,10 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
             let now = monotonic_ns();
             if now >= deadline {
                 return true;
+            }
+            if now < self.spin_until_ns && !self.round_trip.last_answered() {
+                std::hint::spin_loop();
+                continue;
             }
             match self.ports.waiter.wait_ns(deadline - now) {
                 // On a failing ppoll, plain pacing rather than a spin.
@@ -1013,6 +1055,8 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
                 .map(|(n, v)| (n.to_string(), *v))
                 .collect(),
             no_command_s: self.no_command_s(end_ns),
+            cpu_s: super::clock::cpu_seconds(),
+            wall_s: end_ns.saturating_sub(self.first_state_ns) as f64 * 1e-9,
             interrupted,
             recording_error: None,
         }
@@ -1041,6 +1085,7 @@ pub fn plant_loop<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
         first_state_ns: 0,
         first_command_ns: 0,
         warned_silence: false,
+        spin_until_ns: 0,
     };
     tracing::info!(
         channel = %settings.names.channel,
@@ -1100,6 +1145,7 @@ mod tests {
             record: true,
             hold_until_command: false,
             slow_down: 1.0,
+            spin_us: 0.0,
         }
     }
 

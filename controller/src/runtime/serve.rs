@@ -43,6 +43,33 @@ pub struct ServeSettings {
     /// Fault injection for tests of a slow controller: hold each command until this many ns
     /// after its state was received (0: off). The plant must never block on it.
     pub artificial_delay_ns: u64,
+    /// With event wake-ups: wake this long (ns) before the next state is due (its publication
+    /// time learnt from the last two) and poll for it from then until as long after it is due
+    /// (0: sleep on the event alone).
+    pub spin_ns: u64,
+}
+
+/// When the next state is due, from the plant's publication timestamps (`CLOCK_MONOTONIC`,
+/// the same clock here) of the last two states taken.
+#[derive(Clone, Copy, Debug, Default)]
+struct Arrival {
+    last: Option<(u64, u64)>,
+    period_ns: Option<u64>,
+}
+
+impl Arrival {
+    /// A state `seq` published at `ts` was taken.
+    fn taken(&mut self, seq: u64, ts: u64) {
+        if let Some((seq0, ts0)) = self.last.filter(|&(seq0, ts0)| seq > seq0 && ts > ts0) {
+            self.period_ns = Some((ts - ts0) / (seq - seq0));
+        }
+        self.last = Some((seq, ts));
+    }
+
+    /// When the next state is due (ns), if a period is known.
+    fn due_ns(&self) -> Option<u64> {
+        Some(self.last?.1 + self.period_ns?)
+    }
 }
 
 /// Telemetry is published this often (ns), after a cycle, outside its timing.
@@ -186,6 +213,12 @@ pub struct ControllerReport {
     pub cycle_allocations: Option<CycleAllocations>,
     /// The last published parameter estimate (`null` unless the planner estimates).
     pub last_estimate: Option<PublishedEstimate>,
+    /// CPU time the controller process used (user + system), seconds.
+    #[serde(default)]
+    pub cpu_s: f64,
+    /// Wall time of the loop, seconds (`cpu_s / wall_s`: the share of one core).
+    #[serde(default)]
+    pub wall_s: f64,
 }
 
 /// What `controller run` writes (`controller.json`): the planning mode, then the figures.
@@ -229,13 +262,24 @@ impl ControllerPorts {
         })
     }
 
-    /// The newest state, waiting for one as `wake` says (up to 50 ms with events).
-    fn next_state(&mut self, wake: WakeMode) -> Option<Measurement> {
+    /// The newest state, waiting for one as `wake` says (up to 50 ms with events; with a spin
+    /// window around the state's due time `due`, polling inside it).
+    fn next_state(
+        &mut self,
+        wake: WakeMode,
+        spin_ns: u64,
+        due: Option<u64>,
+    ) -> Option<Measurement> {
         match wake {
             WakeMode::Event => {
                 // Take a state that is already there first; sleep only if none is.
                 if let Some(s) = self.states.take_latest() {
                     return Some(s);
+                }
+                if let Some(due) = due.filter(|_| spin_ns > 0) {
+                    if let Some(s) = self.spin_window(due, spin_ns) {
+                        return Some(s);
+                    }
                 }
                 match self.waiter.wait_ns(50_000_000) {
                     Wake::Notified => self.states.take_latest(),
@@ -255,6 +299,28 @@ impl ControllerPorts {
                 s
             }
         }
+    }
+
+    /// Sleeps on the state event until `spin_ns` before `due`, then polls the subscriber until
+    /// `spin_ns` after it; the state if one came. A state due long ago (a plant that stopped)
+    /// gets no window.
+    fn spin_window(&mut self, due: u64, spin_ns: u64) -> Option<Measurement> {
+        let now = monotonic_ns();
+        let (open, close) = (due.saturating_sub(spin_ns), due + spin_ns);
+        if now >= close {
+            return None;
+        }
+        if now < open && self.waiter.wait_ns(open - now) == Wake::Notified {
+            return self.states.take_latest();
+        }
+        while monotonic_ns() < close {
+            if let Some(s) = self.states.take_latest() {
+                self.waiter.drain();
+                return Some(s);
+            }
+            std::hint::spin_loop();
+        }
+        None
     }
 }
 
@@ -409,6 +475,7 @@ fn report<P: Planner>(
     ports: &ControllerPorts,
     books: &Bookkeeping,
     wake: WakeMode,
+    wall_s: f64,
 ) -> ControllerReport {
     let k = *cycle.counters();
     let send_errors = ports.commands.send_errors;
@@ -441,6 +508,8 @@ fn report<P: Planner>(
                 high: c.estimate_high,
                 ess: c.ess,
             }),
+        cpu_s: super::clock::cpu_seconds(),
+        wall_s,
     }
 }
 
@@ -468,6 +537,7 @@ pub fn serve<P: Planner>(
     let mut last_state_ns = start_ns;
     let mut in_timeout = false;
     let mut next_telemetry_ns = start_ns + TELEMETRY_PERIOD_NS;
+    let mut arrival = Arrival::default();
     tracing::info!(
         planner = cycle.planner().name(),
         channel = %settings.channel,
@@ -482,9 +552,10 @@ pub fn serve<P: Planner>(
         {
             break;
         }
-        match ports.next_state(settings.wake) {
+        match ports.next_state(settings.wake, settings.spin_ns, arrival.due_ns()) {
             Some(state) => {
                 last_state_ns = monotonic_ns();
+                arrival.taken(state.seq, state.timestamp_ns);
                 in_timeout = false;
                 if let Err(issue) = answer(&mut cycle, &mut ports, &mut books, &state, settings) {
                     return Err(PortError {
@@ -515,6 +586,28 @@ pub fn serve<P: Planner>(
             send_telemetry(&cycle, &mut ports, &books);
         }
     }
-    let report = report(&cycle, &ports, &books, settings.wake);
+    let wall_s = monotonic_ns().saturating_sub(start_ns) as f64 * 1e-9;
+    let report = report(&cycle, &ports, &books, settings.wake, wall_s);
     Ok((report, books.recorder))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Arrival;
+
+    #[test]
+    fn the_next_state_is_due_one_learnt_period_after_the_last() {
+        let mut a = Arrival::default();
+        assert_eq!(a.due_ns(), None);
+        a.taken(1, 1_000_000);
+        assert_eq!(a.due_ns(), None, "one state: no period yet");
+        a.taken(2, 11_000_000);
+        assert_eq!(a.due_ns(), Some(21_000_000));
+        // Two states overwritten in between: still 10 ms per sequence number.
+        a.taken(5, 41_000_000);
+        assert_eq!(a.due_ns(), Some(51_000_000));
+        // A new plant run restarts its numbers: the old period stands until a new one is seen.
+        a.taken(1, 60_000_000);
+        assert_eq!(a.due_ns(), Some(70_000_000));
+    }
 }

@@ -94,6 +94,7 @@ pub fn demo(mut a: DemoArgs) -> Result<()> {
         // an equilibrium of the safe input: its clock waits for the first plan.
         hold_until_command: cfg.model != ModelKind::Drivetrain,
         slow_down: a.plant.slow_down,
+        spin_us: (o.spin_us > 0.0).then_some(o.spin_us),
     };
     // The flags passed on to plant-sim, with its own checks: a bad one is refused (exit 2,
     // naming it) before any process starts or any file is written.

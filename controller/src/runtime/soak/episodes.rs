@@ -279,6 +279,7 @@ pub(super) fn episode_plant<'a>(
         // waits for the first plan (the drivetrain is at rest under torque 0).
         hold_until_command: plan.cfg.model != ModelKind::Drivetrain,
         slow_down: plan.slow_down,
+        spin_us: None,
     }
 }
 
