@@ -47,6 +47,19 @@ fn gpc(args: &[&str]) -> Output {
     run(env!("CARGO_BIN_EXE_gpc"), args)
 }
 
+/// `gpc ocp --config cfg --samples 20 --out out`.
+fn gpc_ocp(cfg: &Path, out: &Path) -> Output {
+    gpc(&[
+        "ocp",
+        "--config",
+        s(cfg),
+        "--samples",
+        "20",
+        "--out",
+        s(out),
+    ])
+}
+
 fn stdout_of(o: &Output, what: &str) -> String {
     assert!(
         o.status.success(),
@@ -156,18 +169,7 @@ fn paper_toml_propagates_like_no_config() {
 fn free_reference_solves_section_iv_b() {
     let out = temp("free.json");
     let cfg = config_path("free_reference.toml");
-    stdout_of(
-        &gpc(&[
-            "ocp",
-            "--config",
-            s(&cfg),
-            "--samples",
-            "20",
-            "--out",
-            s(&out),
-        ]),
-        "gpc ocp",
-    );
+    stdout_of(&gpc_ocp(&cfg, &out), "gpc ocp");
     let v = json(&out);
     assert_eq!(v["reference"], "free");
     assert!(v["end_state_violation"].as_f64().unwrap() < 1e-6, "{v}");
@@ -580,16 +582,7 @@ fn the_multi_parameter_ocps_converge() {
     for name in ["two_parameters.toml", "three_parameters.toml"] {
         let out = temp(&format!("converge-{name}.json"));
         let path = config_path(name);
-        let args = [
-            "ocp",
-            "--config",
-            s(&path),
-            "--samples",
-            "20",
-            "--out",
-            s(&out),
-        ];
-        stdout_of(&gpc(&args), "gpc ocp");
+        stdout_of(&gpc_ocp(&path, &out), "gpc ocp");
         let v = json(&out);
         assert_eq!(v["status"], "Converged", "{name}: {v}");
     }
@@ -600,15 +593,7 @@ fn the_multi_parameter_ocps_converge() {
 fn an_ocp_stopped_at_its_iteration_limit_exits_1() {
     let (cfg, out) = (temp("limit-10.toml"), temp("limit-10.json"));
     std::fs::write(&cfg, "[ocp]\nmax_iterations = 10\n").unwrap();
-    let o = gpc(&[
-        "ocp",
-        "--config",
-        s(&cfg),
-        "--samples",
-        "20",
-        "--out",
-        s(&out),
-    ]);
+    let o = gpc_ocp(&cfg, &out);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

@@ -53,8 +53,9 @@ fn unchanged(name: &str, args: &[&str]) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The violation rates' confidence intervals, added after bbc8a2a (the only keys added).
-const ADDED_KEYS: [&str; 2] = ["draws_interval", "time_interval"];
+/// The keys added after bbc8a2a (the only ones): the violation rates' confidence intervals
+/// and the configuration's `[mpc] phases` (its default, `whole`, is bbc8a2a's iteration).
+const ADDED_KEYS: [&str; 3] = ["draws_interval", "time_interval", "phases"];
 
 /// `text` (a campaign JSON) without [`ADDED_KEYS`], pretty-printed: every key and number that
 /// bbc8a2a wrote must be unchanged, the additions aside.

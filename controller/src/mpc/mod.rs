@@ -98,6 +98,23 @@ pub struct CycleOutcome {
     pub infeasible: bool,
 }
 
+impl CycleOutcome {
+    /// A cycle that has done nothing yet but what `phases` holds: solved until an iteration
+    /// fails.
+    fn started(phases: PhaseTimes) -> Self {
+        Self {
+            solved: true,
+            iterations: 0,
+            qp_iterations: 0,
+            cost: f64::NAN,
+            phases,
+            softened: 0,
+            max_slack: 0.0,
+            infeasible: false,
+        }
+    }
+}
+
 /// Where one cycle's time went, ns (`iterations` real-time iterations summed).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct PhaseTimes {
@@ -818,16 +835,7 @@ where
     fn whole_iterations(&mut self, t: f64, x: [f64; NX], phases: PhaseTimes) -> CycleOutcome {
         let clock = std::time::Instant::now();
         self.set_up(t, x);
-        let mut outcome = CycleOutcome {
-            solved: true,
-            iterations: 0,
-            qp_iterations: 0,
-            cost: f64::NAN,
-            phases,
-            softened: 0,
-            max_slack: 0.0,
-            infeasible: false,
-        };
+        let mut outcome = CycleOutcome::started(phases);
         outcome.phases.shift_ns = clock.elapsed().as_nanos() as u64;
         for _ in 0..self.iterations {
             if !self.iterate(&mut outcome, t) {

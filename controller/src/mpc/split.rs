@@ -127,16 +127,7 @@ where
         let x_next = self.predict(t, x, t_next)?;
         self.set_up(t_next, x_next);
         phases.shift_ns = clock.elapsed().as_nanos() as u64;
-        let mut outcome = CycleOutcome {
-            solved: true,
-            iterations: 0,
-            qp_iterations: 0,
-            cost: f64::NAN,
-            phases,
-            softened: 0,
-            max_slack: 0.0,
-            infeasible: false,
-        };
+        let mut outcome = CycleOutcome::started(phases);
         for _ in 1..self.iterations {
             if !self.iterate(&mut outcome, t_next) {
                 return None;
@@ -187,10 +178,7 @@ where
             iterations: p.iterations + u32::from(result.is_ok()),
             qp_iterations: p.qp_iterations + result.unwrap_or(0),
             cost: p.cost,
-            phases: PhaseTimes::default(),
-            softened: 0,
-            max_slack: 0.0,
-            infeasible: false,
+            ..CycleOutcome::started(PhaseTimes::default())
         };
         outcome.phases.add(self.sqp.iteration_times());
         outcome.phases.linearise_ns = 0;

@@ -260,16 +260,7 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     /// A real-time iteration: linearise at `u`, solve one QP, take the full step. Returns the
     /// cost at `u` (before the step) and the QP iterations.
     pub fn real_time_iteration(&mut self, u: &mut [f64]) -> Result<(f64, u32), SqpStatus> {
-        self.times = IterationTimes::default();
-        let t = Instant::now();
-        let cost = self.shooting.linearise(u);
-        self.times.linearise_ns = ns_since(t);
-        if !cost.is_finite() {
-            return Err(SqpStatus::NonFinite);
-        }
-        let t = Instant::now();
-        self.shooting.condense();
-        self.times.condense_ns = ns_since(t);
+        let cost = self.prepare(u)?;
         let t = Instant::now();
         let it = self.qp_step(u).map_err(SqpStatus::QpFailed);
         self.times.qp_ns = ns_since(t);

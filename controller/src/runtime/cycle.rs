@@ -421,6 +421,15 @@ mod tests {
         ModelTag::new("drivetrain", 2, 1).unwrap()
     }
 
+    /// The plan of a [`Scripted`] planner that neither fails nor dawdles.
+    fn planned(t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
+        Scripted {
+            fail: false,
+            sleep_ms: 0,
+        }
+        .plan(t, x, knots)
+    }
+
     /// A planner that remembers the times it was asked to prepare for.
     #[derive(Default)]
     struct Preparing {
@@ -432,11 +441,7 @@ mod tests {
             drivetrain()
         }
         fn plan(&mut self, t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
-            Scripted {
-                fail: false,
-                sleep_ms: 0,
-            }
-            .plan(t, x, knots)
+            planned(t, x, knots)
         }
         fn prepare(&mut self, t_next: f64) -> bool {
             self.asked.push(t_next);
@@ -580,11 +585,7 @@ mod tests {
             drivetrain()
         }
         fn plan(&mut self, t: f64, x: &[f64], knots: &mut [f64]) -> PlanOutcome {
-            Scripted {
-                fail: false,
-                sleep_ms: 0,
-            }
-            .plan(t, x, knots)
+            planned(t, x, knots)
         }
         fn name(&self) -> &'static str {
             "resets"

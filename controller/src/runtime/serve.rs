@@ -199,6 +199,11 @@ pub struct ControllerReport {
     /// prediction, linearisation, condensing), microseconds; not part of `cycle_us`.
     #[serde(default)]
     pub prepare_us: Percentiles,
+    /// The plant publishing a state -> the controller taking it (the wake-up and the
+    /// subscriber), microseconds, both on `CLOCK_MONOTONIC`: the part of the plant's round trip
+    /// before `cycle_us`.
+    #[serde(default)]
+    pub wake_us: Percentiles,
     /// Message counts.
     pub messages: ControllerMessages,
     /// Cycles over budget (bridged by the shifted previous plan).
@@ -342,6 +347,7 @@ struct CycleMarks {
 struct Bookkeeping {
     recorder: Recorder<CycleRecord>,
     cycle_hist: LatencyHistogram,
+    wake_hist: LatencyHistogram,
     publish_hist: LatencyHistogram,
     notify_hist: LatencyHistogram,
     allocs: CycleAllocations,
@@ -360,6 +366,8 @@ impl Bookkeeping {
         m: &CycleMarks,
     ) {
         let cycle_ns = m.published_ns.saturating_sub(m.received_ns);
+        self.wake_hist
+            .record_ns(m.received_ns.saturating_sub(state.timestamp_ns));
         let notify_ns = m.notified_ns.saturating_sub(m.published_ns);
         self.cycle_hist.record_ns(cycle_ns);
         self.publish_hist.record_ns(m.publish_ns);
@@ -487,6 +495,7 @@ fn report<P: Planner>(
         publish_us: books.publish_hist.percentiles(),
         notify_us: books.notify_hist.percentiles(),
         prepare_us: cycle.prepare_times().percentiles(),
+        wake_us: books.wake_hist.percentiles(),
         messages: ControllerMessages {
             states_received: k.states_received,
             states_missed: k.states_missed,
@@ -526,6 +535,7 @@ pub fn serve<P: Planner>(
     let mut books = Bookkeeping {
         recorder: Recorder::new(settings.record_capacity),
         cycle_hist: LatencyHistogram::new(),
+        wake_hist: LatencyHistogram::new(),
         publish_hist: LatencyHistogram::new(),
         notify_hist: LatencyHistogram::new(),
         allocs: CycleAllocations::default(),
