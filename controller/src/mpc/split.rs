@@ -181,8 +181,6 @@ where
             ..CycleOutcome::started(PhaseTimes::default())
         };
         outcome.phases.add(self.sqp.iteration_times());
-        outcome.phases.linearise_ns = 0;
-        outcome.phases.condense_ns = 0;
         self.accept_plan(&mut outcome);
         self.split.measured = Some((t, x));
         if self.adaptive.is_some() {

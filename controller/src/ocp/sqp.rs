@@ -295,8 +295,10 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     /// The feedback phase: the prepared gradient moved by the measured deviation `dx0` from
     /// the predicted initial state (initial-value embedding, `grad + M dx0` with `M` the
     /// Hessian's cross block, [`Shooting::initial_state_block`]), one QP, the full step from
-    /// `u`. No linearisation, no condensing, no allocation. Returns the QP's iterations.
+    /// `u`. No linearisation, no condensing, no allocation. Returns the QP's iterations;
+    /// [`GaussNewton::iteration_times`] then holds the feedback's QP and step alone.
     pub fn feedback(&mut self, u: &mut [f64], dx0: &[f64]) -> Result<u32, SqpStatus> {
+        self.times = IterationTimes::default();
         let t = Instant::now();
         let block = self.shooting.initial_state_block();
         let nx = dx0.len();
