@@ -13,8 +13,8 @@ use super::reference::Reference;
 use crate::model::lanes::{Lanes, ParamLanes, LANES};
 use crate::model::{Model, Pair, PairParams};
 use crate::propagate::{
-    propagate_decoupled, rk4_step_with, rk4_tangent_step_of_pack, rk4_tangent_step_pair,
-    CoeffTrajectory, Collocation, PiecewiseLinear, Tangent, TimeGrid,
+    propagate_decoupled, rk4_step_with, rk4_tangent_step_of_pack, CoeffTrajectory, Collocation,
+    PiecewiseLinear, Tangent, TimeGrid,
 };
 
 /// A discretised OCP seen as a function of the control knots `U`.
@@ -154,8 +154,8 @@ fn step_states<M: Model<NX, NU>, const NX: usize, const NU: usize>(
     }
 }
 
-/// One RK4 step of every pack's state and local sensitivities from `from` into `to`, two packs
-/// at a time.
+/// One RK4 step of every pack's state and local sensitivities from `from` into `to`, pack by
+/// pack.
 #[inline(always)]
 fn step_tangents<M: Model<NX, NU>, const NX: usize, const NU: usize, const NW: usize>(
     model: &M,
@@ -166,21 +166,28 @@ fn step_tangents<M: Model<NX, NU>, const NX: usize, const NU: usize, const NW: u
     u: [[f64; NU]; 3],
     du: [[f64; NW]; 3],
 ) {
-    let mut ts = to.chunks_exact_mut(2);
-    let mut fs = from.chunks_exact(2);
-    let mut ps = params.chunks_exact(2);
+    for ((t, f), p) in to.iter_mut().zip(from).zip(params) {
+        *t = tangent_step_of_pack(model, f, p, h, u, du);
+    }
+}
+
+/// [`rk4_tangent_step_of_pack`] compiled on its own: its register allocation then does not
+/// depend on the forward pass it is called from. Inlined into the pass and paired with the next
+/// pack (so that two packs' stages interleave), the same instructions ran up to 20% slower or
+/// faster from one build to the next as unrelated code moved; on its own, one pack at a time,
+/// the pass is faster than the pair was (docs/performance.md, "Models with several inputs").
+#[inline(never)]
+fn tangent_step_of_pack<M: Model<NX, NU>, const NX: usize, const NU: usize, const NW: usize>(
+    model: &M,
+    from: &Tangent<Lanes, NX, NW>,
+    p: &ParamLanes,
+    h: f64,
+    u: [[f64; NU]; 3],
+    du: [[f64; NW]; 3],
+) -> Tangent<Lanes, NX, NW> {
     // A pack that holds one node (its padding lanes repeat it) carries its tangent's columns
     // in its lanes.
-    let one_point = |p: &ParamLanes| p.used() == 1;
-    for ((t, f), p) in (&mut ts).zip(&mut fs).zip(&mut ps) {
-        let single = [one_point(&p[0]), one_point(&p[1])];
-        [t[0], t[1]] =
-            rk4_tangent_step_pair(model, [&f[0], &f[1]], [&p[0], &p[1]], h, u, du, single);
-    }
-    let rest = ts.into_remainder().iter_mut().zip(fs.remainder());
-    for ((t, f), p) in rest.zip(ps.remainder()) {
-        *t = rk4_tangent_step_of_pack(model, f, p, h, u, du, one_point(p));
-    }
+    rk4_tangent_step_of_pack(model, from, p, h, u, du, p.used() == 1)
 }
 
 impl<M: Model<NX>, R: Reference<NX>, const NX: usize> DecoupledShooting<M, R, NX> {
