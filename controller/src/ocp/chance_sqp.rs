@@ -7,8 +7,8 @@
 //! [`GaussNewton`]'s own box QP on the same data, so that a bound that never binds gives exactly
 //! the unconstrained plan.
 
-use super::cone_qp::{ConeQp, ConeQpError, ConeQpInfo};
 use super::constraint::{ChanceConstraint, ConstraintRows};
+use super::qp::{ConeQp, ConeQpError, ConeQpInfo};
 use super::qp::{QpError, QpSolver};
 use super::reference::Reference;
 use super::shooting::{DecoupledShooting, Shooting};

@@ -17,7 +17,10 @@
 //! Cholesky factor of order `n` serves both the predictor and the corrector. Every buffer is
 //! sized at construction: a solve allocates nothing.
 
-use super::constraint::{ConstraintRows, GroupKind};
+use super::dense::{
+    axpy, cholesky_lower, cholesky_lower_solve, dot, norm2, norm_inf, rank_one_lower,
+};
+use crate::ocp::constraint::{ConstraintRows, GroupKind};
 
 /// Why the dense method stopped without a solution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -714,7 +717,7 @@ impl DenseConeIpm {
                 axpy(-re[j] / self.dee[j], &self.cde[j * n..j * n + b.len], rd);
             }
         }
-        cholesky_solve(&self.kmat, &self.kinv, n, rd);
+        cholesky_lower_solve(&self.kmat, &self.kinv, n, rd);
         for j in 0..self.slacks {
             re[j] /= self.dee[j];
         }
@@ -887,82 +890,6 @@ impl DenseConeIpm {
                 v[m0 + k * p] += add;
             }
         }
-    }
-}
-
-/// `a^T b` on the shorter length, with four partial sums (a serial sum is latency-bound).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let len = a.len().min(b.len());
-    let (a, b) = (&a[..len], &b[..len]);
-    let mut acc = [0.0; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
-
-fn norm2(a: &[f64]) -> f64 {
-    dot(a, a).sqrt()
-}
-
-fn norm_inf(a: &[f64]) -> f64 {
-    a.iter().fold(0.0, |m, v| m.max(v.abs()))
-}
-
-/// `y += a x` on `x`'s length.
-fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += a * x;
-    }
-}
-
-/// `K += c v v^T` on the lower triangle of the leading `len x len` block (`K` is `n x n`,
-/// row-major), `len = v.len()`.
-fn rank_one_lower(k: &mut [f64], n: usize, c: f64, v: &[f64]) {
-    for (i, vi) in v.iter().enumerate() {
-        let cv = c * vi;
-        for (kk, vj) in k[i * n..i * n + i + 1].iter_mut().zip(v) {
-            *kk += cv * vj;
-        }
-    }
-}
-
-/// In-place Cholesky factor `L` of the lower triangle of `k` (`n x n`, row-major) and the
-/// inverse of its diagonal; `None` unless positive definite.
-fn cholesky_lower(k: &mut [f64], n: usize, inv: &mut [f64]) -> Option<()> {
-    for j in 0..n {
-        let row_j = &k[j * n..j * n + j];
-        let d = k[j * n + j] - dot(row_j, row_j);
-        if !(d > 0.0 && d.is_finite()) {
-            return None;
-        }
-        let d = d.sqrt();
-        k[j * n + j] = d;
-        inv[j] = 1.0 / d;
-        for i in j + 1..n {
-            let (head, tail) = k.split_at_mut(i * n);
-            let v = tail[j] - dot(&tail[..j], &head[j * n..j * n + j]);
-            tail[j] = v * inv[j];
-        }
-    }
-    Some(())
-}
-
-/// Solves `L L^T x = b` in place (`inv`: the inverse diagonal of `L`).
-fn cholesky_solve(l: &[f64], inv: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        b[i] = (b[i] - dot(&l[i * n..i * n + i], &b[..i])) * inv[i];
-    }
-    // L^T x = y by columns of L^T, that is rows of L (contiguous).
-    for i in (0..n).rev() {
-        b[i] *= inv[i];
-        let (head, tail) = b.split_at_mut(i);
-        axpy(-tail[0], &l[i * n..i * n + i], head);
     }
 }
 
