@@ -782,6 +782,17 @@ impl Config {
     /// Parses TOML text and validates it. An absent `[[uncertain]]` means the paper's uncertain
     /// rest angle; `uncertain = []` makes the problem deterministic. An absent `[mpc] qp` means
     /// `box`, or `clarabel` when the file has `[[constraint]]` (the box QP cannot impose them).
+    ///
+    /// ```
+    /// use controller::config::Config;
+    ///
+    /// let cfg = Config::from_toml("[mpc]\nhorizon = 1.5\n")?;
+    /// assert_eq!(cfg.mpc.horizon, 1.5);
+    /// // A bad value is refused with the key it names, before any work.
+    /// let err = Config::from_toml("[mpc]\nhorizon = -1.0\n").unwrap_err();
+    /// assert!(err.to_string().contains("horizon"), "{err}");
+    /// # Ok::<(), controller::config::ConfigError>(())
+    /// ```
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let mut table: toml::Table = text
             .parse()

@@ -579,6 +579,21 @@ pub type AnyMpc<
 
 impl AnyMpc {
     /// Builds the configured controller.
+    ///
+    /// ```
+    /// use controller::config::Config;
+    /// use controller::mpc::{AnyMpc, Mode};
+    ///
+    /// // The paper's drivetrain start-up, robust over the uncertain rest angle.
+    /// let cfg = Config::paper();
+    /// let mut mpc = AnyMpc::from_config(&cfg, Mode::Robust)?;
+    /// // One real-time iteration at t = 0 from the state (angle, speed) = (0, 0).
+    /// let outcome = mpc.cycle(0.0, [0.0, 0.0]);
+    /// assert!(outcome.solved);
+    /// let torque = mpc.plan()[0];
+    /// assert!(torque.is_finite() && torque > 0.0, "the start-up drives forward: {torque}");
+    /// # Ok::<(), controller::config::ConfigError>(())
+    /// ```
     pub fn from_config(cfg: &Config, mode: Mode) -> Result<Self, ConfigError> {
         Self::from_settings(&MpcSettings::from_config(cfg)?, mode)
     }

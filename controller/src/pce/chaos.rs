@@ -43,6 +43,23 @@ impl Chaos {
     /// dimension from the same measure's recurrence, their tensor grid and the map of `method`.
     ///
     /// No dimensions gives the deterministic problem: `p = q = 1`, one point of weight 1.
+    ///
+    /// ```
+    /// use controller::pce::{BasisKind, Chaos, Distribution, Method};
+    ///
+    /// // x ~ U(0, 2) and f(x) = x^2: degree-2 Legendre chaos, 3 Gauss nodes, projection.
+    /// let x = Distribution::Uniform { low: 0.0, high: 2.0 };
+    /// let chaos = Chaos::new(&[x], &[BasisKind::Askey], 2, 3, Method::Projection)?;
+    /// let values: Vec<f64> = (0..chaos.nodes())
+    ///     .map(|j| chaos.physical_point(j)[0].powi(2))
+    ///     .collect();
+    /// let mut coeffs = vec![0.0; chaos.len()];
+    /// chaos.coefficients_into(&values, &mut coeffs);
+    /// // eq. (6) against the analytic moments: E[x^2] = 4/3, Var[x^2] = 16/5 - 16/9.
+    /// assert!((chaos.mean(&coeffs) - 4.0 / 3.0).abs() < 1e-12);
+    /// assert!((chaos.std_dev(&coeffs) - (64.0f64 / 45.0).sqrt()).abs() < 1e-12);
+    /// # Ok::<(), controller::pce::PceError>(())
+    /// ```
     pub fn new(
         dists: &[Distribution],
         kinds: &[BasisKind],
