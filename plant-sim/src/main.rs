@@ -190,6 +190,13 @@ where
     }
     .apply();
     tracing::debug!(?rt, "real-time set-up");
+    controller::runtime::announce(format_args!(
+        "plant-sim: the {} at {} Hz on channel '{}', publishing states and waiting for a controller's commands (controller run --channel {}); Ctrl-C stops",
+        cfg.model.name(),
+        args.rate_hz,
+        args.channel,
+        args.channel
+    ));
 
     let PlantOutcome {
         mut report,

@@ -99,6 +99,7 @@ impl ChildProcess {
         use std::os::unix::process::CommandExt;
         let mut cmd = Proc::new(s.program);
         cmd.args(s.args)
+            .env(super::LAUNCHED_ENV, "1")
             .stdin(Stdio::null())
             .stdout(s.stdout.stdio()?)
             .stderr(s.stderr.stdio()?);

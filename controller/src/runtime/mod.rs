@@ -91,6 +91,18 @@ pub fn new_run_id() -> u32 {
     mixed.max(1)
 }
 
+/// Set in the environment of every process that [`launch`] starts: its launcher (the demo, the
+/// soak, the system tests) reports the run, so the child does not announce itself.
+pub const LAUNCHED_ENV: &str = "GPC_LAUNCHED";
+
+/// One line on stderr saying what a process started to do, where, and whom it waits for, at
+/// the default log level; nothing when a launcher started it ([`LAUNCHED_ENV`]).
+pub fn announce(line: std::fmt::Arguments<'_>) {
+    if std::env::var_os(LAUNCHED_ENV).is_none() {
+        eprintln!("{line}");
+    }
+}
+
 /// Logs of the processes go to stderr, filtered by `RUST_LOG` (default: warnings and errors),
 /// coloured only when stderr is a terminal (a log file gets plain text).
 pub fn init_logging() {

@@ -553,6 +553,12 @@ pub fn serve<P: Planner>(
         channel = %settings.channel,
         "controller ready"
     );
+    super::announce(format_args!(
+        "controller: {} ready on channel '{}', waiting for a plant's states (plant-sim --channel {}); Ctrl-C stops",
+        cycle.planner().name(),
+        settings.channel,
+        settings.channel
+    ));
 
     while !shutdown_requested() {
         let now = monotonic_ns();
