@@ -191,10 +191,11 @@ where
     .apply();
     tracing::debug!(?rt, "real-time set-up");
     controller::runtime::announce(format_args!(
-        "plant-sim: the {} at {} Hz on channel '{}', publishing states and waiting for a controller's commands (controller run --channel {}); Ctrl-C stops",
+        "plant-sim: the {} stepping at {} Hz on channel '{}', publishing its state at {} Hz and waiting for a controller's commands (controller run --channel {}); Ctrl-C stops",
         cfg.model.name(),
         args.rate_hz,
         args.channel,
+        args.publish_hz,
         args.channel
     ));
 
