@@ -81,7 +81,10 @@ pub const DEFAULT_SLACK_WEIGHT: f64 = 1e4;
 
 /// One chance constraint: `[[constraint]]`. At every shooting node inside the plant-time window
 /// `[from, until)`, the state must stay within `upper` and/or `lower` with `probability`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Two specs are equal when they state the same constraint: an absent key equals its default
+/// written out ([`ConstraintSpec::effective`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintSpec {
     /// A state of the model (`angle`, `speed`; `C_a`, `C_b`, `T_R`, `T_K`), or a state's name
@@ -125,7 +128,40 @@ fn default_probability() -> f64 {
     0.95
 }
 
+impl PartialEq for ConstraintSpec {
+    fn eq(&self, other: &Self) -> bool {
+        let (a, b) = (self.effective(), other.effective());
+        a.state == b.state
+            && a.upper == b.upper
+            && a.lower == b.lower
+            && a.probability == b.probability
+            && a.method == b.method
+            && a.tightening == b.tightening
+            && a.samples == b.samples
+            && a.from == b.from
+            && a.until == b.until
+            && a.slack_weight == b.slack_weight
+    }
+}
+
 impl ConstraintSpec {
+    /// This constraint with the keys that have a default written out: `slack_weight`, `until`
+    /// (no end: `inf`), `tightening` (`moment` only) and `samples` (`quantile` only), as
+    /// [`Config::to_toml`] prints them. `from` stays absent when the window opens at the start
+    /// (the file takes finite values only); the bounds are absent when there are none.
+    pub fn effective(&self) -> Self {
+        let mut c = self.clone();
+        c.slack_weight.get_or_insert(DEFAULT_SLACK_WEIGHT);
+        c.until.get_or_insert(f64::INFINITY);
+        if c.method == ConstraintMethod::Moment {
+            c.tightening.get_or_insert_with(Tightening::default);
+        }
+        if c.method == ConstraintMethod::Quantile && c.samples.is_none() {
+            c.samples = Some(self.to_constraint(&[]).samples);
+        }
+        c
+    }
+
     /// The constraint as the OCP takes it (after [`Config::validate`]).
     /// The constraint as the OCP takes it, for a model with the state names `states` (the
     /// state was checked by [`Config::validate`]).
@@ -846,12 +882,20 @@ impl Config {
     }
 
     /// The whole configuration as TOML: every section and key with its value, defaults filled
-    /// in, absent optional keys left out. [`Config::from_toml`] of the text gives `self` back
+    /// in (a constraint's too: [`ConstraintSpec::effective`]), absent optional keys left out. [`Config::from_toml`] of the text gives `self` back
     /// (every `f64` exactly), and serialising that again gives the same text.
     pub fn to_toml(&self) -> Result<String, ConfigError> {
         let error =
             |e: &dyn std::fmt::Display| invalid("config", format!("cannot write as TOML: {e}"));
-        let mut table = toml::Table::try_from(self).map_err(|e| error(&e))?;
+        let filled = Config {
+            constraint: self
+                .constraint
+                .iter()
+                .map(ConstraintSpec::effective)
+                .collect(),
+            ..self.clone()
+        };
+        let mut table = toml::Table::try_from(&filled).map_err(|e| error(&e))?;
         let mut plant = toml::Table::new();
         plant.insert("model".into(), self.model.name().into());
         match self.model {
@@ -1921,6 +1965,33 @@ mod tests {
         let text = cfg.to_toml().unwrap();
         assert!(text.contains("qp = \"clarabel\""), "{text}");
         assert_eq!(Config::from_toml(&text).unwrap(), cfg);
+    }
+
+    /// The printed form writes out what an absent key means (`gpc config` promises every key):
+    /// the slack weight, the open window's end, Cantelli for `moment`, the sample count for
+    /// `quantile`; and reads back to the same constraints.
+    #[test]
+    fn a_constraint_prints_its_defaults() {
+        let cfg = Config::from_toml(
+            "[[constraint]]\nstate = \"speed\"\nupper = 1.9\n[[constraint]]\nstate = \"speed\"\n\
+             upper = 1.9\nmethod = \"quantile\"\nprobability = 0.9\n",
+        )
+        .unwrap();
+        let text = round_trips(&cfg);
+        let back = Config::from_toml(&text).unwrap();
+        let (moment, quantile) = (&back.constraint[0], &back.constraint[1]);
+        assert_eq!(moment.slack_weight, Some(DEFAULT_SLACK_WEIGHT), "{text}");
+        assert_eq!(moment.until, Some(f64::INFINITY), "{text}");
+        assert_eq!(moment.tightening, Some(Tightening::Cantelli), "{text}");
+        assert_eq!((moment.samples, moment.from), (None, None), "{text}");
+        assert_eq!(quantile.tightening, None, "{text}");
+        let states = ["angle", "speed"];
+        assert_eq!(
+            quantile.samples,
+            Some(cfg.constraint[1].to_constraint(&states).samples),
+            "{text}"
+        );
+        assert!(text.contains("until = inf"), "{text}");
     }
 
     #[test]
