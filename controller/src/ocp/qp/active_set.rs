@@ -2,7 +2,7 @@
 //! for this box-only problem and the fastest on the MPC's QPs.
 
 use super::dense::cholesky_solve_serial;
-use super::{finite, QpError, QpInfo, QpSolver};
+use super::{finite_data, QpError, QpInfo, QpSolver};
 
 /// Primal active-set method for box constraints, warm-started from the previous active set.
 ///
@@ -82,7 +82,7 @@ impl QpSolver for BoxQp {
         hi: &[f64],
         d: &mut [f64],
     ) -> Result<QpInfo, QpError> {
-        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+        if !finite_data(h, g, lo, hi) {
             return Err(QpError::NonFinite);
         }
         let n = self.n;

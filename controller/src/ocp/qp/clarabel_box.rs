@@ -2,7 +2,7 @@
 //! updated in place (fixed sparsity pattern, presolve and zero-dropping off, as the
 //! data-updating API requires).
 
-use super::{finite, QpError, QpInfo, QpSolver};
+use super::{finite_data, QpError, QpInfo, QpSolver};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -122,7 +122,7 @@ impl QpSolver for ClarabelQp {
         hi: &[f64],
         d: &mut [f64],
     ) -> Result<QpInfo, QpError> {
-        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+        if !finite_data(h, g, lo, hi) {
             return Err(QpError::NonFinite);
         }
         self.pack_upper(h);
@@ -160,7 +160,7 @@ impl QpSolver for ClarabelQp {
     /// one more iteration (6 against 5 on the MPC's QP). Keeps the previous solver if the data
     /// is unusable.
     fn prime(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) {
-        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+        if !finite_data(h, g, lo, hi) {
             return;
         }
         self.pack_upper(h);

@@ -15,7 +15,7 @@
 //! problem's other scales and costs the interior-point method about half as many iterations
 //! again (measured: 15 against 10 per solve with one speed constraint on 20 nodes).
 
-use super::{finite, ClarabelCone, DenseConeIpm, IpmError};
+use super::{finite_data, ClarabelCone, DenseConeIpm, IpmError};
 use crate::ocp::constraint::{ConstraintRows, Group};
 
 /// Why a cone QP failed. `Copy` and without text, so that the real-time path reports it
@@ -243,7 +243,7 @@ impl ConeQp {
         rows: &ConstraintRows,
         d: &mut [f64],
     ) -> Result<ConeQpInfo, ConeQpError> {
-        if !(finite(h) && finite(g) && finite(lo) && finite(hi)) {
+        if !finite_data(h, g, lo, hi) {
             return Err(ConeQpError::NonFinite);
         }
         let qp = ConeProblem { h, g, lo, hi, rows };

@@ -109,3 +109,8 @@ impl<Q: QpSolver + ?Sized> QpSolver for Box<Q> {
 pub(super) fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
+
+/// Whether a QP's data is finite: every solver refuses it otherwise.
+pub(super) fn finite_data(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> bool {
+    [h, g, lo, hi].iter().all(|v| finite(v))
+}
