@@ -11,19 +11,20 @@
 //! - [`ocp`]: control parameterisation (eq 20), stochastic cost (eq 25), Gauss-Newton SQP (eq 26)
 //! - [`estimate`]: online Bayesian estimation of the uncertain parameter (grid posterior)
 //! - [`mpc`]: receding horizon with warm start (robust, nominal, adaptive)
+//! - [`campaign`]: the closed-loop Monte Carlo campaign over the priors' draws, its slices and
+//!   their merge
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
 //! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
 //!
 //! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
 //! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
-//! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices, [`exit`] maps
-//! the binaries' errors to their messages and exit codes.
+//! [`exit`] maps the binaries' errors to their messages and exit codes.
 
 // Numerical kernels index several arrays in step; ranges read more clearly than zips there.
 #![allow(clippy::needless_range_loop)]
 
-pub mod campaign_job;
+pub mod campaign;
 pub mod config;
 pub mod estimate;
 pub mod exit;

@@ -4,9 +4,9 @@
 //! and prints itself again; each is also used the way its comment and the README use it (with
 //! fast flags), so that an example that stops working fails here.
 
-use controller::campaign_job::CampaignDoc;
+use controller::campaign::DrawResult;
+use controller::campaign::{CampaignDoc, Kind};
 use controller::config::{Config, QpKind};
-use controller::mpc::campaign::DrawResult;
 use controller::mpc::{closed_loop_with, AnyMpc, ClosedLoopSpec, Disturbances, Mode};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -273,7 +273,10 @@ fn adaptive_widens_the_posterior_as_its_comment_says() {
     );
     stdout_of(&o, "controller campaign");
     let doc = campaign(&out);
-    let draws = &doc.scenarios[0].adaptive.as_ref().expect("adaptive").draws;
+    let draws = &doc.scenarios[0]
+        .get(Kind::Adaptive)
+        .expect("adaptive")
+        .draws;
     assert_eq!(draws.len(), 1);
     assert!(draws[0].estimate.is_some(), "{:?}", draws[0]);
 }
@@ -312,7 +315,7 @@ fn clarabel_qp_builds_the_clarabel_solver_and_tracks() {
     );
     stdout_of(&o, "controller campaign");
     let doc = campaign(&out);
-    for d in &doc.scenarios[0].robust.as_ref().expect("robust").draws {
+    for d in &doc.scenarios[0].get(Kind::Robust).expect("robust").draws {
         assert_eq!(d.rotated, Some(true), "{d:?}");
         assert_eq!(d.failed_cycles, 0, "{d:?}");
     }
@@ -374,7 +377,8 @@ fn robust_campaign_draws(name: &str, duration: u32, out: &str) -> Vec<DrawResult
     stdout_of(&o, "controller campaign");
     let mut doc = campaign(&out);
     let draws = doc.scenarios[0]
-        .robust
+        .results
+        .slot_mut(Kind::Robust)
         .take()
         .expect("the robust draws")
         .draws;

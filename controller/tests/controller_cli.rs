@@ -1,7 +1,7 @@
 //! The controller command line. (Also makes `cargo test --workspace` build the controller
 //! binary, which the system tests in `tests/` start.)
 
-use controller::campaign_job::CampaignDoc;
+use controller::campaign::{CampaignDoc, Kind};
 use std::path::Path;
 use std::process::Command;
 
@@ -160,8 +160,8 @@ fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
         let draws = &s.controller(c).unwrap_or_else(|| panic!("no {c}")).draws;
         assert_eq!(draws.len(), 3, "{c}");
     }
-    assert!(s.nominal_energy_matched.is_none());
-    let est = s.adaptive.as_ref().unwrap().draws[0].estimate;
+    assert!(s.get(Kind::EnergyMatched).is_none());
+    let est = s.get(Kind::Adaptive).unwrap().draws[0].estimate;
     assert_eq!(est.expect("an estimate").mean.len(), 11);
     let c = s.criteria.as_ref().expect("the criteria");
     assert!(c.median_ratio_to_oracle > 0.0);

@@ -8,7 +8,7 @@
 //! `controller` packages have integration tests of their own (Cargo builds a package's binaries
 //! for its integration tests, but not for another package's).
 
-pub use controller::campaign_job::CampaignDoc;
+pub use controller::campaign::CampaignDoc;
 use controller::runtime::launch::{ChildProcess, Output, Spawn};
 pub use controller::runtime::plant_loop::{PlantRecord, PlantReport};
 pub use controller::runtime::serve::{ControllerRunReport, CycleRecord};

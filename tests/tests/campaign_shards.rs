@@ -2,6 +2,7 @@
 //! the very file one run over all draws writes (draws, summaries, criteria, the energy-matched
 //! weight); slices that overlap, miss or differ in settings are refused with exit 2.
 
+use controller::campaign::Kind;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use system_tests::*;
@@ -89,7 +90,7 @@ fn four_shards_merged_give_the_same_json_as_one_run() {
         assert_eq!(result.summary.draws, 9, "{c}");
     }
     assert!(s.criteria.is_some(), "{s:#?}");
-    let matched = s.nominal_energy_matched.as_ref().expect("energy-matched");
+    let matched = s.get(Kind::EnergyMatched).expect("energy-matched");
     assert_ne!(matched.r_weight, Some(1.0));
     assert!(a.shard.is_none());
     // Each slice has its part and says which it is.
@@ -97,7 +98,7 @@ fn four_shards_merged_give_the_same_json_as_one_run() {
     let info = slice.shard.expect("the slice says which it is");
     assert_eq!(info.index, 2);
     assert_eq!((info.first, info.end), (2, 4));
-    let robust = slice.scenarios[0].robust.as_ref().expect("robust draws");
+    let robust = slice.scenarios[0].get(Kind::Robust).expect("robust draws");
     assert_eq!(robust.draws.len(), 2);
     assert!(text(&svg).starts_with("<svg"));
 

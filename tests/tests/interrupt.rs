@@ -9,6 +9,7 @@
 //! The tests run one at a time (a lock): a soak's comparison with the in-process loop must not
 //! share the machine with a second soak or a campaign on both cores.
 
+use controller::campaign::Kind;
 use controller::runtime::demo::DemoReport;
 use controller::runtime::soak::SoakReport;
 use std::os::unix::process::ExitStatusExt;
@@ -208,7 +209,9 @@ fn interrupted_campaign(test: &str, sig: i32) {
     let r = read_campaign(&out);
     assert!(r.interrupted);
     let scenario = &r.scenarios[0];
-    let robust = scenario.robust.as_ref().expect("the robust draws finished");
+    let robust = scenario
+        .get(Kind::Robust)
+        .expect("the robust draws finished");
     let draws = &robust.draws;
     assert!(!draws.is_empty() && draws.len() < DRAWS, "{}", draws.len());
     assert_eq!(robust.summary.draws, draws.len());
@@ -217,7 +220,7 @@ fn interrupted_campaign(test: &str, sig: i32) {
     assert!(index.iter().all(|&i| i < DRAWS));
 
     // The document says how many draws each selected controller finished, the missing one too.
-    let nominal = scenario.nominal.as_ref().map_or(0, |c| c.draws.len());
+    let nominal = scenario.get(Kind::Nominal).map_or(0, |c| c.draws.len());
     let ran = r
         .draws_run
         .as_ref()

@@ -14,12 +14,12 @@ use crate::pce::{BasisRegenerator, Chaos, Distribution, GridKind, Method};
 use crate::propagate::{Initial, PiecewiseLinear};
 use crate::setup::{self, Expansion, ProblemSettings, Uncertainty};
 
-pub mod campaign;
 mod closed_loop;
 pub mod confidence;
 mod model_loop;
 mod plant;
 mod split;
+pub(crate) use closed_loop::closed_loop_measured;
 pub use closed_loop::{
     closed_loop, closed_loop_with, closed_loop_with_parameters, oracle_closed_loop,
     ClosedLoopResult, ClosedLoopSpec, Disturbances, Violation, POSTERIOR_SNAPSHOTS,

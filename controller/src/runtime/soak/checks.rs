@@ -4,9 +4,9 @@
 use super::episodes::Live;
 use super::plan::{SoakLimits, SoakPlan};
 use super::report::{Episode, Totals};
+use crate::campaign::record::ROTATION_THRESHOLD;
 use crate::config::{Config, QpKind};
 use crate::model::ModelKind;
-use crate::mpc::campaign::ROTATION_THRESHOLD;
 use crate::nan_serde::f64_or_nan;
 use crate::runtime::serve::CycleRecord;
 use serde::{Deserialize, Serialize};

@@ -3,9 +3,9 @@
 use super::episodes::{episode_plant, SoakFiles};
 use super::inject::MIN_CHAOS_EPISODE_S;
 use super::{bad, positive, PUBLISH_HZ};
+use crate::campaign::prior::{draw_parameters, draw_rest_angles};
 use crate::config::Config;
 use crate::model::ModelKind;
-use crate::mpc::campaign::{draw_parameters, draw_rest_angles};
 use crate::mpc::Mode;
 use crate::runtime::launch::PlantDisturbance;
 use anyhow::Result;
