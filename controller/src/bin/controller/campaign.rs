@@ -6,32 +6,24 @@
 //! robust MPC with and without `[[constraint]]`, the nominal MPC and the oracle over the model's
 //! closed loop of `--steps` control periods.
 //! `controller campaign-merge`: joins the slices' JSON into the document one run gives.
-//! The campaign itself is `controller::campaign_job`; this file parses, prints and plots.
+//! The campaign itself (its checks, its run, its merge) is `controller::campaign`; this file
+//! parses the flags, prints the tables and writes the figures of `controller::plot::campaign`.
 
-use super::{bad, positive};
+use super::bad;
 use anyhow::{Context, Result};
 use clap::Args;
-use controller::campaign_job::{
-    self, parse_scenario, with_bound, CampaignDoc, CampaignSpec, Hooks, ScenarioDraws,
-    ScenarioResult, Selection, Shard,
+use controller::campaign::job::{self, posterior_run};
+use controller::campaign::record::ESTIMATE_TIMES;
+use controller::campaign::{
+    merge, CampaignDoc, CampaignFlags, Hooks, ScenarioDraws, ScenarioResult, Shard,
 };
-use controller::config::Config;
-use controller::model::ModelKind;
-use controller::mpc::campaign::{draw_parameters, ModelRun, ESTIMATE_TIMES};
 use controller::mpc::confidence::Interval;
-use controller::mpc::{closed_loop_with, ClosedLoopSpec, Disturbances, Mode};
-use controller::noise::NoiseSpec;
 use controller::output::{check_outputs, lock_output};
-use controller::plot::{self, draw_histograms, Histogram, LegendEntry, PlotError};
+use controller::plot::campaign::{calibration_plot, plot_costs, posterior_plot};
 use controller::progress::Progress;
 use controller::runtime::signal::{install_shutdown_handler, shutdown_requested};
 use controller::runtime::Interrupted;
-use plotters::coord::ranged1d::AsRangedCoord;
-use plotters::coord::types::RangedCoordf64;
-use plotters::coord::{CoordTranslate, Shift};
-use plotters::prelude::*;
-use plotters::style::RGBColor;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct CampaignArgs {
@@ -140,190 +132,36 @@ pub struct MergeArgs {
 }
 
 impl CampaignArgs {
-    fn disturbances(&self) -> Result<Disturbances> {
-        for (flag, v) in [
-            ("--angle-noise", self.angle_noise),
-            ("--speed-noise", self.speed_noise),
-            ("--process-noise", self.process_noise),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(format!("{flag} must be >= 0, got {v}")));
-            }
-        }
-        if !(self.damping_factor.is_finite() && self.damping_factor >= 0.0) {
-            return Err(bad(format!(
-                "--damping-factor must be >= 0, got {}",
-                self.damping_factor
-            )));
-        }
-        Ok(Disturbances {
-            seed: self.noise_seed,
+    /// The flags for the library's checks (the output paths aside).
+    fn flags(&self) -> CampaignFlags {
+        CampaignFlags {
+            config: self.config.clone(),
+            draws: self.draws,
+            seed: self.seed,
+            shard: self.shard,
+            duration: self.duration,
+            steps: self.steps,
+            plant_substeps: self.plant_substeps,
+            scenarios: self.scenarios.clone(),
+            controllers: self.controllers.clone(),
             angle_noise: self.angle_noise,
             speed_noise: self.speed_noise,
             process_noise: self.process_noise,
             damping_factor: self.damping_factor,
-        })
-    }
-
-    /// The default controller list of the configured model.
-    fn controllers(&self, cfg: &Config) -> String {
-        match (&self.controllers, cfg.model, cfg.constraint.is_empty()) {
-            (Some(list), _, _) => list.clone(),
-            (None, ModelKind::Drivetrain, _) => "robust,nominal,energy-matched".into(),
-            (None, _, false) => "robust,robust-unconstrained,nominal".into(),
-            (None, _, true) => "robust,nominal".into(),
-        }
-    }
-
-    /// Another model's loop (`None` for the drivetrain), refusing the drivetrain's flags.
-    fn model_run(&self, cfg: &Config) -> Result<Option<ModelRun>> {
-        if cfg.model == ModelKind::Drivetrain {
-            for (on, flag) in [
-                (self.steps.is_some(), "--steps"),
-                (!self.measurement_noise.is_empty(), "--measurement-noise"),
-                (!self.input_noise.is_empty(), "--input-noise"),
-            ] {
-                if on {
-                    return Err(bad(format!(
-                        "{flag} is for a model other than the drivetrain (its runs last \
-                         --duration, its noise is --angle-noise, --speed-noise, --process-noise)"
-                    )));
-                }
-            }
-            return Ok(None);
-        }
-        let name = cfg.model.name();
-        let drivetrain_only = [
-            (self.duration.is_some(), "--duration"),
-            (!self.scenarios.is_empty(), "--scenario"),
-            (self.angle_noise != 0.0, "--angle-noise"),
-            (self.speed_noise != 0.0, "--speed-noise"),
-            (self.process_noise != 0.0, "--process-noise"),
-            (self.damping_factor != 1.0, "--damping-factor"),
-            (self.posterior_plot.is_some(), "--posterior-plot"),
-        ];
-        for (on, flag) in drivetrain_only {
-            if on {
-                return Err(bad(format!(
-                    "{flag} is the drivetrain's; model \"{name}\" runs --steps control periods \
-                     with --measurement-noise and --input-noise"
-                )));
-            }
-        }
-        let steps = self.steps.unwrap_or(50);
-        if steps == 0 || self.plant_substeps == 0 {
-            return Err(bad("--steps and --plant-substeps must be at least 1"));
-        }
-        let noise = NoiseSpec {
-            measurement: self.measurement_noise.clone(),
-            input: self.input_noise.clone(),
-            seed: self.noise_seed,
-        };
-        let inputs: Vec<&str> = cfg.model.inputs().iter().map(|q| q.name).collect();
-        noise
-            .check(&cfg.model.state_names(), &inputs)
-            .map_err(|e| bad(format!("--measurement-noise/--input-noise: {e}")))?;
-        Ok(Some(ModelRun::new(cfg, steps, self.plant_substeps, noise)))
-    }
-
-    /// The checked settings.
-    fn spec(&self) -> Result<CampaignSpec> {
-        let cfg = Config::load(self.config.as_deref())?;
-        if self.draws == 0 || self.tune_draws == 0 {
-            return Err(bad("--draws and --tune-draws must be at least 1"));
-        }
-        let model_run = self.model_run(&cfg)?;
-        let duration = self.duration.unwrap_or(10.0);
-        positive("--duration", duration)?;
-        let scenarios = match (self.scenarios.is_empty(), &model_run) {
-            (_, Some(_)) => vec![],
-            (true, None) => vec![(100.0, 3.0), (20.0, 3.0), (100.0, 1.2)],
-            (false, None) => self
-                .scenarios
-                .iter()
-                .map(|s| parse_scenario(s).map_err(|e| bad(format!("--scenario {e}"))))
-                .collect::<Result<Vec<_>>>()?,
-        };
-        let controllers = self.controllers(&cfg);
-        let selection =
-            Selection::parse(&controllers).map_err(|e| bad(format!("--controllers: {e}")))?;
-        if model_run.is_some() {
-            for (on, name) in [
-                (selection.energy_matched, "energy-matched"),
-                (selection.adaptive, "adaptive"),
-            ] {
-                if on {
-                    return Err(bad(format!(
-                        "--controllers: {name} runs the drivetrain only, not model \"{}\"",
-                        cfg.model.name()
-                    )));
-                }
-            }
-        }
-        if selection.adaptive {
-            // Fail early with the config's message if the adaptive MPC cannot be built.
-            controller::mpc::AnyMpc::from_config(&cfg, Mode::Adaptive)?;
-        }
-        if cfg.constraint.is_empty() {
-            for (on, name) in [
-                (selection.robust_mean, "robust-mean"),
-                (selection.robust_nodes, "robust-nodes"),
-                (selection.robust_quantile, "robust-quantile"),
-                (selection.robust_unconstrained, "robust-unconstrained"),
-            ] {
-                if on {
-                    return Err(bad(format!(
-                        "--controllers: {name} compares ways of imposing [[constraint]]: the \
-                         configuration has none"
-                    )));
-                }
-            }
-            if !self.probabilities.is_empty() {
-                return Err(bad(
-                    "--probability sets the probability of [[constraint]]: the configuration \
-                     has none",
-                ));
-            }
-            if self.calibration_plot.is_some() {
-                return Err(bad(
-                    "--calibration-plot needs [[constraint]] in the configuration",
-                ));
-            }
-        } else if model_run.is_none() {
-            // The constrained MPC needs the Clarabel QP: refuse the box QP now.
-            controller::mpc::AnyMpc::from_config(&cfg, Mode::Robust)?;
-        }
-        if model_run.is_some() {
-            // Fail early with the config's message if the model's MPC cannot be built.
-            controller::mpc::check_model_mpc(&cfg)?;
-        }
-        for &p in &self.probabilities {
-            if !(p > 0.0 && p < 1.0) {
-                return Err(bad(format!("--probability must lie in (0, 1), got {p}")));
-            }
-        }
-        // The campaign draws the uncertain parameters: fail now without any.
-        draw_parameters(&cfg, 0, self.seed)?;
-        Ok(CampaignSpec {
-            cfg,
-            draws: self.draws,
-            seed: self.seed,
-            duration,
-            scenarios,
-            probabilities: self.probabilities.clone(),
-            controllers,
-            selection,
-            disturbances: self.disturbances()?,
+            measurement_noise: self.measurement_noise.clone(),
+            input_noise: self.input_noise.clone(),
+            noise_seed: self.noise_seed,
             tune_draws: self.tune_draws,
             tune_steps: self.tune_steps,
-            shard: self.shard,
-            model_run,
-        })
+            probabilities: self.probabilities.clone(),
+            posterior_plot: self.posterior_plot.is_some(),
+            calibration_plot: self.calibration_plot.is_some(),
+        }
     }
 }
 
 pub fn campaign(a: CampaignArgs) -> Result<()> {
-    let spec = a.spec()?;
+    let spec = a.flags().spec()?;
     check_outputs([
         ("--out", Some(a.out.as_path())),
         ("--plot", a.plot.as_deref()),
@@ -341,7 +179,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     }
     let progress = Progress::new(spec.loops(), "campaign", "closed loops");
     let tick = || progress.inc();
-    let doc = campaign_job::run(
+    let doc = job::run(
         &spec,
         &Hooks {
             tick: &tick,
@@ -382,14 +220,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     }
     let first = doc.scenarios.first();
     if let (Some(path), Some(first), None) = (&a.posterior_plot, first, &spec.model_run) {
-        let c = with_bound(&spec.cfg, first.torque_bound.unwrap_or(f64::NAN));
-        let run_spec = ClosedLoopSpec {
-            duration: spec.duration,
-            plant_hz: 1000.0,
-            control_hz: first.control_hz.unwrap_or(f64::NAN),
-            rest_angle: a.posterior_angle,
-        };
-        let run = closed_loop_with(&c, Mode::Adaptive, run_spec, &spec.disturbances)?;
+        let run = posterior_run(&spec, first, a.posterior_angle)?;
         posterior_plot(path, first, &run, a.posterior_angle)?;
         eprintln!("campaign: wrote {}", path.display());
     }
@@ -410,7 +241,7 @@ pub fn campaign_merge(a: MergeArgs) -> Result<()> {
         let doc = CampaignDoc::parse(&name, &text).map_err(|e| bad(e.to_string()))?;
         files.push((name, doc));
     }
-    let doc: CampaignDoc = campaign_job::merge(&files).map_err(|e| bad(e.to_string()))?;
+    let doc: CampaignDoc = merge(&files).map_err(|e| bad(e.to_string()))?;
     print_table(&doc.scenarios);
     print_criteria(&doc.scenarios);
     std::fs::write(&a.out, doc.to_json())
@@ -438,7 +269,7 @@ fn finished_draws(ran: &[ScenarioDraws]) -> String {
                 .iter()
                 .map(|c| format!("{} {}/{} draws", c.controller, c.finished, s.draws))
                 .collect();
-            format!("{} ({})", counts.join(", "), draws_scenario_name(s))
+            format!("{} ({})", counts.join(", "), s.name())
         })
         .collect::<Vec<_>>()
         .join("; ")
@@ -451,7 +282,7 @@ fn interrupted_note(ran: &[ScenarioDraws]) -> String {
     let mut partial = Vec::new();
     for s in ran {
         for c in &s.controllers {
-            let at = format!("{} at {}", c.controller, draws_scenario_name(s));
+            let at = format!("{} at {}", c.controller, s.name());
             match c.finished {
                 0 => missing.push(at),
                 n if n < s.draws => partial.push(format!("{at} ({n} of {} draws)", s.draws)),
@@ -472,11 +303,6 @@ fn interrupted_note(ran: &[ScenarioDraws]) -> String {
         list(&missing),
         list(&partial)
     )
-}
-
-/// A scenario's name as in the table, for a [`ScenarioDraws`].
-fn draws_scenario_name(s: &ScenarioDraws) -> String {
-    run_name(s.control_hz, s.torque_bound, s.probability)
 }
 
 /// A measured value for the tables, or why there is none.
@@ -594,7 +420,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
             if model {
                 println!(
                     "| {} | {} | {} | {:.5} | {:.5} | {:.5} | {:.5} | {:.5} | {} |",
-                    scenario_name(s),
+                    s.name(),
                     c.mode,
                     m.draws,
                     m.cost_mean,
@@ -608,7 +434,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
             }
             println!(
                 "| {} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
-                scenario_name(s),
+                s.name(),
                 c.mode,
                 c.r_weight.unwrap_or(f64::NAN),
                 m.draws,
@@ -639,7 +465,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
             let Some(v) = &c.violation else { continue };
             println!(
                 "| {} | {} | {:.1}% {} | {:.2}% {} | {:.4} | {} | {} |",
-                scenario_name(s),
+                s.name(),
                 c.mode,
                 100.0 * v.draws_fraction,
                 percent_interval(v.draws_interval, 1),
@@ -661,409 +487,5 @@ fn percent_interval(interval: Option<Interval>, digits: usize) -> String {
             100.0 * i.lower,
             100.0 * i.upper
         )
-    })
-}
-
-/// `100 Hz, +-3` (and `, p = 0.9` for a `--probability` run); another model's run: `p = 0.9`
-/// or `configured p`.
-fn scenario_name(s: &ScenarioResult) -> String {
-    run_name(s.control_hz, s.torque_bound, s.probability)
-}
-
-/// A scenario's name from its rate, bound and probability.
-fn run_name(
-    control_hz: Option<f64>,
-    torque_bound: Option<f64>,
-    probability: Option<f64>,
-) -> String {
-    let rate = match (control_hz, torque_bound) {
-        (Some(hz), Some(bound)) => Some(format!("{hz} Hz, +-{bound}")),
-        _ => None,
-    };
-    match (rate, probability) {
-        (Some(r), Some(p)) => format!("{r}, p = {p}"),
-        (Some(r), None) => r,
-        (None, Some(p)) => format!("p = {p}"),
-        (None, None) => "configured p".into(),
-    }
-}
-
-/// Colours of the controllers in the plots, by JSON key.
-fn colour(key: &str) -> RGBColor {
-    match key {
-        "robust" => RGBColor(20, 90, 200),
-        "nominal" => RGBColor(200, 40, 40),
-        "nominal_energy_matched" => RGBColor(230, 140, 20),
-        "adaptive" => RGBColor(30, 150, 60),
-        "robust_mean" => RGBColor(0, 170, 190),
-        "robust_nodes" => RGBColor(140, 90, 40),
-        "robust_quantile" => RGBColor(200, 60, 160),
-        "robust_unconstrained" => RGBColor(110, 110, 110),
-        _ => RGBColor(120, 60, 160),
-    }
-}
-
-/// One controller's tracking costs in a scenario: label, colour, costs.
-type CostSet<'a> = (&'a str, RGBColor, Vec<f64>);
-
-fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotError> {
-    let data: Vec<(String, Vec<CostSet>)> = scenarios
-        .iter()
-        .map(|s| {
-            let sets = s
-                .controllers()
-                .map(|(key, c)| {
-                    let costs = c.draws.iter().map(|d| d.cost).collect::<Vec<_>>();
-                    (c.mode.as_str(), colour(key), costs)
-                })
-                .collect();
-            let title = format!("tracking cost, {}", scenario_name(s));
-            (title, sets)
-        })
-        .collect();
-    let panels: Vec<(&str, Vec<Histogram>)> = data
-        .iter()
-        .map(|(title, sets)| {
-            let hists = sets
-                .iter()
-                .map(|(label, color, values)| Histogram {
-                    label,
-                    color: *color,
-                    values,
-                })
-                .collect();
-            (title.as_str(), hists)
-        })
-        .collect();
-    let model = scenarios.iter().any(|s| s.control_hz.is_none());
-    let label = match model {
-        false => "int |x - r|^2 dt",
-        true => "tracking cost sum_k w (x_k - r)^2",
-    };
-    draw_histograms(path, label, 40, true, &panels)
-}
-
-/// Coverage of the 99% interval at t = 0, 1, ..., 10 s: the criteria's, or from the adaptive
-/// draws when the criteria were not computed (not all four controllers ran).
-fn coverage(scenario: &ScenarioResult) -> Option<Vec<f64>> {
-    if let Some(c) = &scenario.criteria {
-        return Some(c.coverage.clone());
-    }
-    let a = scenario.adaptive.as_ref()?;
-    let covered = |k: usize| {
-        let hits: Vec<f64> = a
-            .draws
-            .iter()
-            .filter_map(|d| d.estimate.zip(d.rest_angle))
-            .map(|(t, x)| f64::from(u8::from(t.low99[k] <= x && x <= t.high99[k])))
-            .collect();
-        hits.iter().sum::<f64>() / hits.len().max(1) as f64
-    };
-    Some((0..ESTIMATE_TIMES).map(covered).collect())
-}
-
-/// A chart of a campaign figure with axes `X` and `Y`.
-type PanelChart<'a, 'b, X, Y> = ChartContext<
-    'a,
-    SVGBackend<'b>,
-    Cartesian2d<<X as AsRangedCoord>::CoordDescType, <Y as AsRangedCoord>::CoordDescType>,
->;
-
-/// A panel of the campaign's figures: a 16 pt caption, 10 px margins (the right one
-/// [`plot::MARGIN_RIGHT`]), 35 px of x labels and `y_labels` px of y labels, axes `x` and `y`.
-fn panel<'a, 'b, X: AsRangedCoord, Y: AsRangedCoord>(
-    area: &'a DrawingArea<SVGBackend<'b>, Shift>,
-    caption: impl AsRef<str>,
-    y_labels: u32,
-    x: X,
-    y: Y,
-) -> Result<PanelChart<'a, 'b, X, Y>, DrawingAreaErrorKind<std::io::Error>> {
-    ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", 16))
-        .margin(10)
-        .margin_right(plot::MARGIN_RIGHT)
-        .x_label_area_size(35)
-        .y_label_area_size(y_labels)
-        .build_cartesian_2d(x, y)
-}
-
-/// The mesh of a linear panel: both axes described and ticked with [`plot::tick`].
-fn mesh(
-    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
-    x_desc: &str,
-    y_desc: &str,
-) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc(y_desc)
-        .x_label_formatter(&plot::tick)
-        .y_label_formatter(&plot::tick)
-        .draw()
-}
-
-/// A panel's series labels at `position`, framed, on translucent white.
-fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    position: SeriesLabelPosition,
-) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    chart
-        .configure_series_labels()
-        .position(position)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()
-}
-
-/// Left: coverage of the 99% interval over time; right: the posterior density of one run at
-/// t = 0, 1, ..., with the true rest angle.
-fn posterior_plot(
-    path: &Path,
-    scenario: &ScenarioResult,
-    run: &controller::mpc::ClosedLoopResult,
-    truth: f64,
-) -> Result<(), PlotError> {
-    let root = SVGBackend::new(path, (1200, 450)).into_drawing_area();
-    let coverage = coverage(scenario);
-    plot::drawing(path, || {
-        root.fill(&WHITE)?;
-        let (left, right) = root.split_horizontally(500);
-        let mut chart = panel(
-            &left,
-            "coverage of the 99% credible interval over the draws",
-            50,
-            0.0..10.0,
-            0.8..1.0,
-        )?;
-        mesh(
-            &mut chart,
-            "t (s)",
-            "fraction containing the true rest angle",
-        )?;
-        if let Some(c) = &coverage {
-            chart
-                .draw_series(LineSeries::new(
-                    c.iter().enumerate().map(|(k, v)| (k as f64, v.max(0.8))),
-                    BLUE.stroke_width(2),
-                ))?
-                .label("adaptive MPC")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-            chart.draw_series(
-                c.iter()
-                    .enumerate()
-                    .map(|(k, v)| Circle::new((k as f64, v.max(0.8)), 3, BLUE.filled())),
-            )?;
-        }
-        chart
-            .draw_series(LineSeries::new(vec![(0.0, 0.97), (10.0, 0.97)], RED))?
-            .label("target 0.97")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-        chart
-            .draw_series(LineSeries::new(
-                vec![(0.0, 0.99), (10.0, 0.99)],
-                BLACK.mix(0.4),
-            ))?
-            .label("nominal 0.99")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
-        let grid = &run.posterior_grid;
-        let cell = if grid.len() > 1 {
-            grid[1] - grid[0]
-        } else {
-            1.0
-        };
-        let peak = run
-            .posteriors
-            .iter()
-            .flat_map(|(_, w)| w.iter())
-            .fold(0.0f64, |m, v| m.max(*v))
-            / cell;
-        let (lo, hi) = (
-            grid.first().copied().unwrap_or(0.0),
-            grid.last().copied().unwrap_or(1.0),
-        );
-        let mut chart = panel(
-            &right,
-            format!("posterior of the rest angle over time, one run (true {truth:.3} rad)"),
-            60,
-            lo..hi,
-            (1e-3f64..peak.max(1.0) * 1.5).log_scale(),
-        )?;
-        chart
-            .configure_mesh()
-            .x_desc("rest angle (rad)")
-            .y_desc("posterior density (log)")
-            .x_label_formatter(&plot::tick)
-            .draw()?;
-        let n = run.posteriors.len().max(2) as f64;
-        for (i, (t, w)) in run.posteriors.iter().enumerate() {
-            let f = i as f64 / (n - 1.0);
-            let colour = RGBColor((30.0 + 200.0 * f) as u8, 60, (220.0 - 180.0 * f) as u8);
-            chart
-                .draw_series(LineSeries::new(
-                    grid.iter().zip(w).map(|(x, v)| (*x, (v / cell).max(1e-3))),
-                    colour.stroke_width(if i == 0 { 2 } else { 1 }),
-                ))?
-                .label(format!("t = {t:.2} s"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-        }
-        chart.draw_series(LineSeries::new(
-            vec![(truth, 1e-3), (truth, peak.max(1.0) * 1.5)],
-            BLACK.stroke_width(2),
-        ))?;
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
-        root.present()?;
-        Ok(())
-    })
-}
-
-/// One point of the calibration plot: the target p, the fraction of steps satisfied with its
-/// 95% interval, and the price of safety.
-#[derive(Clone, Copy)]
-struct CalibrationPoint {
-    p: f64,
-    satisfied: f64,
-    interval: Option<(f64, f64)>,
-    price: f64,
-}
-
-/// A calibration series: its legend label, its controller's key, its points by p.
-type CalibrationSeries = (String, &'static str, Vec<CalibrationPoint>);
-
-/// The calibration plot's series, one per controller and `(rate, bound)`, and whether the
-/// price is relative (median cost over the unconstrained robust MPC's, the same draws and p)
-/// or, without that controller, the median cost itself.
-fn calibration_series(
-    scenarios: &[ScenarioResult],
-    cfg: &Config,
-) -> (Vec<CalibrationSeries>, bool) {
-    let configured = cfg.constraint.first().map_or(f64::NAN, |c| c.probability);
-    let free = |s: &ScenarioResult| {
-        s.controllers()
-            .find(|(key, _)| *key == "robust-unconstrained")
-            .map(|(_, c)| c.summary.cost_median)
-    };
-    let relative = scenarios.iter().all(|s| free(s).is_some());
-    let mut series: Vec<CalibrationSeries> = Vec::new();
-    for s in scenarios {
-        let reference = free(s).filter(|_| relative).unwrap_or(1.0);
-        for (key, c) in s.controllers() {
-            let Some(v) = &c.violation else { continue };
-            let label = match (s.control_hz, s.torque_bound) {
-                (Some(hz), Some(bound)) => format!("{}, {hz} Hz, +-{bound}", c.mode),
-                _ => c.mode.clone(),
-            };
-            let point = CalibrationPoint {
-                p: s.probability.unwrap_or(configured),
-                satisfied: 1.0 - v.time_fraction,
-                interval: v.time_interval.map(|i| (1.0 - i.upper, 1.0 - i.lower)),
-                price: c.summary.cost_median / reference,
-            };
-            match series.iter_mut().find(|(l, _, _)| *l == label) {
-                Some((_, _, pts)) => pts.push(point),
-                None => series.push((label, key, vec![point])),
-            }
-        }
-    }
-    for (_, _, pts) in &mut series {
-        pts.sort_by(|a, b| a.p.total_cmp(&b.p));
-    }
-    (series, relative)
-}
-
-/// The calibration plot: per controller and `(rate, bound)`, the fraction of plant steps inside
-/// the windows that satisfy the constraints against the target probability (left, with the
-/// diagonal and each point's 95% interval: on or above the diagonal the target holds per
-/// step), and the price of safety against p (right: the median cost over the unconstrained
-/// robust MPC's when it ran). The legend sits in its own strip below, clear of the data.
-fn calibration_plot(
-    path: &Path,
-    scenarios: &[ScenarioResult],
-    cfg: &Config,
-) -> Result<(), PlotError> {
-    let (series, relative) = calibration_series(scenarios, cfg);
-    let all = || series.iter().flat_map(|(_, _, p)| p.iter());
-    let p_lo = all().map(|p| p.p).fold(1.0f64, f64::min);
-    let sat_lo = all()
-        .map(|p| p.interval.map_or(p.satisfied, |i| i.0))
-        .fold(p_lo, f64::min);
-    let lo = (sat_lo - 0.02).max(0.0);
-    let price_lo = all().map(|p| p.price).fold(f64::INFINITY, f64::min);
-    let price_hi = all().map(|p| p.price).fold(0.0f64, f64::max);
-    let price_range = match relative {
-        true => (price_lo.min(1.0) - 0.02).max(0.0)..(price_hi * 1.05).max(1.05),
-        false => 0.0..(price_hi * 1.15).max(1e-3),
-    };
-    let mut entries = vec![LegendEntry::line(
-        "target (diagonal); bars: 95% interval",
-        RGBColor(128, 128, 128),
-    )];
-    entries.extend(
-        series
-            .iter()
-            .map(|(l, k, _)| LegendEntry::line(l, colour(k))),
-    );
-    let strip = plot::legend_rows_height(entries.len(), 3);
-    let root = SVGBackend::new(path, (1200, 480 + strip)).into_drawing_area();
-    plot::drawing(path, || {
-        root.fill(&WHITE)?;
-        let panels = plot::with_legend_rows(&root, &entries, 3)?;
-        let (left, right) = panels.split_horizontally(600);
-        let mut chart = panel(
-            &left,
-            "plant steps satisfying the constraints against the target",
-            55,
-            lo..1.0,
-            lo..1.0,
-        )?;
-        mesh(
-            &mut chart,
-            "target probability p",
-            "achieved fraction of steps satisfied",
-        )?;
-        chart.draw_series(LineSeries::new(vec![(lo, lo), (1.0, 1.0)], BLACK.mix(0.5)))?;
-        for (_, key, pts) in &series {
-            let c = colour(key);
-            chart.draw_series(LineSeries::new(
-                pts.iter().map(|p| (p.p, p.satisfied)),
-                c.stroke_width(2),
-            ))?;
-            chart.draw_series(
-                pts.iter()
-                    .map(|p| Circle::new((p.p, p.satisfied), 3, c.filled())),
-            )?;
-            chart.draw_series(pts.iter().filter_map(|p| {
-                let (a, b) = p.interval?;
-                Some(PathElement::new(
-                    vec![(p.p, a), (p.p, b)],
-                    c.stroke_width(1),
-                ))
-            }))?;
-        }
-        let (caption, y) = match relative {
-            true => (
-                "the price of safety: median cost over the unconstrained robust MPC",
-                "median cost / unconstrained robust's",
-            ),
-            false => (
-                "the price of safety: tracking cost against p",
-                "median tracking cost",
-            ),
-        };
-        let mut chart = panel(&right, caption, 55, lo..1.0, price_range)?;
-        mesh(&mut chart, "target probability p", y)?;
-        for (_, key, pts) in &series {
-            let c = colour(key);
-            chart.draw_series(LineSeries::new(
-                pts.iter().map(|p| (p.p, p.price)),
-                c.stroke_width(2),
-            ))?;
-            chart.draw_series(
-                pts.iter()
-                    .map(|p| Circle::new((p.p, p.price), 3, c.filled())),
-            )?;
-        }
-        root.present()?;
-        Ok(())
     })
 }
