@@ -15,7 +15,8 @@
 //!
 //! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
 //!
-//! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
+//! [`config`] is the TOML schema shared by every command; [`documents`] types the JSON
+//! documents the binaries write; [`output`] checks every output path
 //! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
 //! [`campaign_job`] runs a campaign (or one slice of it) and merges the slices, [`exit`] maps
 //! the binaries' errors to their messages and exit codes.
@@ -25,6 +26,7 @@
 
 pub mod campaign_job;
 pub mod config;
+pub mod documents;
 pub mod estimate;
 pub mod exit;
 pub mod mathx;

@@ -1,5 +1,6 @@
 //! The `gpc` command line: its JSON outputs and exit codes.
 
+use controller::documents::gpc::{OcpDoc, OcpSolverDoc, PropagateDoc, Table1Doc};
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -16,7 +17,8 @@ fn temp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-fn json(path: &PathBuf) -> serde_json::Value {
+/// The document at `path`, read back as its type.
+fn json<T: serde::de::DeserializeOwned>(path: &PathBuf) -> T {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
@@ -34,19 +36,26 @@ fn propagate_writes_moments_and_monte_carlo() {
         plot.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v = json(&out);
-    let t = v["t"].as_array().unwrap();
+    let v: PropagateDoc = json(&out);
+    let t = &v.t;
     assert_eq!(t.len(), 1001);
-    assert_eq!(v["basis_size"], 5);
-    assert_eq!(v["nodes"], 5);
-    for key in ["mean", "std", "mc_mean", "mc_std"] {
-        assert_eq!(v[key].as_array().unwrap().len(), 2, "{key}");
-        assert_eq!(v[key][0].as_array().unwrap().len(), 1001, "{key}");
+    assert_eq!(v.basis_size, 5);
+    assert_eq!(v.nodes, 5);
+    let series = [
+        ("mean", Some(&v.mean)),
+        ("std", Some(&v.std)),
+        ("mc_mean", v.mc_mean.as_ref()),
+        ("mc_std", v.mc_std.as_ref()),
+    ];
+    for (key, s) in series {
+        let s = s.unwrap_or_else(|| panic!("{key} missing"));
+        assert_eq!(s.len(), 2, "{key}");
+        assert_eq!(s[0].len(), 1001, "{key}");
     }
     // The initial angle is the mean rest angle pi/2, its spread that of U(pi/4, 3pi/4).
-    assert!((v["mean"][0][0].as_f64().unwrap() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    assert!((v.mean[0][0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     let std0 = std::f64::consts::FRAC_PI_2 / 12f64.sqrt();
-    assert!((v["std"][0][0].as_f64().unwrap() - std0).abs() < 1e-12);
+    assert!((v.std[0][0] - std0).abs() < 1e-12);
     assert!(std::fs::read_to_string(&plot).unwrap().contains("<svg"));
 }
 
@@ -92,15 +101,15 @@ nodes = 4
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v = json(&out);
-    assert_eq!(v["basis_size"], 20); // C(3 + 3, 3)
-    assert_eq!(v["nodes"], 64);
+    let v: PropagateDoc = json(&out);
+    assert_eq!(v.basis_size, 20); // C(3 + 3, 3)
+    assert_eq!(v.nodes, 64);
     // Monte Carlo of 300 samples agrees with the expansion's mean at the end within 5 standard errors.
     let k = 1000;
     let (m, mc, s) = (
-        v["mean"][0][k].as_f64().unwrap(),
-        v["mc_mean"][0][k].as_f64().unwrap(),
-        v["mc_std"][0][k].as_f64().unwrap(),
+        v.mean[0][k],
+        v.mc_mean.as_ref().unwrap()[0][k],
+        v.mc_std.as_ref().unwrap()[0][k],
     );
     assert!((m - mc).abs() < 5.0 * s / 300f64.sqrt(), "{m} vs {mc}");
 }
@@ -156,20 +165,16 @@ fn ocp_reports_both_policies_and_the_robust_one_always_rotates() {
     let out = temp("ocp.json");
     let o = gpc(&["ocp", "--samples", "500", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v = json(&out);
-    assert_eq!(v["u"].as_array().unwrap().len(), 41);
-    let (k, k_ct) = (
-        v["K"].as_f64().unwrap(),
-        v["K_computed_torque"].as_f64().unwrap(),
-    );
+    let v: OcpDoc = json(&out);
+    assert_eq!(v.u.len(), 41);
+    let (k, k_ct) = (v.k, v.k_computed_torque);
     assert!(k < 0.5 * k_ct, "{k} vs {k_ct}");
-    assert_eq!(v["mc"]["samples"], 500);
-    assert_eq!(v["mc"]["optimal"]["rotating"].as_f64().unwrap(), 1.0);
-    assert!(v["mc"]["computed_torque"]["rotating"].as_f64().unwrap() < 1.0);
-    assert!(v["iterations"].as_u64().unwrap() >= 1);
-    assert!(v["solve_seconds"].as_f64().unwrap() > 0.0);
-    for u in v["u"].as_array().unwrap() {
-        let u = u.as_f64().unwrap();
+    assert_eq!(v.mc.samples, 500);
+    assert_eq!(v.mc.optimal.rotating, 1.0);
+    assert!(v.mc.computed_torque.rotating < 1.0);
+    assert!(v.iterations >= 1);
+    assert!(v.solve_seconds > 0.0);
+    for &u in &v.u {
         assert!((-10.0..=10.0).contains(&u));
     }
 }
@@ -191,20 +196,23 @@ fn ocp_with_a_free_reference_meets_the_expected_end_state() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v = json(&out);
-    assert_eq!(v["reference"], "free");
-    assert_eq!(v["status"], "Converged", "{v:#}");
-    let end: Vec<f64> = v["end_state"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let v: OcpDoc = json(&out);
+    let OcpSolverDoc::FreeReference {
+        reference,
+        end_state: end,
+        end_state_violation,
+        ..
+    } = &v.solver
+    else {
+        panic!("not the free reference's document: {v:#?}");
+    };
+    assert_eq!(reference, "free");
+    assert_eq!(v.status, "Converged", "{v:#?}");
     let pi = std::f64::consts::PI;
     assert!((end[0] - 5.0 * pi).abs() < 1e-12 && (end[1] - pi / 2.0).abs() < 1e-12);
-    assert!(v["end_state_violation"].as_f64().unwrap() < 1e-8);
-    assert!(v["K"].as_f64().unwrap() < v["K_computed_torque"].as_f64().unwrap());
-    assert_eq!(v["mc"]["optimal"]["rotating"].as_f64().unwrap(), 1.0);
+    assert!(*end_state_violation < 1e-8);
+    assert!(v.k < v.k_computed_torque);
+    assert_eq!(v.mc.optimal.rotating, 1.0);
 }
 
 #[test]
@@ -220,15 +228,15 @@ fn table1_writes_eighty_rows_with_the_published_values() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows = json(&out)["rows"].as_array().unwrap().clone();
+    let rows = json::<Table1Doc>(&out).rows;
     assert_eq!(rows.len(), 80);
     for r in &rows {
-        for key in [
-            "scenario", "method", "coupling", "d", "q", "rmse", "ise", "paper",
-        ] {
-            assert!(!r[key].is_null(), "{key} missing in {r}");
+        // Every key is present (the type requires "scenario", "method", "coupling", "d", "q")
+        // and no number is null (read as NaN).
+        for (key, x) in [("rmse", r.rmse), ("ise", r.ise), ("paper", r.paper)] {
+            assert!(!x.is_nan(), "{key} missing in {r:?}");
         }
-        assert!(r["d"].as_u64() < r["q"].as_u64());
+        assert!(r.d < r.q);
     }
     assert_eq!(
         gpc(&["table1", "--samples", "1", "--out", "/tmp/x.json"])

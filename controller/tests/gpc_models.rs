@@ -2,6 +2,7 @@
 //! coupled, the drivetrain's numbers as before, and the `[input]` keys of each model refused
 //! with exit 2 naming the key.
 
+use controller::documents::gpc::PropagateDoc;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -22,7 +23,7 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-fn json(path: &Path) -> serde_json::Value {
+fn json(path: &Path) -> PropagateDoc {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
@@ -38,7 +39,7 @@ fn cstr_with(name: &str, extra: &str) -> PathBuf {
 }
 
 /// Runs `gpc propagate` and returns its JSON; panics with stderr on failure.
-fn propagate(config: Option<&Path>, mc: usize, out: &str) -> serde_json::Value {
+fn propagate(config: Option<&Path>, mc: usize, out: &str) -> PropagateDoc {
     let out = temp(out);
     let mc = mc.to_string();
     let mut args = vec!["propagate", "--mc", &mc, "--out", s(&out)];
@@ -50,8 +51,19 @@ fn propagate(config: Option<&Path>, mc: usize, out: &str) -> serde_json::Value {
     json(&out)
 }
 
-fn at(v: &serde_json::Value, key: &str, s: usize, k: usize) -> f64 {
-    v[key][s][k].as_f64().unwrap()
+/// The series `key` of the document (`mean`, `std`, `mc_mean`, `mc_std`).
+fn series<'a>(v: &'a PropagateDoc, key: &str) -> &'a [Vec<f64>] {
+    match key {
+        "mean" => &v.mean,
+        "std" => &v.std,
+        "mc_mean" => v.mc_mean.as_deref().expect("mc_mean"),
+        "mc_std" => v.mc_std.as_deref().expect("mc_std"),
+        _ => panic!("no series {key}"),
+    }
+}
+
+fn at(v: &PropagateDoc, key: &str, s: usize, k: usize) -> f64 {
+    series(v, key)[s][k]
 }
 
 /// The CSTR of `configs/cstr.toml` (alpha, beta uniform, 5 x 5 Gauss nodes, degree 4) under
@@ -72,18 +84,18 @@ fn cstr_propagation_agrees_with_monte_carlo_decoupled_and_coupled() {
             &format!("[gpc]\ncoupling = \"{coupling}\""),
         );
         let v = propagate(Some(&config), n, &format!("cstr-{coupling}.json"));
-        assert_eq!(v["model"], "cstr");
-        assert_eq!(v["coupling"], coupling);
-        assert_eq!(v["states"], serde_json::json!(["C_a", "C_b", "T_R", "T_K"]));
-        assert_eq!(v["input"], serde_json::json!([5.0, 0.0]));
-        assert_eq!(v["time_unit"], "h");
-        let t = v["t"].as_array().unwrap();
+        assert_eq!(v.model, "cstr");
+        assert_eq!(serde_json::to_value(v.coupling).unwrap(), coupling);
+        assert_eq!(v.states, ["C_a", "C_b", "T_R", "T_K"]);
+        assert_eq!(v.input, [5.0, 0.0]);
+        assert_eq!(v.time_unit, "h");
+        let t = &v.t;
         assert_eq!(t.len(), 101, "0.1 h in steps of 0.001 h");
-        assert!((t[100].as_f64().unwrap() - 0.1).abs() < 1e-12);
-        assert_eq!(v["basis_size"], 15);
-        assert_eq!(v["nodes"], 25);
+        assert!((t[100] - 0.1).abs() < 1e-12);
+        assert_eq!(v.basis_size, 15);
+        assert_eq!(v.nodes, 25);
         for key in ["mean", "std", "mc_mean", "mc_std"] {
-            assert_eq!(v[key].as_array().unwrap().len(), 4, "{key}");
+            assert_eq!(series(&v, key).len(), 4, "{key}");
         }
         // The initial state is do-mpc's x0 for every parameter value.
         let x0 = [0.8, 0.5, 134.14, 130.0];
@@ -118,10 +130,10 @@ fn cstr_takes_its_inputs_and_time_grid_from_the_config() {
         "[input]\nvalues = [20.0, -4000.0]\n[time]\nhorizon = 0.05\nstep = 0.0005",
     );
     let cooled = propagate(Some(&config), 100, "cstr-cooled.json");
-    assert_eq!(cooled["input"], serde_json::json!([20.0, -4000.0]));
-    let t = cooled["t"].as_array().unwrap();
+    assert_eq!(cooled.input, [20.0, -4000.0]);
+    let t = &cooled.t;
     assert_eq!(t.len(), 101);
-    assert!((t[100].as_f64().unwrap() - 0.05).abs() < 1e-12);
+    assert!((t[100] - 0.05).abs() < 1e-12);
     let config = cstr_with("cstr-short.toml", "[time]\nhorizon = 0.05\nstep = 0.0005");
     let uncooled = propagate(Some(&config), 100, "cstr-short.json");
     assert!(at(&cooled, "mean", 2, 100) < at(&uncooled, "mean", 2, 100) - 1.0);
@@ -134,8 +146,8 @@ fn cstr_takes_its_inputs_and_time_grid_from_the_config() {
 #[test]
 fn the_drivetrains_propagation_is_unchanged() {
     let v = propagate(None, 300, "paper.json");
-    assert_eq!(v["model"], "drivetrain");
-    assert_eq!(v["states"], serde_json::json!(["angle", "speed"]));
+    assert_eq!(v.model, "drivetrain");
+    assert_eq!(v.states, ["angle", "speed"]);
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
     let k = 1000;
     assert!(close(at(&v, "mean", 0, k), 25.95351595022465));
@@ -144,7 +156,7 @@ fn the_drivetrains_propagation_is_unchanged() {
     assert!(close(at(&v, "std", 1, k), 0.06097131474274582));
     let coupled = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/coupled.toml");
     let v = propagate(Some(Path::new(coupled)), 300, "coupled.json");
-    assert_eq!(v["coupling"], "coupled");
+    assert_eq!(serde_json::to_value(v.coupling).unwrap(), "coupled");
     assert!(close(at(&v, "mean", 0, k), 25.953515950224602));
     assert!(close(at(&v, "mean", 1, k), 3.5789889768697853));
     assert!(close(at(&v, "mc_mean", 0, k), 25.953380950023035));

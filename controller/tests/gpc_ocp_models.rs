@@ -3,6 +3,7 @@
 //! simulation of this test's own.
 
 use controller::config::Config;
+use controller::documents::gpc::{PlanDoc, SetpointOcpDoc};
 use controller::model::{Cstr, FromParameters, Model};
 use controller::propagate::{simulate, PiecewiseLinear, TimeGrid};
 use rand::{Rng, SeedableRng};
@@ -15,14 +16,6 @@ fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("gpc-ocp-models-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-fn numbers(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
 }
 
 /// One trajectory of the CSTR of `cstr.toml` at (alpha, beta) under the plan `u` (knots 0.005
@@ -79,36 +72,42 @@ fn cstr_ocp_robust_plan_breaks_t_r_no_more_often_than_the_nominal_plan() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     assert!(std::fs::read_to_string(&plot).unwrap().contains("<svg"));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_eq!(v["model"], "cstr");
-    assert_eq!(v["mc"]["samples"], 2000);
+    let v: SetpointOcpDoc = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v.model, "cstr");
+    assert_eq!(v.mc.samples, 2000);
+    let doc = |plan: &str| -> &PlanDoc {
+        match plan {
+            "robust" => &v.robust,
+            "nominal" => &v.nominal,
+            _ => panic!("no plan {plan}"),
+        }
+    };
     let violated = |plan: &str| {
-        let c = &v[plan]["constraints"][0];
-        assert_eq!(c["state"], "T_R");
-        assert_eq!(c["side"], "upper");
-        assert_eq!(c["bound"], 140.0);
-        c["mc_sample_fraction_violated"].as_f64().unwrap()
+        let c = &doc(plan).constraints[0];
+        assert_eq!(c.state, "T_R");
+        assert_eq!(c.side, "upper");
+        assert_eq!(c.bound, 140.0);
+        c.mc_sample_fraction_violated
     };
     for plan in ["robust", "nominal"] {
-        let u = numbers(&v[plan]["u"]);
+        let p = doc(plan);
+        let u = &p.u;
         assert_eq!(u.len(), 21 * 2, "{plan}");
         for (k, u) in u.iter().enumerate() {
             let (lo, hi) = [(5.0, 100.0), (-8500.0, 0.0)][k % 2];
             assert!((lo..=hi).contains(u), "{plan} knot {k}: {u}");
         }
-        for key in [
-            "cost",
-            "mc_cost_mean",
-            "mc_cost_std",
-            "nominal_parameters_cost",
+        for (key, x) in [
+            ("cost", p.cost),
+            ("mc_cost_mean", p.mc_cost_mean),
+            ("mc_cost_std", p.mc_cost_std),
+            ("nominal_parameters_cost", p.nominal_parameters_cost),
         ] {
-            let x = v[plan][key].as_f64().unwrap();
             assert!(x.is_finite() && x >= 0.0, "{plan} {key}: {x}");
         }
-        assert_eq!(v[plan]["solved"], true, "{plan}");
+        assert!(p.solved, "{plan}");
     }
-    assert_eq!(v["nominal"]["converged"], true);
+    assert!(v.nominal.converged);
     let (robust, nominal) = (violated("robust"), violated("nominal"));
     assert!(robust <= nominal, "robust {robust} vs nominal {nominal}");
     assert!(
@@ -119,18 +118,18 @@ fn cstr_ocp_robust_plan_breaks_t_r_no_more_often_than_the_nominal_plan() {
     // This test's own simulation of the nominal plan.
     let cfg = Config::load(Some(std::path::Path::new(CONFIG))).unwrap();
     let model = Cstr::from_parameters(&cfg.parameter_vector());
-    let u = numbers(&v["nominal"]["u"]);
+    let u = v.nominal.u.clone();
     let x = run(&model, 1.0, 1.0, &u);
     let stage = |x: &[f64; 4]| 0.5 * 400.0 * (x[1] - 0.6).powi(2);
     let n = x.len();
     let cost = 0.001
         * (x[1..n - 1].iter().map(stage).sum::<f64>() + 0.5 * (stage(&x[0]) + stage(&x[n - 1])));
-    let reported = v["nominal"]["nominal_parameters_cost"].as_f64().unwrap();
+    let reported = v.nominal.nominal_parameters_cost;
     assert!(
         (cost - reported).abs() < 1e-9 * cost,
         "{cost} vs {reported}"
     );
-    let planned = v["nominal"]["cost"].as_f64().unwrap();
+    let planned = v.nominal.cost;
     assert!(
         cost <= planned && cost > 0.9 * planned,
         "{cost} vs {planned}"

@@ -6,6 +6,10 @@
 
 use clap::{Parser, Subcommand};
 use controller::config::{Config, ConfigError, ReferenceKind};
+use controller::documents::gpc::{
+    BoundDoc, ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolverDoc,
+    PlanDoc, PropagateDoc, SetpointMcDoc, SetpointOcpDoc, Table1Doc,
+};
 use controller::model::{Describe, Drivetrain, FromParameters, Model, ModelKind, Quantity};
 use controller::mpc::{AnyMpc, Mode, MpcSettings};
 use controller::ocp::{
@@ -22,7 +26,6 @@ use controller::propagate::{
 };
 use controller::setup::{self, Uncertainty};
 use plotters::style::{RGBColor, BLACK};
-use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -171,8 +174,8 @@ fn main() {
     controller::exit::exit_on_error("gpc", result.map_err(Failure::into_error));
 }
 
-fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), Failure> {
-    let text = serde_json::to_string_pretty(value).map_err(other)?;
+fn write_json<T: serde::Serialize>(path: &Path, doc: &T) -> Result<(), Failure> {
+    let text = controller::documents::to_json(doc).map_err(other)?;
     std::fs::write(path, text)
         .map_err(|e| Failure::Other(format!("cannot write {}: {e}", path.display())))?;
     wrote(path);
@@ -203,7 +206,10 @@ fn run_table1(samples: usize, seed: u64, out: &Path) -> Result<(), Failure> {
     let rows = table1(samples, seed, &|| progress.inc());
     progress.finish();
     print_table1(&rows);
-    write_json(out, &json!({ "rows": rows }))
+    let doc = Table1Doc {
+        rows: rows.iter().map(Into::into).collect(),
+    };
+    write_json(out, &doc)
 }
 
 fn print_table1(rows: &[Table1Row]) {
@@ -287,12 +293,22 @@ where
     let traj = propagate(cfg.gpc.coupling, &model, &colloc, &input, tg);
     let mean: Vec<Vec<f64>> = (0..NX).map(|s| traj.mean_series(s)).collect();
     let std: Vec<Vec<f64>> = (0..NX).map(|s| traj.std_series(s)).collect();
-    let mut doc = json!({
-        "t": traj.t, "mean": mean, "std": std, "basis_size": colloc.basis_len(), "nodes": colloc.nodes(),
-        "model": M::NAME, "states": names(&M::STATES), "units": units(&M::STATES),
-        "time_unit": M::TIME_UNIT, "coupling": cfg.gpc.coupling, "input": input.to_vec(),
-        "inputs": names(&M::INPUTS),
-    });
+    let mut doc = PropagateDoc {
+        basis_size: colloc.basis_len(),
+        coupling: cfg.gpc.coupling,
+        input: input.to_vec(),
+        inputs: names(&M::INPUTS),
+        mc_mean: None,
+        mc_std: None,
+        mean: mean.clone(),
+        model: M::NAME.into(),
+        nodes: colloc.nodes(),
+        states: names(&M::STATES),
+        std: std.clone(),
+        t: traj.t.clone(),
+        time_unit: M::TIME_UNIT.into(),
+        units: units(&M::STATES),
+    };
     let samples = match run.mc {
         Some(n) => {
             let s = monte_carlo(
@@ -304,8 +320,8 @@ where
                 tg,
                 McDesign::Random { n, seed: run.seed },
             )?;
-            doc["mc_mean"] = json!((0..NX).map(|k| s.mean_series(k)).collect::<Vec<_>>());
-            doc["mc_std"] = json!((0..NX).map(|k| s.std_series(k)).collect::<Vec<_>>());
+            doc.mc_mean = Some((0..NX).map(|k| s.mean_series(k)).collect());
+            doc.mc_std = Some((0..NX).map(|k| s.std_series(k)).collect());
             Some(s)
         }
         None => None,
@@ -326,13 +342,13 @@ where
 }
 
 /// The names of quantities (a model's states or inputs).
-fn names(q: &[Quantity]) -> Vec<&'static str> {
-    q.iter().map(|q| q.name).collect()
+fn names(q: &[Quantity]) -> Vec<String> {
+    q.iter().map(|q| q.name.to_string()).collect()
 }
 
 /// The units of quantities.
-fn units(q: &[Quantity]) -> Vec<&'static str> {
-    q.iter().map(|q| q.unit).collect()
+fn units(q: &[Quantity]) -> Vec<String> {
+    q.iter().map(|q| q.unit.to_string()).collect()
 }
 
 /// The end-time mean and standard deviation of every state, and Monte Carlo's beside them.
@@ -485,8 +501,8 @@ struct Solved {
     cost: f64,
     iterations: usize,
     status: controller::ocp::SqpStatus,
-    /// The solver's own keys of the JSON document (an object).
-    fields: serde_json::Value,
+    /// The solver's own keys of the JSON document.
+    fields: OcpSolverDoc,
     /// The summary line before `K computed torque` (which problem this is).
     heading: String,
     /// The summary line after the status.
@@ -518,10 +534,10 @@ impl<S: Trajectory, Q: QpSolver> OfflineSolver for GaussNewton<S, Q> {
             cost: report.cost,
             iterations: report.iterations,
             status: report.status,
-            fields: json!({
-                "qp_iterations": report.qp_iterations,
-                "projected_gradient": report.projected_gradient,
-            }),
+            fields: OcpSolverDoc::GaussNewton {
+                projected_gradient: report.projected_gradient,
+                qp_iterations: report.qp_iterations,
+            },
             heading: String::new(),
             tail: String::new(),
             mc_label: "",
@@ -542,11 +558,13 @@ impl OfflineSolver for setup::OfflineFreeOcp {
             cost: report.cost,
             iterations: report.iterations,
             status: report.status,
-            fields: json!({
-                "reference": "free",
-                "end_state": self.target, "end_state_violation": report.violation,
-                "multipliers": report.multipliers, "kkt": report.kkt,
-            }),
+            fields: OcpSolverDoc::FreeReference {
+                end_state: self.target,
+                end_state_violation: report.violation,
+                kkt: report.kkt,
+                multipliers: report.multipliers,
+                reference: "free".into(),
+            },
             heading: format!(
                 "section IV.B (free reference, end state {:?}): ",
                 self.target
@@ -579,15 +597,17 @@ fn solve_offline<O: OfflineSolver>(
     let params = ocp_samples(cfg, &model, samples, seed)?;
     let check = policy_check(cfg, &model, &params, grid, tg);
     let (mc_ct, mc_opt) = (check.run(&u_ct), check.run(&u));
-    let mut doc = json!({
-        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
-        "iterations": report.iterations, "status": format!("{:?}", report.status),
-        "solve_seconds": seconds,
-        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
-    });
-    if let (Some(doc), serde_json::Value::Object(own)) = (doc.as_object_mut(), report.fields) {
-        doc.extend(own);
-    }
+    let doc = OcpDoc {
+        k: report.cost,
+        k_computed_torque: k_ct,
+        iterations: report.iterations,
+        mc: mc_doc(samples, &mc_ct, &mc_opt),
+        solve_seconds: seconds,
+        status: format!("{:?}", report.status),
+        u: u.clone(),
+        u_computed_torque: u_ct.clone(),
+        solver: report.fields.clone(),
+    };
     write_json(out, &doc)?;
     println!(
         "{}K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}){}\nMonte Carlo ({samples}{}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
@@ -708,7 +728,7 @@ fn solve_constrained_ocp(
         })
         .collect();
     let per_step = tg.steps / grid.intervals;
-    let mut per_constraint: Vec<serde_json::Value> = Vec::new();
+    let mut per_constraint: Vec<ConstraintDoc> = Vec::new();
     for (ci, c) in constraints.iter().enumerate() {
         let mut nodes = Vec::new();
         let (mut worst_mc, mut worst_value) = (1.0f64, f64::NEG_INFINITY);
@@ -733,40 +753,56 @@ fn solve_constrained_ocp(
             let (mean, std) = rows.moments_of(gi);
             worst_mc = worst_mc.min(holds);
             worst_value = worst_value.max(rows.value(gi));
-            nodes.push(json!({
-                "t": t, "side": if g.upper { "upper" } else { "lower" }, "bound": bound,
-                "value": rows.value(gi), "mean": mean, "std": std,
-                "slack": chance.qp().slack_of(gi), "mc_fraction_satisfied": holds,
-            }));
+            nodes.push(ConstraintNodeDoc {
+                bound,
+                mc_fraction_satisfied: holds,
+                mean,
+                side: if g.upper { "upper" } else { "lower" }.into(),
+                slack: chance.qp().slack_of(gi),
+                std,
+                t,
+                value: rows.value(gi),
+            });
         }
-        per_constraint.push(json!({
-            "state": c.state.name(), "method": c.method.name(), "probability": c.probability,
-            "largest_value": worst_value, "mc_lowest_fraction_satisfied": worst_mc,
-            "nodes": nodes,
-        }));
+        per_constraint.push(ConstraintDoc {
+            largest_value: worst_value,
+            mc_lowest_fraction_satisfied: worst_mc,
+            method: c.method.name().into(),
+            nodes,
+            probability: c.probability,
+            state: c.state.name(),
+        });
     }
-    let doc = json!({
-        "K_computed_torque": k_ct, "K": report.cost, "u": u, "u_computed_torque": u_ct,
-        "iterations": report.iterations, "qp_iterations": report.qp_iterations,
-        "status": format!("{:?}", report.status), "qp_error": report.qp_error.map(|e| e.to_string()),
-        "max_violation": report.max_violation, "max_slack": report.max_slack,
-        "predicted_decrease": report.predicted_decrease, "solve_seconds": seconds,
-        "constraints": per_constraint,
-        "mc": { "samples": samples, "computed_torque": mc_json(&mc_ct), "optimal": mc_json(&mc_opt) },
-    });
+    let doc = ConstrainedOcpDoc {
+        k: report.cost,
+        k_computed_torque: k_ct,
+        constraints: per_constraint,
+        iterations: report.iterations,
+        max_slack: report.max_slack,
+        max_violation: report.max_violation,
+        mc: mc_doc(samples, &mc_ct, &mc_opt),
+        predicted_decrease: report.predicted_decrease,
+        qp_error: report.qp_error.as_ref().map(|e| e.to_string()),
+        qp_iterations: report.qp_iterations,
+        solve_seconds: seconds,
+        status: format!("{:?}", report.status),
+        u: u.clone(),
+        u_computed_torque: u_ct.clone(),
+    };
     write_json(out, &doc)?;
     println!(
         "chance-constrained: K computed torque {k_ct:.4} -> optimal {:.4} in {} iterations, {:.1} ms ({:?}), largest constraint value {:.2e}, largest slack {:.2e}\nMonte Carlo ({samples}): computed torque K {:.4}, rotating {:.1}%; optimal K {:.4}, rotating {:.1}%",
         report.cost, report.iterations, seconds * 1e3, report.status, report.max_violation,
         report.max_slack, mc_ct.k, 100.0 * mc_ct.rotating, mc_opt.k, 100.0 * mc_opt.rotating
     );
-    for c in &per_constraint {
+    for c in &doc.constraints {
+        // The probability as the JSON writes it (`1.0`, not `1`).
         println!(
             "constraint on {} ({}, p = {}): lowest Monte Carlo fraction satisfied at a shooting node {:.4}",
-            c["state"].as_str().unwrap_or(""),
-            c["method"].as_str().unwrap_or(""),
-            c["probability"],
-            c["mc_lowest_fraction_satisfied"].as_f64().unwrap_or(f64::NAN)
+            c.state,
+            c.method,
+            serde_json::Value::from(c.probability),
+            c.mc_lowest_fraction_satisfied
         );
     }
     if let Some(path) = plot {
@@ -1042,27 +1078,35 @@ where
     }
 }
 
-/// The JSON of one plan and its check.
-fn plan_json(plan: &ConvergedPlan, check: &PlanCheck) -> serde_json::Value {
-    let bounds: Vec<serde_json::Value> = check
+/// The document of one plan and its check.
+fn plan_doc(plan: &ConvergedPlan, check: &PlanCheck) -> PlanDoc {
+    let bounds = check
         .bounds
         .iter()
-        .map(|b| {
-            json!({
-                "state": b.state, "side": b.side, "bound": b.bound,
-                "mc_sample_fraction_violated": b.sample_fraction,
-                "mc_step_fraction_violated": b.step_fraction, "mc_worst": b.worst,
-            })
+        .map(|b| BoundDoc {
+            bound: b.bound,
+            mc_sample_fraction_violated: b.sample_fraction,
+            mc_step_fraction_violated: b.step_fraction,
+            mc_worst: b.worst,
+            side: b.side.into(),
+            state: b.state.clone(),
         })
         .collect();
-    json!({
-        "u": plan.u, "cycles": plan.cycles, "converged": plan.converged,
-        "two_cycle": plan.two_cycle, "last_change": plan.last_change, "cost": plan.cost,
-        "solved": plan.solved, "softened": plan.softened, "solve_seconds": plan.seconds,
-        "mc_cost_mean": check.cost_mean(), "mc_cost_std": check.cost_std(),
-        "nominal_parameters_cost": check.nominal_cost,
-        "constraints": bounds,
-    })
+    PlanDoc {
+        constraints: bounds,
+        converged: plan.converged,
+        cost: plan.cost,
+        cycles: plan.cycles,
+        last_change: plan.last_change,
+        mc_cost_mean: check.cost_mean(),
+        mc_cost_std: check.cost_std(),
+        nominal_parameters_cost: check.nominal_cost,
+        softened: plan.softened,
+        solve_seconds: plan.seconds,
+        solved: plan.solved,
+        two_cycle: plan.two_cycle,
+        u: plan.u.clone(),
+    }
 }
 
 /// `gpc ocp` on a setpoint model `M` (any but the drivetrain): the configured robust MPC's OCP
@@ -1087,15 +1131,25 @@ where
     let steps = grid.intervals * settings.problem.substeps;
     let tg = controller::propagate::TimeGrid::new(grid.horizon, grid.horizon / steps as f64);
     let checks = [&robust, &nominal_plan].map(|p| check_plan(&settings, &params, x0, &p.u, tg));
-    let doc = json!({
-        "model": M::NAME, "states": names(&M::STATES), "inputs": names(&M::INPUTS),
-        "time_unit": M::TIME_UNIT, "horizon": grid.horizon, "intervals": grid.intervals,
-        "spacing": grid.spacing(), "x0": x0.to_vec(), "setpoint": settings.reference.0.to_vec(),
-        "q_weights": settings.problem.weights.q.to_vec(),
-        "mc": { "samples": run.samples, "seed": run.seed, "steps": tg.steps },
-        "robust": plan_json(&robust, &checks[0]),
-        "nominal": plan_json(&nominal_plan, &checks[1]),
-    });
+    let doc = SetpointOcpDoc {
+        horizon: grid.horizon,
+        inputs: names(&M::INPUTS),
+        intervals: grid.intervals,
+        mc: SetpointMcDoc {
+            samples: run.samples,
+            seed: run.seed,
+            steps: tg.steps,
+        },
+        model: M::NAME.into(),
+        nominal: plan_doc(&nominal_plan, &checks[1]),
+        q_weights: settings.problem.weights.q.to_vec(),
+        robust: plan_doc(&robust, &checks[0]),
+        setpoint: settings.reference.0.to_vec(),
+        spacing: grid.spacing(),
+        states: names(&M::STATES),
+        time_unit: M::TIME_UNIT.into(),
+        x0: x0.to_vec(),
+    };
     write_json(run.out, &doc)?;
     println!(
         "{}: the robust and the nominal MPC's OCP from x0 over {} {} ({} intervals); Monte Carlo \
@@ -1287,8 +1341,17 @@ where
     Ok(draw_grid_in(path, &t, M::TIME_UNIT, &grid)?)
 }
 
-fn mc_json(m: &PolicyMonteCarlo) -> serde_json::Value {
-    json!({ "K": m.k, "rotating": m.rotating })
+/// Both policies' Monte Carlo checks as the OCP documents hold them.
+fn mc_doc(
+    samples: usize,
+    computed_torque: &PolicyMonteCarlo,
+    optimal: &PolicyMonteCarlo,
+) -> OcpMcDoc {
+    OcpMcDoc {
+        computed_torque: computed_torque.into(),
+        optimal: optimal.into(),
+        samples,
+    }
 }
 
 /// `n` seeded draws of the uncertain parameters of `model` (the others nominal).
