@@ -13,6 +13,8 @@
 //! - [`mpc`]: receding horizon with warm start (robust, nominal, adaptive)
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
+//! [`offline`] holds the flows of `gpc` (Table I, propagation, the offline OCPs).
+//!
 //! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
 //!
 //! [`config`] is the TOML schema shared by every command; [`documents`] types the JSON
@@ -35,6 +37,7 @@ pub mod mpc;
 pub mod nan_serde;
 pub mod noise;
 pub mod ocp;
+pub mod offline;
 pub mod output;
 pub mod paper;
 pub mod pce;

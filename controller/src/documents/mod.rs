@@ -3,7 +3,7 @@
 //! Rust) share one definition of its keys instead of spelling them twice.
 //!
 //! A home of its own, beside [`crate::output`] (which checks output *paths*, not what goes into
-//! them) and apart from the computations that fill the documents (the binaries' flows): a
+//! them) and apart from the computations that fill the documents ([`crate::offline`]): a
 //! reader needs the types without the solvers.
 //!
 //! [`to_json`] writes every document through a `serde_json::Value`, whose maps (serde_json

@@ -3,6 +3,8 @@
 //! margins that keep the last tick label inside the picture, a legend strip above the panels
 //! (so that no legend covers data) and plot errors as sentences.
 
+pub mod gpc;
+
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters_backend::DrawingErrorKind;
