@@ -15,9 +15,12 @@
 //!   their merge
 //! - [`runtime`]: the process side (iceoryx2 ports, cycle timing)
 //!
+//! [`offline`] holds the flows of `gpc` (Table I, propagation, the offline OCPs).
+//!
 //! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
 //!
-//! [`config`] is the TOML schema shared by every command; [`output`] checks every output path
+//! [`config`] is the TOML schema shared by every command; [`documents`] types the JSON
+//! documents the binaries write; [`output`] checks every output path
 //! before a command starts working, [`plot`] draws the figures, [`progress`] reports long runs,
 //! [`exit`] maps the binaries' errors to their messages and exit codes.
 
@@ -26,6 +29,7 @@
 
 pub mod campaign;
 pub mod config;
+pub mod documents;
 pub mod estimate;
 pub mod exit;
 pub mod mathx;
@@ -34,6 +38,7 @@ pub mod mpc;
 pub mod nan_serde;
 pub mod noise;
 pub mod ocp;
+pub mod offline;
 pub mod output;
 pub mod paper;
 pub mod pce;

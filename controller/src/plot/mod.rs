@@ -4,6 +4,7 @@
 //! (so that no legend covers data) and plot errors as sentences.
 
 pub mod campaign;
+pub mod gpc;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
