@@ -12,9 +12,9 @@
 //!   [`ConeQp`] chooses its method once, at construction ([`ConeSolver`], as Clarabel chooses
 //!   its linear solver from its settings), and keeps Clarabel as the fallback.
 //!
-//! [`dense`] holds the small dense linear algebra both families use (Cholesky factorisations,
-//! dot products). The tests of the constrained QP's two methods against each other and against
-//! closed forms are in `tests.rs`.
+//! `dense` (crate-internal) holds the small dense linear algebra both families use (Cholesky
+//! factorisations, dot products). The tests of the constrained QP's two methods against each
+//! other and against closed forms are in `tests.rs`.
 
 mod active_set;
 mod clarabel_box;
