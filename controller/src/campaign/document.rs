@@ -24,9 +24,11 @@ use serde_json::Value;
 /// One controller's draws in a scenario and their summary.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ControllerResult {
-    /// Its [`Kind::mode`]: `robust`, `nominal`, `nominal, energy-matched`, `adaptive`,
-    /// `oracle`, `robust-mean`, `robust-nodes`, `robust-quantile` or `robust-unconstrained`.
-    pub mode: String,
+    /// Which controller, written as its [`Kind::mode`] label: `robust`, `nominal`,
+    /// `nominal, energy-matched`, `adaptive`, `oracle`, `robust-mean`, `robust-nodes`,
+    /// `robust-quantile` or `robust-unconstrained`.
+    #[serde(with = "super::kind::as_mode")]
+    pub mode: Kind,
     /// The control weight R it ran with (the drivetrain's; absent for another model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub r_weight: Option<f64>,
@@ -42,7 +44,7 @@ pub struct ControllerResult {
 impl ControllerResult {
     /// `mode` over `draws`, with their summaries (the drivetrain's, or with `model` another
     /// model's: [`summarise_model`]).
-    pub fn new(mode: String, r_weight: Option<f64>, draws: Vec<DrawResult>, model: bool) -> Self {
+    pub fn new(mode: Kind, r_weight: Option<f64>, draws: Vec<DrawResult>, model: bool) -> Self {
         Self {
             mode,
             r_weight,

@@ -137,7 +137,7 @@ fn run_scenario(
     let run = |cfg: &Config, kind: Kind| -> Result<ControllerResult, ConfigError> {
         if let Some(m) = &spec.model_run {
             let draws = run_model_draws(cfg, kind, m, mine, hooks.tick, hooks.stop)?;
-            return Ok(ControllerResult::new(kind.mode().into(), None, draws, true));
+            return Ok(ControllerResult::new(kind, None, draws, true));
         }
         let draws = run_controller_draws(
             cfg,
@@ -150,12 +150,7 @@ fn run_scenario(
             hooks.stop,
         )?;
         let r_weight = Some(cfg.mpc.r_weight);
-        Ok(ControllerResult::new(
-            kind.mode().into(),
-            r_weight,
-            draws,
-            false,
-        ))
+        Ok(ControllerResult::new(kind, r_weight, draws, false))
     };
     let mut ran = Results::default();
     for kind in sel.with_required().iter() {

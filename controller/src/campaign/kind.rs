@@ -249,6 +249,26 @@ fn names() -> Vec<&'static str> {
     Kind::all().map(Kind::name).to_vec()
 }
 
+/// Serde of a kind as its label ([`Kind::mode`]): the campaign document's `mode`.
+pub mod as_mode {
+    use super::Kind;
+    use serde::{de::Error, Deserialize, Deserializer, Serializer};
+
+    /// The label.
+    pub fn serialize<S: Serializer>(kind: &Kind, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(kind.mode())
+    }
+
+    /// The kind of a label.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Kind, D::Error> {
+        let label = String::deserialize(d)?;
+        Kind::all()
+            .into_iter()
+            .find(|k| k.mode() == label)
+            .ok_or_else(|| D::Error::custom(format!("unknown controller mode {label:?}")))
+    }
+}
+
 impl std::str::FromStr for Kind {
     type Err = ListError;
 

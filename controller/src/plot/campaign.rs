@@ -27,7 +27,7 @@ pub fn plot_costs(path: &Path, scenarios: &[ScenarioResult]) -> Result<(), PlotE
                 .controllers()
                 .map(|(kind, c)| {
                     let costs = c.draws.iter().map(|d| d.cost).collect::<Vec<_>>();
-                    (c.mode.as_str(), kind.colour(), costs)
+                    (c.mode.mode(), kind.colour(), costs)
                 })
                 .collect();
             let title = format!("tracking cost, {}", s.name());
@@ -266,8 +266,8 @@ fn calibration_series(
         for (key, c) in s.controllers() {
             let Some(v) = &c.violation else { continue };
             let label = match (s.control_hz, s.torque_bound) {
-                (Some(hz), Some(bound)) => format!("{}, {hz} Hz, +-{bound}", c.mode),
-                _ => c.mode.clone(),
+                (Some(hz), Some(bound)) => format!("{}, {hz} Hz, +-{bound}", c.mode.mode()),
+                _ => c.mode.mode().to_string(),
             };
             let point = CalibrationPoint {
                 p: s.probability.unwrap_or(configured),

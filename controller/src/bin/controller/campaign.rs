@@ -28,7 +28,7 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct CampaignArgs {
     /// TOML configuration; default: the paper's (the real-time default of `[mpc]`).
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Draws of the uncertain parameters, each from its configured prior.
     #[arg(long, default_value_t = 1000, value_name = "N")]
@@ -74,7 +74,7 @@ pub struct CampaignArgs {
     process_noise: f64,
     /// The plant's damping is the configured one times this (a parameter no controller treats
     /// as uncertain).
-    #[arg(long, default_value_t = 1.0, value_name = "F")]
+    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
     damping_factor: f64,
     /// Another model: measurement noise standard deviation of each state, comma-separated in
     /// state order (missing trailing ones 0).
@@ -421,7 +421,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
                 println!(
                     "| {} | {} | {} | {:.5} | {:.5} | {:.5} | {:.5} | {:.5} | {} |",
                     s.name(),
-                    c.mode,
+                    c.mode.mode(),
                     m.draws,
                     m.cost_mean,
                     m.cost_median,
@@ -435,7 +435,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
             println!(
                 "| {} | {} | {:.3} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.1}% |",
                 s.name(),
-                c.mode,
+                c.mode.mode(),
                 c.r_weight.unwrap_or(f64::NAN),
                 m.draws,
                 m.cost_median,
@@ -466,7 +466,7 @@ fn print_table(scenarios: &[ScenarioResult]) {
             println!(
                 "| {} | {} | {:.1}% {} | {:.2}% {} | {:.4} | {} | {} |",
                 s.name(),
-                c.mode,
+                c.mode.mode(),
                 100.0 * v.draws_fraction,
                 percent_interval(v.draws_interval, 1),
                 100.0 * v.time_fraction,
