@@ -41,7 +41,7 @@ use std::path::PathBuf;
 struct Args {
     /// TOML configuration (`[plant] model`, its parameters, the `[[uncertain]]`
     /// distributions); default: the paper's drivetrain.
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// The drivetrain's true rest angle, rad (unknown to the controller).
     #[arg(long, value_name = "A", conflicts_with = "seed")]

@@ -29,23 +29,30 @@ use std::path::PathBuf;
 )]
 struct Args {
     /// Cycles to time per configuration (after 200 warm-up cycles).
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = 20_000, value_name = "N")]
     cycles: u64,
     /// TOML configuration; default: the real-time default of `[mpc]`.
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// QP solvers to time.
     #[arg(
         long,
         value_enum,
         value_delimiter = ',',
-        default_value = "clarabel,box"
+        default_value = "clarabel,box",
+        value_name = "LIST"
     )]
     qp: Vec<QpKind>,
     /// Real-time iterations to time: `whole` (linearise, condense and solve when the state
     /// arrives) and/or `split` (the state's feedback phase timed as the cycle, the preparation
     /// after each command timed apart; not with chance constraints).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "whole,split")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "whole,split",
+        value_name = "LIST"
+    )]
     phases: Vec<Phases>,
     /// The scaling table instead of the default: the robust MPC over one uncertain parameter
     /// with 1, 5, 9, 15 and 25 nodes, over two (rest angle, damping) and three (and stiffness)

@@ -102,7 +102,7 @@ const MAX_SPIN_US: f64 = 2000.0;
 #[derive(Args, Debug, Clone)]
 struct ControllerOpts {
     /// TOML configuration; default: the paper's.
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Planning mode.
     #[arg(long, value_enum, default_value_t = Mode::Robust)]

@@ -40,7 +40,7 @@ enum Command {
     /// (`[input]`: the drivetrain's torque step, another model's `values`) over `[time]`.
     Propagate {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long, value_name = "F")]
+        #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Monte Carlo samples for comparison.
         #[arg(long, value_name = "N")]
@@ -60,7 +60,7 @@ enum Command {
     /// both open-loop plans checked by Monte Carlo over the prior.
     Ocp {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long, value_name = "F")]
+        #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
         /// Monte Carlo samples of the check.
         #[arg(long, default_value_t = 2000, value_name = "N")]
@@ -80,7 +80,7 @@ enum Command {
     /// output back to the same configuration.
     Config {
         /// TOML configuration (defaults: the paper's).
-        #[arg(long, value_name = "F")]
+        #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
 }

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct ClosedLoopArgs {
     /// TOML configuration (its `[plant] model`); default: the paper's drivetrain.
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Planning mode (robust or nominal).
     #[arg(long, value_enum, default_value_t = Mode::Robust)]
@@ -27,7 +27,7 @@ pub struct ClosedLoopArgs {
     #[arg(long, default_value_t = 50, value_name = "N")]
     plant_substeps: usize,
     /// The trajectories and solve times as JSON.
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "FILE")]
     out: PathBuf,
 }
 

@@ -49,7 +49,7 @@ pub struct SoakArgs {
     /// Deadline misses allowed, as a fraction of plant periods and of controller cycles. The
     /// default 5% is for a shared 2-core VM: 0.15% of the 1 ms plant periods are missed idle,
     /// 1.2% with two CPU-bound jobs beside; a plant that cannot keep its rate misses far more.
-    #[arg(long, default_value_t = 0.05, value_name = "F")]
+    #[arg(long, default_value_t = 0.05, value_name = "FRACTION")]
     max_miss_fraction: f64,
     /// The drivetrain: largest angle error allowed after the settle time of each episode, rad.
     /// Without it, each episode's error may exceed that of the exact in-process loop of the
