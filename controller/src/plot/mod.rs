@@ -4,7 +4,9 @@
 //! (so that no legend covers data) and plot errors as sentences.
 
 pub mod campaign;
+pub mod demo;
 pub mod gpc;
+pub mod soak;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;

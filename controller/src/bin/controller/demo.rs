@@ -2,20 +2,18 @@
 //! scenario, or any model's closed loop), a status line a second, the summary JSON and the
 //! plot. The run and the summary are `controller::runtime::demo`.
 
-use super::demo_plot::{bound_series, Series};
 use super::{bad, positive, say, DemoArgs};
 use anyhow::{Context, Result};
 use controller::config::{Config, ConstraintSpec};
 use controller::model::ModelKind;
 use controller::output::{check_outputs, lock_output};
-use controller::plot::{self, PlotError};
+use controller::plot::demo::{drivetrain_run, Recorded};
 use controller::runtime::demo::{
     plant_samples, run_pair, summarise, DemoFiles, DemoProcesses, DemoReport,
 };
 use controller::runtime::launch::{sibling_binary, PlantArgs};
 use controller::runtime::plant_loop::PlantRecord;
 use controller::runtime::record::read_records;
-use controller::runtime::reference::ramp;
 use controller::runtime::report::write_report;
 use controller::runtime::serve::CycleRecord;
 use controller::runtime::signal::install_shutdown_handler;
@@ -228,149 +226,6 @@ fn plot_files(
         cycles: &cycle_times,
         estimates: &estimates,
     };
-    plot_run(plot, &run, constraints, report)?;
+    drivetrain_run(plot, &run, constraints, report)?;
     Ok(())
-}
-
-/// What the drivetrain's demo figure draws: plant samples `(t, angle, speed)`, the applied
-/// torque, the cycle times and the adaptive estimates `(t, mean, low, high)`.
-struct Recorded<'a> {
-    samples: &'a [(f64, f64, f64)],
-    torque: &'a [(f64, f64)],
-    cycles: &'a [(f64, f64)],
-    estimates: &'a [[f64; 4]],
-}
-
-/// The drivetrain's demo figure: angle and speed against the ramp of eq. (29), with a
-/// constraint's bounds over its window; when a constraint is configured, the tracking errors
-/// with any error bounds; the torque, the cycle time and (adaptive) the estimate.
-fn plot_run(
-    path: &Path,
-    run: &Recorded,
-    constraints: &[ConstraintSpec],
-    report: &DemoReport,
-) -> Result<(), PlotError> {
-    use plotters::prelude::*;
-    let Recorded {
-        samples,
-        torque,
-        cycles,
-        estimates,
-    } = *run;
-    let t_end = samples.last().map_or(1.0, |s| s.0).max(1e-3);
-    let errors = !constraints.is_empty();
-    let rows = 4 + usize::from(errors) + usize::from(!estimates.is_empty());
-    let root = SVGBackend::new(path, (1000, 300 * rows as u32)).into_drawing_area();
-    let reference: Vec<(f64, f64, f64)> = samples
-        .iter()
-        .map(|s| {
-            let r = ramp(s.0);
-            (s.0, r.angle, r.speed)
-        })
-        .collect();
-    let draw = |area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
-                title: &str,
-                ylabel: &str,
-                series: Series|
-     -> Result<(), Box<dyn std::error::Error>> {
-        super::demo_plot::panel(area, title, "plant time [s]", ylabel, t_end, series)
-    };
-    plot::drawing(path, || {
-        root.fill(&WHITE)?;
-        let rest_angle = report.rest_angle.unwrap_or(f64::NAN);
-        let rms = report.tracking.map_or(f64::NAN, |t| t.rms_angle);
-        let root = root.titled(
-            &format!(
-                "controller demo: {} mode, rest angle {rest_angle:.3} rad, rms angle error \
-                 {rms:.3} rad",
-                report.mode
-            ),
-            ("sans-serif", 20),
-        )?;
-        let panels = root.split_evenly((rows, 1));
-        let bounds = |state: &str| bound_series(constraints, state, t_end);
-        // Component k (1: angle, 2: speed) of (t, angle, speed) rows.
-        let column = |rows: &[(f64, f64, f64)], k: usize| -> Vec<(f64, f64)> {
-            let pick = |s: &(f64, f64, f64)| if k == 1 { s.1 } else { s.2 };
-            rows.iter().map(|s| (s.0, pick(s))).collect()
-        };
-        let states = [
-            ("angle", "rad", "reference r1"),
-            ("speed", "rad/s", "reference r2"),
-        ];
-        for (i, (name, unit, reference_name)) in states.into_iter().enumerate() {
-            let mut series: Series = vec![
-                (name, BLUE, column(samples, i + 1)),
-                (reference_name, RED, column(&reference, i + 1)),
-            ];
-            series.extend(bounds(name));
-            draw(&panels[i], name, unit, series)?;
-        }
-        let mut next = 2;
-        if errors {
-            let error = |k: usize| -> Vec<(f64, f64)> {
-                let (x, r) = (column(samples, k), column(&reference, k));
-                x.iter().zip(&r).map(|(x, r)| (x.0, x.1 - r.1)).collect()
-            };
-            let mut series: Series = vec![
-                ("angle error", BLUE, error(1)),
-                ("speed error", RGBColor(0, 150, 0), error(2)),
-            ];
-            series.extend(bounds("angle_error"));
-            series.extend(bounds("speed_error"));
-            draw(
-                &panels[next],
-                "tracking error: state - reference of eq. (29)",
-                "rad, rad/s",
-                series,
-            )?;
-            next += 1;
-        }
-        draw(
-            &panels[next],
-            "torque applied",
-            "N m",
-            vec![("torque", GREEN, torque.to_vec())],
-        )?;
-        draw(
-            &panels[next + 1],
-            "controller cycle time (state received -> command published)",
-            "us",
-            vec![("cycle", MAGENTA, cycles.to_vec())],
-        )?;
-        if !estimates.is_empty() {
-            let col = |k: usize| estimates.iter().map(|e| (e[0], e[k])).collect::<Vec<_>>();
-            draw(
-                &panels[next + 2],
-                "rest-angle posterior: mean and 99% interval against the true value",
-                "rad",
-                vec![
-                    ("posterior mean", BLUE, col(1)),
-                    ("99% low", CYAN, col(2)),
-                    ("99% high", RGBColor(230, 140, 20), col(3)),
-                    (
-                        "true rest angle",
-                        RED,
-                        vec![(0.0, rest_angle), (t_end, rest_angle)],
-                    ),
-                ],
-            )?;
-        }
-        root.present()?;
-        Ok(())
-    })
-}
-
-/// The finite range of `values`, padded by 5% (0..1 when there is none).
-pub(crate) fn value_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-3);
-    (lo - pad, hi + pad)
 }
