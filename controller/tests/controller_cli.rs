@@ -121,6 +121,9 @@ fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
         (vec!["--controllers", "robust,magic"], "--controllers"),
         (vec!["--angle-noise=-1"], "--angle-noise"),
         (vec!["--damping-factor", "nan"], "--damping-factor"),
+        (vec!["--scale", "damping=nan"], "--scale damping"),
+        (vec!["--scale", "stiffness=1.2"], "scales `damping` only"),
+        (vec!["--scale", "damping"], "KEY=FACTOR"),
     ] {
         let r = Command::new(exe)
             .arg("campaign")

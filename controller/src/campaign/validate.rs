@@ -196,7 +196,7 @@ impl CampaignFlags {
             (self.angle_noise != 0.0, "--angle-noise"),
             (self.speed_noise != 0.0, "--speed-noise"),
             (self.process_noise != 0.0, "--process-noise"),
-            (self.damping_factor != 1.0, "--damping-factor"),
+            (self.damping_factor != 1.0, "--scale damping"),
             (self.posterior_plot, "--posterior-plot"),
         ];
         for (on, flag) in drivetrain_only {

@@ -72,10 +72,14 @@ pub struct CampaignArgs {
     /// Process noise on the plant: standard deviation of the speed's random walk per sqrt(s).
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     process_noise: f64,
-    /// The plant's damping is the configured one times this (a parameter no controller treats
-    /// as uncertain).
-    #[arg(long, default_value_t = 1.0, value_name = "FACTOR")]
-    damping_factor: f64,
+    /// Model mismatch unknown to the controllers, as plant-sim's and the demo's `--scale`:
+    /// `--scale damping=FACTOR` makes the plant's damping the configured one times FACTOR (a
+    /// parameter no controller treats as uncertain; the campaign's plant scales `damping` only).
+    #[arg(long = "scale", value_name = "KEY=FACTOR")]
+    scale: Vec<String>,
+    /// The old spelling of `--scale damping=FACTOR`.
+    #[arg(long, value_name = "FACTOR", hide = true, conflicts_with = "scale")]
+    damping_factor: Option<f64>,
     /// Another model: measurement noise standard deviation of each state, comma-separated in
     /// state order (missing trailing ones 0).
     #[arg(long, value_name = "STD,..", value_delimiter = ',')]
@@ -133,8 +137,8 @@ pub struct MergeArgs {
 
 impl CampaignArgs {
     /// The flags for the library's checks (the output paths aside).
-    fn flags(&self) -> CampaignFlags {
-        CampaignFlags {
+    fn flags(&self) -> Result<CampaignFlags> {
+        Ok(CampaignFlags {
             config: self.config.clone(),
             draws: self.draws,
             seed: self.seed,
@@ -147,7 +151,7 @@ impl CampaignArgs {
             angle_noise: self.angle_noise,
             speed_noise: self.speed_noise,
             process_noise: self.process_noise,
-            damping_factor: self.damping_factor,
+            damping_factor: self.damping_factor()?,
             measurement_noise: self.measurement_noise.clone(),
             input_noise: self.input_noise.clone(),
             noise_seed: self.noise_seed,
@@ -156,12 +160,42 @@ impl CampaignArgs {
             probabilities: self.probabilities.clone(),
             posterior_plot: self.posterior_plot.is_some(),
             calibration_plot: self.calibration_plot.is_some(),
+        })
+    }
+
+    /// The plant's damping factor: `--scale damping=F`, or the old `--damping-factor F`
+    /// (checked by the library, in its own name), else 1.
+    fn damping_factor(&self) -> Result<f64> {
+        if let Some(f) = self.damping_factor {
+            return Ok(f);
         }
+        let mut factor = 1.0;
+        for entry in &self.scale {
+            let (key, value) = entry
+                .split_once('=')
+                .ok_or_else(|| bad(format!("--scale {entry}: expected KEY=FACTOR")))?;
+            if key.trim() != "damping" {
+                return Err(bad(format!(
+                    "--scale {entry}: the campaign's plant scales `damping` only"
+                )));
+            }
+            factor = value
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|f| f.is_finite() && *f >= 0.0)
+                .ok_or_else(|| {
+                    bad(format!(
+                        "--scale damping must be a number >= 0, got {value}"
+                    ))
+                })?;
+        }
+        Ok(factor)
     }
 }
 
 pub fn campaign(a: CampaignArgs) -> Result<()> {
-    let spec = a.flags().spec()?;
+    let spec = a.flags()?.spec()?;
     check_outputs([
         ("--out", Some(a.out.as_path())),
         ("--plot", a.plot.as_deref()),
