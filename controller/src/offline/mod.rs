@@ -5,7 +5,7 @@
 //! Each flow checks its input and output paths, computes, writes its document
 //! ([`crate::documents::gpc`]) and figure ([`crate::plot::gpc`]), and prints its summary on
 //! stdout as `gpc` always has (a `gpc: wrote <path>` line per file); the binary holds the
-//! flags only. Outside `ocp/` (whose files other work reorganises), using its public items.
+//! flags only. The flows sit above [`crate::ocp`] and use its public items only.
 
 pub mod drivetrain;
 pub mod propagate;
