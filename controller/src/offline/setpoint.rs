@@ -382,14 +382,9 @@ where
     print_plan("robust", &robust, &checks[0]);
     print_plan("nominal", &nominal_plan, &checks[1]);
     if let Some(path) = run.plot {
-        crate::plot::gpc::setpoint_plans(
-            path,
-            &settings,
-            &params,
-            x0,
-            [&robust.u, &nominal_plan.u],
-            tg,
-        )?;
+        let plans = [&robust.u[..], &nominal_plan.u[..]];
+        let runs = plans.map(|u| simulate_plan(&settings, &params, x0, u, tg));
+        crate::plot::gpc::setpoint_plans(path, &settings, plans, &runs, tg)?;
         wrote(path);
     }
     Ok(())

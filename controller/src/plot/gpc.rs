@@ -7,7 +7,6 @@ use crate::config::{Config, ReferenceKind};
 use crate::model::{Describe, Drivetrain, Model};
 use crate::mpc::MpcSettings;
 use crate::ocp::{Ramp, Setpoint, Trajectory};
-use crate::offline::setpoint::simulate_plan;
 use crate::propagate::{simulate, Input, McSamples, PiecewiseLinear, TimeGrid};
 use crate::setup;
 use plotters::style::{RGBColor, BLACK};
@@ -78,14 +77,14 @@ fn state_label<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
     }
 }
 
-/// The two plans' Monte Carlo state bands (mean and 99%) per state, with the setpoint and the
+/// The two plans' Monte Carlo state bands (mean and 99%) per state, from `runs` (each plan's
+/// simulated states, one trajectory per sample on the grid `tg`), with the setpoint and the
 /// constraint bounds, and their inputs: one column per plan.
 pub fn setpoint_plans<M, const NX: usize, const NU: usize>(
     path: &Path,
     settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
-    params: &[Vec<f64>],
-    x0: [f64; NX],
     plans: [&[f64]; 2],
+    runs: &[Vec<Vec<[f64; NX]>>; 2],
     tg: TimeGrid,
 ) -> Result<(), PlotError>
 where
@@ -99,17 +98,17 @@ where
     }
     let columns: Vec<Column> = plans
         .iter()
-        .map(|u| {
+        .zip(runs)
+        .map(|(u, states)| {
             let input = PiecewiseLinear {
                 start: 0.0,
                 spacing: settings.problem.grid.spacing(),
                 knots: u,
             };
-            let states = simulate_plan(settings, params, x0, u, tg);
             let mc = McSamples {
                 t: t.clone(),
                 xi: vec![],
-                states,
+                states: states.clone(),
             };
             let values: Vec<[f64; NU]> = t.iter().map(|&t| input.value(t)).collect();
             Column {
