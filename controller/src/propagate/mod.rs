@@ -18,8 +18,8 @@ pub use input::{Constant, Input, PiecewiseLinear};
 pub use montecarlo::{monte_carlo, simulate, McDesign, McError, McSamples};
 pub use rk4::{rk4_step, rk4_step_with, TimeGrid};
 pub use sensitivity::{
-    rk4_lane_tangent_step, rk4_tangent_step, rk4_tangent_step_of_pack, rk4_tangent_step_pair,
-    rk4_with_sensitivities, LaneTangent, StepSensitivity, Tangent,
+    rk4_lane_tangent_step, rk4_tangent_step, rk4_tangent_step_of_pack, rk4_with_sensitivities,
+    LaneTangent, StepSensitivity, Tangent,
 };
 pub use trajectory::CoeffTrajectory;
 

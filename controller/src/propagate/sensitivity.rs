@@ -9,7 +9,7 @@
 
 use super::rk4::{rk4_combine, shifted, stage_point};
 use crate::model::lanes::build;
-use crate::model::{Linearisation, Model, Pair, PairParams, Params, Real};
+use crate::model::{Linearisation, Model, Params, Real};
 
 /// A state and its local sensitivities: `dx` to the state at a reference time (`NX x NX`) and
 /// `dw` to `NW` control parameters (`NX x NW`), row-major. With `NU` model inputs, control
@@ -126,45 +126,6 @@ where
     let l4 = model.linearisation_memo(&x4, &model.memo_at(&x4, &m1, &d4), u[2], p);
     let end = rk4_combine(x, h, [&l1.f, &l2.f, &l3.f, &l4.f]);
     (end, [l1, l2, l3, l4])
-}
-
-/// [`rk4_tangent_step`] of two packs at once: the state's stages run as a [`Pair`], so that the
-/// two packs' dependency chains interleave, and then each pack's tangent columns on its own,
-/// whose working set (the stage Jacobians and one column) fits the registers where a pair's
-/// would spill.
-#[inline(always)]
-pub fn rk4_tangent_step_pair<M, T, P, const NX: usize, const NU: usize, const NW: usize>(
-    model: &M,
-    z: [&Tangent<T, NX, NW>; 2],
-    p: [&P; 2],
-    h: f64,
-    u: [[f64; NU]; 3],
-    du: [[f64; NW]; 3],
-    one_point: [bool; 2],
-) -> [Tangent<T, NX, NW>; 2]
-where
-    M: Model<NX, NU>,
-    T: Real,
-    P: Params<T> + ?Sized,
-{
-    let x: [Pair<T>; NX] = build(|i| Pair(z[0].x[i], z[1].x[i]));
-    let (end, lin) = stages(model, &x, &PairParams(p[0], p[1]), h, u);
-    let half = |first: bool| {
-        let pick = |v: Pair<T>| if first { v.0 } else { v.1 };
-        let lin: [Linearisation<NX, T, NU>; 4] = build(|k| Linearisation {
-            f: lin[k].f.map(pick),
-            dfdx: lin[k].dfdx.map(|row| row.map(pick)),
-            dfdu: lin[k].dfdu.map(|row| row.map(pick)),
-        });
-        (end.map(pick), lin)
-    };
-    let (x0, lin0) = half(true);
-    let lin0 = [&lin0[0], &lin0[1], &lin0[2], &lin0[3]];
-    let first = pack_columns(z[0], x0, lin0, h, du, M::KINEMATIC, one_point[0]);
-    let (x1, lin1) = half(false);
-    let lin1 = [&lin1[0], &lin1[1], &lin1[2], &lin1[3]];
-    let second = pack_columns(z[1], x1, lin1, h, du, M::KINEMATIC, one_point[1]);
-    [first, second]
 }
 
 /// [`rk4_tangent_step`] of one pack; `one_point` says that its lanes all hold the same point
@@ -475,7 +436,7 @@ mod tests {
 
     /// A pack of one point carries its tangent's columns in its lanes: the same result as the
     /// column-by-column step, bit for bit, through steps from a general tangent and from the
-    /// identity, and so in a pair.
+    /// identity.
     #[test]
     fn one_point_packs_step_their_columns_in_lanes() {
         let m = Drivetrain::default();
@@ -495,9 +456,6 @@ mod tests {
                 let u = [0.5, 0.6, 0.7].map(|v| [v + 0.1 * k as f64]);
                 a = rk4_tangent_step(&m, &a, &pack, 0.01, u, du);
                 b = rk4_tangent_step_of_pack(&m, &b, &pack, 0.01, u, du, true);
-                let [c, d] =
-                    rk4_tangent_step_pair(&m, [&a, &b], [&pack, &pack], 0.01, u, du, [false, true]);
-                assert_eq!(c, d, "pair, step {k}");
                 assert_eq!(a, b, "step {k}");
             }
         }
