@@ -700,10 +700,11 @@ def record_columns(info):
     """The ``--record`` CSV's columns: ``t``, the states and inputs by their names
     (drivetrain: ``angle,speed,torque``, plant-sim's v1 columns), ``flags``, ``command_seq``,
     then the same values by position, ``x0..x7`` and ``u0..u3`` zero-padded (plant-sim's v2
-    columns), so that the recording reads as plant-sim's either way."""
+    columns), so that the recording reads as plant-sim's either way; then ``state_seq`` and
+    ``round_trip_us`` (the state published -> its command held, NaN when never answered)."""
     return ["t", *info.states, *info.inputs, "flags", "command_seq",
             *(f"x{i}" for i in range(wire.MAX_STATES)),
-            *(f"u{j}" for j in range(wire.MAX_INPUTS))]
+            *(f"u{j}" for j in range(wire.MAX_INPUTS)), "state_seq", "round_trip_us"]
 
 
 def padded(values, n):
@@ -731,7 +732,7 @@ def run(a, setup):
     telemetry = wire.LatestPublisher(node, names.plant_telemetry, wire.PlantTelemetry)
 
     run_id = wire.new_run_id()
-    ring = [(0, 0)] * RING
+    ring = [(0, 0, None)] * RING
     round_trips = []
     counts = {"received": 0, "invalid": 0, "other_model": 0, "not_newer": 0, "late": 0,
               "overruns": 0}
@@ -757,10 +758,13 @@ def run(a, setup):
         )
         s.x[:] = padded(core.x, wire.MAX_STATES)
         s.u[:] = padded(core.u, wire.MAX_INPUTS)
-        ring[seq % RING] = (seq, ts)
         states.send(s)
+        row = None
         if a.record is not None:
-            rows.append((s.plant_time, *core.x, *core.u, flags, s.command_seq, *s.x, *s.u))
+            row = len(rows)
+            rows.append([s.plant_time, *core.x, *core.u, flags, s.command_seq, *s.x, *s.u, seq,
+                         float("nan")])
+        ring[seq % RING] = (seq, ts, row)
 
     def take_commands():
         nonlocal logged
@@ -772,9 +776,11 @@ def run(a, setup):
         if rejected is None:
             counts["received"] += 1
             silence.command_accepted(now)
-            s, ts = ring[cmd.answers_state_seq % RING]
+            s, ts, row = ring[cmd.answers_state_seq % RING]
             if s == cmd.answers_state_seq and s != 0:
                 round_trips.append(now - ts)
+                if row is not None:
+                    rows[row][-1] = (now - ts) / 1e3
             if cmd.answers_state_seq < seq:
                 counts["late"] += 1
         else:

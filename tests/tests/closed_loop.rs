@@ -236,6 +236,7 @@ fn demo_writes_the_summary_and_the_plot() {
         "tracking",
         "cycle_us",
         "round_trip_us",
+        "round_trip_parts",
         "messages",
         "deadline_misses",
         "plant_periods_skipped",
@@ -265,6 +266,7 @@ fn demo_writes_the_summary_and_the_plot() {
     for v in [rt.p50, rt.p99, rt.max] {
         assert!(v > 0.0);
     }
+    round_trip_parts_agree(&dir, &r);
     let m = r.messages;
     assert_eq!(m.states_published, 301);
     assert!(m.states_received <= m.states_published);
@@ -278,9 +280,47 @@ fn demo_writes_the_summary_and_the_plot() {
     assert!(t.rms_angle < TRACKING_BOUND);
     let svg_text = std::fs::read_to_string(&svg).expect("svg written");
     assert!(svg_text.starts_with("<svg") && svg_text.contains("angle"));
+    assert!(svg_text.contains("round trip (state published -&gt; command held)"));
     // Without a constraint: no bounds, no error panel.
     assert!(!svg_text.contains("tracking error") && !svg_text.contains("upper bound"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The round trip's parts of the demo in `dir` (`run.*.csv` beside `run.json`): the plant's
+/// per-state round trips are the ones its histogram counted (`round_trip_us`, to its 3
+/// significant digits), every joined state's command reached the plant after the controller
+/// published it (both clocks `CLOCK_MONOTONIC`), and the summary's parts are those rows'.
+fn round_trip_parts_agree(dir: &std::path::Path, r: &DemoReport) {
+    use controller::runtime::round_trip::{join, RoundTripParts};
+    let plant: Vec<PlantRecord> = read_rows(&dir.join("run.plant.csv"));
+    let cycles: Vec<CycleRecord> = read_rows(&dir.join("run.controller.csv"));
+    let answered: Vec<f64> = plant.iter().map(|p| p.round_trip_us).collect();
+    let rows = controller::runtime::stats::Percentiles::of_values(answered);
+    assert_eq!(
+        rows.count, r.round_trip_us.count,
+        "{rows:?} {:?}",
+        r.round_trip_us
+    );
+    for (a, b) in [
+        (rows.p50, r.round_trip_us.p50),
+        (rows.max, r.round_trip_us.max),
+    ] {
+        assert!(
+            (a - b).abs() <= 2e-3 * b + 0.01,
+            "rows {a} us, histogram {b} us"
+        );
+    }
+    let joined = join(&plant, &cycles, None);
+    assert!(
+        joined.len() as u64 * 10 >= rows.count * 9,
+        "{} joined",
+        joined.len()
+    );
+    for s in &joined {
+        assert!(s.wake_us >= 0.0 && s.cycle_us > 0.0, "{s:?}");
+        assert!(s.delivery_us >= 0.0, "held before it was published: {s:?}");
+    }
+    assert_eq!(r.round_trip_parts, RoundTripParts::of(&joined));
 }
 
 /// With a `[[constraint]]` the demo's figure draws its bound over its window and adds the

@@ -165,6 +165,17 @@ fn rust_controller_closes_the_loop_over_the_python_plant() {
     assert_eq!(&csv_header(&pcsv)[..3], &["t", "angle", "speed"]);
     let prows: Vec<PlantRecord> = read_rows(&pcsv);
     assert_eq!(prows.len() as u64, published);
+    // Its per-state round trips join the controller's rows: the command reached the Python
+    // plant after the controller published it (one CLOCK_MONOTONIC in both languages).
+    let joined = controller::runtime::round_trip::join(&prows, &rows, Some(p.run_id));
+    assert!(
+        joined.len() as u64 * 10 >= applied * 9,
+        "{} of {applied} joined",
+        joined.len()
+    );
+    assert!(joined
+        .iter()
+        .all(|s| s.delivery_us >= 0.0 && s.wake_us >= 0.0));
     let Agreement {
         worst,
         at,

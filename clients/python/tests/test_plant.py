@@ -443,9 +443,13 @@ class CommandLine(unittest.TestCase):
         self.assertAlmostEqual(report["final_angle"], 1.1, places=12)
         self.assertEqual(report["final_state"], [report["final_angle"], report["final_speed"]])
         self.assertEqual(report["time_scale"], 1.0)
-        # plant-sim's v1 columns by name, then its v2 columns by position.
+        # plant-sim's v1 columns by name, then its v2 columns by position, then each state's
+        # seq and round trip (never answered here: NaN).
         self.assertEqual(header[:6], ["t", "angle", "speed", "torque", "flags", "command_seq"])
-        self.assertEqual(header[6:], [f"x{i}" for i in range(8)] + [f"u{j}" for j in range(4)])
+        self.assertEqual(header[6:], [f"x{i}" for i in range(8)] + [f"u{j}" for j in range(4)]
+                         + ["state_seq", "round_trip_us"])
+        self.assertEqual([r[18] for r in rows], [float(k) for k in range(1, 22)])
+        self.assertTrue(all(math.isnan(r[19]) for r in rows))
         self.assertEqual(len(rows), 21)
         self.assertAlmostEqual(rows[-1][0], 0.2, places=12)
         self.assertTrue(all(int(r[4]) & wire.NO_COMMAND_YET and r[3] == 0.0 for r in rows))
@@ -481,7 +485,7 @@ class CommandLine(unittest.TestCase):
                          (0.95, 1.1))
         self.assertEqual(header[:9], ["t", "C_a", "C_b", "T_R", "T_K", "F", "Q_dot", "flags",
                                       "command_seq"])
-        self.assertEqual(len(header), 9 + 8 + 4)
+        self.assertEqual(len(header), 9 + 8 + 4 + 2)
         self.assertTrue(all(r[9:13] == r[1:5] and r[17:19] == r[5:7] for r in rows))
         self.assertEqual(report["final_input"], [52.5, -4250.0])
         self.assertEqual(len(rows), 11)

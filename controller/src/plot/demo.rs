@@ -9,6 +9,7 @@ use crate::config::{Config, ConstraintSpec};
 use crate::runtime::demo::DemoReport;
 use crate::runtime::plant_loop::PlantRecord;
 use crate::runtime::reference::ramp;
+use crate::runtime::round_trip::RoundTripSample;
 use crate::runtime::serve::CycleRecord;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -87,13 +88,14 @@ pub fn model_run(
     cfg: &Config,
     plant: &[PlantRecord],
     cycles: &[CycleRecord],
+    round_trips: &[RoundTripSample],
     report: &DemoReport,
 ) -> Result<(), PlotError> {
     let model = cfg.model;
     let (states, inputs) = (model.states(), model.inputs());
     let t_end = plant.last().map_or(1.0, |r| r.t).max(1e-9);
     let x_label = format!("plant time [{}]", model.time_unit());
-    let rows = states.len() + inputs.len() + 1;
+    let rows = states.len() + inputs.len() + 2;
     let root = SVGBackend::new(path, (1000, 240 * rows as u32)).into_drawing_area();
     super::drawing(path, || {
         root.fill(&WHITE)?;
@@ -141,20 +143,21 @@ pub fn model_run(
             cycles.iter().map(|r| (r.plant_time, r.cycle_us)).collect(),
         )];
         panel(
-            &panels[rows - 1],
+            &panels[rows - 2],
             "controller cycle time (state received -> command published)",
             &x_label,
             "us",
             t_end,
             cycle,
         )?;
+        super::latency::round_trip_panel(&panels[rows - 1], round_trips)?;
         root.present()?;
         Ok(())
     })
 }
 
 /// What the drivetrain's demo figure draws: plant samples `(t, angle, speed)`, the applied
-/// torque, the cycle times and the adaptive estimates `(t, mean, low, high)`.
+/// torque, the cycle times, the adaptive estimates `(t, mean, low, high)` and the round trips.
 pub struct Recorded<'a> {
     /// Plant samples `(t, angle, speed)`.
     pub samples: &'a [(f64, f64, f64)],
@@ -164,11 +167,14 @@ pub struct Recorded<'a> {
     pub cycles: &'a [(f64, f64)],
     /// Adaptive estimates `(t, mean, low, high)`.
     pub estimates: &'a [[f64; 4]],
+    /// The answered states' round trips and their parts.
+    pub round_trips: &'a [RoundTripSample],
 }
 
 /// The drivetrain's demo figure: angle and speed against the ramp of eq. (29), with a
 /// constraint's bounds over its window; when a constraint is configured, the tracking errors
-/// with any error bounds; the torque, the cycle time and (adaptive) the estimate.
+/// with any error bounds; the torque, the cycle time, (adaptive) the estimate and the round
+/// trip's distribution.
 pub fn drivetrain_run(
     path: &Path,
     run: &Recorded,
@@ -180,10 +186,11 @@ pub fn drivetrain_run(
         torque,
         cycles,
         estimates,
+        round_trips,
     } = *run;
     let t_end = samples.last().map_or(1.0, |s| s.0).max(1e-3);
     let errors = !constraints.is_empty();
-    let rows = 4 + usize::from(errors) + usize::from(!estimates.is_empty());
+    let rows = 5 + usize::from(errors) + usize::from(!estimates.is_empty());
     let root = SVGBackend::new(path, (1000, 300 * rows as u32)).into_drawing_area();
     let reference: Vec<(f64, f64, f64)> = samples
         .iter()
@@ -280,6 +287,7 @@ pub fn drivetrain_run(
                 ],
             )?;
         }
+        super::latency::round_trip_panel(&panels[rows - 1], round_trips)?;
         root.present()?;
         Ok(())
     })

@@ -6,6 +6,7 @@
 pub mod campaign;
 pub mod demo;
 pub mod gpc;
+pub mod latency;
 pub mod soak;
 
 use plotters::coord::Shift;

@@ -1,6 +1,6 @@
 //! The soak's figure ([`soak`]): the controller's RSS over the run, the tracking cost per
-//! episode of the two processes against the in-process loop, and (with chaos) each fault's
-//! recovery.
+//! episode of the two processes against the in-process loop, the round trip's distribution
+//! and (with chaos) each fault's recovery.
 
 use super::{LegendEntry, PlotError, Swatch};
 use crate::runtime::soak::analysis::CONTROLLER_RECOVERY_P99_MS;
@@ -16,7 +16,7 @@ pub fn soak(
     rss: &[(f64, u64)],
     warm_up: f64,
 ) -> Result<(), PlotError> {
-    let height = if r.chaos.is_some() { 1200 } else { 800 };
+    let height = if r.chaos.is_some() { 1600 } else { 1200 };
     let root = SVGBackend::new(path, (1000, height)).into_drawing_area();
     super::drawing(path, || draw_soak(&root, r, rss, warm_up))
 }
@@ -39,7 +39,7 @@ fn draw_soak(
     warm_up: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
     root.fill(&WHITE)?;
-    let panels = root.split_evenly((if r.chaos.is_some() { 3 } else { 2 }, 1));
+    let panels = root.split_evenly((if r.chaos.is_some() { 4 } else { 3 }, 1));
     let t_end = rss.last().map_or(1.0, |s| s.0).max(1.0);
     let (lo, hi) = rss
         .iter()
@@ -109,8 +109,9 @@ fn draw_soak(
             .filter(|(_, x)| !x.faults.is_empty())
             .map(|(i, x)| Circle::new((i as f64 + 1.0, x.cost), 4, ORANGE.stroke_width(2))),
     )?;
+    super::latency::round_trip_panel(&panels[2], &r.round_trips)?;
     if let Some(chaos) = &r.chaos {
-        draw_recoveries(&panels[2], chaos, t_end)?;
+        draw_recoveries(&panels[3], chaos, t_end)?;
     }
     root.present()?;
     Ok(())

@@ -11,7 +11,8 @@ use super::ports::{create_node, LatestSubscriber};
 use super::record::read_records;
 use super::reference::ramp;
 use super::report::read_report;
-use super::serve::{ControllerRunReport, PublishedEstimate};
+use super::round_trip::{join, RoundTripParts};
+use super::serve::{ControllerRunReport, CycleRecord, PublishedEstimate};
 use super::signal::shutdown_requested;
 use super::stats::Percentiles;
 use super::status::{softened_warning, status_line, ShownEstimate, StatusSnapshots};
@@ -136,6 +137,10 @@ pub struct DemoReport {
     pub cycle_us: Percentiles,
     /// The plant's round trip: state published -> answering command held, microseconds.
     pub round_trip_us: Percentiles,
+    /// The round trip's parts over the states both recordings hold (wake, cycle, delivery;
+    /// [`RoundTripParts`]), microseconds.
+    #[serde(default)]
+    pub round_trip_parts: RoundTripParts,
     /// Split real-time iterations (`[mpc] phases = "split"`): the controller's preparation
     /// after each command, microseconds, outside `cycle_us` (the key only then).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -428,6 +433,15 @@ pub fn summarise(
     let ctrl: ControllerRunReport = read_report(&files.ctrl_json)?;
     let rows: Vec<PlantRecord> = read_records(&files.plant_csv)
         .with_context(|| format!("reading {}", files.plant_csv.display()))?;
+    // Without the controller's recording the summary still stands, without the parts.
+    let cycles: Vec<CycleRecord> = read_records(&files.ctrl_csv).unwrap_or_else(|e| {
+        tracing::warn!(
+            "{}: {e}; the round trip's parts are left out",
+            files.ctrl_csv.display()
+        );
+        Vec::new()
+    });
+    let parts = RoundTripParts::of(&join(&rows, &cycles, Some(plant.run_id)));
     let drivetrain = cfg.model == ModelKind::Drivetrain;
     Ok(DemoReport {
         model: cfg.model.name().to_string(),
@@ -441,6 +455,7 @@ pub fn summarise(
         constraints: bound_checks(cfg, &recorded_states(&rows)),
         cycle_us: ctrl.report.cycle_us,
         round_trip_us: plant.round_trip_us,
+        round_trip_parts: parts,
         prepare_us: (ctrl.report.prepare_us.count > 0).then_some(ctrl.report.prepare_us),
         messages: LoopMessages::of(&plant, &ctrl),
         deadline_misses: plant.overruns + ctrl.report.deadline_misses,

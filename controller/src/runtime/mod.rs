@@ -32,6 +32,7 @@ pub mod ports;
 pub mod record;
 pub mod reference;
 pub mod report;
+pub mod round_trip;
 pub mod rt;
 pub mod serve;
 pub mod signal;

@@ -76,6 +76,11 @@ crate::record! {
         flags: u32,
         /// Sequence number of the held command (0: none).
         command_seq: u64,
+        /// Sequence number of the published state.
+        state_seq: u64,
+        /// The state's round trip: published -> its command held, microseconds (NaN: never
+        /// answered).
+        round_trip_us: f64,
     }
 }
 
@@ -85,8 +90,10 @@ const _: () = assert!(
 );
 
 impl PlantRecord {
-    /// The row of a published state: true state `x`, applied inputs `u`.
-    pub fn of(t: f64, x: &[f64], u: &[f64], flags: u32, command_seq: u64) -> Self {
+    /// The row of a published state: true state `x`, applied inputs `u`, the held command's
+    /// and the state's sequence numbers; its round trip not known yet (NaN).
+    pub fn of(t: f64, x: &[f64], u: &[f64], flags: u32, seqs: (u64, u64)) -> Self {
+        let (command_seq, state_seq) = seqs;
         let xs: [f64; MAX_STATES] = std::array::from_fn(|i| x.get(i).copied().unwrap_or(0.0));
         let us: [f64; MAX_INPUTS] = std::array::from_fn(|i| u.get(i).copied().unwrap_or(0.0));
         Self {
@@ -105,6 +112,8 @@ impl PlantRecord {
             u3: us[3],
             flags,
             command_seq,
+            state_seq,
+            round_trip_us: f64::NAN,
         }
     }
 
@@ -759,7 +768,8 @@ impl PlantPorts {
 
 /// The round trip: a ring of the publication times of the last states, and their answers.
 struct RoundTrip {
-    ring: [(u64, u64); RING],
+    /// Per recent state: its seq, when it was published and its recorded row.
+    ring: [(u64, u64, Option<usize>); RING],
     hist: LatencyHistogram,
     /// The newest state published and the newest one answered.
     newest: u64,
@@ -769,24 +779,29 @@ struct RoundTrip {
 impl RoundTrip {
     fn new() -> Self {
         Self {
-            ring: [(0, 0); RING],
+            ring: [(0, 0, None); RING],
             hist: LatencyHistogram::new(),
             newest: 0,
             newest_answered: 0,
         }
     }
 
-    fn published(&mut self, seq: u64, ts: u64) {
-        self.ring[(seq as usize) % RING] = (seq, ts);
+    fn published(&mut self, seq: u64, ts: u64, row: Option<usize>) {
+        self.ring[(seq as usize) % RING] = (seq, ts, row);
         self.newest = seq;
     }
 
-    fn answered(&mut self, state_seq: u64, now: u64) {
-        let (s, ts) = self.ring[(state_seq as usize) % RING];
-        if s == state_seq && s != 0 {
-            self.hist.record_ns(now.saturating_sub(ts));
-        }
+    /// Records the round trip of state `state_seq` answered at `now`; returns it (ns) with the
+    /// state's recorded row, if the state is still in the ring.
+    fn answered(&mut self, state_seq: u64, now: u64) -> Option<(u64, Option<usize>)> {
         self.newest_answered = self.newest_answered.max(state_seq);
+        let (s, ts, row) = self.ring[(state_seq as usize) % RING];
+        if s != state_seq || s == 0 {
+            return None;
+        }
+        let ns = now.saturating_sub(ts);
+        self.hist.record_ns(ns);
+        Some((ns, row))
     }
 
     /// Whether the newest state published has its command.
@@ -823,16 +838,16 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
         let noise = self.noise.measurement();
         let ts = monotonic_ns();
         let s = self.core.measure(ts, noise, extra, self.run_id);
-        self.round_trip.published(s.seq, ts);
         self.ports.states.send(&s);
         self.spin_until_ns = monotonic_ns() + self.settings.spin_ns;
-        self.recorder.push(PlantRecord::of(
+        let row = self.recorder.push(PlantRecord::of(
             s.plant_time,
             &self.core.state(),
             &self.core.input(),
             s.flags,
-            s.command_seq,
+            (s.command_seq, s.seq),
         ));
+        self.round_trip.published(s.seq, ts, row);
     }
 
     /// Holds the newest command, if one arrived.
@@ -843,7 +858,12 @@ impl<M: Describe<NX, NU>, const NX: usize, const NU: usize> PlantLoop<'_, M, NX,
         let now = monotonic_ns();
         match self.core.accept(&cmd, now) {
             Ok(()) => {
-                self.round_trip.answered(cmd.answers_state_seq, now);
+                let answer = self.round_trip.answered(cmd.answers_state_seq, now);
+                if let Some((ns, Some(row))) = answer {
+                    if let Some(r) = self.recorder.row_mut(row) {
+                        r.round_trip_us = ns as f64 / 1000.0;
+                    }
+                }
                 if self.first_command_ns == 0 {
                     self.first_command_ns = now;
                 }

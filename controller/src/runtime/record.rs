@@ -112,14 +112,24 @@ impl<R: Record> Recorder<R> {
         Self::new(0)
     }
 
-    /// Appends a row if there is room; never allocates.
+    /// Appends a row if there is room; never allocates. Returns the row's index when it was
+    /// kept, for a later [`Recorder::row_mut`].
     #[inline]
-    pub fn push(&mut self, row: R) {
+    pub fn push(&mut self, row: R) -> Option<usize> {
         if self.rows.len() < self.rows.capacity() {
             self.rows.push(row);
+            Some(self.rows.len() - 1)
         } else {
             self.dropped += 1;
+            None
         }
+    }
+
+    /// The kept row `index`, to fill in a value known only after it was pushed (a plant's
+    /// round trip, when the state's command arrives).
+    #[inline]
+    pub fn row_mut(&mut self, index: usize) -> Option<&mut R> {
+        self.rows.get_mut(index)
     }
 
     /// Rows kept.

@@ -114,6 +114,9 @@ crate::record! {
         publish_allocations: f64,
         /// Notifying the command event after the cycle, microseconds.
         notify_us: f64,
+        /// The plant publishing the state -> the controller taking it, microseconds (both on
+        /// `CLOCK_MONOTONIC`: the round trip's part before `cycle_us`).
+        wake_us: f64,
     }
 }
 
@@ -366,8 +369,8 @@ impl Bookkeeping {
         m: &CycleMarks,
     ) {
         let cycle_ns = m.published_ns.saturating_sub(m.received_ns);
-        self.wake_hist
-            .record_ns(m.received_ns.saturating_sub(state.timestamp_ns));
+        let wake_ns = m.received_ns.saturating_sub(state.timestamp_ns);
+        self.wake_hist.record_ns(wake_ns);
         let notify_ns = m.notified_ns.saturating_sub(m.published_ns);
         self.cycle_hist.record_ns(cycle_ns);
         self.publish_hist.record_ns(m.publish_ns);
@@ -395,6 +398,7 @@ impl Bookkeeping {
             cycle_allocations: between(a0, a1),
             publish_allocations: between(a1, a2),
             notify_us: notify_ns as f64 / 1000.0,
+            wake_us: wake_ns as f64 / 1000.0,
         });
         if let (Some(a0), Some(a1), Some(a2)) = (a0, a1, a2) {
             self.allocs.record(a1 - a0, a2 - a1);

@@ -21,6 +21,28 @@ pub struct Percentiles {
     pub count: u64,
 }
 
+impl Percentiles {
+    /// The percentiles of `values` exactly (nearest rank: the smallest value with at least the
+    /// quantile's fraction of the values at or below it, as [`LatencyHistogram`] reads its
+    /// buckets); non-finite values are left out. All 0 when none is left.
+    pub fn of_values(mut values: Vec<f64>) -> Self {
+        values.retain(|v| v.is_finite());
+        values.sort_by(f64::total_cmp);
+        let n = values.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let at = |q: f64| values[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Self {
+            p50: at(0.5),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: values[n - 1],
+            count: n as u64,
+        }
+    }
+}
+
 /// A histogram of durations in nanoseconds, three significant digits, 1 ns to 10 s.
 #[derive(Clone, Debug)]
 pub struct LatencyHistogram {
@@ -105,6 +127,24 @@ mod tests {
         assert!((p.p50 - 500.0).abs() < 1.0, "{p:?}");
         assert!((p.p99 - 990.0).abs() < 1.0, "{p:?}");
         assert!((p.max - 1000.0).abs() < 1.0, "{p:?}");
+    }
+
+    #[test]
+    fn exact_percentiles_by_nearest_rank() {
+        let values: Vec<f64> = (1..=1000).rev().map(f64::from).collect();
+        let p = Percentiles::of_values(values.clone());
+        assert_eq!(
+            (p.p50, p.p99, p.p999, p.max, p.count),
+            (500.0, 990.0, 999.0, 1000.0, 1000)
+        );
+        let mut h = LatencyHistogram::new();
+        for v in &values {
+            h.record_ns((*v * 1000.0) as u64);
+        }
+        assert!((h.percentiles().p99 - p.p99).abs() < 1.0);
+        let odd = Percentiles::of_values(vec![3.0, f64::NAN, 1.0, 2.0]);
+        assert_eq!((odd.p50, odd.max, odd.count), (2.0, 3.0, 3));
+        assert_eq!(Percentiles::of_values(vec![]), Percentiles::default());
     }
 
     #[test]

@@ -15,6 +15,7 @@ use controller::runtime::launch::{sibling_binary, PlantArgs};
 use controller::runtime::plant_loop::PlantRecord;
 use controller::runtime::record::read_records;
 use controller::runtime::report::write_report;
+use controller::runtime::round_trip::join;
 use controller::runtime::serve::CycleRecord;
 use controller::runtime::signal::install_shutdown_handler;
 use controller::runtime::Interrupted;
@@ -187,10 +188,15 @@ fn final_line(report: &DemoReport) -> String {
         ),
         None => format!("cycle p50 {:.1} us", report.cycle_us.p50),
     };
+    let parts = &report.round_trip_parts;
     format!(
-        "demo: {plant}, {cycle}, round trip p50 {:.1} us, lost {}, plant periods skipped {}, \
-         plans late {} softened {} failed {} (infeasible {}), watchdog events {}{estimate}",
+        "demo: {plant}, {cycle}, round trip p50 {:.1} us (wake {:.1} + cycle {:.1} + delivery \
+         {:.1}, medians), lost {}, plant periods skipped {}, plans late {} softened {} failed \
+         {} (infeasible {}), watchdog events {}{estimate}",
         report.round_trip_us.p50,
+        parts.wake_us.p50,
+        parts.cycle_us.p50,
+        parts.delivery_us.p50,
         report.messages.lost,
         report.plant_periods_skipped,
         report.plans.late,
@@ -220,11 +226,13 @@ fn plot_files(
         .filter(|r| r.estimate.is_finite())
         .map(|r| [r.plant_time, r.estimate, r.estimate_low, r.estimate_high])
         .collect();
+    let round_trips = join(&plant, &cycles, None);
     let run = Recorded {
         samples: &samples,
         torque: &torque,
         cycles: &cycle_times,
         estimates: &estimates,
+        round_trips: &round_trips,
     };
     drivetrain_run(plot, &run, constraints, report)?;
     Ok(())

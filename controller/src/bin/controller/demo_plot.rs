@@ -21,6 +21,7 @@ pub fn plot_model_run(
         .with_context(|| format!("reading {}", files.plant_csv.display()))?;
     let cycles: Vec<CycleRecord> = read_records(&files.ctrl_csv)
         .with_context(|| format!("reading {}", files.ctrl_csv.display()))?;
-    controller::plot::demo::model_run(path, cfg, &plant, &cycles, report)?;
+    let round_trips = controller::runtime::round_trip::join(&plant, &cycles, None);
+    controller::plot::demo::model_run(path, cfg, &plant, &cycles, &round_trips, report)?;
     Ok(())
 }

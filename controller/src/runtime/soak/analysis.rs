@@ -17,6 +17,7 @@ use crate::runtime::plant_loop::{PlantRecord, PlantReport, DEFAULT_WATCHDOG_MS};
 use crate::runtime::record::read_records;
 use crate::runtime::reference::ramp;
 use crate::runtime::report::read_report;
+use crate::runtime::round_trip::{join, RoundTripParts, RoundTripSample};
 use crate::runtime::serve::{ControllerRunReport, CycleRecord};
 use crate::runtime::tracking::tracking;
 use anyhow::{Context, Result};
@@ -34,15 +35,21 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
     let runs = controller_runs(&rows);
     let done: Vec<usize> = (0..live.ran).filter(|i| !live.killed.contains(i)).collect();
     let progress = Progress::new(done.len() as u64, "soak: in-process reference", "episodes");
-    let episodes: Vec<Episode> = done
+    let analysed: Vec<(Episode, Vec<RoundTripSample>)> = done
         .par_iter()
         .map(|&i| {
-            let e = episode(plan, files, i, &runs, live);
+            let e = episode(plan, files, i, &runs, live).map(|e| {
+                let round_trips = episode_round_trips(files, i, &e, &rows);
+                (e, round_trips)
+            });
             progress.inc();
             e
         })
         .collect::<Result<_>>()?;
     progress.finish();
+    let (episodes, round_trips): (Vec<Episode>, Vec<Vec<RoundTripSample>>) =
+        analysed.into_iter().unzip();
+    let round_trips: Vec<RoundTripSample> = round_trips.concat();
     let recorded = |e: &&Episode| !e.controller_recording_lost;
     let ctrl = ControllerFigures::of(
         episodes
@@ -79,6 +86,8 @@ pub fn analyse(plan: &SoakPlan, files: &SoakFiles, live: &Live) -> Result<SoakRe
         checks,
         totals,
         cycle_us: ctrl_report.report.cycle_us,
+        round_trip_parts: RoundTripParts::of(&round_trips),
+        round_trips,
         round_trip_max_us: episodes
             .iter()
             .map(|e| e.round_trip_max_us)
@@ -105,6 +114,21 @@ fn controller_rows(files: &SoakFiles, generations: usize) -> Result<Vec<CycleRec
         rows.append(&mut r);
     }
     Ok(rows)
+}
+
+/// Episode `i`'s answered states, its plant recording joined with the controller's rows of
+/// its plant run (none when either recording is lost).
+fn episode_round_trips(
+    files: &SoakFiles,
+    i: usize,
+    e: &Episode,
+    cycles: &[CycleRecord],
+) -> Vec<RoundTripSample> {
+    if e.recording_lost || e.controller_recording_lost {
+        return Vec::new();
+    }
+    let plant: Vec<PlantRecord> = read_records(&files.episode(i, "csv")).unwrap_or_default();
+    join(&plant, cycles, Some(e.run_id))
 }
 
 /// The controller's RSS figures: over the whole soak, or with chaos kills over the last

@@ -4,6 +4,7 @@ use super::chaos::{ChaosReport, FaultKind};
 use super::checks::{Check, RssFigures, SeqAccount};
 use crate::mpc::Mode;
 use crate::nan_serde::f64_or_nan;
+use crate::runtime::round_trip::{RoundTripParts, RoundTripSample};
 use crate::runtime::stats::Percentiles;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -172,6 +173,13 @@ pub struct SoakReport {
     /// The largest round trip of any episode, microseconds.
     #[serde(deserialize_with = "f64_or_nan")]
     pub round_trip_max_us: f64,
+    /// The round trip's parts over every answered state both recordings hold (wake, cycle,
+    /// delivery), microseconds.
+    #[serde(default)]
+    pub round_trip_parts: RoundTripParts,
+    /// Those states' round trips, for the figure (not written).
+    #[serde(skip)]
+    pub round_trips: Vec<RoundTripSample>,
     /// The controller's resident memory.
     pub rss: Option<RssFigures>,
     /// The episode farthest from its goal (from 1): the drivetrain's with the largest angle
