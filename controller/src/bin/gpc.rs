@@ -15,7 +15,8 @@ use std::path::PathBuf;
     about = "Offline gPC analysis: Table I, propagation, the robust OCP of section V.B, and the \
              effective configuration",
     after_help = "Exit codes: 0 success, 2 bad input, 1 other failure (`ocp`: the SQP stopped short \
-                  of an optimum; its last iterate is written)."
+                  of an optimum, or a setpoint model's plan did not converge; the last iterate \
+                  is written)."
 )]
 struct Cli {
     #[command(subcommand)]

@@ -369,6 +369,12 @@ pub struct PlanDoc {
     /// The setpoint cost at the nominal parameters.
     #[serde(deserialize_with = "f64_or_nan")]
     pub nominal_parameters_cost: f64,
+    /// The step taken of the last cycle's full real-time iteration (1: the full step; halved
+    /// at every oscillation).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub relaxation: f64,
+    /// The first cycle whose step was relaxed (`null`: every step full).
+    pub relaxed_from: Option<usize>,
     /// Whether the last cycle relaxed a soft constraint.
     pub softened: bool,
     /// Wall time of all cycles, s.

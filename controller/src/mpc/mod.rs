@@ -803,6 +803,14 @@ where
         &self.plan
     }
 
+    /// Replaces the plan, the next cycle's warm start (and the input in force when it starts),
+    /// with `plan` (knots as [`Mpc::plan`]'s, within the bounds): for an offline solve that
+    /// relaxes the real-time iteration's step ([`crate::offline::setpoint::converged_plan`]).
+    pub fn set_plan(&mut self, plan: &[f64]) {
+        self.plan.copy_from_slice(plan);
+        self.split.forget(&self.plan);
+    }
+
     /// Knot spacing.
     pub fn spacing(&self) -> f64 {
         self.sqp.shooting.grid().spacing()

@@ -18,20 +18,32 @@ pub const MAX_CYCLES: usize = 500;
 /// range, below which [`converged_plan`] stops.
 pub const PLAN_TOLERANCE: f64 = 1e-9;
 
+/// The smallest step [`converged_plan`] relaxes the real-time iteration to: it halves the step
+/// each time the iteration oscillates, from the full step down to this.
+pub const MIN_RELAXATION: f64 = 1.0 / 64.0;
+
 /// An open-loop plan of the configured MPC from `[initial] state` and how it was reached.
 pub struct ConvergedPlan {
-    /// The knots, input by input (`u[k * NU + j]`).
+    /// The knots, input by input (`u[k * NU + j]`): the last linearisation point, whose full
+    /// real-time iteration changed it by [`ConvergedPlan::last_change`].
     pub u: Vec<f64>,
-    /// Cycles run.
+    /// Cycles run (real-time iterations, each one QP).
     pub cycles: usize,
-    /// Whether the last cycle changed the plan by less than [`PLAN_TOLERANCE`].
+    /// Whether the last cycle's full step changed the plan by less than [`PLAN_TOLERANCE`]:
+    /// the plan is a fixed point of the real-time iteration, a KKT point of the OCP.
     pub converged: bool,
-    /// Whether the iteration ended in a two-cycle instead: every plan equal (to
-    /// [`PLAN_TOLERANCE`]) to the one two cycles before, not to the last.
+    /// Whether the iteration ended in a two-cycle instead: its last step returned (to
+    /// [`PLAN_TOLERANCE`]) to the plan of two cycles before, at the smallest relaxation.
     pub two_cycle: bool,
-    /// The last cycle's change, the largest over the knots relative to the input's range.
+    /// The last cycle's full step, the largest over the knots relative to the input's range.
     pub last_change: f64,
-    /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty).
+    /// The step taken of the last cycle's full step (1: the full step; halved at every
+    /// oscillation, down to [`MIN_RELAXATION`]).
+    pub relaxation: f64,
+    /// The first cycle whose step was relaxed (`None`: every step full).
+    pub relaxed_from: Option<usize>,
+    /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty) at
+    /// [`ConvergedPlan::u`].
     pub cost: f64,
     /// Whether the last cycle solved.
     pub solved: bool,
@@ -51,10 +63,19 @@ fn plan_change<const NU: usize>(a: &[f64], b: &[f64], range: &[f64; NU]) -> f64 
 }
 
 /// The configured MPC (`mode`) run to convergence on one state: the cycle at t = 0 from `x0`,
-/// repeated (each a real-time Gauss-Newton iteration warm-started at the last plan) until the
-/// plan changes by less than [`PLAN_TOLERANCE`] of each input's range (the SQP at its fixed
-/// point: the OCP solved once), or returns to the plan of two cycles before (a two-cycle,
-/// reported), at most [`MAX_CYCLES`] times.
+/// repeated (each a real-time Gauss-Newton iteration linearised at the last plan, the input in
+/// force its first knot) until its full step changes the plan by less than [`PLAN_TOLERANCE`]
+/// of each input's range, at most [`MAX_CYCLES`] times. The plan is then a fixed point of the
+/// real-time iteration: its QP's step vanishes, so it satisfies the OCP's KKT conditions
+/// (with the chance constraints' rows and slacks).
+///
+/// The full step is taken while the iteration contracts. When it oscillates (a step returns
+/// more than halfway to the plan of two cycles before, as in a two-cycle) the step taken is
+/// halved, again at every further oscillation down to [`MIN_RELAXATION`]: the relaxed
+/// iteration `u + a (F(u) - u)` has the same fixed points as the full one, `F(u) = u`, and
+/// turns an eigenvalue `l < -1` of its Jacobian, which makes the full iteration a two-cycle,
+/// into `1 + a (l - 1)`, inside the unit circle for `a < 2 / (1 - l)`. Stops at a two-cycle
+/// (reported) only at the smallest relaxation.
 pub fn converged_plan<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
     settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
     mode: Mode,
@@ -72,41 +93,55 @@ where
         converged: false,
         two_cycle: false,
         last_change: f64::NAN,
+        relaxation: 1.0,
+        relaxed_from: None,
         cost: f64::NAN,
         solved: false,
         softened: false,
         seconds: 0.0,
     };
+    // The linearisation point before the current one, and the next one.
     let mut before = plan.u.clone();
-    while plan.cycles < MAX_CYCLES && !plan.converged && !plan.two_cycle {
+    let mut next = plan.u.clone();
+    while plan.cycles < MAX_CYCLES {
         let outcome = mpc.cycle(0.0, x0);
         plan.cycles += 1;
-        plan.last_change = plan_change(mpc.plan(), &plan.u, &range);
-        plan.converged = plan.last_change < PLAN_TOLERANCE;
-        plan.two_cycle = !plan.converged
-            && plan.cycles > 2
-            && plan_change(mpc.plan(), &before, &range) < PLAN_TOLERANCE;
-        before.copy_from_slice(&plan.u);
-        plan.u.copy_from_slice(mpc.plan());
         plan.cost = outcome.cost;
         plan.solved = outcome.solved;
         plan.softened = outcome.softened > 0;
+        let full = mpc.plan();
+        plan.last_change = plan_change(full, &plan.u, &range);
+        if plan.last_change < PLAN_TOLERANCE {
+            plan.converged = true;
+            break;
+        }
+        let a = plan.relaxation;
+        for ((n, u), f) in next.iter_mut().zip(&plan.u).zip(full) {
+            *n = u + a * (f - u);
+        }
+        // The step taken and the distance of its end from the plan two cycles before.
+        let (step, back) = (
+            plan_change(&next, &plan.u, &range),
+            plan_change(&next, &before, &range),
+        );
+        if plan.cycles > 1 && back < 0.5 * step {
+            if back < PLAN_TOLERANCE && a <= MIN_RELAXATION {
+                plan.two_cycle = true;
+                break;
+            }
+            if a > MIN_RELAXATION {
+                plan.relaxation = 0.5 * a;
+                plan.relaxed_from.get_or_insert(plan.cycles);
+                for ((n, u), f) in next.iter_mut().zip(&plan.u).zip(full) {
+                    *n = u + plan.relaxation * (f - u);
+                }
+            }
+        }
+        before.copy_from_slice(&plan.u);
+        plan.u.copy_from_slice(&next);
+        mpc.set_plan(&next);
     }
     plan.seconds = start.elapsed().as_secs_f64();
-    if !plan.converged {
-        eprintln!(
-            "warning: the {} plan did not converge in {} cycles ({}): it still changes by {:.2e} \
-             of an input's range",
-            mode.name(),
-            plan.cycles,
-            if plan.two_cycle {
-                "a two-cycle"
-            } else {
-                "the most allowed"
-            },
-            plan.last_change
-        );
-    }
     Ok(plan)
 }
 
@@ -320,6 +355,8 @@ pub fn plan_doc(plan: &ConvergedPlan, check: &PlanCheck) -> PlanDoc {
         mc_cost_mean: check.cost_mean(),
         mc_cost_std: check.cost_std(),
         nominal_parameters_cost: check.nominal_cost,
+        relaxation: plan.relaxation,
+        relaxed_from: plan.relaxed_from,
         softened: plan.softened,
         solve_seconds: plan.seconds,
         solved: plan.solved,
@@ -387,7 +424,41 @@ where
         crate::plot::gpc::setpoint_plans(path, &settings, plans, &runs, tg)?;
         wrote(path);
     }
-    Ok(())
+    unless_converged([("robust", &robust), ("nominal", &nominal_plan)], run.out)
+}
+
+/// A plan that did not converge fails the flow (exit 1) once the results are written, as the
+/// drivetrain's SQP that stops short of an optimum does.
+fn unless_converged(
+    plans: [(&str, &ConvergedPlan); 2],
+    out: &std::path::Path,
+) -> Result<(), Failure> {
+    let short: Vec<String> = plans
+        .iter()
+        .filter(|(_, p)| !p.converged)
+        .map(|(name, p)| {
+            format!(
+                "the {name} plan after {} cycles ({}: its last step {:.2e} of an input's range)",
+                p.cycles,
+                if p.two_cycle {
+                    "a two-cycle"
+                } else if !p.solved {
+                    "its last cycle failed"
+                } else {
+                    "the most allowed"
+                },
+                p.last_change
+            )
+        })
+        .collect();
+    if short.is_empty() {
+        return Ok(());
+    }
+    Err(Failure::Other(format!(
+        "the OCP did not converge: {}; the last plans are in {}",
+        short.join(", "),
+        out.display()
+    )))
 }
 
 /// The summary line of one plan (`name`) and its check.
@@ -409,10 +480,14 @@ fn print_plan(name: &str, plan: &ConvergedPlan, check: &PlanCheck) {
     println!(
         "  {name:<8} {} cycles{}, cost {:.4e}; Monte Carlo setpoint cost {:.4e} +- {:.2e}{}",
         plan.cycles,
-        match (plan.converged, plan.two_cycle) {
-            (true, _) => String::new(),
-            (false, true) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
-            (false, false) => " (not converged)".into(),
+        match (plan.converged, plan.two_cycle, plan.relaxed_from) {
+            (true, _, None) => String::new(),
+            (true, _, Some(from)) => format!(
+                " (the step relaxed from cycle {from}, to {})",
+                plan.relaxation
+            ),
+            (false, true, _) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
+            (false, false, _) => format!(" (not converged: {:.1e})", plan.last_change),
         },
         plan.cost,
         check.cost_mean(),
