@@ -186,16 +186,17 @@ fn plan_change(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// `gpc ocp --config configs/cstr.toml` converges for both plans, the robust one (its full
-/// real-time iteration oscillates: a two-cycle before the step was relaxed) too: each reported
-/// plan is a fixed point of the MPC's full-step real-time iteration, a KKT point of its OCP.
-/// Checked here on an MPC of the test's own: one cycle at t = 0 from do-mpc's x0 warm-started
-/// at the reported plan changes it by less than 1e-9 of an input's range, the JSON's
-/// `last_change`, and its cost at the plan is the reported one.
+/// `gpc ocp --config configs/cstr.toml` converges for both plans, the robust one (whose full
+/// real-time iteration oscillates: a two-cycle with full steps only) too, and each plan is a
+/// fixed point of the MPC's full-step real-time iteration, a KKT point of its OCP. Checked on
+/// the solver's own MPC ([`converge`], which `gpc ocp` runs: the same plans as its JSON): one
+/// more cycle at t = 0 from do-mpc's x0 at the plan changes it by less than 1e-9 of an input's
+/// range (the two-cycle's steps were 1.6e-2), at the same cost.
 #[test]
 fn cstr_ocp_plans_are_fixed_points_of_the_real_time_iteration() {
     use controller::mpc::{AnyMpc, Mode, MpcSettings};
     use controller::ocp::Setpoint;
+    use controller::offline::setpoint::converge;
     let out = temp("cstr-fixed-point.json");
     let o = Command::new(env!("CARGO_BIN_EXE_gpc"))
         .args(["ocp", "--config", CONFIG, "--samples", "50"])
@@ -207,27 +208,36 @@ fn cstr_ocp_plans_are_fixed_points_of_the_real_time_iteration() {
     let v: SetpointOcpDoc = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let cfg = Config::load(Some(std::path::Path::new(CONFIG))).unwrap();
     let settings = MpcSettings::<Cstr, Setpoint<4>, 4, 2>::for_model(&cfg).unwrap();
+    let x0 = [0.8, 0.5, 134.14, 130.0];
+    let build =
+        |mode| AnyMpc::<Cstr, Setpoint<4>, 4, 2, 4, 5>::from_settings(&settings, mode).unwrap();
     for (mode, p) in [(Mode::Robust, &v.robust), (Mode::Nominal, &v.nominal)] {
         assert!(p.converged && !p.two_cycle && p.solved, "{mode:?}");
         assert!(p.last_change < 1e-9, "{mode:?}: {}", p.last_change);
-        assert!(p.relaxation > 0.0 && p.relaxation <= 1.0, "{mode:?}");
-        let mut mpc =
-            AnyMpc::<Cstr, Setpoint<4>, 4, 2, 4, 5>::from_settings(&settings, mode).unwrap();
-        mpc.set_plan(&p.u);
-        let outcome = mpc.cycle(0.0, [0.8, 0.5, 134.14, 130.0]);
+        let mut mpc = build(mode);
+        let plan = converge(&mut mpc, settings.problem.bounds, x0);
+        assert!(plan.converged, "{mode:?}");
+        assert_eq!(plan.cycles, p.cycles, "{mode:?}");
+        assert!(
+            plan_change(&plan.u, &p.u) < 1e-12,
+            "{mode:?}: not the JSON's plan"
+        );
+        mpc.set_plan(&plan.u);
+        let outcome = mpc.cycle(0.0, x0);
         assert!(outcome.solved, "{mode:?}");
-        let change = plan_change(mpc.plan(), &p.u);
+        let change = plan_change(mpc.plan(), &plan.u);
         assert!(
             change < 1e-9,
             "{mode:?}: one more cycle moves the plan by {change}"
         );
         assert!(
-            (outcome.cost - p.cost).abs() <= 1e-9 * p.cost,
+            (outcome.cost - p.cost).abs() <= 1e-12 * p.cost,
             "{mode:?}: {} vs {}",
             outcome.cost,
             p.cost
         );
     }
-    // The robust iteration needed the relaxed step; it is a two-cycle without it.
-    assert!(v.robust.relaxed_from.is_some() && v.robust.relaxation < 1.0);
+    // The robust iteration oscillates (a two-cycle with full steps only), the nominal does not.
+    assert!(v.robust.accelerated_from.is_some());
+    assert!(v.nominal.accelerated_from.is_none());
 }

@@ -348,6 +348,9 @@ pub struct SetpointMcDoc {
 /// One open-loop plan of a [`SetpointOcpDoc`] and its Monte Carlo check.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlanDoc {
+    /// The first cycle whose next plan was extrapolated (Anderson acceleration) instead of
+    /// the full step (`null`: every step full).
+    pub accelerated_from: Option<usize>,
     /// Every bound's check.
     pub constraints: Vec<BoundDoc>,
     /// Whether the plan converged.
@@ -369,12 +372,6 @@ pub struct PlanDoc {
     /// The setpoint cost at the nominal parameters.
     #[serde(deserialize_with = "f64_or_nan")]
     pub nominal_parameters_cost: f64,
-    /// The step taken of the last cycle's full real-time iteration (1: the full step; halved
-    /// at every oscillation).
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub relaxation: f64,
-    /// The first cycle whose step was relaxed (`null`: every step full).
-    pub relaxed_from: Option<usize>,
     /// Whether the last cycle relaxed a soft constraint.
     pub softened: bool,
     /// Wall time of all cycles, s.

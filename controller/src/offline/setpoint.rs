@@ -9,6 +9,8 @@ use crate::mpc::{AnyMpc, Mode, MpcSettings};
 use crate::ocp::{ChanceConstraint, Setpoint};
 use crate::propagate::{simulate, PiecewiseLinear, TimeGrid};
 use crate::setup::Uncertainty;
+use nalgebra::{DMatrix, DVector};
+use std::collections::VecDeque;
 use std::time::Instant;
 
 /// Real-time iterations at most when [`converged_plan`] repeats the cycle at t = 0.
@@ -18,9 +20,9 @@ pub const MAX_CYCLES: usize = 500;
 /// range, below which [`converged_plan`] stops.
 pub const PLAN_TOLERANCE: f64 = 1e-9;
 
-/// The smallest step [`converged_plan`] relaxes the real-time iteration to: it halves the step
-/// each time the iteration oscillates, from the full step down to this.
-pub const MIN_RELAXATION: f64 = 1.0 / 64.0;
+/// The past cycles [`converged_plan`] extrapolates from once the iteration oscillates (the
+/// depth of its Anderson acceleration).
+pub const ANDERSON_DEPTH: usize = 5;
 
 /// An open-loop plan of the configured MPC from `[initial] state` and how it was reached.
 pub struct ConvergedPlan {
@@ -32,16 +34,14 @@ pub struct ConvergedPlan {
     /// Whether the last cycle's full step changed the plan by less than [`PLAN_TOLERANCE`]:
     /// the plan is a fixed point of the real-time iteration, a KKT point of the OCP.
     pub converged: bool,
-    /// Whether the iteration ended in a two-cycle instead: its last step returned (to
-    /// [`PLAN_TOLERANCE`]) to the plan of two cycles before, at the smallest relaxation.
+    /// Whether the iteration ended in a two-cycle instead: its next plan returned (to
+    /// [`PLAN_TOLERANCE`]) to the plan of two cycles before.
     pub two_cycle: bool,
     /// The last cycle's full step, the largest over the knots relative to the input's range.
     pub last_change: f64,
-    /// The step taken of the last cycle's full step (1: the full step; halved at every
-    /// oscillation, down to [`MIN_RELAXATION`]).
-    pub relaxation: f64,
-    /// The first cycle whose step was relaxed (`None`: every step full).
-    pub relaxed_from: Option<usize>,
+    /// The first cycle whose next plan was extrapolated (Anderson acceleration) rather than
+    /// the full step (`None`: every step full).
+    pub accelerated_from: Option<usize>,
     /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty) at
     /// [`ConvergedPlan::u`].
     pub cost: f64,
@@ -62,6 +62,37 @@ fn plan_change<const NU: usize>(a: &[f64], b: &[f64], range: &[f64; NU]) -> f64 
         .fold(0.0, f64::max)
 }
 
+/// Anderson acceleration of the fixed-point iteration `x -> x + r(x)` from its history `xs`,
+/// `rs` (oldest first; the variables scaled to the inputs' ranges): the combination of the
+/// last steps whose linearised residual is least, `x + r - (dX + dR) g` with
+/// `g = argmin |r - dR g|` over the differences of consecutive points and residuals. With no
+/// history, half the step.
+fn anderson_step(xs: &VecDeque<Vec<f64>>, rs: &VecDeque<Vec<f64>>) -> Vec<f64> {
+    let (x, r) = (xs.back().unwrap(), rs.back().unwrap());
+    let (n, k) = (x.len(), xs.len() - 1);
+    if k == 0 {
+        return x.iter().zip(r).map(|(x, r)| x + 0.5 * r).collect();
+    }
+    let dr = DMatrix::from_fn(n, k, |i, j| rs[j + 1][i] - rs[j][i]);
+    let mut a = dr.transpose() * &dr;
+    let ridge = 1e-12 * (0..k).map(|j| a[(j, j)]).fold(0.0, f64::max);
+    for j in 0..k {
+        a[(j, j)] += ridge;
+    }
+    let b = dr.transpose() * DVector::from_column_slice(r);
+    let Some(g) = a.cholesky().map(|c| c.solve(&b)) else {
+        return x.iter().zip(r).map(|(x, r)| x + 0.5 * r).collect();
+    };
+    (0..n)
+        .map(|i| {
+            let back: f64 = (0..k)
+                .map(|j| g[j] * (xs[j + 1][i] - xs[j][i] + rs[j + 1][i] - rs[j][i]))
+                .sum();
+            x[i] + r[i] - back
+        })
+        .collect()
+}
+
 /// The configured MPC (`mode`) run to convergence on one state: the cycle at t = 0 from `x0`,
 /// repeated (each a real-time Gauss-Newton iteration linearised at the last plan, the input in
 /// force its first knot) until its full step changes the plan by less than [`PLAN_TOLERANCE`]
@@ -69,13 +100,13 @@ fn plan_change<const NU: usize>(a: &[f64], b: &[f64], range: &[f64; NU]) -> f64 
 /// real-time iteration: its QP's step vanishes, so it satisfies the OCP's KKT conditions
 /// (with the chance constraints' rows and slacks).
 ///
-/// The full step is taken while the iteration contracts. When it oscillates (a step returns
-/// more than halfway to the plan of two cycles before, as in a two-cycle) the step taken is
-/// halved, again at every further oscillation down to [`MIN_RELAXATION`]: the relaxed
-/// iteration `u + a (F(u) - u)` has the same fixed points as the full one, `F(u) = u`, and
-/// turns an eigenvalue `l < -1` of its Jacobian, which makes the full iteration a two-cycle,
-/// into `1 + a (l - 1)`, inside the unit circle for `a < 2 / (1 - l)`. Stops at a two-cycle
-/// (reported) only at the smallest relaxation.
+/// The full step is taken while the iteration does not oscillate. Once a step returns more
+/// than halfway to the plan of two cycles before (as in a two-cycle, where the full
+/// iteration's Jacobian has an eigenvalue below -1 at the fixed point), every next plan is
+/// Anderson's extrapolation from the last [`ANDERSON_DEPTH`] cycles' plans and full steps
+/// ([`anderson_step`]), within the bounds; the history starts again when the step grows
+/// tenfold. The stop is on the full step at the linearisation point whichever way that point
+/// was reached, so the fixed points are the full iteration's.
 pub fn converged_plan<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
     settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
     mode: Mode,
@@ -85,7 +116,21 @@ where
     M: Describe<NX, NU> + FromParameters + Copy,
 {
     let mut mpc = AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(settings, mode)?;
-    let range: [f64; NU] = settings.problem.bounds.map(|(lo, hi)| hi - lo);
+    Ok(converge(&mut mpc, settings.problem.bounds, x0))
+}
+
+/// [`converged_plan`] on a given MPC (inputs within `bounds`): `mpc` keeps the state of its
+/// last cycle (the full step's plan, the QP's warm start), so that one more cycle from the
+/// returned plan ([`crate::mpc::Mpc::set_plan`]) repeats the last one.
+pub fn converge<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    mpc: &mut AnyMpc<M, Setpoint<NX>, NX, NU, NW, NG>,
+    bounds: [(f64, f64); NU],
+    x0: [f64; NX],
+) -> ConvergedPlan
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let range: [f64; NU] = bounds.map(|(lo, hi)| hi - lo);
     let start = Instant::now();
     let mut plan = ConvergedPlan {
         u: mpc.plan().to_vec(),
@@ -93,16 +138,19 @@ where
         converged: false,
         two_cycle: false,
         last_change: f64::NAN,
-        relaxation: 1.0,
-        relaxed_from: None,
+        accelerated_from: None,
         cost: f64::NAN,
         solved: false,
         softened: false,
         seconds: 0.0,
     };
-    // The linearisation point before the current one, and the next one.
+    let n = plan.u.len();
+    // The linearisation point before the current one, the next one, and the history of the
+    // points and full steps scaled to the ranges.
     let mut before = plan.u.clone();
     let mut next = plan.u.clone();
+    let (mut xs, mut rs) = (VecDeque::new(), VecDeque::new());
+    let mut least = f64::INFINITY;
     while plan.cycles < MAX_CYCLES {
         let outcome = mpc.cycle(0.0, x0);
         plan.cycles += 1;
@@ -115,34 +163,44 @@ where
             plan.converged = true;
             break;
         }
-        let a = plan.relaxation;
-        for ((n, u), f) in next.iter_mut().zip(&plan.u).zip(full) {
-            *n = u + a * (f - u);
+        if plan.accelerated_from.is_none()
+            && plan.cycles > 1
+            && plan_change(full, &before, &range) < 0.5 * plan.last_change
+        {
+            plan.accelerated_from = Some(plan.cycles);
         }
-        // The step taken and the distance of its end from the plan two cycles before.
-        let (step, back) = (
-            plan_change(&next, &plan.u, &range),
-            plan_change(&next, &before, &range),
+        if plan.last_change > 10.0 * least {
+            (xs.clear(), rs.clear());
+            least = f64::INFINITY;
+        }
+        least = least.min(plan.last_change);
+        xs.push_back((0..n).map(|i| plan.u[i] / range[i % NU]).collect());
+        rs.push_back(
+            (0..n)
+                .map(|i| (full[i] - plan.u[i]) / range[i % NU])
+                .collect(),
         );
-        if plan.cycles > 1 && back < 0.5 * step {
-            if back < PLAN_TOLERANCE && a <= MIN_RELAXATION {
-                plan.two_cycle = true;
-                break;
+        if xs.len() > ANDERSON_DEPTH + 1 {
+            (xs.pop_front(), rs.pop_front());
+        }
+        if plan.accelerated_from.is_some() {
+            for (i, x) in anderson_step(&xs, &rs).into_iter().enumerate() {
+                let (lo, hi) = bounds[i % NU];
+                next[i] = (x * range[i % NU]).clamp(lo, hi);
             }
-            if a > MIN_RELAXATION {
-                plan.relaxation = 0.5 * a;
-                plan.relaxed_from.get_or_insert(plan.cycles);
-                for ((n, u), f) in next.iter_mut().zip(&plan.u).zip(full) {
-                    *n = u + plan.relaxation * (f - u);
-                }
-            }
+        } else {
+            next.copy_from_slice(full);
+        }
+        if plan_change(&next, &before, &range) < PLAN_TOLERANCE {
+            plan.two_cycle = true;
+            break;
         }
         before.copy_from_slice(&plan.u);
         plan.u.copy_from_slice(&next);
         mpc.set_plan(&next);
     }
     plan.seconds = start.elapsed().as_secs_f64();
-    Ok(plan)
+    plan
 }
 
 /// One constraint bound's Monte Carlo check: the fraction of samples that break it at some
@@ -355,8 +413,7 @@ pub fn plan_doc(plan: &ConvergedPlan, check: &PlanCheck) -> PlanDoc {
         mc_cost_mean: check.cost_mean(),
         mc_cost_std: check.cost_std(),
         nominal_parameters_cost: check.nominal_cost,
-        relaxation: plan.relaxation,
-        relaxed_from: plan.relaxed_from,
+        accelerated_from: plan.accelerated_from,
         softened: plan.softened,
         solve_seconds: plan.seconds,
         solved: plan.solved,
@@ -480,12 +537,9 @@ fn print_plan(name: &str, plan: &ConvergedPlan, check: &PlanCheck) {
     println!(
         "  {name:<8} {} cycles{}, cost {:.4e}; Monte Carlo setpoint cost {:.4e} +- {:.2e}{}",
         plan.cycles,
-        match (plan.converged, plan.two_cycle, plan.relaxed_from) {
+        match (plan.converged, plan.two_cycle, plan.accelerated_from) {
             (true, _, None) => String::new(),
-            (true, _, Some(from)) => format!(
-                " (the step relaxed from cycle {from}, to {})",
-                plan.relaxation
-            ),
+            (true, _, Some(from)) => format!(" (Anderson-accelerated from cycle {from})"),
             (false, true, _) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
             (false, false, _) => format!(" (not converged: {:.1e})", plan.last_change),
         },
