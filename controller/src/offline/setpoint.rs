@@ -96,15 +96,15 @@ fn anderson_step(xs: &VecDeque<Vec<f64>>, rs: &VecDeque<Vec<f64>>) -> Vec<f64> {
 /// The configured MPC (`mode`) run to convergence on one state: the cycle at t = 0 from `x0`,
 /// repeated (each a real-time Gauss-Newton iteration linearised at the last plan, the input in
 /// force its first knot) until its full step changes the plan by less than [`PLAN_TOLERANCE`]
-/// of each input's range, at most [`MAX_CYCLES`] times. The plan is then a fixed point of the
-/// real-time iteration: its QP's step vanishes, so it satisfies the OCP's KKT conditions
-/// (with the chance constraints' rows and slacks).
+/// of each input's range, at most [`MAX_CYCLES`] times (or until a cycle fails). The plan is
+/// then a fixed point of the real-time iteration: its QP's step vanishes, so it satisfies the
+/// OCP's KKT conditions (with the chance constraints' rows and slacks).
 ///
 /// The full step is taken while the iteration does not oscillate. Once a step returns more
 /// than halfway to the plan of two cycles before (as in a two-cycle, where the full
 /// iteration's Jacobian has an eigenvalue below -1 at the fixed point), every next plan is
 /// Anderson's extrapolation from the last [`ANDERSON_DEPTH`] cycles' plans and full steps
-/// ([`anderson_step`]), within the bounds; the history starts again when the step grows
+/// (`anderson_step`), within the bounds; the history starts again when the step grows
 /// tenfold. The stop is on the full step at the linearisation point whichever way that point
 /// was reached, so the fixed points are the full iteration's.
 pub fn converged_plan<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
@@ -157,6 +157,10 @@ where
         plan.cost = outcome.cost;
         plan.solved = outcome.solved;
         plan.softened = outcome.softened > 0;
+        if !plan.solved {
+            // The plan stays as it was: no step to judge it by.
+            break;
+        }
         let full = mpc.plan();
         plan.last_change = plan_change(full, &plan.u, &range);
         if plan.last_change < PLAN_TOLERANCE {
@@ -170,7 +174,8 @@ where
             plan.accelerated_from = Some(plan.cycles);
         }
         if plan.last_change > 10.0 * least {
-            (xs.clear(), rs.clear());
+            xs.clear();
+            rs.clear();
             least = f64::INFINITY;
         }
         least = least.min(plan.last_change);
@@ -181,7 +186,8 @@ where
                 .collect(),
         );
         if xs.len() > ANDERSON_DEPTH + 1 {
-            (xs.pop_front(), rs.pop_front());
+            xs.pop_front();
+            rs.pop_front();
         }
         if plan.accelerated_from.is_some() {
             for (i, x) in anderson_step(&xs, &rs).into_iter().enumerate() {
@@ -548,4 +554,67 @@ fn print_plan(name: &str, plan: &ConvergedPlan, check: &PlanCheck) {
         check.cost_std(),
         violations.concat()
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(converged: bool, two_cycle: bool) -> ConvergedPlan {
+        ConvergedPlan {
+            u: vec![0.0; 4],
+            cycles: 48,
+            converged,
+            two_cycle,
+            last_change: if converged { 1e-10 } else { 1.6e-2 },
+            accelerated_from: None,
+            cost: 1.0,
+            solved: true,
+            softened: false,
+            seconds: 0.0,
+        }
+    }
+
+    /// A plan that does not converge fails the flow (exit 1, [`Failure::Other`]) naming it and
+    /// how it ended; converged plans pass.
+    #[test]
+    fn an_unconverged_plan_fails_the_flow() {
+        let out = std::path::Path::new("/tmp/plans.json");
+        let (good, cycle) = (plan(true, false), plan(false, true));
+        assert!(unless_converged([("robust", &good), ("nominal", &good)], out).is_ok());
+        match unless_converged([("robust", &cycle), ("nominal", &good)], out) {
+            Err(Failure::Other(m)) => {
+                assert!(m.contains("robust plan after 48 cycles"), "{m}");
+                assert!(
+                    m.contains("two-cycle") && m.contains("/tmp/plans.json"),
+                    "{m}"
+                );
+                assert!(!m.contains("nominal"), "{m}");
+            }
+            other => panic!("{:?}", other.map(|_| ())),
+        }
+    }
+
+    /// Anderson's step from one point is half the full step; from two points of a linear map
+    /// `x -> -2 x` (a two-cycle's eigenvalue below -1) it lands on the fixed point 0.
+    #[test]
+    fn anderson_step_solves_a_linear_oscillation() {
+        let f = |x: f64| -2.0 * x;
+        let x = [1.0, 0.7];
+        let xs: VecDeque<Vec<f64>> = x.iter().map(|&x| vec![x, 2.0 * x]).collect();
+        let rs: VecDeque<Vec<f64>> = xs
+            .iter()
+            .map(|x| x.iter().map(|&x| f(x) - x).collect())
+            .collect();
+        let one = anderson_step(
+            &xs.range(1..).cloned().collect(),
+            &rs.range(1..).cloned().collect(),
+        );
+        assert!(
+            (one[0] - (0.7 + 0.5 * (f(0.7) - 0.7))).abs() < 1e-15,
+            "{one:?}"
+        );
+        let two = anderson_step(&xs, &rs);
+        assert!(two.iter().all(|x| x.abs() < 1e-10), "{two:?}");
+    }
 }
