@@ -348,6 +348,9 @@ pub struct SetpointMcDoc {
 /// One open-loop plan of a [`SetpointOcpDoc`] and its Monte Carlo check.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlanDoc {
+    /// The first cycle whose next plan was extrapolated (Anderson acceleration) instead of
+    /// the full step (`null`: every step full).
+    pub accelerated_from: Option<usize>,
     /// Every bound's check.
     pub constraints: Vec<BoundDoc>,
     /// Whether the plan converged.

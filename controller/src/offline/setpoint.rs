@@ -9,6 +9,8 @@ use crate::mpc::{AnyMpc, Mode, MpcSettings};
 use crate::ocp::{ChanceConstraint, Setpoint};
 use crate::propagate::{simulate, PiecewiseLinear, TimeGrid};
 use crate::setup::Uncertainty;
+use nalgebra::{DMatrix, DVector};
+use std::collections::VecDeque;
 use std::time::Instant;
 
 /// Real-time iterations at most when [`converged_plan`] repeats the cycle at t = 0.
@@ -18,20 +20,30 @@ pub const MAX_CYCLES: usize = 500;
 /// range, below which [`converged_plan`] stops.
 pub const PLAN_TOLERANCE: f64 = 1e-9;
 
+/// The past cycles [`converged_plan`] extrapolates from once the iteration oscillates (the
+/// depth of its Anderson acceleration).
+pub const ANDERSON_DEPTH: usize = 5;
+
 /// An open-loop plan of the configured MPC from `[initial] state` and how it was reached.
 pub struct ConvergedPlan {
-    /// The knots, input by input (`u[k * NU + j]`).
+    /// The knots, input by input (`u[k * NU + j]`): the last linearisation point, whose full
+    /// real-time iteration changed it by [`ConvergedPlan::last_change`].
     pub u: Vec<f64>,
-    /// Cycles run.
+    /// Cycles run (real-time iterations, each one QP).
     pub cycles: usize,
-    /// Whether the last cycle changed the plan by less than [`PLAN_TOLERANCE`].
+    /// Whether the last cycle's full step changed the plan by less than [`PLAN_TOLERANCE`]:
+    /// the plan is a fixed point of the real-time iteration, a KKT point of the OCP.
     pub converged: bool,
-    /// Whether the iteration ended in a two-cycle instead: every plan equal (to
-    /// [`PLAN_TOLERANCE`]) to the one two cycles before, not to the last.
+    /// Whether the iteration ended in a two-cycle instead: its next plan returned (to
+    /// [`PLAN_TOLERANCE`]) to the plan of two cycles before.
     pub two_cycle: bool,
-    /// The last cycle's change, the largest over the knots relative to the input's range.
+    /// The last cycle's full step, the largest over the knots relative to the input's range.
     pub last_change: f64,
-    /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty).
+    /// The first cycle whose next plan was extrapolated (Anderson acceleration) rather than
+    /// the full step (`None`: every step full).
+    pub accelerated_from: Option<usize>,
+    /// The last cycle's cost (eq. 25 of the plan's own prediction, with the slacks' penalty) at
+    /// [`ConvergedPlan::u`].
     pub cost: f64,
     /// Whether the last cycle solved.
     pub solved: bool,
@@ -50,11 +62,51 @@ fn plan_change<const NU: usize>(a: &[f64], b: &[f64], range: &[f64; NU]) -> f64 
         .fold(0.0, f64::max)
 }
 
+/// Anderson acceleration of the fixed-point iteration `x -> x + r(x)` from its history `xs`,
+/// `rs` (oldest first; the variables scaled to the inputs' ranges): the combination of the
+/// last steps whose linearised residual is least, `x + r - (dX + dR) g` with
+/// `g = argmin |r - dR g|` over the differences of consecutive points and residuals. With no
+/// history, half the step.
+fn anderson_step(xs: &VecDeque<Vec<f64>>, rs: &VecDeque<Vec<f64>>) -> Vec<f64> {
+    let (x, r) = (xs.back().unwrap(), rs.back().unwrap());
+    let (n, k) = (x.len(), xs.len() - 1);
+    if k == 0 {
+        return x.iter().zip(r).map(|(x, r)| x + 0.5 * r).collect();
+    }
+    let dr = DMatrix::from_fn(n, k, |i, j| rs[j + 1][i] - rs[j][i]);
+    let mut a = dr.transpose() * &dr;
+    let ridge = 1e-12 * (0..k).map(|j| a[(j, j)]).fold(0.0, f64::max);
+    for j in 0..k {
+        a[(j, j)] += ridge;
+    }
+    let b = dr.transpose() * DVector::from_column_slice(r);
+    let Some(g) = a.cholesky().map(|c| c.solve(&b)) else {
+        return x.iter().zip(r).map(|(x, r)| x + 0.5 * r).collect();
+    };
+    (0..n)
+        .map(|i| {
+            let back: f64 = (0..k)
+                .map(|j| g[j] * (xs[j + 1][i] - xs[j][i] + rs[j + 1][i] - rs[j][i]))
+                .sum();
+            x[i] + r[i] - back
+        })
+        .collect()
+}
+
 /// The configured MPC (`mode`) run to convergence on one state: the cycle at t = 0 from `x0`,
-/// repeated (each a real-time Gauss-Newton iteration warm-started at the last plan) until the
-/// plan changes by less than [`PLAN_TOLERANCE`] of each input's range (the SQP at its fixed
-/// point: the OCP solved once), or returns to the plan of two cycles before (a two-cycle,
-/// reported), at most [`MAX_CYCLES`] times.
+/// repeated (each a real-time Gauss-Newton iteration linearised at the last plan, the input in
+/// force its first knot) until its full step changes the plan by less than [`PLAN_TOLERANCE`]
+/// of each input's range, at most [`MAX_CYCLES`] times (or until a cycle fails). The plan is
+/// then a fixed point of the real-time iteration: its QP's step vanishes, so it satisfies the
+/// OCP's KKT conditions (with the chance constraints' rows and slacks).
+///
+/// The full step is taken while the iteration does not oscillate. Once a step returns more
+/// than halfway to the plan of two cycles before (as in a two-cycle, where the full
+/// iteration's Jacobian has an eigenvalue below -1 at the fixed point), every next plan is
+/// Anderson's extrapolation from the last [`ANDERSON_DEPTH`] cycles' plans and full steps
+/// (`anderson_step`), within the bounds; the history starts again when the step grows
+/// tenfold. The stop is on the full step at the linearisation point whichever way that point
+/// was reached, so the fixed points are the full iteration's.
 pub fn converged_plan<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
     settings: &MpcSettings<M, Setpoint<NX>, NX, NU>,
     mode: Mode,
@@ -64,7 +116,21 @@ where
     M: Describe<NX, NU> + FromParameters + Copy,
 {
     let mut mpc = AnyMpc::<M, Setpoint<NX>, NX, NU, NW, NG>::from_settings(settings, mode)?;
-    let range: [f64; NU] = settings.problem.bounds.map(|(lo, hi)| hi - lo);
+    Ok(converge(&mut mpc, settings.problem.bounds, x0))
+}
+
+/// [`converged_plan`] on a given MPC (inputs within `bounds`): `mpc` keeps the state of its
+/// last cycle (the full step's plan, the QP's warm start), so that one more cycle from the
+/// returned plan ([`crate::mpc::Mpc::set_plan`]) repeats the last one.
+pub fn converge<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    mpc: &mut AnyMpc<M, Setpoint<NX>, NX, NU, NW, NG>,
+    bounds: [(f64, f64); NU],
+    x0: [f64; NX],
+) -> ConvergedPlan
+where
+    M: Describe<NX, NU> + FromParameters + Copy,
+{
+    let range: [f64; NU] = bounds.map(|(lo, hi)| hi - lo);
     let start = Instant::now();
     let mut plan = ConvergedPlan {
         u: mpc.plan().to_vec(),
@@ -72,42 +138,75 @@ where
         converged: false,
         two_cycle: false,
         last_change: f64::NAN,
+        accelerated_from: None,
         cost: f64::NAN,
         solved: false,
         softened: false,
         seconds: 0.0,
     };
+    let n = plan.u.len();
+    // The linearisation point before the current one, the next one, and the history of the
+    // points and full steps scaled to the ranges.
     let mut before = plan.u.clone();
-    while plan.cycles < MAX_CYCLES && !plan.converged && !plan.two_cycle {
+    let mut next = plan.u.clone();
+    let (mut xs, mut rs) = (VecDeque::new(), VecDeque::new());
+    let mut least = f64::INFINITY;
+    while plan.cycles < MAX_CYCLES {
         let outcome = mpc.cycle(0.0, x0);
         plan.cycles += 1;
-        plan.last_change = plan_change(mpc.plan(), &plan.u, &range);
-        plan.converged = plan.last_change < PLAN_TOLERANCE;
-        plan.two_cycle = !plan.converged
-            && plan.cycles > 2
-            && plan_change(mpc.plan(), &before, &range) < PLAN_TOLERANCE;
-        before.copy_from_slice(&plan.u);
-        plan.u.copy_from_slice(mpc.plan());
         plan.cost = outcome.cost;
         plan.solved = outcome.solved;
         plan.softened = outcome.softened > 0;
+        if !plan.solved {
+            // The plan stays as it was: no step to judge it by.
+            break;
+        }
+        let full = mpc.plan();
+        plan.last_change = plan_change(full, &plan.u, &range);
+        if plan.last_change < PLAN_TOLERANCE {
+            plan.converged = true;
+            break;
+        }
+        if plan.accelerated_from.is_none()
+            && plan.cycles > 1
+            && plan_change(full, &before, &range) < 0.5 * plan.last_change
+        {
+            plan.accelerated_from = Some(plan.cycles);
+        }
+        if plan.last_change > 10.0 * least {
+            xs.clear();
+            rs.clear();
+            least = f64::INFINITY;
+        }
+        least = least.min(plan.last_change);
+        xs.push_back((0..n).map(|i| plan.u[i] / range[i % NU]).collect());
+        rs.push_back(
+            (0..n)
+                .map(|i| (full[i] - plan.u[i]) / range[i % NU])
+                .collect(),
+        );
+        if xs.len() > ANDERSON_DEPTH + 1 {
+            xs.pop_front();
+            rs.pop_front();
+        }
+        if plan.accelerated_from.is_some() {
+            for (i, x) in anderson_step(&xs, &rs).into_iter().enumerate() {
+                let (lo, hi) = bounds[i % NU];
+                next[i] = (x * range[i % NU]).clamp(lo, hi);
+            }
+        } else {
+            next.copy_from_slice(full);
+        }
+        if plan_change(&next, &before, &range) < PLAN_TOLERANCE {
+            plan.two_cycle = true;
+            break;
+        }
+        before.copy_from_slice(&plan.u);
+        plan.u.copy_from_slice(&next);
+        mpc.set_plan(&next);
     }
     plan.seconds = start.elapsed().as_secs_f64();
-    if !plan.converged {
-        eprintln!(
-            "warning: the {} plan did not converge in {} cycles ({}): it still changes by {:.2e} \
-             of an input's range",
-            mode.name(),
-            plan.cycles,
-            if plan.two_cycle {
-                "a two-cycle"
-            } else {
-                "the most allowed"
-            },
-            plan.last_change
-        );
-    }
-    Ok(plan)
+    plan
 }
 
 /// One constraint bound's Monte Carlo check: the fraction of samples that break it at some
@@ -320,6 +419,7 @@ pub fn plan_doc(plan: &ConvergedPlan, check: &PlanCheck) -> PlanDoc {
         mc_cost_mean: check.cost_mean(),
         mc_cost_std: check.cost_std(),
         nominal_parameters_cost: check.nominal_cost,
+        accelerated_from: plan.accelerated_from,
         softened: plan.softened,
         solve_seconds: plan.seconds,
         solved: plan.solved,
@@ -387,7 +487,41 @@ where
         crate::plot::gpc::setpoint_plans(path, &settings, plans, &runs, tg)?;
         wrote(path);
     }
-    Ok(())
+    unless_converged([("robust", &robust), ("nominal", &nominal_plan)], run.out)
+}
+
+/// A plan that did not converge fails the flow (exit 1) once the results are written, as the
+/// drivetrain's SQP that stops short of an optimum does.
+fn unless_converged(
+    plans: [(&str, &ConvergedPlan); 2],
+    out: &std::path::Path,
+) -> Result<(), Failure> {
+    let short: Vec<String> = plans
+        .iter()
+        .filter(|(_, p)| !p.converged)
+        .map(|(name, p)| {
+            format!(
+                "the {name} plan after {} cycles ({}: its last step {:.2e} of an input's range)",
+                p.cycles,
+                if p.two_cycle {
+                    "a two-cycle"
+                } else if !p.solved {
+                    "its last cycle failed"
+                } else {
+                    "the most allowed"
+                },
+                p.last_change
+            )
+        })
+        .collect();
+    if short.is_empty() {
+        return Ok(());
+    }
+    Err(Failure::Other(format!(
+        "the OCP did not converge: {}; the last plans are in {}",
+        short.join(", "),
+        out.display()
+    )))
 }
 
 /// The summary line of one plan (`name`) and its check.
@@ -409,14 +543,78 @@ fn print_plan(name: &str, plan: &ConvergedPlan, check: &PlanCheck) {
     println!(
         "  {name:<8} {} cycles{}, cost {:.4e}; Monte Carlo setpoint cost {:.4e} +- {:.2e}{}",
         plan.cycles,
-        match (plan.converged, plan.two_cycle) {
-            (true, _) => String::new(),
-            (false, true) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
-            (false, false) => " (not converged)".into(),
+        match (plan.converged, plan.two_cycle, plan.accelerated_from) {
+            (true, _, None) => String::new(),
+            (true, _, Some(from)) => format!(" (Anderson-accelerated from cycle {from})"),
+            (false, true, _) => format!(" (a two-cycle of amplitude {:.1e})", plan.last_change),
+            (false, false, _) => format!(" (not converged: {:.1e})", plan.last_change),
         },
         plan.cost,
         check.cost_mean(),
         check.cost_std(),
         violations.concat()
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(converged: bool, two_cycle: bool) -> ConvergedPlan {
+        ConvergedPlan {
+            u: vec![0.0; 4],
+            cycles: 48,
+            converged,
+            two_cycle,
+            last_change: if converged { 1e-10 } else { 1.6e-2 },
+            accelerated_from: None,
+            cost: 1.0,
+            solved: true,
+            softened: false,
+            seconds: 0.0,
+        }
+    }
+
+    /// A plan that does not converge fails the flow (exit 1, [`Failure::Other`]) naming it and
+    /// how it ended; converged plans pass.
+    #[test]
+    fn an_unconverged_plan_fails_the_flow() {
+        let out = std::path::Path::new("/tmp/plans.json");
+        let (good, cycle) = (plan(true, false), plan(false, true));
+        assert!(unless_converged([("robust", &good), ("nominal", &good)], out).is_ok());
+        match unless_converged([("robust", &cycle), ("nominal", &good)], out) {
+            Err(Failure::Other(m)) => {
+                assert!(m.contains("robust plan after 48 cycles"), "{m}");
+                assert!(
+                    m.contains("two-cycle") && m.contains("/tmp/plans.json"),
+                    "{m}"
+                );
+                assert!(!m.contains("nominal"), "{m}");
+            }
+            other => panic!("{:?}", other.map(|_| ())),
+        }
+    }
+
+    /// Anderson's step from one point is half the full step; from two points of a linear map
+    /// `x -> -2 x` (a two-cycle's eigenvalue below -1) it lands on the fixed point 0.
+    #[test]
+    fn anderson_step_solves_a_linear_oscillation() {
+        let f = |x: f64| -2.0 * x;
+        let x = [1.0, 0.7];
+        let xs: VecDeque<Vec<f64>> = x.iter().map(|&x| vec![x, 2.0 * x]).collect();
+        let rs: VecDeque<Vec<f64>> = xs
+            .iter()
+            .map(|x| x.iter().map(|&x| f(x) - x).collect())
+            .collect();
+        let one = anderson_step(
+            &xs.range(1..).cloned().collect(),
+            &rs.range(1..).cloned().collect(),
+        );
+        assert!(
+            (one[0] - (0.7 + 0.5 * (f(0.7) - 0.7))).abs() < 1e-15,
+            "{one:?}"
+        );
+        let two = anderson_step(&xs, &rs);
+        assert!(two.iter().all(|x| x.abs() < 1e-10), "{two:?}");
+    }
 }
