@@ -17,6 +17,8 @@
 //!
 //! [`offline`] holds the flows of `gpc` (Table I, propagation, the offline OCPs).
 //!
+//! [`prior`] is the one home of the seeded draws from the configured priors.
+//!
 //! [`noise`] is the one noise model of a simulated plant (plant-sim and the in-process loops).
 //!
 //! [`config`] is the TOML schema shared by every command; [`documents`] types the JSON
@@ -43,6 +45,7 @@ pub mod output;
 pub mod paper;
 pub mod pce;
 pub mod plot;
+pub mod prior;
 pub mod progress;
 pub mod propagate;
 pub mod runtime;

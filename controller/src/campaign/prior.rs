@@ -4,7 +4,7 @@
 
 use crate::config::{Config, ConfigError};
 use crate::model::REST_ANGLE;
-use crate::pce::physical_draws;
+use crate::prior::Prior;
 use crate::setup::Uncertainty;
 use std::collections::BTreeMap;
 
@@ -112,23 +112,19 @@ impl<'a> DrawSet<'a> {
 /// [`draw_rest_angles`]. The rest angles are the drivetrain's (the configured one where it is
 /// not uncertain; unused for another model).
 pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, ConfigError> {
-    let unc = Uncertainty::from_config(cfg)?;
-    if unc.indices.is_empty() {
-        return Err(ConfigError::Invalid {
-            key: "uncertain".into(),
-            message: "the campaign draws the uncertain parameters: configure at least one".into(),
-        });
-    }
-    let values = physical_draws(&unc.dists, n, seed);
-    let at = unc.indices.iter().position(|&i| i == REST_ANGLE);
+    let prior = Prior::from_config(cfg)?;
+    prior.require_any().map_err(|_| {
+        needs("the campaign draws the uncertain parameters: configure at least one")
+    })?;
+    let values = prior.draws(n, seed);
+    let at = prior.indices.iter().position(|&i| i == REST_ANGLE);
     let rest_angles = values
         .iter()
         .map(|v| at.map_or(cfg.plant.rest_angle, |k| v[k]))
         .collect();
-    let names = cfg.model.parameter_names();
     Ok(PriorDraws {
-        names: unc.indices.iter().map(|&i| names[i]).collect(),
-        indices: unc.indices,
+        indices: prior.indices,
+        names: prior.names,
         values,
         rest_angles,
     })
@@ -136,17 +132,17 @@ pub fn draw_parameters(cfg: &Config, n: usize, seed: u64) -> Result<PriorDraws, 
 
 /// `n` rest angles drawn (seeded) from the configured rest-angle distribution.
 pub fn draw_rest_angles(cfg: &Config, n: usize, seed: u64) -> Result<Vec<f64>, ConfigError> {
-    let unc = Uncertainty::from_config(cfg)?;
-    let k = unc
-        .indices
-        .iter()
-        .position(|&i| i == REST_ANGLE)
-        .ok_or_else(|| ConfigError::Invalid {
-            key: "uncertain".into(),
-            message: "the campaign needs an uncertain rest_angle".into(),
-        })?;
-    let draws = physical_draws(&unc.dists[k..=k], n, seed);
-    Ok(draws.into_iter().map(|v| v[0]).collect())
+    Prior::from_config(cfg)?
+        .draws_of("rest_angle", n, seed)
+        .map_err(|_| needs("the campaign needs an uncertain rest_angle"))
+}
+
+/// The campaign's error for a configuration without the uncertain parameters it draws.
+fn needs(message: &str) -> ConfigError {
+    ConfigError::Invalid {
+        key: "uncertain".into(),
+        message: message.into(),
+    }
 }
 
 /// The support of the configured prior of parameter `name` (a bounded prior's; otherwise its

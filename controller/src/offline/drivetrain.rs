@@ -3,7 +3,7 @@
 //! end-constrained SQP), or with `[[constraint]]` ([`solve_constrained_ocp`]), both policies
 //! checked by Monte Carlo on the true model ([`OcpDoc`], [`ConstrainedOcpDoc`]).
 
-use super::{sample_parameters, write_json, Failure, OcpRun};
+use super::{write_json, Failure, OcpRun};
 use crate::config::Config;
 use crate::documents::gpc::{
     ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolverDoc,
@@ -14,8 +14,9 @@ use crate::ocp::{
     DecoupledShooting, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp, SqpStatus,
     Trajectory,
 };
+use crate::prior::Prior;
 use crate::propagate::{simulate, PiecewiseLinear, TimeGrid};
-use crate::setup::{self, Uncertainty};
+use crate::setup;
 use std::path::Path;
 use std::time::Instant;
 
@@ -175,8 +176,7 @@ fn ocp_samples(
     samples: usize,
     seed: u64,
 ) -> Result<Vec<Vec<f64>>, Failure> {
-    let unc = Uncertainty::from_config(cfg)?;
-    Ok(sample_parameters(model, &unc, samples, seed))
+    Ok(Prior::from_config(cfg)?.parameter_vectors(&model.nominal_parameters(), samples, seed))
 }
 
 /// The Monte Carlo check of a policy on the true model: eq. (25) with the ramp reference and the

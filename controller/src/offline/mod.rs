@@ -17,11 +17,10 @@ use crate::config::{Config, ConfigError, ReferenceKind};
 use crate::model::{ModelKind, Quantity};
 use crate::output::{check_outputs, OutputError};
 use crate::paper::{table1, Table1Row};
-use crate::pce::physical_draws;
 use crate::plot::PlotError;
 use crate::progress::Progress;
 use crate::propagate::{Coupling, McError};
-use crate::setup::{self, Uncertainty};
+use crate::setup;
 use std::path::Path;
 
 /// A failure of a flow, split by exit code.
@@ -212,23 +211,4 @@ fn check_constrained(cfg: &Config) -> Result<(), Failure> {
 /// The names of quantities (a model's states or inputs).
 fn names(q: &[Quantity]) -> Vec<String> {
     q.iter().map(|q| q.name.to_string()).collect()
-}
-
-/// `n` seeded draws of the uncertain parameters of `model` (the others nominal).
-fn sample_parameters<M: crate::model::Model<NX, NU>, const NX: usize, const NU: usize>(
-    model: &M,
-    unc: &Uncertainty,
-    n: usize,
-    seed: u64,
-) -> Vec<Vec<f64>> {
-    physical_draws(&unc.dists, n, seed)
-        .into_iter()
-        .map(|draw| {
-            let mut p = model.nominal_parameters();
-            for (&i, v) in unc.indices.iter().zip(draw) {
-                p[i] = v;
-            }
-            p
-        })
-        .collect()
 }

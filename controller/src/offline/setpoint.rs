@@ -2,13 +2,13 @@
 //! OCP, each solved once from `[initial] state` ([`converged_plan`]), both open-loop plans
 //! checked by Monte Carlo over the prior ([`check_plan`]; [`SetpointOcpDoc`]).
 
-use super::{names, sample_parameters, write_json, wrote, Failure, OcpRun};
+use super::{names, write_json, wrote, Failure, OcpRun};
 use crate::documents::gpc::{BoundDoc, PlanDoc, SetpointMcDoc, SetpointOcpDoc};
 use crate::model::{Describe, FromParameters};
 use crate::mpc::{AnyMpc, Mode, MpcSettings};
 use crate::ocp::{ChanceConstraint, Setpoint};
+use crate::prior::Prior;
 use crate::propagate::{simulate, PiecewiseLinear, TimeGrid};
-use crate::setup::Uncertainty;
 use std::time::Instant;
 
 /// Real-time iterations at most when [`converged_plan`] repeats the cycle at t = 0.
@@ -344,8 +344,7 @@ where
     let x0 = settings.initial.state(&settings.model, &nominal);
     let robust = converged_plan::<M, NX, NU, NW, NG>(&settings, Mode::Robust, x0)?;
     let nominal_plan = converged_plan::<M, NX, NU, NW, NG>(&settings, Mode::Nominal, x0)?;
-    let unc = Uncertainty::from_config(cfg)?;
-    let params = sample_parameters(&settings.model, &unc, run.samples, run.seed);
+    let params = Prior::from_config(cfg)?.parameter_vectors(&nominal, run.samples, run.seed);
     let grid = settings.problem.grid;
     let steps = grid.intervals * settings.problem.substeps;
     let tg = TimeGrid::new(grid.horizon, grid.horizon / steps as f64);

@@ -28,7 +28,7 @@ use crate::config::Config;
 use crate::model::{Describe, FromParameters, ModelKind, REST_ANGLE};
 use crate::nan_serde::f64_or_nan;
 use crate::noise::{NoiseSource, NoiseSpec};
-use crate::pce::{physical_draws, Distribution};
+use crate::prior::Prior;
 use crate::setup::{initial_state, ProblemSettings};
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
@@ -325,34 +325,26 @@ pub struct PlantSetup<M, const NX: usize = 2, const NU: usize = 1> {
 /// ChaCha8 generator seeded with `seed`: what `--seed` has always drawn). Any other uncertain
 /// parameter keeps its configured value.
 pub fn draw_rest_angle(cfg: &Config, seed: u64) -> Result<f64> {
-    let dist = cfg
-        .uncertain_parameters()?
-        .into_iter()
-        .find(|(i, _)| *i == REST_ANGLE)
-        .map(|(_, d)| d)
-        .ok_or_else(|| {
+    let angles = Prior::from_config(cfg)?
+        .draws_of("rest_angle", 1, seed)
+        .map_err(|_| {
             bad(
                 "--seed draws the rest angle from its [[uncertain]] distribution, but the \
                  config has no uncertain rest_angle",
             )
         })?;
-    Ok(physical_draws(&[dist], 1, seed)[0][0])
+    Ok(angles[0])
 }
 
 /// Every `[[uncertain]]` parameter drawn into `p` with `seed`, in the configuration's order
 /// from one ChaCha8 stream (any model but the drivetrain, whose `--seed` keeps its draw).
 fn draw_uncertain(cfg: &Config, seed: u64, p: &mut [f64]) -> Result<()> {
-    let uncertain = cfg.uncertain_parameters()?;
-    if uncertain.is_empty() {
-        return Err(bad(
-            "--seed draws the [[uncertain]] parameters, but the config has none",
-        ));
-    }
-    let dists: Vec<Distribution> = uncertain.iter().map(|(_, d)| *d).collect();
-    let draw = &physical_draws(&dists, 1, seed)[0];
-    for ((i, _), v) in uncertain.iter().zip(draw) {
-        p[*i] = *v;
-    }
+    let prior = Prior::from_config(cfg)?;
+    prior
+        .require_any()
+        .map_err(|_| bad("--seed draws the [[uncertain]] parameters, but the config has none"))?;
+    let drawn = prior.parameter_vectors(p, 1, seed).remove(0);
+    p.copy_from_slice(&drawn);
     Ok(())
 }
 
