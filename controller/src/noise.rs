@@ -10,6 +10,21 @@
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+/// The drivetrain's process noise given as the speed's random walk, `q` rad/s per sqrt(s)
+/// (the campaign's, plant-sim's, the demo's and the soak's `--process-noise`), as the standard
+/// deviation of the torque disturbance held over each plant step `h` of a plant of inertia
+/// `inertia` (their `--torque-noise`, N m): `inertia q / sqrt(h)`, whose speed increment over
+/// a step has the random walk's standard deviation `q sqrt(h)`.
+pub fn process_noise_torque(inertia: f64, q: f64, h: f64) -> f64 {
+    inertia * q / h.sqrt()
+}
+
+/// The refusal of `--process-noise` with `--torque-noise` (every command that takes both):
+/// they set the one torque disturbance in two parameterisations.
+pub const BOTH_PROCESS_NOISES: &str =
+    "--process-noise and --torque-noise set the same torque disturbance (as the speed's random \
+     walk per sqrt(s), or as its standard deviation per plant step, N m): give one of them";
+
 /// Standard deviations of the noise, per state and per input, in the model's units; missing
 /// trailing entries are 0 (off). All off by default.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

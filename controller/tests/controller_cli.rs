@@ -174,3 +174,69 @@ fn campaign_runs_the_adaptive_mpc_and_the_oracle_with_noise() {
     assert!(table.contains("adaptive / oracle"), "{table}");
     let _ = std::fs::remove_file(&out);
 }
+
+/// `--process-noise Q` and `--torque-noise SD` are one torque disturbance: refused together
+/// (naming both), and the torque noise of the plant's inertia and step, `J Q / sqrt(h)`, gives
+/// the process noise's costs.
+#[test]
+fn campaign_takes_the_process_noise_as_either_flag_but_not_both() {
+    let exe = env!("CARGO_BIN_EXE_controller");
+    let out = |tag: &str| {
+        std::env::temp_dir().join(format!("campaign-noise-{tag}-{}.json", std::process::id()))
+    };
+    let (a, b) = (out("q"), out("sd"));
+    let both = Command::new(exe)
+        .args([
+            "campaign",
+            "--process-noise",
+            "0.05",
+            "--torque-noise",
+            "0.1",
+        ])
+        .args(["--out", a.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(both.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&both.stderr);
+    assert!(
+        err.contains("--process-noise") && err.contains("--torque-noise"),
+        "{err}"
+    );
+    assert!(!a.exists());
+    let q = 0.05;
+    let inertia = controller::config::Config::paper().plant.inertia;
+    let sd = controller::noise::process_noise_torque(inertia, q, 1.0 / 1000.0);
+    let run = |path: &Path, noise: [String; 2]| {
+        let r = Command::new(exe)
+            .args(["campaign", "--draws", "2", "--duration", "2"])
+            .args(["--scenario", "100:3", "--controllers", "nominal"])
+            .args(&noise)
+            .args(["--out", path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        campaign(path)
+    };
+    let by_q = run(&a, ["--process-noise".into(), q.to_string()]);
+    let by_sd = run(&b, ["--torque-noise".into(), sd.to_string()]);
+    let costs = |v: &CampaignDoc| -> Vec<f64> {
+        let s = &v.scenarios[0];
+        s.controller("nominal")
+            .unwrap()
+            .draws
+            .iter()
+            .map(|d| d.cost)
+            .collect()
+    };
+    assert_eq!(costs(&by_q).len(), 2);
+    assert_eq!(costs(&by_q), costs(&by_sd));
+    let quiet = by_q.settings.disturbances.unwrap();
+    assert_eq!((quiet.process_noise, quiet.torque_noise), (q, 0.0));
+    let d = by_sd.settings.disturbances.unwrap();
+    assert_eq!((d.process_noise, d.torque_noise), (0.0, sd));
+    // The process noise's document has no torque-noise key (as before the flag).
+    let text = std::fs::read_to_string(&a).unwrap();
+    assert!(!text.contains("torque_noise"), "{text}");
+    let _ = std::fs::remove_file(&a);
+    let _ = std::fs::remove_file(&b);
+}

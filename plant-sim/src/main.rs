@@ -112,9 +112,17 @@ struct Args {
     /// The drivetrain's measurement noise on the published speed, rad/s (`--noise speed=STD`).
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     speed_noise: f64,
-    /// The drivetrain's torque disturbance, N m (`--input-noise torque=STD`).
-    #[arg(long, default_value_t = 0.0, value_name = "STD")]
-    torque_noise: f64,
+    /// The drivetrain's torque disturbance, N m (`--input-noise torque=STD`): the standard
+    /// deviation of a Gaussian torque drawn every plant step. Default 0. Not with
+    /// --process-noise.
+    #[arg(long, value_name = "STD")]
+    torque_noise: Option<f64>,
+    /// The drivetrain's torque disturbance as the campaign's `--process-noise`: the speed's
+    /// random walk, rad/s per sqrt(s), i.e. the standard deviation J*Q/sqrt(h) per plant step
+    /// h (J the plant's true inertia, h its step; plant.json's `noise` records that). Not with
+    /// --torque-noise or --input-noise.
+    #[arg(long, value_name = "Q")]
+    process_noise: Option<f64>,
     /// Seed of the measurement and process noise.
     #[arg(long, default_value_t = 0, value_name = "S")]
     noise_seed: u64,
@@ -164,10 +172,12 @@ where
                 angle_noise: args.angle_noise,
                 speed_noise: args.speed_noise,
                 torque_noise: args.torque_noise,
+                process_noise: args.process_noise,
                 noise_seed: args.noise_seed,
                 noise: &args.noise,
                 input_noise: &args.input_noise,
             })?,
+            process_noise: args.process_noise.unwrap_or(0.0),
             scale: &args.scale,
             record: args.record.is_some(),
             hold_until_command: args.hold_until_command,

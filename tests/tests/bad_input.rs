@@ -27,6 +27,12 @@ fn plant_sim_rejects_bad_flags() {
     expect_2("plant-sim", &["--channel", "a b"], "--channel");
     expect_2("plant-sim", &["--angle-noise", "-1"], "--angle-noise");
     expect_2("plant-sim", &["--torque-noise", "inf"], "--torque-noise");
+    expect_2("plant-sim", &["--process-noise", "-1"], "--process-noise");
+    // The same torque disturbance in two parameterisations: refused together, naming both.
+    for needle in ["--process-noise and --torque-noise", "give one of them"] {
+        let both = ["--torque-noise", "0.1", "--process-noise", "0.05"];
+        expect_2("plant-sim", &both, needle);
+    }
     expect_2("plant-sim", &["--scale", "damping"], "KEY=FACTOR");
     expect_2("plant-sim", &["--scale", "friction=2"], "friction");
     expect_2("plant-sim", &["--scale", "damping=0"], "FACTOR");

@@ -86,3 +86,18 @@ fn process_noise_moves_the_true_state_and_scale_changes_the_plant() {
     assert_eq!(p.parameters["inertia"], 1.0);
     assert_eq!(p.noise.input, [0.5]);
 }
+
+/// `--process-noise Q` (the campaign's: the speed's random walk, rad/s per sqrt(s)) is recorded
+/// as the torque disturbance it is, `J Q / sqrt(h)` of the true inertia and the plant step.
+#[test]
+fn process_noise_is_recorded_as_the_equivalent_torque_noise() {
+    let (_, truth, p) = run(
+        "process-noise-q",
+        &["--process-noise", "0.05", "--scale", "inertia=2"],
+    );
+    let moved = truth.iter().map(|x| (x - REST).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-5, "the true state did not move: {moved}");
+    assert_eq!(p.parameters["inertia"], 2.0);
+    let sd = controller::noise::process_noise_torque(2.0, 0.05, 1.0 / 1000.0);
+    assert_eq!(p.noise.input, [sd]);
+}

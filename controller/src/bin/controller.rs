@@ -175,9 +175,15 @@ struct PlantDisturbanceArgs {
     /// Measurement noise on the published speed (std, rad/s).
     #[arg(long, value_name = "STD")]
     speed_noise: Option<f64>,
-    /// Process noise: a torque disturbance per plant step (std, N m).
+    /// Process noise: a torque disturbance per plant step (std, N m). Not with
+    /// --process-noise.
     #[arg(long, value_name = "STD")]
     torque_noise: Option<f64>,
+    /// Process noise as the campaign's `--process-noise`: the speed's random walk, rad/s per
+    /// sqrt(s), i.e. the torque disturbance J*Q/sqrt(h) per plant step h (J the plant's true
+    /// inertia). Not with --torque-noise.
+    #[arg(long, value_name = "Q")]
+    process_noise: Option<f64>,
     /// Seed of plant-sim's noise.
     #[arg(long, value_name = "S")]
     noise_seed: Option<u64>,
@@ -199,6 +205,7 @@ impl PlantDisturbanceArgs {
             angle_noise: self.angle_noise,
             speed_noise: self.speed_noise,
             torque_noise: self.torque_noise,
+            process_noise: self.process_noise,
             noise_seed: self.noise_seed,
             scale: self.scale.clone(),
         }

@@ -13,7 +13,7 @@ use super::spec::CampaignSpec;
 use crate::config::Config;
 use crate::model::ModelKind;
 use crate::mpc::{check_model_mpc, AnyMpc, Disturbances, Mode, MpcSettings};
-use crate::noise::NoiseSpec;
+use crate::noise::{NoiseSpec, BOTH_PROCESS_NOISES};
 use crate::runtime::{bad, positive};
 use anyhow::Result;
 use std::path::PathBuf;
@@ -44,8 +44,11 @@ pub struct CampaignFlags {
     pub angle_noise: f64,
     /// `--speed-noise`.
     pub speed_noise: f64,
-    /// `--process-noise`.
-    pub process_noise: f64,
+    /// `--process-noise` (`None`: not given).
+    pub process_noise: Option<f64>,
+    /// `--torque-noise` (`None`: not given): the same disturbance as `--process-noise`, by
+    /// its standard deviation per plant step.
+    pub torque_noise: Option<f64>,
     /// `--damping-factor`.
     pub damping_factor: f64,
     /// `--measurement-noise` (another model's).
@@ -136,12 +139,17 @@ impl CampaignFlags {
         })
     }
 
-    /// The noise and mismatch of the drivetrain's plant, each `>= 0`.
+    /// The noise and mismatch of the drivetrain's plant, each `>= 0`; the process noise as
+    /// `--process-noise` or `--torque-noise`, not both.
     fn disturbances(&self) -> Result<Disturbances> {
+        if self.process_noise.is_some() && self.torque_noise.is_some() {
+            return Err(bad(BOTH_PROCESS_NOISES));
+        }
         for (flag, v) in [
             ("--angle-noise", self.angle_noise),
             ("--speed-noise", self.speed_noise),
-            ("--process-noise", self.process_noise),
+            ("--process-noise", self.process_noise.unwrap_or(0.0)),
+            ("--torque-noise", self.torque_noise.unwrap_or(0.0)),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(format!("{flag} must be >= 0, got {v}")));
@@ -157,7 +165,8 @@ impl CampaignFlags {
             seed: self.noise_seed,
             angle_noise: self.angle_noise,
             speed_noise: self.speed_noise,
-            process_noise: self.process_noise,
+            process_noise: self.process_noise.unwrap_or(0.0),
+            torque_noise: self.torque_noise.unwrap_or(0.0),
             damping_factor: self.damping_factor,
         })
     }
@@ -183,7 +192,8 @@ impl CampaignFlags {
                 if on {
                     return Err(bad(format!(
                         "{flag} is for a model other than the drivetrain (its runs last \
-                         --duration, its noise is --angle-noise, --speed-noise, --process-noise)"
+                         --duration, its noise is --angle-noise, --speed-noise, --process-noise \
+                         or --torque-noise)"
                     )));
                 }
             }
@@ -195,7 +205,8 @@ impl CampaignFlags {
             (!self.scenarios.is_empty(), "--scenario"),
             (self.angle_noise != 0.0, "--angle-noise"),
             (self.speed_noise != 0.0, "--speed-noise"),
-            (self.process_noise != 0.0, "--process-noise"),
+            (self.process_noise.unwrap_or(0.0) != 0.0, "--process-noise"),
+            (self.torque_noise.unwrap_or(0.0) != 0.0, "--torque-noise"),
             (self.damping_factor != 1.0, "--scale damping"),
             (self.posterior_plot, "--posterior-plot"),
         ];

@@ -8,7 +8,7 @@ use super::{AnyMpc, Mode};
 use crate::config::{Config, ConfigError};
 use crate::model::{Drivetrain, Model};
 use crate::model::{DAMPING, INERTIA, REST_ANGLE};
-use crate::noise::NoiseSpec;
+use crate::noise::{process_noise_torque, NoiseSpec};
 use crate::ocp::{ChanceConstraint, Ramp, Reference};
 use crate::propagate::PiecewiseLinear;
 
@@ -43,8 +43,14 @@ pub struct Disturbances {
     /// per square-root second (white-noise torque over the inertia). Applied as a torque
     /// disturbance of standard deviation `J process_noise / sqrt(h)` held over each plant step
     /// `h` (`J` the plant's true inertia): its speed increment over a step has the standard
-    /// deviation `process_noise sqrt(h)` of the random walk's.
+    /// deviation `process_noise sqrt(h)` of the random walk's. `torque_noise` is the same
+    /// disturbance given by its standard deviation instead (at most one of them is nonzero).
     pub process_noise: f64,
+    /// Process noise as plant-sim's `--torque-noise`: the standard deviation of the torque
+    /// disturbance held over each plant step, N m (0: `process_noise` sets it). Written only
+    /// when nonzero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub torque_noise: f64,
     /// The plant's damping is the configured one times this factor (1: no mismatch).
     pub damping_factor: f64,
 }
@@ -52,7 +58,8 @@ pub struct Disturbances {
 impl Disturbances {
     /// The plant's noise model of these disturbances for a plant of inertia `inertia` stepped
     /// every `h` seconds: measurement noise `[angle_noise, speed_noise]`, the torque
-    /// disturbance `inertia * process_noise / sqrt(h)` per plant step, the same seed. The
+    /// disturbance `inertia * process_noise / sqrt(h)` per plant step (or `torque_noise` when
+    /// that is positive), the same seed. The
     /// draws come in the order the loop made them before the noise model was shared (angle,
     /// speed at each controller cycle, then the process noise at every plant step); the noise
     /// model draws only for a positive standard deviation, where the loop drew both measurement
@@ -63,10 +70,19 @@ impl Disturbances {
     pub fn noise_spec(&self, inertia: f64, h: f64) -> NoiseSpec {
         NoiseSpec {
             measurement: vec![self.angle_noise, self.speed_noise],
-            input: vec![inertia * self.process_noise / h.sqrt()],
+            input: vec![if self.torque_noise > 0.0 {
+                self.torque_noise
+            } else {
+                process_noise_torque(inertia, self.process_noise, h)
+            }],
             seed: self.seed,
         }
     }
+}
+
+/// Whether `v` is 0 (a disturbance left out of the JSON).
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for Disturbances {
@@ -76,6 +92,7 @@ impl Default for Disturbances {
             angle_noise: 0.0,
             speed_noise: 0.0,
             process_noise: 0.0,
+            torque_noise: 0.0,
             damping_factor: 1.0,
         }
     }

@@ -375,6 +375,8 @@ pub struct PlantDisturbance {
     pub speed_noise: Option<f64>,
     /// `--torque-noise`.
     pub torque_noise: Option<f64>,
+    /// `--process-noise` (the same disturbance as `--torque-noise`, as the speed's random walk).
+    pub process_noise: Option<f64>,
     /// `--noise-seed`.
     pub noise_seed: Option<u64>,
     /// `--scale KEY=FACTOR`, repeated.
@@ -394,6 +396,7 @@ impl PlantDisturbance {
             ("--angle-noise", self.angle_noise),
             ("--speed-noise", self.speed_noise),
             ("--torque-noise", self.torque_noise),
+            ("--process-noise", self.process_noise),
         ] {
             if let Some(v) = v {
                 a.extend([flag.to_string(), v.to_string()]);
@@ -514,7 +517,8 @@ where
     let noise = noise_spec::<M, NX, NU>(&NoiseFlags {
         angle_noise: d.angle_noise.unwrap_or(0.0),
         speed_noise: d.speed_noise.unwrap_or(0.0),
-        torque_noise: d.torque_noise.unwrap_or(0.0),
+        torque_noise: d.torque_noise,
+        process_noise: d.process_noise,
         noise_seed: d.noise_seed.unwrap_or(0),
         noise: &[],
         input_noise: &[],
@@ -533,6 +537,7 @@ where
             watchdog_ms: DEFAULT_WATCHDOG_MS,
             torque_limit: None,
             noise,
+            process_noise: d.process_noise.unwrap_or(0.0),
             scale: &d.scale,
             // Nothing is reserved for a recording here.
             record: false,

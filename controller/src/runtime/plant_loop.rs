@@ -25,9 +25,9 @@ use super::signal::shutdown_requested;
 use super::stats::{LatencyHistogram, Percentiles};
 use super::{bad, new_run_id};
 use crate::config::Config;
-use crate::model::{Describe, FromParameters, ModelKind, REST_ANGLE};
+use crate::model::{Describe, FromParameters, ModelKind, INERTIA, REST_ANGLE};
 use crate::nan_serde::f64_or_nan;
-use crate::noise::{NoiseSource, NoiseSpec};
+use crate::noise::{process_noise_torque, NoiseSource, NoiseSpec, BOTH_PROCESS_NOISES};
 use crate::prior::Prior;
 use crate::setup::{initial_state, ProblemSettings};
 use anyhow::Result;
@@ -249,6 +249,10 @@ pub struct PlantFlags<'a> {
     pub torque_limit: Option<f64>,
     /// Measurement noise per state and input disturbance per input.
     pub noise: NoiseSpec,
+    /// `--process-noise` (the drivetrain's; 0 when not given): the speed's random walk, rad/s
+    /// per sqrt(s), which replaces `noise`'s torque disturbance by the one of the true inertia
+    /// `J` and the plant step `h`, `J Q / sqrt(h)` ([`process_noise_torque`]).
+    pub process_noise: f64,
     /// `--scale KEY=FACTOR` specs.
     pub scale: &'a [String],
     /// Whether the run is recorded.
@@ -571,8 +575,11 @@ pub struct NoiseFlags<'a> {
     pub angle_noise: f64,
     /// `--speed-noise` (the drivetrain's).
     pub speed_noise: f64,
-    /// `--torque-noise` (the drivetrain's).
-    pub torque_noise: f64,
+    /// `--torque-noise` (the drivetrain's; `None` when not given).
+    pub torque_noise: Option<f64>,
+    /// `--process-noise` (the drivetrain's): the same torque disturbance as the speed's random
+    /// walk, which [`PlantSetup::new`] converts ([`PlantFlags::process_noise`]).
+    pub process_noise: Option<f64>,
     /// `--noise-seed`.
     pub noise_seed: u64,
     /// `--noise STATE=STD`, repeated.
@@ -582,15 +589,27 @@ pub struct NoiseFlags<'a> {
 }
 
 /// The noise flags by name for model `M`: `--noise STATE=STD`, `--input-noise INPUT=STD`, and
-/// for the drivetrain its three named flags (which a `--noise` of the same state overrides).
+/// for the drivetrain its three named flags (which a `--noise` of the same state overrides) and
+/// `--process-noise`, checked here (not with `--torque-noise` nor `--input-noise`: the same
+/// disturbance) and converted by [`PlantSetup::new`].
 /// A bad flag is a [`BadInput`](super::BadInput) naming it. plant-sim and the launchers (which check the flags
 /// they pass on before starting anything) both call this.
 pub fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
     f: &NoiseFlags,
 ) -> Result<NoiseSpec> {
-    let mut spec = drivetrain_noise(f.angle_noise, f.speed_noise, f.torque_noise, f.noise_seed);
-    let named = [f.angle_noise, f.speed_noise, f.torque_noise];
-    let flags = ["--angle-noise", "--speed-noise", "--torque-noise"];
+    if f.process_noise.is_some() && f.torque_noise.is_some() {
+        return Err(bad(BOTH_PROCESS_NOISES));
+    }
+    let torque_noise = f.torque_noise.unwrap_or(0.0);
+    let process_noise = f.process_noise.unwrap_or(0.0);
+    let mut spec = drivetrain_noise(f.angle_noise, f.speed_noise, torque_noise, f.noise_seed);
+    let named = [f.angle_noise, f.speed_noise, torque_noise, process_noise];
+    let flags = [
+        "--angle-noise",
+        "--speed-noise",
+        "--torque-noise",
+        "--process-noise",
+    ];
     for (flag, v) in flags.iter().zip(named) {
         if !(v.is_finite() && v >= 0.0) {
             return Err(bad(format!(
@@ -599,6 +618,13 @@ pub fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
         }
     }
     if M::NAME != "drivetrain" {
+        if process_noise != 0.0 {
+            return Err(bad(format!(
+                "--process-noise is the drivetrain's (the random walk of its speed); model \
+                 \"{}\" takes --input-noise INPUT=STD",
+                M::NAME
+            )));
+        }
         if named.iter().any(|v| *v != 0.0) {
             return Err(bad(format!(
                 "--angle-noise, --speed-noise and --torque-noise are the drivetrain's; model \
@@ -623,6 +649,11 @@ pub fn noise_spec<M: Describe<NX, NU>, const NX: usize, const NU: usize>(
             M::INPUTS.map(|q| q.name).to_vec(),
         ),
     ];
+    if f.process_noise.is_some() && !f.input_noise.is_empty() {
+        return Err(bad(
+            "--process-noise and --input-noise both set the torque disturbance: give one of them",
+        ));
+    }
     for (flag, specs, values, names) in lists {
         values.resize(names.len(), 0.0);
         for s in specs {
@@ -667,6 +698,21 @@ where
             .time_scale
             .unwrap_or_else(|| default_time_scale::<NX, NU>(cfg, f.publish_hz));
         let step = time_scale / f.rate_hz;
+        let mut noise = f.noise.clone();
+        if f.process_noise != 0.0 {
+            if cfg.model != ModelKind::Drivetrain
+                || !(f.process_noise.is_finite() && f.process_noise > 0.0)
+            {
+                return Err(bad(format!(
+                    "--process-noise is a finite standard deviation >= 0 of the drivetrain's \
+                     speed, got {} for model \"{}\"",
+                    f.process_noise,
+                    M::NAME
+                )));
+            }
+            noise.input.resize(NU, 0.0);
+            noise.input[0] = process_noise_torque(parameters[INERTIA], f.process_noise, step);
+        }
         // Slowed down, the same steps take K times longer on the wall clock.
         let (period_ns, time_scale) = slowed(period_ns, time_scale, f.slow_down);
         let steps_total = f.duration.map(|d| (d / step).round().max(1.0) as u64);
@@ -703,7 +749,7 @@ where
                 publish_every,
                 steps_total,
                 time_scale,
-                noise: f.noise.clone(),
+                noise,
                 record_capacity,
                 model: cfg.model,
                 parameters,
@@ -1132,6 +1178,7 @@ mod tests {
             duration: Some(1.0),
             watchdog_ms: 100.0,
             torque_limit: None,
+            process_noise: 0.0,
             noise: NoiseSpec::default(),
             scale: &[],
             record: true,
@@ -1174,6 +1221,62 @@ mod tests {
             e.is::<BadInput>() && e.to_string().contains("rest_angle"),
             "{e}"
         );
+    }
+
+    /// `--process-noise Q` is the torque disturbance `J Q / sqrt(h)` of the true inertia and
+    /// the plant step; with `--torque-noise` (or `--input-noise`) it is refused, naming both,
+    /// and another model refuses it.
+    #[test]
+    fn process_noise_is_the_torque_noise_of_the_true_inertia_and_step() {
+        let of = |torque, process, input: &'static [String]| NoiseFlags {
+            torque_noise: torque,
+            process_noise: process,
+            input_noise: input,
+            ..NoiseFlags::default()
+        };
+        let refused = |f: &NoiseFlags, other: &str| {
+            let e = noise_spec::<Drivetrain, 2, 1>(f).unwrap_err();
+            let m = e.to_string();
+            assert!(e.is::<BadInput>(), "{m}");
+            assert!(m.contains("--process-noise") && m.contains(other), "{m}");
+        };
+        refused(&of(Some(0.1), Some(0.05), &[]), "--torque-noise");
+        refused(&of(Some(0.0), Some(0.0), &[]), "--torque-noise");
+        let input = Box::leak(Box::new(["torque=0.1".to_string()]));
+        refused(&of(None, Some(0.05), input), "--input-noise");
+        refused(&of(None, Some(-1.0), &[]), "--process-noise");
+        assert!(noise_spec::<Cstr, 4, 2>(&of(None, Some(0.05), &[]))
+            .unwrap_err()
+            .to_string()
+            .contains("--process-noise"));
+        let noise = noise_spec::<Drivetrain, 2, 1>(&of(None, Some(0.05), &[])).unwrap();
+        assert_eq!(
+            noise.input,
+            [0.0],
+            "converted by the setup, with the true inertia"
+        );
+        let scale = ["inertia=2".to_string()];
+        let f = PlantFlags {
+            noise,
+            process_noise: 0.05,
+            scale: &scale,
+            ..flags(None)
+        };
+        let setup = drivetrain(&Config::paper(), &f).unwrap();
+        let sd = process_noise_torque(2.0, 0.05, 1.0 / 1000.0);
+        assert_eq!(setup.settings.noise.input, [sd]);
+        assert_eq!(sd, 2.0 * 0.05 / 0.001f64.sqrt());
+        // --torque-noise alone is taken as it is.
+        let noise = noise_spec::<Drivetrain, 2, 1>(&of(Some(0.5), None, &[])).unwrap();
+        let setup = drivetrain(
+            &Config::paper(),
+            &PlantFlags {
+                noise,
+                ..flags(None)
+            },
+        )
+        .unwrap();
+        assert_eq!(setup.settings.noise.input, [0.5]);
     }
 
     #[test]

@@ -69,9 +69,16 @@ pub struct CampaignArgs {
     /// Measurement noise standard deviation of the speed, rad/s.
     #[arg(long, default_value_t = 0.0, value_name = "STD")]
     speed_noise: f64,
-    /// Process noise on the plant: standard deviation of the speed's random walk per sqrt(s).
-    #[arg(long, default_value_t = 0.0, value_name = "STD")]
-    process_noise: f64,
+    /// Process noise on the plant: standard deviation of the speed's random walk, rad/s per
+    /// sqrt(s), applied as a torque disturbance of standard deviation J*Q/sqrt(h) per plant
+    /// step h (J the plant's true inertia); as plant-sim's, the demo's and the soak's
+    /// `--process-noise`. Default 0. Not with --torque-noise.
+    #[arg(long, value_name = "Q")]
+    process_noise: Option<f64>,
+    /// Process noise on the plant as plant-sim's `--torque-noise`: standard deviation of the
+    /// torque disturbance drawn every plant step, N m. Default 0. Not with --process-noise.
+    #[arg(long, value_name = "STD")]
+    torque_noise: Option<f64>,
     /// Model mismatch unknown to the controllers, as plant-sim's and the demo's `--scale`:
     /// `--scale damping=FACTOR` makes the plant's damping the configured one times FACTOR (a
     /// parameter no controller treats as uncertain; the campaign's plant scales `damping` only).
@@ -151,6 +158,7 @@ impl CampaignArgs {
             angle_noise: self.angle_noise,
             speed_noise: self.speed_noise,
             process_noise: self.process_noise,
+            torque_noise: self.torque_noise,
             damping_factor: self.damping_factor()?,
             measurement_noise: self.measurement_noise.clone(),
             input_noise: self.input_noise.clone(),

@@ -99,6 +99,7 @@ fn refuse_drivetrain_flags(a: &SoakArgs, model: &str) -> Result<()> {
         ("--angle-noise", a.plant.angle_noise.is_some()),
         ("--speed-noise", a.plant.speed_noise.is_some()),
         ("--torque-noise", a.plant.torque_noise.is_some()),
+        ("--process-noise", a.plant.process_noise.is_some()),
     ];
     match given.iter().find(|g| g.1) {
         Some((flag, _)) => Err(super::bad(format!(
