@@ -14,50 +14,55 @@ use plotters::style::RGBColor;
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 
-/// A controller of a campaign. The variants are in the document's order (a scenario's keys,
-/// the tables' rows, the order in which a scenario runs them).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum Kind {
-    /// The gPC MPC against the prior ([`Mode::Robust`]).
-    Robust,
-    /// The nominal MPC ([`Mode::Nominal`]).
-    Nominal,
-    /// The nominal MPC whose control weight spends the robust MPC's energy.
-    EnergyMatched,
-    /// The adaptive gPC MPC ([`Mode::Adaptive`]).
-    Adaptive,
-    /// A nominal MPC given the plant's true parameters.
-    Oracle,
-    /// The robust MPC with every `[[constraint]]` imposed on the mean only.
-    RobustMean,
-    /// The robust MPC with every `[[constraint]]` imposed at every quadrature node.
-    RobustNodes,
-    /// The robust MPC with every `[[constraint]]` tightened to the expansion's sampled quantile.
-    RobustQuantile,
-    /// The robust MPC without the constraints (measured against them all the same).
-    RobustUnconstrained,
+/// Declares [`Kind`] and, from the same list of variants, [`KINDS`] and [`Kind::all`], so that
+/// the list is written once.
+macro_rules! kinds {
+    ($(#[$meta:meta])* pub enum $name:ident { $($(#[$vmeta:meta])* $variant:ident,)+ }) => {
+        $(#[$meta])*
+        pub enum $name {
+            $($(#[$vmeta])* $variant,)+
+        }
+
+        /// How many controller kinds there are.
+        pub const KINDS: usize = [$($name::$variant),+].len();
+
+        impl $name {
+            /// Every kind, in the document's order.
+            pub const fn all() -> [$name; KINDS] {
+                [$($name::$variant),+]
+            }
+        }
+    };
 }
 
-/// How many controller kinds there are.
-pub const KINDS: usize = 9;
+kinds! {
+    /// A controller of a campaign. The variants are in the document's order (a scenario's keys,
+    /// the tables' rows, the order in which a scenario runs them).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+    pub enum Kind {
+        /// The gPC MPC against the prior ([`Mode::Robust`]).
+        Robust,
+        /// The nominal MPC ([`Mode::Nominal`]).
+        Nominal,
+        /// The nominal MPC whose control weight spends the robust MPC's energy.
+        EnergyMatched,
+        /// The adaptive gPC MPC ([`Mode::Adaptive`]).
+        Adaptive,
+        /// A nominal MPC given the plant's true parameters.
+        Oracle,
+        /// The robust MPC with every `[[constraint]]` imposed on the mean only.
+        RobustMean,
+        /// The robust MPC with every `[[constraint]]` imposed at every quadrature node.
+        RobustNodes,
+        /// The robust MPC with every `[[constraint]]` tightened to the expansion's sampled
+        /// quantile.
+        RobustQuantile,
+        /// The robust MPC without the constraints (measured against them all the same).
+        RobustUnconstrained,
+    }
+}
 
 impl Kind {
-    /// Every kind, in the document's order.
-    pub const fn all() -> [Kind; KINDS] {
-        use Kind::*;
-        [
-            Robust,
-            Nominal,
-            EnergyMatched,
-            Adaptive,
-            Oracle,
-            RobustMean,
-            RobustNodes,
-            RobustQuantile,
-            RobustUnconstrained,
-        ]
-    }
-
     /// Its place in [`Kind::all`].
     pub const fn index(self) -> usize {
         self as usize
