@@ -166,15 +166,15 @@ fn ocp_reports_both_policies_and_the_robust_one_always_rotates() {
     let o = gpc(&["ocp", "--samples", "500", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: OcpDoc = json(&out);
-    assert_eq!(v.u.len(), 41);
+    assert_eq!(v.solve.u.len(), 41);
     let (k, k_ct) = (v.k, v.k_computed_torque);
     assert!(k < 0.5 * k_ct, "{k} vs {k_ct}");
     assert_eq!(v.mc.samples, 500);
     assert_eq!(v.mc.optimal.rotating, 1.0);
     assert!(v.mc.computed_torque.rotating < 1.0);
     assert!(v.iterations >= 1);
-    assert!(v.solve_seconds > 0.0);
-    for &u in &v.u {
+    assert!(v.solve.solve_seconds > 0.0);
+    for &u in &v.solve.u {
         assert!((-10.0..=10.0).contains(&u));
     }
 }
@@ -207,7 +207,7 @@ fn ocp_with_a_free_reference_meets_the_expected_end_state() {
         panic!("not the free reference's document: {v:#?}");
     };
     assert_eq!(reference, "free");
-    assert_eq!(v.status, "Converged", "{v:#?}");
+    assert_eq!(v.solve.status, "Converged", "{v:#?}");
     let pi = std::f64::consts::PI;
     assert!((end[0] - 5.0 * pi).abs() < 1e-12 && (end[1] - pi / 2.0).abs() < 1e-12);
     assert!(*end_state_violation < 1e-8);

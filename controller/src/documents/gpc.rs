@@ -161,6 +161,18 @@ pub struct OcpDoc {
     pub iterations: usize,
     /// The Monte Carlo checks.
     pub mc: OcpMcDoc,
+    /// The solve and both policies' knots (merged into the document's object).
+    #[serde(flatten)]
+    pub solve: OcpSolveDoc,
+    /// The solver's own keys (merged into the document's object).
+    #[serde(flatten)]
+    pub solver: OcpSolverDoc,
+}
+
+/// The keys that [`OcpDoc`] and [`ConstrainedOcpDoc`] share: how the solve went and both
+/// policies' knots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OcpSolveDoc {
     /// Wall time of the solve, s.
     #[serde(deserialize_with = "f64_or_nan")]
     pub solve_seconds: f64,
@@ -172,9 +184,6 @@ pub struct OcpDoc {
     /// The computed-torque knots.
     #[serde(deserialize_with = "vec_f64_or_nan")]
     pub u_computed_torque: Vec<f64>,
-    /// The solver's own keys (merged into the document's object).
-    #[serde(flatten)]
-    pub solver: OcpSolverDoc,
 }
 
 /// The keys of an [`OcpDoc`] that are its solver's own.
@@ -236,17 +245,9 @@ pub struct ConstrainedOcpDoc {
     pub qp_error: Option<String>,
     /// QP solver iterations in total.
     pub qp_iterations: u32,
-    /// Wall time of the solve, s.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub solve_seconds: f64,
-    /// Why the SQP stopped (`Debug` of [`crate::ocp::SqpStatus`]).
-    pub status: String,
-    /// The optimal knots.
-    #[serde(deserialize_with = "vec_f64_or_nan")]
-    pub u: Vec<f64>,
-    /// The computed-torque knots.
-    #[serde(deserialize_with = "vec_f64_or_nan")]
-    pub u_computed_torque: Vec<f64>,
+    /// The solve and both policies' knots (merged into the document's object).
+    #[serde(flatten)]
+    pub solve: OcpSolveDoc,
 }
 
 /// One chance constraint of a [`ConstrainedOcpDoc`].

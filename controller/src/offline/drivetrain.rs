@@ -6,7 +6,8 @@
 use super::{write_json, Failure, OcpRun};
 use crate::config::Config;
 use crate::documents::gpc::{
-    ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolverDoc,
+    ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolveDoc,
+    OcpSolverDoc,
 };
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
@@ -126,10 +127,12 @@ pub fn solve_offline<O: OfflineSolver>(run: &OcpRun, mut ocp: O) -> Result<(), F
         k_computed_torque: k_ct,
         iterations: report.iterations,
         mc: mc_doc(samples, &mc_ct, &mc_opt),
-        solve_seconds: seconds,
-        status: format!("{:?}", report.status),
-        u: u.clone(),
-        u_computed_torque: u_ct.clone(),
+        solve: OcpSolveDoc {
+            solve_seconds: seconds,
+            status: format!("{:?}", report.status),
+            u: u.clone(),
+            u_computed_torque: u_ct.clone(),
+        },
         solver: report.fields.clone(),
     };
     write_json(run.out, &doc)?;
@@ -246,10 +249,12 @@ pub fn solve_constrained_ocp(run: &OcpRun, mut ocp: setup::OfflineOcp) -> Result
         predicted_decrease: report.predicted_decrease,
         qp_error: report.qp_error.as_ref().map(|e| e.to_string()),
         qp_iterations: report.qp_iterations,
-        solve_seconds: seconds,
-        status: format!("{:?}", report.status),
-        u: u.clone(),
-        u_computed_torque: u_ct.clone(),
+        solve: OcpSolveDoc {
+            solve_seconds: seconds,
+            status: format!("{:?}", report.status),
+            u: u.clone(),
+            u_computed_torque: u_ct.clone(),
+        },
     };
     write_json(run.out, &doc)?;
     print_constrained(&report, &doc, seconds, samples, [&mc_ct, &mc_opt]);
