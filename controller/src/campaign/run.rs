@@ -148,25 +148,45 @@ pub fn run_model_draws(
     tick: &(dyn Fn() + Sync),
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<DrawResult>, ConfigError> {
+    let job = ModelDraws {
+        cfg,
+        controller,
+        run,
+        draws,
+        tick,
+        stop,
+    };
     match cfg.model {
-        ModelKind::Drivetrain => {
-            model_draws::<Drivetrain, 2, 1, 2, 3>(cfg, controller, run, draws, tick, stop)
-        }
-        ModelKind::Cstr => model_draws::<Cstr, 4, 2, 4, 5>(cfg, controller, run, draws, tick, stop),
+        ModelKind::Drivetrain => model_draws::<Drivetrain, 2, 1, 2, 3>(job),
+        ModelKind::Cstr => model_draws::<Cstr, 4, 2, 4, 5>(job),
     }
 }
 
-fn model_draws<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
-    cfg: &Config,
+/// What [`run_model_draws`] was asked, as it passes it on to the model's `model_draws`.
+#[derive(Clone, Copy)]
+struct ModelDraws<'a> {
+    cfg: &'a Config,
     controller: Kind,
-    run: &ModelRun,
-    draws: DrawSet,
-    tick: &(dyn Fn() + Sync),
-    stop: &(dyn Fn() -> bool + Sync),
+    run: &'a ModelRun,
+    draws: DrawSet<'a>,
+    tick: &'a (dyn Fn() + Sync),
+    stop: &'a (dyn Fn() -> bool + Sync),
+}
+
+fn model_draws<M, const NX: usize, const NU: usize, const NW: usize, const NG: usize>(
+    job: ModelDraws,
 ) -> Result<Vec<DrawResult>, ConfigError>
 where
     M: Describe<NX, NU> + FromParameters + Copy,
 {
+    let ModelDraws {
+        cfg,
+        controller,
+        run,
+        draws,
+        tick,
+        stop,
+    } = job;
     let measure = cfg.chance_constraints();
     let reference = MpcSettings::<M, Setpoint<NX>, NX, NU>::for_model(cfg)?.reference;
     let results: Vec<Option<DrawResult>> = (0..draws.len())
