@@ -3,10 +3,11 @@
 //! end-constrained SQP), or with `[[constraint]]` ([`solve_constrained_ocp`]), both policies
 //! checked by Monte Carlo on the true model ([`OcpDoc`], [`ConstrainedOcpDoc`]).
 
-use super::{sample_parameters, write_json, Failure, OcpRun};
+use super::{write_json, Failure, OcpRun};
 use crate::config::Config;
 use crate::documents::gpc::{
-    ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolverDoc,
+    ConstrainedOcpDoc, ConstraintDoc, ConstraintNodeDoc, OcpDoc, OcpMcDoc, OcpSolveDoc,
+    OcpSolverDoc,
 };
 use crate::model::{Drivetrain, Model};
 use crate::ocp::{
@@ -14,8 +15,9 @@ use crate::ocp::{
     DecoupledShooting, GaussNewton, PolicyCheck, PolicyMonteCarlo, QpSolver, Ramp, SqpStatus,
     Trajectory,
 };
+use crate::prior::Prior;
 use crate::propagate::{simulate, PiecewiseLinear, TimeGrid};
-use crate::setup::{self, Uncertainty};
+use crate::setup;
 use std::path::Path;
 use std::time::Instant;
 
@@ -125,10 +127,12 @@ pub fn solve_offline<O: OfflineSolver>(run: &OcpRun, mut ocp: O) -> Result<(), F
         k_computed_torque: k_ct,
         iterations: report.iterations,
         mc: mc_doc(samples, &mc_ct, &mc_opt),
-        solve_seconds: seconds,
-        status: format!("{:?}", report.status),
-        u: u.clone(),
-        u_computed_torque: u_ct.clone(),
+        solve: OcpSolveDoc {
+            solve_seconds: seconds,
+            status: format!("{:?}", report.status),
+            u: u.clone(),
+            u_computed_torque: u_ct.clone(),
+        },
         solver: report.fields.clone(),
     };
     write_json(run.out, &doc)?;
@@ -175,8 +179,7 @@ fn ocp_samples(
     samples: usize,
     seed: u64,
 ) -> Result<Vec<Vec<f64>>, Failure> {
-    let unc = Uncertainty::from_config(cfg)?;
-    Ok(sample_parameters(model, &unc, samples, seed))
+    Ok(Prior::from_config(cfg)?.parameter_vectors(&model.nominal_parameters(), samples, seed))
 }
 
 /// The Monte Carlo check of a policy on the true model: eq. (25) with the ramp reference and the
@@ -246,10 +249,12 @@ pub fn solve_constrained_ocp(run: &OcpRun, mut ocp: setup::OfflineOcp) -> Result
         predicted_decrease: report.predicted_decrease,
         qp_error: report.qp_error.as_ref().map(|e| e.to_string()),
         qp_iterations: report.qp_iterations,
-        solve_seconds: seconds,
-        status: format!("{:?}", report.status),
-        u: u.clone(),
-        u_computed_torque: u_ct.clone(),
+        solve: OcpSolveDoc {
+            solve_seconds: seconds,
+            status: format!("{:?}", report.status),
+            u: u.clone(),
+            u_computed_torque: u_ct.clone(),
+        },
     };
     write_json(run.out, &doc)?;
     print_constrained(&report, &doc, seconds, samples, [&mc_ct, &mc_opt]);
