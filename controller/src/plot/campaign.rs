@@ -253,10 +253,7 @@ fn calibration_series(
     let configured = cfg.constraint.first().map_or(f64::NAN, |c| c.probability);
     let free = |s: &ScenarioResult| {
         s.controllers()
-            // As before the controller-kind enum: the flag's spelling against the JSON keys,
-            // which never matches (so the price is never drawn relative); kept so that the
-            // figure stays the same.
-            .find(|(kind, _)| kind.key() == "robust-unconstrained")
+            .find(|(kind, _)| *kind == Kind::RobustUnconstrained)
             .map(|(_, c)| c.summary.cost_median)
     };
     let relative = scenarios.iter().all(|s| free(s).is_some());
