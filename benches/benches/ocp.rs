@@ -22,12 +22,16 @@ fn section_vb(c: &mut Criterion) {
     );
     let mut g = c.benchmark_group("section_vb");
     g.sample_size(10).measurement_time(Duration::from_secs(20));
-    g.bench_function("solve_from_computed_torque", |b| {
-        b.iter(|| {
-            let mut u = u0.clone();
-            ocp.solve(&mut u)
-        })
-    });
+    // `[ocp] hessian`: the default (secant-corrected) and plain Gauss-Newton, in one run.
+    for (name, secant) in [("", true), ("_gauss_newton", false)] {
+        ocp.options.secant = secant;
+        g.bench_function(format!("solve_from_computed_torque{name}"), |b| {
+            b.iter(|| {
+                let mut u = u0.clone();
+                ocp.solve(&mut u)
+            })
+        });
+    }
     g.bench_function("evaluate_with_sensitivities", |b| {
         b.iter(|| ocp.shooting.evaluate(black_box(&u0), true))
     });

@@ -631,6 +631,9 @@ pub struct OcpSpec {
     /// that stops at it is reported and `gpc ocp` exits 1.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_iterations: Option<usize>,
+    /// The offline SQP's Hessian: Gauss-Newton's, or corrected by the structured secant
+    /// update.
+    pub hessian: OcpHessian,
 }
 
 impl Default for OcpSpec {
@@ -647,8 +650,21 @@ impl Default for OcpSpec {
             nodes: 15,
             substeps: 25,
             max_iterations: None,
+            hessian: OcpHessian::Secant,
         }
     }
+}
+
+/// `[ocp] hessian`: the Hessian of the offline SQP's QPs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OcpHessian {
+    /// `J^T J`: converges linearly where the residuals do not vanish at the optimum.
+    GaussNewton,
+    /// `J^T J` plus a structured secant estimate of the residuals' curvature (Dennis, Gay and
+    /// Welsch): superlinear, the same optimum.
+    #[default]
+    Secant,
 }
 
 /// `[ocp] reference`: what the offline OCP's reference is.

@@ -1,7 +1,7 @@
 //! Assembles the maths objects a [`Config`] describes: the uncertainty, the expansion, the
 //! collocation set and the section V.B optimal control problem.
 
-use crate::config::{Config, ConfigError};
+use crate::config::{Config, ConfigError, OcpHessian};
 use crate::model::{Drivetrain, FromParameters, Model};
 use crate::ocp::{
     BoxQp, ClarabelQp, ControlGrid, CostWeights, CoupledShooting, DecoupledShooting,
@@ -338,15 +338,17 @@ pub fn offline_free_ocp(cfg: &Config) -> Result<OfflineFreeOcp, ConfigError> {
     ))
 }
 
-/// The offline Gauss-Newton SQP's default iteration limit: section V.B converges in 35, the
-/// shipped two- and three-parameter problems in about 100 and 200 (Gauss-Newton converges
-/// linearly where the residuals do not vanish at the optimum).
+/// The offline SQP's default iteration limit: with `[ocp] hessian = "gauss-newton"`, which
+/// converges linearly where the residuals do not vanish at the optimum, section V.B converges
+/// in 35, the shipped two- and three-parameter problems in 102 and 195 (secant-corrected: 18,
+/// 23, 21).
 pub const OFFLINE_ITERATIONS: usize = 400;
 
-/// The offline SQP's settings: `[ocp] max_iterations`, else `limit`.
+/// The offline SQP's settings: `[ocp] max_iterations`, else `limit`, and `[ocp] hessian`.
 pub fn offline_options(cfg: &Config, limit: usize) -> SqpOptions {
     SqpOptions {
         max_iterations: cfg.ocp.max_iterations.unwrap_or(limit),
+        secant: cfg.ocp.hessian == OcpHessian::Secant,
         ..SqpOptions::default()
     }
 }

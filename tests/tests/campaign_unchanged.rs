@@ -53,9 +53,10 @@ fn unchanged(name: &str, args: &[&str]) {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The keys added after bbc8a2a (the only ones): the violation rates' confidence intervals
-/// and the configuration's `[mpc] phases` (its default, `whole`, is bbc8a2a's iteration).
-const ADDED_KEYS: [&str; 3] = ["draws_interval", "time_interval", "phases"];
+/// The keys added after bbc8a2a (the only ones): the violation rates' confidence intervals,
+/// the configuration's `[mpc] phases` (its default, `whole`, is bbc8a2a's iteration) and
+/// `[ocp] hessian` (the offline SQP's, which no campaign runs).
+const ADDED_KEYS: [&str; 4] = ["draws_interval", "time_interval", "phases", "hessian"];
 
 /// `text` (a campaign JSON) without [`ADDED_KEYS`], pretty-printed: every key and number that
 /// bbc8a2a wrote must be unchanged, the additions aside.

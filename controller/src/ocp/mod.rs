@@ -18,6 +18,7 @@ mod montecarlo;
 mod normal_equations;
 pub mod qp;
 mod reference;
+mod secant;
 mod shooting;
 mod sqp;
 

@@ -2,6 +2,7 @@
 //! on the projected gradient and the step.
 
 use super::qp::{QpError, QpSolver};
+use super::secant::Secant;
 use super::shooting::Shooting;
 use std::time::Instant;
 
@@ -18,6 +19,13 @@ pub struct IterationTimes {
     /// Taking the step.
     pub update_ns: u64,
 }
+
+/// The secant-corrected Hessian is used once a step has decreased `K` by less than this
+/// fraction (a hybrid of Fletcher and Xu's kind): far from the optimum Gauss-Newton's own model
+/// is the better one and its steps decrease `K` fast, while a correction used there can lead
+/// to another stationary point (`configs/two_parameters.toml`: K 16.61 instead of 13.94). The
+/// correction learns from every step, Gauss-Newton's too.
+const SECANT_BELOW_DECREASE: f64 = 0.01;
 
 fn ns_since(t: Instant) -> u64 {
     t.elapsed().as_nanos() as u64
@@ -40,6 +48,10 @@ pub struct SqpOptions {
     /// Halvings of the real-time iteration's step allowed when its cost rises (0: the full
     /// step always, the classic real-time iteration); see [`GaussNewton::real_time_iteration`].
     pub rti_backtracking: usize,
+    /// [`GaussNewton::solve`] corrects the Gauss-Newton Hessian by the structured secant
+    /// update (superlinear where the residuals do not vanish at the optimum; see
+    /// `ocp::secant`); the real-time iteration never does.
+    pub secant: bool,
 }
 
 impl Default for SqpOptions {
@@ -51,6 +63,7 @@ impl Default for SqpOptions {
             armijo: 1e-4,
             min_step: 1e-10,
             rti_backtracking: 0,
+            secant: false,
         }
     }
 }
@@ -114,6 +127,8 @@ pub struct GaussNewton<S, Q> {
     scaling: Option<Box<Scaling>>,
     /// The gradient moved by the initial-value embedding (a split iteration's feedback).
     embedded: Vec<f64>,
+    /// The secant correction's state, kept between offline solves (`options.secant`).
+    secant: Option<Box<Secant>>,
 }
 
 /// The QP in scaled variables `d = S d_s` (`S` diagonal): `S H S`, `S g` and the box over `S`,
@@ -184,6 +199,7 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             times: IterationTimes::default(),
             scaling: None,
             embedded: vec![0.0; n],
+            secant: None,
         }
     }
 
@@ -219,11 +235,17 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     /// One Gauss-Newton step from `u` (cost and derivatives already evaluated there):
     /// solves the QP into the internal step buffer.
     fn qp_step(&mut self, u: &[f64]) -> Result<u32, QpError> {
-        self.qp_step_with(u, false)
+        self.qp_step_with(u, false, None)
     }
 
-    /// [`GaussNewton::qp_step`] with the shooting problem's gradient, or with `embedded`'s.
-    fn qp_step_with(&mut self, u: &[f64], embedded: bool) -> Result<u32, QpError> {
+    /// [`GaussNewton::qp_step`] with the shooting problem's gradient, or with `embedded`'s,
+    /// and its Hessian, or `corrected`.
+    fn qp_step_with(
+        &mut self,
+        u: &[f64],
+        embedded: bool,
+        corrected: Option<&[f64]>,
+    ) -> Result<u32, QpError> {
         for i in 0..u.len() {
             self.lo[i] = self.lower[i] - u[i];
             self.hi[i] = self.upper[i] - u[i];
@@ -234,16 +256,13 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
         } else {
             self.shooting.gradient()
         };
+        let hessian = corrected.unwrap_or(self.shooting.hessian());
         let info = match self.scaling.as_deref_mut() {
-            None => self.qp.solve(
-                self.shooting.hessian(),
-                gradient,
-                &self.lo,
-                &self.hi,
-                &mut self.step,
-            )?,
+            None => self
+                .qp
+                .solve(hessian, gradient, &self.lo, &self.hi, &mut self.step)?,
             Some(sc) => {
-                let (h, g) = (self.shooting.hessian(), gradient);
+                let (h, g) = (hessian, gradient);
                 sc.apply(h, g, &mut self.lo, &mut self.hi);
                 let info = self
                     .qp
@@ -316,7 +335,9 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
                 .zip(dx0)
                 .fold(*g, |acc, (m, d)| m.mul_add(*d, acc));
         }
-        let it = self.qp_step_with(u, true).map_err(SqpStatus::QpFailed);
+        let it = self
+            .qp_step_with(u, true, None)
+            .map_err(SqpStatus::QpFailed);
         self.times.qp_ns = ns_since(t);
         let it = it?;
         let t = Instant::now();
@@ -348,13 +369,60 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     }
 
     /// Solves to convergence from `u`, which holds the solution on return (projected onto the
-    /// bounds first).
+    /// bounds first). With `options.secant`, once a step decreases `K` by less than 1%
+    /// (`SECANT_BELOW_DECREASE`), each QP's Hessian is the secant-corrected one
+    /// (`ocp::secant`); the plain Gauss-Newton Hessian before, and whenever the corrected QP
+    /// fails or its step finds no decrease (the correction then starts again).
     pub fn solve(&mut self, u: &mut [f64]) -> SqpReport {
+        let mut secant = self.options.secant.then(|| {
+            self.secant
+                .take()
+                .unwrap_or_else(|| Box::new(Secant::new(u.len())))
+        });
+        if let Some(s) = secant.as_deref_mut() {
+            s.reset();
+        }
+        let report = self.solve_with(u, secant.as_deref_mut());
+        self.secant = secant;
+        report
+    }
+
+    /// The step from `u` (derivatives evaluated there): the secant-corrected QP's when
+    /// `correct`; the Gauss-Newton QP's otherwise, without a correction, or when the corrected
+    /// QP fails (the correction then starts again). The correction observes every point.
+    /// Returns the QP's iterations and whether the step was corrected.
+    fn solve_step(
+        &mut self,
+        u: &[f64],
+        secant: Option<&mut Secant>,
+        correct: bool,
+    ) -> Result<(u32, bool), QpError> {
+        let Some(secant) = secant else {
+            return self.qp_step(u).map(|n| (n, false));
+        };
+        secant.observe(u, self.shooting.gradient(), self.shooting.hessian());
+        if !correct {
+            return self.qp_step(u).map(|n| (n, false));
+        }
+        let h = secant.hessian(self.shooting.hessian());
+        match self.qp_step_with(u, false, Some(h)) {
+            Ok(n) => Ok((n, true)),
+            Err(_) => {
+                secant.reset();
+                self.qp_step(u).map(|n| (n, false))
+            }
+        }
+    }
+
+    /// [`GaussNewton::solve`] with the secant correction's state, if any.
+    fn solve_with(&mut self, u: &mut [f64], mut secant: Option<&mut Secant>) -> SqpReport {
         for i in 0..u.len() {
             u[i] = u[i].clamp(self.lower[i], self.upper[i]);
         }
         let mut qp_iterations = 0;
         let mut cost = self.shooting.evaluate(u, true);
+        // The last step's relative decrease of K.
+        let mut decrease = f64::INFINITY;
         let report = |cost, iterations, qp_iterations, pg, status| SqpReport {
             cost,
             iterations,
@@ -370,10 +438,14 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             if pg <= self.options.gradient_tolerance * cost.max(1.0) {
                 return report(cost, it, qp_iterations, pg, SqpStatus::Converged);
             }
-            match self.qp_step(u) {
-                Ok(n) => qp_iterations += n,
+            let correct = decrease < SECANT_BELOW_DECREASE;
+            let corrected = match self.solve_step(u, secant.as_deref_mut(), correct) {
+                Ok((n, corrected)) => {
+                    qp_iterations += n;
+                    corrected
+                }
                 Err(e) => return report(cost, it, qp_iterations, pg, SqpStatus::QpFailed(e)),
-            }
+            };
             let step_norm = self.step.iter().fold(0.0f64, |m, d| m.max(d.abs()));
             if step_norm <= self.options.step_tolerance {
                 return report(cost, it + 1, qp_iterations, pg, SqpStatus::SmallStep);
@@ -408,14 +480,23 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
             };
             let Some(trial_cost) = accepted else {
                 self.shooting.evaluate(u, true);
+                if corrected {
+                    // The corrected model misled the step: start again from Gauss-Newton's.
+                    if let Some(s) = secant.as_deref_mut() {
+                        s.reset();
+                    }
+                    continue;
+                }
                 return report(cost, it + 1, qp_iterations, pg, SqpStatus::LineSearchFailed);
             };
             u.copy_from_slice(&self.trial);
+            let before = cost;
             cost = if derivatives_at_trial {
                 trial_cost
             } else {
                 self.shooting.evaluate(u, true)
             };
+            decrease = (before - cost) / before.abs().max(f64::MIN_POSITIVE);
         }
         let pg = self.projected_gradient(u);
         report(

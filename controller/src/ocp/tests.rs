@@ -145,6 +145,63 @@ fn same_optimum_from_two_starts() {
     );
 }
 
+/// `[ocp] hessian`: the secant-corrected and the plain Gauss-Newton SQP reach the same optimum,
+/// the corrected one in fewer iterations.
+#[test]
+fn both_hessians_reach_the_same_optimum_the_secant_in_fewer_iterations() {
+    let s = solved_section_vb();
+    let mut cfg = Config::paper();
+    cfg.ocp.hessian = crate::config::OcpHessian::GaussNewton;
+    let mut ocp = setup::offline_ocp(&cfg).unwrap();
+    let mut u = s.u_ct.clone();
+    let r = ocp.solve(&mut u);
+    assert!(r.status.is_optimal(), "{r:?}");
+    let rel = (r.cost - s.report.cost).abs() / s.report.cost;
+    assert!(
+        rel < 1e-6,
+        "Gauss-Newton K {} vs secant {}",
+        r.cost,
+        s.report.cost
+    );
+    assert!(
+        s.report.iterations < r.iterations,
+        "secant {} against Gauss-Newton {} iterations",
+        s.report.iterations,
+        r.iterations
+    );
+}
+
+/// With two uncertain parameters, the secant correction used from the first step leads to
+/// another stationary point; used only once Gauss-Newton's steps slow down, it reaches
+/// Gauss-Newton's optimum.
+#[test]
+fn the_secant_correction_keeps_gauss_newtons_optimum_with_two_parameters() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/two_parameters.toml"
+    ))
+    .unwrap();
+    let solve = |hessian| {
+        let mut cfg = Config::from_toml(&text).unwrap();
+        cfg.ocp.hessian = hessian;
+        let mut ocp = setup::offline_ocp(&cfg).unwrap();
+        let grid = ocp.shooting.grid();
+        let mut u = computed_torque(&grid, &Drivetrain::default().nominal_parameters(), 0.0);
+        ocp.solve(&mut u)
+    };
+    let secant = solve(crate::config::OcpHessian::Secant);
+    let gauss_newton = solve(crate::config::OcpHessian::GaussNewton);
+    assert!(secant.status.is_optimal() && gauss_newton.status.is_optimal());
+    let rel = (secant.cost - gauss_newton.cost).abs() / gauss_newton.cost;
+    assert!(
+        rel < 1e-6,
+        "secant K {} vs Gauss-Newton {}",
+        secant.cost,
+        gauss_newton.cost
+    );
+    assert!(secant.iterations < gauss_newton.iterations);
+}
+
 #[test]
 fn robust_policy_rotates_everywhere_and_its_gpc_cost_matches_monte_carlo() {
     let s = solved_section_vb();
