@@ -5,18 +5,8 @@
 # then prints the table and draws out/compare.svg (with --ours, our controller's JSON too).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-venv="$here/.venv"
-py="${PYTHON:-python3}"
-
-if [ ! -x "$venv/bin/python" ]; then
-    "$py" -m venv "$venv"
-fi
-stamp="$venv/.requirements.sha"
-want="$(sha256sum "$here/requirements.txt" | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$here/requirements.txt"
-    echo "$want" > "$stamp"
-fi
+# shellcheck source=../venv.sh
+. "$here/../venv.sh"
 
 # Split our own --ours flag off; the rest goes to the do-mpc run.
 ours=()
