@@ -311,15 +311,22 @@ impl ControllerPorts {
 
     /// Sleeps on the state event until `spin_ns` before `due`, then polls the subscriber until
     /// `spin_ns` after it; the state if one came. A state due long ago (a plant that stopped)
-    /// gets no window.
+    /// gets no window. A notification without a state (the last state's, when the window took
+    /// that state before the plant notified) does not end the sleep: leaving on it would sleep
+    /// on the event past the window, every other state.
     fn spin_window(&mut self, due: u64, spin_ns: u64) -> Option<Measurement> {
-        let now = monotonic_ns();
         let (open, close) = (due.saturating_sub(spin_ns), due + spin_ns);
-        if now >= close {
-            return None;
-        }
-        if now < open && self.waiter.wait_ns(open - now) == Wake::Notified {
-            return self.states.take_latest();
+        loop {
+            let now = monotonic_ns();
+            if now >= close {
+                return None;
+            }
+            if now >= open || self.waiter.wait_ns(open - now) != Wake::Notified {
+                break;
+            }
+            if let Some(s) = self.states.take_latest() {
+                return Some(s);
+            }
         }
         while monotonic_ns() < close {
             if let Some(s) = self.states.take_latest() {
@@ -613,7 +620,43 @@ pub fn serve<P: Planner>(
 
 #[cfg(test)]
 mod tests {
-    use super::Arrival;
+    use super::*;
+
+    /// A notification without a state (the last state's, when the window took that state
+    /// before the plant notified) does not close the spin window: the next state, published
+    /// inside the window, is taken there (before the fix, the window ended on the notification
+    /// at once and the state waited for an event wake-up).
+    #[test]
+    fn a_stale_notification_does_not_close_the_spin_window() {
+        let channel = format!("spin-window-test-{}", std::process::id());
+        let mut ports = ControllerPorts::create(&channel).expect("controller ports");
+        let (spin_ns, due) = (20_000_000, monotonic_ns() + 50_000_000);
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        let plant_channel = channel.clone();
+        let plant = std::thread::spawn(move || {
+            let names = ServiceNames::new(&plant_channel).expect("names");
+            let node = create_node("spin-window-plant").expect("node");
+            let mut states = LatestPublisher::create(&node, &names.state).expect("publisher");
+            states.notify();
+            ready_tx.send(()).expect("ready");
+            sleep_until_ns(due);
+            let state = Measurement {
+                seq: 7,
+                ..Measurement::default()
+            };
+            assert!(states.publish(&state) && states.notify());
+            // Keep the ports until the window has closed.
+            sleep_until_ns(due + 2 * spin_ns);
+        });
+        ready.recv().expect("the plant's ports");
+        let taken = ports.spin_window(due, spin_ns);
+        assert_eq!(
+            taken.map(|s| s.seq),
+            Some(7),
+            "the state published in the window"
+        );
+        plant.join().expect("plant thread");
+    }
 
     #[test]
     fn the_next_state_is_due_one_learnt_period_after_the_last() {
