@@ -1320,13 +1320,6 @@ impl Config {
                  there): set backtracking = 0, or phases = \"whole\"",
             ));
         }
-        if m.phases == Phases::Split && !self.constraint.is_empty() {
-            return Err(invalid(
-                "mpc.phases",
-                "\"split\" does not embed the measured state in the [[constraint]] rows yet: \
-                 use phases = \"whole\" with constraints",
-            ));
-        }
         if self.model == ModelKind::Drivetrain {
             check_weights("mpc", m.epsilon, &m.q_weights, m.r_weight)?;
             check_bounds("mpc", m.torque_min, m.torque_max)?;

@@ -267,8 +267,8 @@ fn the_mpc_cycle_does_not_allocate() {
 }
 
 /// The MPC cycle with a chance constraint (the speed limit of `cycle-latency --speed-limit`,
-/// at every shooting node, soft; moment + Cantelli, and the quantile method) keeps the same
-/// rule: nothing of its own, at most Clarabel's one timer map per QP solve (when a cycle's
+/// at every shooting node, soft; moment + Cantelli, and the quantile method; whole and split
+/// iterations, the split ones' preparation with its rows too) keeps the same rule: nothing of its own, at most Clarabel's one timer map per QP solve (when a cycle's
 /// constraint cannot bind, the unconstrained Clarabel QP gives the step). The rows (the
 /// quantile's back-offs among them) and the dense interior-point method that solves the
 /// constrained QP allocate nothing at all, build after build and solve after solve.
@@ -288,7 +288,11 @@ fn constrained_cycle_does_not_allocate(limit: &str) {
     let mut cfg = Config::paper();
     cfg.constraint = Config::from_toml(limit).unwrap().constraint;
     cfg.mpc.qp = QpKind::Clarabel;
-    for mode in [Mode::Robust, Mode::Nominal] {
+    let runs = [Phases::Whole, Phases::Split]
+        .into_iter()
+        .flat_map(|p| [Mode::Robust, Mode::Nominal].map(|m| (p, m)));
+    for (phases, mode) in runs {
+        cfg.mpc.phases = phases;
         let planner = MpcPlanner::from_config(&cfg, mode).unwrap();
         let mut cycle = ControllerCycle::new(planner, CycleSettings::default());
         let mut plant = resting_plant(&cfg);
@@ -301,6 +305,8 @@ fn constrained_cycle_does_not_allocate(limit: &str) {
             let s = measured(plant, seq, 1);
             let c = *cycle.on_state(&s, monotonic_ns()).expect("command");
             plant.accept(&c, monotonic_ns()).expect("accepted");
+            // Split iterations: the next state's preparation (its rows among it).
+            cycle.prepare_next();
         };
         for _ in 0..5 {
             round(&mut plant);
@@ -313,9 +319,12 @@ fn constrained_cycle_does_not_allocate(limit: &str) {
         let qp_solves = 150 * cfg.mpc.iterations as u64;
         assert!(
             n <= qp_solves,
-            "{limit} {mode:?}: {n} allocations in 150 cycles"
+            "{limit} {mode:?} {phases:?}: {n} allocations in 150 cycles"
         );
-        assert_eq!(cycle.counters().plans_failed, 0, "{mode:?}");
+        let counters = cycle.counters();
+        assert_eq!(counters.plans_failed, 0, "{mode:?} {phases:?}");
+        let prepared = if phases == Phases::Split { 154 } else { 0 };
+        assert_eq!(counters.plans_prepared, prepared, "{mode:?} {phases:?}");
     }
     // The dense method alone, on the rows of the default robust MPC at a plan that brakes late.
     let mut s = mpc_shooting(&cfg, Mode::Robust).unwrap();

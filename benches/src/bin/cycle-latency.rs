@@ -45,7 +45,7 @@ struct Args {
     qp: Vec<QpKind>,
     /// Real-time iterations to time: `whole` (linearise, condense and solve when the state
     /// arrives) and/or `split` (the state's feedback phase timed as the cycle, the preparation
-    /// after each command timed apart; not with chance constraints).
+    /// after each command timed apart).
     #[arg(
         long,
         value_enum,
@@ -270,9 +270,9 @@ fn run(args: &Args) -> anyhow::Result<()> {
         .flat_map(|qp| cases.iter().map(move |c| (qp, c)))
         .flat_map(|(qp, c)| args.phases.iter().map(move |p| (qp, c, p)))
     {
-        // The box QP cannot impose constraints; split iterations do not embed them yet.
+        // The box QP cannot impose constraints.
         let constrained = !case.cfg.constraint.is_empty();
-        if constrained && (qp == QpKind::Box || phases == Phases::Split) {
+        if constrained && qp == QpKind::Box {
             continue;
         }
         let mut cfg = case.cfg.clone();

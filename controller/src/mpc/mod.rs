@@ -99,6 +99,29 @@ pub struct CycleOutcome {
 }
 
 impl CycleOutcome {
+    /// Counts a constrained real-time iteration's step (or its failure); whether it solved.
+    fn count_chance_step(
+        &mut self,
+        result: Result<crate::ocp::ChanceStep, crate::ocp::ChanceFailure>,
+    ) -> bool {
+        match result {
+            Ok(step) => {
+                self.iterations += 1;
+                self.qp_iterations += step.qp_iterations;
+                (self.softened, self.max_slack) = (step.softened, step.max_slack);
+                if self.cost.is_nan() {
+                    self.cost = step.cost;
+                }
+                true
+            }
+            Err(failure) => {
+                self.solved = false;
+                self.infeasible = failure.is_infeasible();
+                false
+            }
+        }
+    }
+
     /// A cycle that has done nothing yet but what `phases` holds: solved until an iteration
     /// fails.
     fn started(phases: PhaseTimes) -> Self {
@@ -142,6 +165,15 @@ impl PhaseTimes {
     fn add(&mut self, times: crate::ocp::IterationTimes) {
         self.linearise_ns += times.linearise_ns;
         self.condense_ns += times.condense_ns;
+        self.qp_ns += times.qp_ns;
+        self.update_ns += times.update_ns;
+    }
+
+    /// Adds a constrained real-time iteration's times.
+    fn add_chance(&mut self, times: crate::ocp::ChanceTimes) {
+        self.linearise_ns += times.linearise_ns;
+        self.condense_ns += times.condense_ns;
+        self.constraints_ns += times.constraints_ns;
         self.qp_ns += times.qp_ns;
         self.update_ns += times.update_ns;
     }
@@ -890,29 +922,8 @@ where
             let reference = *self.sqp.shooting.reference();
             let result =
                 chance.real_time_iteration(&mut self.sqp, &mut self.scratch, &reference, t);
-            let times = chance.times();
-            let p = &mut outcome.phases;
-            p.linearise_ns += times.linearise_ns;
-            p.condense_ns += times.condense_ns;
-            p.constraints_ns += times.constraints_ns;
-            p.qp_ns += times.qp_ns;
-            p.update_ns += times.update_ns;
-            return match result {
-                Ok(step) => {
-                    outcome.iterations += 1;
-                    outcome.qp_iterations += step.qp_iterations;
-                    (outcome.softened, outcome.max_slack) = (step.softened, step.max_slack);
-                    if outcome.cost.is_nan() {
-                        outcome.cost = step.cost;
-                    }
-                    true
-                }
-                Err(failure) => {
-                    outcome.solved = false;
-                    outcome.infeasible = failure.is_infeasible();
-                    false
-                }
-            };
+            outcome.phases.add_chance(chance.times());
+            return outcome.count_chance_step(result);
         }
         let result = self.sqp.real_time_iteration(&mut self.scratch);
         outcome.phases.add(self.sqp.iteration_times());

@@ -7,7 +7,9 @@
 //! exists. When the state arrives, the feedback phase embeds its deviation `d` from the
 //! prediction in the condensed gradient through the Gauss-Newton Hessian's block between the
 //! knots and the initial state (`grad + M d`, the initial-value embedding of Diehl's real-time
-//! iteration, acados' preparation / feedback split), solves the QP and publishes. The
+//! iteration, acados' preparation / feedback split), and in the chance constraints' rows
+//! through their derivatives in the initial state (each row's constant moved to first
+//! order, [`crate::ocp::ConstraintRows::embed`]), solves the QP and publishes. The
 //! linearisation is taken at the prediction instead of the measurement: the step differs
 //! from the whole iteration's by second-order terms in `d`.
 
@@ -84,13 +86,15 @@ where
     }
 
     /// Chooses whole or split real-time iterations ([`Mpc::step`]). Split iterations need a
-    /// problem that tracks its initial state and are not offered with chance constraints
-    /// (whose rows do not embed the measured state yet): those stay whole. At start-up only
-    /// (allocates).
+    /// problem that tracks its initial state (others stay whole); chance constraints' rows
+    /// then carry their derivatives in the initial state too. At start-up only (allocates).
     pub fn with_phases(mut self, phases: Phases) -> Self {
-        self.split.on = phases == Phases::Split
-            && self.chance.is_none()
-            && self.sqp.shooting.track_initial_state();
+        self.split.on = phases == Phases::Split && self.sqp.shooting.track_initial_state();
+        if self.split.on {
+            if let Some(chance) = self.chance.as_deref_mut() {
+                chance.track_initial_state();
+            }
+        }
         self.split.applied.copy_from_slice(&self.plan);
         self
     }
@@ -133,8 +137,7 @@ where
                 return None;
             }
         }
-        let cost = self.sqp.prepare(&self.scratch).ok()?;
-        outcome.phases.add(self.sqp.iteration_times());
+        let cost = self.prepare_last(&mut outcome.phases, t_next)?;
         self.split.prepared = Some(Prepared {
             t: t_next,
             x: x_next,
@@ -172,21 +175,53 @@ where
             return outcome;
         };
         let dx: [f64; NX] = std::array::from_fn(|s| x[s] - p.x[s]);
-        let result = self.sqp.feedback(&mut self.scratch, &dx);
         let mut outcome = CycleOutcome {
-            solved: result.is_ok(),
-            iterations: p.iterations + u32::from(result.is_ok()),
-            qp_iterations: p.qp_iterations + result.unwrap_or(0),
+            iterations: p.iterations,
+            qp_iterations: p.qp_iterations,
             cost: p.cost,
             ..CycleOutcome::started(PhaseTimes::default())
         };
-        outcome.phases.add(self.sqp.iteration_times());
+        self.feedback_step(&mut outcome, &dx);
         self.accept_plan(&mut outcome);
         self.split.measured = Some((t, x));
         if self.adaptive.is_some() {
             self.split.pending = Some((t, x));
         }
         outcome
+    }
+
+    /// The last iteration's linearisation and condensing (and the chance constraints' rows)
+    /// at the prepared state, its times into `phases`; the cost there, `None` if it failed.
+    fn prepare_last(&mut self, phases: &mut PhaseTimes, t_next: f64) -> Option<f64> {
+        let Some(chance) = self.chance.as_deref_mut() else {
+            let cost = self.sqp.prepare(&self.scratch).ok();
+            phases.add(self.sqp.iteration_times());
+            return cost;
+        };
+        let reference = *self.sqp.shooting.reference();
+        let cost = chance.prepare(&mut self.sqp, &self.scratch, &reference, t_next);
+        phases.add_chance(chance.times());
+        cost.ok()
+    }
+
+    /// The feedback's QP and step from the measured deviation `dx` (with the chance
+    /// constraints' rows embedded too, if any), counted into `outcome`.
+    fn feedback_step(&mut self, outcome: &mut CycleOutcome, dx: &[f64; NX]) {
+        let Some(chance) = self.chance.as_deref_mut() else {
+            let result = self.sqp.feedback(&mut self.scratch, dx);
+            outcome.phases.add(self.sqp.iteration_times());
+            match result {
+                Ok(qp) => {
+                    outcome.iterations += 1;
+                    outcome.qp_iterations += qp;
+                }
+                Err(_) => outcome.solved = false,
+            }
+            return;
+        };
+        let result = chance.feedback(&mut self.sqp, &mut self.scratch, dx, outcome.cost);
+        outcome.phases.add_chance(chance.times());
+        outcome.count_chance_step(result);
     }
 
     /// An adaptive controller's posterior observes the pending measurement; the plan sent
@@ -312,30 +347,63 @@ mod tests {
         }
     }
 
+    /// A speed limit that binds within the first cycles' horizons (the catch-up from rest at
+    /// 1.3 rad overshoots 1.2 rad/s), Cantelli's cones or the quantile rows, soft.
+    fn speed_limit(method: &str) -> Vec<crate::config::ConstraintSpec> {
+        Config::from_toml(&format!(
+            "[[constraint]]\nstate = \"speed\"\nupper = 1.2\nprobability = 0.9\n\
+             method = \"{method}\"\n"
+        ))
+        .unwrap()
+        .constraint
+    }
+
     /// When the plant is exactly what the preparation predicts, the measured deviation is
     /// zero and the split iteration is the whole one at the same state: the same plans, bit
     /// for bit, cycle after cycle (the bookkeeping of the warm start, the time and the
-    /// prepared iteration checked), for the robust and the nominal MPC and both QP solvers.
+    /// prepared iteration checked), for the robust and the nominal MPC and both QP solvers,
+    /// and with chance constraints (cones and quantile rows) that change the plans (against
+    /// an unconstrained MPC fed the same states).
     #[test]
     fn split_iterations_equal_whole_ones_when_the_prediction_is_exact() {
-        for qp in [crate::config::QpKind::Box, crate::config::QpKind::Clarabel] {
+        use crate::config::QpKind;
+        let chance = [None, Some("moment"), Some("quantile")];
+        let cases = chance
+            .into_iter()
+            .flat_map(|c| [QpKind::Box, QpKind::Clarabel].map(|qp| (c, qp)))
+            .filter(|(c, qp)| c.is_none() || *qp == QpKind::Clarabel);
+        for (limit, qp) in cases {
             for mode in [Mode::Robust, Mode::Nominal] {
                 let build = |phases| {
                     let mut cfg = config(phases);
                     cfg.mpc.qp = qp;
+                    cfg.constraint = limit.map(speed_limit).unwrap_or_default();
                     AnyMpc::from_config(&cfg, mode).unwrap()
                 };
                 let (mut whole, mut split) = (build(Phases::Whole), build(Phases::Split));
+                let mut free = {
+                    let mut cfg = config(Phases::Whole);
+                    cfg.mpc.qp = qp;
+                    AnyMpc::from_config(&cfg, mode).unwrap()
+                };
                 assert_eq!(split.phases(), Phases::Split);
                 let period = 0.01;
                 let mut x = [1.3, 0.0];
-                let mut prepared = 0;
+                let (mut prepared, mut changed) = (0, 0);
                 for k in 0..60 {
                     let t = k as f64 * period;
                     let a = whole.cycle(t, x);
                     let b = split.step(t, x);
-                    assert!(a.solved && b.solved, "{mode:?} {qp:?} cycle {k}");
-                    assert_eq!(whole.plan(), split.plan(), "{mode:?} {qp:?} cycle {k}");
+                    let case = format!("{limit:?} {mode:?} {qp:?} cycle {k}");
+                    assert!(a.solved && b.solved, "{case}");
+                    assert_eq!(whole.plan(), split.plan(), "{case}");
+                    assert_eq!(
+                        (a.softened, a.max_slack),
+                        (b.softened, b.max_slack),
+                        "{case}"
+                    );
+                    free.cycle(t, x);
+                    changed += usize::from(free.plan() != whole.plan());
                     // The next sample's time as the next cycle computes it (a prepared time a
                     // rounding error away is taken too, with its own reference times).
                     let next = (k + 1) as f64 * period;
@@ -344,7 +412,83 @@ mod tests {
                     x = whole.predict(t, x, next).unwrap();
                 }
                 assert_eq!(prepared, 60, "{mode:?} {qp:?}");
+                if limit.is_some() {
+                    assert!(
+                        changed > 10,
+                        "{limit:?} {mode:?}: the limit binds ({changed})"
+                    );
+                }
             }
+        }
+    }
+
+    /// The split loop with a chance constraint that binds (the speed limit of
+    /// `configs/speed_limit.toml` through the catch-up from rest angle 1.1, below the
+    /// nominal pi/2, on a plant whose damping is 30% off, as the unconstrained test above):
+    /// its rows embed the measured deviation, and the closed
+    /// loop's tracking cost and energy stay within 1% of the whole loop's, its largest speed
+    /// over the limit within 0.01 rad/s of it and its share of steps over the limit within
+    /// one percentage point (the limit changes the whole loop's cost by more than 1%).
+    #[test]
+    fn the_constrained_split_closed_loop_tracks_as_well_as_the_whole_one() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/speed_limit.toml"
+        ))
+        .unwrap();
+        let spec = ClosedLoopSpec {
+            duration: 6.0,
+            plant_hz: 1000.0,
+            control_hz: 100.0,
+            rest_angle: 1.1,
+        };
+        let disturbed = crate::mpc::Disturbances {
+            damping_factor: 1.3,
+            ..crate::mpc::Disturbances::default()
+        };
+        for mode in [Mode::Robust, Mode::Nominal] {
+            let run = |phases| {
+                let mut cfg = Config::from_toml(&text).unwrap();
+                cfg.mpc.phases = phases;
+                cfg.validate().unwrap();
+                crate::mpc::closed_loop_with(&cfg, mode, spec, &disturbed).unwrap()
+            };
+            let (whole, split) = (run(Phases::Whole), run(Phases::Split));
+            assert_eq!(split.failed_cycles, 0, "{mode:?}");
+            let rel = |a: f64, b: f64| (a - b).abs() / b;
+            let free = crate::mpc::closed_loop_with(&config(Phases::Whole), mode, spec, &disturbed)
+                .unwrap();
+            assert!(
+                rel(free.cost, whole.cost) > 0.01,
+                "{mode:?}: the limit binds: cost {} free, {} constrained",
+                free.cost,
+                whole.cost
+            );
+            assert!(
+                rel(split.cost, whole.cost) <= 0.01,
+                "{mode:?}: cost {} split against {} whole",
+                split.cost,
+                whole.cost
+            );
+            assert!(
+                rel(split.energy, whole.energy) <= 0.01,
+                "{mode:?}: energy {} split against {} whole",
+                split.energy,
+                whole.energy
+            );
+            let (a, b) = (split.violation.unwrap(), whole.violation.unwrap());
+            assert!(
+                (a.max_excess - b.max_excess).abs() <= 0.01,
+                "{mode:?}: excess {} split, {} whole",
+                a.max_excess,
+                b.max_excess
+            );
+            assert!(
+                (a.time_fraction - b.time_fraction).abs() <= 0.01,
+                "{mode:?}: share over the limit {} split, {} whole",
+                a.time_fraction,
+                b.time_fraction
+            );
         }
     }
 
@@ -388,17 +532,26 @@ mod tests {
 
     /// The CSTR (four states, two scaled inputs, two uncertain parameters) on a corner of
     /// do-mpc's scenario box, its 50 steps from do-mpc's x0: the split loop's tracking sum and
-    /// hottest reactor temperature stay within 1% of the whole loop's (without the chance
-    /// constraint, whose rows are not embedded yet).
+    /// hottest reactor temperature stay within 1% of the whole loop's, without the chance
+    /// constraint on `T_R` and with it (`configs/cstr.toml` as shipped), where the hottest
+    /// temperature also stays within 0.2 degC of the whole loop's.
     #[test]
     fn the_cstr_split_closed_loop_tracks_as_well_as_the_whole_one() {
+        for constrained in [false, true] {
+            cstr_split_against_whole(constrained);
+        }
+    }
+
+    fn cstr_split_against_whole(constrained: bool) {
         let text =
             std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/cstr.toml"))
                 .unwrap();
         let corner = [("alpha".to_string(), 0.95), ("beta".to_string(), 0.9)];
         let run = |phases| {
             let mut cfg = Config::from_toml(&text).unwrap();
-            cfg.constraint.clear();
+            if !constrained {
+                cfg.constraint.clear();
+            }
             cfg.mpc.phases = phases;
             cfg.validate().unwrap();
             crate::mpc::model_closed_loop::<crate::model::Cstr, 4, 2, 4, 5>(
@@ -419,9 +572,13 @@ mod tests {
         let (a, b) = (tracking(&split), tracking(&whole));
         assert!(
             (a - b).abs() <= 0.01 * b,
-            "sum (C_b - 0.6)^2: {a} split, {b} whole"
+            "constrained {constrained}: sum (C_b - 0.6)^2: {a} split, {b} whole"
         );
         let (a, b) = (hottest(&split), hottest(&whole));
-        assert!((a - b).abs() <= 0.01 * b, "max T_R: {a} split, {b} whole");
+        let tolerance = if constrained { 0.2 } else { 0.01 * b };
+        assert!(
+            (a - b).abs() <= tolerance,
+            "constrained {constrained}: max T_R: {a} split, {b} whole"
+        );
     }
 }

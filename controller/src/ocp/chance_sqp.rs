@@ -208,9 +208,10 @@ impl ChanceConstrained {
         (0..self.rows.groups().len()).all(|g| self.rows.never_active(g, &self.lo, &self.hi))
     }
 
-    /// The step from the current linearisation and rows into `self.step`: the unconstrained QP
-    /// (exactly as [`GaussNewton::real_time_iteration`] solves it) when no group can bind, else
-    /// the constrained one.
+    /// The step from the current linearisation and rows into `self.step` (with the shooting
+    /// problem's gradient, or with `embedded` the [`GaussNewton::embedded_gradient`]): the
+    /// unconstrained QP (exactly as [`GaussNewton::real_time_iteration`] solves it) when no
+    /// group can bind, else the constrained one.
     fn qp_step<
         M: Model<NX, NU>,
         R: Reference<NX>,
@@ -222,26 +223,21 @@ impl ChanceConstrained {
     >(
         &mut self,
         sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
+        embedded: bool,
     ) -> Result<(u32, Option<ConeQpInfo>), ChanceFailure> {
+        let (box_qp, hessian, gradient) = sqp.qp_with_data(embedded);
         if self.never_active() {
             self.step.fill(0.0);
-            let info = sqp
-                .qp
-                .solve(
-                    sqp.shooting.hessian(),
-                    sqp.shooting.gradient(),
-                    &self.lo,
-                    &self.hi,
-                    &mut self.step,
-                )
+            let info = box_qp
+                .solve(hessian, gradient, &self.lo, &self.hi, &mut self.step)
                 .map_err(ChanceFailure::BoxQp)?;
             return Ok((info.iterations, None));
         }
         let info = self
             .qp
             .solve(
-                sqp.shooting.hessian(),
-                sqp.shooting.gradient(),
+                hessian,
+                gradient,
                 &self.lo,
                 &self.hi,
                 &self.rows,
@@ -284,8 +280,28 @@ impl ChanceConstrained {
         self.build_rows(sqp, reference, t0);
         self.step_box(sqp, u);
         self.times.constraints_ns = ns_since(t);
+        self.solve_and_step(sqp, u, cost, false)
+    }
+
+    /// The QP of the current rows and box (the embedded gradient or the shooting problem's)
+    /// and the full step from `u`, timed.
+    fn solve_and_step<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+    >(
+        &mut self,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
+        u: &mut [f64],
+        cost: f64,
+        embedded: bool,
+    ) -> Result<ChanceStep, ChanceFailure> {
         let t = Instant::now();
-        let result = self.qp_step(sqp);
+        let result = self.qp_step(sqp, embedded);
         self.times.qp_ns = ns_since(t);
         let (qp_iterations, info) = result?;
         self.last = info;
@@ -301,6 +317,83 @@ impl ChanceConstrained {
             softened: info.map_or(0, |i| i.softened),
             unconstrained: info.is_none(),
         })
+    }
+
+    /// The rows carry their derivatives in the initial state, for split real-time iterations
+    /// ([`ChanceConstrained::prepare`], [`ChanceConstrained::feedback`]). At start-up only
+    /// (allocates).
+    pub fn track_initial_state(&mut self) {
+        self.rows.track_initial_state();
+    }
+
+    /// The preparation phase of a split constrained real-time iteration: linearise `sqp`'s
+    /// problem at `u` from the initial state it holds (the predicted one), condense, build
+    /// the rows with their derivatives in the initial state (plant time `t0` at the
+    /// horizon's start). Returns the cost at `u`. Needs
+    /// [`ChanceConstrained::track_initial_state`] and a problem that tracks its initial state.
+    /// Allocates nothing.
+    pub fn prepare<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
+        &mut self,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
+        u: &[f64],
+        reference: &Ref,
+        t0: f64,
+    ) -> Result<f64, ChanceFailure> {
+        self.times = ChanceTimes::default();
+        let t = Instant::now();
+        let cost = sqp.shooting.linearise(u);
+        self.times.linearise_ns = ns_since(t);
+        if !cost.is_finite() {
+            return Err(ChanceFailure::NonFinite);
+        }
+        let t = Instant::now();
+        sqp.shooting.condense();
+        self.times.condense_ns = ns_since(t);
+        let t = Instant::now();
+        self.build_rows(sqp, reference, t0);
+        self.times.constraints_ns = ns_since(t);
+        Ok(cost)
+    }
+
+    /// The feedback phase: the measured deviation `dx0` from the prepared initial state moves
+    /// the prepared gradient ([`GaussNewton::embed`]) and the rows
+    /// ([`ConstraintRows::embed`]); the box is screened again, one QP solved, the full step
+    /// taken from `u`. No linearisation, no condensing, no allocation (Clarabel's own solve
+    /// aside). `cost` is the prepared cost, reported in the step.
+    pub fn feedback<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+    >(
+        &mut self,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
+        u: &mut [f64],
+        dx0: &[f64],
+        cost: f64,
+    ) -> Result<ChanceStep, ChanceFailure> {
+        self.times = ChanceTimes::default();
+        let t = Instant::now();
+        if !self.rows.tracks_initial_state() || dx0.len() != NX {
+            return Err(ChanceFailure::NonFinite);
+        }
+        sqp.embed(dx0).map_err(|_| ChanceFailure::NonFinite)?;
+        self.rows.embed(dx0);
+        self.step_box(sqp, u);
+        self.times.constraints_ns = ns_since(t);
+        self.solve_and_step(sqp, u, cost, true)
     }
 
     /// Linearises at `u` with derivatives and builds the rows; returns `K`.

@@ -343,10 +343,18 @@ pub struct ConstraintRows {
     /// linearisation point.
     active: Vec<bool>,
     value: Vec<f64>,
-    /// Sensitivities of the node states at the shooting nodes to the knots, per pack and state:
-    /// `[((a * packs + c) * knots + col) * NX + k]`.
+    /// The columns of the sensitivities: the knots, then (when the rows track the initial
+    /// state, [`ConstraintRows::track_initial_state`]) one per component of the initial state.
+    cols: usize,
+    /// The rows' derivatives in the initial state (empty unless tracked): per linear row, per
+    /// cone its `s` and its `zs` (`(basis - 1) x states`), `states` entries each.
+    lin_x0: Vec<f64>,
+    cone_s_x0: Vec<f64>,
+    cone_zs_x0: Vec<f64>,
+    /// Sensitivities of the node states at the shooting nodes to the knots (and the initial
+    /// state), per pack and state: `[((a * packs + c) * cols + col) * NX + k]`.
     sens: Vec<Lanes>,
-    /// Scratch: node values and their sensitivities, coefficients and theirs.
+    /// Scratch: node values and their sensitivities (`cols` each), coefficients and theirs.
     y: Vec<f64>,
     dy: Vec<f64>,
     coef: Vec<f64>,
@@ -481,6 +489,10 @@ impl ConstraintRows {
             cone_zs: vec![0.0; cones * z * knots],
             active: vec![false; g],
             value: vec![f64::NEG_INFINITY; g],
+            cols: knots,
+            lin_x0: Vec::new(),
+            cone_s_x0: Vec::new(),
+            cone_zs_x0: Vec::new(),
             sens: vec![Lanes::default(); intervals * packs * knots * states],
             y: vec![0.0; nodes],
             dy: vec![0.0; nodes * knots],
@@ -515,6 +527,71 @@ impl ConstraintRows {
         self.draws = vec![0.0; most.unwrap_or(0)];
         self.order = vec![0; most.unwrap_or(0)];
         self
+    }
+
+    /// Carries the node states' sensitivities to the initial state (every node starts from
+    /// the same state) beside the knots', so that [`ConstraintRows::embed`] can move the rows
+    /// to a measured initial state without a new linearisation (a split real-time
+    /// iteration's feedback). At start-up only (allocates).
+    pub fn track_initial_state(&mut self) {
+        let (n, nx) = (self.knots, self.states);
+        if self.cols == n + nx {
+            return;
+        }
+        self.cols = n + nx;
+        let (lin, cones, z) = (self.lin_beta.len(), self.cone_beta.len(), self.basis - 1);
+        let packs = self.nodes.div_ceil(LANES);
+        self.lin_x0 = vec![0.0; lin * nx];
+        self.cone_s_x0 = vec![0.0; cones * nx];
+        self.cone_zs_x0 = vec![0.0; cones * z * nx];
+        self.sens = vec![Lanes::default(); self.intervals * packs * self.cols * nx];
+        self.dy = vec![0.0; self.nodes * self.cols];
+        self.dcoef = vec![0.0; self.basis * self.cols];
+        self.grad = vec![0.0; self.cols];
+    }
+
+    /// Whether the rows carry their derivatives in the initial state.
+    pub fn tracks_initial_state(&self) -> bool {
+        self.cols > self.knots
+    }
+
+    /// Moves the rows of the last [`ConstraintRows::build`] from the initial state it was
+    /// linearised at to one `dx0` away, to first order (the initial-value embedding of the
+    /// constraints, as `GaussNewton::feedback` embeds the gradient): every row's constant
+    /// (`beta`, and a cone's `zc`) by its derivative in the initial state times `dx0`, and the
+    /// groups' values with them. The rows' coefficients in the knots stay the
+    /// linearisation's, and so does a cone's kappa (shrunk on a narrow band, see
+    /// [`BAND_SHARE`]), as in its rows in the knots. Call once per build; needs
+    /// [`ConstraintRows::track_initial_state`]. Allocates nothing.
+    pub fn embed(&mut self, dx0: &[f64]) {
+        let nx = self.states;
+        debug_assert!(self.tracks_initial_state() && dx0.len() == nx);
+        let dot = |a: &[f64]| a.iter().zip(dx0).map(|(a, d)| a * d).sum::<f64>();
+        let z = self.basis - 1;
+        for gi in 0..self.groups.len() {
+            if !self.active[gi] {
+                continue;
+            }
+            self.value[gi] = match self.groups[gi].kind {
+                GroupKind::Linear { first, count } => {
+                    let mut worst = f64::NEG_INFINITY;
+                    for r in first..first + count {
+                        self.lin_beta[r] -= dot(&self.lin_x0[r * nx..(r + 1) * nx]);
+                        worst = worst.max(-self.lin_beta[r]);
+                    }
+                    worst
+                }
+                GroupKind::Cone { index } => {
+                    self.cone_beta[index] -= dot(&self.cone_s_x0[index * nx..(index + 1) * nx]);
+                    let mut norm = 0.0;
+                    for i in index * z..(index + 1) * z {
+                        self.cone_zc[i] += dot(&self.cone_zs_x0[i * nx..(i + 1) * nx]);
+                        norm += self.cone_zc[i] * self.cone_zc[i];
+                    }
+                    norm.sqrt() - self.cone_beta[index]
+                }
+            };
+        }
     }
 
     /// The constraints.
@@ -650,11 +727,19 @@ impl ConstraintRows {
             self.value[gi] = match g.kind {
                 GroupKind::Linear { first, count } if count == self.nodes && !self.point => {
                     let mut worst = f64::NEG_INFINITY;
+                    let (n, nx, cols) = (self.knots, self.states, self.cols);
                     for j in 0..count {
                         let r = first + j;
-                        let row = &mut self.lin_a[r * self.knots..(r + 1) * self.knots];
-                        for (a, dy) in row.iter_mut().zip(&self.dy[j * self.knots..]) {
+                        let dy = &self.dy[j * cols..(j + 1) * cols];
+                        let row = &mut self.lin_a[r * n..(r + 1) * n];
+                        for (a, dy) in row.iter_mut().zip(&dy[..n]) {
                             *a = sign * dy;
+                        }
+                        if cols > n {
+                            let row = &mut self.lin_x0[r * nx..(r + 1) * nx];
+                            for (a, dy) in row.iter_mut().zip(&dy[n..]) {
+                                *a = sign * dy;
+                            }
                         }
                         self.lin_beta[r] = sign * (bound - self.y[j]);
                         worst = worst.max(-self.lin_beta[r]);
@@ -664,17 +749,23 @@ impl ConstraintRows {
                 GroupKind::Linear { first, .. } => {
                     let (mean, std) = self.coefficients(colloc);
                     (self.mean[gi], self.std[gi]) = (mean, std);
-                    let n = self.knots;
+                    let (n, nx, cols) = (self.knots, self.states, self.cols);
                     let norm0 = colloc.norms[0];
-                    for (d, ds) in self.grad.iter_mut().zip(&self.dcoef[..n]) {
+                    for (d, ds) in self.grad.iter_mut().zip(&self.dcoef[..cols]) {
                         *d = ds * norm0;
                     }
                     // The mean's gradient; a quantile row's becomes the quantile's.
                     let backoff = self.quantile_backoff(gi, mean, t);
                     self.backoff[gi] = backoff;
                     let row = &mut self.lin_a[first * n..(first + 1) * n];
-                    for (a, d) in row.iter_mut().zip(&self.grad) {
+                    for (a, d) in row.iter_mut().zip(&self.grad[..n]) {
                         *a = sign * d;
+                    }
+                    if cols > n {
+                        let row = &mut self.lin_x0[first * nx..(first + 1) * nx];
+                        for (a, d) in row.iter_mut().zip(&self.grad[n..]) {
+                            *a = sign * d;
+                        }
                     }
                     self.lin_beta[first] = sign * (bound - mean) - backoff;
                     -self.lin_beta[first]
@@ -683,6 +774,7 @@ impl ConstraintRows {
                     let (mean, std) = self.coefficients(colloc);
                     (self.mean[gi], self.std[gi]) = (mean, std);
                     let (n, z) = (self.knots, self.basis - 1);
+                    let (nx, cols) = (self.states, self.cols);
                     let kappa = self.cone_kappa(gi, bound, std, t);
                     let norm0 = colloc.norms[0];
                     for (s, ds) in self.cone_s[index * n..(index + 1) * n]
@@ -691,13 +783,29 @@ impl ConstraintRows {
                     {
                         *s = sign * ds * norm0;
                     }
+                    if cols > n {
+                        for (s, ds) in self.cone_s_x0[index * nx..(index + 1) * nx]
+                            .iter_mut()
+                            .zip(&self.dcoef[n..cols])
+                        {
+                            *s = sign * ds * norm0;
+                        }
+                    }
                     self.cone_beta[index] = sign * (bound - mean);
                     for i in 0..z {
                         let w = kappa * colloc.norms[i + 1].sqrt();
                         self.cone_zc[index * z + i] = w * self.coef[i + 1];
+                        let dcoef = &self.dcoef[(i + 1) * cols..(i + 2) * cols];
                         let zs = &mut self.cone_zs[(index * z + i) * n..(index * z + i + 1) * n];
-                        for (v, ds) in zs.iter_mut().zip(&self.dcoef[(i + 1) * n..(i + 2) * n]) {
+                        for (v, ds) in zs.iter_mut().zip(&dcoef[..n]) {
                             *v = w * ds;
+                        }
+                        if cols > n {
+                            let at = (index * z + i) * nx;
+                            for (v, ds) in self.cone_zs_x0[at..at + nx].iter_mut().zip(&dcoef[n..])
+                            {
+                                *v = w * ds;
+                            }
                         }
                     }
                     kappa * std - self.cone_beta[index]
@@ -813,7 +921,7 @@ impl ConstraintRows {
         let Some(germ) = self.germs[ci].as_ref() else {
             return;
         };
-        let n = self.knots;
+        let n = self.cols;
         for (col, d) in self.grad.iter_mut().enumerate() {
             let mut dq = 0.0;
             for i in 0..self.basis {
@@ -845,19 +953,23 @@ impl ConstraintRows {
 
     /// The forward recursion of the node states' sensitivities to the knots, every shooting
     /// node: `S_{a+1} = Phi_a S_a + Gamma_a [e_a; e_{a+1}]` with `S_0 = 0` (`e_a` the interval's
-    /// knots of every input).
+    /// knots of every input); and, when tracked, to the initial state: `T_{a+1} = Phi_a T_a`
+    /// with `T_0 = I`.
     fn sensitivities<const NX: usize, const NW: usize>(&mut self, blocks: &LocalBlocks<NX, NW>) {
-        let (n, packs, nu) = (self.knots, blocks.packs(), self.inputs);
+        let (n, cols, packs, nu) = (self.knots, self.cols, blocks.packs(), self.inputs);
         let zero = [Lanes::default(); NX];
+        let unit = |l: usize| std::array::from_fn(|k| Lanes::splat(f64::from(k == l)));
         for a in 0..self.intervals {
             let (phi, gamma) = (blocks.phi(a), blocks.gamma(a));
             for c in 0..packs {
-                let at = (a * packs + c) * n;
-                for col in 0..n {
-                    let prev: [Lanes; NX] = if a == 0 || col / nu > a {
+                let at = (a * packs + c) * cols;
+                for col in 0..cols {
+                    let prev: [Lanes; NX] = if a == 0 && col >= n {
+                        unit(col - n)
+                    } else if a == 0 || (col < n && col / nu > a) {
                         zero
                     } else {
-                        let from = (((a - 1) * packs + c) * n + col) * NX;
+                        let from = (((a - 1) * packs + c) * cols + col) * NX;
                         std::array::from_fn(|k| self.sens[from + k])
                     };
                     let (f, g) = (&phi[c], &gamma[c]);
@@ -881,7 +993,7 @@ impl ConstraintRows {
     }
 
     /// Node values (minus `offset`) of component `s` at shooting node `node` into `y`, and
-    /// their sensitivities to the knots into `dy` (`nodes x knots`).
+    /// their sensitivities to the knots (and the initial state) into `dy` (`nodes x cols`).
     fn node_values<const NX: usize, const NW: usize>(
         &mut self,
         blocks: &LocalBlocks<NX, NW>,
@@ -889,7 +1001,7 @@ impl ConstraintRows {
         s: usize,
         offset: f64,
     ) {
-        let (n, packs, a) = (self.knots, blocks.packs(), node - 1);
+        let (n, packs, a) = (self.cols, blocks.packs(), node - 1);
         let states = blocks.end_states(a);
         for j in 0..self.nodes {
             let (c, l) = (j / LANES, j % LANES);
@@ -904,7 +1016,7 @@ impl ConstraintRows {
     /// eq. (15) on the node values: coefficients `coef = A y` and their sensitivities
     /// `dcoef = A dy`; returns the mean and standard deviation of eq. (6).
     fn coefficients<const NX: usize>(&mut self, colloc: &Collocation<NX>) -> (f64, f64) {
-        let n = self.knots;
+        let n = self.cols;
         self.coef.fill(0.0);
         self.dcoef.fill(0.0);
         for i in 0..self.basis {
@@ -1340,6 +1452,144 @@ pub(crate) mod tests {
                 }
             }
         }
+    }
+
+    /// The rows' derivatives in the initial state ([`ConstraintRows::embed`]) against central
+    /// differences of rows rebuilt from a moved initial state, for every method (cones on
+    /// both sides of a band, node rows, a mean row, a quantile row, an error state): the
+    /// embedded rows' constants (`beta`, a cone's `zc`) and values move as the rebuilt ones,
+    /// to 1e-6; the rows' coefficients in the knots stay the linearisation's; a zero
+    /// deviation changes nothing, bit for bit. (The band is wide enough that its kappas are
+    /// not shrunk: a shrunk kappa, which depends on the spread, is held at the
+    /// linearisation's in the initial state as in the knots.)
+    #[test]
+    fn embedded_rows_move_with_the_initial_state_as_rebuilt_ones() {
+        let speed = ChanceConstraint {
+            until: 1.5,
+            ..constraint(ConstraintMethod::Moment, Some(4.0), Some(-2.0))
+        };
+        let error = ChanceConstraint {
+            state: ConstrainedState::ANGLE_ERROR,
+            tightening: Tightening::Gaussian,
+            ..constraint(ConstraintMethod::Moment, None, Some(-0.8))
+        };
+        let cs = [
+            speed,
+            error,
+            constraint(ConstraintMethod::Nodes, Some(2.0), None),
+            constraint(ConstraintMethod::Mean, None, Some(0.1)),
+            constraint(ConstraintMethod::Quantile, Some(2.0), None),
+        ];
+        let (u, t0, x0) = (knots(), 0.4, [1.0, 0.2]);
+        let mut s = shooting();
+        let rows_from = |s: &mut DecoupledShooting<Drivetrain, Ramp, 2>, x: [f64; 2]| {
+            s.set_initial_state(x);
+            let c = s.collocation();
+            let mut rows = ConstraintRows::new(&cs, s.grid(), (2, 1), c.nodes(), c.basis_len())
+                .with_germ(&test_chaos());
+            rows.track_initial_state();
+            s.set_time_offset(t0);
+            s.linearise(&u);
+            rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
+            rows
+        };
+        let at = rows_from(&mut s, x0);
+        assert!(at.tracks_initial_state());
+        // The knots' rows are those of untracked rows, bit for bit.
+        let plain = rows_at(&mut s, &cs, &u, t0);
+        assert_eq!(
+            (plain.lin_a.clone(), plain.lin_beta.clone()),
+            (at.lin_a.clone(), at.lin_beta.clone())
+        );
+        assert_eq!(
+            (plain.cone_zs.clone(), plain.cone_zc.clone()),
+            (at.cone_zs.clone(), at.cone_zc.clone())
+        );
+        let mut unmoved = at.clone();
+        unmoved.embed(&[0.0, 0.0]);
+        assert_eq!(
+            (unmoved.lin_beta.clone(), unmoved.cone_beta.clone()),
+            (at.lin_beta.clone(), at.cone_beta.clone())
+        );
+        assert_eq!(unmoved.cone_zc, at.cone_zc);
+        let h = 1e-5;
+        let mut moved_any = 0.0f64;
+        for l in 0..2 {
+            let dx = |sign: f64| {
+                std::array::from_fn::<f64, 2, _>(|k| if k == l { sign * h } else { 0.0 })
+            };
+            let (plus, minus) = (
+                rows_from(&mut s, {
+                    let d = dx(1.0);
+                    [x0[0] + d[0], x0[1] + d[1]]
+                }),
+                rows_from(&mut s, {
+                    let d = dx(-1.0);
+                    [x0[0] + d[0], x0[1] + d[1]]
+                }),
+            );
+            let (mut ep, mut em) = (at.clone(), at.clone());
+            ep.embed(&dx(1.0));
+            em.embed(&dx(-1.0));
+            let close = |e: f64, r: f64, what: &str| {
+                assert!(
+                    (e - r).abs() <= 1e-6 * (1.0 + r.abs()),
+                    "state {l}, {what}: embedded {e}, rebuilt {r}"
+                );
+            };
+            let slope = |p: &[f64], m: &[f64], i: usize| (p[i] - m[i]) / (2.0 * h);
+            for i in 0..at.lin_beta.len() {
+                let r = slope(&plus.lin_beta, &minus.lin_beta, i);
+                moved_any = moved_any.max(r.abs());
+                close(
+                    slope(&ep.lin_beta, &em.lin_beta, i),
+                    r,
+                    &format!("linear row {i}"),
+                );
+            }
+            for i in 0..at.cone_beta.len() {
+                let r = slope(&plus.cone_beta, &minus.cone_beta, i);
+                close(
+                    slope(&ep.cone_beta, &em.cone_beta, i),
+                    r,
+                    &format!("cone {i} beta"),
+                );
+            }
+            for i in 0..at.cone_zc.len() {
+                let r = slope(&plus.cone_zc, &minus.cone_zc, i);
+                close(
+                    slope(&ep.cone_zc, &em.cone_zc, i),
+                    r,
+                    &format!("cone zc {i}"),
+                );
+            }
+            for gi in 0..at.groups().len() {
+                if !at.is_active(gi) {
+                    continue;
+                }
+                let r = slope(&plus.value, &minus.value, gi);
+                close(
+                    slope(&ep.value, &em.value, gi),
+                    r,
+                    &format!("group {gi}'s value"),
+                );
+            }
+            assert_eq!(ep.lin_a, at.lin_a, "the knots' coefficients stay");
+            assert_eq!(ep.cone_zs, at.cone_zs);
+        }
+        assert!(
+            moved_any > 0.1,
+            "the initial state moves the rows: {moved_any}"
+        );
+        let windows = at
+            .groups()
+            .iter()
+            .enumerate()
+            .filter(|(gi, _)| !at.is_active(*gi));
+        assert!(
+            windows.count() > 0,
+            "the speed band's window closes inside the horizon"
+        );
     }
 
     /// One group's data set by hand (1 interval, 2 knots, basis 3: a cone in R^3).

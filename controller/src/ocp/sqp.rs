@@ -319,9 +319,27 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
     pub fn feedback(&mut self, u: &mut [f64], dx0: &[f64]) -> Result<u32, SqpStatus> {
         self.times = IterationTimes::default();
         let t = Instant::now();
+        self.embed(dx0)?;
+        let it = self
+            .qp_step_with(u, true, None)
+            .map_err(SqpStatus::QpFailed);
+        self.times.qp_ns = ns_since(t);
+        let it = it?;
+        let t = Instant::now();
+        for (x, d) in u.iter_mut().zip(&self.step) {
+            *x += d;
+        }
+        self.times.update_ns = ns_since(t);
+        Ok(it)
+    }
+
+    /// The prepared gradient moved by the measured deviation `dx0` from the predicted initial
+    /// state, `grad + M dx0` ([`Shooting::initial_state_block`]), into
+    /// [`GaussNewton::embedded_gradient`]. Allocates nothing.
+    pub fn embed(&mut self, dx0: &[f64]) -> Result<(), SqpStatus> {
         let block = self.shooting.initial_state_block();
         let nx = dx0.len();
-        if block.len() != u.len() * nx {
+        if nx == 0 || block.len() != self.embedded.len() * nx {
             return Err(SqpStatus::NonFinite);
         }
         for ((e, g), row) in self
@@ -335,17 +353,23 @@ impl<S: Shooting, Q: QpSolver> GaussNewton<S, Q> {
                 .zip(dx0)
                 .fold(*g, |acc, (m, d)| m.mul_add(*d, acc));
         }
-        let it = self
-            .qp_step_with(u, true, None)
-            .map_err(SqpStatus::QpFailed);
-        self.times.qp_ns = ns_since(t);
-        let it = it?;
-        let t = Instant::now();
-        for (x, d) in u.iter_mut().zip(&self.step) {
-            *x += d;
-        }
-        self.times.update_ns = ns_since(t);
-        Ok(it)
+        Ok(())
+    }
+
+    /// The gradient of the last [`GaussNewton::embed`].
+    pub fn embedded_gradient(&self) -> &[f64] {
+        &self.embedded
+    }
+
+    /// The box QP solver with the QP's Hessian and gradient (the embedded one, or the
+    /// shooting problem's), borrowed at once.
+    pub(crate) fn qp_with_data(&mut self, embedded: bool) -> (&mut Q, &[f64], &[f64]) {
+        let gradient = if embedded {
+            &self.embedded[..]
+        } else {
+            self.shooting.gradient()
+        };
+        (&mut self.qp, self.shooting.hessian(), gradient)
     }
 
     /// The real-time iteration's step length: 1, or with `options.rti_backtracking = k > 0`
