@@ -689,7 +689,8 @@ pub enum Phases {
     Whole,
     /// Preparation, then feedback: after a command is sent, the controller predicts the next
     /// sample's state and linearises and condenses there; when the state arrives, it embeds
-    /// the measured deviation in the QP's gradient and solves the QP alone.
+    /// the measured deviation in the QP's gradient (and in the chance constraints' rows) and
+    /// solves the QP alone.
     Split,
 }
 

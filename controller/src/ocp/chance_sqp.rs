@@ -96,6 +96,9 @@ pub struct ChanceConstrained {
     hi: Vec<f64>,
     times: ChanceTimes,
     last: Option<ConeQpInfo>,
+    /// The constrained QP was solved at the prepared linearisation: the feedback re-solves
+    /// from its solution.
+    primed: bool,
 }
 
 fn ns_since(t: Instant) -> u64 {
@@ -138,6 +141,7 @@ impl ChanceConstrained {
             hi: vec![0.0; n],
             times: ChanceTimes::default(),
             last: None,
+            primed: false,
         })
     }
 
@@ -154,6 +158,7 @@ impl ChanceConstrained {
     /// The next QP starts cold, not from the last solution (a plant restart).
     pub fn forget_warm_start(&mut self) {
         self.qp.forget_warm_start();
+        self.primed = false;
     }
 
     /// Where the last real-time iteration's time went.
@@ -225,6 +230,7 @@ impl ChanceConstrained {
         sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
         embedded: bool,
     ) -> Result<(u32, Option<ConeQpInfo>), ChanceFailure> {
+        let resolve = std::mem::take(&mut self.primed) && embedded;
         let (box_qp, hessian, gradient) = sqp.qp_with_data(embedded);
         if self.never_active() {
             self.step.fill(0.0);
@@ -233,17 +239,15 @@ impl ChanceConstrained {
                 .map_err(ChanceFailure::BoxQp)?;
             return Ok((info.iterations, None));
         }
-        let info = self
-            .qp
-            .solve(
-                hessian,
-                gradient,
-                &self.lo,
-                &self.hi,
-                &self.rows,
-                &mut self.step,
-            )
-            .map_err(ChanceFailure::Qp)?;
+        let (lo, hi) = (&self.lo[..], &self.hi[..]);
+        let info = if resolve {
+            self.qp
+                .resolve(hessian, gradient, lo, hi, &self.rows, &mut self.step)
+        } else {
+            self.qp
+                .solve(hessian, gradient, lo, hi, &self.rows, &mut self.step)
+        }
+        .map_err(ChanceFailure::Qp)?;
         Ok((info.iterations, Some(info)))
     }
 
@@ -329,7 +333,10 @@ impl ChanceConstrained {
     /// The preparation phase of a split constrained real-time iteration: linearise `sqp`'s
     /// problem at `u` from the initial state it holds (the predicted one), condense, build
     /// the rows with their derivatives in the initial state (plant time `t0` at the
-    /// horizon's start). Returns the cost at `u`. Needs
+    /// horizon's start) and, where a group of linear rows can bind (no cones), solve the
+    /// constrained QP there, so that the feedback may start from its solution ([`ConeQp::resolve`]; its step is not taken,
+    /// and a failure here only leaves the feedback to solve afresh). Returns the cost at
+    /// `u`. Needs
     /// [`ChanceConstrained::track_initial_state`] and a problem that tracks its initial state.
     /// Allocates nothing.
     pub fn prepare<
@@ -360,14 +367,32 @@ impl ChanceConstrained {
         self.times.condense_ns = ns_since(t);
         let t = Instant::now();
         self.build_rows(sqp, reference, t0);
+        self.step_box(sqp, u);
         self.times.constraints_ns = ns_since(t);
+        let t = Instant::now();
+        // Cones stall when a solve starts on their boundary: their feedback solves warm from
+        // the last duals, as a whole iteration's does, and nothing is solved here.
+        self.primed = self.rows.cones() == 0
+            && !self.never_active()
+            && self
+                .qp
+                .solve(
+                    sqp.shooting.hessian(),
+                    sqp.shooting.gradient(),
+                    &self.lo,
+                    &self.hi,
+                    &self.rows,
+                    &mut self.step,
+                )
+                .is_ok();
+        self.times.qp_ns = ns_since(t);
         Ok(cost)
     }
 
     /// The feedback phase: the measured deviation `dx0` from the prepared initial state moves
     /// the prepared gradient ([`GaussNewton::embed`]) and the rows
-    /// ([`ConstraintRows::embed`]); the box is screened again, one QP solved, the full step
-    /// taken from `u`. No linearisation, no condensing, no allocation (Clarabel's own solve
+    /// ([`ConstraintRows::embed`]); the box is screened again, one QP solved (from the
+    /// prepared solution where the preparation solved one), the full step taken from `u`. No linearisation, no condensing, no allocation (Clarabel's own solve
     /// aside). `cost` is the prepared cost, reported in the step.
     pub fn feedback<
         M: Model<NX, NU>,

@@ -1152,6 +1152,24 @@ pub(crate) mod tests {
         rows
     }
 
+    /// [`rows_at`] with the rows' derivatives in the initial state
+    /// ([`ConstraintRows::track_initial_state`]).
+    pub(crate) fn tracked_rows_at(
+        s: &mut DecoupledShooting<Drivetrain, Ramp, 2>,
+        constraints: &[ChanceConstraint],
+        u: &[f64],
+        t0: f64,
+    ) -> ConstraintRows {
+        let c = s.collocation();
+        let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len())
+            .with_germ(&test_chaos());
+        rows.track_initial_state();
+        s.set_time_offset(t0);
+        s.linearise(u);
+        rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
+        rows
+    }
+
     /// Every node's state at every shooting node, by plain RK4 on the same grid.
     fn propagated(s: &DecoupledShooting<Drivetrain, Ramp, 2>, u: &[f64]) -> Vec<Vec<[f64; 2]>> {
         let c = s.collocation();

@@ -44,6 +44,9 @@ pub struct IpmInfo {
 const TOL: f64 = 1e-8;
 /// Iteration limit.
 const MAX_ITER: u32 = 50;
+/// Iteration limit of a re-solve from the last solution ([`DenseConeIpm::resolve`]) before it
+/// gives up for a warm-started solve.
+const RESOLVE_ITER: u32 = 4;
 /// Fraction of the distance to the boundary that a step goes.
 const STEP_FRACTION: f64 = 0.99;
 /// Centring in proportion to the cones' distance from the central path. Mehrotra's
@@ -98,6 +101,9 @@ pub struct DenseConeIpm {
     slacks: usize,
     cone_dim: usize,
     blocks: Vec<Block>,
+    /// The groups of the last converged solve's problem, in its order (empty: none to
+    /// resolve from).
+    solved_groups: Vec<usize>,
     /// Rows: `n` upper box, `n` lower box, `slacks` slack signs, the active linear rows, then
     /// the active cones (`cone_dim` each).
     nonneg: usize,
@@ -171,6 +177,7 @@ impl DenseConeIpm {
             slacks,
             cone_dim,
             blocks: Vec::with_capacity(rows.groups().len()),
+            solved_groups: Vec::with_capacity(rows.groups().len()),
             nonneg: 0,
             rows: 0,
             x: v(vars),
@@ -219,6 +226,7 @@ impl DenseConeIpm {
     /// solution's duals: after a plant restart, or to compare the two. Allocates nothing.
     pub fn forget(&mut self) {
         self.warm = false;
+        self.solved_groups.clear();
     }
 
     /// The step `d` of the last solve.
@@ -258,28 +266,75 @@ impl DenseConeIpm {
         rows: &ConstraintRows,
     ) -> Result<IpmInfo, IpmError> {
         self.set_up(g, lo, hi, rows);
+        self.solve_set_up(hess, rows)
+    }
+
+    /// [`DenseConeIpm::solve`] once the problem is set up.
+    fn solve_set_up(&mut self, hess: &[f64], rows: &ConstraintRows) -> Result<IpmInfo, IpmError> {
         if self.warm {
             self.warm_point(rows);
-            if let Ok(info) = self.iterate(hess, rows) {
+            if let Ok(info) = self.iterate(hess, rows, MAX_ITER) {
                 self.keep_duals();
                 return Ok(info);
             }
             self.warm_failures += 1;
         }
         self.initial_point(hess, rows)?;
-        let info = self.iterate(hess, rows);
+        let info = self.iterate(hess, rows, MAX_ITER);
         if info.is_ok() {
             self.keep_duals();
         } else {
             self.warm = false;
+            self.solved_groups.clear();
         }
         info
     }
 
-    /// Mehrotra's predictor-corrector iterations from the current point.
-    fn iterate(&mut self, hess: &[f64], rows: &ConstraintRows) -> Result<IpmInfo, IpmError> {
+    /// Solves the last converged problem again after its data moved: the gradient `g` and the
+    /// rows' constants, with the same Hessian, box, rows' coefficients and groups (a split
+    /// iteration's feedback after the preparation's solve, [`ConstraintRows::embed`]). Where
+    /// every group is linear rows it starts from the last solution itself, not from its duals
+    /// moved inside the cone: the first Newton step from there is the solution's first-order
+    /// sensitivity to the data, and a small change converges in a few iterations or none.
+    /// Anything else (cones, which stall when started on their boundary; no converged solve
+    /// to start from; another set of groups that can bind; no convergence within
+    /// [`RESOLVE_ITER`]) is a [`DenseConeIpm::solve`], warm-started from the last duals.
+    /// Allocates nothing.
+    pub fn resolve(
+        &mut self,
+        hess: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        rows: &ConstraintRows,
+    ) -> Result<IpmInfo, IpmError> {
+        let resumable = !self.solved_groups.is_empty();
+        self.set_up(g, lo, hi, rows);
+        let same = resumable
+            && self.blocks.len() == self.solved_groups.len()
+            && self
+                .blocks
+                .iter()
+                .zip(&self.solved_groups)
+                .all(|(b, g)| b.group == *g);
+        if same && self.cones() == 0 {
+            if let Ok(info) = self.iterate(hess, rows, RESOLVE_ITER) {
+                self.keep_duals();
+                return Ok(info);
+            }
+        }
+        self.solve_set_up(hess, rows)
+    }
+
+    /// Mehrotra's predictor-corrector iterations from the current point, at most `limit`.
+    fn iterate(
+        &mut self,
+        hess: &[f64],
+        rows: &ConstraintRows,
+        limit: u32,
+    ) -> Result<IpmInfo, IpmError> {
         let mut gap = self.residuals(hess, rows);
-        for iteration in 0..MAX_ITER {
+        for iteration in 0..limit {
             if !gap.is_finite() {
                 return Err(IpmError::Numerical);
             }
@@ -826,8 +881,12 @@ impl DenseConeIpm {
         }
     }
 
-    /// Keeps the solution's duals for the next solve's warm start.
+    /// Keeps the solution's duals for the next solve's warm start, and its groups for a
+    /// re-solve from it.
     fn keep_duals(&mut self) {
+        self.solved_groups.clear();
+        self.solved_groups
+            .extend(self.blocks.iter().map(|b| b.group));
         let head = 2 * self.n + self.slacks;
         self.warm_z[..head].copy_from_slice(&self.z[..head]);
         self.warm_group.fill(false);

@@ -135,6 +135,17 @@ pub trait ConeMethod {
     ) -> Result<MethodInfo, ConeQpError>;
 
     /// The next solve starts cold instead of from the last solution.
+    /// Solves `qp` after the last solve's problem moved only in its gradient and its rows'
+    /// constants (the same Hessian, box and rows' coefficients), from the last solution
+    /// where the method can (a split iteration's feedback); by default a [`ConeMethod::solve`].
+    fn resolve(
+        &mut self,
+        qp: &ConeProblem<'_>,
+        out: &mut ConeSolution<'_>,
+    ) -> Result<MethodInfo, ConeQpError> {
+        self.solve(qp, out)
+    }
+
     fn forget_warm_start(&mut self) {}
 
     /// Warm starts that failed and were repeated from the cold start.
@@ -243,17 +254,47 @@ impl ConeQp {
         rows: &ConstraintRows,
         d: &mut [f64],
     ) -> Result<ConeQpInfo, ConeQpError> {
-        if !finite_data(h, g, lo, hi) {
+        self.solve_with(ConeProblem { h, g, lo, hi, rows }, d, false)
+    }
+
+    /// [`ConeQp::solve`] after the last solve's problem moved only in its gradient and its
+    /// rows' constants (the same Hessian, box and rows' coefficients: a split iteration's
+    /// feedback after the preparation's solve, [`ConstraintRows::embed`]): the dense method
+    /// may start from the last solution ([`DenseConeIpm::resolve`]), Clarabel solves afresh.
+    pub fn resolve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        rows: &ConstraintRows,
+        d: &mut [f64],
+    ) -> Result<ConeQpInfo, ConeQpError> {
+        self.solve_with(ConeProblem { h, g, lo, hi, rows }, d, true)
+    }
+
+    /// The primary method's solve (or, with `resolve`, its re-solve), Clarabel if it fails.
+    fn solve_with(
+        &mut self,
+        qp: ConeProblem<'_>,
+        d: &mut [f64],
+        resolve: bool,
+    ) -> Result<ConeQpInfo, ConeQpError> {
+        if !finite_data(qp.h, qp.g, qp.lo, qp.hi) {
             return Err(ConeQpError::NonFinite);
         }
-        let qp = ConeProblem { h, g, lo, hi, rows };
         let mut out = ConeSolution {
             d,
             scaled_slacks: &mut self.scaled_slacks,
             group_dual: &mut self.group_dual,
         };
         if let Some(primary) = self.primary.as_mut() {
-            if let Ok(info) = primary.solve(&qp, &mut out) {
+            let result = if resolve {
+                primary.resolve(&qp, &mut out)
+            } else {
+                primary.solve(&qp, &mut out)
+            };
+            if let Ok(info) = result {
                 let method = primary.method();
                 return Ok(self.finish(method, info));
             }
@@ -301,17 +342,17 @@ impl ConeMethod for DenseConeIpm {
     ) -> Result<MethodInfo, ConeQpError> {
         let info = DenseConeIpm::solve(self, qp.h, qp.g, qp.lo, qp.hi, qp.rows)
             .map_err(ConeQpError::Dense)?;
-        for (((x, v), l), u) in out.d.iter_mut().zip(self.step()).zip(qp.lo).zip(qp.hi) {
-            *x = v.clamp(*l, *u);
-        }
-        out.scaled_slacks.copy_from_slice(self.scaled_slacks());
-        for (g, dual) in out.group_dual.iter_mut().enumerate() {
-            *dual = self.dual_of(g);
-        }
-        Ok(MethodInfo {
-            iterations: info.iterations,
-            objective: info.objective,
-        })
+        Ok(self.write_solution(qp, out, info))
+    }
+
+    fn resolve(
+        &mut self,
+        qp: &ConeProblem<'_>,
+        out: &mut ConeSolution<'_>,
+    ) -> Result<MethodInfo, ConeQpError> {
+        let info = DenseConeIpm::resolve(self, qp.h, qp.g, qp.lo, qp.hi, qp.rows)
+            .map_err(ConeQpError::Dense)?;
+        Ok(self.write_solution(qp, out, info))
     }
 
     fn forget_warm_start(&mut self) {
@@ -320,6 +361,29 @@ impl ConeMethod for DenseConeIpm {
 
     fn warm_failures(&self) -> u64 {
         DenseConeIpm::warm_failures(self)
+    }
+}
+
+impl DenseConeIpm {
+    /// The solution (the step clipped to the box, the scaled slacks, the groups' duals)
+    /// into `out`.
+    fn write_solution(
+        &self,
+        qp: &ConeProblem<'_>,
+        out: &mut ConeSolution<'_>,
+        info: super::cone_ipm::IpmInfo,
+    ) -> MethodInfo {
+        for (((x, v), l), u) in out.d.iter_mut().zip(self.step()).zip(qp.lo).zip(qp.hi) {
+            *x = v.clamp(*l, *u);
+        }
+        out.scaled_slacks.copy_from_slice(self.scaled_slacks());
+        for (g, dual) in out.group_dual.iter_mut().enumerate() {
+            *dual = self.dual_of(g);
+        }
+        MethodInfo {
+            iterations: info.iterations,
+            objective: info.objective,
+        }
     }
 }
 

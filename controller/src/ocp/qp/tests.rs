@@ -3,8 +3,8 @@
 //! the rows they are built from, in `ocp::constraint`).
 
 use super::*;
-use crate::ocp::constraint::tests::{constraint, knots, rows_at, shooting};
-use crate::ocp::{ChanceConstraint, ConstraintMethod, Shooting};
+use crate::ocp::constraint::tests::{constraint, knots, rows_at, shooting, tracked_rows_at};
+use crate::ocp::{ChanceConstraint, ConstraintMethod, ConstraintRows, Shooting};
 
 /// Brute force: projected gradient descent to high accuracy.
 fn reference(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Vec<f64> {
@@ -204,4 +204,84 @@ fn forgetting_the_warm_start_gives_the_cold_solve() {
     assert_ne!(warm, cold, "the second solve was not warm-started");
     qp.forget_warm_start();
     assert_eq!(solve(&mut qp, &g), cold);
+}
+
+/// A re-solve after the data moved as a split iteration's feedback moves them (the rows
+/// embedded at another initial state, the gradient moved) gives Clarabel's solution of the
+/// moved problem to 1e-6, for linear rows (node, mean and quantile rows: from the last
+/// solution, in fewer iterations than a solve warm-started from its duals, which agrees to
+/// 1e-5) and for cones (a warm-started solve).
+#[test]
+fn a_resolve_solves_the_moved_problem() {
+    let cases = [
+        ("nodes", ConstraintMethod::Nodes, 0.8),
+        ("mean", ConstraintMethod::Mean, 0.9),
+        ("quantile", ConstraintMethod::Quantile, 0.8),
+        ("moment", ConstraintMethod::Moment, 0.8),
+    ];
+    let u = knots();
+    let (lo, hi): (Vec<f64>, Vec<f64>) = u.iter().map(|x| (-3.0 - x, 3.0 - x)).unzip();
+    for (name, method, upper) in cases {
+        let cs = [constraint(method, Some(upper), None)];
+        let mut s = shooting();
+        let mut rows = tracked_rows_at(&mut s, &cs, &u, 1.3);
+        s.condense();
+        let (h, g) = (s.hessian().to_vec(), s.gradient().to_vec());
+        let moved: Vec<f64> = g
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + 2e-4 * (i as f64 - 5.0))
+            .collect();
+        let solve = |qp: &mut ConeQp, rows: &ConstraintRows, g: &[f64], again: bool| {
+            let mut d = vec![0.0; u.len()];
+            let info = if again {
+                qp.resolve(&h, g, &lo, &hi, rows, &mut d)
+            } else {
+                qp.solve(&h, g, &lo, &hi, rows, &mut d)
+            }
+            .expect(name);
+            (d, info)
+        };
+        let mut resolved = ConeQp::with_solver(&rows, ConeSolver::Dense).unwrap();
+        let mut warm = ConeQp::with_solver(&rows, ConeSolver::Dense).unwrap();
+        solve(&mut resolved, &rows, &g, false);
+        solve(&mut warm, &rows, &g, false);
+        let before = rows.clone();
+        rows.embed(&[2e-3, -1e-3]);
+        let values = |r: &ConstraintRows| {
+            (0..r.groups().len())
+                .map(|g| r.value(g))
+                .collect::<Vec<_>>()
+        };
+        assert_ne!(values(&rows), values(&before), "{name}: the rows moved");
+        let (d, info) = solve(&mut resolved, &rows, &moved, true);
+        let (dw, warm_info) = solve(&mut warm, &rows, &moved, false);
+        let mut clarabel = ConeQp::with_solver(&rows, ConeSolver::Clarabel).unwrap();
+        let (dc, _) = solve(&mut clarabel, &rows, &moved, false);
+        assert_eq!(info.solver, ConeSolver::Dense, "{name}");
+        let scale = dc.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        for (i, ((a, b), c)) in d.iter().zip(&dc).zip(&dw).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-6 * scale,
+                "{name}: step[{i}] {a} vs {b}"
+            );
+            assert!(
+                (c - b).abs() <= 1e-5 * scale,
+                "{name}: warm step[{i}] {c} vs {b}"
+            );
+        }
+        if method != ConstraintMethod::Moment {
+            assert!(
+                info.iterations < warm_info.iterations,
+                "{name}: {} iterations from the solution, {} warm-started",
+                info.iterations,
+                warm_info.iterations
+            );
+        } else {
+            assert_eq!(
+                info.iterations, warm_info.iterations,
+                "{name}: cones solve warm"
+            );
+        }
+    }
 }
