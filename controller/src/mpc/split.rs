@@ -454,28 +454,15 @@ mod tests {
                 crate::mpc::closed_loop_with(&cfg, mode, spec, &disturbed).unwrap()
             };
             let (whole, split) = (run(Phases::Whole), run(Phases::Split));
-            assert_eq!(split.failed_cycles, 0, "{mode:?}");
-            let rel = |a: f64, b: f64| (a - b).abs() / b;
             let free = crate::mpc::closed_loop_with(&config(Phases::Whole), mode, spec, &disturbed)
                 .unwrap();
             assert!(
-                rel(free.cost, whole.cost) > 0.01,
+                (free.cost - whole.cost).abs() > 0.01 * whole.cost,
                 "{mode:?}: the limit binds: cost {} free, {} constrained",
                 free.cost,
                 whole.cost
             );
-            assert!(
-                rel(split.cost, whole.cost) <= 0.01,
-                "{mode:?}: cost {} split against {} whole",
-                split.cost,
-                whole.cost
-            );
-            assert!(
-                rel(split.energy, whole.energy) <= 0.01,
-                "{mode:?}: energy {} split against {} whole",
-                split.energy,
-                whole.energy
-            );
+            assert_tracks_alike(mode, &split, &whole);
             let (a, b) = (split.violation.unwrap(), whole.violation.unwrap());
             assert!(
                 (a.max_excess - b.max_excess).abs() <= 0.01,
@@ -490,6 +477,29 @@ mod tests {
                 b.time_fraction
             );
         }
+    }
+
+    /// The split loop failed no cycle, and its tracking cost and energy are within 1% of the
+    /// whole loop's.
+    fn assert_tracks_alike(
+        mode: Mode,
+        split: &crate::mpc::ClosedLoopResult,
+        whole: &crate::mpc::ClosedLoopResult,
+    ) {
+        assert_eq!(split.failed_cycles, 0, "{mode:?}");
+        let rel = |a: f64, b: f64| (a - b).abs() / b;
+        assert!(
+            rel(split.cost, whole.cost) <= 0.01,
+            "{mode:?}: cost {} split against {} whole",
+            split.cost,
+            whole.cost
+        );
+        assert!(
+            rel(split.energy, whole.energy) <= 0.01,
+            "{mode:?}: energy {} split against {} whole",
+            split.energy,
+            whole.energy
+        );
     }
 
     /// With the plant not what the controller predicts (another rest angle than the nominal,
@@ -513,20 +523,7 @@ mod tests {
                 crate::mpc::closed_loop_with(&config(phases), mode, spec, &disturbed).unwrap()
             };
             let (whole, split) = (run(Phases::Whole), run(Phases::Split));
-            assert_eq!(split.failed_cycles, 0, "{mode:?}");
-            let rel = |a: f64, b: f64| (a - b).abs() / b;
-            assert!(
-                rel(split.cost, whole.cost) <= 0.01,
-                "{mode:?}: cost {} split against {} whole",
-                split.cost,
-                whole.cost
-            );
-            assert!(
-                rel(split.energy, whole.energy) <= 0.01,
-                "{mode:?}: energy {} split against {} whole",
-                split.energy,
-                whole.energy
-            );
+            assert_tracks_alike(mode, &split, &whole);
         }
     }
 

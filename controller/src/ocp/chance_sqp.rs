@@ -270,6 +270,28 @@ impl ChanceConstrained {
         reference: &Ref,
         t0: f64,
     ) -> Result<ChanceStep, ChanceFailure> {
+        let cost = self.linearise_with_rows(sqp, u, reference, t0)?;
+        self.solve_and_step(sqp, u, cost, false)
+    }
+
+    /// Linearises `sqp`'s problem at `u`, condenses, builds the rows (plant time `t0` at the
+    /// horizon's start) and the step's box, timed from scratch; returns the cost at `u`.
+    fn linearise_with_rows<
+        M: Model<NX, NU>,
+        R: Reference<NX>,
+        const NX: usize,
+        const NU: usize,
+        const NW: usize,
+        const NG: usize,
+        Q: QpSolver,
+        Ref: Reference<NX>,
+    >(
+        &mut self,
+        sqp: &mut GaussNewton<DecoupledShooting<M, R, NX, NU, NW, NG>, Q>,
+        u: &[f64],
+        reference: &Ref,
+        t0: f64,
+    ) -> Result<f64, ChanceFailure> {
         self.times = ChanceTimes::default();
         let t = Instant::now();
         let cost = sqp.shooting.linearise(u);
@@ -284,7 +306,7 @@ impl ChanceConstrained {
         self.build_rows(sqp, reference, t0);
         self.step_box(sqp, u);
         self.times.constraints_ns = ns_since(t);
-        self.solve_and_step(sqp, u, cost, false)
+        Ok(cost)
     }
 
     /// The QP of the current rows and box (the embedded gradient or the shooting problem's)
@@ -355,20 +377,7 @@ impl ChanceConstrained {
         reference: &Ref,
         t0: f64,
     ) -> Result<f64, ChanceFailure> {
-        self.times = ChanceTimes::default();
-        let t = Instant::now();
-        let cost = sqp.shooting.linearise(u);
-        self.times.linearise_ns = ns_since(t);
-        if !cost.is_finite() {
-            return Err(ChanceFailure::NonFinite);
-        }
-        let t = Instant::now();
-        sqp.shooting.condense();
-        self.times.condense_ns = ns_since(t);
-        let t = Instant::now();
-        self.build_rows(sqp, reference, t0);
-        self.step_box(sqp, u);
-        self.times.constraints_ns = ns_since(t);
+        let cost = self.linearise_with_rows(sqp, u, reference, t0)?;
         let t = Instant::now();
         // Cones stall when a solve starts on their boundary: their feedback solves warm from
         // the last duals, as a whole iteration's does, and nothing is solved here.
