@@ -428,7 +428,8 @@ mod tests {
     /// its rows embed the measured deviation, and the closed
     /// loop's tracking cost and energy stay within 1% of the whole loop's, its largest speed
     /// over the limit within 0.01 rad/s of it and its share of steps over the limit within
-    /// one percentage point (the limit changes the whole loop's cost by more than 1%).
+    /// one percentage point (the limit changes the whole loop's cost by more than 1%); for the
+    /// robust, the nominal and the adaptive MPC.
     #[test]
     fn the_constrained_split_closed_loop_tracks_as_well_as_the_whole_one() {
         let text = std::fs::read_to_string(concat!(
@@ -446,9 +447,13 @@ mod tests {
             damping_factor: 1.3,
             ..crate::mpc::Disturbances::default()
         };
-        for mode in [Mode::Robust, Mode::Nominal] {
+        for mode in [Mode::Robust, Mode::Nominal, Mode::Adaptive] {
             let run = |phases| {
                 let mut cfg = Config::from_toml(&text).unwrap();
+                if mode == Mode::Adaptive {
+                    // Its posterior narrows the spread: a lower limit, so that it binds.
+                    cfg.constraint[0].upper = Some(1.75);
+                }
                 cfg.mpc.phases = phases;
                 cfg.validate().unwrap();
                 crate::mpc::closed_loop_with(&cfg, mode, spec, &disturbed).unwrap()
