@@ -561,7 +561,7 @@ impl ConstraintRows {
     /// (`beta`, and a cone's `zc`) by its derivative in the initial state times `dx0`, and the
     /// groups' values with them. The rows' coefficients in the knots stay the
     /// linearisation's, and so does a cone's kappa (shrunk on a narrow band, see
-    /// [`BAND_SHARE`]), as in its rows in the knots. Call once per build; needs
+    /// `BAND_SHARE`), as in its rows in the knots. Call once per build; needs
     /// [`ConstraintRows::track_initial_state`]. Allocates nothing.
     pub fn embed(&mut self, dx0: &[f64]) {
         let nx = self.states;

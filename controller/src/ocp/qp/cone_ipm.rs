@@ -298,7 +298,7 @@ impl DenseConeIpm {
     /// sensitivity to the data, and a small change converges in a few iterations or none.
     /// Anything else (cones, which stall when started on their boundary; no converged solve
     /// to start from; another set of groups that can bind; no convergence within
-    /// [`RESOLVE_ITER`]) is a [`DenseConeIpm::solve`], warm-started from the last duals.
+    /// `RESOLVE_ITER`) is a [`DenseConeIpm::solve`], warm-started from the last duals.
     /// Allocates nothing.
     pub fn resolve(
         &mut self,
