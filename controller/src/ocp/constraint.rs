@@ -1143,13 +1143,7 @@ pub(crate) mod tests {
         u: &[f64],
         t0: f64,
     ) -> ConstraintRows {
-        let c = s.collocation();
-        let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len())
-            .with_germ(&test_chaos());
-        s.set_time_offset(t0);
-        s.linearise(u);
-        rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
-        rows
+        built_rows(s, constraints, u, t0, false)
     }
 
     /// [`rows_at`] with the rows' derivatives in the initial state
@@ -1160,10 +1154,24 @@ pub(crate) mod tests {
         u: &[f64],
         t0: f64,
     ) -> ConstraintRows {
+        built_rows(s, constraints, u, t0, true)
+    }
+
+    /// The rows of `constraints` linearised at `u` on `s` from plant time `t0`, with their
+    /// derivatives in the initial state when `track`.
+    fn built_rows(
+        s: &mut DecoupledShooting<Drivetrain, Ramp, 2>,
+        constraints: &[ChanceConstraint],
+        u: &[f64],
+        t0: f64,
+        track: bool,
+    ) -> ConstraintRows {
         let c = s.collocation();
         let mut rows = ConstraintRows::new(constraints, s.grid(), (2, 1), c.nodes(), c.basis_len())
             .with_germ(&test_chaos());
-        rows.track_initial_state();
+        if track {
+            rows.track_initial_state();
+        }
         s.set_time_offset(t0);
         s.linearise(u);
         rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
@@ -1502,14 +1510,7 @@ pub(crate) mod tests {
         let mut s = shooting();
         let rows_from = |s: &mut DecoupledShooting<Drivetrain, Ramp, 2>, x: [f64; 2]| {
             s.set_initial_state(x);
-            let c = s.collocation();
-            let mut rows = ConstraintRows::new(&cs, s.grid(), (2, 1), c.nodes(), c.basis_len())
-                .with_germ(&test_chaos());
-            rows.track_initial_state();
-            s.set_time_offset(t0);
-            s.linearise(&u);
-            rows.build(s.local_blocks(), s.collocation(), s.grid(), &Ramp, t0);
-            rows
+            tracked_rows_at(s, &cs, &u, t0)
         };
         let at = rows_from(&mut s, x0);
         assert!(at.tracks_initial_state());
